@@ -1,0 +1,99 @@
+// Incremental and batch Levenberg-Marquardt over a SwarmGraph.
+//
+// Incremental update (the paper's CheckFusion + DataFusion):
+//  * CheckFusion: cheap test of the factors added since the last solve. It
+//    evaluates the new range residuals at the current (dead-reckoned)
+//    estimate; a solve is worth it when their mean normalised square exceeds
+//    `check_chi2`, or when `max_keyframes_between_solves` keyframes passed.
+//  * DataFusion: LM over a bounded window: the last `window` keyframes of each
+//    agent plus every keyframe touched by factors added since the last solve.
+//    Keyframes outside the window that share a factor with it are held
+//    constant. The work per update is bounded by the window, not the graph.
+//  * Gating: after a solve, ranges in the window whose normalised residual
+//    exceeds `gate_chi2` are excluded and counted, and the window is solved
+//    again.
+//  * A full batch solve is triggered every `full_solve_every` keyframes (0 =
+//    never) and is the reference (solveBatch).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "covor/fusion/swarm_graph.h"
+
+namespace ceres {
+class LossFunction;
+}
+
+namespace covor::fusion {
+
+enum class RobustLoss : std::uint8_t { kNone, kHuber, kCauchy };
+
+struct SolverConfig {
+  RobustLoss loss = RobustLoss::kCauchy;
+  double loss_scale = 2.0;  ///< in normalised (sigma) units
+  bool gating = true;
+  double gate_chi2 = 16.0;  ///< 1-dof bound on the normalised squared range residual
+  int window = 8;           ///< keyframes per agent in the incremental window
+  double check_chi2 = 1.0;
+  int max_keyframes_between_solves = 12;  ///< total over all agents
+  int full_solve_every = 0;               ///< keyframes (total), 0 = never
+  int max_iterations = 10;
+  int batch_max_iterations = 100;
+};
+
+struct UpdateStats {
+  bool solved = false;
+  bool full = false;
+  double check_ms = 0.0;
+  double fusion_ms = 0.0;
+  int iterations = 0;
+  std::size_t window_keyframes = 0;
+  std::size_t window_factors = 0;
+  std::uint64_t gated = 0;
+};
+
+struct BatchOptions {
+  bool from_dead_reckoning = true;
+  int max_iterations = 100;
+};
+
+class FusionSolver {
+ public:
+  FusionSolver(SwarmGraph& graph, SolverConfig config);
+  ~FusionSolver();
+  FusionSolver(const FusionSolver&) = delete;
+  FusionSolver& operator=(const FusionSolver&) = delete;
+
+  /// CheckFusion and, when worth it, DataFusion on what arrived since the last call.
+  UpdateStats update();
+  /// Solves the whole graph (reference). Deterministic given the measurement set
+  /// when from_dead_reckoning is true.
+  UpdateStats solveBatch(const BatchOptions& opt);
+  /// Marginal covariance (7x7, tangent order rho, phi, sigma, left
+  /// perturbation) of the latest keyframe of an agent, conditioned on the
+  /// keyframes outside the recent window. nullopt when not computable.
+  std::optional<Mat7> latestCovariance(AgentId agent);
+
+  const SolverConfig& config() const { return config_; }
+
+ private:
+  struct SolveResult {
+    int iterations = 0;
+    std::uint64_t gated = 0;
+  };
+  SolveResult solveOver(const std::vector<NodeId>& free_nodes, bool all_factors,
+                        int max_iterations, bool regate);
+  std::vector<NodeId> windowNodes(const std::vector<FactorIndex>& new_factors) const;
+  double normalisedSquare(const Factor& f) const;
+
+  SwarmGraph& graph_;
+  SolverConfig config_;
+  ceres::LossFunction* loss_ = nullptr;  // owned
+  std::size_t seen_factors_ = 0;
+  std::size_t keyframes_at_last_solve_ = 0;
+  std::size_t keyframes_at_last_full_ = 0;
+};
+
+}  // namespace covor::fusion

@@ -1,0 +1,199 @@
+// SwarmGraph: the keyframes and measurements of K agents, validated, stored in
+// canonical (sorted) order, with the factors that connect them.
+//
+// Determinism: measurements are kept in ordered maps keyed by what they are
+// (agent, keyframe id, time), never by arrival. A batch solve from the
+// dead-reckoning initialisation therefore gives the same estimate, bit for
+// bit, whatever the order in which the same set of measurements arrived.
+#pragma once
+
+#include <ceres/cost_function.h>
+#include <ceres/manifold.h>
+
+#include <array>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <tuple>
+#include <vector>
+
+#include "covor/fusion/types.h"
+
+namespace covor::fusion {
+
+enum class Reject : std::uint8_t {
+  kNonFinite,
+  kBadRange,           ///< negative, zero or beyond max_range
+  kBadSigma,           ///< sigma not in [min_sigma, max_sigma]
+  kUnknownAgent,
+  kUnknownAnchor,
+  kSelfRange,          ///< inter-agent range of an agent with itself
+  kConflict,           ///< same key as an earlier measurement, other value
+  kOutOfOrder,         ///< keyframe time not increasing with its id
+  kBadCovariance,      ///< information not symmetric positive definite
+  kBadRotation,        ///< quaternion far from unit norm
+  kBeforeFirstKeyframe,
+  kBufferFull,
+  kCount
+};
+const char* toString(Reject r);
+
+struct AddResult {
+  enum class Status : std::uint8_t { kAccepted, kPending, kDuplicate, kRejected };
+  Status status = Status::kAccepted;
+  Reject reason = Reject::kCount;
+  bool ok() const { return status != Status::kRejected; }
+};
+
+struct GraphConfig {
+  double max_range = 200.0;  ///< [m], UWB maximum range
+  double min_sigma = 1e-3;   ///< [m]
+  double max_sigma = 50.0;   ///< [m]
+  /// Estimate a constant bias per link (per agent pair, per agent-anchor pair).
+  bool estimate_bias = false;
+  double bias_prior_mean = 0.0;   ///< [m]
+  double bias_prior_sigma = 0.3;  ///< [m]
+  std::size_t max_pending = 1'000'000;
+};
+
+enum class FactorKind : std::uint8_t { kPrior, kOdometry, kInterRange, kAnchorRange, kBiasPrior };
+
+/// Canonical identity of a factor; the sort order of these keys is the order
+/// in which a batch problem is assembled.
+struct FactorKey {
+  FactorKind kind;
+  std::uint32_t a = 0, b = 0;  ///< agents, or agent and anchor
+  std::int64_t t_us = 0;       ///< measurement time (ranges) or keyframe id
+  bool operator<(const FactorKey& o) const {
+    return std::tie(kind, a, b, t_us) < std::tie(o.kind, o.a, o.b, o.t_us);
+  }
+  bool operator==(const FactorKey& o) const {
+    return kind == o.kind && a == o.a && b == o.b && t_us == o.t_us;
+  }
+};
+
+using FactorIndex = std::size_t;
+
+struct Factor {
+  FactorKey key;
+  std::unique_ptr<ceres::CostFunction> cost;
+  std::vector<double*> blocks;  ///< Sim3 blocks first; a bias block last for ranges
+  bool is_range = false;
+  bool gated = false;           ///< excluded by the chi-square gate
+  std::uint64_t keyframe_nodes[4] = {0, 0, 0, 0};  ///< NodeIds of the Sim3 blocks
+  int num_nodes = 0;
+};
+
+/// Identifier of a keyframe node: (agent << 32) | id.
+using NodeId = std::uint64_t;
+inline NodeId makeNodeId(AgentId a, KeyframeId k) { return (std::uint64_t{a} << 32) | k; }
+inline AgentId nodeAgent(NodeId n) { return static_cast<AgentId>(n >> 32); }
+inline KeyframeId nodeKeyframe(NodeId n) { return static_cast<KeyframeId>(n & 0xffffffffu); }
+
+struct KeyframeNode {
+  KeyframeMeasurement meas;
+  std::array<double, 8> S_G_C{};  ///< estimate (Sim3 parameter layout)
+  bool active = false;            ///< part of the contiguous prefix, has factors
+  std::vector<FactorIndex> factors;
+};
+
+struct GraphCounters {
+  std::uint64_t keyframes = 0, inter_ranges = 0, anchor_ranges = 0, duplicates = 0;
+  std::array<std::uint64_t, static_cast<std::size_t>(Reject::kCount)> rejected{};
+  std::uint64_t gated = 0;
+  std::uint64_t totalRejected() const {
+    std::uint64_t s = 0;
+    for (auto r : rejected) s += r;
+    return s;
+  }
+};
+
+class SwarmGraph {
+ public:
+  SwarmGraph(GraphConfig config, const std::vector<AgentSetup>& agents,
+             const std::vector<Anchor>& anchors);
+  SwarmGraph(const SwarmGraph&) = delete;
+  SwarmGraph& operator=(const SwarmGraph&) = delete;
+
+  AddResult addKeyframe(const KeyframeMeasurement& m);
+  AddResult addInterRange(const InterRangeMeasurement& m);
+  AddResult addAnchorRange(const AnchorRangeMeasurement& m);
+
+  // ---- read access ----
+  const GraphConfig& config() const { return config_; }
+  const GraphCounters& counters() const { return counters_; }
+  std::vector<AgentId> agentIds() const;
+  bool hasAgent(AgentId a) const { return agents_.count(a) != 0; }
+  const AgentSetup& setup(AgentId a) const { return agents_.at(a).setup; }
+  /// Number of active (connected) keyframes of an agent.
+  std::size_t numActive(AgentId a) const { return agents_.at(a).n_active; }
+  std::size_t numActiveTotal() const;
+  std::size_t numPending() const { return pending_inter_.size() + pending_anchor_.size(); }
+  std::optional<Sim3d> estimate(AgentId a, KeyframeId k) const;
+  const KeyframeNode* node(NodeId n) const;
+  /// Active keyframes of one agent, in id order: (time, S_G_Ck).
+  std::vector<std::pair<double, Sim3d>> trajectory(AgentId a) const;
+  /// Latest active keyframe id of an agent, if any.
+  std::optional<KeyframeId> latest(AgentId a) const;
+
+  // ---- solver access ----
+  std::vector<Factor>& factors() { return factors_; }
+  const std::vector<Factor>& factors() const { return factors_; }
+  /// All factor indices sorted by key (batch assembly order).
+  std::vector<FactorIndex> canonicalOrder() const;
+  /// All active keyframe nodes in (agent, id) order.
+  std::vector<NodeId> activeNodes() const;
+  KeyframeNode* mutableNode(NodeId n);
+  /// Bias blocks; free only when config.estimate_bias.
+  std::vector<double*> biasBlocks();
+  bool isBiasBlock(const double* p) const;
+  /// Re-initialises every estimate from the priors and odometry alone.
+  void resetToDeadReckoning();
+  ceres::Manifold* manifold() const { return manifold_.get(); }
+  /// Sets the estimate of a bias link (for tests and warm starts).
+  std::optional<double> bias(std::uint32_t a, std::uint32_t b, bool anchor) const;
+
+  void countGated(std::uint64_t n) { counters_.gated += n; }
+
+ private:
+  struct AgentState {
+    AgentSetup setup;
+    std::map<KeyframeId, KeyframeNode> kfs;
+    std::size_t n_active = 0;
+  };
+  struct Bracket {
+    KeyframeNode* n0;
+    KeyframeNode* n1;
+    double alpha;
+  };
+  enum class BracketStatus { kOk, kPending, kBefore };
+
+  AddResult reject(Reject r);
+  void activateFrom(AgentId a);
+  BracketStatus bracket(AgentId a, double t, Bracket* out);
+  bool tryAddInter(const InterRangeMeasurement& m);
+  bool tryAddAnchor(const AnchorRangeMeasurement& m);
+  void retryPending();
+  double* biasBlock(std::uint32_t a, std::uint32_t b, bool anchor);
+  FactorIndex pushFactor(Factor f);
+
+  GraphConfig config_;
+  std::map<AgentId, AgentState> agents_;
+  std::map<AnchorId, Anchor> anchors_;
+  std::vector<Factor> factors_;
+  // Every range ever accepted (fused or pending), for duplicate detection.
+  std::map<std::tuple<AgentId, AgentId, std::int64_t>, double> seen_inter_;
+  std::map<std::tuple<AgentId, AnchorId, std::int64_t>, double> seen_anchor_;
+  std::map<std::tuple<AgentId, AgentId, std::int64_t>, InterRangeMeasurement> pending_inter_;
+  std::map<std::tuple<AgentId, AnchorId, std::int64_t>, AnchorRangeMeasurement> pending_anchor_;
+  // Bias blocks: key (a, b, is_anchor). std::map nodes keep addresses stable.
+  std::map<std::tuple<std::uint32_t, std::uint32_t, bool>, double> bias_;
+  std::unique_ptr<ceres::Manifold> manifold_;
+  GraphCounters counters_;
+};
+
+/// Microsecond key of a measurement time (ranges are keyed by it).
+inline std::int64_t timeKey(double t) { return static_cast<std::int64_t>(std::llround(t * 1e6)); }
+
+}  // namespace covor::fusion

@@ -1,0 +1,274 @@
+#include "covor/fusion/solver.h"
+
+#include <ceres/covariance.h>
+#include <ceres/loss_function.h>
+#include <ceres/problem.h>
+#include <ceres/solver.h>
+
+#include <algorithm>
+#include <chrono>
+#include <set>
+#include <unordered_set>
+
+namespace covor::fusion {
+namespace {
+
+double msSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+ceres::Problem::Options problemOptions() {
+  ceres::Problem::Options po;
+  po.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  po.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  return po;
+}
+
+}  // namespace
+
+FusionSolver::FusionSolver(SwarmGraph& graph, SolverConfig config)
+    : graph_(graph), config_(config) {
+  switch (config_.loss) {
+    case RobustLoss::kNone: loss_ = nullptr; break;
+    case RobustLoss::kHuber: loss_ = new ceres::HuberLoss(config_.loss_scale); break;
+    case RobustLoss::kCauchy: loss_ = new ceres::CauchyLoss(config_.loss_scale); break;
+  }
+}
+
+FusionSolver::~FusionSolver() { delete loss_; }
+
+double FusionSolver::normalisedSquare(const Factor& f) const {
+  double r = 0.0;
+  if (!f.cost->Evaluate(f.blocks.data(), &r, nullptr)) return 0.0;
+  return r * r;
+}
+
+std::vector<NodeId> FusionSolver::windowNodes(const std::vector<FactorIndex>& new_factors) const {
+  std::set<NodeId> nodes;
+  for (AgentId a : graph_.agentIds()) {
+    const std::size_t n = graph_.numActive(a);
+    const std::size_t w = static_cast<std::size_t>(std::max(config_.window, 1));
+    for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
+      nodes.insert(makeNodeId(a, static_cast<KeyframeId>(k)));
+  }
+  for (FactorIndex i : new_factors) {
+    const Factor& f = graph_.factors()[i];
+    for (int j = 0; j < f.num_nodes; ++j) nodes.insert(f.keyframe_nodes[j]);
+  }
+  return {nodes.begin(), nodes.end()};
+}
+
+FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& free_nodes,
+                                                  bool all_factors, int max_iterations,
+                                                  bool regate) {
+  auto& factors = graph_.factors();
+  SolveResult result;
+  // Residual set: all factors, or those touching a free node.
+  std::vector<FactorIndex> set;
+  if (all_factors) {
+    set = graph_.canonicalOrder();
+  } else {
+    std::unordered_set<FactorIndex> seen;
+    for (NodeId n : free_nodes)
+      for (FactorIndex i : graph_.node(n)->factors)
+        if (seen.insert(i).second) set.push_back(i);
+    // Bias priors of the bias blocks that the window touches.
+    if (graph_.config().estimate_bias) {
+      std::unordered_set<const double*> biases;
+      for (FactorIndex i : set)
+        if (factors[i].is_range) biases.insert(factors[i].blocks.back());
+      for (FactorIndex i = 0; i < factors.size(); ++i)
+        if (factors[i].key.kind == FactorKind::kBiasPrior && biases.count(factors[i].blocks[0]))
+          set.push_back(i);
+    }
+    std::sort(set.begin(), set.end(), [&](FactorIndex x, FactorIndex y) {
+      return factors[x].key < factors[y].key;
+    });
+  }
+  if (set.empty()) return result;
+
+  for (int pass = 0; pass < 2; ++pass) {
+    ceres::Problem problem(problemOptions());
+    std::unordered_set<const double*> free_blocks;
+    for (NodeId n : free_nodes) {
+      KeyframeNode* node = graph_.mutableNode(n);
+      problem.AddParameterBlock(node->S_G_C.data(), 8, graph_.manifold());
+      free_blocks.insert(node->S_G_C.data());
+    }
+    std::size_t used = 0;
+    for (FactorIndex i : set) {
+      Factor& f = factors[i];
+      if (f.gated) continue;
+      for (std::size_t b = 0; b < f.blocks.size(); ++b) {
+        double* p = f.blocks[b];
+        if (problem.HasParameterBlock(p)) continue;
+        const bool is_bias = f.key.kind == FactorKind::kBiasPrior ||
+                             (f.is_range && b + 1 == f.blocks.size());
+        if (is_bias) {
+          problem.AddParameterBlock(p, 1);
+          if (!graph_.config().estimate_bias) problem.SetParameterBlockConstant(p);
+        } else {
+          problem.AddParameterBlock(p, 8, graph_.manifold());
+          if (!all_factors && free_blocks.count(p) == 0) problem.SetParameterBlockConstant(p);
+        }
+      }
+      problem.AddResidualBlock(f.cost.get(), f.is_range ? loss_ : nullptr, f.blocks);
+      ++used;
+    }
+    if (used == 0) return result;
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+    so.minimizer_type = ceres::TRUST_REGION;
+    so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
+    so.max_num_iterations = max_iterations;
+    so.num_threads = 1;
+    so.logging_type = ceres::SILENT;
+    so.minimizer_progress_to_stdout = false;
+    so.function_tolerance = all_factors ? 1e-12 : 1e-8;
+    so.gradient_tolerance = all_factors ? 1e-14 : 1e-10;
+    so.parameter_tolerance = all_factors ? 1e-12 : 1e-8;
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &problem, &summary);
+    result.iterations += static_cast<int>(summary.iterations.size());
+
+    if (!config_.gating || !regate) break;
+    std::uint64_t newly = 0;
+    for (FactorIndex i : set) {
+      Factor& f = factors[i];
+      if (!f.is_range || f.gated) continue;
+      if (normalisedSquare(f) > config_.gate_chi2) {
+        f.gated = true;
+        ++newly;
+      }
+    }
+    result.gated += newly;
+    graph_.countGated(newly);
+    if (newly == 0) break;
+  }
+  return result;
+}
+
+UpdateStats FusionSolver::update() {
+  UpdateStats st;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto& factors = graph_.factors();
+  std::vector<FactorIndex> fresh;
+  double chi2_sum = 0.0;
+  int n_ranges = 0;
+  for (FactorIndex i = seen_factors_; i < factors.size(); ++i) {
+    fresh.push_back(i);
+    if (factors[i].is_range) {
+      chi2_sum += normalisedSquare(factors[i]);
+      ++n_ranges;
+    }
+  }
+  const std::size_t kfs = graph_.numActiveTotal();
+  const bool too_long = kfs - keyframes_at_last_solve_ >=
+                        static_cast<std::size_t>(config_.max_keyframes_between_solves);
+  const bool disagree = n_ranges > 0 && chi2_sum / n_ranges > config_.check_chi2;
+  const bool full = config_.full_solve_every > 0 &&
+                    kfs - keyframes_at_last_full_ >=
+                        static_cast<std::size_t>(config_.full_solve_every);
+  st.check_ms = msSince(t0);
+  if (fresh.empty() || (!too_long && !disagree && !full)) return st;
+
+  const auto t1 = std::chrono::steady_clock::now();
+  st.solved = true;
+  if (full) {
+    st.full = true;
+    const auto nodes = graph_.activeNodes();
+    const SolveResult r = solveOver(nodes, true, config_.max_iterations, true);
+    st.iterations = r.iterations;
+    st.gated = r.gated;
+    st.window_keyframes = nodes.size();
+    st.window_factors = factors.size();
+    keyframes_at_last_full_ = kfs;
+  } else {
+    const auto nodes = windowNodes(fresh);
+    const SolveResult r = solveOver(nodes, false, config_.max_iterations, true);
+    st.iterations = r.iterations;
+    st.gated = r.gated;
+    st.window_keyframes = nodes.size();
+  }
+  seen_factors_ = factors.size();
+  keyframes_at_last_solve_ = kfs;
+  st.fusion_ms = msSince(t1);
+  return st;
+}
+
+UpdateStats FusionSolver::solveBatch(const BatchOptions& opt) {
+  UpdateStats st;
+  const auto t0 = std::chrono::steady_clock::now();
+  if (opt.from_dead_reckoning) {
+    graph_.resetToDeadReckoning();
+    for (auto& f : graph_.factors()) f.gated = false;
+  }
+  const auto nodes = graph_.activeNodes();
+  const SolveResult r = solveOver(nodes, true, opt.max_iterations, true);
+  st.solved = true;
+  st.full = true;
+  st.iterations = r.iterations;
+  st.gated = r.gated;
+  st.window_keyframes = nodes.size();
+  st.window_factors = graph_.factors().size();
+  seen_factors_ = graph_.factors().size();
+  keyframes_at_last_solve_ = keyframes_at_last_full_ = graph_.numActiveTotal();
+  st.fusion_ms = msSince(t0);
+  return st;
+}
+
+std::optional<Mat7> FusionSolver::latestCovariance(AgentId agent) {
+  if (!graph_.hasAgent(agent)) return std::nullopt;
+  const auto last = graph_.latest(agent);
+  if (!last) return std::nullopt;
+  // Free: the recent window of this agent; everything adjacent is constant.
+  std::vector<NodeId> free_nodes;
+  const std::size_t n = graph_.numActive(agent);
+  const std::size_t w = static_cast<std::size_t>(std::max(config_.window, 1));
+  for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
+    free_nodes.push_back(makeNodeId(agent, static_cast<KeyframeId>(k)));
+  ceres::Problem problem(problemOptions());
+  std::unordered_set<const double*> free_blocks;
+  for (NodeId id : free_nodes) {
+    KeyframeNode* node = graph_.mutableNode(id);
+    problem.AddParameterBlock(node->S_G_C.data(), 8, graph_.manifold());
+    free_blocks.insert(node->S_G_C.data());
+  }
+  std::unordered_set<FactorIndex> seen;
+  for (NodeId id : free_nodes) {
+    for (FactorIndex i : graph_.node(id)->factors) {
+      if (!seen.insert(i).second) continue;
+      Factor& f = graph_.factors()[i];
+      if (f.gated) continue;
+      for (std::size_t b = 0; b < f.blocks.size(); ++b) {
+        double* p = f.blocks[b];
+        if (problem.HasParameterBlock(p)) continue;
+        if (f.is_range && b + 1 == f.blocks.size()) {
+          problem.AddParameterBlock(p, 1);
+          problem.SetParameterBlockConstant(p);
+        } else {
+          problem.AddParameterBlock(p, 8, graph_.manifold());
+          if (free_blocks.count(p) == 0) problem.SetParameterBlockConstant(p);
+        }
+      }
+      // The covariance of the Gaussian model: no robust loss.
+      problem.AddResidualBlock(f.cost.get(), nullptr, f.blocks);
+    }
+  }
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::DENSE_SVD;
+  co.null_space_rank = -1;
+  co.min_reciprocal_condition_number = 1e-14;
+  co.num_threads = 1;
+  ceres::Covariance cov(co);
+  double* p = graph_.mutableNode(makeNodeId(agent, *last))->S_G_C.data();
+  std::vector<std::pair<const double*, const double*>> blocks = {{p, p}};
+  if (!cov.Compute(blocks, &problem)) return std::nullopt;
+  Eigen::Matrix<double, 7, 7, Eigen::RowMajor> C;
+  if (!cov.GetCovarianceBlockInTangentSpace(p, p, C.data())) return std::nullopt;
+  if (!C.allFinite()) return std::nullopt;
+  return Mat7(C);
+}
+
+}  // namespace covor::fusion
