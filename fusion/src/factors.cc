@@ -3,6 +3,7 @@
 
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/autodiff_manifold.h>
+#include <ceres/sized_cost_function.h>
 
 #include <Eigen/Cholesky>
 
@@ -42,44 +43,94 @@ struct OdometryResidual {
   Mat7 sqrt_info;
 };
 
-template <typename T>
-Eigen::Matrix<T, 3, 1> antenna(const T* s0, const T* s1, double alpha, const Eigen::Vector3d& l) {
-  const Sim3<T> S0 = blockToSim3(s0);
-  const Sim3<T> S1 = blockToSim3(s1);
-  const Eigen::Matrix<T, 3, 1> lt = l.cast<T>();
-  const Eigen::Matrix<T, 3, 1> p0 = S0.translation() + S0.quat() * lt;
-  const Eigen::Matrix<T, 3, 1> p1 = S1.translation() + S1.quat() * lt;
-  return T(1.0 - alpha) * p0 + T(alpha) * p1;
+// d(R(q) v)/d[qx qy qz qw] for a unit quaternion (the form Eigen's q * v uses).
+Eigen::Matrix<double, 3, 4> rotateJacobian(const Eigen::Quaterniond& q, const Eigen::Vector3d& v) {
+  const Eigen::Vector3d u = q.vec();
+  const double w = q.w();
+  Eigen::Matrix<double, 3, 4> J;
+  // R v = v + 2 w (u x v) + 2 u x (u x v)
+  J.leftCols<3>() = -2.0 * w * Sim3d::hat(v) +
+                    2.0 * (u.dot(v) * Eigen::Matrix3d::Identity() + u * v.transpose() -
+                           2.0 * v * u.transpose());
+  J.col(3) = 2.0 * u.cross(v);
+  return J;
 }
 
-// Norm with a finite derivative at zero (coincident antennas).
-template <typename T>
-T safeNorm(const Eigen::Matrix<T, 3, 1>& v) {
-  using std::sqrt;
-  return sqrt(v.squaredNorm() + T(1e-12));
+using Row8 = Eigen::Map<Eigen::Matrix<double, 1, 8>>;
+Row8 row8(double* p) { return Row8(p); }
+
+// Antenna position between two keyframes, and its Jacobians w.r.t. both blocks.
+struct AntennaEval {
+  Eigen::Vector3d p;
+  Eigen::Matrix<double, 3, 8> J0, J1;
+};
+AntennaEval evalAntenna(const double* s0, const double* s1, double alpha, const Eigen::Vector3d& l,
+                        bool jacobians) {
+  const Eigen::Quaterniond q0(s0[3], s0[0], s0[1], s0[2]);
+  const Eigen::Quaterniond q1(s1[3], s1[0], s1[1], s1[2]);
+  const Eigen::Vector3d t0(s0[4], s0[5], s0[6]), t1(s1[4], s1[5], s1[6]);
+  AntennaEval e;
+  e.p = (1.0 - alpha) * (t0 + q0 * l) + alpha * (t1 + q1 * l);
+  if (jacobians) {
+    e.J0.setZero();
+    e.J1.setZero();
+    e.J0.leftCols<4>() = (1.0 - alpha) * rotateJacobian(q0, l);
+    e.J0.block<3, 3>(0, 4) = (1.0 - alpha) * Eigen::Matrix3d::Identity();
+    e.J1.leftCols<4>() = alpha * rotateJacobian(q1, l);
+    e.J1.block<3, 3>(0, 4) = alpha * Eigen::Matrix3d::Identity();
+  }
+  return e;
 }
 
-struct InterRangeResidual {
-  double z, inv_sigma, alpha_a, alpha_b;
-  Eigen::Vector3d l_a, l_b;
-  template <typename T>
-  bool operator()(const T* a0, const T* a1, const T* b0, const T* b1, const T* bias,
-                  T* r) const {
-    const Eigen::Matrix<T, 3, 1> d = antenna(a0, a1, alpha_a, l_a) - antenna(b0, b1, alpha_b, l_b);
-    r[0] = (safeNorm(d) + bias[0] - T(z)) * T(inv_sigma);
+class InterRangeCost final : public ceres::SizedCostFunction<1, 8, 8, 8, 8, 1> {
+ public:
+  InterRangeCost(double z, double sigma, double alpha_a, double alpha_b, const Eigen::Vector3d& l_a,
+                 const Eigen::Vector3d& l_b)
+      : z_(z), inv_sigma_(1.0 / sigma), alpha_a_(alpha_a), alpha_b_(alpha_b), l_a_(l_a), l_b_(l_b) {}
+  bool Evaluate(double const* const* p, double* r, double** J) const override {
+    const bool jac = J != nullptr;
+    const AntennaEval a = evalAntenna(p[0], p[1], alpha_a_, l_a_, jac);
+    const AntennaEval b = evalAntenna(p[2], p[3], alpha_b_, l_b_, jac);
+    const Eigen::Vector3d d = a.p - b.p;
+    const double n = std::sqrt(d.squaredNorm() + 1e-12);
+    r[0] = (n + p[4][0] - z_) * inv_sigma_;
+    if (!jac) return true;
+    const Eigen::RowVector3d g = (inv_sigma_ / n) * d.transpose();
+    if (J[0]) row8(J[0]) = g * a.J0;
+    if (J[1]) row8(J[1]) = g * a.J1;
+    if (J[2]) row8(J[2]) = -g * b.J0;
+    if (J[3]) row8(J[3]) = -g * b.J1;
+    if (J[4]) J[4][0] = inv_sigma_;
     return true;
   }
+
+ private:
+  double z_, inv_sigma_, alpha_a_, alpha_b_;
+  Eigen::Vector3d l_a_, l_b_;
 };
 
-struct AnchorRangeResidual {
-  double z, inv_sigma, alpha;
-  Eigen::Vector3d l_a, p_anc;
-  template <typename T>
-  bool operator()(const T* s0, const T* s1, const T* bias, T* r) const {
-    const Eigen::Matrix<T, 3, 1> d = antenna(s0, s1, alpha, l_a) - p_anc.cast<T>();
-    r[0] = (safeNorm(d) + bias[0] - T(z)) * T(inv_sigma);
+class AnchorRangeCost final : public ceres::SizedCostFunction<1, 8, 8, 1> {
+ public:
+  AnchorRangeCost(double z, double sigma, double alpha, const Eigen::Vector3d& l,
+                  const Eigen::Vector3d& p_anc)
+      : z_(z), inv_sigma_(1.0 / sigma), alpha_(alpha), l_(l), p_anc_(p_anc) {}
+  bool Evaluate(double const* const* p, double* r, double** J) const override {
+    const bool jac = J != nullptr;
+    const AntennaEval a = evalAntenna(p[0], p[1], alpha_, l_, jac);
+    const Eigen::Vector3d d = a.p - p_anc_;
+    const double n = std::sqrt(d.squaredNorm() + 1e-12);
+    r[0] = (n + p[2][0] - z_) * inv_sigma_;
+    if (!jac) return true;
+    const Eigen::RowVector3d g = (inv_sigma_ / n) * d.transpose();
+    if (J[0]) row8(J[0]) = g * a.J0;
+    if (J[1]) row8(J[1]) = g * a.J1;
+    if (J[2]) J[2][0] = inv_sigma_;
     return true;
   }
+
+ private:
+  double z_, inv_sigma_, alpha_;
+  Eigen::Vector3d l_, p_anc_;
 };
 
 struct BiasPriorResidual {
@@ -135,16 +186,14 @@ std::unique_ptr<ceres::CostFunction> makeInterRangeFactor(double Z_a_b, double s
                                                           double alpha_a, double alpha_b,
                                                           const Eigen::Vector3d& l_a,
                                                           const Eigen::Vector3d& l_b) {
-  return std::make_unique<ceres::AutoDiffCostFunction<InterRangeResidual, 1, 8, 8, 8, 8, 1>>(
-      new InterRangeResidual{Z_a_b, 1.0 / sigma, alpha_a, alpha_b, l_a, l_b});
+  return std::make_unique<InterRangeCost>(Z_a_b, sigma, alpha_a, alpha_b, l_a, l_b);
 }
 
 std::unique_ptr<ceres::CostFunction> makeAnchorRangeFactor(double Z_a_anc, double sigma_eff,
                                                            double alpha,
                                                            const Eigen::Vector3d& l_a,
                                                            const Eigen::Vector3d& p_G_anc) {
-  return std::make_unique<ceres::AutoDiffCostFunction<AnchorRangeResidual, 1, 8, 8, 1>>(
-      new AnchorRangeResidual{Z_a_anc, 1.0 / sigma_eff, alpha, l_a, p_G_anc});
+  return std::make_unique<AnchorRangeCost>(Z_a_anc, sigma_eff, alpha, l_a, p_G_anc);
 }
 
 Eigen::Vector3d interpolatedAntenna(const Sim3d& S_G_C0, const Sim3d& S_G_C1, double alpha,
@@ -159,8 +208,64 @@ std::unique_ptr<ceres::CostFunction> makeBiasPriorFactor(double mean, double sig
       new BiasPriorResidual{mean, 1.0 / sigma});
 }
 
-std::unique_ptr<ceres::Manifold> makeSim3Manifold() {
-  return std::make_unique<ceres::AutoDiffManifold<Sim3PlusMinus, 8, 7>>();
-}
+namespace {
+
+// Analytic Plus and PlusJacobian (the solver's hot path); Minus and its
+// Jacobian from autodiff, which only tests and covariance use.
+class Sim3Manifold final : public ceres::Manifold {
+ public:
+  int AmbientSize() const override { return 8; }
+  int TangentSize() const override { return 7; }
+
+  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
+    const Eigen::Map<const Vec7> d(delta);
+    (Sim3d::exp(d) * Sim3d::fromParams(x)).toParams(x_plus_delta);
+    return true;
+  }
+
+  // d/d delta of params(Exp(delta) * X) at delta = 0; rows [qx qy qz qw tx ty tz ls],
+  // columns [rho phi sigma].
+  bool PlusJacobian(const double* x, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, 8, 7, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    const Eigen::Vector3d qv(x[0], x[1], x[2]);
+    const double qw = x[3];
+    const Eigen::Vector3d t(x[4], x[5], x[6]);
+    // q' = [phi/2, 1] (x) q: vec' = qw phi/2 + phi/2 x qv, w' = -phi/2 . qv
+    J.block<3, 3>(0, 3) = 0.5 * (qw * Eigen::Matrix3d::Identity() - Sim3d::hat(qv));
+    J.block<1, 3>(3, 3) = -0.5 * qv.transpose();
+    // t' = exp(sigma) Exp(phi) t + W rho, W = I at 0
+    J.block<3, 3>(4, 0) = Eigen::Matrix3d::Identity();
+    J.block<3, 3>(4, 3) = -Sim3d::hat(t);
+    J.block<3, 1>(4, 6) = t;
+    J(7, 6) = 1.0;
+    return true;
+  }
+
+  bool RightMultiplyByPlusJacobian(const double* x, const int num_rows, const double* ambient_matrix,
+                                   double* tangent_matrix) const override {
+    Eigen::Matrix<double, 8, 7, Eigen::RowMajor> J;
+    PlusJacobian(x, J.data());
+    using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    const Eigen::Map<const RowMat> A(ambient_matrix, num_rows, 8);
+    Eigen::Map<RowMat> T(tangent_matrix, num_rows, 7);
+    T.noalias() = A * J;
+    return true;
+  }
+
+  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
+    return autodiff_.Minus(y, x, y_minus_x);
+  }
+  bool MinusJacobian(const double* x, double* jacobian) const override {
+    return autodiff_.MinusJacobian(x, jacobian);
+  }
+
+ private:
+  ceres::AutoDiffManifold<Sim3PlusMinus, 8, 7> autodiff_;
+};
+
+}  // namespace
+
+std::unique_ptr<ceres::Manifold> makeSim3Manifold() { return std::make_unique<Sim3Manifold>(); }
 
 }  // namespace covor::fusion

@@ -46,17 +46,48 @@ double FusionSolver::normalisedSquare(const Factor& f) const {
 
 std::vector<NodeId> FusionSolver::windowNodes(const std::vector<FactorIndex>& new_factors) const {
   std::set<NodeId> nodes;
+  const std::size_t w = static_cast<std::size_t>(std::max(config_.window, 1));
+  std::map<AgentId, std::size_t> start;
   for (AgentId a : graph_.agentIds()) {
     const std::size_t n = graph_.numActive(a);
-    const std::size_t w = static_cast<std::size_t>(std::max(config_.window, 1));
-    for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
-      nodes.insert(makeNodeId(a, static_cast<KeyframeId>(k)));
+    start[a] = n > w ? n - w : 0;
   }
+  for (FactorIndex i : new_factors) {
+    const Factor& f = graph_.factors()[i];
+    if (!f.is_range) continue;
+    for (int j = 0; j < f.num_nodes; ++j) {
+      const AgentId a = nodeAgent(f.keyframe_nodes[j]);
+      auto it = last_ranged_.find(a);
+      if (it == last_ranged_.end()) continue;
+      const std::size_t n = graph_.numActive(a);
+      const std::size_t from = it->second > w ? it->second - w : 0;
+      const std::size_t bridge_limit = n > static_cast<std::size_t>(config_.max_bridge)
+                                           ? n - static_cast<std::size_t>(config_.max_bridge)
+                                           : 0;
+      start[a] = std::min(start[a], std::max(from, bridge_limit));
+    }
+  }
+  for (const auto& [a, s] : start)
+    for (std::size_t k = s; k < graph_.numActive(a); ++k)
+      nodes.insert(makeNodeId(a, static_cast<KeyframeId>(k)));
   for (FactorIndex i : new_factors) {
     const Factor& f = graph_.factors()[i];
     for (int j = 0; j < f.num_nodes; ++j) nodes.insert(f.keyframe_nodes[j]);
   }
   return {nodes.begin(), nodes.end()};
+}
+
+void FusionSolver::noteRanged(const std::vector<FactorIndex>& fresh) {
+  for (FactorIndex i : fresh) {
+    const Factor& f = graph_.factors()[i];
+    if (!f.is_range) continue;
+    for (int j = 0; j < f.num_nodes; ++j) {
+      const AgentId a = nodeAgent(f.keyframe_nodes[j]);
+      const KeyframeId k = nodeKeyframe(f.keyframe_nodes[j]);
+      auto [it, inserted] = last_ranged_.emplace(a, k);
+      if (!inserted) it->second = std::max(it->second, k);
+    }
+  }
 }
 
 FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& free_nodes,
@@ -113,7 +144,8 @@ FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& fre
           if (!all_factors && free_blocks.count(p) == 0) problem.SetParameterBlockConstant(p);
         }
       }
-      problem.AddResidualBlock(f.cost.get(), f.is_range ? loss_ : nullptr, f.blocks);
+      const bool robust = f.is_range && factorInitialised(f);
+      problem.AddResidualBlock(f.cost.get(), robust ? loss_ : nullptr, f.blocks);
       ++used;
     }
     if (used == 0) return result;
@@ -136,7 +168,7 @@ FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& fre
     std::uint64_t newly = 0;
     for (FactorIndex i : set) {
       Factor& f = factors[i];
-      if (!f.is_range || f.gated) continue;
+      if (!f.is_range || f.gated || !factorInitialised(f)) continue;
       if (normalisedSquare(f) > config_.gate_chi2) {
         f.gated = true;
         ++newly;
@@ -147,6 +179,29 @@ FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& fre
     if (newly == 0) break;
   }
   return result;
+}
+
+bool FusionSolver::factorInitialised(const Factor& f) const {
+  for (int j = 0; j < f.num_nodes; ++j) {
+    auto it = initialised_.find(nodeAgent(f.keyframe_nodes[j]));
+    if (it == initialised_.end() || !it->second) return false;
+  }
+  return true;
+}
+
+std::vector<AgentId> FusionSolver::countRanges(const std::vector<FactorIndex>& fresh) {
+  std::vector<AgentId> became;
+  for (FactorIndex i : fresh) {
+    const Factor& f = graph_.factors()[i];
+    if (!f.is_range) continue;
+    std::set<AgentId> agents;
+    for (int j = 0; j < f.num_nodes; ++j) agents.insert(nodeAgent(f.keyframe_nodes[j]));
+    for (AgentId a : agents) ++ranges_per_agent_[a];
+  }
+  for (const auto& [a, n] : ranges_per_agent_) {
+    if (!initialised_[a] && n >= config_.init_min_ranges) became.push_back(a);
+  }
+  return became;
 }
 
 UpdateStats FusionSolver::update() {
@@ -167,14 +222,23 @@ UpdateStats FusionSolver::update() {
   const bool too_long = kfs - keyframes_at_last_solve_ >=
                         static_cast<std::size_t>(config_.max_keyframes_between_solves);
   const bool disagree = n_ranges > 0 && chi2_sum / n_ranges > config_.check_chi2;
-  const bool full = config_.full_solve_every > 0 &&
-                    kfs - keyframes_at_last_full_ >=
-                        static_cast<std::size_t>(config_.full_solve_every);
+  bool full = config_.full_solve_every > 0 &&
+              kfs - keyframes_at_last_full_ >= static_cast<std::size_t>(config_.full_solve_every);
   st.check_ms = msSince(t0);
   if (fresh.empty() || (!too_long && !disagree && !full)) return st;
 
   const auto t1 = std::chrono::steady_clock::now();
   st.solved = true;
+  // An agent whose scale just became observable: first solve its window
+  // without robust loss (it is not initialised yet), then correct its past.
+  const std::vector<AgentId> became = countRanges(fresh);
+  if (!became.empty()) {
+    // Whole-graph solve with plain least squares for these agents' ranges:
+    // their scale can only change through all their keyframes at once.
+    solveOver(graph_.activeNodes(), true, config_.max_iterations, false);
+    for (AgentId a : became) initialised_[a] = true;
+    full = true;
+  }
   if (full) {
     st.full = true;
     const auto nodes = graph_.activeNodes();
@@ -191,6 +255,7 @@ UpdateStats FusionSolver::update() {
     st.gated = r.gated;
     st.window_keyframes = nodes.size();
   }
+  noteRanged(fresh);
   seen_factors_ = factors.size();
   keyframes_at_last_solve_ = kfs;
   st.fusion_ms = msSince(t1);

@@ -17,6 +17,7 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <vector>
 
@@ -41,6 +42,17 @@ struct SolverConfig {
   int full_solve_every = 0;               ///< keyframes (total), 0 = never
   int max_iterations = 10;
   int batch_max_iterations = 100;
+  /// Scale initialisation: until an agent has had this many ranges in a
+  /// solve, its ranges are solved without robust loss and without gating
+  /// (a monocular agent's first scale guess can be off by a large factor,
+  /// which a robust loss would read as all-outliers). The solve that
+  /// initialises an agent is a full one, so its whole past is corrected.
+  int init_min_ranges = 8;
+  /// Gap bridging: when an agent gets ranges again after a stretch without,
+  /// the window reaches back to `window` keyframes before its last ranged
+  /// keyframe, so that the whole gap is corrected (at most max_bridge
+  /// keyframes per agent).
+  int max_bridge = 400;
 };
 
 struct UpdateStats {
@@ -85,13 +97,20 @@ class FusionSolver {
   };
   SolveResult solveOver(const std::vector<NodeId>& free_nodes, bool all_factors,
                         int max_iterations, bool regate);
+  bool factorInitialised(const Factor& f) const;
+  /// Updates range counts; returns the agents that reached init_min_ranges.
+  std::vector<AgentId> countRanges(const std::vector<FactorIndex>& fresh);
   std::vector<NodeId> windowNodes(const std::vector<FactorIndex>& new_factors) const;
   double normalisedSquare(const Factor& f) const;
+  void noteRanged(const std::vector<FactorIndex>& fresh);
 
   SwarmGraph& graph_;
   SolverConfig config_;
   ceres::LossFunction* loss_ = nullptr;  // owned
   std::size_t seen_factors_ = 0;
+  std::map<AgentId, int> ranges_per_agent_;
+  std::map<AgentId, KeyframeId> last_ranged_;  ///< newest keyframe touched by a solved range
+  std::map<AgentId, bool> initialised_;
   std::size_t keyframes_at_last_solve_ = 0;
   std::size_t keyframes_at_last_full_ = 0;
 };

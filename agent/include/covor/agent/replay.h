@@ -1,0 +1,82 @@
+// Offline replay: the whole pipeline in one process, deterministic from the
+// scenario's seed. Used by covor-replay and the tests.
+#pragma once
+
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "covor/agent/scenario.h"
+#include "covor/fusion/solver.h"
+
+namespace covor::agent {
+
+enum class Mode { kVo, kVoInter, kVoInterAnchor };
+const char* modeName(Mode m);
+
+struct ReplayConfig {
+  fusion::GraphConfig graph;
+  fusion::SolverConfig solver;
+  bool run_batch = true;  ///< also solve the full batch at the end (reference)
+};
+
+struct Timing {
+  double check_fusion_mean_ms = 0;
+  double fusion_per_keyframe_mean_ms = 0;  ///< sum of DataFusion time / keyframes
+  double fusion_update_p99_ms = 0;         ///< over the updates that solved
+  double fusion_update_max_ms = 0;
+  double batch_total_ms = 0;
+  std::size_t updates = 0, solves = 0, keyframes = 0, full_solves = 0;
+  std::size_t iterations = 0;          ///< LM iterations over all solves
+  double window_keyframes_mean = 0;    ///< free keyframes per windowed solve
+};
+
+struct ModeResult {
+  Mode mode = Mode::kVo;
+  std::map<fusion::AgentId, vo::Trajectory> incremental;  ///< online estimate, keyframes in G
+  std::map<fusion::AgentId, vo::Trajectory> batch;        ///< full-batch reference
+  Timing timing;
+  fusion::GraphCounters counters;
+};
+
+struct AgentMetrics {
+  fusion::AgentId id = 0;
+  std::size_t keyframes = 0;
+  double path_m = 0;
+  std::map<std::string, double> ate;        ///< raw, no alignment, per mode
+  std::map<std::string, double> ate_batch;  ///< full batch, per fused mode
+  std::map<std::string, double> ate_se3, ate_sim3, rpe;
+  double final_scale_error = 0;  ///< |s_est / s_true - 1| at the last keyframe (anchor mode)
+  double availability_anchor = 0;
+  std::vector<double> availability_peers;  ///< fraction of time with >= 1, 2, .. peers
+};
+
+struct ReplayResult {
+  std::vector<ModeResult> modes;
+  std::vector<AgentMetrics> agents;
+  std::map<std::string, double> joint_ate_se3;  ///< one alignment for all agents, per mode
+  std::map<fusion::AgentId, vo::Trajectory> gt;  ///< keyframe ground truth in G
+};
+
+using ProgressFn = std::function<void(Mode, double fraction)>;
+
+/// Runs the three modes (VO only; + inter-agent; + inter-agent + anchor).
+ReplayResult runReplay(const Scenario& s, const ReplayConfig& config, const ProgressFn& progress);
+
+/// Runs one fused mode (also used by benchmarks).
+ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
+                   const ProgressFn& progress);
+
+/// report.json content.
+nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioConfig& sc);
+
+/// Writes DIR/report.json and DIR/<mode>/agent_<k>.tum (gt, vo, vo_inter, vo_inter_anchor).
+void writeOutputs(const std::string& dir, const ReplayResult& r, const nlohmann::json& report);
+
+/// A human-readable table.
+std::string formatTable(const ReplayResult& r);
+
+}  // namespace covor::agent

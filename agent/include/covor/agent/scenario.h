@@ -1,0 +1,80 @@
+// A swarm scenario built from real ground truth: a trajectory split into K
+// equal consecutive segments that run at the same time (the paper's set-up
+// on KITTI-00), one fixed anchor, a VO model per agent and the UWB model.
+//
+// Frames: G is agent 1's local frame = the first pose of the ground truth
+// (KITTI's cam0 of frame 0: x right, y down, z forward). Agent k's local
+// frame L_k is its own first pose; S_G_Lk is known (as the paper assumes).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "covor/fusion/types.h"
+#include "covor/ranging/uwb_simulator.h"
+#include "covor/vo/simulated_vo.h"
+#include "covor/vo/trajectory_io.h"
+
+namespace covor::agent {
+
+struct ScenarioConfig {
+  int agents = 4;
+  bool monocular = true;
+  std::uint64_t seed = 1;
+  vo::SimulatedVoConfig vo;
+  ranging::UwbModelConfig uwb;
+  std::vector<fusion::Anchor> anchors;  ///< default: the paper's anchor, see defaultAnchor()
+  /// Camera -> antenna lever arm (camera frame, metres): 0.3 m above the camera.
+  Eigen::Vector3d l_C_ant = Eigen::Vector3d(0.0, -0.3, 0.0);
+  /// Unit "up" in G (KITTI cam0: -y).
+  Eigen::Vector3d up_G = Eigen::Vector3d(0.0, -1.0, 0.0);
+  /// Monocular initial scales lambda_0 are drawn log-uniformly from this range.
+  double mono_scale_min = 0.5, mono_scale_max = 2.0;
+  /// Prior on the first keyframe: pose is known (S_G_Lk), scale is not.
+  double prior_sigma_trans = 0.01, prior_sigma_rot = 1e-3;
+  double prior_sigma_log_scale_mono = 2.0, prior_sigma_log_scale_stereo = 0.01;
+  /// Optional real odometry (one pose per ground-truth frame, KITTI or TUM).
+  std::string vo_trajectory;
+};
+
+/// The paper's single anchor at [-50, 150, 10] m (x-y horizontal, z up),
+/// i.e. (-50, -10, 150) in KITTI cam0 coordinates.
+fusion::Anchor defaultAnchor();
+
+struct AgentTruth {
+  fusion::AgentId id = 0;
+  vo::Trajectory gt;  ///< swarm time (starts at 0), T_G_C metric
+  fusion::Sim3d S_G_L;  ///< rigid
+  std::size_t first_frame = 0;  ///< index into the source trajectory
+};
+
+/// Splits a ground-truth trajectory into k equal consecutive segments; agent
+/// ids are 1..k.
+std::vector<AgentTruth> splitTrajectory(const vo::Trajectory& gt, int k);
+
+/// One keyframe or range in swarm-time order.
+struct Event {
+  enum class Kind { kKeyframe, kInterRange, kAnchorRange } kind = Kind::kKeyframe;
+  double t = 0.0;
+  fusion::KeyframeMeasurement kf;
+  fusion::Sim3d S_G_C_true;  ///< keyframes: truth incl. the VO scale
+  ranging::RangeSample range;
+};
+
+struct Scenario {
+  std::vector<AgentTruth> agents;
+  std::vector<fusion::AgentSetup> setups;  ///< for the fusion (scale unknown if monocular)
+  std::vector<double> true_initial_scale;  ///< lambda_0 per agent (for the VO-only baseline)
+  std::vector<fusion::Anchor> anchors;
+  std::vector<Event> events;  ///< sorted by time (keyframes before ranges at equal time)
+};
+
+/// Builds the full event list deterministically from the seed.
+Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config);
+
+/// Only the keyframe events of one agent, for the VO model.
+std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a);
+
+}  // namespace covor::agent

@@ -1,0 +1,324 @@
+#include "covor/agent/replay.h"
+
+#include <ceres/version.h>
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <sstream>
+
+#include "covor/fusion/metrics.h"
+#include "covor/fusion/swarm_graph.h"
+
+namespace covor::agent {
+namespace {
+
+using fusion::AgentId;
+
+std::vector<Eigen::Vector3d> positions(const vo::Trajectory& t) {
+  std::vector<Eigen::Vector3d> p;
+  p.reserve(t.size());
+  for (const auto& s : t) p.push_back(s.S_W_C.translation());
+  return p;
+}
+
+double percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const auto i = static_cast<std::size_t>(std::ceil(q * static_cast<double>(v.size()))) - 1;
+  return v[std::min(i, v.size() - 1)];
+}
+
+vo::Trajectory toTrajectory(const std::vector<std::pair<double, fusion::Sim3d>>& t) {
+  vo::Trajectory out;
+  for (const auto& [time, S] : t) out.push_back({time, S});
+  return out;
+}
+
+}  // namespace
+
+const char* modeName(Mode m) {
+  switch (m) {
+    case Mode::kVo: return "vo";
+    case Mode::kVoInter: return "vo_inter";
+    case Mode::kVoInterAnchor: return "vo_inter_anchor";
+  }
+  return "?";
+}
+
+ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
+                   const ProgressFn& progress) {
+  ModeResult res;
+  res.mode = mode;
+  if (mode == Mode::kVo) {
+    // VO only, scaled with the ground truth at its start (as the paper did).
+    for (std::size_t i = 0; i < s.agents.size(); ++i) {
+      const AgentId a = s.agents[i].id;
+      const fusion::Sim3d S_G_L(s.agents[i].S_G_L.quat(), s.agents[i].S_G_L.translation(),
+                                std::log(s.true_initial_scale[i]));
+      for (const auto& e : s.events)
+        if (e.kind == Event::Kind::kKeyframe && e.kf.agent == a)
+          res.incremental[a].push_back({e.t, S_G_L * e.kf.S_L_Ck});
+    }
+    return res;
+  }
+  fusion::SwarmGraph graph(config.graph, s.setups,
+                           mode == Mode::kVoInterAnchor ? s.anchors : std::vector<fusion::Anchor>{});
+  fusion::FusionSolver solver(graph, config.solver);
+  std::vector<double> solve_ms;
+  double check_sum = 0, fusion_sum = 0, window_sum = 0;
+  std::size_t next_report = 0;
+  for (std::size_t i = 0; i < s.events.size(); ++i) {
+    const Event& e = s.events[i];
+    switch (e.kind) {
+      case Event::Kind::kKeyframe: {
+        graph.addKeyframe(e.kf);
+        const fusion::UpdateStats st = solver.update();
+        ++res.timing.updates;
+        ++res.timing.keyframes;
+        check_sum += st.check_ms;
+        if (st.solved) {
+          fusion_sum += st.fusion_ms;
+          solve_ms.push_back(st.fusion_ms);
+          res.timing.iterations += static_cast<std::size_t>(st.iterations);
+          if (st.full) {
+            ++res.timing.full_solves;
+          } else {
+            window_sum += static_cast<double>(st.window_keyframes);
+          }
+        }
+        break;
+      }
+      case Event::Kind::kInterRange: {
+        fusion::InterRangeMeasurement m;
+        m.agent_a = e.range.agent;
+        m.agent_b = e.range.peer;
+        m.t = e.range.t;
+        m.Z_a_b = e.range.range;
+        m.sigma = e.range.sigma;
+        graph.addInterRange(m);
+        break;
+      }
+      case Event::Kind::kAnchorRange: {
+        if (mode != Mode::kVoInterAnchor) break;
+        fusion::AnchorRangeMeasurement m;
+        m.agent = e.range.agent;
+        m.anchor = e.range.peer;
+        m.t = e.range.t;
+        m.Z_a_anc = e.range.range;
+        m.sigma = e.range.sigma;
+        graph.addAnchorRange(m);
+        break;
+      }
+    }
+    if (progress && i >= next_report) {
+      progress(mode, static_cast<double>(i) / static_cast<double>(s.events.size()));
+      next_report = i + s.events.size() / 20 + 1;
+    }
+  }
+  for (AgentId a : graph.agentIds()) res.incremental[a] = toTrajectory(graph.trajectory(a));
+  res.timing.solves = solve_ms.size();
+  if (res.timing.solves > res.timing.full_solves)
+    res.timing.window_keyframes_mean =
+        window_sum / static_cast<double>(res.timing.solves - res.timing.full_solves);
+  res.timing.check_fusion_mean_ms =
+      res.timing.updates ? check_sum / static_cast<double>(res.timing.updates) : 0;
+  res.timing.fusion_per_keyframe_mean_ms =
+      res.timing.keyframes ? fusion_sum / static_cast<double>(res.timing.keyframes) : 0;
+  res.timing.fusion_update_p99_ms = percentile(solve_ms, 0.99);
+  res.timing.fusion_update_max_ms = solve_ms.empty() ? 0 : *std::max_element(solve_ms.begin(), solve_ms.end());
+  if (config.run_batch) {
+    fusion::BatchOptions bo;
+    bo.from_dead_reckoning = false;  // warm start from the incremental estimate
+    bo.max_iterations = config.solver.batch_max_iterations;
+    const auto t0 = std::chrono::steady_clock::now();
+    solver.solveBatch(bo);
+    res.timing.batch_total_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    for (AgentId a : graph.agentIds()) res.batch[a] = toTrajectory(graph.trajectory(a));
+  }
+  res.counters = graph.counters();
+  if (progress) progress(mode, 1.0);
+  return res;
+}
+
+ReplayResult runReplay(const Scenario& s, const ReplayConfig& config, const ProgressFn& progress) {
+  ReplayResult r;
+  for (const auto& a : s.agents)
+    for (const auto& e : s.events)
+      if (e.kind == Event::Kind::kKeyframe && e.kf.agent == a.id)
+        r.gt[a.id].push_back({e.t, e.S_G_C_true});
+  for (Mode m : {Mode::kVo, Mode::kVoInter, Mode::kVoInterAnchor})
+    r.modes.push_back(runMode(s, config, m, progress));
+
+  // Availability from the ground-truth geometry on the ranging clock.
+  const double max_range = config.graph.max_range;
+  for (std::size_t i = 0; i < s.agents.size(); ++i) {
+    const auto& ag = s.agents[i];
+    AgentMetrics am;
+    am.id = ag.id;
+    am.keyframes = r.gt[ag.id].size();
+    am.path_m = vo::pathLength(ag.gt);
+    std::size_t epochs = 0, anchor = 0;
+    std::vector<std::size_t> peers(s.agents.size(), 0);
+    for (double t = 0; t <= ag.gt.back().t; t += 1.0) {
+      ++epochs;
+      const Eigen::Vector3d p = vo::interpolate(ag.gt, t).translation();
+      for (const auto& anc : s.anchors)
+        if ((anc.p_G_anc - p).norm() <= max_range) {
+          ++anchor;
+          break;
+        }
+      std::size_t n = 0;
+      for (const auto& other : s.agents) {
+        if (other.id == ag.id || t > other.gt.back().t) continue;
+        if ((vo::interpolate(other.gt, t).translation() - p).norm() <= max_range) ++n;
+      }
+      for (std::size_t k = 1; k <= n && k < peers.size(); ++k) ++peers[k];
+    }
+    am.availability_anchor = s.anchors.empty() ? 0.0 : static_cast<double>(anchor) / static_cast<double>(epochs);
+    for (std::size_t k = 1; k < peers.size(); ++k)
+      am.availability_peers.push_back(static_cast<double>(peers[k]) / static_cast<double>(epochs));
+
+    const auto gt_p = positions(r.gt[ag.id]);
+    std::vector<fusion::Sim3d> gt_s;
+    for (const auto& p : r.gt[ag.id]) gt_s.push_back(p.S_W_C);
+    for (const auto& mr : r.modes) {
+      const std::string name = modeName(mr.mode);
+      const auto& est = mr.incremental.at(ag.id);
+      const auto est_p = positions(est);
+      am.ate[name] = fusion::ateRmse(est_p, gt_p);
+      if (auto al = fusion::umeyama(est_p, gt_p, false)) am.ate_se3[name] = fusion::ateRmse(est_p, gt_p, *al);
+      if (auto al = fusion::umeyama(est_p, gt_p, true)) am.ate_sim3[name] = fusion::ateRmse(est_p, gt_p, *al);
+      std::vector<fusion::Sim3d> est_s;
+      for (const auto& p : est) est_s.push_back(p.S_W_C);
+      am.rpe[name] = fusion::rpeTranslationRmse(est_s, gt_s, 10);
+      if (mr.batch.count(ag.id)) am.ate_batch[name] = fusion::ateRmse(positions(mr.batch.at(ag.id)), gt_p);
+      if (mr.mode == Mode::kVoInterAnchor && !est.empty())
+        am.final_scale_error = std::abs(est.back().S_W_C.scale() / gt_s.back().scale() - 1.0);
+    }
+    r.agents.push_back(am);
+  }
+  for (const auto& mr : r.modes) {
+    std::vector<Eigen::Vector3d> all_e, all_g;
+    for (const auto& [a, est] : mr.incremental) {
+      const auto e = positions(est), g = positions(r.gt.at(a));
+      all_e.insert(all_e.end(), e.begin(), e.end());
+      all_g.insert(all_g.end(), g.begin(), g.end());
+    }
+    if (auto al = fusion::umeyama(all_e, all_g, false))
+      r.joint_ate_se3[modeName(mr.mode)] = fusion::ateRmse(all_e, all_g, *al);
+  }
+  return r;
+}
+
+nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioConfig& sc) {
+  using nlohmann::json;
+  json j;
+  j["seed"] = seed;
+  j["versions"] = {{"covor", COVOR_VERSION},
+                   {"ceres", CERES_VERSION_STRING},
+                   {"eigen", std::to_string(EIGEN_WORLD_VERSION) + "." +
+                                 std::to_string(EIGEN_MAJOR_VERSION) + "." +
+                                 std::to_string(EIGEN_MINOR_VERSION)}};
+  j["scenario"] = {{"agents", sc.agents},
+                   {"monocular", sc.monocular},
+                   {"uwb_rate_hz", sc.uwb.rate_hz},
+                   {"vo_trajectory", sc.vo_trajectory}};
+  json agents = json::array();
+  for (const auto& a : r.agents) {
+    json ja;
+    ja["id"] = a.id;
+    ja["keyframes"] = a.keyframes;
+    ja["path_m"] = a.path_m;
+    ja["ate_m"] = a.ate;
+    ja["ate_batch_m"] = a.ate_batch;
+    ja["ate_se3_m"] = a.ate_se3;
+    ja["ate_sim3_m"] = a.ate_sim3;
+    ja["rpe10_m"] = a.rpe;
+    ja["final_scale_error"] = a.final_scale_error;
+    ja["availability"] = {{"anchor", a.availability_anchor}, {"peers_at_least", a.availability_peers}};
+    agents.push_back(ja);
+  }
+  j["agents"] = agents;
+  j["joint_ate_se3_m"] = r.joint_ate_se3;
+  for (const auto& mr : r.modes) {
+    if (mr.mode != Mode::kVoInterAnchor) continue;
+    j["timing_ms"] = {{"check_fusion_mean", mr.timing.check_fusion_mean_ms},
+                      {"fusion_per_keyframe_mean", mr.timing.fusion_per_keyframe_mean_ms},
+                      {"fusion_update_p99", mr.timing.fusion_update_p99_ms},
+                      {"fusion_update_max", mr.timing.fusion_update_max_ms},
+                      {"batch_total", mr.timing.batch_total_ms},
+                      {"solves", mr.timing.solves},
+                      {"full_solves", mr.timing.full_solves},
+                      {"lm_iterations", mr.timing.iterations},
+                      {"window_keyframes_mean", mr.timing.window_keyframes_mean},
+                      {"keyframes", mr.timing.keyframes}};
+  }
+  json counters;
+  for (const auto& mr : r.modes) {
+    if (mr.mode == Mode::kVo) continue;
+    const auto& c = mr.counters;
+    json rej;
+    for (std::size_t i = 0; i < c.rejected.size(); ++i)
+      if (c.rejected[i]) rej[fusion::toString(static_cast<fusion::Reject>(i))] = c.rejected[i];
+    counters[modeName(mr.mode)] = {{"keyframes", c.keyframes},     {"inter_ranges", c.inter_ranges},
+                                   {"anchor_ranges", c.anchor_ranges}, {"duplicates", c.duplicates},
+                                   {"gated", c.gated},             {"rejected", rej}};
+  }
+  j["counters"] = counters;
+  return j;
+}
+
+void writeOutputs(const std::string& dir, const ReplayResult& r, const nlohmann::json& report) {
+  namespace fs = std::filesystem;
+  fs::create_directories(dir);
+  auto writeSet = [&](const std::string& sub, const std::map<AgentId, vo::Trajectory>& trajs) {
+    fs::create_directories(fs::path(dir) / sub);
+    for (const auto& [a, t] : trajs)
+      vo::writeTum((fs::path(dir) / sub / ("agent_" + std::to_string(a) + ".tum")).string(), t);
+  };
+  writeSet("gt", r.gt);
+  for (const auto& mr : r.modes) {
+    writeSet(modeName(mr.mode), mr.incremental);
+    if (!mr.batch.empty()) writeSet(std::string(modeName(mr.mode)) + "_batch", mr.batch);
+  }
+  std::ofstream f(fs::path(dir) / "report.json");
+  if (!f) throw std::runtime_error(dir + "/report.json: cannot write");
+  f << report.dump(2) << '\n';
+}
+
+std::string formatTable(const ReplayResult& r) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(2);
+  os << "agent  keyframes  path[m]  anchor%  ATE vo[m]  ATE +inter[m]  ATE +inter+anchor[m]  "
+        "batch[m]  scale err\n";
+  for (const auto& a : r.agents) {
+    auto get = [&](const std::map<std::string, double>& m, const char* k) {
+      auto it = m.find(k);
+      return it == m.end() ? NAN : it->second;
+    };
+    os << std::setw(5) << a.id << std::setw(11) << a.keyframes << std::setw(9) << a.path_m
+       << std::setw(9) << 100.0 * a.availability_anchor << std::setw(11) << get(a.ate, "vo")
+       << std::setw(15) << get(a.ate, "vo_inter") << std::setw(22) << get(a.ate, "vo_inter_anchor")
+       << std::setw(10) << get(a.ate_batch, "vo_inter_anchor") << std::setw(10) << std::setprecision(4)
+       << a.final_scale_error << std::setprecision(2) << '\n';
+  }
+  for (const auto& mr : r.modes) {
+    if (mr.mode != Mode::kVoInterAnchor) continue;
+    os << std::setprecision(4) << "timing [ms]: CheckFusion mean " << mr.timing.check_fusion_mean_ms
+       << ", DataFusion per keyframe (amortised) " << mr.timing.fusion_per_keyframe_mean_ms
+       << ", per solve p99 " << mr.timing.fusion_update_p99_ms << " (" << mr.timing.solves
+       << " solves, " << mr.timing.full_solves << " of them full, / " << mr.timing.keyframes
+       << " keyframes; " << mr.timing.iterations << " LM iterations; mean window "
+       << mr.timing.window_keyframes_mean << " keyframes), full batch " << mr.timing.batch_total_ms
+       << '\n';
+  }
+  return os.str();
+}
+
+}  // namespace covor::agent

@@ -1,0 +1,161 @@
+// covor-replay: the offline 4-agent reproduction (and any KITTI/TUM ground truth).
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <string>
+
+#include "covor/agent/replay.h"
+#include "covor/config/json_config.h"
+
+namespace {
+
+const char* kUsage = R"(usage: covor-replay [options]
+Runs VO only, VO + inter-agent ranges and VO + inter-agent + anchor ranges on
+a ground-truth trajectory split among agents, and reports ATE, availability
+and timing. Without arguments: the embedded KITTI-00, 4 agents, 1 anchor.
+
+  --gt FILE            ground truth (KITTI poses or TUM); default: embedded KITTI-00
+  --times FILE         KITTI times.txt for --gt (default: next to --gt)
+  --agents K           number of agents (default 4)
+  --seed N             random seed (default 1)
+  --out DIR            output directory (default out/replay)
+  --stereo             stereo VO model (scale ~1, small drift); default monocular
+  --vo-trajectory FILE real VO/SLAM trajectory (KITTI or TUM, one pose per gt frame)
+  --uwb-rate HZ        ranging epochs per second (default 1)
+  --no-anchor          no anchor (the third mode then equals the second)
+  --config FILE        JSON with "graph" and "solver" sections (see config/replay.json)
+  --no-plot            do not call scripts/plot_replay.py
+  --quiet              no progress
+  -h, --help           this text
+)";
+
+std::string defaultDataDir() {
+  namespace fs = std::filesystem;
+  for (const char* d : {COVOR_DATA_DIR, COVOR_INSTALLED_DATA_DIR})
+    if (fs::exists(fs::path(d) / "kitti00" / "00.txt")) return d;
+  return COVOR_DATA_DIR;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  auto log = spdlog::stderr_color_mt("replay");
+  using namespace covor;
+  std::string gt_path, times_path, out = "out/replay", config_path;
+  agent::ScenarioConfig sc;
+  bool plot = true, quiet = false, anchor = true;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto next = [&]() -> std::string {
+        if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
+        return argv[++i];
+      };
+      auto num = [&](double lo, double hi) {
+        const std::string v = next();
+        std::size_t pos = 0;
+        double x = 0;
+        try {
+          x = std::stod(v, &pos);
+        } catch (...) {
+          pos = 0;
+        }
+        if (pos != v.size() || !(x >= lo && x <= hi))
+          throw std::invalid_argument(a + ": expected a number in [" + std::to_string(lo) + ", " +
+                                      std::to_string(hi) + "], got '" + v + "'");
+        return x;
+      };
+      if (a == "-h" || a == "--help") {
+        std::cout << kUsage;
+        return 0;
+      } else if (a == "--gt") {
+        gt_path = next();
+      } else if (a == "--times") {
+        times_path = next();
+      } else if (a == "--agents") {
+        sc.agents = static_cast<int>(num(1, 64));
+      } else if (a == "--seed") {
+        sc.seed = static_cast<std::uint64_t>(num(0, 1e15));
+      } else if (a == "--out") {
+        out = next();
+      } else if (a == "--stereo") {
+        sc.monocular = false;
+      } else if (a == "--vo-trajectory") {
+        sc.vo_trajectory = next();
+      } else if (a == "--uwb-rate") {
+        sc.uwb.rate_hz = num(0.01, 100);
+      } else if (a == "--no-anchor") {
+        anchor = false;
+      } else if (a == "--config") {
+        config_path = next();
+      } else if (a == "--no-plot") {
+        plot = false;
+      } else if (a == "--quiet") {
+        quiet = true;
+      } else {
+        throw std::invalid_argument("unknown option '" + a + "' (see --help)");
+      }
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covor-replay: %s\n", e.what());
+    return 2;
+  }
+
+  agent::ReplayConfig rc;
+  try {
+    if (!config_path.empty()) {
+      const auto j = config::loadJsonFile(config_path);
+      const config::Node root(j, config_path + ":");
+      root.allowOnly({"graph", "solver"});
+      rc.graph = config::parseGraphConfig(root.child("graph"));
+      rc.solver = config::parseSolverConfig(root.child("solver"));
+    }
+    if (gt_path.empty()) {
+      const std::string d = defaultDataDir();
+      gt_path = d + "/kitti00/00.txt";
+      times_path = d + "/kitti00/times.txt";
+    } else if (times_path.empty()) {
+      const auto cand = std::filesystem::path(gt_path).parent_path() / "times.txt";
+      if (std::filesystem::exists(cand)) times_path = cand.string();
+    }
+    if (anchor) sc.anchors = {agent::defaultAnchor()};
+    sc.uwb.max_range = rc.graph.max_range;
+    log->info("seed {} | ground truth {} | {} agents | {} VO{}", sc.seed, gt_path, sc.agents,
+              sc.monocular ? "monocular" : "stereo",
+              sc.vo_trajectory.empty() ? " (simulated)" : " from " + sc.vo_trajectory);
+    const vo::Trajectory gt = vo::readAny(gt_path, times_path);
+    const agent::Scenario s = agent::buildScenario(gt, sc);
+    std::size_t nkf = 0;
+    for (const auto& e : s.events) nkf += e.kind == agent::Event::Kind::kKeyframe;
+    log->info("{} events, {} keyframes", s.events.size(), nkf);
+    agent::ProgressFn progress;
+    if (!quiet)
+      progress = [](agent::Mode m, double f) {
+        std::fprintf(stderr, "\r%-16s %5.1f%%%s", agent::modeName(m), 100.0 * f, f >= 1.0 ? "\n" : "");
+      };
+    const agent::ReplayResult r = agent::runReplay(s, rc, progress);
+    const auto report = agent::toJson(r, sc.seed, sc);
+    agent::writeOutputs(out, r, report);
+    std::cout << agent::formatTable(r);
+    std::cout << "outputs in " << out << "/ (report.json, <mode>/agent_<k>.tum)\n";
+    if (plot) {
+      const std::string script = std::string(COVOR_SOURCE_DIR) + "/scripts/plot_replay.py";
+      if (std::filesystem::exists(script) && std::filesystem::exists("/usr/bin/python3")) {
+        const std::string cmd = "/usr/bin/python3 '" + script + "' '" + out + "'";
+        if (std::system(cmd.c_str()) != 0) log->warn("plotting failed (is python3-matplotlib installed?)");
+      } else {
+        log->warn("plot script or /usr/bin/python3 not found; no PNG written");
+      }
+    }
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "covor-replay: config error: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covor-replay: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,173 @@
+#include "covor/agent/scenario.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <stdexcept>
+
+namespace covor::agent {
+namespace {
+
+std::uint64_t splitmix(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+
+}  // namespace
+
+fusion::Anchor defaultAnchor() {
+  fusion::Anchor a;
+  a.id = 0;
+  a.p_G_anc = Eigen::Vector3d(-50.0, -10.0, 150.0);
+  a.cov_p = Eigen::Matrix3d::Identity() * 0.01 * 0.01;
+  return a;
+}
+
+std::vector<AgentTruth> splitTrajectory(const vo::Trajectory& gt, int k) {
+  if (k < 1) throw std::invalid_argument("number of agents must be >= 1");
+  const std::size_t n = gt.size();
+  if (n < static_cast<std::size_t>(2 * k))
+    throw std::invalid_argument("trajectory too short for " + std::to_string(k) + " agents");
+  std::vector<AgentTruth> out;
+  for (int a = 0; a < k; ++a) {
+    const std::size_t b = n * static_cast<std::size_t>(a) / static_cast<std::size_t>(k);
+    const std::size_t e = n * static_cast<std::size_t>(a + 1) / static_cast<std::size_t>(k);
+    AgentTruth t;
+    t.id = static_cast<fusion::AgentId>(a + 1);
+    t.first_frame = b;
+    t.S_G_L = gt[b].S_W_C;
+    for (std::size_t i = b; i < e; ++i) t.gt.push_back({gt[i].t - gt[b].t, gt[i].S_W_C});
+    out.push_back(std::move(t));
+  }
+  return out;
+}
+
+Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config) {
+  Scenario s;
+  s.agents = splitTrajectory(gt, config.agents);
+  s.anchors = config.anchors;
+
+  vo::Trajectory vo_traj;
+  if (!config.vo_trajectory.empty()) {
+    vo_traj = vo::readAny(config.vo_trajectory);
+    if (vo_traj.size() != gt.size())
+      throw std::runtime_error(config.vo_trajectory + ": " + std::to_string(vo_traj.size()) +
+                               " poses, but the ground truth has " + std::to_string(gt.size()) +
+                               " (one VO pose per ground-truth frame is required)");
+  }
+
+  std::mt19937_64 scale_rng(splitmix(config.seed ^ 0x5ca1eull));
+  std::uniform_real_distribution<double> u(std::log(config.mono_scale_min),
+                                           std::log(config.mono_scale_max));
+  for (const auto& a : s.agents) {
+    vo::SimulatedVoConfig vc = config.vo;
+    vc.monocular = config.monocular;
+    vc.initial_scale = config.monocular ? std::exp(u(scale_rng)) : 1.0;
+    vo::SimulatedVo model(a.id, vc, splitmix(config.seed * 1000003ull + a.id));
+    std::vector<Event> kfs;
+    for (std::size_t i = 0; i < a.gt.size(); ++i) {
+      auto kf = model.process({a.gt[i].t, a.gt[i].S_W_C});
+      if (!kf) continue;
+      Event e;
+      e.kind = Event::Kind::kKeyframe;
+      e.t = kf->meas.t;
+      e.kf = kf->meas;
+      e.S_G_C_true = kf->S_G_C_true;
+      if (!vo_traj.empty()) {
+        // Real odometry: local frame = the agent's first VO pose; scale unknown.
+        const fusion::Sim3d& T0 = vo_traj[a.first_frame].S_W_C;
+        e.kf.S_L_Ck = T0.inverse() * vo_traj[a.first_frame + i].S_W_C;
+      }
+      kfs.push_back(e);
+    }
+    double lambda0 = vc.initial_scale;
+    if (!vo_traj.empty()) {
+      // Metres per VO unit over the first keyframes ("scaled with the ground
+      // truth at its start"), and the translation information in VO units.
+      double d_gt = 0, d_vo = 0;
+      for (std::size_t j = 1; j < std::min<std::size_t>(kfs.size(), 20); ++j) {
+        d_gt += (kfs[j].S_G_C_true.translation() - kfs[j - 1].S_G_C_true.translation()).norm();
+        d_vo += (kfs[j].kf.S_L_Ck.translation() - kfs[j - 1].kf.S_L_Ck.translation()).norm();
+      }
+      lambda0 = d_vo > 1e-9 ? d_gt / d_vo : 1.0;
+      for (std::size_t j = 1; j < kfs.size(); ++j) {
+        const double d =
+            std::max((kfs[j].S_G_C_true.translation() - kfs[j - 1].S_G_C_true.translation()).norm(),
+                     vc.min_sigma_distance);
+        kfs[j].kf.info_odom = fusion::makeInformation(
+            vc.sigma_trans_frac * d / lambda0, vc.sigma_rot * std::sqrt(d),
+            (config.monocular ? vc.sigma_log_scale : vc.sigma_log_scale_stereo) * std::sqrt(d));
+      }
+      for (auto& e : kfs)
+        e.S_G_C_true = fusion::Sim3d(e.S_G_C_true.quat(), e.S_G_C_true.translation(),
+                                     std::log(lambda0));
+    }
+    s.true_initial_scale.push_back(lambda0);
+    fusion::AgentSetup setup;
+    setup.id = a.id;
+    // Monocular: the fusion does not know lambda_0 and starts from 1.
+    setup.S_G_L = fusion::Sim3d(a.S_G_L.quat(), a.S_G_L.translation(), 0.0);
+    setup.l_C_ant = config.l_C_ant;
+    setup.info_prior = fusion::makeInformation(
+        config.prior_sigma_trans, config.prior_sigma_rot,
+        config.monocular ? config.prior_sigma_log_scale_mono : config.prior_sigma_log_scale_stereo);
+    s.setups.push_back(setup);
+    s.events.insert(s.events.end(), kfs.begin(), kfs.end());
+  }
+
+  // Ranging epochs on the common swarm clock.
+  ranging::UwbSimulator uwb(config.uwb, splitmix(config.seed ^ 0x0b1ull));
+  double t_end = 0;
+  for (const auto& a : s.agents) t_end = std::max(t_end, a.gt.back().t);
+  const double dt = 1.0 / config.uwb.rate_hz;
+  for (std::size_t n = 1;; ++n) {
+    const double t = static_cast<double>(n) * dt;
+    if (t > t_end) break;
+    std::vector<std::optional<Eigen::Vector3d>> p(s.agents.size());
+    for (std::size_t i = 0; i < s.agents.size(); ++i) {
+      const auto& g = s.agents[i].gt;
+      if (t < g.front().t || t > g.back().t) continue;
+      p[i] = vo::interpolate(g, t) * config.l_C_ant;
+    }
+    for (std::size_t i = 0; i < s.agents.size(); ++i) {
+      if (!p[i]) continue;
+      for (std::size_t j = i + 1; j < s.agents.size(); ++j) {
+        if (!p[j]) continue;
+        auto r = uwb.measure(s.agents[i].id, ranging::RangeSample::PeerKind::kAgent,
+                             s.agents[j].id, t, *p[i], *p[j], config.up_G);
+        if (!r) continue;
+        Event e;
+        e.kind = Event::Kind::kInterRange;
+        e.t = t;
+        e.range = *r;
+        s.events.push_back(e);
+      }
+      for (const auto& anc : s.anchors) {
+        auto r = uwb.measure(s.agents[i].id, ranging::RangeSample::PeerKind::kAnchor, anc.id, t,
+                             *p[i], anc.p_G_anc, config.up_G);
+        if (!r) continue;
+        Event e;
+        e.kind = Event::Kind::kAnchorRange;
+        e.t = t;
+        e.range = *r;
+        s.events.push_back(e);
+      }
+    }
+  }
+  std::stable_sort(s.events.begin(), s.events.end(), [](const Event& x, const Event& y) {
+    if (x.t != y.t) return x.t < y.t;
+    return x.kind == Event::Kind::kKeyframe && y.kind != Event::Kind::kKeyframe;
+  });
+  return s;
+}
+
+std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a) {
+  std::vector<Event> out;
+  for (const auto& e : s.events)
+    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == a) out.push_back(e);
+  return out;
+}
+
+}  // namespace covor::agent

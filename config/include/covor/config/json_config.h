@@ -1,0 +1,58 @@
+// JSON configuration helpers: every error names the failing key path.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <string>
+
+#include "covor/fusion/solver.h"
+#include "covor/fusion/swarm_graph.h"
+
+namespace covor::config {
+
+/// Thrown for any invalid configuration; what() starts with the key path.
+class ConfigError : public std::runtime_error {
+ public:
+  ConfigError(const std::string& path, const std::string& what)
+      : std::runtime_error(path + ": " + what), path_(path) {}
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+using Json = nlohmann::json;
+
+/// Reads a JSON file; parse errors become ConfigError with the file name.
+Json loadJsonFile(const std::string& file);
+
+/// A view on one JSON object that remembers its path and rejects unknown keys.
+class Node {
+ public:
+  Node(const Json& j, std::string path);
+  bool has(const std::string& key) const;
+  Node child(const std::string& key) const;
+  double number(const std::string& key, double def, double lo, double hi) const;
+  double number(const std::string& key, double lo, double hi) const;  ///< required
+  int integer(const std::string& key, int def, int lo, int hi) const;
+  bool boolean(const std::string& key, bool def) const;
+  std::string string(const std::string& key, const std::string& def) const;
+  std::string string(const std::string& key) const;  ///< required
+  /// An array of exactly n numbers.
+  std::vector<double> numbers(const std::string& key, std::size_t n) const;
+  const Json& json() const { return j_; }
+  const std::string& path() const { return path_; }
+  std::string pathOf(const std::string& key) const;
+  /// Throws for keys not in `allowed` (catches typos such as "widnow").
+  void allowOnly(std::initializer_list<const char*> allowed) const;
+
+ private:
+  const Json& at(const std::string& key) const;
+  const Json& j_;
+  std::string path_;
+};
+
+fusion::GraphConfig parseGraphConfig(const Node& n);
+fusion::SolverConfig parseSolverConfig(const Node& n);
+
+}  // namespace covor::config

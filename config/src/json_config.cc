@@ -1,0 +1,146 @@
+#include "covor/config/json_config.h"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+namespace covor::config {
+
+Json loadJsonFile(const std::string& file) {
+  std::ifstream f(file);
+  if (!f) throw ConfigError(file, "cannot open config file");
+  try {
+    return Json::parse(f, nullptr, true, /*ignore_comments=*/true);
+  } catch (const Json::parse_error& e) {
+    throw ConfigError(file, std::string("invalid JSON: ") + e.what());
+  }
+}
+
+Node::Node(const Json& j, std::string path) : j_(j), path_(std::move(path)) {
+  if (!j_.is_object()) throw ConfigError(path_.empty() ? "/" : path_, "expected an object");
+}
+
+std::string Node::pathOf(const std::string& key) const { return path_ + "/" + key; }
+
+bool Node::has(const std::string& key) const { return j_.contains(key); }
+
+const Json& Node::at(const std::string& key) const {
+  if (!j_.contains(key)) throw ConfigError(pathOf(key), "required key is missing");
+  return j_.at(key);
+}
+
+Node Node::child(const std::string& key) const {
+  static const Json kEmpty = Json::object();  // immutable
+  if (!j_.contains(key)) return Node(kEmpty, pathOf(key));
+  return Node(j_.at(key), pathOf(key));
+}
+
+double Node::number(const std::string& key, double lo, double hi) const {
+  const Json& v = at(key);
+  if (!v.is_number()) throw ConfigError(pathOf(key), "expected a number, got " + v.dump());
+  const double x = v.get<double>();
+  if (!std::isfinite(x) || x < lo || x > hi) {
+    std::ostringstream os;
+    os << "value " << x << " out of range [" << lo << ", " << hi << "]";
+    throw ConfigError(pathOf(key), os.str());
+  }
+  return x;
+}
+
+double Node::number(const std::string& key, double def, double lo, double hi) const {
+  return has(key) ? number(key, lo, hi) : def;
+}
+
+int Node::integer(const std::string& key, int def, int lo, int hi) const {
+  if (!has(key)) return def;
+  const Json& v = at(key);
+  if (!v.is_number_integer()) throw ConfigError(pathOf(key), "expected an integer, got " + v.dump());
+  const auto x = v.get<long long>();
+  if (x < lo || x > hi)
+    throw ConfigError(pathOf(key), "value " + std::to_string(x) + " out of range [" +
+                                       std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return static_cast<int>(x);
+}
+
+bool Node::boolean(const std::string& key, bool def) const {
+  if (!has(key)) return def;
+  const Json& v = at(key);
+  if (!v.is_boolean()) throw ConfigError(pathOf(key), "expected true or false, got " + v.dump());
+  return v.get<bool>();
+}
+
+std::string Node::string(const std::string& key) const {
+  const Json& v = at(key);
+  if (!v.is_string()) throw ConfigError(pathOf(key), "expected a string, got " + v.dump());
+  return v.get<std::string>();
+}
+
+std::string Node::string(const std::string& key, const std::string& def) const {
+  return has(key) ? string(key) : def;
+}
+
+std::vector<double> Node::numbers(const std::string& key, std::size_t n) const {
+  const Json& v = at(key);
+  if (!v.is_array() || v.size() != n)
+    throw ConfigError(pathOf(key), "expected an array of " + std::to_string(n) + " numbers");
+  std::vector<double> out;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!v[i].is_number() || !std::isfinite(v[i].get<double>()))
+      throw ConfigError(pathOf(key) + "/" + std::to_string(i), "expected a finite number");
+    out.push_back(v[i].get<double>());
+  }
+  return out;
+}
+
+void Node::allowOnly(std::initializer_list<const char*> allowed) const {
+  for (auto it = j_.begin(); it != j_.end(); ++it) {
+    bool ok = false;
+    for (const char* a : allowed) ok = ok || it.key() == a;
+    if (!ok) throw ConfigError(pathOf(it.key()), "unknown key");
+  }
+}
+
+fusion::GraphConfig parseGraphConfig(const Node& n) {
+  n.allowOnly({"max_range", "min_sigma", "max_sigma", "estimate_bias", "bias_prior_mean",
+               "bias_prior_sigma", "max_pending"});
+  fusion::GraphConfig c;
+  c.max_range = n.number("max_range", c.max_range, 1e-3, 1e5);
+  c.min_sigma = n.number("min_sigma", c.min_sigma, 1e-6, 1e3);
+  c.max_sigma = n.number("max_sigma", c.max_sigma, c.min_sigma, 1e5);
+  c.estimate_bias = n.boolean("estimate_bias", c.estimate_bias);
+  c.bias_prior_mean = n.number("bias_prior_mean", c.bias_prior_mean, -10, 10);
+  c.bias_prior_sigma = n.number("bias_prior_sigma", c.bias_prior_sigma, 1e-6, 100);
+  c.max_pending = static_cast<std::size_t>(
+      n.integer("max_pending", static_cast<int>(c.max_pending), 1, 100'000'000));
+  return c;
+}
+
+fusion::SolverConfig parseSolverConfig(const Node& n) {
+  n.allowOnly({"loss", "loss_scale", "gating", "gate_chi2", "window", "check_chi2",
+               "max_keyframes_between_solves", "full_solve_every", "max_iterations",
+               "batch_max_iterations"});
+  fusion::SolverConfig c;
+  const std::string loss = n.string("loss", "cauchy");
+  if (loss == "none") {
+    c.loss = fusion::RobustLoss::kNone;
+  } else if (loss == "huber") {
+    c.loss = fusion::RobustLoss::kHuber;
+  } else if (loss == "cauchy") {
+    c.loss = fusion::RobustLoss::kCauchy;
+  } else {
+    throw ConfigError(n.pathOf("loss"), "expected \"none\", \"huber\" or \"cauchy\", got \"" + loss + "\"");
+  }
+  c.loss_scale = n.number("loss_scale", c.loss_scale, 1e-3, 1e3);
+  c.gating = n.boolean("gating", c.gating);
+  c.gate_chi2 = n.number("gate_chi2", c.gate_chi2, 1e-3, 1e6);
+  c.window = n.integer("window", c.window, 1, 100000);
+  c.check_chi2 = n.number("check_chi2", c.check_chi2, 0, 1e6);
+  c.max_keyframes_between_solves =
+      n.integer("max_keyframes_between_solves", c.max_keyframes_between_solves, 1, 1000000);
+  c.full_solve_every = n.integer("full_solve_every", c.full_solve_every, 0, 100000000);
+  c.max_iterations = n.integer("max_iterations", c.max_iterations, 1, 10000);
+  c.batch_max_iterations = n.integer("batch_max_iterations", c.batch_max_iterations, 1, 100000);
+  return c;
+}
+
+}  // namespace covor::config

@@ -1,0 +1,6 @@
+add_library(covor_ranging
+  src/uwb_simulator.cc)
+add_library(covor::ranging ALIAS covor_ranging)
+target_include_directories(covor_ranging PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(covor_ranging PUBLIC covor::fusion Eigen3::Eigen)
+covor_warnings(covor_ranging)

@@ -1,0 +1,74 @@
+// Visual-odometry model driven by ground truth: keyframe selection plus
+// relative-motion noise and a scale-drift random walk. The output is the same
+// KeyframeMeasurement the real VO produces.
+//
+// Let lambda_k be the metres per VO unit at keyframe k (the true scale of
+// S_G_Ck). Between keyframes i and j (distance d metres):
+//   Z_Ci_Cj = ( R_ij Exp(n_phi), (t_ij + n_t) / lambda_i, scale 1 )
+//   log lambda_j = log lambda_i + n_s
+// with n_phi ~ N(0, sigma_rot^2 d I), n_t ~ N(0, (sigma_trans_frac d)^2 I),
+// n_s ~ N(0, sigma_log_scale^2 d). The information attached to Z is the
+// inverse of that covariance (in VO units for the translation).
+#pragma once
+
+#include <optional>
+#include <random>
+
+#include "covor/fusion/types.h"
+
+namespace covor::vo {
+
+struct KeyframePolicy {
+  double min_distance = 2.5;      ///< [m] new keyframe after this translation
+  double min_rotation_deg = 10.0; ///< or this rotation
+  double max_interval = 1.0;      ///< [s] or this time, if the camera moved at all
+  double min_motion = 0.05;       ///< [m] no keyframe on a standing camera
+};
+
+/// Decides whether the current frame becomes a keyframe (pure).
+bool isKeyframe(const KeyframePolicy& policy, const fusion::Sim3d& T_last_kf,
+                double t_last_kf, const fusion::Sim3d& T_cur, double t_cur);
+
+struct SimulatedVoConfig {
+  bool monocular = true;
+  double initial_scale = 1.0;      ///< lambda_0, metres per VO unit (unknown to the fusion)
+  double sigma_rot = 5e-4;         ///< [rad / sqrt(m)]
+  double sigma_trans_frac = 0.01;  ///< translation noise per metre travelled
+  double sigma_log_scale = 1.5e-3; ///< scale drift [1 / sqrt(m)] (monocular)
+  double sigma_log_scale_stereo = 2e-4;
+  double min_sigma_distance = 0.1; ///< [m] floor of d in the noise model
+  KeyframePolicy policy;
+};
+
+/// One ground-truth frame of one agent.
+struct GroundTruthFrame {
+  double t = 0.0;
+  fusion::Sim3d T_G_C;  ///< metric, rigid
+};
+
+struct SimulatedKeyframe {
+  fusion::KeyframeMeasurement meas;
+  fusion::Sim3d S_G_C_true;  ///< truth incl. lambda_k, for evaluation
+};
+
+class SimulatedVo {
+ public:
+  SimulatedVo(fusion::AgentId agent, SimulatedVoConfig config, std::uint64_t seed);
+  /// Feeds one frame; returns a keyframe when the policy selects one.
+  std::optional<SimulatedKeyframe> process(const GroundTruthFrame& frame);
+  double currentScale() const { return lambda_; }
+
+ private:
+  fusion::AgentId agent_;
+  SimulatedVoConfig config_;
+  std::mt19937_64 rng_;
+  std::normal_distribution<double> normal_{0.0, 1.0};
+  bool started_ = false;
+  fusion::KeyframeId next_id_ = 0;
+  fusion::Sim3d T_G_last_;   ///< true pose of the last keyframe
+  double t_last_ = 0.0;
+  fusion::Sim3d S_L_last_;   ///< VO pose of the last keyframe
+  double lambda_ = 1.0;
+};
+
+}  // namespace covor::vo
