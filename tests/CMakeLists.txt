@@ -11,3 +11,9 @@ endfunction()
 
 covor_test(test_sim3 test_sim3.cc)
 target_link_libraries(test_sim3 PRIVATE covor::fusion)
+
+covor_test(test_factors test_factors.cc)
+target_link_libraries(test_factors PRIVATE covor::fusion)
+
+covor_test(test_graph test_graph.cc)
+target_link_libraries(test_graph PRIVATE covor::agent)

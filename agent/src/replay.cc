@@ -120,6 +120,8 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
       next_report = i + s.events.size() / 20 + 1;
     }
   }
+  for (AgentId a : graph.agentIds()) res.online[a] = toTrajectory(graph.trajectory(a));
+  res.timing.finish_ms = solver.finish().fusion_ms;
   for (AgentId a : graph.agentIds()) res.incremental[a] = toTrajectory(graph.trajectory(a));
   res.timing.solves = solve_ms.size();
   if (res.timing.solves > res.timing.full_solves)
@@ -133,7 +135,7 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
   res.timing.fusion_update_max_ms = solve_ms.empty() ? 0 : *std::max_element(solve_ms.begin(), solve_ms.end());
   if (config.run_batch) {
     fusion::BatchOptions bo;
-    bo.from_dead_reckoning = false;  // warm start from the incremental estimate
+    bo.from_dead_reckoning = true;  // canonical: independent of the incremental path
     bo.max_iterations = config.solver.batch_max_iterations;
     const auto t0 = std::chrono::steady_clock::now();
     solver.solveBatch(bo);
@@ -198,6 +200,7 @@ ReplayResult runReplay(const Scenario& s, const ReplayConfig& config, const Prog
       for (const auto& p : est) est_s.push_back(p.S_W_C);
       am.rpe[name] = fusion::rpeTranslationRmse(est_s, gt_s, 10);
       if (mr.batch.count(ag.id)) am.ate_batch[name] = fusion::ateRmse(positions(mr.batch.at(ag.id)), gt_p);
+      if (mr.online.count(ag.id)) am.ate_online[name] = fusion::ateRmse(positions(mr.online.at(ag.id)), gt_p);
       if (mr.mode == Mode::kVoInterAnchor && !est.empty())
         am.final_scale_error = std::abs(est.back().S_W_C.scale() / gt_s.back().scale() - 1.0);
     }
@@ -237,6 +240,7 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
     ja["path_m"] = a.path_m;
     ja["ate_m"] = a.ate;
     ja["ate_batch_m"] = a.ate_batch;
+    ja["ate_online_m"] = a.ate_online;
     ja["ate_se3_m"] = a.ate_se3;
     ja["ate_sim3_m"] = a.ate_sim3;
     ja["rpe10_m"] = a.rpe;
@@ -253,6 +257,7 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
                       {"fusion_update_p99", mr.timing.fusion_update_p99_ms},
                       {"fusion_update_max", mr.timing.fusion_update_max_ms},
                       {"batch_total", mr.timing.batch_total_ms},
+                      {"finish", mr.timing.finish_ms},
                       {"solves", mr.timing.solves},
                       {"full_solves", mr.timing.full_solves},
                       {"lm_iterations", mr.timing.iterations},
@@ -296,7 +301,7 @@ std::string formatTable(const ReplayResult& r) {
   std::ostringstream os;
   os << std::fixed << std::setprecision(2);
   os << "agent  keyframes  path[m]  anchor%  ATE vo[m]  ATE +inter[m]  ATE +inter+anchor[m]  "
-        "batch[m]  scale err\n";
+        "(online)  batch[m]  scale err\n";
   for (const auto& a : r.agents) {
     auto get = [&](const std::map<std::string, double>& m, const char* k) {
       auto it = m.find(k);
@@ -305,7 +310,7 @@ std::string formatTable(const ReplayResult& r) {
     os << std::setw(5) << a.id << std::setw(11) << a.keyframes << std::setw(9) << a.path_m
        << std::setw(9) << 100.0 * a.availability_anchor << std::setw(11) << get(a.ate, "vo")
        << std::setw(15) << get(a.ate, "vo_inter") << std::setw(22) << get(a.ate, "vo_inter_anchor")
-       << std::setw(10) << get(a.ate_batch, "vo_inter_anchor") << std::setw(10) << std::setprecision(4)
+       << std::setw(10) << get(a.ate_online, "vo_inter_anchor") << std::setw(10) << get(a.ate_batch, "vo_inter_anchor") << std::setw(10) << std::setprecision(4)
        << a.final_scale_error << std::setprecision(2) << '\n';
   }
   for (const auto& mr : r.modes) {

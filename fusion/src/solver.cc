@@ -44,13 +44,16 @@ double FusionSolver::normalisedSquare(const Factor& f) const {
   return r * r;
 }
 
-std::vector<NodeId> FusionSolver::windowNodes(const std::vector<FactorIndex>& new_factors) const {
+FusionSolver::Window FusionSolver::windowNodes(const std::vector<FactorIndex>& new_factors,
+                                               const std::map<AgentId, std::size_t>& min_len) const {
   std::set<NodeId> nodes;
   const std::size_t w = static_cast<std::size_t>(std::max(config_.window, 1));
   std::map<AgentId, std::size_t> start;
   for (AgentId a : graph_.agentIds()) {
     const std::size_t n = graph_.numActive(a);
-    start[a] = n > w ? n - w : 0;
+    std::size_t len = w;
+    if (auto it = min_len.find(a); it != min_len.end()) len = std::max(len, it->second);
+    start[a] = n > len ? n - len : 0;
   }
   for (FactorIndex i : new_factors) {
     const Factor& f = graph_.factors()[i];
@@ -74,7 +77,10 @@ std::vector<NodeId> FusionSolver::windowNodes(const std::vector<FactorIndex>& ne
     const Factor& f = graph_.factors()[i];
     for (int j = 0; j < f.num_nodes; ++j) nodes.insert(f.keyframe_nodes[j]);
   }
-  return {nodes.begin(), nodes.end()};
+  Window win;
+  win.nodes.assign(nodes.begin(), nodes.end());
+  win.start = std::move(start);
+  return win;
 }
 
 void FusionSolver::noteRanged(const std::vector<FactorIndex>& fresh) {
@@ -157,31 +163,39 @@ FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& fre
     so.num_threads = 1;
     so.logging_type = ceres::SILENT;
     so.minimizer_progress_to_stdout = false;
-    so.function_tolerance = all_factors ? 1e-12 : 1e-8;
+    so.function_tolerance = all_factors ? 1e-12 : 1e-6;
     so.gradient_tolerance = all_factors ? 1e-14 : 1e-10;
-    so.parameter_tolerance = all_factors ? 1e-12 : 1e-8;
+    so.parameter_tolerance = all_factors ? 1e-12 : 1e-6;
     ceres::Solver::Summary summary;
     ceres::Solve(so, &problem, &summary);
     result.iterations += static_cast<int>(summary.iterations.size());
 
     if (!config_.gating || !regate) break;
+    // Re-decide the gate of every range in the set at the new estimate: a
+    // range gated while the estimate was poor comes back once it fits.
     std::uint64_t newly = 0;
+    std::int64_t change = 0;
+    bool changed = false;
     for (FactorIndex i : set) {
       Factor& f = factors[i];
-      if (!f.is_range || f.gated || !factorInitialised(f)) continue;
-      if (normalisedSquare(f) > config_.gate_chi2) {
-        f.gated = true;
-        ++newly;
+      if (!f.is_range || !factorInitialised(f)) continue;
+      const bool out = normalisedSquare(f) > config_.gate_chi2;
+      if (out && !f.gated) ++newly;
+      if (out != f.gated) {
+        change += out ? 1 : -1;
+        changed = true;
       }
+      f.gated = out;
     }
     result.gated += newly;
-    graph_.countGated(newly);
-    if (newly == 0) break;
+    graph_.countGated(change);
+    if (!changed) break;
   }
   return result;
 }
 
 bool FusionSolver::factorInitialised(const Factor& f) const {
+  if (plain_) return false;
   for (int j = 0; j < f.num_nodes; ++j) {
     auto it = initialised_.find(nodeAgent(f.keyframe_nodes[j]));
     if (it == initialised_.end() || !it->second) return false;
@@ -249,11 +263,36 @@ UpdateStats FusionSolver::update() {
     st.window_factors = factors.size();
     keyframes_at_last_full_ = kfs;
   } else {
-    const auto nodes = windowNodes(fresh);
-    const SolveResult r = solveOver(nodes, false, config_.max_iterations, true);
-    st.iterations = r.iterations;
-    st.gated = r.gated;
-    st.window_keyframes = nodes.size();
+    // Windowed solve; where the correction at an agent's oldest free keyframe
+    // is still large, the window of that agent is doubled and solved again,
+    // so that corrections reach as far back as they matter and no further.
+    std::map<AgentId, std::size_t> min_len;
+    for (int round = 0;; ++round) {
+      const Window win = windowNodes(fresh, min_len);
+      const SolveResult r = solveOver(win.nodes, false, config_.max_iterations, round == 0);
+      st.iterations += r.iterations;
+      st.gated += r.gated;
+      st.window_keyframes = std::max(st.window_keyframes, win.nodes.size());
+      if (round >= config_.max_extensions) break;
+      bool extend = false;
+      for (const auto& [a, k] : win.start) {
+        if (k == 0) continue;
+        // Tension of the odometry factor that ties the window to the fixed past.
+        const KeyframeNode* n = graph_.node(makeNodeId(a, static_cast<KeyframeId>(k)));
+        for (FactorIndex i : n->factors) {
+          const Factor& f = factors[i];
+          if (f.key.kind != FactorKind::kOdometry || f.key.t_us != static_cast<std::int64_t>(k))
+            continue;
+          Vec7 res;
+          f.cost->Evaluate(f.blocks.data(), res.data(), nullptr);
+          if (res.squaredNorm() > config_.propagate_chi2) {
+            min_len[a] = 2 * (graph_.numActive(a) - k);
+            extend = true;
+          }
+        }
+      }
+      if (!extend) break;
+    }
   }
   noteRanged(fresh);
   seen_factors_ = factors.size();
@@ -262,12 +301,46 @@ UpdateStats FusionSolver::update() {
   return st;
 }
 
+UpdateStats FusionSolver::finish() {
+  UpdateStats st;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<FactorIndex> fresh;
+  for (FactorIndex i = seen_factors_; i < graph_.factors().size(); ++i) fresh.push_back(i);
+  const std::vector<AgentId> became = countRanges(fresh);
+  if (!became.empty()) {
+    solveOver(graph_.activeNodes(), true, config_.max_iterations, false);
+    for (AgentId a : became) initialised_[a] = true;
+  }
+  const auto nodes = graph_.activeNodes();
+  const SolveResult r = solveOver(nodes, true, config_.batch_max_iterations, true);
+  noteRanged(fresh);
+  st.solved = st.full = true;
+  st.iterations = r.iterations;
+  st.gated = r.gated;
+  st.window_keyframes = nodes.size();
+  seen_factors_ = graph_.factors().size();
+  keyframes_at_last_solve_ = keyframes_at_last_full_ = graph_.numActiveTotal();
+  st.fusion_ms = msSince(t0);
+  return st;
+}
+
 UpdateStats FusionSolver::solveBatch(const BatchOptions& opt) {
   UpdateStats st;
   const auto t0 = std::chrono::steady_clock::now();
+  // The reference re-decides every gate, so it depends on the measurements only.
+  std::int64_t restored = 0;
+  for (auto& f : graph_.factors()) {
+    restored += f.gated ? 1 : 0;
+    f.gated = false;
+  }
+  graph_.countGated(-restored);
   if (opt.from_dead_reckoning) {
     graph_.resetToDeadReckoning();
-    for (auto& f : graph_.factors()) f.gated = false;
+    // From scratch the monocular scales are unknown: plain least squares first
+    // (as at each agent's initialisation), then robust loss and gating.
+    plain_ = true;
+    solveOver(graph_.activeNodes(), true, opt.max_iterations, false);
+    plain_ = false;
   }
   const auto nodes = graph_.activeNodes();
   const SolveResult r = solveOver(nodes, true, opt.max_iterations, true);

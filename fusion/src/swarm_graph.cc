@@ -182,9 +182,11 @@ SwarmGraph::BracketStatus SwarmGraph::bracket(AgentId a, double t, Bracket* out)
   if (t < first.meas.t) return BracketStatus::kBefore;
   const auto last_id = static_cast<KeyframeId>(ag.n_active - 1);
   KeyframeNode& last = ag.kfs.at(last_id);
-  if (t > last.meas.t || ag.n_active < 2) return BracketStatus::kPending;
+  // A range at exactly the latest keyframe's time also waits, so that the
+  // bracket is always [k, k+1) whatever the arrival order (determinism).
+  if (t >= last.meas.t || ag.n_active < 2) return BracketStatus::kPending;
   // Binary search over the active prefix (ids 0..last_id, times increasing).
-  KeyframeId lo = 0, hi = last_id;  // invariant: t in [t(lo), t(hi)]
+  KeyframeId lo = 0, hi = last_id;  // invariant: t(lo) <= t < t(hi)
   while (hi - lo > 1) {
     const KeyframeId mid = lo + (hi - lo) / 2;
     if (ag.kfs.at(mid).meas.t <= t) {

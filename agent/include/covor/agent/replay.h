@@ -28,7 +28,8 @@ struct Timing {
   double fusion_per_keyframe_mean_ms = 0;  ///< sum of DataFusion time / keyframes
   double fusion_update_p99_ms = 0;         ///< over the updates that solved
   double fusion_update_max_ms = 0;
-  double batch_total_ms = 0;
+  double batch_total_ms = 0;   ///< canonical batch from dead reckoning
+  double finish_ms = 0;        ///< the end-of-stream full solve
   std::size_t updates = 0, solves = 0, keyframes = 0, full_solves = 0;
   std::size_t iterations = 0;          ///< LM iterations over all solves
   double window_keyframes_mean = 0;    ///< free keyframes per windowed solve
@@ -36,7 +37,8 @@ struct Timing {
 
 struct ModeResult {
   Mode mode = Mode::kVo;
-  std::map<fusion::AgentId, vo::Trajectory> incremental;  ///< online estimate, keyframes in G
+  std::map<fusion::AgentId, vo::Trajectory> incremental;  ///< final incremental estimate (after finish)
+  std::map<fusion::AgentId, vo::Trajectory> online;       ///< incremental estimate before finish
   std::map<fusion::AgentId, vo::Trajectory> batch;        ///< full-batch reference
   Timing timing;
   fusion::GraphCounters counters;
@@ -48,6 +50,7 @@ struct AgentMetrics {
   double path_m = 0;
   std::map<std::string, double> ate;        ///< raw, no alignment, per mode
   std::map<std::string, double> ate_batch;  ///< full batch, per fused mode
+  std::map<std::string, double> ate_online;  ///< incremental, before the end-of-stream solve
   std::map<std::string, double> ate_se3, ate_sim3, rpe;
   double final_scale_error = 0;  ///< |s_est / s_true - 1| at the last keyframe (anchor mode)
   double availability_anchor = 0;

@@ -39,7 +39,7 @@ struct SolverConfig {
   int window = 8;           ///< keyframes per agent in the incremental window
   double check_chi2 = 1.0;
   int max_keyframes_between_solves = 12;  ///< total over all agents
-  int full_solve_every = 0;               ///< keyframes (total), 0 = never
+  int full_solve_every = 200;             ///< keyframes (total), 0 = never
   int max_iterations = 10;
   int batch_max_iterations = 100;
   /// Scale initialisation: until an agent has had this many ranges in a
@@ -53,6 +53,12 @@ struct SolverConfig {
   /// keyframe, so that the whole gap is corrected (at most max_bridge
   /// keyframes per agent).
   int max_bridge = 400;
+  /// Correction propagation: after a windowed solve, an agent whose odometry
+  /// factor into the window (from the fixed past) has a squared normalised
+  /// residual above this gets a window twice as long, up to max_extensions
+  /// times: the correction wants to reach further back.
+  double propagate_chi2 = 14.0;
+  int max_extensions = 4;
 };
 
 struct UpdateStats {
@@ -80,6 +86,8 @@ class FusionSolver {
 
   /// CheckFusion and, when worth it, DataFusion on what arrived since the last call.
   UpdateStats update();
+  /// End of stream: fuses what is left and runs a warm-started full solve.
+  UpdateStats finish();
   /// Solves the whole graph (reference). Deterministic given the measurement set
   /// when from_dead_reckoning is true.
   UpdateStats solveBatch(const BatchOptions& opt);
@@ -100,7 +108,12 @@ class FusionSolver {
   bool factorInitialised(const Factor& f) const;
   /// Updates range counts; returns the agents that reached init_min_ranges.
   std::vector<AgentId> countRanges(const std::vector<FactorIndex>& fresh);
-  std::vector<NodeId> windowNodes(const std::vector<FactorIndex>& new_factors) const;
+  struct Window {
+    std::vector<NodeId> nodes;
+    std::map<AgentId, std::size_t> start;  ///< first free keyframe per agent
+  };
+  Window windowNodes(const std::vector<FactorIndex>& new_factors,
+                     const std::map<AgentId, std::size_t>& min_len) const;
   double normalisedSquare(const Factor& f) const;
   void noteRanged(const std::vector<FactorIndex>& fresh);
 
@@ -108,6 +121,7 @@ class FusionSolver {
   SolverConfig config_;
   ceres::LossFunction* loss_ = nullptr;  // owned
   std::size_t seen_factors_ = 0;
+  bool plain_ = false;  ///< every range without robust loss or gate (batch from scratch)
   std::map<AgentId, int> ranges_per_agent_;
   std::map<AgentId, KeyframeId> last_ranged_;  ///< newest keyframe touched by a solved range
   std::map<AgentId, bool> initialised_;

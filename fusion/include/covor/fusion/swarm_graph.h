@@ -101,7 +101,7 @@ struct KeyframeNode {
 struct GraphCounters {
   std::uint64_t keyframes = 0, inter_ranges = 0, anchor_ranges = 0, duplicates = 0;
   std::array<std::uint64_t, static_cast<std::size_t>(Reject::kCount)> rejected{};
-  std::uint64_t gated = 0;
+  std::uint64_t gated = 0;  ///< ranges currently excluded by the gate
   std::uint64_t totalRejected() const {
     std::uint64_t s = 0;
     for (auto r : rejected) s += r;
@@ -154,7 +154,10 @@ class SwarmGraph {
   /// Sets the estimate of a bias link (for tests and warm starts).
   std::optional<double> bias(std::uint32_t a, std::uint32_t b, bool anchor) const;
 
-  void countGated(std::uint64_t n) { counters_.gated += n; }
+  /// The solver reports gate changes (+ gated, - restored).
+  void countGated(std::int64_t change) {
+    counters_.gated = static_cast<std::uint64_t>(static_cast<std::int64_t>(counters_.gated) + change);
+  }
 
  private:
   struct AgentState {

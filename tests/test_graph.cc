@@ -1,0 +1,232 @@
+// SwarmGraph and FusionSolver: bad input, duplicates, pending buffer,
+// insertion-order independence, scale recovery, covariance.
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <random>
+
+#include "covor/agent/scenario.h"
+#include "covor/fusion/solver.h"
+#include "covor/fusion/swarm_graph.h"
+
+using namespace covor;
+using namespace covor::fusion;
+
+namespace {
+constexpr std::uint64_t kSeed = 42;
+
+// A synthetic ground truth: 450 m around a 60 m-radius loop with a gentle
+// up-and-down, at 5 m/s (x right, y down, z forward).
+vo::Trajectory syntheticDrive(std::size_t n = 900) {
+  vo::Trajectory t;
+  const double r = 60.0, v = 5.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double ti = 0.1 * static_cast<double>(i);
+    const double th = v * ti / r;
+    const Eigen::Vector3d p(r * (1.0 - std::cos(th)), 0.5 * std::sin(0.3 * ti), r * std::sin(th));
+    // Heading along the tangent: rotate about the down axis (-y is up).
+    const Eigen::Quaterniond q(Eigen::AngleAxisd(th, Eigen::Vector3d(0, -1, 0)));
+    t.push_back({ti, Sim3d(q, p, 0.0)});
+  }
+  return t;
+}
+
+agent::Scenario smallScenario(bool noisy, int agents = 3) {
+  agent::ScenarioConfig sc;
+  sc.agents = agents;
+  sc.seed = kSeed;
+  sc.anchors = {agent::defaultAnchor()};
+  sc.anchors[0].p_G_anc = Eigen::Vector3d(60, -10, 0);
+  if (!noisy) {
+    sc.vo.sigma_rot = 1e-5;
+    sc.vo.sigma_trans_frac = 1e-4;
+    sc.vo.sigma_log_scale = 1e-5;
+    sc.uwb.sigma = 1e-3;
+    sc.uwb.b0 = sc.uwb.b_angle = sc.uwb.multipath_sigma = 0;
+    sc.uwb.nlos_rate = sc.uwb.dropout = 0;
+    sc.uwb.reported_sigma = 0.05;
+  }
+  sc.uwb.rate_hz = 2.0;
+  return agent::buildScenario(syntheticDrive(), sc);
+}
+
+void feed(SwarmGraph& g, const agent::Event& e) {
+  switch (e.kind) {
+    case agent::Event::Kind::kKeyframe: g.addKeyframe(e.kf); break;
+    case agent::Event::Kind::kInterRange:
+      g.addInterRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+      break;
+    case agent::Event::Kind::kAnchorRange:
+      g.addAnchorRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+      break;
+  }
+}
+
+std::vector<Sim3d> allEstimates(const SwarmGraph& g) {
+  std::vector<Sim3d> out;
+  for (AgentId a : g.agentIds())
+    for (const auto& [t, S] : g.trajectory(a)) out.push_back(S);
+  return out;
+}
+
+AgentSetup setup(AgentId id) {
+  AgentSetup s;
+  s.id = id;
+  s.info_prior = makeInformation(0.01, 0.001, 2.0);
+  return s;
+}
+
+KeyframeMeasurement kf(AgentId a, KeyframeId id, double t, double x) {
+  KeyframeMeasurement m;
+  m.agent = a;
+  m.id = id;
+  m.t = t;
+  m.S_L_Ck = Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(x, 0, 0), 0.0);
+  m.info_odom = makeInformation(0.01, 0.001, 0.01);
+  return m;
+}
+}  // namespace
+
+TEST(SwarmGraph, RejectsBadInputWithReasons) {
+  std::printf("seed %llu\n", static_cast<unsigned long long>(kSeed));
+  SwarmGraph g({}, {setup(1), setup(2)}, {Anchor{}});
+  EXPECT_TRUE(g.addKeyframe(kf(1, 0, 0.0, 0.0)).ok());
+  auto r = g.addKeyframe(kf(9, 0, 0.0, 0.0));
+  EXPECT_EQ(r.reason, Reject::kUnknownAgent);
+  auto bad = kf(1, 1, 1.0, 1.0);
+  bad.S_L_Ck = Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(NAN, 0, 0), 0.0);
+  EXPECT_EQ(g.addKeyframe(bad).reason, Reject::kNonFinite);
+  auto notpd = kf(1, 1, 1.0, 1.0);
+  notpd.info_odom(6, 6) = -1;
+  EXPECT_EQ(g.addKeyframe(notpd).reason, Reject::kBadCovariance);
+  auto inf = kf(1, 1, 1.0, 1.0);
+  inf.info_odom(0, 0) = INFINITY;
+  EXPECT_EQ(g.addKeyframe(inf).reason, Reject::kNonFinite);
+  EXPECT_EQ(g.addKeyframe(kf(1, 1, -1.0, 1.0)).reason, Reject::kOutOfOrder);
+  EXPECT_EQ(g.addInterRange({1, 2, 0.5, -3.0, 0.1}).reason, Reject::kBadRange);
+  EXPECT_EQ(g.addInterRange({1, 2, 0.5, 1e6, 0.1}).reason, Reject::kBadRange);
+  EXPECT_EQ(g.addInterRange({1, 2, 0.5, NAN, 0.1}).reason, Reject::kNonFinite);
+  EXPECT_EQ(g.addInterRange({1, 1, 0.5, 3.0, 0.1}).reason, Reject::kSelfRange);
+  EXPECT_EQ(g.addInterRange({1, 7, 0.5, 3.0, 0.1}).reason, Reject::kUnknownAgent);
+  EXPECT_EQ(g.addInterRange({1, 2, 0.5, 3.0, 0.0}).reason, Reject::kBadSigma);
+  EXPECT_EQ(g.addAnchorRange({1, 5, 0.5, 3.0, 0.1}).reason, Reject::kUnknownAnchor);
+  EXPECT_EQ(g.addAnchorRange({1, 0, -5.0, 3.0, 0.1}).reason, Reject::kBeforeFirstKeyframe);
+  // Nothing bad entered the graph.
+  EXPECT_EQ(g.numActive(1), 1u);
+  EXPECT_EQ(g.factors().size(), 1u);
+  EXPECT_EQ(g.counters().totalRejected(), 13u);
+  // And the graph still works.
+  EXPECT_TRUE(g.addKeyframe(kf(1, 1, 1.0, 1.0)).ok());
+  EXPECT_EQ(g.numActive(1), 2u);
+}
+
+TEST(SwarmGraph, DuplicatesAreIdempotentAndConflictsRejected) {
+  SwarmGraph g({}, {setup(1), setup(2)}, {});
+  for (int rep = 0; rep < 3; ++rep) {
+    g.addKeyframe(kf(1, 0, 0.0, 0.0));
+    g.addKeyframe(kf(1, 1, 1.0, 1.0));
+    g.addKeyframe(kf(2, 0, 0.0, 5.0));
+    g.addKeyframe(kf(2, 1, 1.0, 6.0));
+    g.addInterRange({1, 2, 0.5, 5.0, 0.1});
+    g.addInterRange({2, 1, 0.5, 5.0, 0.1});  // two-way ranging: the same measurement
+  }
+  EXPECT_EQ(g.factors().size(), 2u + 2u + 1u);
+  EXPECT_EQ(g.counters().duplicates, 1u + 2u * 6u);
+  EXPECT_EQ(g.addKeyframe(kf(1, 1, 1.0, 1.5)).reason, Reject::kConflict);
+  EXPECT_EQ(g.addInterRange({1, 2, 0.5, 5.5, 0.1}).reason, Reject::kConflict);
+}
+
+TEST(SwarmGraph, EarlyRangesWaitForTheirKeyframes) {
+  SwarmGraph g({}, {setup(1), setup(2)}, {Anchor{}});
+  // Ranges before the bracketing keyframes exist, and keyframes out of order.
+  EXPECT_EQ(g.addInterRange({1, 2, 0.5, 5.0, 0.1}).status, AddResult::Status::kPending);
+  EXPECT_EQ(g.addAnchorRange({2, 0, 0.7, 5.0, 0.1}).status, AddResult::Status::kPending);
+  g.addKeyframe(kf(1, 1, 1.0, 1.0));  // gap: id 0 missing
+  EXPECT_EQ(g.numActive(1), 0u);
+  g.addKeyframe(kf(1, 0, 0.0, 0.0));
+  EXPECT_EQ(g.numActive(1), 2u);
+  g.addKeyframe(kf(2, 0, 0.0, 5.0));
+  EXPECT_EQ(g.numPending(), 2u);
+  g.addKeyframe(kf(2, 1, 1.0, 6.0));
+  EXPECT_EQ(g.numPending(), 0u);
+  EXPECT_EQ(g.counters().inter_ranges, 1u);
+  EXPECT_EQ(g.counters().anchor_ranges, 1u);
+  std::size_t ranges = 0;
+  for (const auto& f : g.factors()) ranges += f.is_range;
+  EXPECT_EQ(ranges, 2u);
+}
+
+TEST(SwarmGraph, BatchIsIndependentOfInsertionOrder) {
+  const auto s = smallScenario(true);
+  SwarmGraph g1({}, s.setups, s.anchors);
+  SwarmGraph g2({}, s.setups, s.anchors);
+  for (const auto& e : s.events) feed(g1, e);
+  auto shuffled = s.events;
+  std::mt19937 rng(kSeed);
+  std::shuffle(shuffled.begin(), shuffled.end(), rng);
+  for (const auto& e : shuffled) feed(g2, e);
+  // Feeding everything twice more changes nothing (idempotent duplicates).
+  for (const auto& e : shuffled) feed(g2, e);
+  ASSERT_EQ(g1.factors().size(), g2.factors().size());
+  FusionSolver s1(g1, {}), s2(g2, {});
+  BatchOptions bo;
+  bo.max_iterations = 50;
+  s1.solveBatch(bo);
+  s2.solveBatch(bo);
+  const auto e1 = allEstimates(g1), e2 = allEstimates(g2);
+  ASSERT_EQ(e1.size(), e2.size());
+  double max_diff = 0;
+  for (std::size_t i = 0; i < e1.size(); ++i)
+    max_diff = std::max(max_diff, (e1[i].matrix() - e2[i].matrix()).cwiseAbs().maxCoeff());
+  EXPECT_EQ(max_diff, 0.0) << "replicas must agree bit for bit";
+}
+
+TEST(FusionSolver, RecoversMonocularScaleAndPoses) {
+  const auto s = smallScenario(false);
+  SwarmGraph g({}, s.setups, s.anchors);
+  FusionSolver solver(g, {});
+  for (const auto& e : s.events) {
+    feed(g, e);
+    if (e.kind == agent::Event::Kind::kKeyframe) solver.update();
+  }
+  const auto fin = solver.finish();
+  std::printf("gated %llu, finish iterations %d, ranges %llu + %llu\n",
+              static_cast<unsigned long long>(g.counters().gated), fin.iterations,
+              static_cast<unsigned long long>(g.counters().inter_ranges),
+              static_cast<unsigned long long>(g.counters().anchor_ranges));
+  for (const auto& a : s.agents) {
+    const auto est = g.trajectory(a.id);
+    const auto truth = agent::agentKeyframes(s, a.id);
+    ASSERT_EQ(est.size(), truth.size());
+    double max_err = 0;
+    for (std::size_t i = 0; i < est.size(); ++i)
+      max_err = std::max(max_err, (est[i].second.translation() - truth[i].S_G_C_true.translation()).norm());
+    const double scale_ratio = est.back().second.scale() / truth.back().S_G_C_true.scale();
+    std::printf("agent %u: max position error %.3f m, scale ratio %.4f (initial guess off by %.2fx)\n",
+                a.id, max_err, scale_ratio, 1.0 / truth.front().S_G_C_true.scale());
+    EXPECT_LT(max_err, 0.1);
+    EXPECT_NEAR(scale_ratio, 1.0, 0.002);
+  }
+}
+
+TEST(FusionSolver, LatestCovarianceIsPositiveDefinite) {
+  const auto s = smallScenario(true, 2);
+  SwarmGraph g({}, s.setups, s.anchors);
+  FusionSolver solver(g, {});
+  for (const auto& e : s.events) {
+    feed(g, e);
+    if (e.kind == agent::Event::Kind::kKeyframe) solver.update();
+  }
+  for (const auto& a : s.agents) {
+    const auto C = solver.latestCovariance(a.id);
+    ASSERT_TRUE(C.has_value());
+    EXPECT_TRUE(C->isApprox(C->transpose(), 1e-9));
+    Eigen::SelfAdjointEigenSolver<Mat7> es(*C);
+    EXPECT_GT(es.eigenvalues().minCoeff(), 0.0);
+    // Position uncertainty of a ranged agent is sub-metre.
+    EXPECT_LT(std::sqrt(C->block<3, 3>(0, 0).trace()), 5.0);
+  }
+  EXPECT_FALSE(solver.latestCovariance(99).has_value());
+}
