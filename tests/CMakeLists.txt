@@ -17,3 +17,6 @@ target_link_libraries(test_factors PRIVATE covor::fusion)
 
 covor_test(test_graph test_graph.cc)
 target_link_libraries(test_graph PRIVATE covor::agent)
+
+covor_test(test_replay test_replay.cc)
+target_link_libraries(test_replay PRIVATE covor::agent)

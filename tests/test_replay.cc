@@ -1,0 +1,151 @@
+// End to end on real KITTI-00 ground truth (shortened), plus trajectory I/O
+// and configuration errors.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "covor/agent/replay.h"
+#include "covor/config/json_config.h"
+#include "covor/vo/trajectory_io.h"
+
+using namespace covor;
+
+namespace {
+std::string sourceDir() {
+  const char* d = std::getenv("COVOR_SOURCE_DIR");
+  return d ? d : ".";
+}
+vo::Trajectory kitti00() {
+  return vo::readKitti(sourceDir() + "/data/kitti00/00.txt", sourceDir() + "/data/kitti00/times.txt");
+}
+std::string tmpFile(const std::string& name, const std::string& content) {
+  const auto p = std::filesystem::temp_directory_path() / ("covor_test_" + name);
+  std::ofstream(p) << content;
+  return p.string();
+}
+}  // namespace
+
+TEST(TrajectoryIo, ReadsKittiWithAndWithoutLabelsAndRoundTripsTum) {
+  const auto gt = kitti00();
+  ASSERT_EQ(gt.size(), 4541u);
+  EXPECT_NEAR(gt.back().t, 470.5816, 1e-3);
+  EXPECT_NEAR(vo::pathLength(gt), 3724.0, 5.0);  // SOURCE.md: ~3724 m
+  const auto labelled = tmpFile("labelled.txt",
+                                "P0: 1 0 0 1 0 1 0 2 0 0 1 3\nP1: 1 0 0 4 0 1 0 5 0 0 1 6\n");
+  const auto t = vo::readKitti(labelled);
+  ASSERT_EQ(t.size(), 2u);
+  EXPECT_NEAR(t[1].S_W_C.translation().z(), 6.0, 1e-12);
+  // TUM write/read round trip.
+  vo::Trajectory part(gt.begin(), gt.begin() + 50);
+  const auto out = (std::filesystem::temp_directory_path() / "covor_test_rt.tum").string();
+  vo::writeTum(out, part);
+  const auto back = vo::readAny(out);
+  ASSERT_EQ(back.size(), part.size());
+  for (std::size_t i = 0; i < part.size(); ++i) {
+    EXPECT_NEAR(back[i].t, part[i].t, 1e-6);
+    EXPECT_LT((back[i].S_W_C.translation() - part[i].S_W_C.translation()).norm(), 1e-5);
+    EXPECT_LT(back[i].S_W_C.quat().angularDistance(part[i].S_W_C.quat()), 1e-6);
+  }
+}
+
+TEST(TrajectoryIo, BadFilesGiveClearErrors) {
+  auto expectError = [](const std::string& path, const std::string& needle) {
+    try {
+      vo::readAny(path);
+      ADD_FAILURE() << "no error for " << path;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  expectError("/nonexistent/poses.txt", "cannot open");
+  expectError(tmpFile("short.txt", "1 2 3\n"), "neither TUM");
+  expectError(tmpFile("nan.txt", "1 0 0 1 0 1 0 2 0 0 1 x\n"), ":1: not a number");
+  expectError(tmpFile("rot.txt", "2 0 0 1 0 1 0 2 0 0 1 3\n"), "not a rotation");
+  expectError(tmpFile("tum.txt", "1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n"), ":2: timestamps must increase");
+  expectError(tmpFile("empty.txt", "# nothing\n"), "empty");
+  EXPECT_THROW(vo::readKitti(sourceDir() + "/data/kitti00/00.txt", tmpFile("times.txt", "0\n0.1\n")),
+               std::runtime_error);
+}
+
+TEST(Config, ErrorsNameTheKeyPath) {
+  auto expectError = [](const std::string& text, const std::string& path) {
+    const auto j = config::Json::parse(text);
+    const config::Node root(j, "cfg");
+    try {
+      config::parseSolverConfig(root.child("solver"));
+      config::parseGraphConfig(root.child("graph"));
+      ADD_FAILURE() << "no error for " << text;
+    } catch (const config::ConfigError& e) {
+      EXPECT_EQ(e.path(), path) << e.what();
+    }
+  };
+  expectError(R"({"solver": {"window": -3}})", "cfg/solver/window");
+  expectError(R"({"solver": {"widnow": 3}})", "cfg/solver/widnow");
+  expectError(R"({"solver": {"loss": "tukey"}})", "cfg/solver/loss");
+  expectError(R"({"graph": {"max_range": "far"}})", "cfg/graph/max_range");
+  expectError(R"({"graph": {"estimate_bias": 1}})", "cfg/graph/estimate_bias");
+  EXPECT_THROW(config::loadJsonFile(tmpFile("bad.json", "{\"a\": ")), config::ConfigError);
+}
+
+TEST(Replay, FusionBeatsVoAndRecoversScaleOnShortKitti00) {
+  // First 1600 frames of KITTI-00 (about 1.3 km), 3 agents, the paper's anchor.
+  auto gt = kitti00();
+  gt.resize(1600);
+  agent::ScenarioConfig sc;
+  sc.agents = 3;
+  sc.seed = 3;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(sc.seed));
+  sc.anchors = {agent::defaultAnchor()};
+  const auto s = agent::buildScenario(gt, sc);
+  const auto r = agent::runReplay(s, {}, nullptr);
+  std::printf("%s", agent::formatTable(r).c_str());
+  double vo_sum = 0, fused_sum = 0;
+  for (const auto& a : r.agents) {
+    vo_sum += a.ate.at("vo");
+    fused_sum += a.ate.at("vo_inter_anchor");
+    // Monocular scale recovered from ranges (the fusion started from 1).
+    EXPECT_LT(a.final_scale_error, 0.05) << "agent " << a.id;
+    // Incremental ends where the canonical batch does.
+    EXPECT_NEAR(a.ate.at("vo_inter_anchor"), a.ate_batch.at("vo_inter_anchor"),
+                0.2 * a.ate_batch.at("vo_inter_anchor") + 0.1);
+    EXPECT_LT(a.ate.at("vo_inter_anchor"), 3.0) << "agent " << a.id;
+  }
+  EXPECT_LT(fused_sum, 0.7 * vo_sum);
+}
+
+TEST(Replay, WrongScaleRealTrajectoryComesOutMetric) {
+  // A "real" odometry file: ground truth with drift noise and a scale of 3.7.
+  auto gt = kitti00();
+  gt.resize(1200);
+  vo::Trajectory fake;
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n(0, 1);
+  fusion::Sim3d S;
+  for (std::size_t i = 0; i < gt.size(); ++i) {
+    if (i > 0) {
+      fusion::Sim3d rel = gt[i - 1].S_W_C.inverse() * gt[i].S_W_C;
+      fusion::Vec7 xi = fusion::Vec7::Zero();
+      xi.segment<3>(3) = Eigen::Vector3d(n(rng), n(rng), n(rng)) * 2e-4;
+      const Eigen::Vector3d t = (rel.translation() + Eigen::Vector3d(n(rng), n(rng), n(rng)) * 0.01) / 3.7;
+      S = S * fusion::Sim3d(rel.quat() * fusion::Sim3d::exp(xi).quat(), t, 0.0);
+    }
+    fake.push_back({gt[i].t, S});
+  }
+  const auto path = (std::filesystem::temp_directory_path() / "covor_test_fake_vo.txt").string();
+  vo::writeKitti(path, fake);
+  agent::ScenarioConfig sc;
+  sc.agents = 2;
+  sc.seed = 5;
+  sc.vo_trajectory = path;
+  sc.anchors = {agent::defaultAnchor()};
+  const auto r = agent::runReplay(agent::buildScenario(gt, sc), {}, nullptr);
+  std::printf("%s", agent::formatTable(r).c_str());
+  for (const auto& mr : r.modes) {
+    if (mr.mode != agent::Mode::kVoInterAnchor) continue;
+    for (const auto& [a, traj] : mr.incremental)
+      EXPECT_NEAR(traj.back().S_W_C.scale(), 3.7, 0.1) << "agent " << a;
+  }
+  for (const auto& a : r.agents) EXPECT_LT(a.ate.at("vo_inter_anchor"), 3.0) << "agent " << a.id;
+}
