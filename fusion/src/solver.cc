@@ -311,6 +311,14 @@ UpdateStats FusionSolver::finish() {
     solveOver(graph_.activeNodes(), true, config_.max_iterations, false);
     for (AgentId a : became) initialised_[a] = true;
   }
+  // Re-decide every gate from the robust solution, as the batch does, so
+  // that the end result does not depend on the path taken.
+  std::int64_t restored = 0;
+  for (auto& f : graph_.factors()) {
+    restored += f.gated ? 1 : 0;
+    f.gated = false;
+  }
+  graph_.countGated(-restored);
   const auto nodes = graph_.activeNodes();
   const SolveResult r = solveOver(nodes, true, config_.batch_max_iterations, true);
   noteRanged(fresh);

@@ -37,10 +37,10 @@ struct SolverConfig {
   bool gating = true;
   double gate_chi2 = 16.0;  ///< 1-dof bound on the normalised squared range residual
   int window = 8;           ///< keyframes per agent in the incremental window
-  double check_chi2 = 1.0;
-  int max_keyframes_between_solves = 12;  ///< total over all agents
-  int full_solve_every = 200;             ///< keyframes (total), 0 = never
-  int max_iterations = 10;
+  double check_chi2 = 4.0;
+  int max_keyframes_between_solves = 40;  ///< total over all agents
+  int full_solve_every = 0;               ///< keyframes (total), 0 = never
+  int max_iterations = 5;
   int batch_max_iterations = 100;
   /// Scale initialisation: until an agent has had this many ranges in a
   /// solve, its ranges are solved without robust loss and without gating
