@@ -1,0 +1,5 @@
+find_package(benchmark REQUIRED)
+add_executable(bench_fusion bench_fusion.cc)
+target_link_libraries(bench_fusion PRIVATE covor::agent benchmark::benchmark)
+target_compile_definitions(bench_fusion PRIVATE COVOR_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
+covor_warnings(bench_fusion)

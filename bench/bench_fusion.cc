@@ -1,0 +1,113 @@
+// Fusion cost per keyframe against the number of agents and the graph size.
+// Run: build/bench/bench_fusion   (prints a table of per-update cost by graph
+// size quartile after the Google Benchmark output).
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <cstdio>
+#include <map>
+
+#include "covor/agent/scenario.h"
+#include "covor/fusion/solver.h"
+
+using namespace covor;
+
+namespace {
+const vo::Trajectory& kitti00() {
+  static const vo::Trajectory t =
+      vo::readKitti(COVOR_DATA_DIR "/kitti00/00.txt", COVOR_DATA_DIR "/kitti00/times.txt");
+  return t;
+}
+
+struct Run {
+  double total_ms = 0;
+  std::size_t keyframes = 0, solves = 0;
+  std::vector<double> quartile_ms_per_kf;  ///< DataFusion per keyframe in each quarter of the run
+  std::vector<std::size_t> quartile_graph;  ///< graph size (keyframes) at the end of each quarter
+};
+
+Run runOnce(int agents) {
+  agent::ScenarioConfig sc;
+  sc.agents = agents;
+  sc.seed = 1;
+  sc.anchors = {agent::defaultAnchor()};
+  const auto s = agent::buildScenario(kitti00(), sc);
+  fusion::SwarmGraph g({}, s.setups, s.anchors);
+  fusion::FusionSolver solver(g, {});
+  std::size_t nkf = 0;
+  for (const auto& e : s.events) nkf += e.kind == agent::Event::Kind::kKeyframe;
+  Run r;
+  r.quartile_ms_per_kf.assign(4, 0.0);
+  r.quartile_graph.assign(4, 0);
+  std::vector<std::size_t> q_kf(4, 0);
+  for (const auto& e : s.events) {
+    switch (e.kind) {
+      case agent::Event::Kind::kKeyframe: {
+        g.addKeyframe(e.kf);
+        const auto st = solver.update();
+        const std::size_t q = std::min<std::size_t>(3, 4 * r.keyframes / nkf);
+        ++r.keyframes;
+        ++q_kf[q];
+        r.quartile_graph[q] = g.numActiveTotal();
+        if (st.solved) {
+          r.total_ms += st.fusion_ms;
+          r.quartile_ms_per_kf[q] += st.fusion_ms;
+          ++r.solves;
+        }
+        break;
+      }
+      case agent::Event::Kind::kInterRange:
+        g.addInterRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+        break;
+      case agent::Event::Kind::kAnchorRange:
+        g.addAnchorRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+        break;
+    }
+  }
+  for (int q = 0; q < 4; ++q)
+    if (q_kf[static_cast<std::size_t>(q)])
+      r.quartile_ms_per_kf[static_cast<std::size_t>(q)] /= static_cast<double>(q_kf[static_cast<std::size_t>(q)]);
+  return r;
+}
+
+std::map<int, Run> g_runs;  // filled by the benchmarks, printed at the end (single-threaded main)
+
+void BM_DataFusionPerKeyframe(benchmark::State& state) {
+  const int agents = static_cast<int>(state.range(0));
+  Run r;
+  for (auto _ : state) r = runOnce(agents);
+  state.counters["keyframes"] = static_cast<double>(r.keyframes);
+  state.counters["solves"] = static_cast<double>(r.solves);
+  state.counters["ms_per_kf"] = r.total_ms / static_cast<double>(r.keyframes);
+  g_runs[agents] = r;
+}
+BENCHMARK(BM_DataFusionPerKeyframe)->Arg(4)->Arg(8)->Arg(16)->Iterations(1)->Unit(benchmark::kMillisecond);
+
+void BM_Sim3ExpLog(benchmark::State& state) {
+  fusion::Vec7 xi;
+  xi << 0.3, -0.2, 0.1, 0.2, 0.1, -0.3, 0.05;
+  for (auto _ : state) {
+    auto S = fusion::Sim3d::exp(xi);
+    benchmark::DoNotOptimize(xi = S.log());
+  }
+}
+BENCHMARK(BM_Sim3ExpLog);
+}  // namespace
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  if (!g_runs.empty()) {
+    std::printf("\nDataFusion cost per keyframe [ms] by quarter of the run (graph size at its end):\n");
+    std::printf("agents  keyframes   Q1            Q2            Q3            Q4\n");
+    for (const auto& [a, r] : g_runs) {
+      std::printf("%6d %10zu", a, r.keyframes);
+      for (int q = 0; q < 4; ++q)
+        std::printf("   %.3f (%5zu)", r.quartile_ms_per_kf[static_cast<std::size_t>(q)],
+                    r.quartile_graph[static_cast<std::size_t>(q)]);
+      std::printf("\n");
+    }
+  }
+  benchmark::Shutdown();
+  return 0;
+}
