@@ -1,6 +1,9 @@
 add_library(covor_ranging
-  src/uwb_simulator.cc)
+  src/uwb_simulator.cc
+  src/line_protocols.cc
+  src/range_source.cc
+  src/serial_source.cc)
 add_library(covor::ranging ALIAS covor_ranging)
 target_include_directories(covor_ranging PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(covor_ranging PUBLIC covor::fusion Eigen3::Eigen)
+target_link_libraries(covor_ranging PUBLIC covor::fusion Eigen3::Eigen spdlog::spdlog)
 covor_warnings(covor_ranging)

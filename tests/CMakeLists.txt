@@ -20,3 +20,6 @@ target_link_libraries(test_graph PRIVATE covor::agent)
 
 covor_test(test_replay test_replay.cc)
 target_link_libraries(test_replay PRIVATE covor::agent)
+
+covor_test(test_ranging test_ranging.cc)
+target_link_libraries(test_ranging PRIVATE covor::ranging util)

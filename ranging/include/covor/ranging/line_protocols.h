@@ -1,0 +1,102 @@
+// Pure decoders of UWB device output: bytes -> lines -> RangeSamples.
+//
+// Protocols (docs/uwb_serial.md):
+//  * DWM1001 (Decawave/Qorvo PANS firmware) UART shell, `lec` output:
+//      DIST,<n>,AN0,<id>,<x>,<y>,<z>,<d>,AN1,...,POS,<x>,<y>,<z>,<qf>
+//    and `les` output:
+//      <id>[<x>,<y>,<z>]=<d> <id>[...]=<d> ... le_us=<us> est[<x>,<y>,<z>,<qf>]
+//    <id> is the anchor's 16-bit short id in hex; it is the anchor id of the sample.
+//  * CoVOR line protocol for custom firmware (NMEA-like, XOR checksum):
+//      $CVR,<t_ms>,<A|N>,<peer>,<range_m>[,<rx_dbm>,<fp_dbm>]*<HH>
+//    A = peer is an agent, N = peer is an anchor (node).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "covor/ranging/range_sample.h"
+
+namespace covor::ranging {
+
+struct DecodeStats {
+  std::uint64_t lines = 0;
+  std::uint64_t samples = 0;
+  std::uint64_t ignored = 0;         ///< prompts, echoes, other shell output
+  std::uint64_t garbled = 0;         ///< a line of the protocol that does not parse
+  std::uint64_t bad_checksum = 0;
+  std::uint64_t impossible = 0;      ///< negative, NaN or beyond max range
+  std::uint64_t backwards = 0;       ///< device time went backwards (sample dropped)
+  std::uint64_t device_resets = 0;   ///< large backwards jump taken as a device restart
+  std::uint64_t too_long = 0;        ///< line longer than the limit, dropped
+  std::uint64_t rejected() const { return garbled + bad_checksum + impossible + backwards + too_long; }
+};
+
+/// Splits a byte stream into lines (\n or \r\n; \r alone also ends a line, as
+/// the DWM1001 shell sends), keeping a partial line across calls. Lines
+/// longer than max_len are dropped and counted.
+class LineSplitter {
+ public:
+  explicit LineSplitter(std::size_t max_len = 1024) : max_len_(max_len) {}
+  /// Appends complete lines to `out`.
+  void process(std::string_view bytes, std::vector<std::string>& out, DecodeStats& stats);
+  void reset() {
+    partial_.clear();
+    overflow_ = false;
+  }
+
+ private:
+  std::size_t max_len_;
+  std::string partial_;
+  bool overflow_ = false;
+};
+
+struct DecoderConfig {
+  std::uint32_t agent = 0;    ///< the measuring agent (this robot)
+  double max_range = 200.0;   ///< [m]
+  double sigma = 0.1;         ///< sigma put in the samples [m]
+  /// A device time that goes back more than this [s] is a device restart.
+  double reset_jump = 10.0;
+};
+
+/// Decodes one protocol's lines. `t_host` is the host's receive time [s],
+/// used as the sample time when the protocol carries none.
+class LineDecoder {
+ public:
+  virtual ~LineDecoder() = default;
+  virtual void process(std::string_view line, double t_host, std::vector<RangeSample>& out,
+                       DecodeStats& stats) = 0;
+};
+
+class Dwm1001Decoder final : public LineDecoder {
+ public:
+  explicit Dwm1001Decoder(DecoderConfig c) : c_(c) {}
+  void process(std::string_view line, double t_host, std::vector<RangeSample>& out,
+               DecodeStats& stats) override;
+
+ private:
+  DecoderConfig c_;
+};
+
+class CovorLineDecoder final : public LineDecoder {
+ public:
+  explicit CovorLineDecoder(DecoderConfig c) : c_(c) {}
+  void process(std::string_view line, double t_host, std::vector<RangeSample>& out,
+               DecodeStats& stats) override;
+
+ private:
+  DecoderConfig c_;
+  bool have_last_ = false;
+  double last_device_t_ = 0.0;
+  double offset_ = 0.0;  ///< host time - device time at the first sample after a (re)start
+};
+
+std::unique_ptr<LineDecoder> makeDecoder(const std::string& protocol, DecoderConfig c);
+
+/// Formats a CoVOR protocol line with its checksum (for tests and simulators).
+std::string formatCovorLine(double t_ms, bool peer_is_anchor, std::uint32_t peer, double range_m,
+                            double rx_dbm, double fp_dbm);
+
+}  // namespace covor::ranging

@@ -1,0 +1,58 @@
+// Range sources behind one interface: the ranging thread calls poll() in a
+// loop; every source returns within the timeout (a stalled device never
+// blocks the thread forever).
+#pragma once
+
+#include <chrono>
+#include <string>
+#include <vector>
+
+#include "covor/ranging/line_protocols.h"
+#include "covor/ranging/range_sample.h"
+
+namespace covor::ranging {
+
+struct SourceStats {
+  DecodeStats decode;
+  std::uint64_t reopens = 0;      ///< successful (re)opens of a device
+  std::uint64_t open_failures = 0;
+  std::uint64_t disconnects = 0;
+};
+
+class RangeSource {
+ public:
+  virtual ~RangeSource() = default;
+  /// Appends the samples available within `timeout` to `out`; returns how many.
+  virtual std::size_t poll(std::chrono::milliseconds timeout, std::vector<RangeSample>& out) = 0;
+  /// True when a finite source (a replayed log) has nothing more to give.
+  virtual bool finished() const { return false; }
+  virtual const SourceStats& stats() const = 0;
+};
+
+/// CSV log replay (docs/uwb_csv.md):
+///   # comment
+///   t,agent,kind,peer,range,sigma[,rx_power_dbm,fp_power_dbm]
+/// kind is "agent" or "anchor". Bad rows are counted and skipped, never fatal.
+/// Opening a missing file throws std::runtime_error.
+class CsvReplaySource final : public RangeSource {
+ public:
+  explicit CsvReplaySource(const std::string& path, double max_range = 200.0);
+  /// Emits every sample with t <= until (all remaining when until is +inf).
+  std::size_t pollUntil(double until, std::vector<RangeSample>& out);
+  std::size_t poll(std::chrono::milliseconds timeout, std::vector<RangeSample>& out) override;
+  bool finished() const override { return next_ >= samples_.size(); }
+  const SourceStats& stats() const override { return stats_; }
+  const std::vector<RangeSample>& all() const { return samples_; }
+
+ private:
+  std::vector<RangeSample> samples_;
+  std::size_t next_ = 0;
+  SourceStats stats_;
+};
+
+/// Parses one CSV row; false for a malformed row.
+bool parseCsvRow(const std::string& line, RangeSample* s);
+std::string formatCsvRow(const RangeSample& s);
+void writeCsv(const std::string& path, const std::vector<RangeSample>& samples);
+
+}  // namespace covor::ranging

@@ -1,0 +1,258 @@
+// Ranging: decoders (captured and fuzzed bytes), pty end-to-end with unplug
+// and replug, CSV replay, two-way de-duplication.
+#include <fcntl.h>
+#include <pty.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <thread>
+
+#include "covor/ranging/dedup.h"
+#include "covor/ranging/line_protocols.h"
+#include "covor/ranging/range_source.h"
+#include "covor/ranging/serial_source.h"
+
+using namespace covor::ranging;
+
+namespace {
+constexpr unsigned kSeed = 1234;
+
+// DWM1001 PANS shell output as printed by the firmware (lec, les, lep and the
+// prompt), e.g. as captured in public integration notes.
+const char* kLec =
+    "DIST,4,AN0,022E,7.94,8.03,0.00,3.44,AN1,9280,7.95,0.00,0.00,5.68,AN2,DCAE,0.00,8.03,0.00,7.76,"
+    "AN3,5431,0.00,0.00,0.00,8.73,POS,6.95,5.37,-1.97,52\r\n";
+const char* kLes =
+    "022E[7.94,8.03,0.00]=3.38 9280[7.95,0.00,0.00]=5.49 DCAE[0.00,8.03,0.00]=7.73 "
+    "5431[0.00,0.00,0.00]=9.01 le_us=3082 est[6.97,5.17,-1.77,53]\r\n";
+
+std::vector<RangeSample> decodeAll(LineDecoder& d, const std::string& bytes, DecodeStats& st) {
+  LineSplitter split;
+  std::vector<std::string> lines;
+  split.process(bytes, lines, st);
+  std::vector<RangeSample> out;
+  for (const auto& l : lines) d.process(l, 1.0, out, st);
+  return out;
+}
+}  // namespace
+
+TEST(Dwm1001, DecodesLecAndLes) {
+  Dwm1001Decoder d({7, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  const auto s = decodeAll(d, std::string("dwm> lec\r\n") + kLec + "POS,7.10,5.24,-2.03,53\r\n" + kLes, st);
+  ASSERT_EQ(s.size(), 8u);
+  EXPECT_EQ(s[0].peer, 0x022Eu);
+  EXPECT_EQ(s[0].peer_kind, RangeSample::PeerKind::kAnchor);
+  EXPECT_EQ(s[0].agent, 7u);
+  EXPECT_DOUBLE_EQ(s[0].range, 3.44);
+  EXPECT_EQ(s[3].peer, 0x5431u);
+  EXPECT_DOUBLE_EQ(s[3].range, 8.73);
+  EXPECT_DOUBLE_EQ(s[4].range, 3.38);
+  EXPECT_DOUBLE_EQ(s[7].range, 9.01);
+  EXPECT_EQ(st.rejected(), 0u);
+  EXPECT_EQ(st.ignored, 2u);  // prompt echo and the position-only line
+}
+
+TEST(Dwm1001, RejectsConvolutedAndImpossibleLines) {
+  Dwm1001Decoder d({1, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  // Two reports run together at high update rates (a known firmware artefact).
+  const std::string convoluted = "DIST,4,AN0,0090,0.00,0.00,0.00,3.25,AN1,DIST,4,AN0,0090,0.00\r\n";
+  const std::string negative = "DIST,1,AN0,0090,0.00,0.00,0.00,-3.25\r\n";
+  const std::string far = "DIST,1,AN0,0090,0.00,0.00,0.00,999.0\r\n";
+  const std::string nan = "DIST,1,AN0,0090,0.00,0.00,0.00,nan\r\n";
+  const auto s = decodeAll(d, convoluted + negative + far + nan, st);
+  EXPECT_TRUE(s.empty());
+  EXPECT_EQ(st.garbled, 1u);
+  EXPECT_EQ(st.impossible, 3u);
+}
+
+TEST(CovorProtocol, ChecksumsTimesAndResets) {
+  CovorLineDecoder d({3, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  std::string bytes = formatCovorLine(60000, false, 2, 12.345, -80.5, -82.0);
+  bytes += formatCovorLine(60100, true, 9, 4.5, -70, -71);
+  std::string bad = formatCovorLine(60200, true, 9, 4.6, -70, -71);
+  bad[7] = bad[7] == '5' ? '6' : '5';  // corrupt a digit: checksum fails
+  bytes += bad;
+  bytes += formatCovorLine(60050, true, 9, 4.7, -70, -71);  // time went backwards 50 ms
+  bytes += formatCovorLine(30, true, 9, 4.8, -70, -71);    // device restart
+  bytes += formatCovorLine(80, true, 9, -1.0, -70, -71);   // impossible
+  const auto s = decodeAll(d, bytes, st);
+  ASSERT_EQ(s.size(), 3u);  // 60000, 60100 and the one after the restart
+  EXPECT_EQ(s[0].peer_kind, RangeSample::PeerKind::kAgent);
+  EXPECT_EQ(s[0].peer, 2u);
+  EXPECT_NEAR(s[0].range, 12.345, 1e-9);
+  EXPECT_NEAR(s[0].rx_power_dbm, -80.5, 1e-9);
+  EXPECT_NEAR(s[1].t - s[0].t, 0.1, 1e-9);  // device clock spacing kept
+  EXPECT_EQ(st.bad_checksum, 1u);
+  EXPECT_EQ(st.backwards, 1u);
+  EXPECT_EQ(st.device_resets, 1u);
+  EXPECT_EQ(st.impossible, 1u);
+}
+
+TEST(Decoders, SurviveFuzzedBytes) {
+  std::printf("seed %u\n", kSeed);
+  std::mt19937 rng(kSeed);
+  const std::string good = std::string(kLec) + kLes + formatCovorLine(5, true, 1, 3.0, -80, -80);
+  for (int proto = 0; proto < 2; ++proto) {
+    auto d = makeDecoder(proto ? "covor" : "dwm1001", {1, 200.0, 0.1, 10.0});
+    LineSplitter split(256);
+    DecodeStats st;
+    std::vector<RangeSample> out;
+    for (int i = 0; i < 3000; ++i) {
+      std::string chunk = good;
+      // Mutate: flip, insert and delete bytes; sometimes pure noise.
+      const int mutations = static_cast<int>(rng() % 6);
+      for (int m = 0; m < mutations; ++m) {
+        const std::size_t pos = rng() % chunk.size();
+        switch (rng() % 3) {
+          case 0: chunk[pos] = static_cast<char>(rng() % 256); break;
+          case 1: chunk.insert(pos, 1, static_cast<char>(rng() % 256)); break;
+          default: chunk.erase(pos, 1); break;
+        }
+      }
+      if (rng() % 10 == 0) chunk = std::string(rng() % 600, static_cast<char>(rng() % 256));
+      // Feed in random-sized pieces (partial lines).
+      std::size_t off = 0;
+      while (off < chunk.size()) {
+        const std::size_t n = std::min<std::size_t>(chunk.size() - off, 1 + rng() % 40);
+        std::vector<std::string> lines;
+        split.process(std::string_view(chunk).substr(off, n), lines, st);
+        for (const auto& l : lines) d->process(l, 1.0, out, st);
+        off += n;
+      }
+    }
+    for (const auto& s : out) {
+      EXPECT_TRUE(std::isfinite(s.range));
+      EXPECT_GT(s.range, 0.0);
+      EXPECT_LE(s.range, 200.0);
+    }
+    EXPECT_GT(st.samples, 0u);
+    EXPECT_GT(st.rejected(), 0u);
+  }
+}
+
+namespace {
+struct Pty {
+  int master = -1;
+  std::string slave_name;
+  Pty() {
+    int slave = -1;
+    char name[256];
+    EXPECT_EQ(::openpty(&master, &slave, name, nullptr, nullptr), 0);
+    slave_name = name;
+    ::close(slave);  // the reader opens it by path
+  }
+  ~Pty() { close(); }
+  void close() {
+    if (master >= 0) ::close(master);
+    master = -1;
+  }
+  void write(const std::string& s) const { ASSERT_EQ(::write(master, s.data(), s.size()), static_cast<ssize_t>(s.size())); }
+};
+
+double wallClock() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+}  // namespace
+
+TEST(SerialSource, PtyEndToEndWithUnplugAndReplug) {
+  const auto link = std::filesystem::temp_directory_path() / ("covor_uwb_" + std::to_string(::getpid()));
+  std::filesystem::remove(link);
+  auto pty = std::make_unique<Pty>();
+  std::filesystem::create_symlink(pty->slave_name, link);  // like /dev/serial/by-id/...
+
+  SerialSourceConfig cfg;
+  cfg.device = link.string();
+  cfg.protocol = "covor";
+  cfg.backoff_initial_s = 0.02;
+  cfg.backoff_max_s = 0.2;
+  cfg.decoder = {5, 200.0, 0.1, 10.0};
+  SerialSource src(cfg, wallClock, nullptr);
+  std::vector<RangeSample> out;
+  auto pump = [&](std::size_t want, double max_s) {
+    const double t0 = wallClock();
+    while (out.size() < want && wallClock() - t0 < max_s) src.poll(std::chrono::milliseconds(20), out);
+  };
+  src.poll(std::chrono::milliseconds(10), out);  // opens
+  ASSERT_TRUE(src.connected());
+  // A line split over two writes, garbage in between, then more lines.
+  const std::string l1 = formatCovorLine(100, false, 2, 10.0, -80, -81);
+  pty->write(l1.substr(0, 9));
+  src.poll(std::chrono::milliseconds(20), out);
+  pty->write(l1.substr(9) + "\x01\x02garbage$CVR,zz*00\r\n");
+  pty->write(formatCovorLine(200, true, 4, 3.5, -75, -76));
+  pump(2, 2.0);
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_NEAR(out[0].range, 10.0, 1e-9);
+  EXPECT_EQ(out[1].peer, 4u);
+  EXPECT_GE(src.stats().decode.rejected(), 1u);
+
+  // Unplug: the device disappears. The reader notices, keeps polling without
+  // blocking, and reconnects when a device shows up at the same path.
+  pty.reset();
+  std::filesystem::remove(link);
+  const double t_unplug = wallClock();
+  for (int i = 0; i < 20; ++i) src.poll(std::chrono::milliseconds(10), out);
+  EXPECT_LT(wallClock() - t_unplug, 2.0) << "poll must honour its timeout";
+  EXPECT_FALSE(src.connected());
+  EXPECT_GE(src.stats().disconnects, 1u);
+  pty = std::make_unique<Pty>();
+  std::filesystem::create_symlink(pty->slave_name, link);
+  const double t0 = wallClock();
+  while (!src.connected() && wallClock() - t0 < 3.0) src.poll(std::chrono::milliseconds(20), out);
+  ASSERT_TRUE(src.connected());
+  pty->write(formatCovorLine(300, true, 4, 3.6, -75, -76));
+  pump(3, 2.0);
+  ASSERT_EQ(out.size(), 3u);
+  EXPECT_NEAR(out[2].range, 3.6, 1e-9);
+  EXPECT_GE(src.stats().reopens, 2u);
+  std::filesystem::remove(link);
+}
+
+TEST(CsvReplay, RoundTripAndBadRows) {
+  const auto path = (std::filesystem::temp_directory_path() / "covor_test_ranges.csv").string();
+  std::vector<RangeSample> in(3);
+  in[0] = {1, RangeSample::PeerKind::kAgent, 2, 0.5, 10.25, 0.1};
+  in[1] = {1, RangeSample::PeerKind::kAnchor, 0, 0.6, 30.5, 0.2, -80.0, -83.5};
+  in[2] = {2, RangeSample::PeerKind::kAgent, 1, 0.7, 11.0, 0.1};
+  writeCsv(path, in);
+  {
+    std::ofstream f(path, std::ios::app);
+    f << "0.8,1,agent,2,nan,0.1\n0.9,1,robot,2,1.0,0.1\nnot,a,row\n0.1,1,agent,2,1.0,0.1\n1.0,1,agent,2,-4,0.1\n";
+  }
+  CsvReplaySource src(path);
+  EXPECT_EQ(src.all().size(), 3u);
+  EXPECT_EQ(src.stats().decode.garbled, 2u);
+  EXPECT_EQ(src.stats().decode.impossible, 2u);
+  EXPECT_EQ(src.stats().decode.backwards, 1u);
+  std::vector<RangeSample> out;
+  EXPECT_EQ(src.pollUntil(0.55, out), 1u);
+  EXPECT_EQ(src.pollUntil(10, out), 2u);
+  EXPECT_TRUE(src.finished());
+  EXPECT_NEAR(out[1].fp_power_dbm, -83.5, 1e-9);
+  EXPECT_EQ(out[1].peer_kind, RangeSample::PeerKind::kAnchor);
+  EXPECT_THROW(CsvReplaySource("/nonexistent.csv"), std::runtime_error);
+}
+
+TEST(TwoWayDedup, EachMeasurementOnce) {
+  TwoWayDeduplicator d(5.0);
+  RangeSample a{1, RangeSample::PeerKind::kAgent, 2, 10.0, 5.0, 0.1};
+  RangeSample b{2, RangeSample::PeerKind::kAgent, 1, 10.0, 5.0, 0.1};  // the other end
+  RangeSample c{1, RangeSample::PeerKind::kAnchor, 2, 10.0, 5.0, 0.1}; // anchor 2: another link
+  EXPECT_TRUE(d.accept(a));
+  EXPECT_FALSE(d.accept(b));
+  EXPECT_TRUE(d.accept(c));
+  EXPECT_FALSE(d.accept(a));
+  EXPECT_EQ(d.duplicates(), 2u);
+  RangeSample later = a;
+  later.t = 100.0;
+  EXPECT_TRUE(d.accept(later));
+}
