@@ -17,3 +17,7 @@ target_compile_definitions(covor-replay PRIVATE
 covor_warnings(covor-replay)
 install(TARGETS covor-replay RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/data/ DESTINATION ${CMAKE_INSTALL_DATADIR}/covor)
+
+add_executable(covor-lias-fuse src/lias_main.cc)
+target_link_libraries(covor-lias-fuse PRIVATE covor::agent)
+covor_warnings(covor-lias-fuse)

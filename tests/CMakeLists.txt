@@ -23,3 +23,6 @@ target_link_libraries(test_replay PRIVATE covor::agent)
 
 covor_test(test_ranging test_ranging.cc)
 target_link_libraries(test_ranging PRIVATE covor::ranging util)
+
+covor_test(test_uwb_fit test_uwb_fit.cc)
+target_link_libraries(test_uwb_fit PRIVATE covor::ranging covor::fusion)

@@ -1,0 +1,111 @@
+// The UWB model fit: recovers known parameters from simulated ranges; fits
+// the real LIAS data (fit on "mid", validate on "fast"); and the fusion's bias
+// state recovers a known bias.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+
+#include "covor/fusion/solver.h"
+#include "covor/ranging/uwb_fit.h"
+#include "covor/ranging/uwb_simulator.h"
+
+using namespace covor;
+using namespace covor::ranging;
+
+namespace {
+std::string sharedData() {
+  const char* d = std::getenv("COVOR_SHARED_DATA");
+  return d ? d : "../shared/data";
+}
+}  // namespace
+
+TEST(UwbFit, RecoversSimulatedParameters) {
+  const std::uint64_t seed = 99;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
+  UwbModelConfig m;
+  m.b0 = 0.15;
+  m.b_dist = 0.01;
+  m.b_angle = 0.0;
+  m.sigma = 0.05;
+  m.multipath_sigma = 0.02;
+  m.multipath_tau = 5.0;
+  m.dropout = 0.0;
+  m.nlos_rate = 0.02;
+  UwbSimulator sim(m, seed);
+  std::vector<RangeObservation> obs;
+  const Eigen::Vector3d up(0, 0, 1);
+  for (int link = 0; link < 8; ++link) {
+    for (int k = 0; k < 6000; ++k) {  // 60 s at 100 Hz
+      const double t = 0.01 * k;
+      const Eigen::Vector3d p1(0, 0, 0);
+      const Eigen::Vector3d p2(2.0 + link + 1.5 * std::sin(0.2 * t + link), 0.5, 0.0);
+      auto s = sim.measure(1, RangeSample::PeerKind::kAnchor, static_cast<std::uint32_t>(link), t, p1, p2, up);
+      ASSERT_TRUE(s.has_value());
+      obs.push_back({"l" + std::to_string(link), t, (p2 - p1).norm(), s->range});
+    }
+  }
+  const UwbFit f = fitUwbModel(obs);
+  std::printf("b0 %.3f b_dist %.4f sigma %.3f white %.3f outliers %.3f tau %.2f sigma_m %.3f\n", f.b0, f.b_dist,
+              f.sigma, f.eta_sigma, f.outlier_fraction, f.multipath_tau, f.multipath_sigma_m);
+  EXPECT_NEAR(f.b0, m.b0, 0.03);
+  EXPECT_NEAR(f.b_dist, m.b_dist, 0.004);
+  EXPECT_NEAR(f.eta_sigma, m.sigma, 0.015);
+  EXPECT_NEAR(f.outlier_fraction, m.nlos_rate, 0.01);
+  const double sigma_m_true = m.multipath_sigma * std::sqrt(m.multipath_tau / 2.0);
+  EXPECT_NEAR(f.multipath_sigma_m, sigma_m_true, 0.4 * sigma_m_true);
+  EXPECT_NEAR(f.multipath_tau, m.multipath_tau, 0.5 * m.multipath_tau);
+}
+
+TEST(UwbFit, LiasFitOnMidValidatesOnFast) {
+  const std::string dir = sharedData() + "/uwb_lias_cuhksz_planar";
+  if (!std::filesystem::exists(dir + "/anchors.csv")) GTEST_SKIP() << "no LIAS data at " << dir;
+  const auto mid = readLiasRun(dir, "mid");
+  const auto fast = readLiasRun(dir, "fast");
+  const UwbFit f = fitUwbModel(mid.obs);
+  const UwbFit v = fitUwbModel(fast.obs);
+  const double pred = predictedMedianBias(f, fast.obs);
+  std::printf("mid: bias %.3f + %.4f d, sigma %.3f; fast: median %.3f, sigma %.3f; predicted median %.3f\n",
+              f.b0, f.b_dist, f.sigma, v.median_err, v.sigma, pred);
+  // The numbers SOURCE.md reports for these files.
+  EXPECT_NEAR(f.mean_err, 0.179, 0.003);
+  EXPECT_NEAR(v.median_err, 0.173, 0.003);
+  EXPECT_EQ(f.links.size(), 24u);
+  // Targets of the issue.
+  EXPECT_LT(std::abs(pred - v.median_err), 0.03);
+  EXPECT_NEAR(f.sigma / v.sigma, 1.0, 0.2);
+}
+
+TEST(BiasState, RecoversAKnownBias) {
+  // One agent driving a line past two anchors; ranges carry +0.25 m / -0.1 m.
+  fusion::AgentSetup a;
+  a.id = 1;
+  a.info_prior = fusion::makeInformation(0.01, 0.001, 0.001);
+  fusion::Anchor p, q;
+  p.id = 0;
+  p.p_G_anc = {5, 0, 10};
+  q.id = 1;
+  q.p_G_anc = {-5, 1, 20};
+  fusion::GraphConfig gc;
+  gc.estimate_bias = true;
+  gc.bias_prior_sigma = 1.0;
+  fusion::SwarmGraph g(gc, {a}, {p, q});
+  fusion::FusionSolver solver(g, {});
+  for (int k = 0; k < 60; ++k) {
+    const double z = 0.5 * k;
+    fusion::KeyframeMeasurement m;
+    m.agent = 1;
+    m.id = static_cast<fusion::KeyframeId>(k);
+    m.t = 0.25 * k;
+    m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0.02 * std::sin(k), 0, z), 0);
+    m.info_odom = fusion::makeInformation(0.01, 0.001, 0.001);
+    g.addKeyframe(m);
+    const Eigen::Vector3d pos = m.S_L_Ck.translation();
+    g.addAnchorRange({1, 0, m.t, (pos - p.p_G_anc).norm() + 0.25, 0.05});
+    g.addAnchorRange({1, 1, m.t, (pos - q.p_G_anc).norm() - 0.10, 0.05});
+    solver.update();
+  }
+  solver.finish();
+  EXPECT_NEAR(*g.bias(1, 0, true), 0.25, 0.03);
+  EXPECT_NEAR(*g.bias(1, 1, true), -0.10, 0.03);
+}
