@@ -25,13 +25,16 @@ find_package(Ceres REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(Threads REQUIRED)
+find_package(CycloneDDS REQUIRED)
 
 add_compile_definitions(COVOR_VERSION="${PROJECT_VERSION}")
 
+add_subdirectory(idl)
 add_subdirectory(fusion)
 add_subdirectory(config)
 add_subdirectory(vo)
 add_subdirectory(ranging)
+add_subdirectory(net)
 add_subdirectory(agent)
 
 if(COVOR_BUILD_TESTS)

@@ -1,10 +1,12 @@
 add_library(covor_agent
   src/scenario.cc
-  src/replay.cc)
+  src/replay.cc
+  src/agent_config.cc
+  src/agent_node.cc)
 add_library(covor::agent ALIAS covor_agent)
 target_include_directories(covor_agent PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(covor_agent PUBLIC covor::fusion covor::vo covor::ranging covor::config
-  nlohmann_json::nlohmann_json)
+target_link_libraries(covor_agent PUBLIC covor::fusion covor::vo covor::ranging covor::config covor::net
+  nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 covor_warnings(covor_agent)
 
 include(GNUInstallDirs)
@@ -21,3 +23,14 @@ install(DIRECTORY ${PROJECT_SOURCE_DIR}/data/ DESTINATION ${CMAKE_INSTALL_DATADI
 add_executable(covor-lias-fuse src/lias_main.cc)
 target_link_libraries(covor-lias-fuse PRIVATE covor::agent)
 covor_warnings(covor-lias-fuse)
+
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+add_executable(covor-agent src/agent_main.cc)
+target_link_libraries(covor-agent PRIVATE covor::agent PkgConfig::SYSTEMD)
+covor_warnings(covor-agent)
+install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+add_executable(covor-swarm-report src/swarm_report_main.cc)
+target_link_libraries(covor-swarm-report PRIVATE covor::agent)
+covor_warnings(covor-swarm-report)

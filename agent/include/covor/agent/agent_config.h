@@ -1,0 +1,45 @@
+// covor-agent configuration (JSON), validated at start; errors name the key
+// path. Samples: config/swarm_sim_agent.json, config/rover.json.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "covor/agent/scenario.h"
+#include "covor/fusion/solver.h"
+#include "covor/ranging/serial_source.h"
+
+namespace covor::agent {
+
+struct AgentConfig {
+  fusion::AgentId agent_id = 1;
+  std::uint32_t domain_id = 0;
+  std::string dds_config;  ///< XML; empty = the loopback unicast default
+  std::string output_dir = "out/agent";
+  double rate = 1.0;         ///< swarm time per wall time
+  double epoch_unix = 0.0;   ///< wall time [s since 1970] of swarm time 0; 0 = at start
+  double output_period_s = 2.0;
+  double status_period_s = 1.0;
+  double linger_s = 30.0;    ///< after own sources end, wait this long for peers
+
+  // Swarm description: from the scenario (simulation), or explicit (rover).
+  bool use_scenario = true;
+  std::string gt_path, times_path;
+  ScenarioConfig scenario;
+  std::vector<fusion::AgentSetup> agents;  ///< explicit swarm
+  std::vector<fusion::Anchor> anchors;
+
+  std::string odometry_source = "simulated";  ///< simulated | trajectory
+  std::string trajectory_path;                ///< for "trajectory": KITTI/TUM VO poses of this agent
+  std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
+  std::string csv_path;
+  ranging::SerialSourceConfig serial;
+
+  fusion::GraphConfig graph;
+  fusion::SolverConfig solver;
+};
+
+/// Parses and validates; throws config::ConfigError naming the key path.
+AgentConfig parseAgentConfig(const std::string& file);
+
+}  // namespace covor::agent

@@ -1,0 +1,60 @@
+// One robot's daemon: odometry, ranging, network and fusion threads joined by
+// bounded queues. No global state: several nodes can run in one process.
+#pragma once
+
+#include <spdlog/logger.h>
+
+#include <atomic>
+#include <memory>
+#include <string>
+#include <thread>
+#include <variant>
+
+#include "covor/agent/agent_config.h"
+#include "covor/agent/bounded_queue.h"
+
+namespace covor::agent {
+
+/// What the fusion thread consumes. `own` marks this agent's measurements.
+struct PeerStatus {
+  fusion::AgentId agent = 0;
+  std::uint32_t keyframes = 0, inter_ranges = 0, anchor_ranges = 0;
+  bool done = false;
+  bool complete = false;
+};
+using FusionInput = std::variant<fusion::KeyframeMeasurement, fusion::InterRangeMeasurement,
+                                 fusion::AnchorRangeMeasurement, PeerStatus>;
+struct FusionItem {
+  FusionInput value;
+  bool own = false;
+  fusion::AgentId from = 0;  ///< publishing agent (for range completeness counts)
+};
+
+/// What the network thread publishes.
+using NetOutput = std::variant<fusion::KeyframeMeasurement, fusion::InterRangeMeasurement,
+                               fusion::AnchorRangeMeasurement>;
+
+class AgentNode {
+ public:
+  AgentNode(AgentConfig config, std::shared_ptr<spdlog::logger> log);
+  ~AgentNode();
+  AgentNode(const AgentNode&) = delete;
+  AgentNode& operator=(const AgentNode&) = delete;
+
+  /// Starts the threads; returns when the node is set up (DDS up, sources open).
+  void start();
+  /// Asks every thread to stop (signal handler path); outputs are flushed.
+  void requestStop();
+  /// Blocks until the node finished (its data and its peers', or a stop).
+  void wait();
+  bool finished() const { return finished_.load(); }
+  /// A one-line status for systemd.
+  std::string statusLine() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  std::atomic<bool> finished_{false};
+};
+
+}  // namespace covor::agent

@@ -1,0 +1,158 @@
+#include "covor/agent/agent_config.h"
+
+#include <filesystem>
+
+#include "covor/config/json_config.h"
+
+namespace covor::agent {
+
+using config::ConfigError;
+using config::Node;
+
+namespace {
+fusion::Sim3d parsePose(const Node& n) {
+  n.allowOnly({"t", "q_xyzw", "scale"});
+  const auto t = n.numbers("t", 3);
+  const auto q = n.numbers("q_xyzw", 4);
+  const Eigen::Quaterniond qq(q[3], q[0], q[1], q[2]);
+  if (std::abs(qq.norm() - 1.0) > 1e-3) throw ConfigError(n.pathOf("q_xyzw"), "quaternion must have unit norm");
+  const double s = n.number("scale", 1.0, 1e-6, 1e6);
+  return fusion::Sim3d(qq.normalized(), Eigen::Vector3d(t[0], t[1], t[2]), std::log(s));
+}
+
+void requireFile(const Node& n, const std::string& key, const std::string& path) {
+  if (!std::filesystem::exists(path)) throw ConfigError(n.pathOf(key), "file not found: " + path);
+}
+}  // namespace
+
+AgentConfig parseAgentConfig(const std::string& file) {
+  const auto j = config::loadJsonFile(file);
+  const Node root(j, file + ":");
+  root.allowOnly({"agent_id", "domain_id", "dds_config", "output_dir", "rate", "epoch_unix", "output_period_s",
+                  "status_period_s", "linger_s", "scenario", "swarm", "odometry", "ranging", "fusion"});
+  AgentConfig c;
+  c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
+  if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
+  c.domain_id = static_cast<std::uint32_t>(root.integer("domain_id", 0, 0, 232));
+  c.dds_config = root.string("dds_config", "");
+  c.output_dir = root.string("output_dir", "out/agent_" + std::to_string(c.agent_id));
+  c.rate = root.number("rate", 1.0, 1e-3, 1e4);
+  c.epoch_unix = root.number("epoch_unix", 0.0, 0.0, 1e11);
+  c.output_period_s = root.number("output_period_s", c.output_period_s, 0.05, 3600);
+  c.status_period_s = root.number("status_period_s", c.status_period_s, 0.05, 3600);
+  c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
+
+  if (root.has("scenario") == root.has("swarm"))
+    throw ConfigError(root.path(), "exactly one of \"scenario\" (simulation) or \"swarm\" (explicit) is required");
+  if (root.has("scenario")) {
+    const Node s = root.child("scenario");
+    s.allowOnly({"gt", "times", "agents", "seed", "monocular", "uwb_rate_hz", "anchor", "vo_trajectory"});
+    c.use_scenario = true;
+    c.gt_path = s.string("gt");
+    requireFile(s, "gt", c.gt_path);
+    c.times_path = s.string("times", "");
+    if (!c.times_path.empty()) requireFile(s, "times", c.times_path);
+    c.scenario.agents = s.integer("agents", 4, 1, 64);
+    c.scenario.seed = static_cast<std::uint64_t>(s.integer("seed", 1, 0, 2147483647));
+    c.scenario.monocular = s.boolean("monocular", true);
+    c.scenario.uwb.rate_hz = s.number("uwb_rate_hz", 1.0, 0.01, 100);
+    if (s.boolean("anchor", true)) c.scenario.anchors = {defaultAnchor()};
+    c.scenario.vo_trajectory = s.string("vo_trajectory", "");
+    if (static_cast<int>(c.agent_id) > c.scenario.agents)
+      throw ConfigError(root.pathOf("agent_id"), "agent " + std::to_string(c.agent_id) + " is not in a swarm of " +
+                                                     std::to_string(c.scenario.agents));
+  } else {
+    c.use_scenario = false;
+    const Node s = root.child("swarm");
+    s.allowOnly({"agents", "anchors"});
+    if (!s.has("agents") || !s.json().at("agents").is_array() || s.json().at("agents").empty())
+      throw ConfigError(s.pathOf("agents"), "expected a non-empty array of agents");
+    const auto& arr = s.json().at("agents");
+    for (std::size_t i = 0; i < arr.size(); ++i) {
+      const Node a(arr[i], s.pathOf("agents") + "/" + std::to_string(i));
+      a.allowOnly({"id", "S_G_L", "l_C_ant", "monocular"});
+      fusion::AgentSetup st;
+      st.id = static_cast<fusion::AgentId>(a.integer("id", -1, 1, 65535));
+      if (!a.has("id")) throw ConfigError(a.pathOf("id"), "required key is missing");
+      for (const auto& other : c.agents)
+        if (other.id == st.id) throw ConfigError(a.pathOf("id"), "duplicate agent id " + std::to_string(st.id));
+      st.S_G_L = parsePose(a.child("S_G_L"));
+      if (a.has("l_C_ant")) {
+        const auto l = a.numbers("l_C_ant", 3);
+        st.l_C_ant = Eigen::Vector3d(l[0], l[1], l[2]);
+      }
+      const bool mono = a.boolean("monocular", true);
+      st.info_prior = fusion::makeInformation(0.01, 1e-3, mono ? 2.0 : 0.01);
+      c.agents.push_back(st);
+    }
+    if (s.has("anchors")) {
+      const auto& an = s.json().at("anchors");
+      if (!an.is_array()) throw ConfigError(s.pathOf("anchors"), "expected an array");
+      for (std::size_t i = 0; i < an.size(); ++i) {
+        const Node a(an[i], s.pathOf("anchors") + "/" + std::to_string(i));
+        a.allowOnly({"id", "p_G", "sigma"});
+        fusion::Anchor anc;
+        anc.id = static_cast<fusion::AnchorId>(a.integer("id", 0, 0, 65535));
+        const auto p = a.numbers("p_G", 3);
+        anc.p_G_anc = Eigen::Vector3d(p[0], p[1], p[2]);
+        const double sg = a.number("sigma", 0.01, 0, 100);
+        anc.cov_p = Eigen::Matrix3d::Identity() * sg * sg;
+        c.anchors.push_back(anc);
+      }
+    }
+    bool found = false;
+    for (const auto& a : c.agents) found = found || a.id == c.agent_id;
+    if (!found) throw ConfigError(root.pathOf("agent_id"), "agent " + std::to_string(c.agent_id) + " is not in swarm/agents");
+  }
+
+  {
+    const Node o = root.child("odometry");
+    o.allowOnly({"source", "trajectory"});
+    c.odometry_source = o.string("source", "simulated");
+    if (c.odometry_source == "simulated") {
+      if (!c.use_scenario) throw ConfigError(o.pathOf("source"), "\"simulated\" odometry needs a \"scenario\"");
+    } else if (c.odometry_source == "trajectory") {
+      c.trajectory_path = o.string("trajectory");
+      requireFile(o, "trajectory", c.trajectory_path);
+    } else if (c.odometry_source == "camera" || c.odometry_source == "images") {
+      throw ConfigError(o.pathOf("source"), "the built-in visual odometry is not part of this build yet "
+                                            "(use \"simulated\" or \"trajectory\")");
+    } else {
+      throw ConfigError(o.pathOf("source"), "expected \"simulated\" or \"trajectory\", got \"" + c.odometry_source + "\"");
+    }
+  }
+  {
+    const Node r = root.child("ranging");
+    r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma"});
+    c.ranging_source = r.string("source", "simulated");
+    const double sigma = r.number("sigma", 0.15, 1e-3, 10);
+    if (c.ranging_source == "simulated") {
+      if (!c.use_scenario) throw ConfigError(r.pathOf("source"), "\"simulated\" ranging needs a \"scenario\"");
+    } else if (c.ranging_source == "csv") {
+      c.csv_path = r.string("csv");
+      requireFile(r, "csv", c.csv_path);
+    } else if (c.ranging_source == "serial") {
+      c.serial.device = r.string("device");
+      c.serial.baud = r.integer("baud", 115200, 1200, 4000000);
+      if (ranging::baudConstant(c.serial.baud) < 0)
+        throw ConfigError(r.pathOf("baud"), "unsupported baud rate " + std::to_string(c.serial.baud));
+      c.serial.protocol = r.string("protocol", "dwm1001");
+      if (c.serial.protocol != "dwm1001" && c.serial.protocol != "covor")
+        throw ConfigError(r.pathOf("protocol"), "expected \"dwm1001\" or \"covor\"");
+      c.serial.init_command = r.string("init_command", c.serial.protocol == "dwm1001" ? "\r\rlec\r" : "");
+      c.serial.decoder.agent = c.agent_id;
+      c.serial.decoder.sigma = sigma;
+    } else if (c.ranging_source != "none") {
+      throw ConfigError(r.pathOf("source"), "expected \"simulated\", \"csv\", \"serial\" or \"none\"");
+    }
+  }
+  {
+    const Node f = root.child("fusion");
+    f.allowOnly({"graph", "solver"});
+    c.graph = config::parseGraphConfig(f.child("graph"));
+    c.solver = config::parseSolverConfig(f.child("solver"));
+  }
+  return c;
+}
+
+}  // namespace covor::agent

@@ -1,0 +1,90 @@
+// covor-agent: one robot's daemon. Clean exit (0) on SIGINT/SIGTERM with
+// outputs flushed; systemd notification (Type=notify) when run as a service.
+#include <signal.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <systemd/sd-daemon.h>
+
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <thread>
+
+#include "covor/agent/agent_node.h"
+#include "covor/config/json_config.h"
+
+int main(int argc, char** argv) {
+  std::string config_path;
+  double epoch = 0, rate = 0;
+  std::string out;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if ((a == "--config" || a == "-c") && i + 1 < argc) {
+      config_path = argv[++i];
+    } else if (a == "--epoch" && i + 1 < argc) {
+      epoch = std::atof(argv[++i]);
+    } else if (a == "--rate" && i + 1 < argc) {
+      rate = std::atof(argv[++i]);
+    } else if (a == "--out" && i + 1 < argc) {
+      out = argv[++i];
+    } else if (a == "-h" || a == "--help") {
+      std::cout << "usage: covor-agent --config FILE [--epoch UNIX_TIME] [--rate X] [--out DIR]\n"
+                   "  --epoch  wall time of swarm time 0 (all agents of a swarm share it; a restarted\n"
+                   "           agent catches up from it)\n"
+                   "  --rate   swarm time per wall time (overrides the config)\n";
+      return 0;
+    } else {
+      std::fprintf(stderr, "covor-agent: unknown or incomplete option '%s' (see --help)\n", a.c_str());
+      return 2;
+    }
+  }
+  if (config_path.empty()) {
+    std::fprintf(stderr, "covor-agent: --config FILE is required\n");
+    return 2;
+  }
+  covor::agent::AgentConfig cfg;
+  try {
+    cfg = covor::agent::parseAgentConfig(config_path);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covor-agent: config error: %s\n", e.what());
+    return 2;
+  }
+  if (epoch > 0) cfg.epoch_unix = epoch;
+  if (rate > 0) cfg.rate = rate;
+  if (!out.empty()) cfg.output_dir = out;
+  auto log = spdlog::stderr_color_mt("a" + std::to_string(cfg.agent_id));
+  log->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
+
+  // Signals are taken synchronously by this thread (no async handlers).
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+
+  try {
+    covor::agent::AgentNode node(cfg, log);
+    node.start();
+    sd_notify(0, "READY=1");
+    log->info("agent {} running on DDS domain {} (rate {}), outputs in {}", cfg.agent_id, cfg.domain_id,
+              cfg.rate, cfg.output_dir);
+    const timespec tick{0, 200'000'000};
+    while (!node.finished()) {
+      const int sig = sigtimedwait(&set, nullptr, &tick);
+      if (sig == SIGINT || sig == SIGTERM) {
+        log->info("signal {}: stopping", sig);
+        sd_notify(0, "STOPPING=1");
+        node.requestStop();
+        break;
+      }
+      sd_notify(0, "WATCHDOG=1");
+      sd_notifyf(0, "STATUS=%s", node.statusLine().c_str());
+    }
+    node.wait();
+  } catch (const std::exception& e) {
+    log->error("{}", e.what());
+    return 1;
+  }
+  log->info("outputs flushed to {}", cfg.output_dir);
+  return 0;
+}

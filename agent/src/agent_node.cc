@@ -1,0 +1,502 @@
+#include "covor/agent/agent_node.h"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <thread>
+
+#include "covor/fusion/solver.h"
+#include "covor/net/dds.h"
+#include "covor/net/messages.h"
+#include "covor/ranging/range_source.h"
+#include "covor/ranging/serial_source.h"
+#include "covor/vo/trajectory_io.h"
+
+namespace covor::agent {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+
+double unixNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+struct RepairRequest {
+  fusion::AgentId target = 0;
+  std::uint32_t from = 0, to = 0;
+};
+
+struct Traffic {
+  std::map<std::string, net::TopicTraffic> topics;
+  std::uint64_t malformed = 0;  ///< messages that cannot describe a measurement
+};
+
+}  // namespace
+
+struct AgentNode::Impl {
+  AgentConfig cfg;
+  std::shared_ptr<spdlog::logger> log;
+  double epoch = 0.0;
+
+  std::vector<fusion::AgentSetup> setups;
+  std::vector<fusion::Anchor> anchors;
+  std::vector<Event> own_keyframes, own_ranges;
+  std::unique_ptr<ranging::RangeSource> range_source;
+
+  BoundedQueue<FusionItem> fusion_q{1u << 18};
+  BoundedQueue<NetOutput> net_q{1u << 18};
+  BoundedQueue<RepairRequest> repair_q{1024};
+  std::atomic<bool> stop{false}, odo_done{false}, rng_done{false}, self_complete{false};
+  std::atomic<std::uint32_t> pub_kf{0}, pub_inter{0}, pub_anchor{0};
+
+  mutable std::mutex status_mutex;
+  nlohmann::json status;  ///< last status snapshot
+  Traffic traffic;        ///< guarded by status_mutex
+
+  std::thread odo_thread, rng_thread, net_thread, fusion_thread;
+  std::atomic<bool>* finished = nullptr;
+
+  double swarmNow() const { return (unixNow() - epoch) * cfg.rate; }
+
+  // Sleeps until swarm time t (or a stop); false when stopped.
+  bool waitUntil(double t) {
+    while (!stop.load()) {
+      const double dt = (t - swarmNow()) / cfg.rate;
+      if (dt <= 0) return true;
+      std::this_thread::sleep_for(std::chrono::duration<double>(std::min(dt, 0.05)));
+    }
+    return false;
+  }
+
+  void setUp();
+  void odometryLoop();
+  void rangingLoop();
+  void netLoop();
+  void fusionLoop();
+  void writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSolver* solver, bool final,
+                    const std::map<fusion::AgentId, PeerStatus>& peers);
+  void pushRange(const ranging::RangeSample& s);
+};
+
+void AgentNode::Impl::setUp() {
+  epoch = cfg.epoch_unix > 0 ? cfg.epoch_unix : unixNow();
+  if (cfg.use_scenario) {
+    const vo::Trajectory gt = vo::readAny(cfg.gt_path, cfg.times_path);
+    const Scenario s = buildScenario(gt, cfg.scenario);
+    setups = s.setups;
+    anchors = s.anchors;
+    for (const auto& e : s.events) {
+      if (e.kind == Event::Kind::kKeyframe && e.kf.agent == cfg.agent_id) own_keyframes.push_back(e);
+      if (e.kind != Event::Kind::kKeyframe && e.range.agent == cfg.agent_id) own_ranges.push_back(e);
+    }
+    log->info("scenario: {} agents, seed {}, {} own keyframes, {} own ranges", setups.size(), cfg.scenario.seed,
+              own_keyframes.size(), own_ranges.size());
+  } else {
+    setups = cfg.agents;
+    anchors = cfg.anchors;
+  }
+  if (cfg.odometry_source == "trajectory") {
+    // A VO trajectory of this agent (poses in its local frame), keyframes by the policy.
+    own_keyframes.clear();
+    const vo::Trajectory traj = vo::readAny(cfg.trajectory_path);
+    vo::KeyframePolicy policy;
+    fusion::KeyframeId id = 0;
+    const fusion::Sim3d T0inv = traj.front().S_W_C.inverse();
+    for (std::size_t i = 0; i < traj.size(); ++i) {
+      if (i > 0 && !vo::isKeyframe(policy, own_keyframes.back().S_G_C_true, own_keyframes.back().t,
+                                   traj[i].S_W_C, traj[i].t))
+        continue;
+      Event e;
+      e.t = traj[i].t - traj.front().t;
+      e.kf.agent = cfg.agent_id;
+      e.kf.id = id++;
+      e.kf.t = e.t;
+      e.kf.S_L_Ck = T0inv * traj[i].S_W_C;
+      e.kf.info_odom = fusion::makeInformation(0.03, 1e-3, 3e-3);
+      e.S_G_C_true = traj[i].S_W_C;  // policy reference only
+      own_keyframes.push_back(e);
+    }
+  }
+  if (cfg.ranging_source == "csv") {
+    range_source = std::make_unique<ranging::CsvReplaySource>(cfg.csv_path);
+  } else if (cfg.ranging_source == "serial") {
+    range_source = std::make_unique<ranging::SerialSource>(
+        cfg.serial, [this] { return swarmNow(); }, log);
+  }
+}
+
+void AgentNode::Impl::odometryLoop() {
+  for (const auto& e : own_keyframes) {
+    if (!waitUntil(e.t)) break;
+    fusion_q.push({e.kf, true, cfg.agent_id});
+    net_q.push(e.kf);
+  }
+  odo_done = true;
+}
+
+void AgentNode::Impl::pushRange(const ranging::RangeSample& s0) {
+  ranging::RangeSample s = s0;
+  if (s.likelyNlos()) s.sigma *= 3.0;  // NLOS-aware weighting from the device's quality fields
+  if (s.peer_kind == ranging::RangeSample::PeerKind::kAgent) {
+    const fusion::InterRangeMeasurement m{s.agent, s.peer, s.t, s.range, s.sigma};
+    fusion_q.push({m, true, cfg.agent_id});
+    net_q.push(m);
+  } else {
+    const fusion::AnchorRangeMeasurement m{s.agent, s.peer, s.t, s.range, s.sigma};
+    fusion_q.push({m, true, cfg.agent_id});
+    net_q.push(m);
+  }
+}
+
+void AgentNode::Impl::rangingLoop() {
+  if (cfg.ranging_source == "simulated") {
+    for (const auto& e : own_ranges) {
+      if (!waitUntil(e.t)) break;
+      pushRange(e.range);
+    }
+  } else if (auto* csv = dynamic_cast<ranging::CsvReplaySource*>(range_source.get())) {
+    std::vector<ranging::RangeSample> out;
+    while (!stop.load() && !csv->finished()) {
+      out.clear();
+      csv->pollUntil(swarmNow(), out);
+      for (const auto& s : out) pushRange(s);
+      std::this_thread::sleep_for(20ms);
+    }
+  } else if (range_source) {
+    std::vector<ranging::RangeSample> out;
+    while (!stop.load()) {  // a live device never ends
+      out.clear();
+      range_source->poll(100ms, out);
+      for (const auto& s : out) pushRange(s);
+    }
+  }
+  rng_done = true;
+}
+
+void AgentNode::Impl::netLoop() {
+  const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig() : cfg.dds_config;
+  std::unique_ptr<net::Participant> pp;
+  try {
+    pp = std::make_unique<net::Participant>(cfg.domain_id, xml);
+  } catch (const std::exception& e) {
+    log->error("DDS: {}", e.what());
+    stop = true;
+    return;
+  }
+  const net::Qos qos;
+  net::Topic t_kf(*pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes");
+  net::Topic t_ir(*pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges");
+  net::Topic t_ar(*pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges");
+  net::Topic t_st(*pp, &covor_msg_StatusMsg_desc, "covor_status");
+  net::Topic t_rp(*pp, &covor_msg_RepairRequestMsg_desc, "covor_repair");
+  net::Writer w_kf(*pp, t_kf, qos), w_ir(*pp, t_ir, qos), w_ar(*pp, t_ar, qos), w_st(*pp, t_st, qos),
+      w_rp(*pp, t_rp, qos);
+  net::Reader r_kf(*pp, t_kf, qos), r_ir(*pp, t_ir, qos), r_ar(*pp, t_ar, qos), r_st(*pp, t_st, qos),
+      r_rp(*pp, t_rp, qos);
+  net::WaitSet ws(*pp);
+  for (const auto* r : {&r_kf, &r_ir, &r_ar, &r_st, &r_rp}) ws.attach(*r);
+  std::map<std::uint32_t, covor_msg_KeyframeMsg> sent_kf;  // for repairs
+  const auto me = static_cast<std::uint16_t>(cfg.agent_id);
+  auto count = [&](const char* topic, bool out, std::size_t bytes) {
+    std::lock_guard<std::mutex> lk(status_mutex);
+    auto& t = traffic.topics[topic];
+    if (out) {
+      ++t.samples_out;
+      t.bytes_out += bytes;
+    } else {
+      ++t.samples_in;
+      t.bytes_in += bytes;
+    }
+  };
+  auto last_status = Clock::now() - 1h;
+  while (!stop.load()) {
+    // Outgoing measurements.
+    while (auto o = net_q.pop(0ms)) {
+      if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&*o)) {
+        const auto m = net::toMsg(*kf);
+        if (w_kf.write(&m)) {
+          sent_kf[m.id] = m;
+          count("keyframes", true, net::kKeyframeCdrBytes);
+          ++pub_kf;
+        }
+      } else if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&*o)) {
+        auto m = net::toMsg(*ir);
+        m.publisher = me;
+        if (w_ir.write(&m)) {
+          count("inter_ranges", true, net::kInterRangeCdrBytes);
+          ++pub_inter;
+        }
+      } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&*o)) {
+        auto m = net::toMsg(*ar);
+        m.publisher = me;
+        if (w_ar.write(&m)) {
+          count("anchor_ranges", true, net::kAnchorRangeCdrBytes);
+          ++pub_anchor;
+        }
+      }
+    }
+    while (auto rq = repair_q.pop(0ms)) {
+      covor_msg_RepairRequestMsg m{};
+      m.requester = me;
+      m.target = static_cast<std::uint16_t>(rq->target);
+      m.from_id = rq->from;
+      m.to_id = rq->to;
+      if (w_rp.write(&m)) count("repair", true, net::kRepairCdrBytes);
+    }
+    if (Clock::now() - last_status >= std::chrono::duration<double>(cfg.status_period_s)) {
+      last_status = Clock::now();
+      covor_msg_StatusMsg s{};
+      s.agent = me;
+      s.keyframes = pub_kf.load();
+      s.inter_ranges = pub_inter.load();
+      s.anchor_ranges = pub_anchor.load();
+      s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
+      s.complete = self_complete.load();
+      s.t_us = net::toMicros(swarmNow());
+      if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
+    }
+    ws.wait(0.05);
+    for (const auto& m : r_kf.take<covor_msg_KeyframeMsg>()) {
+      if (m.agent == me) continue;  // our own, delivered locally
+      count("keyframes", false, net::kKeyframeCdrBytes);
+      if (auto kf = net::fromMsg(m)) {
+        fusion_q.push({*kf, false, m.agent});
+      } else {
+        std::lock_guard<std::mutex> lk(status_mutex);
+        ++traffic.malformed;
+      }
+    }
+    for (const auto& m : r_ir.take<covor_msg_InterRangeMsg>()) {
+      if (m.publisher == me) continue;
+      count("inter_ranges", false, net::kInterRangeCdrBytes);
+      fusion_q.push({net::fromMsg(m), false, m.publisher});
+    }
+    for (const auto& m : r_ar.take<covor_msg_AnchorRangeMsg>()) {
+      if (m.publisher == me) continue;
+      count("anchor_ranges", false, net::kAnchorRangeCdrBytes);
+      fusion_q.push({net::fromMsg(m), false, m.publisher});
+    }
+    for (const auto& m : r_st.take<covor_msg_StatusMsg>()) {
+      if (m.agent == me) continue;
+      count("status", false, net::kStatusCdrBytes);
+      fusion_q.push(
+          {PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
+    }
+    for (const auto& m : r_rp.take<covor_msg_RepairRequestMsg>()) {
+      if (m.target != me) continue;
+      count("repair", false, net::kRepairCdrBytes);
+      for (auto it = sent_kf.lower_bound(m.from_id); it != sent_kf.end() && it->first <= m.to_id; ++it)
+        if (w_kf.write(&it->second)) count("keyframes", true, net::kKeyframeCdrBytes);
+    }
+  }
+}
+
+void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSolver* solver, bool final,
+                                   const std::map<fusion::AgentId, PeerStatus>& peers) {
+  namespace fs = std::filesystem;
+  fs::create_directories(cfg.output_dir);
+  for (fusion::AgentId a : g.agentIds()) {
+    vo::Trajectory t;
+    for (const auto& [time, S] : g.trajectory(a)) t.push_back({time, S});
+    const auto path = fs::path(cfg.output_dir) / ("agent_" + std::to_string(a) + ".tum");
+    const auto tmp = path.string() + ".tmp";
+    vo::writeTum(tmp, t);
+    fs::rename(tmp, path);  // readers never see a half-written file
+  }
+  nlohmann::json j;
+  j["agent"] = cfg.agent_id;
+  j["final"] = final;
+  j["swarm_time"] = swarmNow();
+  nlohmann::json kfs, rej;
+  for (fusion::AgentId a : g.agentIds()) kfs[std::to_string(a)] = g.numActive(a);
+  j["keyframes"] = kfs;
+  const auto& c = g.counters();
+  for (std::size_t i = 0; i < c.rejected.size(); ++i)
+    if (c.rejected[i]) rej[fusion::toString(static_cast<fusion::Reject>(i))] = c.rejected[i];
+  j["counters"] = {{"keyframes", c.keyframes}, {"inter_ranges", c.inter_ranges}, {"anchor_ranges", c.anchor_ranges},
+                   {"duplicates", c.duplicates}, {"gated", c.gated},          {"pending", g.numPending()},
+                   {"rejected", rej}};
+  nlohmann::json pj;
+  for (const auto& [a, p] : peers)
+    pj[std::to_string(a)] = {{"keyframes", p.keyframes}, {"inter_ranges", p.inter_ranges},
+                             {"anchor_ranges", p.anchor_ranges}, {"done", p.done}};
+  j["peers"] = pj;
+  j["published"] = {{"keyframes", pub_kf.load()}, {"inter_ranges", pub_inter.load()}, {"anchor_ranges", pub_anchor.load()}};
+  j["queues"] = {{"fusion", fusion_q.size()}, {"net", net_q.size()}, {"dropped", fusion_q.dropped() + net_q.dropped()}};
+  {
+    std::lock_guard<std::mutex> lk(status_mutex);
+    nlohmann::json tj;
+    for (const auto& [name, t] : traffic.topics)
+      tj[name] = {{"samples_out", t.samples_out}, {"bytes_out", t.bytes_out}, {"samples_in", t.samples_in},
+                  {"bytes_in", t.bytes_in}};
+    j["traffic"] = tj;
+    j["malformed_messages"] = traffic.malformed;
+    status = j;
+  }
+  if (solver) {
+    if (auto cov = solver->latestCovariance(cfg.agent_id)) {
+      j["latest_covariance_diag"] = std::vector<double>(cov->diagonal().data(), cov->diagonal().data() + 7);
+    }
+  }
+  const auto path = fs::path(cfg.output_dir) / "status.json";
+  {
+    std::ofstream f(path.string() + ".tmp");
+    f << j.dump(2) << '\n';
+  }
+  fs::rename(path.string() + ".tmp", path);
+}
+
+void AgentNode::Impl::fusionLoop() {
+  fusion::SwarmGraph graph(cfg.graph, setups, anchors);
+  fusion::FusionSolver solver(graph, cfg.solver);
+  std::map<fusion::AgentId, PeerStatus> peers;
+  std::map<fusion::AgentId, std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>>> ranges_from;
+  std::map<fusion::AgentId, Clock::time_point> gap_since;
+  auto last_output = Clock::now();
+  std::optional<Clock::time_point> own_done_at;
+  Clock::time_point complete_at;
+  bool complete = false;
+  while (!stop.load()) {
+    bool new_keyframe = false;
+    for (int burst = 0; burst < 256; ++burst) {
+      auto item = fusion_q.pop(burst == 0 ? 50ms : 0ms);
+      if (!item) break;
+      if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item->value)) {
+        graph.addKeyframe(item->own ? net::quantise(*kf) : *kf);
+        new_keyframe = true;
+      } else if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item->value)) {
+        const auto m = item->own ? net::quantise(*ir) : *ir;
+        graph.addInterRange(m);
+        ranges_from[item->from].insert({0, std::min(m.agent_a, m.agent_b), std::max(m.agent_a, m.agent_b),
+                                        net::toMicros(m.t)});
+      } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item->value)) {
+        const auto m = item->own ? net::quantise(*ar) : *ar;
+        graph.addAnchorRange(m);
+        ranges_from[item->from].insert({1, m.agent, m.anchor, net::toMicros(m.t)});
+      } else if (auto* st = std::get_if<PeerStatus>(&item->value)) {
+        if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
+      }
+      if (new_keyframe && burst % 8 == 7) {
+        solver.update();
+        new_keyframe = false;
+      }
+    }
+    if (new_keyframe) solver.update();
+
+    // Gaps: a peer announced more keyframes than we have connected.
+    for (const auto& [a, p] : peers) {
+      const std::size_t have = graph.numActive(a);
+      if (p.keyframes > have) {
+        auto it = gap_since.emplace(a, Clock::now()).first;
+        if (Clock::now() - it->second > 3s) {
+          repair_q.push({a, static_cast<std::uint32_t>(have), p.keyframes - 1}, 0ms);
+          it->second = Clock::now();
+          log->warn("agent {}: {} keyframes announced, {} connected; repair requested", a, p.keyframes, have);
+        }
+      } else {
+        gap_since.erase(a);
+      }
+    }
+    // Completion: own sources exhausted and every peer's announced data here.
+    const bool own_done = odo_done.load() && rng_done.load() && fusion_q.size() == 0;
+    if (own_done && !own_done_at) own_done_at = Clock::now();
+    if (own_done) {
+      bool all = true;
+      for (const auto& s : setups) {
+        if (s.id == cfg.agent_id) continue;
+        auto it = peers.find(s.id);
+        if (it == peers.end() || !it->second.done || graph.numActive(s.id) < it->second.keyframes ||
+            ranges_from[s.id].size() < it->second.inter_ranges + it->second.anchor_ranges) {
+          all = false;
+          break;
+        }
+      }
+      if (all && !complete) {
+        complete = true;
+        self_complete = true;
+        complete_at = Clock::now();
+        log->info("holding every peer's data");
+      }
+      // Leave once every peer holds everything too (they may still need our
+      // data, e.g. after a restart), or after the linger time.
+      bool peers_complete = true;
+      for (const auto& s : setups)
+        if (s.id != cfg.agent_id && !(peers.count(s.id) && peers.at(s.id).complete)) peers_complete = false;
+      if (complete && peers_complete) break;
+      if (Clock::now() - *own_done_at > std::chrono::duration<double>(cfg.linger_s)) {
+        log->warn("peers incomplete after {} s; finishing with what arrived", cfg.linger_s);
+        break;
+      }
+    }
+    if (Clock::now() - last_output > std::chrono::duration<double>(cfg.output_period_s)) {
+      last_output = Clock::now();
+      writeOutputs(graph, &solver, false, peers);
+    }
+  }
+  // Drain what is still queued, then the canonical batch: every replica with
+  // the same measurements ends with the same estimate.
+  while (auto item = fusion_q.pop(0ms)) {
+    if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item->value))
+      graph.addKeyframe(item->own ? net::quantise(*kf) : *kf);
+    else if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item->value))
+      graph.addInterRange(item->own ? net::quantise(*ir) : *ir);
+    else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item->value))
+      graph.addAnchorRange(item->own ? net::quantise(*ar) : *ar);
+  }
+  fusion::BatchOptions bo;
+  bo.from_dead_reckoning = true;
+  bo.max_iterations = cfg.solver.batch_max_iterations;
+  const auto st = solver.solveBatch(bo);
+  log->info("final batch over {} keyframes in {:.1f} ms ({})", st.window_keyframes, st.fusion_ms,
+            complete ? "all peers complete" : "stopped");
+  writeOutputs(graph, &solver, true, peers);
+  stop = true;
+  if (finished) *finished = true;
+}
+
+AgentNode::AgentNode(AgentConfig config, std::shared_ptr<spdlog::logger> log) : impl_(std::make_unique<Impl>()) {
+  impl_->cfg = std::move(config);
+  impl_->log = std::move(log);
+  impl_->finished = &finished_;
+}
+
+AgentNode::~AgentNode() {
+  requestStop();
+  wait();
+}
+
+void AgentNode::start() {
+  impl_->setUp();
+  impl_->fusion_thread = std::thread([this] { impl_->fusionLoop(); });
+  impl_->net_thread = std::thread([this] { impl_->netLoop(); });
+  impl_->odo_thread = std::thread([this] { impl_->odometryLoop(); });
+  impl_->rng_thread = std::thread([this] { impl_->rangingLoop(); });
+}
+
+void AgentNode::requestStop() {
+  impl_->stop = true;
+  impl_->fusion_q.close();
+  impl_->net_q.close();
+}
+
+void AgentNode::wait() {
+  for (auto* t : {&impl_->odo_thread, &impl_->rng_thread, &impl_->fusion_thread, &impl_->net_thread})
+    if (t->joinable()) t->join();
+}
+
+std::string AgentNode::statusLine() const {
+  std::lock_guard<std::mutex> lk(impl_->status_mutex);
+  if (impl_->status.is_null()) return "starting";
+  std::string s = "agent " + std::to_string(impl_->cfg.agent_id) + ", keyframes";
+  for (auto it = impl_->status["keyframes"].begin(); it != impl_->status["keyframes"].end(); ++it)
+    s += " " + it.key() + ":" + std::to_string(it.value().get<std::size_t>());
+  return s;
+}
+
+}  // namespace covor::agent

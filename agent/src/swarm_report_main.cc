@@ -1,0 +1,205 @@
+// covor-swarm-report: evaluates a swarm-sim output directory: per-agent ATE
+// of each replica, replica agreement, agreement with the offline replay on
+// the same seed, and the bandwidth report (with the CCM-SLAM / dSLAM model).
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <limits>
+
+#include "covor/agent/replay.h"
+#include "covor/fusion/metrics.h"
+
+using namespace covor;
+namespace fs = std::filesystem;
+
+namespace {
+// Bandwidth model of map-sharing collaborative SLAM (docs/bandwidth.md).
+struct VisualSlamModel {
+  double features_per_kf = 2000;     // ORB-SLAM2 KITTI setting (nFeatures)
+  double bytes_per_feature = 32 + 8 + 4;  // ORB descriptor, keypoint (2 floats), octave/angle
+  double new_map_points_per_kf = 150;
+  double bytes_per_map_point = 12 + 32 + 8;  // position, descriptor, normal/depth range (packed)
+  double bow_bytes_per_kf = 2000 * 8;        // bag-of-words vector (word id + weight)
+  double netvlad_bytes_per_kf = 128 * 4;     // place-recognition descriptor (dSLAM)
+  double dslam_match_rate = 0.05;            // fraction of keyframes that trigger a relative-pose query
+  double ccm(double kfs) const {
+    return kfs * (features_per_kf * bytes_per_feature + new_map_points_per_kf * bytes_per_map_point + bow_bytes_per_kf);
+  }
+  double dslam(double kfs) const {
+    return kfs * (netvlad_bytes_per_kf + dslam_match_rate * features_per_kf * bytes_per_feature);
+  }
+};
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string out, gt_path, times_path;
+  int agents = 4;
+  std::uint64_t seed = 1;
+  double uwb_rate = 1.0, wire_bytes = -1, wire_packets = -1, duration = 0;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    const std::string a = argv[i], v = argv[i + 1];
+    if (a == "--out") out = v;
+    else if (a == "--gt") gt_path = v;
+    else if (a == "--times") times_path = v;
+    else if (a == "--agents") agents = std::stoi(v);
+    else if (a == "--seed") seed = std::stoull(v);
+    else if (a == "--uwb-rate") uwb_rate = std::stod(v);
+    else if (a == "--wire-bytes") wire_bytes = std::stod(v);
+    else if (a == "--wire-packets") wire_packets = std::stod(v);
+    else if (a == "--duration") duration = std::stod(v);
+    else {
+      std::fprintf(stderr, "covor-swarm-report: unknown option %s\n", a.c_str());
+      return 2;
+    }
+  }
+  try {
+    const vo::Trajectory gt = vo::readAny(gt_path, times_path);
+    agent::ScenarioConfig sc;
+    sc.agents = agents;
+    sc.seed = seed;
+    sc.uwb.rate_hz = uwb_rate;
+    sc.anchors = {agent::defaultAnchor()};
+    const agent::Scenario s = agent::buildScenario(gt, sc);
+    // Offline replay on the same seed (the reference for the daemon's ATE).
+    agent::ReplayConfig rc;
+    rc.run_batch = false;
+    const agent::ModeResult offline = agent::runMode(s, rc, agent::Mode::kVoInterAnchor, nullptr);
+
+    fs::create_directories(fs::path(out) / "gt");
+    std::map<fusion::AgentId, vo::Trajectory> truth;
+    for (const auto& a : s.agents) {
+      for (const auto& e : agent::agentKeyframes(s, a.id)) truth[a.id].push_back({e.t, e.S_G_C_true});
+      vo::writeTum((fs::path(out) / "gt" / ("agent_" + std::to_string(a.id) + ".tum")).string(), truth[a.id]);
+    }
+    nlohmann::json report;
+    report["seed"] = seed;
+    report["agents_n"] = agents;
+    nlohmann::json ja = nlohmann::json::array();
+    double max_disagreement = 0;
+    std::size_t missing = 0;
+    std::map<int, std::map<fusion::AgentId, vo::Trajectory>> est;  // replica -> agent -> trajectory
+    for (int k = 1; k <= agents; ++k)
+      for (const auto& a : s.agents) {
+        const auto p = fs::path(out) / ("agent_" + std::to_string(k)) / ("agent_" + std::to_string(a.id) + ".tum");
+        if (fs::exists(p)) {
+          est[k][a.id] = vo::readTum(p.string());
+        } else {
+          ++missing;
+        }
+      }
+    std::printf("agent  keyframes  ATE own replica [m]  ATE offline replay [m]  diff   ATE in every replica [m]\n");
+    for (const auto& a : s.agents) {
+      nlohmann::json j;
+      j["id"] = a.id;
+      std::vector<Eigen::Vector3d> g;
+      for (const auto& p : truth[a.id]) g.push_back(p.S_W_C.translation());
+      auto ateOf = [&](const vo::Trajectory& t) {
+        std::vector<Eigen::Vector3d> e;
+        for (const auto& p : t) e.push_back(p.S_W_C.translation());
+        if (e.size() != g.size()) return std::numeric_limits<double>::quiet_NaN();
+        return fusion::ateRmse(e, g);
+      };
+      const double off = ateOf(offline.incremental.at(a.id));
+      std::vector<double> per_replica;
+      for (int k = 1; k <= agents; ++k) {
+        auto it = est[k].find(a.id);
+        per_replica.push_back(it == est[k].end() ? std::numeric_limits<double>::quiet_NaN() : ateOf(it->second));
+      }
+      const double own = per_replica[a.id - 1];
+      // Replica agreement: every replica's estimate of this agent's keyframes.
+      for (int k1 = 1; k1 <= agents; ++k1)
+        for (int k2 = k1 + 1; k2 <= agents; ++k2) {
+          auto i1 = est[k1].find(a.id), i2 = est[k2].find(a.id);
+          if (i1 == est[k1].end() || i2 == est[k2].end()) continue;
+          if (i1->second.size() != i2->second.size()) {
+            max_disagreement = INFINITY;
+            continue;
+          }
+          for (std::size_t n = 0; n < i1->second.size(); ++n)
+            max_disagreement = std::max(
+                max_disagreement, (i1->second[n].S_W_C.translation() - i2->second[n].S_W_C.translation()).norm());
+        }
+      j["keyframes"] = truth[a.id].size();
+      j["ate_m"] = own;
+      j["ate_offline_m"] = off;
+      j["ate_rel_diff"] = std::abs(own - off) / off;
+      j["ate_every_replica_m"] = per_replica;
+      ja.push_back(j);
+      std::printf("%5u %10zu %20.3f %23.3f %5.1f%%  ", a.id, truth[a.id].size(), own, off,
+                  100.0 * std::abs(own - off) / off);
+      for (double v : per_replica) std::printf(" %.3f", v);
+      std::printf("\n");
+    }
+    report["agents"] = ja;
+    report["replica_max_disagreement_m"] = max_disagreement;
+    report["missing_outputs"] = missing;
+    std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing)\n",
+                max_disagreement, missing);
+
+    // Bandwidth: payload counts from every agent's status, wire bytes measured.
+    std::map<std::string, std::pair<double, double>> topics;  // samples, bytes (out)
+    double kfs_total = 0;
+    for (int k = 1; k <= agents; ++k) {
+      const auto p = fs::path(out) / ("agent_" + std::to_string(k)) / "status.json";
+      if (!fs::exists(p)) continue;
+      std::ifstream f(p);
+      const auto st = nlohmann::json::parse(f);
+      for (auto it = st["traffic"].begin(); it != st["traffic"].end(); ++it) {
+        topics[it.key()].first += it.value()["samples_out"].get<double>();
+        topics[it.key()].second += it.value()["bytes_out"].get<double>();
+      }
+      kfs_total += st["published"]["keyframes"].get<double>();
+    }
+    nlohmann::json bw;
+    double payload = 0;
+    std::printf("\nbandwidth (sent, all agents)   samples    payload bytes   bytes/keyframe\n");
+    for (const auto& [name, v] : topics) {
+      payload += v.second;
+      bw["topics"][name] = {{"samples", v.first}, {"payload_bytes", v.second},
+                            {"payload_bytes_per_keyframe", v.second / kfs_total}};
+      std::printf("%-28s %10.0f %15.0f %16.1f\n", name.c_str(), v.first, v.second, v.second / kfs_total);
+    }
+    bw["keyframes"] = kfs_total;
+    bw["payload_bytes"] = payload;
+    bw["payload_bytes_per_keyframe"] = payload / kfs_total;
+    if (wire_bytes >= 0) {
+      // Loopback counts every datagram once on transmit: IP + UDP + RTPS, plus
+      // the 14-byte pseudo link header of lo, which we remove.
+      const double rtps = wire_bytes - 14.0 * wire_packets;
+      bw["wire_bytes_lo"] = wire_bytes;
+      bw["wire_packets"] = wire_packets;
+      bw["wire_ip_bytes"] = rtps;
+      bw["wire_ip_bytes_per_keyframe"] = rtps / kfs_total;
+      bw["wire_rtps_bytes_per_keyframe"] = (rtps - 28.0 * wire_packets) / kfs_total;
+      bw["duration_s"] = duration;
+      if (duration > 0) bw["wire_ip_bytes_per_s"] = rtps / duration;
+      std::printf("wire (IP+UDP+RTPS incl. discovery and heartbeats): %.0f bytes in %.0f packets = %.1f bytes per "
+                  "keyframe (%.1f without IP/UDP headers)%s\n",
+                  rtps, wire_packets, rtps / kfs_total, (rtps - 28.0 * wire_packets) / kfs_total,
+                  duration > 0 ? (", " + std::to_string(static_cast<long>(rtps / duration)) + " B/s").c_str() : "");
+    }
+    const VisualSlamModel model;
+    nlohmann::json curve = nlohmann::json::array();
+    for (double n : {100.0, 250.0, 500.0, 1000.0, 1500.0, 2000.0}) {
+      const double covor = n * (wire_bytes >= 0 ? (wire_bytes - 14.0 * wire_packets) / kfs_total : payload / kfs_total);
+      curve.push_back({{"keyframes", n}, {"covor_bytes", covor}, {"ccm_slam_bytes", model.ccm(n)},
+                       {"dslam_bytes", model.dslam(n)}});
+    }
+    bw["vs_visual_cslam"] = curve;
+    std::printf("per keyframe: CoVOR %.0f B, CCM-SLAM model %.0f B, dSLAM model %.0f B\n",
+                wire_bytes >= 0 ? (wire_bytes - 14.0 * wire_packets) / kfs_total : payload / kfs_total,
+                model.ccm(1), model.dslam(1));
+    report["bandwidth"] = bw;
+    std::ofstream o(fs::path(out) / "report.json");
+    o << report.dump(2) << '\n';
+    std::printf("wrote %s/report.json\n", out.c_str());
+    return (missing == 0 && std::isfinite(max_disagreement)) ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covor-swarm-report: %s\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,155 @@
+// A thin RAII layer over the Cyclone DDS C API (Debian ships no C++ binding).
+#pragma once
+
+#include <dds/dds.h>
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace covor::net {
+
+class DdsError : public std::runtime_error {
+ public:
+  DdsError(const std::string& what, dds_return_t rc)
+      : std::runtime_error(what + ": " + dds_strretcode(rc)), rc_(rc) {}
+  dds_return_t code() const { return rc_; }
+
+ private:
+  dds_return_t rc_;
+};
+
+/// Loopback-only unicast discovery (no multicast), up to `max_participants`
+/// participants on the host.
+std::string loopbackConfig(int max_participants = 50);
+
+/// Owns one DDS entity handle.
+class Entity {
+ public:
+  Entity() = default;
+  explicit Entity(dds_entity_t h) : h_(h) {}
+  ~Entity() { reset(); }
+  Entity(Entity&& o) noexcept : h_(o.h_) { o.h_ = 0; }
+  Entity& operator=(Entity&& o) noexcept {
+    if (this != &o) {
+      reset();
+      h_ = o.h_;
+      o.h_ = 0;
+    }
+    return *this;
+  }
+  Entity(const Entity&) = delete;
+  Entity& operator=(const Entity&) = delete;
+  dds_entity_t get() const { return h_; }
+  void reset() {
+    if (h_ > 0) dds_delete(h_);
+    h_ = 0;
+  }
+
+ private:
+  dds_entity_t h_ = 0;
+};
+
+/// The QoS every CoVOR topic uses: reliable, transient-local, one sample per
+/// instance kept (each keyframe/range is its own instance, so the whole
+/// history is kept), unlimited resources.
+class Qos {
+ public:
+  Qos();
+  ~Qos();
+  Qos(const Qos&) = delete;
+  Qos& operator=(const Qos&) = delete;
+  const dds_qos_t* get() const { return q_; }
+
+ private:
+  dds_qos_t* q_;
+};
+
+/// Per-topic byte accounting (serialised payload bytes; the wire overhead is
+/// measured separately, see docs/messages.md).
+struct TopicTraffic {
+  std::uint64_t samples_out = 0, bytes_out = 0, samples_in = 0, bytes_in = 0;
+};
+
+class Participant {
+ public:
+  /// Creates (or joins, if this process already has it) the domain with the
+  /// given Cyclone XML configuration, and a participant on it.
+  Participant(std::uint32_t domain_id, const std::string& xml_config);
+  dds_entity_t get() const { return pp_.get(); }
+  std::uint32_t domain() const { return domain_; }
+
+ private:
+  std::uint32_t domain_;
+  Entity pp_;
+};
+
+class Topic {
+ public:
+  Topic(const Participant& p, const dds_topic_descriptor_t* desc, const std::string& name);
+  dds_entity_t get() const { return t_.get(); }
+  const std::string& name() const { return name_; }
+
+ private:
+  Entity t_;
+  std::string name_;
+};
+
+class Writer {
+ public:
+  Writer(const Participant& p, const Topic& t, const Qos& q);
+  /// Writes one sample; false (and counted) on failure.
+  bool write(const void* sample);
+  dds_entity_t get() const { return w_.get(); }
+  std::uint64_t failures() const { return failures_; }
+
+ private:
+  Entity w_;
+  std::uint64_t failures_ = 0;
+};
+
+class Reader {
+ public:
+  Reader(const Participant& p, const Topic& t, const Qos& q);
+  dds_entity_t get() const { return r_.get(); }
+  dds_entity_t condition() const { return cond_.get(); }
+  /// Takes up to `max` valid samples of a fixed-size type T.
+  template <typename T>
+  std::vector<T> take(std::size_t max = 256) {
+    std::vector<T> buf(max);
+    std::vector<void*> ptrs(max);
+    std::vector<dds_sample_info_t> infos(max);
+    for (std::size_t i = 0; i < max; ++i) ptrs[i] = &buf[i];
+    const dds_return_t n = dds_take(r_.get(), ptrs.data(), infos.data(), max, static_cast<uint32_t>(max));
+    std::vector<T> out;
+    for (dds_return_t i = 0; i < n; ++i)
+      if (infos[static_cast<std::size_t>(i)].valid_data) out.push_back(buf[static_cast<std::size_t>(i)]);
+    return out;
+  }
+
+ private:
+  Entity r_;
+  Entity cond_;
+};
+
+/// A waitset on reader conditions; wait() returns when data may be available.
+class WaitSet {
+ public:
+  explicit WaitSet(const Participant& p);
+  void attach(const Reader& r);
+  /// True when something triggered before the timeout.
+  bool wait(double timeout_s);
+  /// Wakes a wait() from another thread (shutdown).
+  void wake();
+
+ private:
+  Entity ws_;
+  Entity guard_;
+};
+
+}  // namespace covor::net

@@ -1,0 +1,90 @@
+#include "covor/net/dds.h"
+
+namespace covor::net {
+
+std::string loopbackConfig(int max_participants) {
+  return "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/>"
+         "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><Peers>"
+         "<Peer address=\"127.0.0.1\"/></Peers><ParticipantIndex>auto</ParticipantIndex>"
+         "<MaxAutoParticipantIndex>" +
+         std::to_string(max_participants) +
+         "</MaxAutoParticipantIndex></Discovery></Domain></CycloneDDS>";
+}
+
+Qos::Qos() : q_(dds_create_qos()) {
+  dds_qset_reliability(q_, DDS_RELIABILITY_RELIABLE, DDS_SECS(10));
+  dds_qset_durability(q_, DDS_DURABILITY_TRANSIENT_LOCAL);
+  dds_qset_history(q_, DDS_HISTORY_KEEP_LAST, 1);
+  dds_qset_resource_limits(q_, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+  dds_qset_destination_order(q_, DDS_DESTINATIONORDER_BY_SOURCE_TIMESTAMP);
+}
+
+Qos::~Qos() { dds_delete_qos(q_); }
+
+Participant::Participant(std::uint32_t domain_id, const std::string& xml_config) : domain_(domain_id) {
+  // The domain may already exist in this process (several agents in one
+  // test); then its configuration is the one already in force.
+  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
+  if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET)
+    throw DdsError("cannot create DDS domain " + std::to_string(domain_id), d);
+  const dds_entity_t pp = dds_create_participant(domain_id, nullptr, nullptr);
+  if (pp < 0) throw DdsError("cannot create DDS participant", pp);
+  pp_ = Entity(pp);
+}
+
+Topic::Topic(const Participant& p, const dds_topic_descriptor_t* desc, const std::string& name)
+    : name_(name) {
+  const dds_entity_t t = dds_create_topic(p.get(), desc, name.c_str(), nullptr, nullptr);
+  if (t < 0) throw DdsError("cannot create topic " + name, t);
+  t_ = Entity(t);
+}
+
+Writer::Writer(const Participant& p, const Topic& t, const Qos& q) {
+  const dds_entity_t w = dds_create_writer(p.get(), t.get(), q.get(), nullptr);
+  if (w < 0) throw DdsError("cannot create writer for " + t.name(), w);
+  w_ = Entity(w);
+}
+
+bool Writer::write(const void* sample) {
+  const dds_return_t rc = dds_write(w_.get(), sample);
+  if (rc != DDS_RETCODE_OK) {
+    ++failures_;
+    return false;
+  }
+  return true;
+}
+
+Reader::Reader(const Participant& p, const Topic& t, const Qos& q) {
+  const dds_entity_t r = dds_create_reader(p.get(), t.get(), q.get(), nullptr);
+  if (r < 0) throw DdsError("cannot create reader for " + t.name(), r);
+  r_ = Entity(r);
+  const dds_entity_t c = dds_create_readcondition(r, DDS_ANY_STATE);
+  if (c < 0) throw DdsError("cannot create read condition for " + t.name(), c);
+  cond_ = Entity(c);
+}
+
+WaitSet::WaitSet(const Participant& p) {
+  const dds_entity_t ws = dds_create_waitset(p.get());
+  if (ws < 0) throw DdsError("cannot create waitset", ws);
+  ws_ = Entity(ws);
+  const dds_entity_t g = dds_create_guardcondition(p.get());
+  if (g < 0) throw DdsError("cannot create guard condition", g);
+  guard_ = Entity(g);
+  dds_waitset_attach(ws, g, 0);
+}
+
+void WaitSet::attach(const Reader& r) {
+  const dds_return_t rc = dds_waitset_attach(ws_.get(), r.condition(), r.get());
+  if (rc < 0) throw DdsError("cannot attach reader to waitset", rc);
+}
+
+bool WaitSet::wait(double timeout_s) {
+  dds_attach_t xs[16];
+  const dds_return_t n = dds_waitset_wait(ws_.get(), xs, 16, static_cast<dds_duration_t>(timeout_s * 1e9));
+  dds_set_guardcondition(guard_.get(), false);
+  return n > 0;
+}
+
+void WaitSet::wake() { dds_set_guardcondition(guard_.get(), true); }
+
+}  // namespace covor::net

@@ -1,0 +1,126 @@
+#include "covor/net/messages.h"
+
+#include <Eigen/LU>
+#include <algorithm>
+#include <cmath>
+
+namespace covor::net {
+
+covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m, std::uint16_t features) {
+  covor_msg_KeyframeMsg w{};
+  w.agent = static_cast<std::uint16_t>(m.agent);
+  w.id = m.id;
+  w.t_us = toMicros(m.t);
+  const auto& q = m.S_L_Ck.quat();
+  w.q[0] = static_cast<float>(q.x());
+  w.q[1] = static_cast<float>(q.y());
+  w.q[2] = static_cast<float>(q.z());
+  w.q[3] = static_cast<float>(q.w());
+  for (int i = 0; i < 3; ++i) w.p[i] = static_cast<float>(m.S_L_Ck.translation()(i));
+  w.log_s = static_cast<float>(m.S_L_Ck.logScale());
+  // Covariance = information^-1 as standard deviations and correlations.
+  fusion::Mat7 cov = m.info_odom.inverse();
+  int k = 0;
+  for (int i = 0; i < 7; ++i) w.sd[i] = static_cast<float>(std::sqrt(std::max(cov(i, i), 0.0)));
+  for (int i = 0; i < 7; ++i) {
+    for (int j = i + 1; j < 7; ++j) {
+      const double d = std::sqrt(cov(i, i) * cov(j, j));
+      const double c = d > 0 ? std::clamp(cov(i, j) / d, -1.0, 1.0) : 0.0;
+      w.corr[k++] = static_cast<std::int8_t>(std::lround(std::isfinite(c) ? 127.0 * c : 0.0));
+    }
+  }
+  w.features = features;
+  return w;
+}
+
+std::optional<fusion::KeyframeMeasurement> fromMsg(const covor_msg_KeyframeMsg& w) {
+  fusion::KeyframeMeasurement m;
+  m.agent = w.agent;
+  m.id = w.id;
+  m.t = fromMicros(w.t_us);
+  const Eigen::Quaterniond q(w.q[3], w.q[0], w.q[1], w.q[2]);
+  // A float quaternion is unit to ~1e-7; renormalise what is close to unit
+  // and leave the rest for the graph to reject.
+  const double n = q.norm();
+  const Eigen::Quaterniond qn = std::abs(n - 1.0) < 1e-4 ? q.normalized() : q;
+  m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(w.p[0], w.p[1], w.p[2]), w.log_s);
+  m.S_L_Ck = fusion::Sim3d(qn, m.S_L_Ck.translation(), w.log_s);
+  if (!std::isfinite(n) || std::abs(n - 1.0) >= 1e-4) {
+    // Keep the bad rotation visible to the graph's validation.
+    m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond(NAN, NAN, NAN, NAN), m.S_L_Ck.translation(), w.log_s);
+  }
+  fusion::Mat7 cov = fusion::Mat7::Zero();
+  for (int i = 0; i < 7; ++i) {
+    if (!std::isfinite(w.sd[i]) || !(w.sd[i] > 0.0f)) return std::nullopt;
+    cov(i, i) = static_cast<double>(w.sd[i]) * static_cast<double>(w.sd[i]);
+  }
+  int k = 0;
+  for (int i = 0; i < 7; ++i)
+    for (int j = i + 1; j < 7; ++j) {
+      cov(i, j) = cov(j, i) = (w.corr[k++] / 127.0) * w.sd[i] * w.sd[j];
+    }
+  m.info_odom = cov.inverse();
+  m.info_odom = 0.5 * (m.info_odom + m.info_odom.transpose());  // exact symmetry
+  return m;
+}
+
+namespace {
+std::int8_t encodeDb(double db) {
+  if (!std::isfinite(db)) return -128;
+  return static_cast<std::int8_t>(std::clamp(std::lround(db), -127L, 127L));
+}
+}  // namespace
+
+covor_msg_InterRangeMsg toMsg(const fusion::InterRangeMeasurement& m, double rx_fp_db) {
+  covor_msg_InterRangeMsg w{};
+  w.agent_a = static_cast<std::uint16_t>(std::min(m.agent_a, m.agent_b));
+  w.agent_b = static_cast<std::uint16_t>(std::max(m.agent_a, m.agent_b));
+  w.t_us = toMicros(m.t);
+  w.range = static_cast<float>(m.Z_a_b);
+  w.sigma = static_cast<float>(m.sigma);
+  w.rx_fp_db = encodeDb(rx_fp_db);
+  return w;
+}
+
+fusion::InterRangeMeasurement fromMsg(const covor_msg_InterRangeMsg& w) {
+  fusion::InterRangeMeasurement m;
+  m.agent_a = w.agent_a;
+  m.agent_b = w.agent_b;
+  m.t = fromMicros(w.t_us);
+  m.Z_a_b = w.range;
+  m.sigma = w.sigma;
+  // NLOS-aware weighting from the device's quality field (rx - fp > 6 dB).
+  if (w.rx_fp_db != -128 && w.rx_fp_db > 6) m.sigma *= 3.0;
+  return m;
+}
+
+covor_msg_AnchorRangeMsg toMsg(const fusion::AnchorRangeMeasurement& m, double rx_fp_db) {
+  covor_msg_AnchorRangeMsg w{};
+  w.agent = static_cast<std::uint16_t>(m.agent);
+  w.anchor = static_cast<std::uint16_t>(m.anchor);
+  w.t_us = toMicros(m.t);
+  w.range = static_cast<float>(m.Z_a_anc);
+  w.sigma = static_cast<float>(m.sigma);
+  w.rx_fp_db = encodeDb(rx_fp_db);
+  return w;
+}
+
+fusion::AnchorRangeMeasurement fromMsg(const covor_msg_AnchorRangeMsg& w) {
+  fusion::AnchorRangeMeasurement m;
+  m.agent = w.agent;
+  m.anchor = w.anchor;
+  m.t = fromMicros(w.t_us);
+  m.Z_a_anc = w.range;
+  m.sigma = w.sigma;
+  if (w.rx_fp_db != -128 && w.rx_fp_db > 6) m.sigma *= 3.0;
+  return m;
+}
+
+fusion::KeyframeMeasurement quantise(const fusion::KeyframeMeasurement& m) {
+  auto r = fromMsg(toMsg(m));
+  return r ? *r : m;
+}
+fusion::InterRangeMeasurement quantise(const fusion::InterRangeMeasurement& m) { return fromMsg(toMsg(m)); }
+fusion::AnchorRangeMeasurement quantise(const fusion::AnchorRangeMeasurement& m) { return fromMsg(toMsg(m)); }
+
+}  // namespace covor::net
