@@ -26,3 +26,23 @@ target_link_libraries(test_ranging PRIVATE covor::ranging util)
 
 covor_test(test_uwb_fit test_uwb_fit.cc)
 target_link_libraries(test_uwb_fit PRIVATE covor::ranging covor::fusion)
+
+add_executable(covor-rogue-peer rogue_peer.cc)
+target_link_libraries(covor-rogue-peer PRIVATE covor::net)
+covor_warnings(covor-rogue-peer)
+
+covor_test(test_agent test_agent.cc)
+target_link_libraries(test_agent PRIVATE covor::agent)
+
+# Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
+add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
+add_test(NAME swarm_kill_restart COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} kill --agents 3 --rate 20 --domain 102 --kill-restart 2:4)
+add_test(NAME swarm_late_join COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} late --agents 3 --rate 20 --domain 103 --late-join 3:5)
+add_test(NAME swarm_bad_samples COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} rogue --agents 3 --rate 20 --domain 104 --rogue 6)
+set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples PROPERTIES
+                     TIMEOUT 600 RUN_SERIAL TRUE)
+add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)

@@ -1,0 +1,94 @@
+// A misbehaving peer for the fault tests: joins a swarm's DDS domain and
+// publishes garbage, NaN and conflicting samples for a while.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <random>
+#include <thread>
+
+#include "covor/net/dds.h"
+#include "covor/net/messages.h"
+
+using namespace covor;
+
+int main(int argc, char** argv) {
+  if (argc < 3) {
+    std::fprintf(stderr, "usage: covor-rogue-peer DOMAIN SECONDS\n");
+    return 2;
+  }
+  const auto domain = static_cast<std::uint32_t>(std::atoi(argv[1]));
+  const double seconds = std::atof(argv[2]);
+  const unsigned seed = 77;
+  std::printf("rogue peer on domain %u for %.0f s, seed %u\n", domain, seconds, seed);
+  std::mt19937 rng(seed);
+  net::Participant pp(domain, net::loopbackConfig());
+  const net::Qos qos;
+  net::Topic t_kf(pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes");
+  net::Topic t_ir(pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges");
+  net::Topic t_ar(pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges");
+  net::Writer w_kf(pp, t_kf, qos), w_ir(pp, t_ir, qos), w_ar(pp, t_ar, qos);
+  const auto t0 = std::chrono::steady_clock::now();
+  std::uint64_t sent = 0;
+  while (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() < seconds) {
+    // Random bytes as a keyframe.
+    covor_msg_KeyframeMsg k{};
+    auto* bytes = reinterpret_cast<unsigned char*>(&k);
+    for (std::size_t i = 0; i < sizeof k; ++i) bytes[i] = static_cast<unsigned char>(rng());
+    k.agent = static_cast<std::uint16_t>(1 + rng() % 3);  // pretend to be a real agent
+    k.id = 100000 + static_cast<std::uint32_t>(rng() % 1000);
+    w_kf.write(&k);
+    // NaN pose for an existing agent's keyframe id 3 (conflict or NaN: rejected).
+    covor_msg_KeyframeMsg n{};
+    n.agent = 2;
+    n.id = 3;
+    n.t_us = 1000;
+    n.q[0] = NAN;
+    n.q[3] = 1;
+    for (float& s : n.sd) s = 0.1f;
+    w_kf.write(&n);
+    // A covariance that is not positive definite (all correlations 1).
+    covor_msg_KeyframeMsg c = n;
+    c.q[0] = 0;
+    c.id = 5;
+    for (auto& x : c.corr) x = 127;
+    c.corr[0] = -127;
+    w_kf.write(&c);
+    // Unknown agent.
+    covor_msg_KeyframeMsg u = c;
+    u.agent = 999;
+    w_kf.write(&u);
+    // Ranges: NaN, negative, absurd, unknown anchor, self range.
+    covor_msg_InterRangeMsg r{};
+    r.agent_a = 1;
+    r.agent_b = 2;
+    r.publisher = 999;
+    r.t_us = static_cast<std::int64_t>(rng() % 100000000);
+    r.range = NAN;
+    r.sigma = 0.1f;
+    w_ir.write(&r);
+    r.range = -5;
+    r.t_us += 1;
+    w_ir.write(&r);
+    r.range = 1e7f;
+    r.t_us += 1;
+    w_ir.write(&r);
+    r.agent_b = 1;
+    r.range = 3;
+    r.t_us += 1;
+    w_ir.write(&r);
+    covor_msg_AnchorRangeMsg a{};
+    a.agent = 1;
+    a.anchor = 55;
+    a.publisher = 999;
+    a.t_us = r.t_us;
+    a.range = 10;
+    a.sigma = 0.1f;
+    w_ar.write(&a);
+    sent += 9;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  std::printf("rogue peer sent %llu bad samples\n", static_cast<unsigned long long>(sent));
+  return 0;
+}

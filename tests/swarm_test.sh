@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Multi-process swarm test on loopback: runs scripts/swarm-sim with the given
+# options and asserts replica agreement, accuracy against the offline replay,
+# and (with --rogue) that bad samples were rejected and counted.
+set -euo pipefail
+root="$1"; build="$2"; name="$3"; shift 3
+out="$build/swarm_tests/$name"
+COVOR_BUILD_DIR="$build" "$root/scripts/swarm-sim" --out "$out" "$@"
+/usr/bin/python3 - "$out" "$@" <<'PY'
+import glob, json, math, sys
+out, args = sys.argv[1], sys.argv[2:]
+r = json.load(open(out + "/report.json"))
+ok = True
+def check(cond, what):
+    global ok
+    print(("PASS " if cond else "FAIL ") + what)
+    ok = ok and cond
+check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
+check(r["replica_max_disagreement_m"] < 0.01, "replicas agree within 1 cm (max %.2e m)" % r["replica_max_disagreement_m"])
+for a in r["agents"]:
+    check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m within 5%% of the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
+    check(a["ate_m"] < 6.0, "agent %d ATE %.3f m < 6 m" % (a["id"], a["ate_m"]))
+if "--rogue" in args:
+    rejected = 0; malformed = 0
+    for f in glob.glob(out + "/agent_*/status.json"):
+        s = json.load(open(f))
+        rejected += sum(s["counters"]["rejected"].values())
+        malformed += s["malformed_messages"]
+    check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
+sys.exit(0 if ok else 1)
+PY
