@@ -23,7 +23,7 @@ int main(int argc, char** argv) {
   const unsigned seed = 77;
   std::printf("rogue peer on domain %u for %.0f s, seed %u\n", domain, seconds, seed);
   std::mt19937 rng(seed);
-  net::Participant pp(domain, net::loopbackConfig());
+  net::Participant pp(domain, net::loopbackConfig(20));
   const net::Qos qos;
   net::Topic t_kf(pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes");
   net::Topic t_ir(pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges");
@@ -86,6 +86,7 @@ int main(int argc, char** argv) {
     a.range = 10;
     a.sigma = 0.1f;
     w_ar.write(&a);
+    for (auto* w : {&w_kf, &w_ir, &w_ar}) w->flush();
     sent += 9;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }

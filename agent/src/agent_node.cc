@@ -180,7 +180,7 @@ void AgentNode::Impl::rangingLoop() {
 }
 
 void AgentNode::Impl::netLoop() {
-  const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig() : cfg.dds_config;
+  const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig(cfg.dds_participants) : cfg.dds_config;
   std::unique_ptr<net::Participant> pp;
   try {
     pp = std::make_unique<net::Participant>(cfg.domain_id, xml);
@@ -261,7 +261,8 @@ void AgentNode::Impl::netLoop() {
       s.t_us = net::toMicros(swarmNow());
       if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
     }
-    ws.wait(0.05);
+    for (auto* w : {&w_kf, &w_ir, &w_ar, &w_st, &w_rp}) w->flush();
+    ws.wait(0.1);
     for (const auto& m : r_kf.take<covor_msg_KeyframeMsg>()) {
       if (m.agent == me) continue;  // our own, delivered locally
       count("keyframes", false, net::kKeyframeCdrBytes);
@@ -293,6 +294,7 @@ void AgentNode::Impl::netLoop() {
       count("repair", false, net::kRepairCdrBytes);
       for (auto it = sent_kf.lower_bound(m.from_id); it != sent_kf.end() && it->first <= m.to_id; ++it)
         if (w_kf.write(&it->second)) count("keyframes", true, net::kKeyframeCdrBytes);
+      w_kf.flush();
     }
   }
 }

@@ -77,6 +77,7 @@ AddResult SwarmGraph::addKeyframe(const KeyframeMeasurement& m) {
   Mat7 U;
   if (m.id > 0 && !sqrtInformation(m.info_odom, &U)) return reject(Reject::kBadCovariance);
   AgentState& ag = it->second;
+  if (m.id > ag.n_active + config_.max_id_gap) return reject(Reject::kOutOfOrder);
   auto existing = ag.kfs.find(m.id);
   if (existing != ag.kfs.end()) {
     const auto& e = existing->second.meas;

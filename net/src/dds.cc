@@ -3,12 +3,19 @@
 namespace covor::net {
 
 std::string loopbackConfig(int max_participants) {
+  // Unicast discovery sends each SPDP announcement to every possible
+  // participant port, so the index limit is kept to what the swarm needs.
+  // Writes are batched per network-thread iteration (dds_write_flush), and
+  // acknowledgements are delayed a little so that they coalesce.
   return "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/>"
          "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><Peers>"
          "<Peer address=\"127.0.0.1\"/></Peers><ParticipantIndex>auto</ParticipantIndex>"
          "<MaxAutoParticipantIndex>" +
          std::to_string(max_participants) +
-         "</MaxAutoParticipantIndex></Discovery></Domain></CycloneDDS>";
+         "</MaxAutoParticipantIndex><SPDPInterval>30 s</SPDPInterval></Discovery>"
+         "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"100 ms\" minsched=\"100 ms\" "
+         "max=\"2 s\">500 ms</HeartbeatInterval><AckDelay>50 ms</AckDelay></Internal>"
+         "</Domain></CycloneDDS>";
 }
 
 Qos::Qos() : q_(dds_create_qos()) {
@@ -44,6 +51,8 @@ Writer::Writer(const Participant& p, const Topic& t, const Qos& q) {
   if (w < 0) throw DdsError("cannot create writer for " + t.name(), w);
   w_ = Entity(w);
 }
+
+void Writer::flush() { dds_write_flush(w_.get()); }
 
 bool Writer::write(const void* sample) {
   const dds_return_t rc = dds_write(w_.get(), sample);

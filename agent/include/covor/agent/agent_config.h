@@ -15,11 +15,12 @@ struct AgentConfig {
   fusion::AgentId agent_id = 1;
   std::uint32_t domain_id = 0;
   std::string dds_config;  ///< XML; empty = the loopback unicast default
+  int dds_participants = 20;  ///< MaxAutoParticipantIndex of the default configuration
   std::string output_dir = "out/agent";
   double rate = 1.0;         ///< swarm time per wall time
   double epoch_unix = 0.0;   ///< wall time [s since 1970] of swarm time 0; 0 = at start
   double output_period_s = 2.0;
-  double status_period_s = 1.0;
+  double status_period_s = 2.0;
   double linger_s = 30.0;    ///< after own sources end, wait this long for peers
 
   // Swarm description: from the scenario (simulation), or explicit (rover).

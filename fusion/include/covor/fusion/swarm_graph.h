@@ -55,6 +55,9 @@ struct GraphConfig {
   double bias_prior_mean = 0.0;   ///< [m]
   double bias_prior_sigma = 0.3;  ///< [m]
   std::size_t max_pending = 1'000'000;
+  /// Keyframe ids further than this beyond an agent's connected keyframes are
+  /// rejected (a spoofed or corrupt id would otherwise wait forever).
+  std::uint32_t max_id_gap = 100'000;
 };
 
 enum class FactorKind : std::uint8_t { kPrior, kOdometry, kInterRange, kAnchorRange, kBiasPrior };

@@ -105,6 +105,8 @@ class Writer {
   Writer(const Participant& p, const Topic& t, const Qos& q);
   /// Writes one sample; false (and counted) on failure.
   bool write(const void* sample);
+  /// Sends what WriteBatch held back.
+  void flush();
   dds_entity_t get() const { return w_.get(); }
   std::uint64_t failures() const { return failures_; }
 
