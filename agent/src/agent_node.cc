@@ -215,6 +215,7 @@ void AgentNode::Impl::netLoop() {
     }
   };
   auto last_status = Clock::now() - 1h;
+  auto last_flush = Clock::now();
   while (!stop.load()) {
     // Outgoing measurements.
     while (auto o = net_q.pop(0ms)) {
@@ -261,7 +262,11 @@ void AgentNode::Impl::netLoop() {
       s.t_us = net::toMicros(swarmNow());
       if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
     }
-    for (auto* w : {&w_kf, &w_ir, &w_ar, &w_st, &w_rp}) w->flush();
+    // Batched writes go out a few times a second: more samples per datagram.
+    if (Clock::now() - last_flush >= std::chrono::duration<double>(cfg.flush_period_s)) {
+      last_flush = Clock::now();
+      for (auto* w : {&w_kf, &w_ir, &w_ar, &w_st, &w_rp}) w->flush();
+    }
     ws.wait(0.1);
     for (const auto& m : r_kf.take<covor_msg_KeyframeMsg>()) {
       if (m.agent == me) continue;  // our own, delivered locally

@@ -12,9 +12,10 @@ std::string loopbackConfig(int max_participants) {
          "<Peer address=\"127.0.0.1\"/></Peers><ParticipantIndex>auto</ParticipantIndex>"
          "<MaxAutoParticipantIndex>" +
          std::to_string(max_participants) +
-         "</MaxAutoParticipantIndex><SPDPInterval>30 s</SPDPInterval></Discovery>"
-         "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"100 ms\" minsched=\"100 ms\" "
-         "max=\"2 s\">500 ms</HeartbeatInterval><AckDelay>50 ms</AckDelay></Internal>"
+         "</MaxAutoParticipantIndex><SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration>"
+         "</Discovery>"
+         "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
+         "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
          "</Domain></CycloneDDS>";
 }
 
