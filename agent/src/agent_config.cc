@@ -29,7 +29,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_participants", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "flush_period_s", "linger_s", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "flush_period_s", "final_solve", "linger_s", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -43,6 +43,9 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.status_period_s = root.number("status_period_s", c.status_period_s, 0.05, 3600);
   c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
   c.flush_period_s = root.number("flush_period_s", c.flush_period_s, 0.0, 10.0);
+  c.final_solve = root.string("final_solve", c.final_solve);
+  if (c.final_solve != "warm" && c.final_solve != "canonical")
+    throw ConfigError(root.pathOf("final_solve"), "expected \"warm\" or \"canonical\"");
 
   if (root.has("scenario") == root.has("swarm"))
     throw ConfigError(root.path(), "exactly one of \"scenario\" (simulation) or \"swarm\" (explicit) is required");

@@ -446,8 +446,10 @@ void AgentNode::Impl::fusionLoop() {
       writeOutputs(graph, &solver, false, peers);
     }
   }
-  // Drain what is still queued, then the canonical batch: every replica with
-  // the same measurements ends with the same estimate.
+  // Drain what is still queued, then a full solve: every replica with the
+  // same measurements ends at the same optimum ("canonical": bit-identical,
+  // from dead reckoning; "warm": from the incremental estimate, to solver
+  // tolerance).
   while (auto item = fusion_q.pop(0ms)) {
     if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item->value))
       graph.addKeyframe(item->own ? net::quantise(*kf) : *kf);
@@ -456,10 +458,15 @@ void AgentNode::Impl::fusionLoop() {
     else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item->value))
       graph.addAnchorRange(item->own ? net::quantise(*ar) : *ar);
   }
-  fusion::BatchOptions bo;
-  bo.from_dead_reckoning = true;
-  bo.max_iterations = cfg.solver.batch_max_iterations;
-  const auto st = solver.solveBatch(bo);
+  fusion::UpdateStats st;
+  if (cfg.final_solve == "canonical") {
+    fusion::BatchOptions bo;
+    bo.from_dead_reckoning = true;
+    bo.max_iterations = cfg.solver.batch_max_iterations;
+    st = solver.solveBatch(bo);
+  } else {
+    st = solver.finish();  // warm-started full solve: the same optimum, far cheaper
+  }
   log->info("final batch over {} keyframes in {:.1f} ms ({})", st.window_keyframes, st.fusion_ms,
             complete ? "all peers complete" : "stopped");
   writeOutputs(graph, &solver, true, peers);

@@ -21,7 +21,8 @@ struct AgentConfig {
   double epoch_unix = 0.0;   ///< wall time [s since 1970] of swarm time 0; 0 = at start
   double output_period_s = 2.0;
   double status_period_s = 2.0;
-  double flush_period_s = 0.3;  ///< how often batched DDS writes are sent
+  double flush_period_s = 0.3;
+  std::string final_solve = "warm";  ///< warm | canonical  ///< how often batched DDS writes are sent
   double linger_s = 30.0;    ///< after own sources end, wait this long for peers
 
   // Swarm description: from the scenario (simulation), or explicit (rover).
