@@ -41,27 +41,17 @@ Run runOnce(int agents) {
   r.quartile_graph.assign(4, 0);
   std::vector<std::size_t> q_kf(4, 0);
   for (const auto& e : s.events) {
-    switch (e.kind) {
-      case agent::Event::Kind::kKeyframe: {
-        g.addKeyframe(e.kf);
-        const auto st = solver.update();
-        const std::size_t q = std::min<std::size_t>(3, 4 * r.keyframes / nkf);
-        ++r.keyframes;
-        ++q_kf[q];
-        r.quartile_graph[q] = g.numActiveTotal();
-        if (st.solved) {
-          r.total_ms += st.fusion_ms;
-          r.quartile_ms_per_kf[q] += st.fusion_ms;
-          ++r.solves;
-        }
-        break;
-      }
-      case agent::Event::Kind::kInterRange:
-        g.addInterRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
-        break;
-      case agent::Event::Kind::kAnchorRange:
-        g.addAnchorRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
-        break;
+    agent::feedEvent(g, e);
+    if (e.kind != agent::Event::Kind::kKeyframe) continue;
+    const auto st = solver.update();
+    const std::size_t q = std::min<std::size_t>(3, 4 * r.keyframes / nkf);
+    ++r.keyframes;
+    ++q_kf[q];
+    r.quartile_graph[q] = g.numActiveTotal();
+    if (st.solved) {
+      r.total_ms += st.fusion_ms;
+      r.quartile_ms_per_kf[q] += st.fusion_ms;
+      ++r.solves;
     }
   }
   for (int q = 0; q < 4; ++q)

@@ -52,17 +52,7 @@ agent::Scenario smallScenario(bool noisy, int agents = 3) {
   return agent::buildScenario(syntheticDrive(), sc);
 }
 
-void feed(SwarmGraph& g, const agent::Event& e) {
-  switch (e.kind) {
-    case agent::Event::Kind::kKeyframe: g.addKeyframe(e.kf); break;
-    case agent::Event::Kind::kInterRange:
-      g.addInterRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
-      break;
-    case agent::Event::Kind::kAnchorRange:
-      g.addAnchorRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
-      break;
-  }
-}
+void feed(SwarmGraph& g, const agent::Event& e) { agent::feedEvent(g, e); }
 
 std::vector<Sim3d> allEstimates(const SwarmGraph& g) {
   std::vector<Sim3d> out;

@@ -74,45 +74,21 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
   std::size_t next_report = 0;
   for (std::size_t i = 0; i < s.events.size(); ++i) {
     const Event& e = s.events[i];
-    switch (e.kind) {
-      case Event::Kind::kKeyframe: {
-        graph.addKeyframe(e.kf);
-        const fusion::UpdateStats st = solver.update();
-        ++res.timing.updates;
-        ++res.timing.keyframes;
-        check_sum += st.check_ms;
-        if (st.solved) {
-          fusion_sum += st.fusion_ms;
-          solve_ms.push_back(st.fusion_ms);
-          res.timing.iterations += static_cast<std::size_t>(st.iterations);
-          if (st.full) {
-            ++res.timing.full_solves;
-          } else {
-            window_sum += static_cast<double>(st.window_keyframes);
-          }
+    feedEvent(graph, e, mode == Mode::kVoInterAnchor);
+    if (e.kind == Event::Kind::kKeyframe) {
+      const fusion::UpdateStats st = solver.update();
+      ++res.timing.updates;
+      ++res.timing.keyframes;
+      check_sum += st.check_ms;
+      if (st.solved) {
+        fusion_sum += st.fusion_ms;
+        solve_ms.push_back(st.fusion_ms);
+        res.timing.iterations += static_cast<std::size_t>(st.iterations);
+        if (st.full) {
+          ++res.timing.full_solves;
+        } else {
+          window_sum += static_cast<double>(st.window_keyframes);
         }
-        break;
-      }
-      case Event::Kind::kInterRange: {
-        fusion::InterRangeMeasurement m;
-        m.agent_a = e.range.agent;
-        m.agent_b = e.range.peer;
-        m.t = e.range.t;
-        m.Z_a_b = e.range.range;
-        m.sigma = e.range.sigma;
-        graph.addInterRange(m);
-        break;
-      }
-      case Event::Kind::kAnchorRange: {
-        if (mode != Mode::kVoInterAnchor) break;
-        fusion::AnchorRangeMeasurement m;
-        m.agent = e.range.agent;
-        m.anchor = e.range.peer;
-        m.t = e.range.t;
-        m.Z_a_anc = e.range.range;
-        m.sigma = e.range.sigma;
-        graph.addAnchorRange(m);
-        break;
       }
     }
     if (progress && i >= next_report) {

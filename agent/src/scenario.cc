@@ -163,6 +163,18 @@ Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config) {
   return s;
 }
 
+fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anchors) {
+  switch (e.kind) {
+    case Event::Kind::kKeyframe: return graph.addKeyframe(e.kf);
+    case Event::Kind::kInterRange:
+      return graph.addInterRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+    case Event::Kind::kAnchorRange:
+      if (!anchors) break;
+      return graph.addAnchorRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+  }
+  return {};
+}
+
 std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a) {
   std::vector<Event> out;
   for (const auto& e : s.events)

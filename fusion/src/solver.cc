@@ -96,64 +96,76 @@ void FusionSolver::noteRanged(const std::vector<FactorIndex>& fresh) {
   }
 }
 
+std::vector<FactorIndex> FusionSolver::touching(const std::vector<NodeId>& free_nodes,
+                                                bool with_bias_priors) const {
+  const auto& factors = graph_.factors();
+  std::vector<FactorIndex> set;
+  std::unordered_set<FactorIndex> seen;
+  for (NodeId n : free_nodes)
+    for (FactorIndex i : graph_.node(n)->factors)
+      if (seen.insert(i).second) set.push_back(i);
+  if (with_bias_priors) {
+    // Bias priors of the bias blocks that these factors touch.
+    std::unordered_set<const double*> biases;
+    for (FactorIndex i : set)
+      if (factors[i].is_range) biases.insert(factors[i].blocks.back());
+    for (FactorIndex i = 0; i < factors.size(); ++i)
+      if (factors[i].key.kind == FactorKind::kBiasPrior && biases.count(factors[i].blocks[0]))
+        set.push_back(i);
+  }
+  std::sort(set.begin(), set.end(),
+            [&](FactorIndex x, FactorIndex y) { return factors[x].key < factors[y].key; });
+  return set;
+}
+
+std::size_t FusionSolver::buildProblem(ceres::Problem& problem, const std::vector<NodeId>& free_nodes,
+                                       const std::vector<FactorIndex>& set, bool all_free,
+                                       bool bias_free, bool gaussian) {
+  std::unordered_set<const double*> free_blocks;
+  for (NodeId n : free_nodes) {
+    KeyframeNode* node = graph_.mutableNode(n);
+    problem.AddParameterBlock(node->S_G_C.data(), 8, graph_.manifold());
+    free_blocks.insert(node->S_G_C.data());
+  }
+  std::size_t used = 0;
+  for (FactorIndex i : set) {
+    Factor& f = graph_.factors()[i];
+    if (f.gated) continue;
+    for (std::size_t b = 0; b < f.blocks.size(); ++b) {
+      double* p = f.blocks[b];
+      if (problem.HasParameterBlock(p)) continue;
+      const bool is_bias =
+          f.key.kind == FactorKind::kBiasPrior || (f.is_range && b + 1 == f.blocks.size());
+      if (is_bias) {
+        problem.AddParameterBlock(p, 1);
+        if (!bias_free) problem.SetParameterBlockConstant(p);
+      } else {
+        problem.AddParameterBlock(p, 8, graph_.manifold());
+        if (!all_free && free_blocks.count(p) == 0) problem.SetParameterBlockConstant(p);
+      }
+    }
+    const bool robust = !gaussian && f.is_range && factorInitialised(f);
+    problem.AddResidualBlock(f.cost.get(), robust ? loss_ : nullptr, f.blocks);
+    ++used;
+  }
+  return used;
+}
+
 FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& free_nodes,
                                                   bool all_factors, int max_iterations,
                                                   bool regate) {
   auto& factors = graph_.factors();
   SolveResult result;
   // Residual set: all factors, or those touching a free node.
-  std::vector<FactorIndex> set;
-  if (all_factors) {
-    set = graph_.canonicalOrder();
-  } else {
-    std::unordered_set<FactorIndex> seen;
-    for (NodeId n : free_nodes)
-      for (FactorIndex i : graph_.node(n)->factors)
-        if (seen.insert(i).second) set.push_back(i);
-    // Bias priors of the bias blocks that the window touches.
-    if (graph_.config().estimate_bias) {
-      std::unordered_set<const double*> biases;
-      for (FactorIndex i : set)
-        if (factors[i].is_range) biases.insert(factors[i].blocks.back());
-      for (FactorIndex i = 0; i < factors.size(); ++i)
-        if (factors[i].key.kind == FactorKind::kBiasPrior && biases.count(factors[i].blocks[0]))
-          set.push_back(i);
-    }
-    std::sort(set.begin(), set.end(), [&](FactorIndex x, FactorIndex y) {
-      return factors[x].key < factors[y].key;
-    });
-  }
+  const std::vector<FactorIndex> set = all_factors
+                                           ? graph_.canonicalOrder()
+                                           : touching(free_nodes, graph_.config().estimate_bias);
   if (set.empty()) return result;
 
   for (int pass = 0; pass < 2; ++pass) {
     ceres::Problem problem(problemOptions());
-    std::unordered_set<const double*> free_blocks;
-    for (NodeId n : free_nodes) {
-      KeyframeNode* node = graph_.mutableNode(n);
-      problem.AddParameterBlock(node->S_G_C.data(), 8, graph_.manifold());
-      free_blocks.insert(node->S_G_C.data());
-    }
-    std::size_t used = 0;
-    for (FactorIndex i : set) {
-      Factor& f = factors[i];
-      if (f.gated) continue;
-      for (std::size_t b = 0; b < f.blocks.size(); ++b) {
-        double* p = f.blocks[b];
-        if (problem.HasParameterBlock(p)) continue;
-        const bool is_bias = f.key.kind == FactorKind::kBiasPrior ||
-                             (f.is_range && b + 1 == f.blocks.size());
-        if (is_bias) {
-          problem.AddParameterBlock(p, 1);
-          if (!graph_.config().estimate_bias) problem.SetParameterBlockConstant(p);
-        } else {
-          problem.AddParameterBlock(p, 8, graph_.manifold());
-          if (!all_factors && free_blocks.count(p) == 0) problem.SetParameterBlockConstant(p);
-        }
-      }
-      const bool robust = f.is_range && factorInitialised(f);
-      problem.AddResidualBlock(f.cost.get(), robust ? loss_ : nullptr, f.blocks);
-      ++used;
-    }
+    const std::size_t used = buildProblem(problem, free_nodes, set, all_factors,
+                                          graph_.config().estimate_bias, false);
     if (used == 0) return result;
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
@@ -375,33 +387,8 @@ std::optional<Mat7> FusionSolver::latestCovariance(AgentId agent) {
   for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
     free_nodes.push_back(makeNodeId(agent, static_cast<KeyframeId>(k)));
   ceres::Problem problem(problemOptions());
-  std::unordered_set<const double*> free_blocks;
-  for (NodeId id : free_nodes) {
-    KeyframeNode* node = graph_.mutableNode(id);
-    problem.AddParameterBlock(node->S_G_C.data(), 8, graph_.manifold());
-    free_blocks.insert(node->S_G_C.data());
-  }
-  std::unordered_set<FactorIndex> seen;
-  for (NodeId id : free_nodes) {
-    for (FactorIndex i : graph_.node(id)->factors) {
-      if (!seen.insert(i).second) continue;
-      Factor& f = graph_.factors()[i];
-      if (f.gated) continue;
-      for (std::size_t b = 0; b < f.blocks.size(); ++b) {
-        double* p = f.blocks[b];
-        if (problem.HasParameterBlock(p)) continue;
-        if (f.is_range && b + 1 == f.blocks.size()) {
-          problem.AddParameterBlock(p, 1);
-          problem.SetParameterBlockConstant(p);
-        } else {
-          problem.AddParameterBlock(p, 8, graph_.manifold());
-          if (free_blocks.count(p) == 0) problem.SetParameterBlockConstant(p);
-        }
-      }
-      // The covariance of the Gaussian model: no robust loss.
-      problem.AddResidualBlock(f.cost.get(), nullptr, f.blocks);
-    }
-  }
+  // The covariance of the Gaussian model: no robust loss; biases held.
+  buildProblem(problem, free_nodes, touching(free_nodes, false), false, false, true);
   ceres::Covariance::Options co;
   co.algorithm_type = ceres::DENSE_SVD;
   co.null_space_rank = -1;

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "covor/fusion/swarm_graph.h"
 #include "covor/fusion/types.h"
 #include "covor/ranging/uwb_simulator.h"
 #include "covor/vo/simulated_vo.h"
@@ -73,6 +74,9 @@ struct Scenario {
 
 /// Builds the full event list deterministically from the seed.
 Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config);
+
+/// Inserts one event into a graph (anchor ranges only when `anchors`).
+fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anchors = true);
 
 /// Only the keyframe events of one agent, for the VO model.
 std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a);

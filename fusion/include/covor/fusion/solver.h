@@ -25,7 +25,8 @@
 
 namespace ceres {
 class LossFunction;
-}
+class Problem;
+}  // namespace ceres
 
 namespace covor::fusion {
 
@@ -106,6 +107,12 @@ class FusionSolver {
   SolveResult solveOver(const std::vector<NodeId>& free_nodes, bool all_factors,
                         int max_iterations, bool regate);
   bool factorInitialised(const Factor& f) const;
+  /// Factors touching these nodes, in canonical order.
+  std::vector<FactorIndex> touching(const std::vector<NodeId>& free_nodes, bool with_bias_priors) const;
+  /// Adds the free nodes and the (non-gated) factors of `set`; others constant.
+  std::size_t buildProblem(ceres::Problem& problem, const std::vector<NodeId>& free_nodes,
+                           const std::vector<FactorIndex>& set, bool all_free, bool bias_free,
+                           bool gaussian);
   /// Updates range counts; returns the agents that reached init_min_ranges.
   std::vector<AgentId> countRanges(const std::vector<FactorIndex>& fresh);
   struct Window {
