@@ -31,9 +31,9 @@ add_compile_definitions(COVOR_VERSION="${PROJECT_VERSION}")
 
 add_subdirectory(idl)
 add_subdirectory(fusion)
-add_subdirectory(config)
 add_subdirectory(vo)
 add_subdirectory(ranging)
+add_subdirectory(config)
 add_subdirectory(net)
 add_subdirectory(agent)
 

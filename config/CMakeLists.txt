@@ -1,7 +1,7 @@
 add_library(covor_config src/json_config.cc)
 add_library(covor::config ALIAS covor_config)
 target_include_directories(covor_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(covor_config PUBLIC covor::fusion nlohmann_json::nlohmann_json)
+target_link_libraries(covor_config PUBLIC covor::fusion covor::ranging nlohmann_json::nlohmann_json)
 covor_warnings(covor_config)
 
 include(GNUInstallDirs)

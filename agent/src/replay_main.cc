@@ -27,6 +27,8 @@ and timing. Without arguments: the embedded KITTI-00, 4 agents, 1 anchor.
   --uwb-rate HZ        ranging epochs per second (default 1)
   --no-anchor          no anchor (the third mode then equals the second)
   --config FILE        JSON with "graph" and "solver" sections (see config/replay.json)
+  --uwb-model FILE     simulate ranges with a model fitted by covor-uwb-fit
+                       (e.g. config/uwb_model_lias_mid.json)
   --no-plot            do not call scripts/plot_replay.py
   --quiet              no progress
   -h, --help           this text
@@ -44,7 +46,7 @@ std::string defaultDataDir() {
 int main(int argc, char** argv) {
   auto log = spdlog::stderr_color_mt("replay");
   using namespace covor;
-  std::string gt_path, times_path, out = "out/replay", config_path;
+  std::string gt_path, times_path, out = "out/replay", config_path, uwb_model;
   agent::ScenarioConfig sc;
   bool plot = true, quiet = false, anchor = true;
   try {
@@ -91,6 +93,8 @@ int main(int argc, char** argv) {
         anchor = false;
       } else if (a == "--config") {
         config_path = next();
+      } else if (a == "--uwb-model") {
+        uwb_model = next();
       } else if (a == "--no-plot") {
         plot = false;
       } else if (a == "--quiet") {
@@ -121,6 +125,7 @@ int main(int argc, char** argv) {
       const auto cand = std::filesystem::path(gt_path).parent_path() / "times.txt";
       if (std::filesystem::exists(cand)) times_path = cand.string();
     }
+    if (!uwb_model.empty()) sc.uwb = config::parseUwbModel(uwb_model, sc.uwb);
     if (anchor) sc.anchors = {agent::defaultAnchor()};
     sc.uwb.max_range = rc.graph.max_range;
     log->info("seed {} | ground truth {} | {} agents | {} VO{}", sc.seed, gt_path, sc.agents,

@@ -148,4 +148,25 @@ fusion::SolverConfig parseSolverConfig(const Node& n) {
   return c;
 }
 
+ranging::UwbModelConfig parseUwbModel(const std::string& file, ranging::UwbModelConfig c) {
+  const Json j = loadJsonFile(file);
+  const Node root(j, file + ":");
+  if (!root.has("model")) throw ConfigError(root.pathOf("model"), "no fitted model (write one with covor-uwb-fit)");
+  const Node m = root.child("model");
+  c.b0 = m.number("b0", -5, 5);
+  c.b_dist = m.number("b_dist", -1, 1);
+  if (m.has("true_range_m")) c.b_dist_range = m.numbers("true_range_m", 2)[1];
+  c.sigma = m.has("eta_sigma") ? m.number("eta_sigma", 0, 10) : m.number("sigma", 0, 10);
+  c.nlos_rate = m.number("outlier_fraction", c.nlos_rate, 0, 1);
+  if (m.has("multipath")) {
+    const Node mp = m.child("multipath");
+    const double tau = mp.number("tau_s", 0, 1e6);
+    if (tau > 0) {
+      c.multipath_tau = tau;
+      c.multipath_sigma = mp.number("sigma_rw", 0, 10);
+    }
+  }
+  return c;
+}
+
 }  // namespace covor::config

@@ -38,7 +38,7 @@ std::optional<RangeSample> UwbSimulator::measure(std::uint32_t agent, RangeSampl
   const double eta = config_.sigma * normal_(rng_);
   if (u_drop < config_.dropout) return std::nullopt;
   const double sin_el = los.dot(up) / d;  // same magnitude at both ends
-  const double b_sys = config_.b0 + config_.b_dist * d + config_.b_angle * 2.0 * sin_el * sin_el;
+  const double b_sys = config_.b0 + config_.b_dist * std::min(d, config_.b_dist_range) + config_.b_angle * 2.0 * sin_el * sin_el;
   double z = d + b_sys + link.b_m + eta;
   if (u_nlos < config_.nlos_rate) z += config_.nlos_min + (config_.nlos_max - config_.nlos_min) * u_excess;
   RangeSample s;

@@ -7,6 +7,7 @@
 
 #include "covor/fusion/solver.h"
 #include "covor/fusion/swarm_graph.h"
+#include "covor/ranging/uwb_simulator.h"
 
 namespace covor::config {
 
@@ -54,5 +55,10 @@ class Node {
 
 fusion::GraphConfig parseGraphConfig(const Node& n);
 fusion::SolverConfig parseSolverConfig(const Node& n);
+
+/// Reads the "model" section written by covor-uwb-fit into the simulator's
+/// parameters (b0, b_dist, sigma, multipath, outlier rate); keys it does not
+/// set keep their values in `base`. Throws ConfigError naming the key.
+ranging::UwbModelConfig parseUwbModel(const std::string& file, ranging::UwbModelConfig base);
 
 }  // namespace covor::config

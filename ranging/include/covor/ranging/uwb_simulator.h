@@ -30,6 +30,9 @@ struct UwbModelConfig {
   double sigma = 0.10;        ///< eta [m]
   double b0 = 0.18;           ///< [m]
   double b_dist = 0.0;        ///< [m / m]
+  /// The distance term saturates here: a fitted slope is not extrapolated
+  /// beyond the ranges it was fitted on.
+  double b_dist_range = 1e9;  ///< [m]
   double b_angle = 0.10;      ///< [m]
   double multipath_sigma = 0.02;  ///< random-walk step [m / sqrt(s)]
   double multipath_tau = 20.0;    ///< mean reversion [s]
