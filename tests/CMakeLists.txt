@@ -6,7 +6,7 @@ function(covor_test name)
   target_link_libraries(${name} PRIVATE GTest::gtest GTest::gmock GTest::gtest_main)
   covor_warnings(${name})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-    PROPERTIES ENVIRONMENT "COVOR_SOURCE_DIR=${PROJECT_SOURCE_DIR};COVOR_SHARED_DATA=${PROJECT_SOURCE_DIR}/../shared/data")
+    PROPERTIES ENVIRONMENT "COVOR_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endfunction()
 
 covor_test(test_sim3 test_sim3.cc)

@@ -15,8 +15,9 @@ using namespace covor::ranging;
 
 namespace {
 std::string sharedData() {
-  const char* d = std::getenv("COVOR_SHARED_DATA");
-  return d ? d : "../shared/data";
+  if (const char* d = std::getenv("COVOR_SHARED_DATA")) return d;
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  return std::string(src ? src : ".") + "/../shared/data";
 }
 }  // namespace
 
@@ -59,7 +60,10 @@ TEST(UwbFit, RecoversSimulatedParameters) {
 
 TEST(UwbFit, LiasFitOnMidValidatesOnFast) {
   const std::string dir = sharedData() + "/uwb_lias_cuhksz_planar";
-  if (!std::filesystem::exists(dir + "/anchors.csv")) GTEST_SKIP() << "no LIAS data at " << dir;
+  if (!std::filesystem::exists(dir + "/anchors.csv")) {
+    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << dir;
+    FAIL() << "no LIAS data at " << dir << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
+  }
   const auto mid = readLiasRun(dir, "mid");
   const auto fast = readLiasRun(dir, "fast");
   const UwbFit f = fitUwbModel(mid.obs);
