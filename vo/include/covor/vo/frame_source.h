@@ -1,0 +1,47 @@
+// Frame sources behind one interface: a KITTI odometry folder, TUM RGB-D and
+// EuRoC layouts, a video file or a live camera. Image sequences are read in
+// grayscale with imread (VideoCapture through FFMPEG returns BGR).
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "covor/vo/camera.h"
+#include "covor/vo/trajectory_io.h"
+
+namespace covor::vo {
+
+struct Frame {
+  std::size_t index = 0;
+  double t = 0.0;
+  cv::Mat gray;       ///< CV_8UC1; empty when the frame could not be read
+  std::string error;  ///< why it is empty
+};
+
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  /// The next frame, or nullopt at the end of the sequence.
+  virtual std::optional<Frame> next() = 0;
+  virtual const PinholeCamera& camera() const = 0;
+  /// Ground truth of the frames, when the dataset has it (empty otherwise).
+  virtual const Trajectory& groundTruth() const { return gt_; }
+
+ protected:
+  Trajectory gt_;
+};
+
+/// KITTI odometry folder: image_0/*.png, calib.txt, optional times.txt and poses.txt.
+std::unique_ptr<FrameSource> openKitti(const std::string& dir);
+/// TUM RGB-D: rgb.txt ("t path" lines), camera from `camera` (TUM publishes none in the folder).
+std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera);
+/// EuRoC MAV: mav0/cam0/data.csv and mav0/cam0/data/*.png.
+std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCamera& camera);
+/// A video file or a camera device index ("0").
+std::unique_ptr<FrameSource> openVideo(const std::string& path_or_device, const PinholeCamera& camera);
+
+}  // namespace covor::vo

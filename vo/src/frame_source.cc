@@ -1,0 +1,168 @@
+#include "covor/vo/frame_source.h"
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+namespace covor::vo {
+namespace fs = std::filesystem;
+
+PinholeCamera readKittiCalib(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw std::runtime_error(path + ": cannot open calibration");
+  std::string line;
+  std::vector<std::vector<double>> rows;
+  std::size_t n = 0;
+  while (std::getline(f, line)) {
+    ++n;
+    const auto colon = line.find(':');
+    if (colon != std::string::npos) line = line.substr(colon + 1);
+    std::istringstream is(line);
+    std::vector<double> v;
+    double x;
+    while (is >> x) v.push_back(x);
+    if (v.empty()) continue;
+    if (v.size() != 12) throw std::runtime_error(path + ":" + std::to_string(n) + ": expected a 3x4 matrix (12 numbers)");
+    rows.push_back(v);
+  }
+  if (rows.empty()) throw std::runtime_error(path + ": no projection matrix");
+  PinholeCamera c;
+  c.fx = rows[0][0];
+  c.fy = rows[0][5];
+  c.cx = rows[0][2];
+  c.cy = rows[0][6];
+  if (!(c.fx > 0 && c.fy > 0)) throw std::runtime_error(path + ": focal length must be positive");
+  if (rows.size() > 1 && rows[1][3] != 0) c.baseline = -rows[1][3] / rows[1][0];
+  return c;
+}
+
+namespace {
+
+class ImageListSource final : public FrameSource {
+ public:
+  ImageListSource(std::vector<std::string> files, std::vector<double> times, PinholeCamera cam)
+      : files_(std::move(files)), times_(std::move(times)), cam_(cam) {}
+  std::optional<Frame> next() override {
+    if (i_ >= files_.size()) return std::nullopt;
+    Frame fr;
+    fr.index = i_;
+    fr.t = i_ < times_.size() ? times_[i_] : 0.1 * static_cast<double>(i_);
+    fr.gray = cv::imread(files_[i_], cv::IMREAD_GRAYSCALE);
+    if (fr.gray.empty()) fr.error = files_[i_] + ": missing or unreadable image";
+    ++i_;
+    return fr;
+  }
+  const PinholeCamera& camera() const override { return cam_; }
+  void setGroundTruth(Trajectory t) { gt_ = std::move(t); }
+
+ private:
+  std::vector<std::string> files_;
+  std::vector<double> times_;
+  PinholeCamera cam_;
+  std::size_t i_ = 0;
+};
+
+class VideoSource final : public FrameSource {
+ public:
+  VideoSource(const std::string& what, PinholeCamera cam) : cam_(cam) {
+    const bool device = !what.empty() && what.find_first_not_of("0123456789") == std::string::npos;
+    if (device ? !cap_.open(std::stoi(what)) : !cap_.open(what))
+      throw std::runtime_error(what + ": cannot open " + (device ? "camera" : "video"));
+  }
+  std::optional<Frame> next() override {
+    cv::Mat bgr;
+    if (!cap_.read(bgr) || bgr.empty()) return std::nullopt;
+    Frame fr;
+    fr.index = i_++;
+    fr.t = cap_.get(cv::CAP_PROP_POS_MSEC) * 1e-3;
+    if (bgr.channels() == 3) {
+      cv::cvtColor(bgr, fr.gray, cv::COLOR_BGR2GRAY);
+    } else {
+      fr.gray = bgr;
+    }
+    return fr;
+  }
+  const PinholeCamera& camera() const override { return cam_; }
+
+ private:
+  cv::VideoCapture cap_;
+  PinholeCamera cam_;
+  std::size_t i_ = 0;
+};
+
+}  // namespace
+
+std::unique_ptr<FrameSource> openKitti(const std::string& dir) {
+  if (!fs::is_directory(dir)) throw std::runtime_error(dir + ": not a directory");
+  const fs::path img = fs::path(dir) / "image_0";
+  if (!fs::is_directory(img)) throw std::runtime_error(dir + ": no image_0/ folder");
+  const PinholeCamera cam = readKittiCalib((fs::path(dir) / "calib.txt").string());
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(img))
+    if (e.path().extension() == ".png") files.push_back(e.path().string());
+  std::sort(files.begin(), files.end());
+  if (files.empty()) throw std::runtime_error(img.string() + ": no .png images");
+  std::vector<double> times;
+  const fs::path tp = fs::path(dir) / "times.txt";
+  if (fs::exists(tp)) {
+    std::ifstream f(tp);
+    double t;
+    while (f >> t) times.push_back(t);
+  }
+  auto src = std::make_unique<ImageListSource>(files, times, cam);
+  const fs::path pp = fs::path(dir) / "poses.txt";
+  if (fs::exists(pp)) src->setGroundTruth(readKitti(pp.string(), fs::exists(tp) ? tp.string() : ""));
+  return src;
+}
+
+std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera) {
+  std::ifstream f(fs::path(dir) / "rgb.txt");
+  if (!f) throw std::runtime_error(dir + ": no rgb.txt");
+  std::vector<std::string> files;
+  std::vector<double> times;
+  std::string line;
+  while (std::getline(f, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream is(line);
+    double t;
+    std::string p;
+    if (is >> t >> p) {
+      times.push_back(t);
+      files.push_back((fs::path(dir) / p).string());
+    }
+  }
+  auto src = std::make_unique<ImageListSource>(files, times, camera);
+  const fs::path gt = fs::path(dir) / "groundtruth.txt";
+  if (fs::exists(gt)) src->setGroundTruth(readTum(gt.string()));
+  return src;
+}
+
+std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCamera& camera) {
+  const fs::path cam0 = fs::path(dir) / "mav0" / "cam0";
+  std::ifstream f(cam0 / "data.csv");
+  if (!f) throw std::runtime_error(dir + ": no mav0/cam0/data.csv");
+  std::vector<std::string> files;
+  std::vector<double> times;
+  std::string line;
+  while (std::getline(f, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    const auto comma = line.find(',');
+    if (comma == std::string::npos) continue;
+    times.push_back(std::stod(line.substr(0, comma)) * 1e-9);
+    std::string name = line.substr(comma + 1);
+    while (!name.empty() && (name.back() == '\r' || name.back() == ' ')) name.pop_back();
+    files.push_back((cam0 / "data" / name).string());
+  }
+  return std::make_unique<ImageListSource>(files, times, camera);
+}
+
+std::unique_ptr<FrameSource> openVideo(const std::string& path_or_device, const PinholeCamera& camera) {
+  return std::make_unique<VideoSource>(path_or_device, camera);
+}
+
+}  // namespace covor::vo

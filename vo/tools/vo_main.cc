@@ -1,0 +1,120 @@
+// covor-vo: monocular VO on a dataset folder, video or camera; writes the
+// keyframe trajectory (TUM) and reports ATE against ground truth, frames per
+// second and tracking losses.
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <cstdio>
+#include <iostream>
+#include <string>
+
+#include "covor/fusion/metrics.h"
+#include "covor/vo/frame_source.h"
+#include "covor/vo/mono_vo.h"
+
+using namespace covor;
+
+int main(int argc, char** argv) {
+  std::string kitti, tum, euroc, video, camera_dev, out;
+  bool stereo = false;
+  long max_frames = -1;
+  vo::PinholeCamera cam;
+  const char* usage =
+      "usage: covor-vo (--kitti DIR | --tum DIR | --euroc DIR | --video FILE | --camera N) --out TRAJ.tum\n"
+      "                [--fx F --fy F --cx C --cy C] [--max-frames N] [--stereo]\n";
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "covor-vo: %s needs a value\n%s", a.c_str(), usage);
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--kitti") kitti = next();
+    else if (a == "--tum") tum = next();
+    else if (a == "--euroc") euroc = next();
+    else if (a == "--video") video = next();
+    else if (a == "--camera") camera_dev = next();
+    else if (a == "--out") out = next();
+    else if (a == "--stereo") stereo = true;
+    else if (a == "--max-frames") max_frames = std::stol(next());
+    else if (a == "--fx") cam.fx = std::stod(next());
+    else if (a == "--fy") cam.fy = std::stod(next());
+    else if (a == "--cx") cam.cx = std::stod(next());
+    else if (a == "--cy") cam.cy = std::stod(next());
+    else if (a == "-h" || a == "--help") { std::cout << usage; return 0; }
+    else { std::fprintf(stderr, "covor-vo: unknown option '%s'\n%s", a.c_str(), usage); return 2; }
+  }
+  if (stereo) {
+    std::fprintf(stderr, "covor-vo: stereo VO is not part of this build yet (monocular only)\n");
+    return 2;
+  }
+  if (out.empty()) {
+    std::fprintf(stderr, "covor-vo: --out is required\n%s", usage);
+    return 2;
+  }
+  try {
+    std::unique_ptr<vo::FrameSource> src;
+    const bool need_cam = kitti.empty();
+    if (need_cam && !(cam.fx > 0 && cam.fy > 0))
+      throw std::runtime_error("--fx/--fy/--cx/--cy are required for this source");
+    if (!kitti.empty()) src = vo::openKitti(kitti);
+    else if (!tum.empty()) src = vo::openTum(tum, cam);
+    else if (!euroc.empty()) src = vo::openEuroc(euroc, cam);
+    else if (!video.empty()) src = vo::openVideo(video, cam);
+    else if (!camera_dev.empty()) src = vo::openVideo(camera_dev, cam);
+    else throw std::runtime_error("no input given");
+    std::printf("camera fx %.2f fy %.2f cx %.2f cy %.2f\n", src->camera().fx, src->camera().fy, src->camera().cx,
+                src->camera().cy);
+    vo::MonoVo vo_(1, src->camera());
+    vo::Trajectory kfs;
+    std::vector<std::size_t> kf_frames;
+    std::size_t frames = 0, unreadable = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    std::map<std::size_t, double> frame_time;
+    while (auto f = src->next()) {
+      if (max_frames >= 0 && static_cast<long>(frames) >= max_frames) break;
+      if (f->gray.empty()) {
+        ++unreadable;
+        std::fprintf(stderr, "frame %zu: %s\n", f->index, f->error.c_str());
+      }
+      frame_time[f->index] = f->t;
+      const auto r = vo_.process(*f);
+      if (r.lost) std::fprintf(stderr, "frame %zu: tracking lost, re-initialising\n", f->index);
+      for (const auto& k : r.keyframes) {
+        kfs.push_back({k.t, k.S_L_Ck});
+        // Keyframe -> frame index by time (for the ground truth).
+        std::size_t idx = f->index;
+        for (const auto& [i, t] : frame_time)
+          if (std::abs(t - k.t) < 1e-9) idx = i;
+        kf_frames.push_back(idx);
+      }
+      ++frames;
+    }
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    vo::writeTum(out, kfs);
+    std::printf("%zu frames, %zu keyframes, %.1f frames/s, %d tracking losses, %zu unreadable frames; wrote %s\n",
+                frames, kfs.size(), static_cast<double>(frames) / secs, vo_.losses(), unreadable, out.c_str());
+    const auto& gt = src->groundTruth();
+    if (!gt.empty() && kfs.size() >= 3) {
+      std::vector<Eigen::Vector3d> e, g;
+      for (std::size_t i = 0; i < kfs.size(); ++i) {
+        if (kf_frames[i] >= gt.size()) continue;
+        e.push_back(kfs[i].S_W_C.translation());
+        g.push_back(gt[kf_frames[i]].S_W_C.translation());
+      }
+      vo::Trajectory gt_used(gt.begin(), gt.begin() + static_cast<std::ptrdiff_t>(std::min(gt.size(), frames)));
+      const double len = vo::pathLength(gt_used);
+      if (auto al = fusion::umeyama(e, g, true)) {
+        const double ate = fusion::ateRmse(e, g, *al);
+        std::printf("ATE (Sim(3)-aligned, %zu keyframes): %.3f m = %.2f%% of the %.1f m path (scale %.3f)\n",
+                    e.size(), ate, 100.0 * ate / len, len, al->s);
+      }
+    }
+  } catch (const std::exception& ex) {
+    std::fprintf(stderr, "covor-vo: %s\n", ex.what());
+    return 1;
+  }
+  return 0;
+}
