@@ -46,3 +46,6 @@ add_test(NAME swarm_bad_samples COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.s
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples PROPERTIES
                      TIMEOUT 600 RUN_SERIAL TRUE)
 add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
+
+covor_test(test_vo test_vo.cc)
+target_link_libraries(test_vo PRIVATE covor::vo)

@@ -4,7 +4,8 @@ add_library(covor_vo
   src/simulated_vo.cc
   src/frame_source.cc
   src/mono_vo.cc
-  src/local_ba.cc)
+  src/local_ba.cc
+  src/renderer.cc)
 add_library(covor::vo ALIAS covor_vo)
 target_include_directories(covor_vo PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(covor_vo SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

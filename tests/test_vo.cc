@@ -1,0 +1,226 @@
+// Visual odometry: rendered sequences with exact ground truth (turns, stops,
+// failure frames, pure rotation), the map correction, bad inputs, and the
+// real KITTI-06 clip.
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+
+#include <filesystem>
+#include <fstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "covor/fusion/metrics.h"
+#include "covor/vo/frame_source.h"
+#include "covor/vo/mono_vo.h"
+#include "covor/vo/renderer.h"
+#include "covor/vo/simulated_vo.h"
+
+using namespace covor;
+using namespace covor::vo;
+
+namespace {
+constexpr std::uint32_t kSeed = 5;
+
+PinholeCamera smallCamera() {
+  PinholeCamera c;
+  c.fx = c.fy = 420;
+  c.cx = 320;
+  c.cy = 120;
+  return c;
+}
+
+// A drive: forward at 0.8 m/frame, a left turn, a stop, a right turn.
+std::vector<fusion::Sim3d> drivePath(int n) {
+  std::vector<fusion::Sim3d> poses;
+  double yaw = 0, x = 0, z = -150;
+  for (int i = 0; i < n; ++i) {
+    double speed = 0.8, yaw_rate = 0.0;
+    if (i >= 30 && i < 50) yaw_rate = 0.01;
+    if (i >= 60 && i < 66) speed = 0.0;  // stop
+    if (i >= 80 && i < 100) yaw_rate = -0.01;
+    yaw += yaw_rate;
+    x += speed * std::sin(yaw);
+    z += speed * std::cos(yaw);
+    poses.emplace_back(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d(0, 1, 0))), Eigen::Vector3d(x, 0, z), 0.0);
+  }
+  return poses;
+}
+
+struct RunResult {
+  std::vector<fusion::KeyframeMeasurement> kfs;
+  std::vector<std::size_t> kf_frame;
+  int losses = 0;
+};
+
+RunResult runVo(MonoVo& vo, const std::vector<cv::Mat>& images, std::size_t from = 0, std::size_t to = SIZE_MAX) {
+  RunResult r;
+  for (std::size_t i = from; i < std::min(to, images.size()); ++i) {
+    Frame f;
+    f.index = i;
+    f.t = 0.1 * static_cast<double>(i);
+    f.gray = images[i];
+    const auto out = vo.process(f);
+    for (const auto& k : out.keyframes) {
+      r.kfs.push_back(k);
+      r.kf_frame.push_back(static_cast<std::size_t>(std::llround(k.t / 0.1)));
+    }
+    r.losses += out.lost;
+  }
+  return r;
+}
+
+double alignedAte(const RunResult& r, const std::vector<fusion::Sim3d>& gt, double* path = nullptr) {
+  std::vector<Eigen::Vector3d> e, g;
+  for (std::size_t i = 0; i < r.kfs.size(); ++i) {
+    e.push_back(r.kfs[i].S_L_Ck.translation());
+    g.push_back((gt.front().inverse() * gt[r.kf_frame[i]]).translation());
+  }
+  if (path) {
+    *path = 0;
+    for (std::size_t i = 1; i < g.size(); ++i) *path += (g[i] - g[i - 1]).norm();
+  }
+  const auto al = fusion::umeyama(e, g, true);
+  return al ? fusion::ateRmse(e, g, *al) : 1e9;
+}
+
+std::vector<cv::Mat> render(const std::vector<fusion::Sim3d>& path) {
+  const auto scene = makeStreetScene(kSeed);
+  std::vector<cv::Mat> out;
+  for (const auto& T : path) out.push_back(renderView(scene, smallCamera(), T, 640, 240));
+  return out;
+}
+}  // namespace
+
+TEST(VoSynthetic, TurnsAndStopsWithinOnePercent) {
+  std::printf("seed %u\n", kSeed);
+  const auto gt = drivePath(120);
+  const auto images = render(gt);
+  MonoVo vo(1, smallCamera());
+  const auto r = runVo(vo, images);
+  double path = 0;
+  const double ate = alignedAte(r, gt, &path);
+  std::printf("%zu keyframes, ATE %.3f m over %.1f m (%.2f%%), %d losses\n", r.kfs.size(), ate, path, 100 * ate / path,
+              r.losses);
+  EXPECT_EQ(r.losses, 0);
+  EXPECT_GT(r.kfs.size(), 10u);
+  EXPECT_LT(ate, 0.01 * path);
+  // Keyframe ids are consecutive and times increase.
+  for (std::size_t i = 1; i < r.kfs.size(); ++i) {
+    EXPECT_EQ(r.kfs[i].id, r.kfs[i - 1].id + 1);
+    EXPECT_GT(r.kfs[i].t, r.kfs[i - 1].t);
+  }
+  // The odometry information is usable by the fusion.
+  for (std::size_t i = 1; i < r.kfs.size(); ++i) {
+    Eigen::SelfAdjointEigenSolver<fusion::Mat7> es(r.kfs[i].info_odom);
+    EXPECT_GT(es.eigenvalues().minCoeff(), 0.0);
+  }
+}
+
+TEST(VoSynthetic, FailureFramesAreReportedAndTrackingResumes) {
+  const auto gt = drivePath(110);
+  auto images = render(gt);
+  images[40] = cv::Mat::zeros(images[40].size(), CV_8UC1);                 // black
+  images[41] = cv::Mat(images[41].size(), CV_8UC1, cv::Scalar(128));      // blank
+  images[70] = images[69].clone();                                          // duplicated
+  cv::blur(images[90], images[90], cv::Size(15, 1));                        // motion blur
+  images[95] = cv::Mat();                                                   // unreadable
+  MonoVo vo(1, smallCamera());
+  const auto r = runVo(vo, images);
+  std::printf("%zu keyframes, %d losses\n", r.kfs.size(), r.losses);
+  EXPECT_GE(r.losses, 2);
+  ASSERT_FALSE(r.kfs.empty());
+  EXPECT_GT(r.kf_frame.back(), 100u) << "tracking resumed after the bad frames";
+  for (std::size_t i = 1; i < r.kfs.size(); ++i) EXPECT_EQ(r.kfs[i].id, r.kfs[i - 1].id + 1);
+}
+
+TEST(VoSynthetic, PureRotationDoesNotBreakIt) {
+  std::vector<fusion::Sim3d> path;
+  for (int i = 0; i < 40; ++i)
+    path.emplace_back(Eigen::Quaterniond(Eigen::AngleAxisd(0.02 * i, Eigen::Vector3d(0, 1, 0))), Eigen::Vector3d(0, 0, -150), 0.0);
+  const auto images = render(path);
+  MonoVo vo(1, smallCamera());
+  const auto r = runVo(vo, images);
+  for (const auto& k : r.kfs) EXPECT_TRUE(k.S_L_Ck.translation().allFinite());
+  SUCCEED() << r.kfs.size() << " keyframes from a rotation-only sequence";
+}
+
+TEST(VoSynthetic, MapCorrectionMovesEverythingAndTrackingContinues) {
+  const auto gt = drivePath(80);
+  const auto images = render(gt);
+  MonoVo a(1, smallCamera()), b(1, smallCamera());
+  runVo(a, images, 0, 40);
+  runVo(b, images, 0, 40);
+  fusion::Vec7 xi;
+  xi << 3.0, -1.0, 2.0, 0.0, 0.2, 0.0, std::log(2.0);
+  const fusion::Sim3d S = fusion::Sim3d::exp(xi);
+  b.applyCorrection(S);
+  const auto ra = runVo(a, images, 40);
+  const auto rb = runVo(b, images, 40);
+  ASSERT_EQ(ra.kfs.size(), rb.kfs.size());
+  ASSERT_FALSE(ra.kfs.empty());
+  EXPECT_EQ(rb.losses, 0);
+  for (std::size_t i = 0; i < ra.kfs.size(); ++i) {
+    const fusion::Sim3d expect = S * ra.kfs[i].S_L_Ck;
+    EXPECT_LT((rb.kfs[i].S_L_Ck.translation() - expect.translation()).norm(), 1e-6 * (1 + expect.translation().norm()));
+    EXPECT_LT(rb.kfs[i].S_L_Ck.quat().angularDistance(expect.quat()), 1e-6);
+  }
+}
+
+TEST(VoSources, BadInputsGiveClearErrors) {
+  namespace fs = std::filesystem;
+  EXPECT_THROW(openKitti("/nonexistent"), std::runtime_error);
+  const fs::path d = fs::temp_directory_path() / "covor_vo_bad";
+  fs::remove_all(d);
+  fs::create_directories(d / "image_0");
+  EXPECT_THROW(openKitti(d.string()), std::runtime_error);  // no calib.txt
+  std::ofstream(d / "calib.txt") << "P0: 1 2 3\n";
+  try {
+    openKitti(d.string());
+    ADD_FAILURE();
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("calib.txt:1"), std::string::npos) << e.what();
+  }
+  std::ofstream(d / "calib.txt") << "7.07e+02 0 6.0e+02 0 0 7.07e+02 1.8e+02 0 0 0 1 0\n";
+  EXPECT_THROW(openKitti(d.string()), std::runtime_error);  // no images
+  std::ofstream(d / "image_0" / "000000.png") << "not a png";
+  auto src = openKitti(d.string());
+  const auto f = src->next();
+  ASSERT_TRUE(f.has_value());
+  EXPECT_TRUE(f->gray.empty());
+  EXPECT_NE(f->error.find("unreadable"), std::string::npos);
+  MonoVo vo(1, src->camera());
+  EXPECT_NO_THROW(vo.process(*f));
+}
+
+TEST(VoKitti06, RealClipAteWithinOnePercent) {
+  const char* src_dir = std::getenv("COVOR_SOURCE_DIR");
+  const std::string dir = std::string(src_dir ? src_dir : ".") + "/../shared/data/kitti_odometry_06_frames000-050_gray";
+  if (!std::filesystem::exists(dir + "/calib.txt")) {
+    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no KITTI-06 clip at " << dir;
+    FAIL() << "no KITTI-06 clip at " << dir;
+  }
+  auto src = openKitti(dir);
+  MonoVo vo(1, src->camera());
+  std::vector<cv::Mat> images;
+  while (auto f = src->next()) images.push_back(f->gray);
+  ASSERT_EQ(images.size(), 51u);
+  const auto r = runVo(vo, images);
+  const auto& gt = src->groundTruth();
+  std::vector<fusion::Sim3d> gts;
+  for (const auto& p : gt) gts.push_back(p.S_W_C);
+  // runVo stamps frame i with t = 0.1 i, so a keyframe's frame is round(t / 0.1).
+  std::vector<Eigen::Vector3d> e, g;
+  for (std::size_t i = 0; i < r.kfs.size(); ++i) {
+    e.push_back(r.kfs[i].S_L_Ck.translation());
+    g.push_back(gts[std::min(r.kf_frame[i], gts.size() - 1)].translation());
+  }
+  const auto al = fusion::umeyama(e, g, true);
+  ASSERT_TRUE(al.has_value());
+  const double ate = fusion::ateRmse(e, g, *al);
+  std::printf("KITTI-06 0-50: %zu keyframes, ATE %.3f m (%.2f%% of %.1f m), %d losses\n", r.kfs.size(), ate,
+              100 * ate / pathLength(gt), pathLength(gt), r.losses);
+  EXPECT_EQ(r.losses, 0);
+  EXPECT_LT(ate, 0.01 * pathLength(gt));
+}
