@@ -85,6 +85,8 @@ double alignedAte(const RunResult& r, const std::vector<fusion::Sim3d>& gt, doub
   return al ? fusion::ateRmse(e, g, *al) : 1e9;
 }
 
+double meanChi2(const RunResult& r, const std::vector<fusion::Sim3d>& gt, double scale);
+
 std::vector<cv::Mat> render(const std::vector<fusion::Sim3d>& path) {
   const auto scene = makeStreetScene(kSeed);
   std::vector<cv::Mat> out;
@@ -223,4 +225,49 @@ TEST(VoKitti06, RealClipAteWithinOnePercent) {
               100 * ate / pathLength(gt), pathLength(gt), r.losses);
   EXPECT_EQ(r.losses, 0);
   EXPECT_LT(ate, 0.01 * pathLength(gt));
+  const double chi2 = meanChi2(r, gts, al->s);
+  std::printf("KITTI-06: mean normalised squared error of relative motions %.2f (6 DoF)\n", chi2);
+  // Real images: near its degrees of freedom.
+  EXPECT_GT(chi2, 6.0 / 2.0);
+  EXPECT_LT(chi2, 6.0 * 2.0);
+}
+
+namespace {
+// Mean normalised squared error of the relative motions (rotation and
+// translation, 6 DoF; the scale part is left out since a monocular VO has no
+// metric scale), with the VO's own covariance.
+double meanChi2(const RunResult& r, const std::vector<fusion::Sim3d>& gt, double scale) {
+  double sum = 0;
+  int n = 0;
+  for (std::size_t i = 1; i < r.kfs.size(); ++i) {
+    const fusion::Sim3d Z = r.kfs[i - 1].S_L_Ck.inverse() * r.kfs[i].S_L_Ck;
+    fusion::Sim3d T = gt[r.kf_frame[i - 1]].inverse() * gt[r.kf_frame[i]];
+    T = fusion::Sim3d(T.quat(), T.translation() / scale, 0.0);
+    fusion::Vec7 e = (T.inverse() * Z).log();
+    const fusion::Mat7 C = r.kfs[i].info_odom.inverse();
+    const Eigen::Matrix<double, 6, 6> C6 = C.topLeftCorner<6, 6>();
+    const Eigen::Matrix<double, 6, 1> e6 = e.head<6>();
+    sum += e6.dot(C6.ldlt().solve(e6));
+    ++n;
+  }
+  return n ? sum / n : 0;
+}
+}  // namespace
+
+TEST(VoSynthetic, CovarianceIsConsistent) {
+  const auto gt = drivePath(120);
+  const auto images = render(gt);
+  MonoVo vo(1, smallCamera());
+  const auto r = runVo(vo, images);
+  std::vector<Eigen::Vector3d> e, g;
+  for (std::size_t i = 0; i < r.kfs.size(); ++i) {
+    e.push_back(r.kfs[i].S_L_Ck.translation());
+    g.push_back((gt.front().inverse() * gt[r.kf_frame[i]]).translation());
+  }
+  const auto al = fusion::umeyama(e, g, true);
+  ASSERT_TRUE(al.has_value());
+  const double chi2 = meanChi2(r, gt, al->s);
+  std::printf("mean normalised squared error of relative motions: %.2f (6 DoF)\n", chi2);
+  // Noise-free renders: the covariance must not be overconfident.
+  EXPECT_LT(chi2, 6.0 * 2.0);
 }

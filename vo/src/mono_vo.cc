@@ -241,7 +241,13 @@ fusion::KeyframeMeasurement MonoVo::toMeasurement(const Keyframe& kf, const Keyf
         cov(3 + i, 3 + j) = c(i, j) + 1e-10;
         cov(i, 3 + j) = cov(3 + j, i) = c(3 + i, j) * anchor_scale_;
       }
-    for (int i = 0; i < 3; ++i) cov(i, i) += 1e-6, cov(3 + i, 3 + i) += 1e-8;
+    for (int i = 0; i < 3; ++i) cov(i, i) += 1e-6, cov(3 + i, 3 + i) += cfg_.rotation_floor_sigma * cfg_.rotation_floor_sigma;
+    // The map's own scale drift shows as an error along the motion.
+    const fusion::Sim3d S_prev = anchor * toSim3(prev->R_C_W, prev->t_C_W).inverse();
+    const Eigen::Vector3d t_rel = (S_prev.inverse() * S_L_C).translation();
+    const double s_t = cfg_.scale_drift_sigma * t_rel.norm();
+    cov.topLeftCorner<3, 3>() += s_t * s_t * (t_rel.norm() > 0 ? Eigen::Matrix3d(t_rel.normalized() * t_rel.normalized().transpose())
+                                                                : Eigen::Matrix3d::Zero());
     cov(6, 6) = cfg_.scale_drift_sigma * cfg_.scale_drift_sigma;
     m.info_odom = cov.inverse();
     m.info_odom = 0.5 * (m.info_odom + m.info_odom.transpose());

@@ -13,7 +13,10 @@
 // Covariance of the relative motion (documented approximation): the pose
 // covariance of the PnP fit, sigma_px^2 (J^T J)^-1 with J the reprojection
 // Jacobian of the inliers, for the current and the previous keyframe, added
-// (treated as independent); scale drift gets `scale_drift_sigma` per keyframe.
+// (treated as independent), plus the map's scale drift as `scale_drift_sigma`
+// per keyframe both on the scale and along the motion, and a rotation floor.
+// Checked on rendered sequences and on KITTI-06 (tests/test_vo.cc): the mean
+// normalised squared error of the relative motions is printed against its 6 DoF.
 #pragma once
 
 #include <optional>
@@ -40,8 +43,9 @@ struct MonoVoConfig {
   int kf_max_frames = 5;
   double kf_min_rotation_deg = 5.0;
   int ba_window = 6;
-  double pixel_sigma = 1.0;
-  double scale_drift_sigma = 0.01;
+  double pixel_sigma = 1.6;  // calibrated on rendered sequences: mean chi2 of relative motions ~ DoF
+  double scale_drift_sigma = 0.03;     ///< per keyframe, also along the motion
+  double rotation_floor_sigma = 8e-4;  ///< [rad] per keyframe
 };
 
 struct VoOutput {
