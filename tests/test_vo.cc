@@ -271,3 +271,43 @@ TEST(VoSynthetic, CovarianceIsConsistent) {
   // Noise-free renders: the covariance must not be overconfident.
   EXPECT_LT(chi2, 6.0 * 2.0);
 }
+
+TEST(VoSynthetic, StereoIsMetric) {
+  const auto gt = drivePath(100);
+  const auto scene = makeStreetScene(kSeed);
+  PinholeCamera cam = smallCamera();
+  cam.baseline = 0.54;  // KITTI's
+  const fusion::Sim3d right_of_left(Eigen::Quaterniond::Identity(), Eigen::Vector3d(cam.baseline, 0, 0), 0.0);
+  MonoVoConfig cfg;
+  cfg.stereo = true;
+  MonoVo vo(1, cam, cfg);
+  RunResult r;
+  for (std::size_t i = 0; i < gt.size(); ++i) {
+    Frame f;
+    f.index = i;
+    f.t = 0.1 * static_cast<double>(i);
+    f.gray = renderView(scene, cam, gt[i], 640, 240);
+    f.right = renderView(scene, cam, gt[i] * right_of_left, 640, 240);
+    const auto out = vo.process(f);
+    for (const auto& k : out.keyframes) {
+      r.kfs.push_back(k);
+      r.kf_frame.push_back(i);
+    }
+    r.losses += out.lost;
+  }
+  std::vector<Eigen::Vector3d> e, g;
+  for (std::size_t i = 0; i < r.kfs.size(); ++i) {
+    e.push_back(r.kfs[i].S_L_Ck.translation());
+    g.push_back((gt[r.kf_frame.front()].inverse() * gt[r.kf_frame[i]]).translation());
+  }
+  const auto se3 = fusion::umeyama(e, g, false);
+  const auto sim3 = fusion::umeyama(e, g, true);
+  ASSERT_TRUE(se3 && sim3);
+  double path = 0;
+  for (std::size_t i = 1; i < g.size(); ++i) path += (g[i] - g[i - 1]).norm();
+  const double ate = fusion::ateRmse(e, g, *se3);
+  std::printf("stereo: %zu keyframes, SE(3) ATE %.3f m over %.1f m, scale %.4f\n", r.kfs.size(), ate, path, sim3->s);
+  EXPECT_EQ(r.losses, 0);
+  EXPECT_LT(ate, 0.01 * path);
+  EXPECT_NEAR(sim3->s, 1.0, 0.02);
+}

@@ -45,8 +45,9 @@ namespace {
 
 class ImageListSource final : public FrameSource {
  public:
-  ImageListSource(std::vector<std::string> files, std::vector<double> times, PinholeCamera cam)
-      : files_(std::move(files)), times_(std::move(times)), cam_(cam) {}
+  ImageListSource(std::vector<std::string> files, std::vector<double> times, PinholeCamera cam,
+                  std::vector<std::string> right = {})
+      : files_(std::move(files)), right_(std::move(right)), times_(std::move(times)), cam_(cam) {}
   std::optional<Frame> next() override {
     if (i_ >= files_.size()) return std::nullopt;
     Frame fr;
@@ -54,6 +55,10 @@ class ImageListSource final : public FrameSource {
     fr.t = i_ < times_.size() ? times_[i_] : 0.1 * static_cast<double>(i_);
     fr.gray = cv::imread(files_[i_], cv::IMREAD_GRAYSCALE);
     if (fr.gray.empty()) fr.error = files_[i_] + ": missing or unreadable image";
+    if (i_ < right_.size()) {
+      fr.right = cv::imread(right_[i_], cv::IMREAD_GRAYSCALE);
+      if (fr.right.empty() && fr.error.empty()) fr.error = right_[i_] + ": missing or unreadable right image";
+    }
     ++i_;
     return fr;
   }
@@ -61,7 +66,7 @@ class ImageListSource final : public FrameSource {
   void setGroundTruth(Trajectory t) { gt_ = std::move(t); }
 
  private:
-  std::vector<std::string> files_;
+  std::vector<std::string> files_, right_;
   std::vector<double> times_;
   PinholeCamera cam_;
   std::size_t i_ = 0;
@@ -97,7 +102,7 @@ class VideoSource final : public FrameSource {
 
 }  // namespace
 
-std::unique_ptr<FrameSource> openKitti(const std::string& dir) {
+std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo) {
   if (!fs::is_directory(dir)) throw std::runtime_error(dir + ": not a directory");
   const fs::path img = fs::path(dir) / "image_0";
   if (!fs::is_directory(img)) throw std::runtime_error(dir + ": no image_0/ folder");
@@ -114,7 +119,14 @@ std::unique_ptr<FrameSource> openKitti(const std::string& dir) {
     double t;
     while (f >> t) times.push_back(t);
   }
-  auto src = std::make_unique<ImageListSource>(files, times, cam);
+  std::vector<std::string> right;
+  if (stereo) {
+    const fs::path img1 = fs::path(dir) / "image_1";
+    if (!fs::is_directory(img1)) throw std::runtime_error(dir + ": stereo needs image_1/ (right images)");
+    if (!(cam.baseline > 0)) throw std::runtime_error(dir + "/calib.txt: stereo needs P1 with a baseline");
+    for (const auto& f : files) right.push_back((img1 / fs::path(f).filename()).string());
+  }
+  auto src = std::make_unique<ImageListSource>(files, times, cam, right);
   const fs::path pp = fs::path(dir) / "poses.txt";
   if (fs::exists(pp)) src->setGroundTruth(readKitti(pp.string(), fs::exists(tp) ? tp.string() : ""));
   return src;

@@ -173,6 +173,60 @@ bool MonoVo::initialise(const Frame& f, VoOutput& out) {
   return true;
 }
 
+int MonoVo::addStereoPoints(const Frame& f, const cv::Matx33d& R_C_W, const cv::Vec3d& t_C_W, Keyframe& kf) {
+  if (f.right.empty()) return 0;
+  std::vector<cv::Point2f> left, right;
+  std::vector<std::size_t> idx;
+  for (std::size_t i = 0; i < tracks_.size(); ++i)
+    if (tracks_[i].point < 0) {
+      left.push_back(tracks_[i].px);
+      idx.push_back(i);
+    }
+  if (left.empty()) return 0;
+  std::vector<unsigned char> st;
+  std::vector<float> err;
+  right = left;
+  cv::calcOpticalFlowPyrLK(f.gray, f.right, left, right, st, err, cv::Size(21, 21), 3, cv::TermCriteria(3, 30, 0.01),
+                           cv::OPTFLOW_USE_INITIAL_FLOW);
+  const cv::Matx33d Rt = R_C_W.t();
+  int added = 0;
+  for (std::size_t k = 0; k < left.size(); ++k) {
+    if (!st[k]) continue;
+    const double disp = left[k].x - right[k].x;
+    if (std::abs(left[k].y - right[k].y) > 1.0 || disp < cfg_.min_disparity_px) continue;
+    const double z = cam_.fx * cam_.baseline / disp;
+    if (z > 80.0) continue;
+    const cv::Vec3d pc((left[k].x - cam_.cx) * z / cam_.fx, (left[k].y - cam_.cy) * z / cam_.fy, z);
+    const cv::Vec3d pw = Rt * (pc - t_C_W);
+    Track& tr = tracks_[idx[k]];
+    tr.point = static_cast<int>(points_.size());
+    points_.push_back(pw);
+    kf.obs.emplace_back(tr.point, tr.px);
+    ++added;
+  }
+  return added;
+}
+
+bool MonoVo::initialiseStereo(const Frame& f, VoOutput& out) {
+  Keyframe k;
+  k.R_C_W = R_cur_;
+  k.t_C_W = t_cur_;
+  k.t = f.t;
+  k.cov = cv::Matx66d::eye() * 1e-6;
+  points_.clear();
+  for (auto& tr : tracks_) tr.point = -1;
+  if (addStereoPoints(f, k.R_C_W, k.t_C_W, k) < cfg_.init_min_inliers) return false;
+  const bool first_map = next_id_ == 0;
+  k.id = first_map ? next_id_++ : next_id_ - 1;
+  kfs_ = {k};
+  if (first_map) out.keyframes.push_back(toMeasurement(kfs_[0], nullptr));
+  for (auto& tr : tracks_) tr.px_kf = tr.px;
+  tracked_at_kf_ = kfs_[0].obs.size();
+  frames_since_kf_ = 0;
+  state_ = State::kTracking;
+  return true;
+}
+
 bool MonoVo::trackPnp(cv::Matx33d& R, cv::Vec3d& t, cv::Matx66d& cov, int& inliers) {
   std::vector<cv::Point3f> obj;
   std::vector<cv::Point2f> img;
@@ -245,10 +299,11 @@ fusion::KeyframeMeasurement MonoVo::toMeasurement(const Keyframe& kf, const Keyf
     // The map's own scale drift shows as an error along the motion.
     const fusion::Sim3d S_prev = anchor * toSim3(prev->R_C_W, prev->t_C_W).inverse();
     const Eigen::Vector3d t_rel = (S_prev.inverse() * S_L_C).translation();
-    const double s_t = cfg_.scale_drift_sigma * t_rel.norm();
+    const double s_drift = cfg_.stereo ? cfg_.stereo_scale_drift_sigma : cfg_.scale_drift_sigma;
+    const double s_t = s_drift * t_rel.norm();
     cov.topLeftCorner<3, 3>() += s_t * s_t * (t_rel.norm() > 0 ? Eigen::Matrix3d(t_rel.normalized() * t_rel.normalized().transpose())
                                                                 : Eigen::Matrix3d::Zero());
-    cov(6, 6) = cfg_.scale_drift_sigma * cfg_.scale_drift_sigma;
+    cov(6, 6) = s_drift * s_drift;
     m.info_odom = cov.inverse();
     m.info_odom = 0.5 * (m.info_odom + m.info_odom.transpose());
   }
@@ -276,7 +331,7 @@ void MonoVo::makeKeyframe(const Frame& f, const cv::Matx33d& R, const cv::Vec3d&
   }
   std::vector<cv::Point2f> a, b;
   std::vector<std::size_t> idx;
-  for (std::size_t i = 0; i < tracks_.size(); ++i)
+  for (std::size_t i = 0; i < tracks_.size() && !cfg_.stereo; ++i)
     if (tracks_[i].point < 0 && cv::norm(tracks_[i].px - tracks_[i].px_kf) > 3.0) {
       a.push_back(tracks_[i].px_kf);
       b.push_back(tracks_[i].px);
@@ -304,6 +359,10 @@ void MonoVo::makeKeyframe(const Frame& f, const cv::Matx33d& R, const cv::Vec3d&
   for (auto& tr : tracks_) {
     if (tr.point >= 0) kf.obs.emplace_back(tr.point, tr.px);
     tr.px_kf = tr.px;
+  }
+  if (cfg_.stereo) {
+    detect(f.gray, tracks_);  // new features get their depth from the right image now
+    addStereoPoints(f, R, t, kf);
   }
   kfs_.push_back(kf);
   localBundleAdjustment();
@@ -384,7 +443,7 @@ VoOutput MonoVo::process(const Frame& f) {
         for (int j = 0; j < 3; ++j) anchor_R_(i, j) = Rl(i, j);
         anchor_t_[i] = last.translation()(i);
       }
-      anchor_scale_ = std::max(spacing, 1e-3);
+      if (!cfg_.stereo) anchor_scale_ = std::max(spacing, 1e-3);  // a stereo map stays metric
       R_cur_ = cv::Matx33d::eye();
       t_cur_ = cv::Vec3d(0, 0, 0);
     }
@@ -395,7 +454,13 @@ VoOutput MonoVo::process(const Frame& f) {
   }
   trackKlt(f.gray);
   prev_gray_ = f.gray.clone();
-  if (state_ == State::kInit) {
+  if (state_ == State::kInit && cfg_.stereo) {
+    // A stereo pair initialises at once, at the current (anchored) pose.
+    if (!initialiseStereo(f, out)) {
+      tracks_.clear();
+      reset(f);
+    }
+  } else if (state_ == State::kInit) {
     if (static_cast<int>(tracks_.size()) < cfg_.init_min_inliers) {
       tracks_.clear();  // start again from this frame
       reset(f);

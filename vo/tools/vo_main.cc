@@ -46,10 +46,6 @@ int main(int argc, char** argv) {
     else if (a == "-h" || a == "--help") { std::cout << usage; return 0; }
     else { std::fprintf(stderr, "covor-vo: unknown option '%s'\n%s", a.c_str(), usage); return 2; }
   }
-  if (stereo) {
-    std::fprintf(stderr, "covor-vo: stereo VO is not part of this build yet (monocular only)\n");
-    return 2;
-  }
   if (out.empty()) {
     std::fprintf(stderr, "covor-vo: --out is required\n%s", usage);
     return 2;
@@ -59,7 +55,8 @@ int main(int argc, char** argv) {
     const bool need_cam = kitti.empty();
     if (need_cam && !(cam.fx > 0 && cam.fy > 0))
       throw std::runtime_error("--fx/--fy/--cx/--cy are required for this source");
-    if (!kitti.empty()) src = vo::openKitti(kitti);
+    if (stereo && kitti.empty()) throw std::runtime_error("--stereo needs --kitti (image_0 and image_1)");
+    if (!kitti.empty()) src = vo::openKitti(kitti, stereo);
     else if (!tum.empty()) src = vo::openTum(tum, cam);
     else if (!euroc.empty()) src = vo::openEuroc(euroc, cam);
     else if (!video.empty()) src = vo::openVideo(video, cam);
@@ -67,7 +64,9 @@ int main(int argc, char** argv) {
     else throw std::runtime_error("no input given");
     std::printf("camera fx %.2f fy %.2f cx %.2f cy %.2f\n", src->camera().fx, src->camera().fy, src->camera().cx,
                 src->camera().cy);
-    vo::MonoVo vo_(1, src->camera());
+    vo::MonoVoConfig vc;
+    vc.stereo = stereo;
+    vo::MonoVo vo_(1, src->camera(), vc);
     vo::Trajectory kfs;
     std::vector<std::size_t> kf_frames;
     std::size_t frames = 0, unreadable = 0;
@@ -106,10 +105,11 @@ int main(int argc, char** argv) {
       }
       vo::Trajectory gt_used(gt.begin(), gt.begin() + static_cast<std::ptrdiff_t>(std::min(gt.size(), frames)));
       const double len = vo::pathLength(gt_used);
-      if (auto al = fusion::umeyama(e, g, true)) {
+      // Monocular: Sim(3) alignment (the scale is unknown); stereo: SE(3).
+      if (auto al = fusion::umeyama(e, g, !stereo)) {
         const double ate = fusion::ateRmse(e, g, *al);
-        std::printf("ATE (Sim(3)-aligned, %zu keyframes): %.3f m = %.2f%% of the %.1f m path (scale %.3f)\n",
-                    e.size(), ate, 100.0 * ate / len, len, al->s);
+        std::printf("ATE (%s-aligned, %zu keyframes): %.3f m = %.2f%% of the %.1f m path (scale %.3f)\n",
+                    stereo ? "SE(3)" : "Sim(3)", e.size(), ate, 100.0 * ate / len, len, al->s);
       }
     }
   } catch (const std::exception& ex) {

@@ -19,6 +19,7 @@ struct Frame {
   std::size_t index = 0;
   double t = 0.0;
   cv::Mat gray;       ///< CV_8UC1; empty when the frame could not be read
+  cv::Mat right;      ///< the rectified right image of a stereo pair (empty if none)
   std::string error;  ///< why it is empty
 };
 
@@ -35,8 +36,9 @@ class FrameSource {
   Trajectory gt_;
 };
 
-/// KITTI odometry folder: image_0/*.png, calib.txt, optional times.txt and poses.txt.
-std::unique_ptr<FrameSource> openKitti(const std::string& dir);
+/// KITTI odometry folder: image_0/*.png, calib.txt, optional times.txt and
+/// poses.txt; with `stereo`, image_1/*.png too (the baseline comes from P1).
+std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo = false);
 /// TUM RGB-D: rgb.txt ("t path" lines), camera from `camera` (TUM publishes none in the folder).
 std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera);
 /// EuRoC MAV: mav0/cam0/data.csv and mav0/cam0/data/*.png.

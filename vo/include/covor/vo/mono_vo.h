@@ -46,6 +46,11 @@ struct MonoVoConfig {
   double pixel_sigma = 1.6;  // calibrated on rendered sequences: mean chi2 of relative motions ~ DoF
   double scale_drift_sigma = 0.03;     ///< per keyframe, also along the motion
   double rotation_floor_sigma = 8e-4;  ///< [rad] per keyframe
+  /// Stereo mode (needs Frame::right and camera.baseline): points come from
+  /// left-right matching, so the map is metric; the scale drifts only slowly.
+  bool stereo = false;
+  double stereo_scale_drift_sigma = 0.003;
+  double min_disparity_px = 1.0;
 };
 
 struct VoOutput {
@@ -87,6 +92,9 @@ class MonoVo {
   void makeKeyframe(const Frame& f, const cv::Matx33d& R, const cv::Vec3d& t, const cv::Matx66d& cov,
                     VoOutput& out);
   void localBundleAdjustment();
+  /// Stereo: metric points of the tracks without one, from the right image.
+  int addStereoPoints(const Frame& f, const cv::Matx33d& R_C_W, const cv::Vec3d& t_C_W, Keyframe& kf);
+  bool initialiseStereo(const Frame& f, VoOutput& out);
   fusion::KeyframeMeasurement toMeasurement(const Keyframe& kf, const Keyframe* prev) const;
   void reset(const Frame& f);
 
