@@ -49,3 +49,5 @@ add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BIN
 
 covor_test(test_vo test_vo.cc)
 target_link_libraries(test_vo PRIVATE covor::vo)
+add_test(NAME agent_builtin_vo_kitti06 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vo_agent_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(agent_builtin_vo_kitti06 PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE)

@@ -148,7 +148,7 @@ TEST(VoSynthetic, PureRotationDoesNotBreakIt) {
   SUCCEED() << r.kfs.size() << " keyframes from a rotation-only sequence";
 }
 
-TEST(VoSynthetic, MapCorrectionMovesEverythingAndTrackingContinues) {
+TEST(VoSynthetic, MapCorrectionMovesTheLivePoseAndKeepsOdometryConsistent) {
   const auto gt = drivePath(80);
   const auto images = render(gt);
   MonoVo a(1, smallCamera()), b(1, smallCamera());
@@ -158,15 +158,23 @@ TEST(VoSynthetic, MapCorrectionMovesEverythingAndTrackingContinues) {
   xi << 3.0, -1.0, 2.0, 0.0, 0.2, 0.0, std::log(2.0);
   const fusion::Sim3d S = fusion::Sim3d::exp(xi);
   b.applyCorrection(S);
-  const auto ra = runVo(a, images, 40);
-  const auto rb = runVo(b, images, 40);
-  ASSERT_EQ(ra.kfs.size(), rb.kfs.size());
-  ASSERT_FALSE(ra.kfs.empty());
-  EXPECT_EQ(rb.losses, 0);
-  for (std::size_t i = 0; i < ra.kfs.size(); ++i) {
-    const fusion::Sim3d expect = S * ra.kfs[i].S_L_Ck;
-    EXPECT_LT((rb.kfs[i].S_L_Ck.translation() - expect.translation()).norm(), 1e-6 * (1 + expect.translation().norm()));
-    EXPECT_LT(rb.kfs[i].S_L_Ck.quat().angularDistance(expect.quat()), 1e-6);
+  RunResult ra, rb;
+  for (std::size_t i = 40; i < images.size(); ++i) {
+    Frame f;
+    f.index = i;
+    f.t = 0.1 * static_cast<double>(i);
+    f.gray = images[i];
+    const auto oa = a.process(f), ob = b.process(f);
+    ASSERT_EQ(oa.tracking, ob.tracking);
+    ASSERT_TRUE(ob.tracking) << "tracking continues after the correction, frame " << i;
+    // The live pose is in the corrected frame...
+    const fusion::Sim3d expect = S * oa.S_L_C;
+    EXPECT_LT((ob.S_F_C.translation() - expect.translation()).norm(), 1e-6 * (1 + expect.translation().norm()));
+    EXPECT_LT(ob.S_F_C.quat().angularDistance(expect.quat()), 1e-6);
+    // ...while keyframe measurements stay pure odometry in L.
+    ASSERT_EQ(oa.keyframes.size(), ob.keyframes.size());
+    for (std::size_t k = 0; k < oa.keyframes.size(); ++k)
+      EXPECT_LT((oa.keyframes[k].S_L_Ck.translation() - ob.keyframes[k].S_L_Ck.translation()).norm(), 1e-9);
   }
 }
 

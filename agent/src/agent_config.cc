@@ -112,18 +112,23 @@ AgentConfig parseAgentConfig(const std::string& file) {
 
   {
     const Node o = root.child("odometry");
-    o.allowOnly({"source", "trajectory"});
+    o.allowOnly({"source", "trajectory", "kitti", "stereo"});
     c.odometry_source = o.string("source", "simulated");
     if (c.odometry_source == "simulated") {
       if (!c.use_scenario) throw ConfigError(o.pathOf("source"), "\"simulated\" odometry needs a \"scenario\"");
     } else if (c.odometry_source == "trajectory") {
       c.trajectory_path = o.string("trajectory");
       requireFile(o, "trajectory", c.trajectory_path);
-    } else if (c.odometry_source == "camera" || c.odometry_source == "images") {
-      throw ConfigError(o.pathOf("source"), "the built-in visual odometry is not part of this build yet "
-                                            "(use \"simulated\" or \"trajectory\")");
+    } else if (c.odometry_source == "images") {
+      c.images_kitti = o.string("kitti");
+      requireFile(o, "kitti", c.images_kitti + "/calib.txt");
+      c.images_stereo = o.boolean("stereo", false);
+    } else if (c.odometry_source == "camera") {
+      throw ConfigError(o.pathOf("source"), "a live camera needs its calibration; not supported by the "
+                                            "daemon yet (use \"images\", \"simulated\" or \"trajectory\")");
     } else {
-      throw ConfigError(o.pathOf("source"), "expected \"simulated\" or \"trajectory\", got \"" + c.odometry_source + "\"");
+      throw ConfigError(o.pathOf("source"), "expected \"simulated\", \"trajectory\" or \"images\", got \"" +
+                                                c.odometry_source + "\"");
     }
   }
   {

@@ -15,6 +15,8 @@
 #include "covor/net/messages.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
+#include "covor/vo/frame_source.h"
+#include "covor/vo/mono_vo.h"
 #include "covor/vo/trajectory_io.h"
 
 namespace covor::agent {
@@ -60,6 +62,11 @@ struct AgentNode::Impl {
   Traffic traffic;        ///< guarded by status_mutex
 
   std::thread odo_thread, rng_thread, net_thread, fusion_thread;
+  std::unique_ptr<vo::FrameSource> frames;  ///< "images" odometry
+  // Fused pose of the agent's own latest keyframe, for the VO's map update.
+  std::mutex fused_mutex;
+  std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused_own;  ///< (id, S_G_Ck)
+  std::optional<fusion::Sim3d> live_S_G_C;  ///< VO live pose in G after the correction
   std::atomic<bool>* finished = nullptr;
 
   double swarmNow() const { return (unixNow() - epoch) * cfg.rate; }
@@ -123,6 +130,7 @@ void AgentNode::Impl::setUp() {
       own_keyframes.push_back(e);
     }
   }
+  if (cfg.odometry_source == "images") frames = vo::openKitti(cfg.images_kitti, cfg.images_stereo);
   if (cfg.ranging_source == "csv") {
     range_source = std::make_unique<ranging::CsvReplaySource>(cfg.csv_path);
   } else if (cfg.ranging_source == "serial") {
@@ -132,6 +140,47 @@ void AgentNode::Impl::setUp() {
 }
 
 void AgentNode::Impl::odometryLoop() {
+  if (frames) {
+    // The built-in VO on an image folder, paced by the frame times.
+    vo::MonoVoConfig vc;
+    vc.stereo = cfg.images_stereo;
+    vo::MonoVo vo_(cfg.agent_id, frames->camera(), vc);
+    std::map<fusion::KeyframeId, fusion::Sim3d> own_poses;  // S_L_Ck as published
+    fusion::Sim3d S_G_L;
+    for (const auto& s : setups)
+      if (s.id == cfg.agent_id) S_G_L = s.S_G_L;
+    std::optional<double> t0;
+    while (!stop.load()) {
+      auto f = frames->next();
+      if (!f) break;
+      if (!t0) t0 = f->t;
+      f->t -= *t0;
+      if (!waitUntil(f->t)) break;
+      if (!f->error.empty()) log->warn("frame {}: {}", f->index, f->error);
+      const auto out = vo_.process(*f);
+      if (out.lost) log->warn("frame {}: tracking lost, re-initialising", f->index);
+      for (const auto& k : out.keyframes) {
+        own_poses[k.id] = k.S_L_Ck;
+        fusion_q.push({k, true, cfg.agent_id});
+        net_q.push(k);
+      }
+      // Local map update from the fusion: correct the VO's frame so that its
+      // live pose continues from the fused keyframe pose.
+      std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused;
+      {
+        std::lock_guard<std::mutex> lk(fused_mutex);
+        fused = fused_own;
+      }
+      if (fused && own_poses.count(fused->first)) {
+        const fusion::Sim3d S_L_Ck_fused = S_G_L.inverse() * fused->second;
+        vo_.applyCorrection(S_L_Ck_fused * own_poses.at(fused->first).inverse());
+      }
+      std::lock_guard<std::mutex> lk(fused_mutex);
+      live_S_G_C = S_G_L * out.S_F_C;
+    }
+    odo_done = true;
+    return;
+  }
   for (const auto& e : own_keyframes) {
     if (!waitUntil(e.t)) break;
     fusion_q.push({e.kf, true, cfg.agent_id});
@@ -346,6 +395,13 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
     j["malformed_messages"] = traffic.malformed;
     status = j;
   }
+  {
+    std::lock_guard<std::mutex> lk(fused_mutex);
+    if (live_S_G_C) {
+      const auto& p = live_S_G_C->translation();
+      j["live_pose_G"] = {p.x(), p.y(), p.z()};
+    }
+  }
   if (solver) {
     if (auto cov = solver->latestCovariance(cfg.agent_id)) {
       j["latest_covariance_diag"] = std::vector<double>(cov->diagonal().data(), cov->diagonal().data() + 7);
@@ -395,6 +451,12 @@ void AgentNode::Impl::fusionLoop() {
       }
     }
     if (new_keyframe) solver.update();
+    if (frames) {
+      if (auto last = graph.latest(cfg.agent_id)) {
+        std::lock_guard<std::mutex> lk(fused_mutex);
+        fused_own = std::make_pair(*last, *graph.estimate(cfg.agent_id, *last));
+      }
+    }
 
     // Gaps: a peer announced more keyframes than we have connected.
     for (const auto& [a, p] : peers) {

@@ -427,6 +427,7 @@ VoOutput MonoVo::process(const Frame& f) {
     tracks_.clear();
     prev_gray_.release();
     out.S_L_C = toSim3(anchor_R_, anchor_t_, std::log(anchor_scale_)) * toSim3(R_cur_, t_cur_).inverse();
+    out.S_F_C = S_F_L_ * out.S_L_C;
     return out;
   }
   if (state_ == State::kInit && tracks_.empty()) {
@@ -492,17 +493,10 @@ VoOutput MonoVo::process(const Frame& f) {
   out.tracked = 0;
   for (const auto& tr : tracks_) out.tracked += tr.point >= 0;
   out.S_L_C = toSim3(anchor_R_, anchor_t_, std::log(anchor_scale_)) * toSim3(R_cur_, t_cur_).inverse();
+  out.S_F_C = S_F_L_ * out.S_L_C;
   return out;
 }
 
-void MonoVo::applyCorrection(const fusion::Sim3d& S_new_old) {
-  const fusion::Sim3d anchor = S_new_old * toSim3(anchor_R_, anchor_t_, std::log(anchor_scale_));
-  const Eigen::Matrix3d R = anchor.rotation();
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) anchor_R_(i, j) = R(i, j);
-    anchor_t_[i] = anchor.translation()(i);
-  }
-  anchor_scale_ = anchor.scale();
-}
+void MonoVo::applyCorrection(const fusion::Sim3d& S_F_L) { S_F_L_ = S_F_L; }
 
 }  // namespace covor::vo

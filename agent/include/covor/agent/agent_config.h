@@ -32,8 +32,10 @@ struct AgentConfig {
   std::vector<fusion::AgentSetup> agents;  ///< explicit swarm
   std::vector<fusion::Anchor> anchors;
 
-  std::string odometry_source = "simulated";  ///< simulated | trajectory
+  std::string odometry_source = "simulated";  ///< simulated | trajectory | images
   std::string trajectory_path;                ///< for "trajectory": KITTI/TUM VO poses of this agent
+  std::string images_kitti;                   ///< for "images": a KITTI odometry folder (built-in VO)
+  bool images_stereo = false;
   std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
   std::string csv_path;
   ranging::SerialSourceConfig serial;

@@ -58,16 +58,21 @@ struct VoOutput {
   bool tracking = false;
   bool lost = false;  ///< tracking was lost at this frame
   int tracked = 0;
-  fusion::Sim3d S_L_C;  ///< current camera pose in the local frame
+  fusion::Sim3d S_L_C;  ///< current camera pose in the odometry frame L
+  fusion::Sim3d S_F_C;  ///< the same, corrected by the fusion (applyCorrection)
 };
 
 class MonoVo {
  public:
   MonoVo(fusion::AgentId agent, PinholeCamera camera, MonoVoConfig config = {});
   VoOutput process(const Frame& frame);
-  /// Local map update after fusion: S_new_old maps the old local frame into
-  /// the corrected one; map points, keyframes and the current pose move with it.
-  void applyCorrection(const fusion::Sim3d& S_new_old);
+  /// Local map update after fusion: S_F_L maps the odometry frame into the
+  /// fused one (S_F_L = S_L_Ck_fused * S_L_Ck_vo^-1 for a keyframe k). The map,
+  /// its keyframes and the live pose move with it (S_F_C); keyframe
+  /// measurements stay in L, so that relative motions across a correction
+  /// remain pure odometry for the graph.
+  void applyCorrection(const fusion::Sim3d& S_F_L);
+  const fusion::Sim3d& correction() const { return S_F_L_; }
   int losses() const { return losses_; }
 
  private:
@@ -116,6 +121,7 @@ class MonoVo {
   cv::Matx33d anchor_R_ = cv::Matx33d::eye();
   cv::Vec3d anchor_t_ = cv::Vec3d(0, 0, 0);
   double anchor_scale_ = 1.0;
+  fusion::Sim3d S_F_L_;  ///< fusion correction of the odometry frame
   cv::Matx33d R_cur_ = cv::Matx33d::eye();
   cv::Vec3d t_cur_ = cv::Vec3d(0, 0, 0);
 };
