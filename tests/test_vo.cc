@@ -17,6 +17,8 @@
 #include "covor/vo/renderer.h"
 #include "covor/vo/simulated_vo.h"
 
+#include <random>
+
 using namespace covor;
 using namespace covor::vo;
 
@@ -318,4 +320,106 @@ TEST(VoSynthetic, StereoIsMetric) {
   EXPECT_EQ(r.losses, 0);
   EXPECT_LT(ate, 0.01 * path);
   EXPECT_NEAR(sim3->s, 1.0, 0.02);
+}
+
+TEST(VoStages, BundleAdjustmentConverges) {
+  // Five cameras along a line looking at 200 points; perturb all but the two
+  // gauge cameras and the points, and check BA returns to the truth.
+  std::mt19937 rng(kSeed);
+  std::normal_distribution<double> n(0, 1);
+  const PinholeCamera cam = smallCamera();
+  std::vector<std::array<double, 6>> truth_poses, poses;
+  for (int k = 0; k < 5; ++k) truth_poses.push_back({0.0, 0.02 * k, 0.0, -0.3 * k, 0.0, -1.0 * k});
+  std::vector<std::array<double, 3>> truth_pts, pts;
+  for (int i = 0; i < 200; ++i)
+    truth_pts.push_back({6 * (n(rng) * 0.5), 2 * n(rng) * 0.5, 15 + 5 * std::abs(n(rng))});
+  std::vector<BaObservation> obs;
+  for (int k = 0; k < 5; ++k)
+    for (int i = 0; i < 200; ++i) {
+      double p[3];
+      const double* pose = truth_poses[static_cast<std::size_t>(k)].data();
+      {
+        const Eigen::Vector3d aa(pose[0], pose[1], pose[2]);
+        const double th = aa.norm();
+        const Eigen::Matrix3d R = th > 0 ? Eigen::AngleAxisd(th, aa / th).toRotationMatrix() : Eigen::Matrix3d::Identity();
+        const Eigen::Vector3d q = R * Eigen::Vector3d(truth_pts[static_cast<std::size_t>(i)][0], truth_pts[static_cast<std::size_t>(i)][1], truth_pts[static_cast<std::size_t>(i)][2]) + Eigen::Vector3d(pose[3], pose[4], pose[5]);
+        p[0] = q.x();
+        p[1] = q.y();
+        p[2] = q.z();
+      }
+      obs.push_back({k, i, cam.fx * p[0] / p[2] + cam.cx + 0.3 * n(rng), cam.fy * p[1] / p[2] + cam.cy + 0.3 * n(rng)});
+    }
+  poses = truth_poses;
+  pts = truth_pts;
+  for (int k = 2; k < 5; ++k)
+    for (int j = 0; j < 6; ++j) poses[static_cast<std::size_t>(k)][static_cast<std::size_t>(j)] += (j < 3 ? 0.01 : 0.1) * n(rng);
+  for (auto& p : pts)
+    for (double& c : p) c += 0.3 * n(rng);
+  bundleAdjust(poses, pts, obs, cam, 2, 50);
+  double max_t = 0;
+  for (int k = 2; k < 5; ++k)
+    for (int j = 3; j < 6; ++j)
+      max_t = std::max(max_t, std::abs(poses[static_cast<std::size_t>(k)][static_cast<std::size_t>(j)] -
+                                       truth_poses[static_cast<std::size_t>(k)][static_cast<std::size_t>(j)]));
+  std::printf("BA: max camera translation error after convergence %.4f m (perturbed by 0.1 m)\n", max_t);
+  EXPECT_LT(max_t, 0.02);
+}
+
+TEST(VoStages, KeyframePolicy) {
+  KeyframePolicy p;
+  const fusion::Sim3d A;
+  auto at = [](double z, double yaw) {
+    return fusion::Sim3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d(0, 1, 0))), Eigen::Vector3d(0, 0, z), 0);
+  };
+  EXPECT_FALSE(isKeyframe(p, A, 0.0, at(1.0, 0.0), 0.1));                        // not far enough
+  EXPECT_TRUE(isKeyframe(p, A, 0.0, at(p.min_distance + 0.1, 0.0), 0.1));       // distance
+  EXPECT_TRUE(isKeyframe(p, A, 0.0, at(0.0, (p.min_rotation_deg + 1) * M_PI / 180), 0.1));  // rotation
+  EXPECT_TRUE(isKeyframe(p, A, 0.0, at(0.5, 0.0), p.max_interval + 0.1));       // time, moving
+  EXPECT_FALSE(isKeyframe(p, A, 0.0, at(0.0, 0.0), p.max_interval + 10.0));     // standing still
+}
+
+TEST(VoSources, TumEurocAndVideoLayouts) {
+  namespace fs = std::filesystem;
+  const auto gt = drivePath(12);
+  const auto images = render(gt);
+  const fs::path root = fs::temp_directory_path() / "covor_vo_layouts";
+  fs::remove_all(root);
+  // TUM RGB-D: rgb.txt with "t path".
+  fs::create_directories(root / "tum" / "rgb");
+  {
+    std::ofstream f(root / "tum" / "rgb.txt");
+    f << "# timestamp filename\n";
+    for (std::size_t i = 0; i < images.size(); ++i) {
+      const std::string name = "rgb/" + std::to_string(i) + ".png";
+      cv::imwrite((root / "tum" / name).string(), images[i]);
+      f << 1000.0 + 0.1 * static_cast<double>(i) << " " << name << "\n";
+    }
+  }
+  auto tum = openTum((root / "tum").string(), smallCamera());
+  std::size_t n = 0;
+  while (auto f = tum->next()) {
+    EXPECT_FALSE(f->gray.empty());
+    EXPECT_NEAR(f->t, 1000.0 + 0.1 * static_cast<double>(n), 1e-6);
+    ++n;
+  }
+  EXPECT_EQ(n, images.size());
+  // EuRoC: mav0/cam0/data.csv with nanosecond stamps.
+  fs::create_directories(root / "euroc" / "mav0" / "cam0" / "data");
+  {
+    std::ofstream f(root / "euroc" / "mav0" / "cam0" / "data.csv");
+    f << "#timestamp [ns],filename\n";
+    for (std::size_t i = 0; i < images.size(); ++i) {
+      const std::string name = std::to_string(1403636579763555584ull + i * 50000000ull) + ".png";
+      cv::imwrite((root / "euroc" / "mav0" / "cam0" / "data" / name).string(), images[i]);
+      f << name.substr(0, name.size() - 4) << "," << name << "\n";
+    }
+  }
+  auto euroc = openEuroc((root / "euroc").string(), smallCamera());
+  n = 0;
+  while (auto f = euroc->next()) {
+    EXPECT_FALSE(f->gray.empty());
+    ++n;
+  }
+  EXPECT_EQ(n, images.size());
+  EXPECT_THROW(openVideo((root / "missing.avi").string(), smallCamera()), std::runtime_error);
 }
