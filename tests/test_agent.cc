@@ -4,7 +4,13 @@
 #include <filesystem>
 #include <fstream>
 
+#include <spdlog/logger.h>
+
+#include <chrono>
+
 #include "covor/agent/agent_config.h"
+#include "covor/agent/agent_node.h"
+#include "covor/vo/trajectory_io.h"
 #include "covor/config/json_config.h"
 #include "covor/fusion/factors.h"
 #include "covor/net/messages.h"
@@ -25,12 +31,14 @@ TEST(Messages, KeyframeRoundTrip) {
     for (int j = 0; j < 7; ++j) A(i, j) += 0.1 * std::sin(i + 2 * j);
   const fusion::Mat7 cov = 1e-4 * A * A.transpose();
   m.info_odom = cov.inverse();
-  const auto w = net::toMsg(m, 321);
+  m.features = 321;
+  const auto w = net::toMsg(m);
   EXPECT_EQ(w.features, 321);
   const auto back = net::fromMsg(w);
   ASSERT_TRUE(back.has_value());
   EXPECT_EQ(back->agent, 3u);
   EXPECT_EQ(back->id, 1234u);
+  EXPECT_EQ(back->features, 321);
   EXPECT_NEAR(back->t, m.t, 1e-6);
   EXPECT_LT((back->S_L_Ck.translation() - m.S_L_Ck.translation()).norm(), 1e-3);  // float32 at ~800 m
   EXPECT_LT(back->S_L_Ck.quat().angularDistance(m.S_L_Ck.quat()), 1e-6);
@@ -116,4 +124,41 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));
+}
+
+TEST(AgentNode, ThreeAgentsInOneProcessAgree) {
+  // No global state: three daemons share this process (and one DDS domain).
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  const std::string root = src ? src : ".";
+  const auto out = std::filesystem::temp_directory_path() / "covor_inproc";
+  std::filesystem::remove_all(out);
+  const double epoch = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + 1.0;
+  std::vector<std::unique_ptr<agent::AgentNode>> nodes;
+  for (int k = 1; k <= 3; ++k) {
+    const std::string cfg = "{\"agent_id\": " + std::to_string(k) +
+                            ", \"domain_id\": 106, \"rate\": 40, \"linger_s\": 30, \"output_dir\": \"" +
+                            (out / ("agent_" + std::to_string(k))).string() + "\", \"scenario\": {\"gt\": \"" + root +
+                            "/data/kitti00/00.txt\", \"times\": \"" + root +
+                            "/data/kitti00/times.txt\", \"agents\": 3, \"seed\": 2}}";
+    auto c = agent::parseAgentConfig(writeConfig("inproc" + std::to_string(k), cfg));
+    c.epoch_unix = epoch;
+    auto log = std::make_shared<spdlog::logger>("a" + std::to_string(k));  // no sinks: quiet
+    nodes.push_back(std::make_unique<agent::AgentNode>(c, log));
+  }
+  for (auto& n : nodes) n->start();
+  for (auto& n : nodes) n->wait();
+  for (auto& n : nodes) EXPECT_TRUE(n->finished());
+  double max_diff = 0;
+  for (int a = 1; a <= 3; ++a) {
+    const auto ref = vo::readTum((out / "agent_1" / ("agent_" + std::to_string(a) + ".tum")).string());
+    EXPECT_GT(ref.size(), 100u);
+    for (int k = 2; k <= 3; ++k) {
+      const auto other = vo::readTum((out / ("agent_" + std::to_string(k)) / ("agent_" + std::to_string(a) + ".tum")).string());
+      ASSERT_EQ(other.size(), ref.size());
+      for (std::size_t i = 0; i < ref.size(); ++i)
+        max_diff = std::max(max_diff, (other[i].S_W_C.translation() - ref[i].S_W_C.translation()).norm());
+    }
+  }
+  std::printf("in-process replicas: max difference %.2e m\n", max_diff);
+  EXPECT_LT(max_diff, 0.01);
 }

@@ -131,7 +131,11 @@ void AgentNode::Impl::setUp() {
     }
   }
   if (cfg.odometry_source == "images") frames = vo::openKitti(cfg.images_kitti, cfg.images_stereo);
-  if (cfg.ranging_source == "csv") {
+  if (cfg.ranging_source == "simulated") {
+    std::vector<ranging::RangeSample> sim;
+    for (const auto& e : own_ranges) sim.push_back(e.range);
+    range_source = std::make_unique<ranging::ReplaySource>(std::move(sim));
+  } else if (cfg.ranging_source == "csv") {
     range_source = std::make_unique<ranging::CsvReplaySource>(cfg.csv_path);
   } else if (cfg.ranging_source == "serial") {
     range_source = std::make_unique<ranging::SerialSource>(
@@ -204,16 +208,12 @@ void AgentNode::Impl::pushRange(const ranging::RangeSample& s0) {
 }
 
 void AgentNode::Impl::rangingLoop() {
-  if (cfg.ranging_source == "simulated") {
-    for (const auto& e : own_ranges) {
-      if (!waitUntil(e.t)) break;
-      pushRange(e.range);
-    }
-  } else if (auto* csv = dynamic_cast<ranging::CsvReplaySource*>(range_source.get())) {
+  if (auto* replay = dynamic_cast<ranging::ReplaySource*>(range_source.get())) {
+    // Simulated or logged ranges, released on the swarm clock.
     std::vector<ranging::RangeSample> out;
-    while (!stop.load() && !csv->finished()) {
+    while (!stop.load() && !replay->finished()) {
       out.clear();
-      csv->pollUntil(swarmNow(), out);
+      replay->pollUntil(swarmNow(), out);
       for (const auto& s : out) pushRange(s);
       std::this_thread::sleep_for(20ms);
     }

@@ -125,7 +125,11 @@ int main(int argc, char** argv) {
       const auto cand = std::filesystem::path(gt_path).parent_path() / "times.txt";
       if (std::filesystem::exists(cand)) times_path = cand.string();
     }
-    if (!uwb_model.empty()) sc.uwb = config::parseUwbModel(uwb_model, sc.uwb);
+    if (!uwb_model.empty()) {
+      sc.uwb = config::parseUwbModel(uwb_model, sc.uwb);
+      // The fusion reads the model too: its constant bias is the bias prior.
+      rc.graph.bias_prior_mean = sc.uwb.b0;
+    }
     if (anchor) sc.anchors = {agent::defaultAnchor()};
     sc.uwb.max_range = rc.graph.max_range;
     log->info("seed {} | ground truth {} | {} agents | {} VO{}", sc.seed, gt_path, sc.agents,

@@ -6,7 +6,7 @@
 
 namespace covor::net {
 
-covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m, std::uint16_t features) {
+covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m) {
   covor_msg_KeyframeMsg w{};
   w.agent = static_cast<std::uint16_t>(m.agent);
   w.id = m.id;
@@ -29,7 +29,7 @@ covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m, std::uint16_t 
       w.corr[k++] = static_cast<std::int8_t>(std::lround(std::isfinite(c) ? 127.0 * c : 0.0));
     }
   }
-  w.features = features;
+  w.features = m.features;
   return w;
 }
 
@@ -38,6 +38,7 @@ std::optional<fusion::KeyframeMeasurement> fromMsg(const covor_msg_KeyframeMsg& 
   m.agent = w.agent;
   m.id = w.id;
   m.t = fromMicros(w.t_us);
+  m.features = w.features;
   const Eigen::Quaterniond q(w.q[3], w.q[0], w.q[1], w.q[2]);
   // A float quaternion is unit to ~1e-7; renormalise what is close to unit
   // and leave the rest for the graph to reject.

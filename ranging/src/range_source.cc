@@ -1,5 +1,6 @@
 #include "covor/ranging/range_source.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -71,6 +72,12 @@ void writeCsv(const std::string& path, const std::vector<RangeSample>& samples) 
   for (const auto& s : samples) f << formatCsvRow(s) << '\n';
 }
 
+ReplaySource::ReplaySource(std::vector<RangeSample> samples) : samples_(std::move(samples)) {
+  std::stable_sort(samples_.begin(), samples_.end(),
+                   [](const RangeSample& a, const RangeSample& b) { return a.t < b.t; });
+  stats_.decode.samples = samples_.size();
+}
+
 CsvReplaySource::CsvReplaySource(const std::string& path, double max_range) {
   std::ifstream f(path);
   if (!f) throw std::runtime_error(path + ": cannot open range log");
@@ -99,7 +106,7 @@ CsvReplaySource::CsvReplaySource(const std::string& path, double max_range) {
   }
 }
 
-std::size_t CsvReplaySource::pollUntil(double until, std::vector<RangeSample>& out) {
+std::size_t ReplaySource::pollUntil(double until, std::vector<RangeSample>& out) {
   std::size_t n = 0;
   while (next_ < samples_.size() && samples_[next_].t <= until) {
     out.push_back(samples_[next_++]);
@@ -108,7 +115,7 @@ std::size_t CsvReplaySource::pollUntil(double until, std::vector<RangeSample>& o
   return n;
 }
 
-std::size_t CsvReplaySource::poll(std::chrono::milliseconds, std::vector<RangeSample>& out) {
+std::size_t ReplaySource::poll(std::chrono::milliseconds, std::vector<RangeSample>& out) {
   return pollUntil(std::numeric_limits<double>::infinity(), out);
 }
 

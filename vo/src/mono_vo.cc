@@ -284,6 +284,7 @@ fusion::KeyframeMeasurement MonoVo::toMeasurement(const Keyframe& kf, const Keyf
   const fusion::Sim3d S_W_C = toSim3(kf.R_C_W, kf.t_C_W).inverse();
   const fusion::Sim3d S_L_C = anchor * S_W_C;
   m.S_L_Ck = fusion::Sim3d(S_L_C.quat(), S_L_C.translation(), 0.0);
+  m.features = static_cast<std::uint16_t>(std::min<std::size_t>(kf.obs.size(), 65535));
   if (prev) {
     // Relative-motion covariance (rho, phi, sigma): PnP covariances (rotation
     // first in OpenCV's order) of both keyframes, plus a scale-drift term.

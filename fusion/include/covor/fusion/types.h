@@ -22,6 +22,7 @@ struct KeyframeMeasurement {
   /// Information (7x7, tangent order rho, phi, sigma) of the relative motion
   /// from the previous keyframe. Ignored for id 0.
   Mat7 info_odom = Mat7::Identity();
+  std::uint16_t features = 0;  ///< tracked features at this keyframe (0 if unknown)
 };
 
 /// Range between the antennas of two agents at time t.

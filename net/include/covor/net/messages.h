@@ -18,7 +18,7 @@ constexpr std::size_t kAnchorRangeCdrBytes = 25;
 constexpr std::size_t kStatusCdrBytes = 32;  // 2+2 pad+4+4+4+1+1+2 pad+8 = 28, padded
 constexpr std::size_t kRepairCdrBytes = 12;
 
-covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m, std::uint16_t features = 0);
+covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m);
 /// nullopt when the message cannot describe a keyframe (ids out of range,
 /// non-finite standard deviations): counted by the caller. Everything else
 /// (NaN poses, covariances that are not positive definite) is left to the

@@ -29,14 +29,11 @@ class RangeSource {
   virtual const SourceStats& stats() const = 0;
 };
 
-/// CSV log replay (docs/uwb_csv.md):
-///   # comment
-///   t,agent,kind,peer,range,sigma[,rx_power_dbm,fp_power_dbm]
-/// kind is "agent" or "anchor". Bad rows are counted and skipped, never fatal.
-/// Opening a missing file throws std::runtime_error.
-class CsvReplaySource final : public RangeSource {
+/// Replays samples in time order: a simulated stream (from the UWB model
+/// along ground-truth trajectories) or a recorded log.
+class ReplaySource : public RangeSource {
  public:
-  explicit CsvReplaySource(const std::string& path, double max_range = 200.0);
+  explicit ReplaySource(std::vector<RangeSample> samples = {});
   /// Emits every sample with t <= until (all remaining when until is +inf).
   std::size_t pollUntil(double until, std::vector<RangeSample>& out);
   std::size_t poll(std::chrono::milliseconds timeout, std::vector<RangeSample>& out) override;
@@ -44,10 +41,20 @@ class CsvReplaySource final : public RangeSource {
   const SourceStats& stats() const override { return stats_; }
   const std::vector<RangeSample>& all() const { return samples_; }
 
- private:
+ protected:
   std::vector<RangeSample> samples_;
   std::size_t next_ = 0;
   SourceStats stats_;
+};
+
+/// CSV log replay (format in docs/uwb_serial.md):
+///   # comment
+///   t,agent,kind,peer,range,sigma[,rx_power_dbm,fp_power_dbm]
+/// kind is "agent" or "anchor". Bad rows are counted and skipped, never fatal.
+/// Opening a missing file throws std::runtime_error.
+class CsvReplaySource final : public ReplaySource {
+ public:
+  explicit CsvReplaySource(const std::string& path, double max_range = 200.0);
 };
 
 /// Parses one CSV row; false for a malformed row.
