@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# covor-agent stops cleanly on SIGTERM and SIGINT: exit 0, outputs flushed.
+set -euo pipefail
+root="$1"; build="$2"
+out="$build/sigterm_test"; rm -rf "$out"; mkdir -p "$out"
+for sig in TERM INT; do
+  cat > "$out/agent.json" <<JSON
+{"agent_id": 1, "domain_id": 107, "output_dir": "$out/$sig", "rate": 1, "output_period_s": 0.5,
+ "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 4, "seed": 1}}
+JSON
+  "$build/agent/covor-agent" --config "$out/agent.json" > "$out/$sig.log" 2>&1 &
+  pid=$!
+  sleep 4
+  kill -"$sig" "$pid"
+  rc=0; wait "$pid" || rc=$?
+  [ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIG$sig"; cat "$out/$sig.log"; exit 1; }
+  grep -q '"final": true' "$out/$sig/status.json" || { echo "FAIL: no final status after SIG$sig"; exit 1; }
+  [ -s "$out/$sig/agent_1.tum" ] || { echo "FAIL: no trajectory after SIG$sig"; exit 1; }
+  echo "PASS SIG$sig: exit 0, outputs flushed"
+done
