@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <string>
 #include <random>
 #include <thread>
 
@@ -15,7 +16,7 @@ using namespace covor;
 
 int main(int argc, char** argv) {
   if (argc < 3) {
-    std::fprintf(stderr, "usage: covor-rogue-peer DOMAIN SECONDS\n");
+    std::fprintf(stderr, "usage: covor-rogue-peer DOMAIN SECONDS [multicast]\n");
     return 2;
   }
   const auto domain = static_cast<std::uint32_t>(std::atoi(argv[1]));
@@ -23,7 +24,8 @@ int main(int argc, char** argv) {
   const unsigned seed = 77;
   std::printf("rogue peer on domain %u for %.0f s, seed %u\n", domain, seconds, seed);
   std::mt19937 rng(seed);
-  net::Participant pp(domain, net::loopbackConfig(20));
+  const bool multicast = argc > 3 && std::string(argv[3]) == "true";
+  net::Participant pp(domain, net::loopbackConfig(20, multicast));
   const net::Qos qos;
   net::Topic t_kf(pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes");
   net::Topic t_ir(pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges");

@@ -28,7 +28,7 @@ void requireFile(const Node& n, const std::string& key, const std::string& path)
 AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
-  root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_participants", "output_dir", "rate", "epoch_unix", "output_period_s",
+  root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_participants", "dds_multicast", "output_dir", "rate", "epoch_unix", "output_period_s",
                   "status_period_s", "flush_period_s", "final_solve", "linger_s", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
@@ -36,6 +36,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.domain_id = static_cast<std::uint32_t>(root.integer("domain_id", 0, 0, 232));
   c.dds_config = root.string("dds_config", "");
   c.dds_participants = root.integer("dds_participants", c.dds_participants, 2, 120);
+  c.dds_multicast = root.boolean("dds_multicast", c.dds_multicast);
   c.output_dir = root.string("output_dir", "out/agent_" + std::to_string(c.agent_id));
   c.rate = root.number("rate", 1.0, 1e-3, 1e4);
   c.epoch_unix = root.number("epoch_unix", 0.0, 0.0, 1e11);

@@ -229,7 +229,7 @@ void AgentNode::Impl::rangingLoop() {
 }
 
 void AgentNode::Impl::netLoop() {
-  const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig(cfg.dds_participants) : cfg.dds_config;
+  const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast) : cfg.dds_config;
   std::unique_ptr<net::Participant> pp;
   try {
     pp = std::make_unique<net::Participant>(cfg.domain_id, xml);

@@ -2,11 +2,18 @@
 
 namespace covor::net {
 
-std::string loopbackConfig(int max_participants) {
+std::string loopbackConfig(int max_participants, bool multicast) {
   // Unicast discovery sends each SPDP announcement to every possible
   // participant port, so the index limit is kept to what the swarm needs.
   // Writes are batched per network-thread iteration (dds_write_flush), and
   // acknowledgements are delayed a little so that they coalesce.
+  if (multicast)
+    return "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\" "
+           "multicast=\"true\"/></Interfaces><AllowMulticast>true</AllowMulticast></General>"
+           "<Discovery><SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration></Discovery>"
+           "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
+           "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
+           "</Domain></CycloneDDS>";
   return "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/>"
          "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><Peers>"
          "<Peer address=\"127.0.0.1\"/></Peers><ParticipantIndex>auto</ParticipantIndex>"

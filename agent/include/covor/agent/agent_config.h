@@ -16,6 +16,7 @@ struct AgentConfig {
   std::uint32_t domain_id = 0;
   std::string dds_config;  ///< XML; empty = the loopback unicast default
   int dds_participants = 20;  ///< MaxAutoParticipantIndex of the default configuration
+  bool dds_multicast = false;  ///< loopback multicast (only where lo has multicast enabled)
   std::string output_dir = "out/agent";
   double rate = 1.0;         ///< swarm time per wall time
   double epoch_unix = 0.0;   ///< wall time [s since 1970] of swarm time 0; 0 = at start

@@ -24,9 +24,11 @@ class DdsError : public std::runtime_error {
   dds_return_t rc_;
 };
 
-/// Loopback-only unicast discovery (no multicast), up to `max_participants`
-/// participants on the host.
-std::string loopbackConfig(int max_participants = 50);
+/// Loopback-only configuration, up to `max_participants` participants on the
+/// host. Unicast by default; with `multicast` (a loopback that has multicast
+/// enabled, e.g. in the swarm simulation's own network namespace) discovery
+/// and data go once to all readers instead of once per peer.
+std::string loopbackConfig(int max_participants = 50, bool multicast = false);
 
 /// Owns one DDS entity handle.
 class Entity {
