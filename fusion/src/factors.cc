@@ -196,13 +196,6 @@ std::unique_ptr<ceres::CostFunction> makeAnchorRangeFactor(double Z_a_anc, doubl
   return std::make_unique<AnchorRangeCost>(Z_a_anc, sigma_eff, alpha, l_a, p_G_anc);
 }
 
-Eigen::Vector3d interpolatedAntenna(const Sim3d& S_G_C0, const Sim3d& S_G_C1, double alpha,
-                                    const Eigen::Vector3d& l_C_ant) {
-  const Eigen::Vector3d p0 = S_G_C0.translation() + S_G_C0.quat() * l_C_ant;
-  const Eigen::Vector3d p1 = S_G_C1.translation() + S_G_C1.quat() * l_C_ant;
-  return (1.0 - alpha) * p0 + alpha * p1;
-}
-
 std::unique_ptr<ceres::CostFunction> makeBiasPriorFactor(double mean, double sigma) {
   return std::make_unique<ceres::AutoDiffCostFunction<BiasPriorResidual, 1, 1>>(
       new BiasPriorResidual{mean, 1.0 / sigma});

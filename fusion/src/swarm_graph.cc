@@ -226,18 +226,6 @@ std::optional<double> SwarmGraph::bias(std::uint32_t a, std::uint32_t b, bool an
   return it->second;
 }
 
-std::vector<double*> SwarmGraph::biasBlocks() {
-  std::vector<double*> out;
-  for (auto& [k, v] : bias_) out.push_back(&v);
-  return out;
-}
-
-bool SwarmGraph::isBiasBlock(const double* p) const {
-  for (const auto& [k, v] : bias_)
-    if (&v == p) return true;
-  return false;
-}
-
 bool SwarmGraph::tryAddInter(const InterRangeMeasurement& m) {
   Bracket ba{}, bb{};
   const auto sa = bracket(m.agent_a, m.t, &ba);

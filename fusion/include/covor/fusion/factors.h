@@ -42,10 +42,6 @@ std::unique_ptr<ceres::CostFunction> makeAnchorRangeFactor(double Z_a_anc, doubl
                                                            const Eigen::Vector3d& l_a,
                                                            const Eigen::Vector3d& p_G_anc);
 
-/// Antenna position in G interpolated between two keyframe poses.
-Eigen::Vector3d interpolatedAntenna(const Sim3d& S_G_C0, const Sim3d& S_G_C1, double alpha,
-                                    const Eigen::Vector3d& l_C_ant);
-
 }  // namespace covor::fusion
 
 namespace covor::fusion {

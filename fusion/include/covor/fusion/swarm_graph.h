@@ -148,9 +148,6 @@ class SwarmGraph {
   /// All active keyframe nodes in (agent, id) order.
   std::vector<NodeId> activeNodes() const;
   KeyframeNode* mutableNode(NodeId n);
-  /// Bias blocks; free only when config.estimate_bias.
-  std::vector<double*> biasBlocks();
-  bool isBiasBlock(const double* p) const;
   /// Re-initialises every estimate from the priors and odometry alone.
   void resetToDeadReckoning();
   ceres::Manifold* manifold() const { return manifold_.get(); }
