@@ -421,6 +421,27 @@ void AgentNode::Impl::fusionLoop() {
   std::map<fusion::AgentId, PeerStatus> peers;
   std::map<fusion::AgentId, std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>>> ranges_from;
   std::map<fusion::AgentId, Clock::time_point> gap_since;
+  // Inserts one item (own measurements through the wire quantisation, so
+  // that every replica holds the same numbers); true for a keyframe.
+  auto apply = [&](const FusionItem& item) {
+    if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item.value)) {
+      graph.addKeyframe(item.own ? net::quantise(*kf) : *kf);
+      return true;
+    }
+    if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item.value)) {
+      const auto m = item.own ? net::quantise(*ir) : *ir;
+      graph.addInterRange(m);
+      ranges_from[item.from].insert({0, std::min(m.agent_a, m.agent_b), std::max(m.agent_a, m.agent_b),
+                                     net::toMicros(m.t)});
+    } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item.value)) {
+      const auto m = item.own ? net::quantise(*ar) : *ar;
+      graph.addAnchorRange(m);
+      ranges_from[item.from].insert({1, m.agent, m.anchor, net::toMicros(m.t)});
+    } else if (auto* st = std::get_if<PeerStatus>(&item.value)) {
+      if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
+    }
+    return false;
+  };
   auto last_output = Clock::now();
   std::optional<Clock::time_point> own_done_at;
   Clock::time_point complete_at;
@@ -430,21 +451,7 @@ void AgentNode::Impl::fusionLoop() {
     for (int burst = 0; burst < 256; ++burst) {
       auto item = fusion_q.pop(burst == 0 ? 50ms : 0ms);
       if (!item) break;
-      if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item->value)) {
-        graph.addKeyframe(item->own ? net::quantise(*kf) : *kf);
-        new_keyframe = true;
-      } else if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item->value)) {
-        const auto m = item->own ? net::quantise(*ir) : *ir;
-        graph.addInterRange(m);
-        ranges_from[item->from].insert({0, std::min(m.agent_a, m.agent_b), std::max(m.agent_a, m.agent_b),
-                                        net::toMicros(m.t)});
-      } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item->value)) {
-        const auto m = item->own ? net::quantise(*ar) : *ar;
-        graph.addAnchorRange(m);
-        ranges_from[item->from].insert({1, m.agent, m.anchor, net::toMicros(m.t)});
-      } else if (auto* st = std::get_if<PeerStatus>(&item->value)) {
-        if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
-      }
+      new_keyframe = apply(*item) || new_keyframe;
       if (new_keyframe && burst % 8 == 7) {
         solver.update();
         new_keyframe = false;
@@ -512,14 +519,7 @@ void AgentNode::Impl::fusionLoop() {
   // same measurements ends at the same optimum ("canonical": bit-identical,
   // from dead reckoning; "warm": from the incremental estimate, to solver
   // tolerance).
-  while (auto item = fusion_q.pop(0ms)) {
-    if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item->value))
-      graph.addKeyframe(item->own ? net::quantise(*kf) : *kf);
-    else if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item->value))
-      graph.addInterRange(item->own ? net::quantise(*ir) : *ir);
-    else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item->value))
-      graph.addAnchorRange(item->own ? net::quantise(*ar) : *ar);
-  }
+  while (auto item = fusion_q.pop(0ms)) apply(*item);
   fusion::UpdateStats st;
   if (cfg.final_solve == "canonical") {
     fusion::BatchOptions bo;

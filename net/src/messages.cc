@@ -70,6 +70,12 @@ std::int8_t encodeDb(double db) {
   if (!std::isfinite(db)) return -128;
   return static_cast<std::int8_t>(std::clamp(std::lround(db), -127L, 127L));
 }
+
+// NLOS-aware weighting from the device's quality field: rx - first-path power
+// above 6 dB (-128 = unknown) suggests a non-line-of-sight range.
+double weightedSigma(float sigma, std::int8_t rx_fp_db) {
+  return rx_fp_db > 6 ? 3.0 * sigma : static_cast<double>(sigma);
+}
 }  // namespace
 
 covor_msg_InterRangeMsg toMsg(const fusion::InterRangeMeasurement& m, double rx_fp_db) {
@@ -89,9 +95,7 @@ fusion::InterRangeMeasurement fromMsg(const covor_msg_InterRangeMsg& w) {
   m.agent_b = w.agent_b;
   m.t = fromMicros(w.t_us);
   m.Z_a_b = w.range;
-  m.sigma = w.sigma;
-  // NLOS-aware weighting from the device's quality field (rx - fp > 6 dB).
-  if (w.rx_fp_db != -128 && w.rx_fp_db > 6) m.sigma *= 3.0;
+  m.sigma = weightedSigma(w.sigma, w.rx_fp_db);
   return m;
 }
 
@@ -112,8 +116,7 @@ fusion::AnchorRangeMeasurement fromMsg(const covor_msg_AnchorRangeMsg& w) {
   m.anchor = w.anchor;
   m.t = fromMicros(w.t_us);
   m.Z_a_anc = w.range;
-  m.sigma = w.sigma;
-  if (w.rx_fp_db != -128 && w.rx_fp_db > 6) m.sigma *= 3.0;
+  m.sigma = weightedSigma(w.sigma, w.rx_fp_db);
   return m;
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <iomanip>
 #include <sstream>
 #include <stdexcept>
@@ -52,32 +53,35 @@ fusion::Sim3d fromRt(const Eigen::Matrix3d& R_in, const Eigen::Vector3d& t, cons
   return fusion::Sim3d(Eigen::Quaterniond(R), t, 0.0);
 }
 
-}  // namespace
-
-Trajectory readKitti(const std::string& poses_path, const std::string& times_path) {
-  std::vector<double> times;
-  if (!times_path.empty()) {
-    auto tf = openOrThrow(times_path);
-    std::string line;
-    std::size_t n = 0;
-    while (std::getline(tf, line)) {
-      ++n;
-      if (isBlankOrComment(line)) continue;
-      const auto v = parseNumbers(times_path, n, line);
-      if (v.size() != 1) throw fileError(times_path, n, "expected one time per line");
-      if (!times.empty() && !(v[0] > times.back()))
-        throw fileError(times_path, n, "times must increase");
-      times.push_back(v[0]);
-    }
-  }
-  auto f = openOrThrow(poses_path);
-  Trajectory out;
+// Calls row(line number, numbers) for every data line of a text file (blank
+// and '#' lines skipped); stops early when row returns false.
+void forEachRow(const std::string& path, bool commas_are_spaces,
+                const std::function<bool(std::size_t, const std::vector<double>&)>& row) {
+  auto f = openOrThrow(path);
   std::string line;
   std::size_t n = 0;
   while (std::getline(f, line)) {
     ++n;
     if (isBlankOrComment(line)) continue;
-    const auto v = parseNumbers(poses_path, n, line);
+    if (commas_are_spaces) std::replace(line.begin(), line.end(), ',', ' ');
+    if (!row(n, parseNumbers(path, n, line))) return;
+  }
+}
+
+}  // namespace
+
+Trajectory readKitti(const std::string& poses_path, const std::string& times_path) {
+  std::vector<double> times;
+  if (!times_path.empty()) {
+    forEachRow(times_path, false, [&](std::size_t n, const std::vector<double>& v) {
+      if (v.size() != 1) throw fileError(times_path, n, "expected one time per line");
+      if (!times.empty() && !(v[0] > times.back())) throw fileError(times_path, n, "times must increase");
+      times.push_back(v[0]);
+      return true;
+    });
+  }
+  Trajectory out;
+  forEachRow(poses_path, false, [&](std::size_t n, const std::vector<double>& v) {
     if (v.size() != 12) throw fileError(poses_path, n, "expected 12 numbers, got " + std::to_string(v.size()));
     Eigen::Matrix3d R;
     R << v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10];
@@ -85,7 +89,8 @@ Trajectory readKitti(const std::string& poses_path, const std::string& times_pat
     p.S_W_C = fromRt(R, Eigen::Vector3d(v[3], v[7], v[11]), poses_path, n);
     p.t = 0.1 * static_cast<double>(out.size());
     out.push_back(p);
-  }
+    return true;
+  });
   if (!times.empty()) {
     if (times.size() != out.size())
       throw std::runtime_error(times_path + ": " + std::to_string(times.size()) + " times for " +
@@ -97,15 +102,8 @@ Trajectory readKitti(const std::string& poses_path, const std::string& times_pat
 }
 
 Trajectory readTum(const std::string& path) {
-  auto f = openOrThrow(path);
   Trajectory out;
-  std::string line;
-  std::size_t n = 0;
-  while (std::getline(f, line)) {
-    ++n;
-    if (isBlankOrComment(line)) continue;
-    std::replace(line.begin(), line.end(), ',', ' ');
-    const auto v = parseNumbers(path, n, line);
+  forEachRow(path, true, [&](std::size_t n, const std::vector<double>& v) {
     if (v.size() != 8) throw fileError(path, n, "expected 8 numbers (t tx ty tz qx qy qz qw)");
     Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);
     if (std::abs(q.norm() - 1.0) > 1e-2) throw fileError(path, n, "quaternion not of unit norm");
@@ -114,24 +112,21 @@ Trajectory readTum(const std::string& path) {
     p.t = v[0];
     p.S_W_C = fusion::Sim3d(q.normalized(), Eigen::Vector3d(v[1], v[2], v[3]), 0.0);
     out.push_back(p);
-  }
+    return true;
+  });
   if (out.empty()) throw std::runtime_error(path + ": no poses");
   return out;
 }
 
 Trajectory readAny(const std::string& path, const std::string& times_path) {
-  auto f = openOrThrow(path);
-  std::string line;
-  std::size_t n = 0;
-  while (std::getline(f, line)) {
-    ++n;
-    if (isBlankOrComment(line)) continue;
-    std::replace(line.begin(), line.end(), ',', ' ');
-    const auto v = parseNumbers(path, n, line);
-    if (v.size() == 8) return readTum(path);
-    if (v.size() == 12) return readKitti(path, times_path);
-    throw fileError(path, n, "neither TUM (8 fields) nor KITTI (12 fields)");
-  }
+  std::size_t fields = 0;
+  forEachRow(path, true, [&](std::size_t n, const std::vector<double>& v) {
+    if (v.size() != 8 && v.size() != 12) throw fileError(path, n, "neither TUM (8 fields) nor KITTI (12 fields)");
+    fields = v.size();
+    return false;  // the first data line decides
+  });
+  if (fields == 8) return readTum(path);
+  if (fields == 12) return readKitti(path, times_path);
   throw std::runtime_error(path + ": empty trajectory file");
 }
 
