@@ -76,6 +76,53 @@ TEST(TrajectoryIo, BadFilesGiveClearErrors) {
                std::runtime_error);
 }
 
+// config/replay.json documents every key with its default: parsing it must
+// give exactly the default-constructed configs, so the file cannot drift.
+TEST(Config, ReplayJsonHoldsTheDefaults) {
+  const std::string path = sourceDir() + "/config/replay.json";
+  const auto j = config::loadJsonFile(path);
+  const config::Node root(j, path + ":");
+  const fusion::GraphConfig g = config::parseGraphConfig(root.child("graph")), g0;
+  EXPECT_EQ(g.max_range, g0.max_range);
+  EXPECT_EQ(g.min_sigma, g0.min_sigma);
+  EXPECT_EQ(g.max_sigma, g0.max_sigma);
+  EXPECT_EQ(g.estimate_bias, g0.estimate_bias);
+  EXPECT_EQ(g.bias_prior_mean, g0.bias_prior_mean);
+  EXPECT_EQ(g.bias_prior_sigma, g0.bias_prior_sigma);
+  EXPECT_EQ(g.max_pending, g0.max_pending);
+  EXPECT_EQ(g.max_id_gap, g0.max_id_gap);
+  const fusion::SolverConfig s = config::parseSolverConfig(root.child("solver")), s0;
+  EXPECT_EQ(s.loss, s0.loss);
+  EXPECT_EQ(s.loss_scale, s0.loss_scale);
+  EXPECT_EQ(s.gating, s0.gating);
+  EXPECT_EQ(s.gate_chi2, s0.gate_chi2);
+  EXPECT_EQ(s.window, s0.window);
+  EXPECT_EQ(s.check_chi2, s0.check_chi2);
+  EXPECT_EQ(s.max_keyframes_between_solves, s0.max_keyframes_between_solves);
+  EXPECT_EQ(s.full_solve_every, s0.full_solve_every);
+  EXPECT_EQ(s.max_iterations, s0.max_iterations);
+  EXPECT_EQ(s.lm_initial_radius, s0.lm_initial_radius);
+  EXPECT_EQ(s.function_tolerance, s0.function_tolerance);
+  EXPECT_EQ(s.batch_max_iterations, s0.batch_max_iterations);
+  EXPECT_EQ(s.init_min_ranges, s0.init_min_ranges);
+  EXPECT_EQ(s.reinit_chi2, s0.reinit_chi2);
+  EXPECT_EQ(s.reinit_min_ranges, s0.reinit_min_ranges);
+  EXPECT_EQ(s.reinit_cooldown, s0.reinit_cooldown);
+  EXPECT_EQ(s.max_bridge, s0.max_bridge);
+  EXPECT_EQ(s.propagate_chi2, s0.propagate_chi2);
+  EXPECT_EQ(s.max_extensions, s0.max_extensions);
+  EXPECT_EQ(s.covariance_keyframes, s0.covariance_keyframes);
+  EXPECT_EQ(s.finish_fallback_gated, s0.finish_fallback_gated);
+  EXPECT_EQ(s.recover_gated, s0.recover_gated);
+  EXPECT_EQ(s.recover_cooldown, s0.recover_cooldown);
+  const vo::SimulatedVoConfig v0;
+  const vo::SimulatedVoConfig v = agent::parseVoNoise(root.child("vo"), vo::SimulatedVoConfig{});
+  EXPECT_EQ(v.sigma_rot, v0.sigma_rot);
+  EXPECT_EQ(v.sigma_trans_frac, v0.sigma_trans_frac);
+  EXPECT_EQ(v.sigma_log_scale, v0.sigma_log_scale);
+  EXPECT_EQ(v.sigma_log_scale_stereo, v0.sigma_log_scale_stereo);
+}
+
 TEST(Config, ErrorsNameTheKeyPath) {
   auto expectError = [](const std::string& text, const std::string& path) {
     const auto j = config::Json::parse(text);
@@ -96,6 +143,8 @@ TEST(Config, ErrorsNameTheKeyPath) {
   expectError(R"({"solver": {"reinit_chi2": 0}})", "cfg/solver/reinit_chi2");
   expectError(R"({"solver": {"lm_initial_radius": -1}})", "cfg/solver/lm_initial_radius");
   expectError(R"({"solver": {"function_tolerance": 0.9}})", "cfg/solver/function_tolerance");
+  expectError(R"({"solver": {"recover_gated": 2}})", "cfg/solver/recover_gated");
+  expectError(R"({"graph": {"max_id_gap": 0}})", "cfg/graph/max_id_gap");
   EXPECT_THROW(config::loadJsonFile(tmpFile("bad.json", "{\"a\": ")), config::ConfigError);
 }
 

@@ -102,7 +102,7 @@ void Node::allowOnly(std::initializer_list<const char*> allowed) const {
 
 fusion::GraphConfig parseGraphConfig(const Node& n) {
   n.allowOnly({"max_range", "min_sigma", "max_sigma", "estimate_bias", "bias_prior_mean",
-               "bias_prior_sigma", "max_pending"});
+               "bias_prior_sigma", "max_pending", "max_id_gap"});
   fusion::GraphConfig c;
   c.max_range = n.number("max_range", c.max_range, 1e-3, 1e5);
   c.min_sigma = n.number("min_sigma", c.min_sigma, 1e-6, 1e3);
@@ -112,6 +112,8 @@ fusion::GraphConfig parseGraphConfig(const Node& n) {
   c.bias_prior_sigma = n.number("bias_prior_sigma", c.bias_prior_sigma, 1e-6, 100);
   c.max_pending = static_cast<std::size_t>(
       n.integer("max_pending", static_cast<int>(c.max_pending), 1, 100'000'000));
+  c.max_id_gap = static_cast<std::uint32_t>(
+      n.integer("max_id_gap", static_cast<int>(c.max_id_gap), 1, 100'000'000));
   return c;
 }
 

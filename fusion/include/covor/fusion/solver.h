@@ -50,10 +50,11 @@ struct SolverConfig {
   double lm_initial_radius = 1e8;
   /// Windowed solves stop once an LM step lowers the cost by less than this
   /// fraction (re-acquisitions, which start far from the optimum, use 1e-6).
-  /// 1e-2 saves 15 % of the instructions with the same errors in the replay
-  /// (10 seeds of 4 agents, 6 of 8, 3 of 16, random delivery schedules), but
+  /// 1e-2 saved 15 % of the instructions with the same replay errors, but
+  /// before the recover_gated / finish_fallback_gated guards below existed,
   /// in-process daemon replicas then ended up 202-211 m apart in 3 of 6 runs
   /// under load (AgentNode.ThreeAgentsInOneProcessAgree); 1e-6 in none.
+  /// docs/accuracy.md has the measurements.
   double function_tolerance = 1e-6;
   int batch_max_iterations = 100;
   /// Scale initialisation: until an agent has had this many ranges in a
