@@ -7,6 +7,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <cmath>
+#include <map>
 #include <random>
 #include <string>
 
@@ -27,6 +29,40 @@ std::string sourceDir() {
 vo::Trajectory kitti00() {
   return vo::readKitti(sourceDir() + "/data/kitti00/00.txt", sourceDir() + "/data/kitti00/times.txt");
 }
+// Each keyframe's position error as estimated right after the first update
+// that saw it (what the robot knew in real time).
+class RealtimeError {
+ public:
+  explicit RealtimeError(const agent::Scenario& s) {
+    for (const auto& e : s.events)
+      if (e.kind == agent::Event::Kind::kKeyframe)
+        truth_[e.kf.agent].push_back(e.S_G_C_true.translation());
+  }
+  void record(const fusion::SwarmGraph& g) {
+    for (auto& [a, truth] : truth_) {
+      const auto tr = g.trajectory(a);
+      auto& err = errors_[a];
+      for (std::size_t k = err.size(); k < tr.size() && k < truth.size(); ++k)
+        err.push_back((tr[k].second.translation() - truth[k]).norm());
+    }
+  }
+  double error(fusion::AgentId a, std::size_t k) const { return errors_.at(a).at(k); }
+  double rms() const {
+    double se = 0;
+    std::size_t n = 0;
+    for (const auto& [a, err] : errors_)
+      for (double e : err) {
+        se += e * e;
+        ++n;
+      }
+    return n ? std::sqrt(se / static_cast<double>(n)) : 0.0;
+  }
+
+ private:
+  std::map<fusion::AgentId, std::vector<Eigen::Vector3d>> truth_;
+  std::map<fusion::AgentId, std::vector<double>> errors_;
+};
+
 std::string tmpFile(const std::string& name, const std::string& content) {
   const auto p = std::filesystem::temp_directory_path() / ("covor_test_" + name);
   std::ofstream(p) << content;
@@ -389,7 +425,7 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
   fusion::FusionSolver ref_solver(ref, {});
   ref_solver.solveBatch({});
   const int schedules = 12;
-  double worst = 0;
+  double worst = 0, worst_realtime = 0;
   int fallbacks = 0;
   for (int sched = 1; sched <= schedules; ++sched) {
     std::mt19937_64 rng(static_cast<std::uint64_t>(sched));
@@ -404,6 +440,7 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
     fusion::FusionSolver solver(g, {});
     std::vector<std::pair<std::size_t, const agent::Event*>> delayed;  // (deliver at, event)
     std::size_t next_update = 1;
+    RealtimeError realtime(s);
     for (std::size_t i = 0; i < s.events.size(); ++i) {
       const auto& e = s.events[i];
       if (rng() % 4 == 0)
@@ -419,11 +456,13 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
         }
       if (i + 1 >= next_update) {
         solver.update();
+        realtime.record(g);
         next_update = i + 1 + 1 + rng() % max_batch;
       }
     }
     for (const auto& d : delayed) agent::feedEvent(g, *d.second);
     solver.update();
+    realtime.record(g);
     const auto fin = solver.finish();
     fallbacks += fin.canonical_fallback ? 1 : 0;
     double diff = 0;
@@ -433,9 +472,45 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
       for (std::size_t k = 0; k < x.size(); ++k)
         diff = std::max(diff, (x[k].second.translation() - y[k].second.translation()).norm());
     }
-    std::printf("schedule %d: max difference to the canonical batch %.2e m\n", sched, diff);
+    std::printf("schedule %d: max difference to the canonical batch %.2e m; real-time RMS %.2f m\n",
+                sched, diff, realtime.rms());
     worst = std::max(worst, diff);
+    worst_realtime = std::max(worst_realtime, realtime.rms());
   }
   std::printf("%d of %d schedules needed the canonical fallback\n", fallbacks, schedules);
   EXPECT_LT(worst, 0.01);
+  // What a robot navigates on. In order: 14.6 m (long stretches out of range
+  // with three agents). Schedule 4 gave 31.8 m (435 m at worst) while ranges
+  // of an uninitialised agent could drag its peers; 16.1 m since.
+  EXPECT_LT(worst_realtime, 20.0);
+}
+
+TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
+  // 3 agents on KITTI-00, seed 2, in order. Agent 3's monocular scale is
+  // still unknown (fewer than init_min_ranges ranges) when its first range
+  // to agent 1 arrives, 64 keyframes and 48 m of scale error after its start.
+  // A bounded window that held agent 3's older keyframes let that one range
+  // pull agent 1 10.4 m off; the recovery guard is off here so that it cannot
+  // hide this.
+  agent::ScenarioConfig sc;
+  sc.agents = 3;
+  sc.seed = 2;
+  sc.anchors = {agent::defaultAnchor()};
+  std::printf("scenario seed %llu\n", static_cast<unsigned long long>(sc.seed));
+  const auto s = agent::buildScenario(kitti00(), sc);
+  fusion::SwarmGraph g({}, s.setups, s.anchors);
+  fusion::SolverConfig cfg;
+  cfg.recover_gated = 0.0;
+  fusion::FusionSolver solver(g, cfg);
+  RealtimeError realtime(s);
+  for (const auto& e : s.events) {
+    agent::feedEvent(g, e);
+    solver.update();
+    realtime.record(g);
+  }
+  // Agent 1 from its initialisation (keyframe 20) to a quarter of its run.
+  double worst = 0;
+  for (std::size_t k = 20; k < 110; ++k) worst = std::max(worst, realtime.error(1, k));
+  std::printf("agent 1, keyframes 20-109: worst real-time error %.2f m\n", worst);
+  EXPECT_LT(worst, 3.0);
 }

@@ -101,6 +101,19 @@ FusionSolver::Window FusionSolver::windowNodes(const std::vector<FactorIndex>& n
       start[a] = std::min(start[a], std::max(from, bridge_limit));
     }
   }
+  // An agent that is not initialised yet: its whole history, so that a range
+  // can correct its scale along all of it (SolveSpec).
+  for (FactorIndex i : new_factors) {
+    const Factor& f = graph_.factors()[i];
+    if (!f.is_range) continue;
+    for (int j = 0; j < f.num_nodes; ++j) {
+      const AgentId a = nodeAgent(f.keyframe_nodes[j]);
+      const auto it = initialised_.find(a);
+      if ((it == initialised_.end() || !it->second) &&
+          graph_.numActive(a) <= static_cast<std::size_t>(config_.max_bridge))
+        start[a] = 0;
+    }
+  }
   for (const auto& [a, s] : start)
     for (std::size_t k = s; k < graph_.numActive(a); ++k)
       nodes.insert(makeNodeId(a, static_cast<KeyframeId>(k)));
@@ -182,40 +195,71 @@ std::size_t FusionSolver::buildProblem(ceres::Problem& problem, const std::vecto
   return used;
 }
 
+FusionSolver::SolveSpec FusionSolver::plainWholeGraph(int max_iterations) {
+  SolveSpec spec;
+  spec.all_factors = true;
+  spec.max_iterations = max_iterations;
+  spec.hold_biases = true;
+  return spec;
+}
+
+FusionSolver::SolveSpec FusionSolver::robustWholeGraph(int max_iterations) {
+  SolveSpec spec;
+  spec.all_factors = true;
+  spec.max_iterations = max_iterations;
+  spec.regate = true;
+  return spec;
+}
+
 FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& free_nodes,
-                                                  bool all_factors, int max_iterations,
-                                                  bool regate, bool hold_biases,
-                                                  double function_tolerance) {
+                                                  const SolveSpec& spec) {
   auto& factors = graph_.factors();
   SolveResult result;
+  const bool all_factors = spec.all_factors;
   // Residual set: all factors, or those touching a free node.
-  const std::vector<FactorIndex> set = all_factors
-                                           ? graph_.canonicalOrder()
-                                           : touching(free_nodes, graph_.config().estimate_bias);
+  std::vector<FactorIndex> set = all_factors ? graph_.canonicalOrder()
+                                             : touching(free_nodes, graph_.config().estimate_bias);
+  if (spec.uninitialised_ranges_need_whole_history) {
+    std::map<AgentId, std::size_t> free_count;
+    for (NodeId n : free_nodes) ++free_count[nodeAgent(n)];
+    const auto held_uninitialised = [&](AgentId a) {
+      const auto it = initialised_.find(a);
+      return (it == initialised_.end() || !it->second) && free_count[a] < graph_.numActive(a);
+    };
+    set.erase(std::remove_if(set.begin(), set.end(),
+                             [&](FactorIndex i) {
+                               const Factor& f = factors[i];
+                               if (!f.is_range) return false;
+                               for (int j = 0; j < f.num_nodes; ++j)
+                                 if (held_uninitialised(nodeAgent(f.keyframe_nodes[j]))) return true;
+                               return false;
+                             }),
+              set.end());
+  }
   if (set.empty()) return result;
 
   for (int pass = 0; pass < 2; ++pass) {
     ceres::Problem problem(problemOptions());
     const std::size_t used = buildProblem(problem, free_nodes, set, all_factors,
-                                          graph_.config().estimate_bias && !hold_biases, false);
+                                          graph_.config().estimate_bias && !spec.hold_biases, false);
     if (used == 0) return result;
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
     so.minimizer_type = ceres::TRUST_REGION;
     so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
-    so.max_num_iterations = max_iterations;
+    so.max_num_iterations = spec.max_iterations;
     so.initial_trust_region_radius = config_.lm_initial_radius;
     so.num_threads = 1;
     so.logging_type = ceres::SILENT;
     so.minimizer_progress_to_stdout = false;
-    so.function_tolerance = function_tolerance;
+    so.function_tolerance = spec.function_tolerance;
     so.gradient_tolerance = all_factors ? 1e-14 : 1e-10;
     so.parameter_tolerance = all_factors ? 1e-12 : 1e-6;
     ceres::Solver::Summary summary;
     ceres::Solve(so, &problem, &summary);
     result.iterations += static_cast<int>(summary.iterations.size());
 
-    if (!config_.gating || !regate) break;
+    if (!config_.gating || !spec.regate) break;
     // Re-decide the gate of every range in the set at the new estimate: a
     // range gated while the estimate was poor comes back once it fits.
     std::uint64_t newly = 0;
@@ -335,7 +379,11 @@ FusionSolver::SolveResult FusionSolver::reacquire(const std::vector<AgentId>& lo
     for (std::size_t k = n > bridge ? n - bridge : 0; k < n; ++k)
       free_nodes.push_back(makeNodeId(a, static_cast<KeyframeId>(k)));
   }
-  const SolveResult r = solveOver(free_nodes, false, config_.max_iterations, false, true, 1e-6);
+  SolveSpec spec;
+  spec.max_iterations = config_.max_iterations;
+  spec.hold_biases = true;
+  spec.function_tolerance = 1e-6;
+  const SolveResult r = solveOver(free_nodes, spec);
   for (AgentId a : lost) initialised_[a] = true;
   return r;
 }
@@ -348,8 +396,12 @@ void FusionSolver::windowedSolve(const std::vector<FactorIndex>& fresh, UpdateSt
   std::map<AgentId, std::size_t> min_len;
   for (int round = 0;; ++round) {
     const Window win = windowNodes(fresh, min_len);
-    const SolveResult r = solveOver(win.nodes, false, config_.max_iterations, round == 0, false,
-                                    config_.function_tolerance);
+    SolveSpec spec;
+    spec.max_iterations = config_.max_iterations;
+    spec.regate = round == 0;
+    spec.function_tolerance = config_.function_tolerance;
+    spec.uninitialised_ranges_need_whole_history = true;
+    const SolveResult r = solveOver(win.nodes, spec);
     st.iterations += r.iterations;
     st.gated += r.gated;
     st.window_keyframes = std::max(st.window_keyframes, win.nodes.size());
@@ -406,7 +458,7 @@ UpdateStats FusionSolver::update() {
   if (!became.empty()) {
     // Whole-graph solve with plain least squares for these agents' ranges:
     // their scale can only change through all their keyframes at once.
-    solveOver(graph_.activeNodes(), true, config_.max_iterations, false, true);
+    solveOver(graph_.activeNodes(), plainWholeGraph(config_.max_iterations));
     for (AgentId a : became) initialised_[a] = true;
     full = true;
   }
@@ -419,7 +471,7 @@ UpdateStats FusionSolver::update() {
   if (full) {
     st.full = true;
     const auto nodes = graph_.activeNodes();
-    const SolveResult r = solveOver(nodes, true, config_.max_iterations, true);
+    const SolveResult r = solveOver(nodes, robustWholeGraph(config_.max_iterations));
     st.iterations = r.iterations;
     st.gated = r.gated;
     st.window_keyframes = nodes.size();
@@ -465,14 +517,14 @@ UpdateStats FusionSolver::finish() {
   for (FactorIndex i = seen_factors_; i < graph_.factors().size(); ++i) fresh.push_back(i);
   const std::vector<AgentId> became = countRanges(fresh);
   if (!became.empty()) {
-    solveOver(graph_.activeNodes(), true, config_.max_iterations, false, true);
+    solveOver(graph_.activeNodes(), plainWholeGraph(config_.max_iterations));
     for (AgentId a : became) initialised_[a] = true;
   }
   // Re-decide every gate from the robust solution, as the batch does, so
   // that the end result does not depend on the path taken.
   startFromMeasurements();
   const auto nodes = graph_.activeNodes();
-  const SolveResult r = solveOver(nodes, true, config_.batch_max_iterations, true);
+  const SolveResult r = solveOver(nodes, robustWholeGraph(config_.batch_max_iterations));
   noteRanged(fresh);
   st.solved = st.full = true;
   st.iterations = r.iterations;
@@ -495,11 +547,11 @@ UpdateStats FusionSolver::solveBatch(const BatchOptions& opt) {
     // From scratch the monocular scales are unknown: plain least squares first
     // (as at each agent's initialisation), then robust loss and gating.
     plain_ = true;
-    solveOver(graph_.activeNodes(), true, opt.max_iterations, false, true);
+    solveOver(graph_.activeNodes(), plainWholeGraph(opt.max_iterations));
     plain_ = false;
   }
   const auto nodes = graph_.activeNodes();
-  const SolveResult r = solveOver(nodes, true, opt.max_iterations, true);
+  const SolveResult r = solveOver(nodes, robustWholeGraph(opt.max_iterations));
   st.solved = true;
   st.full = true;
   st.iterations = r.iterations;

@@ -162,13 +162,29 @@ class FusionSolver {
     int iterations = 0;
     std::uint64_t gated = 0;
   };
-  /// hold_biases: bias blocks constant (the initialising plain solves: a
-  /// bias is a decimetre correction, and free it lets a gross misfit of an
-  /// unknown monocular scale settle in a wrong minimum).
-  /// function_tolerance: Ceres' relative cost-change stop; full solves use 1e-12.
-  SolveResult solveOver(const std::vector<NodeId>& free_nodes, bool all_factors,
-                        int max_iterations, bool regate, bool hold_biases = false,
-                        double function_tolerance = 1e-12);
+  struct SolveSpec {
+    bool all_factors = false;  ///< every factor and every node (else: factors touching free_nodes)
+    int max_iterations = 3;
+    bool regate = false;       ///< re-decide the gates of the set's ranges and solve again
+    /// Bias blocks constant (the initialising plain solves: a bias is a
+    /// decimetre correction, and free it lets a gross misfit of an unknown
+    /// monocular scale settle in a wrong minimum).
+    bool hold_biases = false;
+    double function_tolerance = 1e-12;  ///< Ceres' relative cost-change stop
+    /// Leave out the ranges of an agent that is not initialised unless all
+    /// of its keyframes are free. Bounded-window solves do: such an agent's
+    /// position is off by what its unknown scale makes of the whole
+    /// dead-reckoned path, and with its older keyframes held, a range drags
+    /// its peers instead (3-agent KITTI-00, seed 2: one range pulled agent 1
+    /// 10 m off). windowNodes frees an uninitialised agent's whole history
+    /// when it is at most max_bridge keyframes long.
+    bool uninitialised_ranges_need_whole_history = false;
+  };
+  SolveResult solveOver(const std::vector<NodeId>& free_nodes, const SolveSpec& spec);
+  /// Whole graph, the initialising agents' ranges plain, biases held.
+  static SolveSpec plainWholeGraph(int max_iterations);
+  /// Whole graph, robust and gated.
+  static SolveSpec robustWholeGraph(int max_iterations);
   bool factorInitialised(const Factor& f) const;
   /// More than `fraction` of all ranges gated.
   bool tooManyGated(double fraction) const;
