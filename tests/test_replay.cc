@@ -144,6 +144,7 @@ TEST(Config, ReplayJsonHoldsTheDefaults) {
   EXPECT_EQ(s.reinit_chi2, s0.reinit_chi2);
   EXPECT_EQ(s.reinit_min_ranges, s0.reinit_min_ranges);
   EXPECT_EQ(s.reinit_cooldown, s0.reinit_cooldown);
+  EXPECT_EQ(s.reinit_peer_keyframes, s0.reinit_peer_keyframes);
   EXPECT_EQ(s.max_bridge, s0.max_bridge);
   EXPECT_EQ(s.propagate_chi2, s0.propagate_chi2);
   EXPECT_EQ(s.max_extensions, s0.max_extensions);
@@ -514,3 +515,36 @@ TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
   std::printf("agent 1, keyframes 20-109: worst real-time error %.2f m\n", worst);
   EXPECT_LT(worst, 3.0);
 }
+
+TEST(Replay, FreeingPeersOnReacquisitionHelpsAgentsThatDriftTogether) {
+  // 3 agents on KITTI-00, seed 2, in order. Late in the run agents 1 and 3
+  // range mostly to each other and drift together; each re-acquisition with
+  // the peer held pinned the drifted agent to the old error, until the
+  // recovery guard re-solved the canonical batch. reinit_peer_keyframes frees
+  // the peer's recent keyframes as well (14.6 m real-time RMS held, 11.5 m
+  // with 200 free; the whole graph solved after every update gives 10.3 m).
+  agent::ScenarioConfig sc;
+  sc.agents = 3;
+  sc.seed = 2;
+  sc.anchors = {agent::defaultAnchor()};
+  std::printf("scenario seed %llu\n", static_cast<unsigned long long>(sc.seed));
+  const auto s = agent::buildScenario(kitti00(), sc);
+  auto realtimeRms = [&](int peer_keyframes) {
+    fusion::SwarmGraph g({}, s.setups, s.anchors);
+    fusion::SolverConfig cfg;
+    cfg.reinit_peer_keyframes = peer_keyframes;
+    fusion::FusionSolver solver(g, cfg);
+    RealtimeError realtime(s);
+    for (const auto& e : s.events) {
+      agent::feedEvent(g, e);
+      solver.update();
+      realtime.record(g);
+    }
+    std::printf("reinit_peer_keyframes %d: real-time RMS %.2f m\n", peer_keyframes, realtime.rms());
+    return realtime.rms();
+  };
+  const double held = realtimeRms(0), freed = realtimeRms(200);
+  EXPECT_LT(freed, 12.5);
+  EXPECT_LT(freed, held - 2.0);
+}
+

@@ -120,7 +120,7 @@ fusion::GraphConfig parseGraphConfig(const Node& n) {
 fusion::SolverConfig parseSolverConfig(const Node& n) {
   n.allowOnly({"loss", "loss_scale", "gating", "gate_chi2", "window", "check_chi2",
                "max_keyframes_between_solves", "full_solve_every", "max_iterations", "lm_initial_radius",
-               "function_tolerance", "batch_max_iterations", "init_min_ranges", "reinit_chi2", "reinit_min_ranges", "reinit_cooldown",
+               "function_tolerance", "batch_max_iterations", "init_min_ranges", "reinit_chi2", "reinit_min_ranges", "reinit_cooldown", "reinit_peer_keyframes",
                "max_bridge", "propagate_chi2",
                "max_extensions", "covariance_keyframes", "finish_fallback_gated",
                "recover_gated", "recover_cooldown"});
@@ -150,6 +150,7 @@ fusion::SolverConfig parseSolverConfig(const Node& n) {
   c.reinit_chi2 = n.number("reinit_chi2", c.reinit_chi2, 1, 1e12);
   c.reinit_min_ranges = n.integer("reinit_min_ranges", c.reinit_min_ranges, 1, 100000);
   c.reinit_cooldown = n.integer("reinit_cooldown", c.reinit_cooldown, 0, 100000000);
+  c.reinit_peer_keyframes = n.integer("reinit_peer_keyframes", c.reinit_peer_keyframes, 0, 100000000);
   c.max_bridge = n.integer("max_bridge", c.max_bridge, 1, 100000000);
   c.propagate_chi2 = n.number("propagate_chi2", c.propagate_chi2, 0, 1e12);
   c.max_extensions = n.integer("max_extensions", c.max_extensions, 0, 64);

@@ -355,11 +355,8 @@ std::vector<AgentId> FusionSolver::drifted(const std::vector<FactorIndex>& fresh
         r != last_reinit_.end() &&
         graph_.numActive(a) < r->second + static_cast<std::size_t>(config_.reinit_cooldown))
       continue;
-    std::vector<double> v;
-    for (FactorIndex i : q->second) v.push_back(normalisedSquare(graph_.factors()[i]));
-    auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
-    if (*mid > config_.reinit_chi2) out.push_back(a);
+    if (medianNormalisedSquare({q->second.begin(), q->second.end()}) > config_.reinit_chi2)
+      out.push_back(a);
   }
   return out;
 }
@@ -367,8 +364,9 @@ std::vector<AgentId> FusionSolver::drifted(const std::vector<FactorIndex>& fresh
 FusionSolver::SolveResult FusionSolver::reacquire(const std::vector<AgentId>& lost) {
   // Plain least squares for the drifted agents' ranges with their histories
   // free (a drift built up out of range is spread over all of it; at most
-  // max_bridge keyframes, so that the work stays bounded) and the other
-  // agents held; the robust window follows in update().
+  // max_bridge keyframes, so that the work stays bounded), optionally the
+  // recent keyframes of the peers they ranged to, and the other agents held;
+  // the robust window follows in update().
   std::vector<NodeId> free_nodes;
   const auto bridge = static_cast<std::size_t>(config_.max_bridge);
   for (AgentId a : lost) {
@@ -379,6 +377,22 @@ FusionSolver::SolveResult FusionSolver::reacquire(const std::vector<AgentId>& lo
     for (std::size_t k = n > bridge ? n - bridge : 0; k < n; ++k)
       free_nodes.push_back(makeNodeId(a, static_cast<KeyframeId>(k)));
   }
+  if (config_.reinit_peer_keyframes > 0) {
+    const std::set<AgentId> lost_set(lost.begin(), lost.end());
+    std::set<AgentId> peers;
+    for (FactorIndex i : touching(free_nodes, false)) {
+      const Factor& f = graph_.factors()[i];
+      if (!f.is_range) continue;
+      for (AgentId b : agentsOf(f))
+        if (lost_set.count(b) == 0) peers.insert(b);
+    }
+    const auto w = static_cast<std::size_t>(config_.reinit_peer_keyframes);
+    for (AgentId b : peers) {
+      const std::size_t n = graph_.numActive(b);
+      for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
+        free_nodes.push_back(makeNodeId(b, static_cast<KeyframeId>(k)));
+    }
+  }
   SolveSpec spec;
   spec.max_iterations = config_.max_iterations;
   spec.hold_biases = true;
@@ -386,6 +400,16 @@ FusionSolver::SolveResult FusionSolver::reacquire(const std::vector<AgentId>& lo
   const SolveResult r = solveOver(free_nodes, spec);
   for (AgentId a : lost) initialised_[a] = true;
   return r;
+}
+
+double FusionSolver::medianNormalisedSquare(const std::vector<FactorIndex>& ranges) const {
+  if (ranges.empty()) return 0.0;
+  std::vector<double> v;
+  v.reserve(ranges.size());
+  for (FactorIndex i : ranges) v.push_back(normalisedSquare(graph_.factors()[i]));
+  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
 }
 
 void FusionSolver::windowedSolve(const std::vector<FactorIndex>& fresh, UpdateStats& st) {

@@ -74,6 +74,12 @@ struct SolverConfig {
   double reinit_chi2 = 25.0;
   int reinit_min_ranges = 3;
   int reinit_cooldown = 30;  ///< keyframes of the agent between two re-acquisitions
+  /// Also free the last reinit_peer_keyframes keyframes of every peer the
+  /// drifted agent ranged to in that stretch (0: the peers are held). Agents
+  /// that range mostly to each other drift together, and held peers pin the
+  /// drifted agent to the old error. 200 gives a better real-time estimate
+  /// at about twice the DataFusion time (docs/accuracy.md).
+  int reinit_peer_keyframes = 0;
   /// Gap bridging: when an agent gets ranges again after a stretch without,
   /// the window reaches back to `window` keyframes before its last ranged
   /// keyframe, so that the whole gap is corrected (at most max_bridge
@@ -207,6 +213,7 @@ class FusionSolver {
   /// Initialised agents whose latest ranges disagree with the estimate (see reinit_chi2).
   std::vector<AgentId> drifted(const std::vector<FactorIndex>& fresh) const;
   SolveResult reacquire(const std::vector<AgentId>& lost);
+  double medianNormalisedSquare(const std::vector<FactorIndex>& ranges) const;
   /// The bounded-window DataFusion, extended where corrections reach further back.
   void windowedSolve(const std::vector<FactorIndex>& fresh, UpdateStats& st);
   struct Window {
