@@ -78,7 +78,7 @@ struct SolverConfig {
   /// drifted agent ranged to in that stretch (0: the peers are held). Agents
   /// that range mostly to each other drift together, and held peers pin the
   /// drifted agent to the old error. 200 gives a better real-time estimate
-  /// at about twice the DataFusion time (docs/accuracy.md).
+  /// for 1.5-1.9 times the DataFusion time (docs/accuracy.md).
   int reinit_peer_keyframes = 0;
   /// Gap bridging: when an agent gets ranges again after a stretch without,
   /// the window reaches back to `window` keyframes before its last ranged
