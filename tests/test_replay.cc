@@ -486,22 +486,18 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
   EXPECT_LT(worst_realtime, 20.0);
 }
 
-TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
-  // 3 agents on KITTI-00, seed 2, in order. Agent 3's monocular scale is
-  // still unknown (fewer than init_min_ranges ranges) when its first range
-  // to agent 1 arrives, 64 keyframes and 48 m of scale error after its start.
-  // A bounded window that held agent 3's older keyframes let that one range
-  // pull agent 1 10.4 m off; the recovery guard is off here so that it cannot
-  // hide this.
+// The 3-agent KITTI-00 scenario of the in-process daemon test (seed 2), fed in
+// order with an update after every sample; each keyframe's real-time error.
+agent::Scenario threeAgents() {
   agent::ScenarioConfig sc;
   sc.agents = 3;
   sc.seed = 2;
   sc.anchors = {agent::defaultAnchor()};
   std::printf("scenario seed %llu\n", static_cast<unsigned long long>(sc.seed));
-  const auto s = agent::buildScenario(kitti00(), sc);
+  return agent::buildScenario(kitti00(), sc);
+}
+RealtimeError runInOrder(const agent::Scenario& s, const fusion::SolverConfig& cfg) {
   fusion::SwarmGraph g({}, s.setups, s.anchors);
-  fusion::SolverConfig cfg;
-  cfg.recover_gated = 0.0;
   fusion::FusionSolver solver(g, cfg);
   RealtimeError realtime(s);
   for (const auto& e : s.events) {
@@ -509,6 +505,18 @@ TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
     solver.update();
     realtime.record(g);
   }
+  return realtime;
+}
+
+TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
+  // Agent 3's monocular scale is still unknown (fewer than init_min_ranges
+  // ranges) when its first range to agent 1 arrives, 64 keyframes and 48 m of
+  // scale error after its start. A bounded window that held agent 3's older
+  // keyframes let that one range pull agent 1 10.9 m off; the recovery guard
+  // is off here so that it cannot hide this.
+  fusion::SolverConfig cfg;
+  cfg.recover_gated = 0.0;
+  const RealtimeError realtime = runInOrder(threeAgents(), cfg);
   // Agent 1 from its initialisation (keyframe 20) to a quarter of its run.
   double worst = 0;
   for (std::size_t k = 20; k < 110; ++k) worst = std::max(worst, realtime.error(1, k));
@@ -517,34 +525,21 @@ TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
 }
 
 TEST(Replay, FreeingPeersOnReacquisitionHelpsAgentsThatDriftTogether) {
-  // 3 agents on KITTI-00, seed 2, in order. Late in the run agents 1 and 3
-  // range mostly to each other and drift together; each re-acquisition with
-  // the peer held pinned the drifted agent to the old error, until the
-  // recovery guard re-solved the canonical batch. reinit_peer_keyframes frees
-  // the peer's recent keyframes as well (14.6 m real-time RMS held, 11.5 m
-  // with 200 free; the whole graph solved after every update gives 10.3 m).
-  agent::ScenarioConfig sc;
-  sc.agents = 3;
-  sc.seed = 2;
-  sc.anchors = {agent::defaultAnchor()};
-  std::printf("scenario seed %llu\n", static_cast<unsigned long long>(sc.seed));
-  const auto s = agent::buildScenario(kitti00(), sc);
+  // Late in the run agents 1 and 3 range mostly to each other and drift
+  // together; each re-acquisition with the peer held pinned the drifted agent
+  // to the old error, until the recovery guard re-solved the canonical batch.
+  // reinit_peer_keyframes frees the peer's recent keyframes as well (14.6 m
+  // real-time RMS held, 11.5 m with 200 free; the whole graph solved after
+  // every update gives 10.3 m).
+  const auto s = threeAgents();
   auto realtimeRms = [&](int peer_keyframes) {
-    fusion::SwarmGraph g({}, s.setups, s.anchors);
     fusion::SolverConfig cfg;
     cfg.reinit_peer_keyframes = peer_keyframes;
-    fusion::FusionSolver solver(g, cfg);
-    RealtimeError realtime(s);
-    for (const auto& e : s.events) {
-      agent::feedEvent(g, e);
-      solver.update();
-      realtime.record(g);
-    }
-    std::printf("reinit_peer_keyframes %d: real-time RMS %.2f m\n", peer_keyframes, realtime.rms());
-    return realtime.rms();
+    const double rms = runInOrder(s, cfg).rms();
+    std::printf("reinit_peer_keyframes %d: real-time RMS %.2f m\n", peer_keyframes, rms);
+    return rms;
   };
   const double held = realtimeRms(0), freed = realtimeRms(200);
   EXPECT_LT(freed, 12.5);
   EXPECT_LT(freed, held - 2.0);
 }
-

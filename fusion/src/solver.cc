@@ -195,19 +195,12 @@ std::size_t FusionSolver::buildProblem(ceres::Problem& problem, const std::vecto
   return used;
 }
 
-FusionSolver::SolveSpec FusionSolver::plainWholeGraph(int max_iterations) {
+FusionSolver::SolveSpec FusionSolver::wholeGraph(int max_iterations, bool initialising) {
   SolveSpec spec;
   spec.all_factors = true;
   spec.max_iterations = max_iterations;
-  spec.hold_biases = true;
-  return spec;
-}
-
-FusionSolver::SolveSpec FusionSolver::robustWholeGraph(int max_iterations) {
-  SolveSpec spec;
-  spec.all_factors = true;
-  spec.max_iterations = max_iterations;
-  spec.regate = true;
+  spec.regate = !initialising;
+  spec.hold_biases = initialising;
   return spec;
 }
 
@@ -482,7 +475,7 @@ UpdateStats FusionSolver::update() {
   if (!became.empty()) {
     // Whole-graph solve with plain least squares for these agents' ranges:
     // their scale can only change through all their keyframes at once.
-    solveOver(graph_.activeNodes(), plainWholeGraph(config_.max_iterations));
+    solveOver(graph_.activeNodes(), wholeGraph(config_.max_iterations, true));
     for (AgentId a : became) initialised_[a] = true;
     full = true;
   }
@@ -495,7 +488,7 @@ UpdateStats FusionSolver::update() {
   if (full) {
     st.full = true;
     const auto nodes = graph_.activeNodes();
-    const SolveResult r = solveOver(nodes, robustWholeGraph(config_.max_iterations));
+    const SolveResult r = solveOver(nodes, wholeGraph(config_.max_iterations, false));
     st.iterations = r.iterations;
     st.gated = r.gated;
     st.window_keyframes = nodes.size();
@@ -541,14 +534,14 @@ UpdateStats FusionSolver::finish() {
   for (FactorIndex i = seen_factors_; i < graph_.factors().size(); ++i) fresh.push_back(i);
   const std::vector<AgentId> became = countRanges(fresh);
   if (!became.empty()) {
-    solveOver(graph_.activeNodes(), plainWholeGraph(config_.max_iterations));
+    solveOver(graph_.activeNodes(), wholeGraph(config_.max_iterations, true));
     for (AgentId a : became) initialised_[a] = true;
   }
   // Re-decide every gate from the robust solution, as the batch does, so
   // that the end result does not depend on the path taken.
   startFromMeasurements();
   const auto nodes = graph_.activeNodes();
-  const SolveResult r = solveOver(nodes, robustWholeGraph(config_.batch_max_iterations));
+  const SolveResult r = solveOver(nodes, wholeGraph(config_.batch_max_iterations, false));
   noteRanged(fresh);
   st.solved = st.full = true;
   st.iterations = r.iterations;
@@ -571,11 +564,11 @@ UpdateStats FusionSolver::solveBatch(const BatchOptions& opt) {
     // From scratch the monocular scales are unknown: plain least squares first
     // (as at each agent's initialisation), then robust loss and gating.
     plain_ = true;
-    solveOver(graph_.activeNodes(), plainWholeGraph(opt.max_iterations));
+    solveOver(graph_.activeNodes(), wholeGraph(opt.max_iterations, true));
     plain_ = false;
   }
   const auto nodes = graph_.activeNodes();
-  const SolveResult r = solveOver(nodes, robustWholeGraph(opt.max_iterations));
+  const SolveResult r = solveOver(nodes, wholeGraph(opt.max_iterations, false));
   st.solved = true;
   st.full = true;
   st.iterations = r.iterations;

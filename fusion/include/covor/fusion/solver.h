@@ -187,10 +187,9 @@ class FusionSolver {
     bool uninitialised_ranges_need_whole_history = false;
   };
   SolveResult solveOver(const std::vector<NodeId>& free_nodes, const SolveSpec& spec);
-  /// Whole graph, the initialising agents' ranges plain, biases held.
-  static SolveSpec plainWholeGraph(int max_iterations);
-  /// Whole graph, robust and gated.
-  static SolveSpec robustWholeGraph(int max_iterations);
+  /// Whole graph, re-gated; or, initialising (the ranges of agents being
+  /// initialised are plain), not re-gated and with the biases held.
+  static SolveSpec wholeGraph(int max_iterations, bool initialising);
   bool factorInitialised(const Factor& f) const;
   /// More than `fraction` of all ranges gated.
   bool tooManyGated(double fraction) const;
