@@ -26,6 +26,10 @@ std::string sourceDir() {
   const char* d = std::getenv("COVOR_SOURCE_DIR");
   return d ? d : ".";
 }
+std::string sharedDir() {
+  if (const char* d = std::getenv("COVOR_SHARED_DATA")) return d;
+  return sourceDir() + "/../shared/data";
+}
 vo::Trajectory kitti00() {
   return vo::readKitti(sourceDir() + "/data/kitti00/00.txt", sourceDir() + "/data/kitti00/times.txt");
 }
@@ -409,72 +413,94 @@ TEST(Replay, WorkPerUpdateDoesNotGrowWithTheGraph) {
   EXPECT_LE(max_window, s.setups.size() * static_cast<std::size_t>(sc.max_bridge + sc.window));
 }
 
+// Feeds a scenario as a daemon's fusion thread might see it: a quarter of the
+// samples up to max_delay events late, updates after up to max_batch events
+// (a daemon at 40x real time receives a peer's 0.3 s flush as one burst of
+// about 50 events). The schedule's seed picks both. Returns the real-time
+// errors; the caller finishes.
+RealtimeError feedWithSchedule(const agent::Scenario& s, fusion::SwarmGraph& g,
+                               fusion::FusionSolver& solver, int sched) {
+  std::mt19937_64 rng(static_cast<std::uint64_t>(sched));
+  const std::size_t max_delay = std::array<std::size_t, 3>{40, 120, 300}[static_cast<std::size_t>(sched % 3)];
+  const std::size_t max_batch = std::array<std::size_t, 4>{12, 60, 120, 240}[static_cast<std::size_t>(sched % 4)];
+  std::vector<std::pair<std::size_t, const agent::Event*>> delayed;  // (deliver at, event)
+  std::size_t next_update = 1;
+  RealtimeError realtime(s);
+  for (std::size_t i = 0; i < s.events.size(); ++i) {
+    const auto& e = s.events[i];
+    if (rng() % 4 == 0)
+      delayed.push_back({i + 1 + rng() % max_delay, &e});  // a late sample
+    else
+      agent::feedEvent(g, e);
+    for (auto it = delayed.begin(); it != delayed.end();)
+      if (it->first <= i) {
+        agent::feedEvent(g, *it->second);
+        it = delayed.erase(it);
+      } else {
+        ++it;
+      }
+    if (i + 1 >= next_update) {
+      solver.update();
+      realtime.record(g);
+      next_update = i + 1 + 1 + rng() % max_batch;
+    }
+  }
+  for (const auto& d : delayed) agent::feedEvent(g, *d.second);
+  solver.update();
+  realtime.record(g);
+  return realtime;
+}
+
+// Largest position difference between two graphs' estimates of the same keyframes.
+double maxDifference(const agent::Scenario& s, const fusion::SwarmGraph& x, const fusion::SwarmGraph& y) {
+  double diff = 0;
+  for (const auto& a : s.agents) {
+    const auto tx = x.trajectory(a.id), ty = y.trajectory(a.id);
+    EXPECT_EQ(tx.size(), ty.size());
+    for (std::size_t k = 0; k < std::min(tx.size(), ty.size()); ++k)
+      diff = std::max(diff, (tx[k].second.translation() - ty[k].second.translation()).norm());
+  }
+  return diff;
+}
+
 TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
   // What each daemon's fusion thread sees differs: samples arrive late and
   // reordered, and updates run on whatever has been queued. Whatever the
-  // schedule, the end result must be the canonical batch's (the replicas of a
-  // swarm must agree). 3 agents on KITTI-00 (the in-process daemon test's
-  // scenario), random latencies and update batches; the schedules' seeds are
-  // 1..12.
+  // schedule, the end result must be the same (the replicas of a swarm must
+  // agree): bit for bit the canonical solution with the default finish(), and
+  // the batch's optimum to 1 cm with the warm one. 3 agents on KITTI-00 (the
+  // in-process daemon test's scenario); the schedules' seeds are 1..12.
   agent::ScenarioConfig sc;
   sc.agents = 3;
   sc.seed = 2;
   sc.anchors = {agent::defaultAnchor()};
   const auto s = agent::buildScenario(kitti00(), sc);
-  fusion::SwarmGraph ref({}, s.setups, s.anchors);
-  for (const auto& e : s.events) agent::feedEvent(ref, e);
-  fusion::FusionSolver ref_solver(ref, {});
-  ref_solver.solveBatch({});
+  fusion::SwarmGraph ref({}, s.setups, s.anchors), ref_canonical({}, s.setups, s.anchors);
+  for (const auto& e : s.events) {
+    agent::feedEvent(ref, e);
+    agent::feedEvent(ref_canonical, e);
+  }
+  fusion::FusionSolver(ref, {}).solveBatch({});
+  fusion::FusionSolver(ref_canonical, {}).solveCanonical();
   const int schedules = 12;
   double worst = 0, worst_realtime = 0;
   int fallbacks = 0;
   for (int sched = 1; sched <= schedules; ++sched) {
-    std::mt19937_64 rng(static_cast<std::uint64_t>(sched));
-    // Up to 300 events late, updates after up to 240 events (a daemon at 40x
-    // real time receives a peer's 0.3 s flush as one burst of about 50 events).
-    // Schedule 4 left two monocular scales collapsed (27 % of the ranges gated
-    // after the warm final solve, 268 m off) before finish() fell back to the
-    // canonical batch in that case.
-    const std::size_t max_delay = std::array<std::size_t, 3>{40, 120, 300}[static_cast<std::size_t>(sched % 3)];
-    const std::size_t max_batch = std::array<std::size_t, 4>{12, 60, 120, 240}[static_cast<std::size_t>(sched % 4)];
     fusion::SwarmGraph g({}, s.setups, s.anchors);
     fusion::FusionSolver solver(g, {});
-    std::vector<std::pair<std::size_t, const agent::Event*>> delayed;  // (deliver at, event)
-    std::size_t next_update = 1;
-    RealtimeError realtime(s);
-    for (std::size_t i = 0; i < s.events.size(); ++i) {
-      const auto& e = s.events[i];
-      if (rng() % 4 == 0)
-        delayed.push_back({i + 1 + rng() % max_delay, &e});  // a late sample
-      else
-        agent::feedEvent(g, e);
-      for (auto it = delayed.begin(); it != delayed.end();)
-        if (it->first <= i) {
-          agent::feedEvent(g, *it->second);
-          it = delayed.erase(it);
-        } else {
-          ++it;
-        }
-      if (i + 1 >= next_update) {
-        solver.update();
-        realtime.record(g);
-        next_update = i + 1 + 1 + rng() % max_batch;
-      }
-    }
-    for (const auto& d : delayed) agent::feedEvent(g, *d.second);
-    solver.update();
-    realtime.record(g);
-    const auto fin = solver.finish();
+    const RealtimeError realtime = feedWithSchedule(s, g, solver, sched);
+    // Schedule 4 left two monocular scales collapsed (27 % of the ranges gated
+    // after the warm final solve, 268 m off) before the warm finish fell back
+    // to the canonical solution in that case.
+    const auto fin = solver.finish(fusion::FusionSolver::FinishMode::kWarm);
     fallbacks += fin.canonical_fallback ? 1 : 0;
-    double diff = 0;
-    for (const auto& a : s.agents) {
-      const auto x = g.trajectory(a.id), y = ref.trajectory(a.id);
-      ASSERT_EQ(x.size(), y.size());
-      for (std::size_t k = 0; k < x.size(); ++k)
-        diff = std::max(diff, (x[k].second.translation() - y[k].second.translation()).norm());
-    }
-    std::printf("schedule %d: max difference to the canonical batch %.2e m; real-time RMS %.2f m\n",
-                sched, diff, realtime.rms());
+    const double diff = maxDifference(s, g, ref);
+    solver.finish();
+    const double canonical_diff = maxDifference(s, g, ref_canonical);
+    std::printf("schedule %d: warm finish %.2e m from the batch, default finish %.1e m from the "
+                "canonical solution; real-time RMS %.2f m\n",
+                sched, diff, canonical_diff, realtime.rms());
+    EXPECT_EQ(canonical_diff, 0.0);
     worst = std::max(worst, diff);
     worst_realtime = std::max(worst_realtime, realtime.rms());
   }
@@ -484,6 +510,55 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
   // with three agents). Schedule 4 gave 31.8 m (435 m at worst) while ranges
   // of an uninitialised agent could drag its peers; 16.1 m since.
   EXPECT_LT(worst_realtime, 20.0);
+}
+
+TEST(Replay, ReplicasAgreeBitForBitOnKitti02) {
+  // KITTI-02 (real ground truth from ../shared, frames 0.1 s apart), 4 agents,
+  // seed 1. The batch from dead reckoning starts every monocular scale at
+  // once and settles in a wrong basin (16-66 m); the warm finish after other
+  // delivery orders ended 3 m from the in-order result in 7 of 8 schedules.
+  // The canonical solution replays the measurements in time order: 5-19 m,
+  // and the same bit for bit whatever the delivery order.
+  const std::string poses = sharedDir() + "/kitti_odometry_gt_poses/poses/02.txt";
+  if (!std::filesystem::exists(poses)) {
+    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no " << poses;
+    FAIL() << "no " << poses << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
+  }
+  agent::ScenarioConfig sc;
+  sc.agents = 4;
+  sc.seed = 1;
+  sc.anchors = {agent::defaultAnchor()};
+  std::printf("scenario seed %llu\n", static_cast<unsigned long long>(sc.seed));
+  const auto s = agent::buildScenario(vo::readKitti(poses), sc);
+  fusion::SwarmGraph canonical({}, s.setups, s.anchors), batch({}, s.setups, s.anchors);
+  for (const auto& e : s.events) {
+    agent::feedEvent(canonical, e);
+    agent::feedEvent(batch, e);
+  }
+  fusion::FusionSolver(canonical, {}).solveCanonical();
+  fusion::FusionSolver(batch, {}).solveBatch({});
+  const RealtimeError err_canonical = [&] {
+    RealtimeError r(s);
+    r.record(canonical);
+    return r;
+  }();
+  const RealtimeError err_batch = [&] {
+    RealtimeError r(s);
+    r.record(batch);
+    return r;
+  }();
+  std::printf("RMS error over all keyframes: canonical %.2f m, batch from dead reckoning %.2f m\n",
+              err_canonical.rms(), err_batch.rms());
+  EXPECT_LT(err_canonical.rms(), 0.5 * err_batch.rms());
+  for (int sched : {1, 2, 8}) {
+    fusion::SwarmGraph g({}, s.setups, s.anchors);
+    fusion::FusionSolver solver(g, {});
+    feedWithSchedule(s, g, solver, sched);
+    solver.finish();
+    const double diff = maxDifference(s, g, canonical);
+    std::printf("schedule %d: %.1e m from the canonical solution\n", sched, diff);
+    EXPECT_EQ(diff, 0.0);
+  }
 }
 
 // The 3-agent KITTI-00 scenario of the in-process daemon test (seed 2), fed in

@@ -521,23 +521,17 @@ void AgentNode::Impl::fusionLoop() {
       writeOutputs(graph, &solver, false, peers);
     }
   }
-  // Drain what is still queued, then a full solve: every replica with the
-  // same measurements ends at the same optimum ("canonical": bit-identical,
-  // from dead reckoning; "warm": from the incremental estimate, to solver
-  // tolerance).
+  // Drain what is still queued, then a full solve: "canonical" (the
+  // default) ends every replica with the same measurements bit for bit at
+  // the same estimate, whatever order they arrived in; "warm" is cheaper and
+  // ends at the optimum nearest the incremental estimate.
   while (auto item = fusion_q.pop(0ms)) apply(*item);
-  fusion::UpdateStats st;
-  if (cfg.final_solve == "canonical") {
-    fusion::BatchOptions bo;
-    bo.from_dead_reckoning = true;
-    bo.max_iterations = cfg.solver.batch_max_iterations;
-    st = solver.solveBatch(bo);
-  } else {
-    st = solver.finish();  // warm-started full solve: the same optimum, far cheaper
-  }
+  const fusion::UpdateStats st = solver.finish(cfg.final_solve == "warm"
+                                                   ? fusion::FusionSolver::FinishMode::kWarm
+                                                   : fusion::FusionSolver::FinishMode::kCanonical);
   log->info("final batch over {} keyframes in {:.1f} ms ({}{})", st.window_keyframes, st.fusion_ms,
             complete ? "all peers complete" : "stopped",
-            st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical batch" : "");
+            st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical solve" : "");
   writeOutputs(graph, &solver, true, peers);
   stop = true;
   if (finished) *finished = true;

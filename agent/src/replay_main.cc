@@ -144,6 +144,9 @@ int main(int argc, char** argv) {
               sc.monocular ? "monocular" : "stereo",
               sc.vo_trajectory.empty() ? " (simulated)" : " from " + sc.vo_trajectory);
     const vo::Trajectory gt = vo::readAny(gt_path, times_path);
+    if (times_path.empty() && gt.size() > 1 && gt[1].t == 0.1 && gt.back().t == 0.1 * static_cast<double>(gt.size() - 1))
+      log->warn("no times.txt next to {} and no --times: its frames are taken as 0.1 s apart "
+                "(KITTI runs at about 10.36 Hz)", gt_path);
     const agent::Scenario s = agent::buildScenario(gt, sc);
     std::size_t nkf = 0;
     for (const auto& e : s.events) nkf += e.kind == agent::Event::Kind::kKeyframe;

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <set>
+#include <tuple>
 #include <unordered_set>
 
 namespace covor::fusion {
@@ -513,12 +514,79 @@ UpdateStats FusionSolver::update() {
 }
 
 void FusionSolver::resolveCanonical(UpdateStats& st) {
-  BatchOptions bo;
-  bo.max_iterations = config_.batch_max_iterations;
-  const UpdateStats b = solveBatch(bo);
+  const UpdateStats b = solveCanonical();
   st.iterations += b.iterations;
   st.gated = b.gated;
   st.canonical_fallback = true;
+}
+
+UpdateStats FusionSolver::solveCanonical() {
+  const auto t0 = std::chrono::steady_clock::now();
+  // The measurements in the canonical order: by time; at equal times
+  // keyframes, then inter-agent ranges, then anchor ranges; then by ids.
+  const MeasurementLog log = graph_.measurements();
+  struct Item {
+    double t;
+    int kind;
+    std::uint32_t a, b;
+    std::size_t index;
+  };
+  std::vector<Item> order;
+  order.reserve(log.keyframes.size() + log.inter.size() + log.anchor.size());
+  for (std::size_t i = 0; i < log.keyframes.size(); ++i)
+    order.push_back({log.keyframes[i].t, 0, log.keyframes[i].agent, log.keyframes[i].id, i});
+  for (std::size_t i = 0; i < log.inter.size(); ++i)
+    order.push_back({log.inter[i].t, 1, log.inter[i].agent_a, log.inter[i].agent_b, i});
+  for (std::size_t i = 0; i < log.anchor.size(); ++i)
+    order.push_back({log.anchor[i].t, 2, log.anchor[i].agent, log.anchor[i].anchor, i});
+  std::sort(order.begin(), order.end(), [](const Item& x, const Item& y) {
+    return std::tie(x.t, x.kind, x.a, x.b) < std::tie(y.t, y.kind, y.a, y.b);
+  });
+
+  // A fresh replica fed in that order, updated after every measurement and
+  // finished, as the in-order incremental path; without the guards that
+  // would call this again.
+  SwarmGraph replica(graph_.config(), graph_.setups(), graph_.anchors());
+  SolverConfig inner = config_;
+  inner.recover_gated = 0.0;
+  inner.finish_fallback_gated = 1.0;
+  FusionSolver solver(replica, inner);
+  UpdateStats st;
+  for (const Item& it : order) {
+    if (it.kind == 0)
+      replica.addKeyframe(log.keyframes[it.index]);
+    else if (it.kind == 1)
+      replica.addInterRange(log.inter[it.index]);
+    else
+      replica.addAnchorRange(log.anchor[it.index]);
+    st.iterations += solver.update().iterations;
+  }
+  const UpdateStats fin = solver.finish(FinishMode::kWarm);
+  st.iterations += fin.iterations;
+
+  // Its estimate, gates and per-agent state become this solver's.
+  graph_.copyEstimatesFrom(replica);
+  startFromMeasurements();
+  std::map<FactorKey, bool> gates;
+  for (const Factor& f : replica.factors())
+    if (f.is_range) gates[f.key] = f.gated;
+  std::int64_t change = 0;
+  for (Factor& f : graph_.factors()) {
+    if (!f.is_range) continue;
+    const auto g = gates.find(f.key);
+    const bool gated = g != gates.end() && g->second;
+    if (gated != f.gated) change += gated ? 1 : -1;
+    f.gated = gated;
+  }
+  graph_.countGated(change);
+  st.solved = st.full = true;
+  st.gated = graph_.counters().gated;
+  st.window_keyframes = graph_.numActiveTotal();
+  st.window_factors = graph_.factors().size();
+  seen_factors_ = graph_.factors().size();
+  keyframes_at_last_solve_ = keyframes_at_last_full_ = graph_.numActiveTotal();
+  st.fusion_ms = msSince(t0);
+  return st;
 }
 
 bool FusionSolver::tooManyGated(double fraction) const {
@@ -527,7 +595,8 @@ bool FusionSolver::tooManyGated(double fraction) const {
          static_cast<double>(graph_.counters().gated) > fraction * static_cast<double>(ranges);
 }
 
-UpdateStats FusionSolver::finish() {
+UpdateStats FusionSolver::finish(FinishMode mode) {
+  if (mode == FinishMode::kCanonical) return solveCanonical();
   UpdateStats st;
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<FactorIndex> fresh;

@@ -62,6 +62,42 @@ std::vector<AgentId> SwarmGraph::agentIds() const {
   return ids;
 }
 
+std::vector<AgentSetup> SwarmGraph::setups() const {
+  std::vector<AgentSetup> out;
+  for (const auto& [_, a] : agents_) out.push_back(a.setup);
+  return out;
+}
+
+std::vector<Anchor> SwarmGraph::anchors() const {
+  std::vector<Anchor> out;
+  for (const auto& [_, a] : anchors_) out.push_back(a);
+  return out;
+}
+
+MeasurementLog SwarmGraph::measurements() const {
+  MeasurementLog log;
+  for (const auto& [_, a] : agents_)
+    for (const auto& [k, n] : a.kfs) log.keyframes.push_back(n.meas);
+  for (const auto& [_, m] : seen_inter_) log.inter.push_back(m);
+  for (const auto& [_, m] : seen_anchor_) log.anchor.push_back(m);
+  return log;
+}
+
+void SwarmGraph::copyEstimatesFrom(const SwarmGraph& other) {
+  for (auto& [a, ag] : agents_) {
+    auto oa = other.agents_.find(a);
+    if (oa == other.agents_.end()) continue;
+    for (auto& [k, n] : ag.kfs) {
+      auto on = oa->second.kfs.find(k);
+      if (on != oa->second.kfs.end() && n.active && on->second.active) n.S_G_C = on->second.S_G_C;
+    }
+  }
+  for (auto& [key, b] : bias_) {
+    auto ob = other.bias_.find(key);
+    if (ob != other.bias_.end()) b = ob->second;
+  }
+}
+
 std::size_t SwarmGraph::numActiveTotal() const {
   std::size_t n = 0;
   for (const auto& [_, a] : agents_) n += a.n_active;
@@ -282,7 +318,7 @@ AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
   const auto key = std::make_tuple(c.agent_a, c.agent_b, timeKey(c.t));
   auto seen = seen_inter_.find(key);
   if (seen != seen_inter_.end()) {
-    if (std::abs(seen->second - c.Z_a_b) < 1e-6) {
+    if (std::abs(seen->second.Z_a_b - c.Z_a_b) < 1e-6) {
       ++counters_.duplicates;
       return {AddResult::Status::kDuplicate, Reject::kCount};
     }
@@ -293,12 +329,12 @@ AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
       bracket(c.agent_b, c.t, &tmp) == BracketStatus::kBefore)
     return reject(Reject::kBeforeFirstKeyframe);
   if (tryAddInter(c)) {
-    seen_inter_[key] = c.Z_a_b;
+    seen_inter_[key] = c;
     ++counters_.inter_ranges;
     return {AddResult::Status::kAccepted, Reject::kCount};
   }
   if (numPending() >= config_.max_pending) return reject(Reject::kBufferFull);
-  seen_inter_[key] = c.Z_a_b;
+  seen_inter_[key] = c;
   ++counters_.inter_ranges;
   pending_inter_[key] = c;
   return {AddResult::Status::kPending, Reject::kCount};
@@ -314,7 +350,7 @@ AddResult SwarmGraph::addAnchorRange(const AnchorRangeMeasurement& m) {
   const auto key = std::make_tuple(m.agent, m.anchor, timeKey(m.t));
   auto seen = seen_anchor_.find(key);
   if (seen != seen_anchor_.end()) {
-    if (std::abs(seen->second - m.Z_a_anc) < 1e-6) {
+    if (std::abs(seen->second.Z_a_anc - m.Z_a_anc) < 1e-6) {
       ++counters_.duplicates;
       return {AddResult::Status::kDuplicate, Reject::kCount};
     }
@@ -324,12 +360,12 @@ AddResult SwarmGraph::addAnchorRange(const AnchorRangeMeasurement& m) {
   if (bracket(m.agent, m.t, &tmp) == BracketStatus::kBefore)
     return reject(Reject::kBeforeFirstKeyframe);
   if (tryAddAnchor(m)) {
-    seen_anchor_[key] = m.Z_a_anc;
+    seen_anchor_[key] = m;
     ++counters_.anchor_ranges;
     return {AddResult::Status::kAccepted, Reject::kCount};
   }
   if (numPending() >= config_.max_pending) return reject(Reject::kBufferFull);
-  seen_anchor_[key] = m.Z_a_anc;
+  seen_anchor_[key] = m;
   ++counters_.anchor_ranges;
   pending_anchor_[key] = m;
   return {AddResult::Status::kPending, Reject::kCount};

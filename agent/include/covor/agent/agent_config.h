@@ -24,10 +24,11 @@ struct AgentConfig {
   double output_period_s = 2.0;
   double status_period_s = 2.0;
   double flush_period_s = 0.3;  ///< how often batched DDS writes are sent
-  /// The solve after the last sample: "warm" (from the incremental estimate,
-  /// the same optimum to solver tolerance) or "canonical" (the batch from dead
-  /// reckoning: bit-identical across replicas with the same measurements).
-  std::string final_solve = "warm";
+  /// The solve after the last sample: "canonical" (FusionSolver::solveCanonical:
+  /// bit-identical across replicas with the same measurements, whatever order
+  /// they arrived in) or "warm" (from the incremental estimate; cheaper, and
+  /// after another delivery order possibly a neighbouring optimum).
+  std::string final_solve = "canonical";
   double linger_s = 30.0;    ///< after own sources end, wait this long for peers
 
   // Swarm description: from the scenario (simulation), or explicit (rover).

@@ -140,11 +140,27 @@ class FusionSolver {
 
   /// CheckFusion and, when worth it, DataFusion on what arrived since the last call.
   UpdateStats update();
-  /// End of stream: fuses what is left and runs a warm-started full solve.
-  UpdateStats finish();
+  /// End of stream. kCanonical (the default): solveCanonical, so that every
+  /// replica with the same measurements ends bit for bit at the same estimate
+  /// whatever order they arrived in. kWarm: fuses what is left and runs a
+  /// warm-started full solve, falling back to solveCanonical when more than
+  /// finish_fallback_gated of the ranges end gated; cheaper, but after
+  /// another delivery order it can end in a neighbouring optimum (4 agents on
+  /// KITTI-02: 3 m from the canonical one in 7 of 8 schedules).
+  enum class FinishMode : std::uint8_t { kCanonical, kWarm };
+  UpdateStats finish(FinishMode mode = FinishMode::kCanonical);
   /// Solves the whole graph (reference). Deterministic given the measurement set
   /// when from_dead_reckoning is true.
   UpdateStats solveBatch(const BatchOptions& opt);
+  /// The canonical solution: a fresh replica of the graph fed every accepted
+  /// measurement in time order, with an update after each, then finish().
+  /// Deterministic given the measurement set, like the batch from dead
+  /// reckoning, but it initialises the agents' scales one after another as
+  /// the in-order incremental path does, where the batch, starting every
+  /// scale at once, can settle in a wrong basin (4 agents on KITTI-02: 16-66 m
+  /// against 5-19 m). Replaces this graph's estimate, gates and solver state.
+  /// Costs an in-order incremental run (about the batch's time on KITTI-00).
+  UpdateStats solveCanonical();
   /// Marginal covariance (7x7, tangent order rho, phi, sigma, left
   /// perturbation) of the latest keyframe of an agent under the Gaussian model,
   /// conditioned on the keyframes older than its window (covariance_keyframes;

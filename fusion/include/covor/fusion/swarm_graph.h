@@ -112,6 +112,13 @@ struct GraphCounters {
   }
 };
 
+/// Every measurement a graph accepted (fused or waiting for its keyframes).
+struct MeasurementLog {
+  std::vector<KeyframeMeasurement> keyframes;
+  std::vector<InterRangeMeasurement> inter;
+  std::vector<AnchorRangeMeasurement> anchor;
+};
+
 class SwarmGraph {
  public:
   SwarmGraph(GraphConfig config, const std::vector<AgentSetup>& agents,
@@ -139,6 +146,13 @@ class SwarmGraph {
   std::vector<std::pair<double, Sim3d>> trajectory(AgentId a) const;
   /// Latest active keyframe id of an agent, if any.
   std::optional<KeyframeId> latest(AgentId a) const;
+  std::vector<AgentSetup> setups() const;
+  std::vector<Anchor> anchors() const;
+  /// Every accepted measurement, to build the same graph again from scratch.
+  MeasurementLog measurements() const;
+  /// Takes the keyframe estimates and biases of a graph built from the same
+  /// measurements (FusionSolver::solveCanonical).
+  void copyEstimatesFrom(const SwarmGraph& other);
 
   // ---- solver access ----
   std::vector<Factor>& factors() { return factors_; }
@@ -185,9 +199,9 @@ class SwarmGraph {
   std::map<AgentId, AgentState> agents_;
   std::map<AnchorId, Anchor> anchors_;
   std::vector<Factor> factors_;
-  // Every range ever accepted (fused or pending), for duplicate detection.
-  std::map<std::tuple<AgentId, AgentId, std::int64_t>, double> seen_inter_;
-  std::map<std::tuple<AgentId, AnchorId, std::int64_t>, double> seen_anchor_;
+  // Every range ever accepted (fused or pending): duplicate detection, measurements().
+  std::map<std::tuple<AgentId, AgentId, std::int64_t>, InterRangeMeasurement> seen_inter_;
+  std::map<std::tuple<AgentId, AnchorId, std::int64_t>, AnchorRangeMeasurement> seen_anchor_;
   std::map<std::tuple<AgentId, AgentId, std::int64_t>, InterRangeMeasurement> pending_inter_;
   std::map<std::tuple<AgentId, AnchorId, std::int64_t>, AnchorRangeMeasurement> pending_anchor_;
   // Bias blocks: key (a, b, is_anchor). std::map nodes keep addresses stable.
