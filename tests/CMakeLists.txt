@@ -24,8 +24,11 @@ function(covor_test name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE GTest::gtest GTest::gmock GTest::gtest_main)
   covor_warnings(${name})
+  # One variable only: gtest_discover_tests splits a ;-list of them into
+  # separate properties. The shared data directory is compiled in (test_data.h).
+  target_compile_definitions(${name} PRIVATE COVOR_SHARED_DATA_DIR="${COVOR_SHARED_DATA_DIR}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-    PROPERTIES ENVIRONMENT "COVOR_SOURCE_DIR=${PROJECT_SOURCE_DIR};COVOR_SHARED_DATA=${COVOR_SHARED_DATA_DIR}")
+    PROPERTIES ENVIRONMENT "COVOR_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endfunction()
 
 covor_test(test_sim3 test_sim3.cc)

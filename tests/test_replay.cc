@@ -18,18 +18,13 @@
 #include "covor/agent/replay.h"
 #include "covor/config/json_config.h"
 #include "covor/vo/trajectory_io.h"
+#include "test_data.h"
 
 using namespace covor;
 
 namespace {
-std::string sourceDir() {
-  const char* d = std::getenv("COVOR_SOURCE_DIR");
-  return d ? d : ".";
-}
-std::string sharedDir() {
-  if (const char* d = std::getenv("COVOR_SHARED_DATA")) return d;
-  return sourceDir() + "/../shared/data";
-}
+std::string sourceDir() { return test::sourceDir(); }
+std::string sharedDir() { return test::sharedDataDir(); }
 vo::Trajectory kitti00() {
   return vo::readKitti(sourceDir() + "/data/kitti00/00.txt", sourceDir() + "/data/kitti00/times.txt");
 }

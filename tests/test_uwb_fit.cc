@@ -9,16 +9,13 @@
 #include "covor/fusion/solver.h"
 #include "covor/ranging/uwb_fit.h"
 #include "covor/ranging/uwb_simulator.h"
+#include "test_data.h"
 
 using namespace covor;
 using namespace covor::ranging;
 
 namespace {
-std::string sharedData() {
-  if (const char* d = std::getenv("COVOR_SHARED_DATA")) return d;
-  const char* src = std::getenv("COVOR_SOURCE_DIR");
-  return std::string(src ? src : ".") + "/../shared/data";
-}
+std::string sharedData() { return test::sharedDataDir(); }
 }  // namespace
 
 TEST(UwbFit, RecoversSimulatedParameters) {

@@ -16,6 +16,7 @@
 #include "covor/vo/mono_vo.h"
 #include "covor/vo/renderer.h"
 #include "covor/vo/simulated_vo.h"
+#include "test_data.h"
 
 #include <random>
 
@@ -207,10 +208,7 @@ TEST(VoSources, BadInputsGiveClearErrors) {
 }
 
 TEST(VoKitti06, RealClipAteWithinOnePercent) {
-  const char* shared = std::getenv("COVOR_SHARED_DATA");
-  const char* src_dir = std::getenv("COVOR_SOURCE_DIR");
-  const std::string dir = (shared ? std::string(shared) : std::string(src_dir ? src_dir : ".") + "/../shared/data") +
-                          "/kitti_odometry_06_frames000-050_gray";
+  const std::string dir = test::sharedDataDir() + "/kitti_odometry_06_frames000-050_gray";
   if (!std::filesystem::exists(dir + "/calib.txt")) {
     if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no KITTI-06 clip at " << dir;
     FAIL() << "no KITTI-06 clip at " << dir;
