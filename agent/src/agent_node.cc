@@ -529,7 +529,7 @@ void AgentNode::Impl::fusionLoop() {
   const fusion::UpdateStats st = solver.finish(cfg.final_solve == "warm"
                                                    ? fusion::FusionSolver::FinishMode::kWarm
                                                    : fusion::FusionSolver::FinishMode::kCanonical);
-  log->info("final batch over {} keyframes in {:.1f} ms ({}{})", st.window_keyframes, st.fusion_ms,
+  log->info("final solve over {} keyframes in {:.1f} ms ({}{})", st.window_keyframes, st.fusion_ms,
             complete ? "all peers complete" : "stopped",
             st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical solve" : "");
   writeOutputs(graph, &solver, true, peers);

@@ -34,7 +34,7 @@ struct Timing {
   double fusion_per_keyframe_mean_ms = 0;  ///< sum of DataFusion time / keyframes
   double fusion_update_p99_ms = 0;         ///< over the updates that solved
   double fusion_update_max_ms = 0;
-  double batch_total_ms = 0;   ///< canonical batch from dead reckoning
+  double batch_total_ms = 0;   ///< the batch from dead reckoning (reference)
   double finish_ms = 0;        ///< the end-of-stream full solve
   double full_solves_ms = 0;   ///< part of the DataFusion total spent in full (whole-graph) solves
   double bound_ms = 0;         ///< marginal covariances for the information bound

@@ -98,16 +98,16 @@ struct SolverConfig {
   /// NEES 2400); 200 per agent give a mean NEES of 7 at about 20 ms
   /// (docs/accuracy.md).
   int covariance_keyframes = 800;
-  /// End of stream: when more than this fraction of the ranges is gated after
-  /// the warm-started final solve, the incremental path has left the estimate
-  /// in another basin (e.g. a monocular scale collapsed while ranges arrived
-  /// late and out of order: 27 % gated against 1 % normally), and finish()
-  /// solves the canonical batch from dead reckoning instead, which depends on
-  /// the measurements only. So replicas agree whatever the delivery order.
+  /// End of stream, FinishMode::kWarm: when more than this fraction of the
+  /// ranges is gated after the warm-started final solve, the incremental path
+  /// has left the estimate in another basin (e.g. a monocular scale collapsed
+  /// while ranges arrived late and out of order: 27 % gated against 1 %
+  /// normally), and finish() solves the canonical solution instead, which
+  /// depends on the measurements only.
   double finish_fallback_gated = 0.1;
   /// The same check during the run: when more than recover_gated of all
-  /// ranges are gated after an update, the live estimate is re-solved as the
-  /// canonical batch (at most every recover_cooldown keyframes, in total).
+  /// ranges are gated after an update, the live estimate is replaced by the
+  /// canonical solution (at most every recover_cooldown keyframes, in total).
   /// 0 disables it.
   double recover_gated = 0.1;
   int recover_cooldown = 200;
@@ -123,7 +123,7 @@ struct UpdateStats {
   std::size_t window_factors = 0;
   std::uint64_t gated = 0;
   std::size_t reacquired = 0;  ///< agents re-initialised by this update
-  bool canonical_fallback = false;  ///< finish() or update() re-solved the canonical batch
+  bool canonical_fallback = false;  ///< finish(kWarm) or update() fell back to solveCanonical
 };
 
 struct BatchOptions {
@@ -153,7 +153,8 @@ class FusionSolver {
   /// when from_dead_reckoning is true.
   UpdateStats solveBatch(const BatchOptions& opt);
   /// The canonical solution: a fresh replica of the graph fed every accepted
-  /// measurement in time order, with an update after each, then finish().
+  /// measurement in time order, with an update after each, then the warm
+  /// finish (its recovery guards off, so that it does not call this again).
   /// Deterministic given the measurement set, like the batch from dead
   /// reckoning, but it initialises the agents' scales one after another as
   /// the in-order incremental path does, where the batch, starting every
@@ -198,7 +199,7 @@ class FusionSolver {
     /// position is off by what its unknown scale makes of the whole
     /// dead-reckoned path, and with its older keyframes held, a range drags
     /// its peers instead (3-agent KITTI-00, seed 2: one range pulled agent 1
-    /// 10 m off). windowNodes frees an uninitialised agent's whole history
+    /// 10.9 m off). windowNodes frees an uninitialised agent's whole history
     /// when it is at most max_bridge keyframes long.
     bool uninitialised_ranges_need_whole_history = false;
   };
@@ -209,8 +210,8 @@ class FusionSolver {
   bool factorInitialised(const Factor& f) const;
   /// More than `fraction` of all ranges gated.
   bool tooManyGated(double fraction) const;
-  /// Replaces the estimate by the canonical batch from dead reckoning (the
-  /// recover_gated / finish_fallback_gated guards) and adds its work to `st`.
+  /// Replaces the estimate by solveCanonical (the recover_gated /
+  /// finish_fallback_gated guards) and adds its work to `st`.
   void resolveCanonical(UpdateStats& st);
   /// Factors touching these nodes, in canonical order.
   std::vector<FactorIndex> touching(const std::vector<NodeId>& free_nodes, bool with_bias_priors) const;
