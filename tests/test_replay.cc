@@ -151,6 +151,9 @@ TEST(Config, ReplayJsonHoldsTheDefaults) {
   EXPECT_EQ(s.finish_fallback_gated, s0.finish_fallback_gated);
   EXPECT_EQ(s.recover_gated, s0.recover_gated);
   EXPECT_EQ(s.recover_cooldown, s0.recover_cooldown);
+  EXPECT_EQ(s.recover_ranges, s0.recover_ranges);
+  EXPECT_EQ(s.recover_keyframes, s0.recover_keyframes);
+  EXPECT_EQ(s.recover_iterations, s0.recover_iterations);
   const vo::SimulatedVoConfig v0;
   const vo::SimulatedVoConfig v = agent::parseVoNoise(root.child("vo"), vo::SimulatedVoConfig{});
   EXPECT_EQ(v.sigma_rot, v0.sigma_rot);
@@ -315,9 +318,13 @@ TEST(Replay, ReacquisitionAfterAStretchOutOfRange) {
   // range and come back tens of metres off. Without re-acquisition the gate
   // reads their ranges as outliers and the real-time estimate stays off; with
   // it, the error of each keyframe as known at its time is close to the final.
+  // The recovery guard is off in both: its re-solve of the recent keyframes
+  // would otherwise do part of the re-acquisitions' work (agent 4: 7.5 m
+  // without re-acquisition, 17.2 m without either).
   const auto s = defaultScenario(1);
   agent::ReplayConfig with, without;
   with.run_batch = without.run_batch = false;
+  with.solver.recover_gated = without.solver.recover_gated = 0.0;
   without.solver.reinit_chi2 = 1e12;
   const auto r1 = agent::runReplay(s, with, nullptr);
   const auto r0 = agent::runReplay(s, without, nullptr);
@@ -596,20 +603,73 @@ TEST(Replay, RangesOfAnUninitialisedAgentDoNotDragItsPeers) {
 
 TEST(Replay, FreeingPeersOnReacquisitionHelpsAgentsThatDriftTogether) {
   // Late in the run agents 1 and 3 range mostly to each other and drift
-  // together; each re-acquisition with the peer held pinned the drifted agent
-  // to the old error, until the recovery guard re-solved the canonical batch.
-  // reinit_peer_keyframes frees the peer's recent keyframes as well (14.6 m
-  // real-time RMS held, 11.5 m with 200 free; the whole graph solved after
-  // every update gives 10.3 m).
+  // together; each re-acquisition with the peer held pins the drifted agent
+  // to the old error. reinit_peer_keyframes frees the peer's recent
+  // keyframes as well. The recovery guard is off here, since its bounded
+  // re-solve of the recent keyframes does much the same (next test): with it
+  // on, 11.85 m held and 11.48 m with 200 free; off, 16.13 and 11.49 m.
   const auto s = threeAgents();
   auto realtimeRms = [&](int peer_keyframes) {
     fusion::SolverConfig cfg;
     cfg.reinit_peer_keyframes = peer_keyframes;
+    cfg.recover_gated = 0.0;
     const double rms = runInOrder(s, cfg).rms();
-    std::printf("reinit_peer_keyframes %d: real-time RMS %.2f m\n", peer_keyframes, rms);
+    std::printf("reinit_peer_keyframes %d, no recovery guard: real-time RMS %.2f m\n", peer_keyframes, rms);
     return rms;
   };
   const double held = realtimeRms(0), freed = realtimeRms(200);
-  EXPECT_LT(freed, 12.5);
+  EXPECT_LT(freed, 12.5);  // 11.49 m, against 16.13 m held
   EXPECT_LT(freed, held - 2.0);
+}
+
+TEST(Replay, RecoveryLooksAtRecentRangesAndStaysBounded) {
+  // Agents 1 and 3 drift together late in the run (see above) and more and
+  // more of their ranges are gated. Counted over all ranges (the guard before)
+  // that shows late, and the remedy was the canonical solution, whose work
+  // grows with the graph. Over the latest recover_ranges ranges it shows
+  // sooner, and the bounded re-solve of the recent keyframes brings the
+  // estimate back.
+  const auto s = threeAgents();
+  struct Outcome {
+    double rms = 0;
+    int local = 0, canonical = 0;
+    std::size_t most_freed = 0;
+  };
+  auto run = [&](const fusion::SolverConfig& cfg, const char* name) {
+    fusion::SwarmGraph g({}, s.setups, s.anchors);
+    fusion::FusionSolver solver(g, cfg);
+    RealtimeError realtime(s);
+    Outcome o;
+    for (const auto& e : s.events) {
+      agent::feedEvent(g, e);
+      const auto st = solver.update();
+      if (st.local_recovery) {
+        ++o.local;
+        o.most_freed = std::max(o.most_freed, st.window_keyframes);
+      }
+      o.canonical += st.canonical_fallback ? 1 : 0;
+      realtime.record(g);
+    }
+    o.rms = realtime.rms();
+    std::printf("%s: real-time RMS %.2f m, %d bounded and %d canonical re-solves, at most %zu "
+                "keyframes free\n", name, o.rms, o.local, o.canonical, o.most_freed);
+    return o;
+  };
+  const fusion::SolverConfig defaults;
+  fusion::SolverConfig over_all = defaults, off = defaults;
+  over_all.recover_gated = 0.1;  // the guard before: a tenth of all ranges, canonical remedy
+  over_all.recover_ranges = 0;
+  over_all.recover_keyframes = 0;
+  off.recover_gated = 0.0;
+  const Outcome now = run(defaults, "latest 150 ranges, bounded re-solve");
+  const Outcome before = run(over_all, "all ranges, canonical re-solve");
+  const Outcome none = run(off, "no recovery");
+  EXPECT_GE(now.local, 1);
+  EXPECT_EQ(now.canonical, 0);
+  EXPECT_LE(now.most_freed, static_cast<std::size_t>(defaults.recover_keyframes));
+  EXPECT_GE(before.canonical, 1);
+  // 11.85 m, against 14.64 m with the guard before and 16.13 m without one.
+  EXPECT_LT(now.rms, 12.5);
+  EXPECT_LT(now.rms, before.rms - 2.0);
+  EXPECT_LT(now.rms, none.rms - 3.0);
 }

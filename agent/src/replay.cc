@@ -96,6 +96,7 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
         fusion_sum += st.fusion_ms;
         solve_ms.push_back(st.fusion_ms);
         res.timing.iterations += static_cast<std::size_t>(st.iterations);
+        if (st.canonical_fallback || st.local_recovery) ++res.timing.recoveries;
         if (st.full) {
           ++res.timing.full_solves;
           res.timing.full_solves_ms += st.fusion_ms;
@@ -323,6 +324,7 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
                       {"full_solves", mr.timing.full_solves},
                       {"full_solves_total", mr.timing.full_solves_ms},
                       {"lm_iterations", mr.timing.iterations},
+                      {"recoveries", mr.timing.recoveries},
                       {"window_keyframes_mean", mr.timing.window_keyframes_mean},
                       {"keyframes", mr.timing.keyframes}};
   }
@@ -425,7 +427,8 @@ std::string formatTable(const ReplayResult& r) {
        << "), per solve p99 " << mr.timing.fusion_update_p99_ms << " (" << mr.timing.solves
        << " solves, " << mr.timing.full_solves << " of them full (" << mr.timing.full_solves_ms
        << " ms), / " << mr.timing.keyframes
-       << " keyframes; " << mr.timing.iterations << " LM iterations; mean window "
+       << " keyframes; " << mr.timing.iterations << " LM iterations; "
+       << mr.timing.recoveries << " recoveries; mean window "
        << mr.timing.window_keyframes_mean << " keyframes), end-of-stream solve "
        << mr.timing.finish_ms << ", full batch " << mr.timing.batch_total_ms
        << '\n';

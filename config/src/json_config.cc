@@ -123,7 +123,8 @@ fusion::SolverConfig parseSolverConfig(const Node& n) {
                "function_tolerance", "batch_max_iterations", "init_min_ranges", "reinit_chi2", "reinit_min_ranges", "reinit_cooldown", "reinit_peer_keyframes",
                "max_bridge", "propagate_chi2",
                "max_extensions", "covariance_keyframes", "finish_fallback_gated",
-               "recover_gated", "recover_cooldown"});
+               "recover_gated", "recover_ranges", "recover_cooldown", "recover_keyframes",
+               "recover_iterations"});
   fusion::SolverConfig c;
   const std::string loss = n.string("loss", "cauchy");
   if (loss == "none") {
@@ -158,6 +159,9 @@ fusion::SolverConfig parseSolverConfig(const Node& n) {
   c.finish_fallback_gated = n.number("finish_fallback_gated", c.finish_fallback_gated, 0, 1);
   c.recover_gated = n.number("recover_gated", c.recover_gated, 0, 1);
   c.recover_cooldown = n.integer("recover_cooldown", c.recover_cooldown, 1, 100000000);
+  c.recover_ranges = n.integer("recover_ranges", c.recover_ranges, 0, 100000000);
+  c.recover_keyframes = n.integer("recover_keyframes", c.recover_keyframes, 0, 100000000);
+  c.recover_iterations = n.integer("recover_iterations", c.recover_iterations, 1, 100000);
   c.batch_max_iterations = n.integer("batch_max_iterations", c.batch_max_iterations, 1, 100000);
   return c;
 }

@@ -501,16 +501,50 @@ UpdateStats FusionSolver::update() {
   noteRanged(fresh);
   seen_factors_ = factors.size();
   keyframes_at_last_solve_ = kfs;
-  if (config_.recover_gated > 0.0 && tooManyGated(config_.recover_gated) &&
+  if (config_.recover_gated > 0.0 &&
+      tooManyGated(config_.recover_gated, static_cast<std::size_t>(config_.recover_ranges)) &&
       (!keyframes_at_last_recovery_ ||
        kfs - *keyframes_at_last_recovery_ >= static_cast<std::size_t>(config_.recover_cooldown))) {
-    // The incremental path has lost the estimate (see recover_gated).
-    resolveCanonical(st);
-    st.full = true;
+    recover(st);
     keyframes_at_last_recovery_ = kfs;
   }
   st.fusion_ms = msSince(t1);
   return st;
+}
+
+void FusionSolver::recover(UpdateStats& st) {
+  // The incremental path has lost the estimate (see recover_gated). First the
+  // bounded remedy: the recent keyframes of every agent free, their ranges'
+  // gates open again, robust LM; then the gates are re-decided at the result.
+  if (config_.recover_keyframes > 0) {
+    const std::vector<NodeId> free_nodes =
+        recentNodes(static_cast<std::size_t>(config_.recover_keyframes));
+    std::int64_t opened = 0;
+    for (FactorIndex i : touching(free_nodes, false)) {
+      Factor& f = graph_.factors()[i];
+      if (f.is_range && f.gated) {
+        f.gated = false;
+        --opened;
+      }
+    }
+    graph_.countGated(opened);
+    SolveSpec spec;
+    spec.max_iterations = config_.recover_iterations;
+    spec.regate = true;
+    spec.function_tolerance = 1e-6;
+    spec.uninitialised_ranges_need_whole_history = true;
+    const SolveResult r = solveOver(free_nodes, spec);
+    st.iterations += r.iterations;
+    st.gated += r.gated;
+    st.window_keyframes = std::max(st.window_keyframes, free_nodes.size());
+    st.local_recovery = true;
+    if (!tooManyGated(config_.recover_gated, static_cast<std::size_t>(config_.recover_ranges)))
+      return;
+  }
+  // Still lost (e.g. monocular scales collapsed while ranges arrived late):
+  // the canonical solution, which depends on the measurements only.
+  resolveCanonical(st);
+  st.full = true;
 }
 
 void FusionSolver::resolveCanonical(UpdateStats& st) {
@@ -589,10 +623,21 @@ UpdateStats FusionSolver::solveCanonical() {
   return st;
 }
 
-bool FusionSolver::tooManyGated(double fraction) const {
-  const std::uint64_t ranges = graph_.counters().inter_ranges + graph_.counters().anchor_ranges;
-  return ranges > 0 &&
-         static_cast<double>(graph_.counters().gated) > fraction * static_cast<double>(ranges);
+bool FusionSolver::tooManyGated(double fraction, std::size_t recent) const {
+  if (recent == 0) {
+    const std::uint64_t ranges = graph_.counters().inter_ranges + graph_.counters().anchor_ranges;
+    return ranges > 0 &&
+           static_cast<double>(graph_.counters().gated) > fraction * static_cast<double>(ranges);
+  }
+  // The latest `recent` ranges, newest first (factors are stored in arrival order).
+  const auto& factors = graph_.factors();
+  std::size_t ranges = 0, gated = 0;
+  for (std::size_t i = factors.size(); i-- > 0 && ranges < recent;) {
+    if (!factors[i].is_range) continue;
+    ++ranges;
+    gated += factors[i].gated ? 1 : 0;
+  }
+  return ranges > 0 && static_cast<double>(gated) > fraction * static_cast<double>(ranges);
 }
 
 UpdateStats FusionSolver::finish(FinishMode mode) {
@@ -618,7 +663,7 @@ UpdateStats FusionSolver::finish(FinishMode mode) {
   st.window_keyframes = nodes.size();
   seen_factors_ = graph_.factors().size();
   keyframes_at_last_solve_ = keyframes_at_last_full_ = graph_.numActiveTotal();
-  if (tooManyGated(config_.finish_fallback_gated)) resolveCanonical(st);
+  if (tooManyGated(config_.finish_fallback_gated, 0)) resolveCanonical(st);
   st.fusion_ms = msSince(t0);
   return st;
 }
@@ -650,6 +695,18 @@ UpdateStats FusionSolver::solveBatch(const BatchOptions& opt) {
   return st;
 }
 
+std::vector<NodeId> FusionSolver::recentNodes(std::size_t total) const {
+  std::vector<NodeId> nodes;
+  const std::size_t agents = std::max<std::size_t>(graph_.agentIds().size(), 1);
+  const auto w = std::max(total / agents, static_cast<std::size_t>(std::max(config_.window, 1)));
+  for (AgentId b : graph_.agentIds()) {
+    const std::size_t n = graph_.numActive(b);
+    for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
+      nodes.push_back(makeNodeId(b, static_cast<KeyframeId>(k)));
+  }
+  return nodes;
+}
+
 std::optional<Mat7> FusionSolver::latestCovariance(AgentId agent) {
   if (!graph_.hasAgent(agent)) return std::nullopt;
   const auto last = graph_.latest(agent);
@@ -657,15 +714,8 @@ std::optional<Mat7> FusionSolver::latestCovariance(AgentId agent) {
   // Free: the recent keyframes of every agent, since ranges tie this agent to
   // its peers and their uncertainty is part of its own; what is older is held
   // constant (bounded work: about covariance_keyframes nodes in all).
-  std::vector<NodeId> free_nodes;
-  const std::size_t agents = std::max<std::size_t>(graph_.agentIds().size(), 1);
-  const auto w = std::max(static_cast<std::size_t>(std::max(config_.covariance_keyframes, 1)) / agents,
-                          static_cast<std::size_t>(std::max(config_.window, 1)));
-  for (AgentId b : graph_.agentIds()) {
-    const std::size_t n = graph_.numActive(b);
-    for (std::size_t k = n > w ? n - w : 0; k < n; ++k)
-      free_nodes.push_back(makeNodeId(b, static_cast<KeyframeId>(k)));
-  }
+  const std::vector<NodeId> free_nodes =
+      recentNodes(static_cast<std::size_t>(std::max(config_.covariance_keyframes, 1)));
   ceres::Problem problem(problemOptions());
   // The covariance of the Gaussian model: no robust loss; biases held.
   buildProblem(problem, free_nodes, touching(free_nodes, false), false, false, true);

@@ -105,12 +105,24 @@ struct SolverConfig {
   /// normally), and finish() solves the canonical solution instead, which
   /// depends on the measurements only.
   double finish_fallback_gated = 0.1;
-  /// The same check during the run: when more than recover_gated of all
-  /// ranges are gated after an update, the live estimate is replaced by the
-  /// canonical solution (at most every recover_cooldown keyframes, in total).
-  /// 0 disables it.
-  double recover_gated = 0.1;
+  /// The same check during the run: when more than recover_gated of the
+  /// latest recover_ranges ranges (0: of all ranges) are gated after an
+  /// update, the live estimate has left the basin (agents that drifted
+  /// together out of the anchor's reach; monocular scales collapsed while
+  /// ranges arrived late). The remedy, at most every recover_cooldown
+  /// keyframes: a robust solve of the last recover_keyframes keyframes
+  /// (shared among the agents, like covariance_keyframes) with their ranges'
+  /// gates open again, recover_iterations LM iterations, bounded work (about
+  /// 30-50 ms on KITTI-00); when the check still fails after it, or
+  /// recover_keyframes is 0, the canonical solution, whose work grows with
+  /// the graph (0.3-0.5 s for KITTI-00). recover_gated 0 disables both.
+  /// A window of recent ranges keeps the check as sensitive late in a long
+  /// mission as early on; docs/accuracy.md has the measurements.
+  double recover_gated = 0.05;
+  int recover_ranges = 150;
   int recover_cooldown = 200;
+  int recover_keyframes = 400;
+  int recover_iterations = 10;
 };
 
 struct UpdateStats {
@@ -124,6 +136,7 @@ struct UpdateStats {
   std::uint64_t gated = 0;
   std::size_t reacquired = 0;  ///< agents re-initialised by this update
   bool canonical_fallback = false;  ///< finish(kWarm) or update() fell back to solveCanonical
+  bool local_recovery = false;      ///< update() re-solved the recent keyframes (recover_gated)
 };
 
 struct BatchOptions {
@@ -208,8 +221,10 @@ class FusionSolver {
   /// initialised are plain), not re-gated and with the biases held.
   static SolveSpec wholeGraph(int max_iterations, bool initialising);
   bool factorInitialised(const Factor& f) const;
-  /// More than `fraction` of all ranges gated.
-  bool tooManyGated(double fraction) const;
+  /// More than `fraction` of the latest `recent` ranges gated (0: of all ranges).
+  bool tooManyGated(double fraction, std::size_t recent) const;
+  /// The recover_gated remedy: the bounded re-solve, then if needed the canonical one.
+  void recover(UpdateStats& st);
   /// Replaces the estimate by solveCanonical (the recover_gated /
   /// finish_fallback_gated guards) and adds its work to `st`.
   void resolveCanonical(UpdateStats& st);
@@ -239,6 +254,8 @@ class FusionSolver {
   Window windowNodes(const std::vector<FactorIndex>& new_factors,
                      const std::map<AgentId, std::size_t>& min_len) const;
   double normalisedSquare(const Factor& f) const;
+  /// The last total / agents keyframes of every agent (at least `window`).
+  std::vector<NodeId> recentNodes(std::size_t total) const;
   void noteRanged(const std::vector<FactorIndex>& fresh);
 
   SwarmGraph& graph_;
