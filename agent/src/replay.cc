@@ -96,7 +96,10 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
         fusion_sum += st.fusion_ms;
         solve_ms.push_back(st.fusion_ms);
         res.timing.iterations += static_cast<std::size_t>(st.iterations);
-        if (st.canonical_fallback || st.local_recovery) ++res.timing.recoveries;
+        if (st.canonical_fallback || st.local_recovery) {
+          ++res.timing.recoveries;
+          res.timing.recoveries_ms += st.fusion_ms;
+        }
         if (st.full) {
           ++res.timing.full_solves;
           res.timing.full_solves_ms += st.fusion_ms;
@@ -325,6 +328,7 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
                       {"full_solves_total", mr.timing.full_solves_ms},
                       {"lm_iterations", mr.timing.iterations},
                       {"recoveries", mr.timing.recoveries},
+                      {"recoveries_total", mr.timing.recoveries_ms},
                       {"window_keyframes_mean", mr.timing.window_keyframes_mean},
                       {"keyframes", mr.timing.keyframes}};
   }
@@ -428,7 +432,7 @@ std::string formatTable(const ReplayResult& r) {
        << " solves, " << mr.timing.full_solves << " of them full (" << mr.timing.full_solves_ms
        << " ms), / " << mr.timing.keyframes
        << " keyframes; " << mr.timing.iterations << " LM iterations; "
-       << mr.timing.recoveries << " recoveries; mean window "
+       << mr.timing.recoveries << " recoveries (" << mr.timing.recoveries_ms << " ms); mean window "
        << mr.timing.window_keyframes_mean << " keyframes), end-of-stream solve "
        << mr.timing.finish_ms << ", full batch " << mr.timing.batch_total_ms
        << '\n';

@@ -40,7 +40,8 @@ struct Timing {
   double bound_ms = 0;         ///< marginal covariances for the information bound
   std::size_t updates = 0, solves = 0, keyframes = 0, full_solves = 0;
   std::size_t iterations = 0;          ///< LM iterations over all solves
-  std::size_t recoveries = 0;          ///< updates that re-solved the canonical solution (recover_gated)
+  std::size_t recoveries = 0;          ///< updates that ran the recover_gated remedy
+  double recoveries_ms = 0;            ///< part of the DataFusion total spent in those updates
   double window_keyframes_mean = 0;    ///< free keyframes per windowed solve
 };
 
