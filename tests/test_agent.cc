@@ -1,5 +1,6 @@
 // Message round trips and covor-agent configuration errors.
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <filesystem>
 #include <fstream>
@@ -161,4 +162,14 @@ TEST(AgentNode, ThreeAgentsInOneProcessAgree) {
   }
   std::printf("in-process replicas: max difference %.2e m\n", max_diff);
   EXPECT_LT(max_diff, 0.01);
+  // What each fusion thread did, as status.json reports it.
+  for (int k = 1; k <= 3; ++k) {
+    std::ifstream in(out / ("agent_" + std::to_string(k)) / "status.json");
+    const auto st = nlohmann::json::parse(in);
+    const auto& f = st.at("fusion");
+    std::printf("agent %d: %s\n", k, f.dump().c_str());
+    EXPECT_GT(f.at("solves").get<std::uint64_t>(), 10u);
+    EXPECT_LE(f.at("solves").get<std::uint64_t>(), f.at("updates").get<std::uint64_t>());
+    EXPECT_GT(f.at("fusion_ms").get<double>(), 0.0);
+  }
 }

@@ -40,6 +40,13 @@ struct Traffic {
   std::uint64_t malformed = 0;  ///< messages that cannot describe a measurement
 };
 
+/// What the fusion thread's updates did (status.json "fusion").
+struct FusionTally {
+  std::uint64_t updates = 0, solves = 0, full_solves = 0, reacquired = 0;
+  std::uint64_t local_recoveries = 0, canonical_recoveries = 0;
+  double fusion_ms = 0.0;
+};
+
 }  // namespace
 
 struct AgentNode::Impl {
@@ -61,6 +68,7 @@ struct AgentNode::Impl {
   mutable std::mutex status_mutex;
   nlohmann::json status;  ///< last status snapshot
   Traffic traffic;        ///< guarded by status_mutex
+  FusionTally tally;      ///< fusion thread only
 
   std::thread odo_thread, rng_thread, net_thread, fusion_thread;
   std::unique_ptr<vo::FrameSource> frames;  ///< "images" odometry
@@ -385,6 +393,13 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                              {"anchor_ranges", p.anchor_ranges}, {"done", p.done}};
   j["peers"] = pj;
   j["published"] = {{"keyframes", pub_kf.load()}, {"inter_ranges", pub_inter.load()}, {"anchor_ranges", pub_anchor.load()}};
+  j["fusion"] = {{"updates", tally.updates},
+                 {"solves", tally.solves},
+                 {"full_solves", tally.full_solves},
+                 {"reacquired_agents", tally.reacquired},
+                 {"local_recoveries", tally.local_recoveries},
+                 {"canonical_recoveries", tally.canonical_recoveries},
+                 {"fusion_ms", tally.fusion_ms}};
   j["queues"] = {{"fusion", fusion_q.size()}, {"net", net_q.size()}, {"dropped", fusion_q.dropped() + net_q.dropped()}};
   {
     std::lock_guard<std::mutex> lk(status_mutex);
@@ -448,6 +463,25 @@ void AgentNode::Impl::fusionLoop() {
     }
     return false;
   };
+  // One update; what it did is counted, and the rare remedies are logged.
+  auto fuse = [&] {
+    const fusion::UpdateStats st = solver.update();
+    ++tally.updates;
+    if (!st.solved) return;
+    ++tally.solves;
+    tally.full_solves += st.full ? 1 : 0;
+    tally.reacquired += st.reacquired;
+    tally.fusion_ms += st.fusion_ms;
+    if (st.reacquired)
+      log->info("{} agent(s) re-acquired: their history re-solved after drifting out of range", st.reacquired);
+    if (st.local_recovery || st.canonical_fallback) {
+      tally.local_recoveries += st.local_recovery ? 1 : 0;
+      tally.canonical_recoveries += st.canonical_fallback ? 1 : 0;
+      log->warn("too many recent ranges gated ({} now): {} in {:.1f} ms", graph.counters().gated,
+                st.canonical_fallback ? "re-solved the canonical solution" : "re-solved the recent keyframes",
+                st.fusion_ms);
+    }
+  };
   auto last_output = Clock::now();
   std::optional<Clock::time_point> own_done_at;
   Clock::time_point complete_at;
@@ -459,11 +493,11 @@ void AgentNode::Impl::fusionLoop() {
       if (!item) break;
       new_keyframe = apply(*item) || new_keyframe;
       if (new_keyframe && burst % 8 == 7) {
-        solver.update();
+        fuse();
         new_keyframe = false;
       }
     }
-    if (new_keyframe) solver.update();
+    if (new_keyframe) fuse();
     if (frames) {
       if (auto last = graph.latest(cfg.agent_id)) {
         std::lock_guard<std::mutex> lk(fused_mutex);
