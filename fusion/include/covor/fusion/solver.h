@@ -49,13 +49,14 @@ struct SolverConfig {
   /// fewer solves and iterations, and a better real-time estimate.
   double lm_initial_radius = 1e8;
   /// Windowed solves stop once an LM step lowers the cost by less than this
-  /// fraction (re-acquisitions, which start far from the optimum, use 1e-6).
-  /// 1e-2 saved 15 % of the instructions with the same replay errors, but
-  /// before the recover_gated / finish_fallback_gated guards below existed,
-  /// in-process daemon replicas then ended up 202-211 m apart in 3 of 6 runs
-  /// under load (AgentNode.ThreeAgentsInOneProcessAgree); 1e-6 in none.
-  /// docs/accuracy.md has the measurements.
-  double function_tolerance = 1e-6;
+  /// fraction (re-acquisitions and recoveries, which start far from the
+  /// optimum, use 1e-6; whole-graph solves 1e-12). 1e-2 needs 13 % fewer instructions than
+  /// 1e-6 with the same final estimates and a real-time estimate as good.
+  /// Before the canonical finish existed it was 1e-6: with 1e-2, in-process
+  /// daemon replicas had ended 202-211 m apart in 3 of 6 runs under load
+  /// (AgentNode.ThreeAgentsInOneProcessAgree), since their warm final solves
+  /// started from different live estimates. docs/accuracy.md has the measurements.
+  double function_tolerance = 1e-2;
   int batch_max_iterations = 100;
   /// Scale initialisation: until an agent has had this many ranges in a
   /// solve, its ranges are solved without robust loss and without gating
