@@ -477,9 +477,9 @@ void AgentNode::Impl::fusionLoop() {
     if (st.local_recovery || st.canonical_fallback) {
       tally.local_recoveries += st.local_recovery ? 1 : 0;
       tally.canonical_recoveries += st.canonical_fallback ? 1 : 0;
-      log->warn("too many recent ranges gated ({} now): {} in {:.1f} ms", graph.counters().gated,
+      log->warn("too many recent ranges gated: {} in {:.1f} ms ({} of all ranges gated now)",
                 st.canonical_fallback ? "re-solved the canonical solution" : "re-solved the recent keyframes",
-                st.fusion_ms);
+                st.fusion_ms, graph.counters().gated);
     }
   };
   auto last_output = Clock::now();

@@ -50,8 +50,9 @@ struct SolverConfig {
   double lm_initial_radius = 1e8;
   /// Windowed solves stop once an LM step lowers the cost by less than this
   /// fraction (re-acquisitions and recoveries, which start far from the
-  /// optimum, use 1e-6; whole-graph solves 1e-12). 1e-2 needs 13 % fewer instructions than
-  /// 1e-6 with the same final estimates and a real-time estimate as good.
+  /// optimum, use 1e-6; whole-graph solves 1e-12). 1e-2 needs 13 % fewer
+  /// instructions than 1e-6, with the same final estimates and as good a
+  /// real-time estimate.
   /// Before the canonical finish existed it was 1e-6: with 1e-2, in-process
   /// daemon replicas had ended 202-211 m apart in 3 of 6 runs under load
   /// (AgentNode.ThreeAgentsInOneProcessAgree), since their warm final solves
@@ -113,8 +114,8 @@ struct SolverConfig {
   /// ranges arrived late). The remedy, at most every recover_cooldown
   /// keyframes: a robust solve of the last recover_keyframes keyframes
   /// (shared among the agents, like covariance_keyframes) with their ranges'
-  /// gates open again, recover_iterations LM iterations, bounded work (about
-  /// 30-50 ms on KITTI-00); when the check still fails after it, or
+  /// gates open again, recover_iterations LM iterations, bounded work (10-45
+  /// ms on KITTI-00); when the check still fails after it, or
   /// recover_keyframes is 0, the canonical solution, whose work grows with
   /// the graph (0.3-0.5 s for KITTI-00). recover_gated 0 disables both.
   /// A window of recent ranges keeps the check as sensitive late in a long
