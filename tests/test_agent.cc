@@ -171,5 +171,6 @@ TEST(AgentNode, ThreeAgentsInOneProcessAgree) {
     EXPECT_GT(f.at("solves").get<std::uint64_t>(), 10u);
     EXPECT_LE(f.at("solves").get<std::uint64_t>(), f.at("updates").get<std::uint64_t>());
     EXPECT_GT(f.at("fusion_ms").get<double>(), 0.0);
+    for (const char* a : {"1", "2", "3"}) EXPECT_TRUE(f.at("scale_observed").at(a).get<bool>()) << a;
   }
 }

@@ -673,3 +673,26 @@ TEST(Replay, RecoveryLooksAtRecentRangesAndStaysBounded) {
   EXPECT_LT(now.rms, before.rms - 2.0);
   EXPECT_LT(now.rms, none.rms - 3.0);
 }
+
+TEST(Replay, RealTimeErrorOnceTheScaleIsObserved) {
+  // Before a monocular agent has had init_min_ranges ranges its position is
+  // dead reckoning at the prior scale; the replay reports the real-time error
+  // from then on separately (what a robot can navigate on, and what the
+  // daemon's status.json flags as scale_observed). In the 3-agent scenario
+  // agent 3 meets its first peers 80 keyframes after its start.
+  agent::ReplayConfig cfg;
+  cfg.run_batch = false;
+  const auto r = agent::runReplay(threeAgents(), cfg, nullptr);
+  for (const auto& a : r.agents) {
+    const double all = a.ate_realtime.at("vo_inter_anchor");
+    const double observed = a.ate_realtime_initialised.at("vo_inter_anchor");
+    const std::size_t before = a.keyframes_before_initialised.at("vo_inter_anchor");
+    std::printf("agent %u: real-time ATE %.2f m, %.2f m once its scale was observed (%zu keyframes before)\n",
+                a.id, all, observed, before);
+    EXPECT_GT(before, 0u);
+    EXPECT_LT(before, a.keyframes / 4);
+  }
+  const auto& a3 = r.agents.at(2);
+  EXPECT_GT(a3.ate_realtime.at("vo_inter_anchor"), 10.0);  // 14.67 m
+  EXPECT_LT(a3.ate_realtime_initialised.at("vo_inter_anchor"), 6.0);  // 4.69 m
+}

@@ -393,7 +393,11 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                              {"anchor_ranges", p.anchor_ranges}, {"done", p.done}};
   j["peers"] = pj;
   j["published"] = {{"keyframes", pub_kf.load()}, {"inter_ranges", pub_inter.load()}, {"anchor_ranges", pub_anchor.load()}};
-  j["fusion"] = {{"updates", tally.updates},
+  nlohmann::json scale_observed;
+  if (solver)
+    for (fusion::AgentId a : g.agentIds()) scale_observed[std::to_string(a)] = solver->initialised(a);
+  j["fusion"] = {{"scale_observed", scale_observed},
+                 {"updates", tally.updates},
                  {"solves", tally.solves},
                  {"full_solves", tally.full_solves},
                  {"reacquired_agents", tally.reacquired},

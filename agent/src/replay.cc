@@ -79,6 +79,7 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
       const fusion::UpdateStats st = solver.update();
       if (auto S = graph.estimate(e.kf.agent, e.kf.id)) {
         res.realtime[e.kf.agent].push_back({e.t, *S});
+        res.realtime_initialised[e.kf.agent].push_back(solver.initialised(e.kf.agent));
         if (config.bound && e.kf.id % 10 == 9) {
           if (const auto C = solver.latestCovariance(e.kf.agent)) {
             const Eigen::Matrix3d P = fusion::positionCovariance(*S, *C);
@@ -213,8 +214,19 @@ ReplayResult runReplay(const Scenario& s, const ReplayConfig& config, const Prog
       }
       if (mr.batch.count(ag.id)) am.ate_batch[name] = fusion::ateRmse(positions(mr.batch.at(ag.id)), gt_p);
       if (mr.online.count(ag.id)) am.ate_online[name] = fusion::ateRmse(positions(mr.online.at(ag.id)), gt_p);
-      if (mr.realtime.count(ag.id) && mr.realtime.at(ag.id).size() == gt_p.size())
-        am.ate_realtime[name] = fusion::ateRmse(positions(mr.realtime.at(ag.id)), gt_p);
+      if (mr.realtime.count(ag.id) && mr.realtime.at(ag.id).size() == gt_p.size()) {
+        const auto rt_p = positions(mr.realtime.at(ag.id));
+        am.ate_realtime[name] = fusion::ateRmse(rt_p, gt_p);
+        const auto& init = mr.realtime_initialised.at(ag.id);
+        std::vector<Eigen::Vector3d> est_i, gt_i;
+        for (std::size_t k = 0; k < rt_p.size(); ++k)
+          if (init[k]) {
+            est_i.push_back(rt_p[k]);
+            gt_i.push_back(gt_p[k]);
+          }
+        am.keyframes_before_initialised[name] = rt_p.size() - est_i.size();
+        if (!est_i.empty()) am.ate_realtime_initialised[name] = fusion::ateRmse(est_i, gt_i);
+      }
       if (mr.mode != Mode::kVo && est_p.size() == gt_p.size() && !est_p.empty()) {
         Eigen::Vector3d sq = Eigen::Vector3d::Zero();
         for (std::size_t k = 0; k < est_p.size(); ++k) sq += (est_p[k] - gt_p[k]).cwiseAbs2();
@@ -288,6 +300,8 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
     ja["ate_batch_m"] = a.ate_batch;
     ja["ate_online_m"] = a.ate_online;
     ja["ate_realtime_m"] = a.ate_realtime;
+    ja["ate_realtime_initialised_m"] = a.ate_realtime_initialised;
+    ja["keyframes_before_initialised"] = a.keyframes_before_initialised;
     ja["ate_se3_m"] = a.ate_se3;
     ja["ate_sim3_m"] = a.ate_sim3;
     ja["rpe10_m"] = a.rpe;
@@ -405,6 +419,12 @@ std::string formatTable(const ReplayResult& r) {
       os << std::setw(9) << get(a.ate_bound, "vo_inter_anchor") << std::setw(7)
          << get(a.position_nees, "vo_inter_anchor");
     os << '\n';
+  }
+  for (const auto& a : r.agents) {
+    const auto it = a.ate_realtime_initialised.find("vo_inter_anchor");
+    if (it == a.ate_realtime_initialised.end()) continue;
+    os << "agent " << a.id << " real-time ATE once its scale was observed: " << it->second << " m ("
+       << a.keyframes_before_initialised.at("vo_inter_anchor") << " keyframes before)\n";
   }
   for (const auto& a : r.agents) {
     const auto t = a.kitti_t_pct.find("vo"), rr = a.kitti_r_deg_100m.find("vo");

@@ -277,6 +277,11 @@ FusionSolver::SolveResult FusionSolver::solveOver(const std::vector<NodeId>& fre
   return result;
 }
 
+bool FusionSolver::initialised(AgentId agent) const {
+  const auto it = initialised_.find(agent);
+  return it != initialised_.end() && it->second;
+}
+
 bool FusionSolver::factorInitialised(const Factor& f) const {
   if (plain_) return false;
   for (int j = 0; j < f.num_nodes; ++j) {

@@ -52,6 +52,8 @@ struct ModeResult {
   /// Each keyframe's estimate right after the update that followed its
   /// arrival: what the robot knew in real time (no later smoothing).
   std::map<fusion::AgentId, vo::Trajectory> realtime;
+  /// Per realtime sample: the agent's scale was observed (FusionSolver::initialised).
+  std::map<fusion::AgentId, std::vector<bool>> realtime_initialised;
   std::map<fusion::AgentId, vo::Trajectory> batch;        ///< full-batch reference
   /// Per keyframe of the final estimate: position covariance in G [m^2]
   /// (ReplayConfig::bound; empty when not computed or not computable).
@@ -74,6 +76,10 @@ struct AgentMetrics {
   std::map<std::string, double> ate_batch;  ///< full batch, per fused mode
   std::map<std::string, double> ate_online;  ///< incremental, before the end-of-stream solve
   std::map<std::string, double> ate_realtime;  ///< each keyframe as estimated when it was the latest
+  /// The same over the keyframes estimated once the agent's scale was observed
+  /// (what a robot can navigate on), and how many keyframes came before that.
+  std::map<std::string, double> ate_realtime_initialised;
+  std::map<std::string, std::size_t> keyframes_before_initialised;
   std::map<std::string, double> ate_se3, ate_sim3, rpe;
   /// The KITTI benchmark's relative errors over 100..800 m segments, per mode:
   /// translation in %, rotation in degrees per 100 m (fusion::kittiSegmentErrors).

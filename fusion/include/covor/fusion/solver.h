@@ -193,6 +193,11 @@ class FusionSolver {
   /// rank deficient or a node is unknown.
   std::optional<std::vector<Mat7>> marginalCovariances(const std::vector<NodeId>& nodes);
 
+  /// Whether an agent's scale has been observed: it has had init_min_ranges
+  /// ranges in a solve. Before that its estimate is dead reckoning at its
+  /// prior scale (for a monocular agent, off by the unknown scale factor).
+  bool initialised(AgentId agent) const;
+
   const SolverConfig& config() const { return config_; }
 
  private:
