@@ -508,10 +508,11 @@ TEST(Replay, FinalEstimateIsIndependentOfTheUpdateSchedule) {
   }
   std::printf("%d of %d schedules needed the canonical fallback\n", fallbacks, schedules);
   EXPECT_LT(worst, 0.01);
-  // What a robot navigates on. In order: 14.6 m (long stretches out of range
-  // with three agents). Schedule 4 gave 31.8 m (435 m at worst) while ranges
-  // of an uninitialised agent could drag its peers; 16.1 m since.
-  EXPECT_LT(worst_realtime, 20.0);
+  // What a robot navigates on. Schedule 4 gave 31.8 m (435 m at worst) while
+  // ranges of an uninitialised agent could drag its peers, 16.1 m after that
+  // fix; with the recovery guard over the latest ranges the twelve schedules
+  // give 6.99-11.19 m (14.6 m at worst with the guard over all ranges).
+  EXPECT_LT(worst_realtime, 13.0);
 }
 
 TEST(Replay, ReplicasAgreeBitForBitOnKitti02) {
