@@ -6,6 +6,7 @@
 #include <array>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <cmath>
 #include <map>
@@ -319,8 +320,9 @@ TEST(Replay, ReacquisitionAfterAStretchOutOfRange) {
   // reads their ranges as outliers and the real-time estimate stays off; with
   // it, the error of each keyframe as known at its time is close to the final.
   // The recovery guard is off in both: its re-solve of the recent keyframes
-  // would otherwise do part of the re-acquisitions' work (agent 4: 7.5 m
-  // without re-acquisition, 17.2 m without either).
+  // would otherwise do part of the re-acquisitions' work (agent 4 without
+  // re-acquisition: 17.8 m with the guard off; 7.5 m with it on, measured
+  // with function_tolerance 1e-6).
   const auto s = defaultScenario(1);
   agent::ReplayConfig with, without;
   with.run_batch = without.run_batch = false;
@@ -574,13 +576,15 @@ agent::Scenario threeAgents() {
   std::printf("scenario seed %llu\n", static_cast<unsigned long long>(sc.seed));
   return agent::buildScenario(kitti00(), sc);
 }
-RealtimeError runInOrder(const agent::Scenario& s, const fusion::SolverConfig& cfg) {
+RealtimeError runInOrder(const agent::Scenario& s, const fusion::SolverConfig& cfg,
+                         const std::function<void(const fusion::UpdateStats&)>& on_update = {}) {
   fusion::SwarmGraph g({}, s.setups, s.anchors);
   fusion::FusionSolver solver(g, cfg);
   RealtimeError realtime(s);
   for (const auto& e : s.events) {
     agent::feedEvent(g, e);
-    solver.update();
+    const fusion::UpdateStats st = solver.update();
+    if (on_update) on_update(st);
     realtime.record(g);
   }
   return realtime;
@@ -608,7 +612,8 @@ TEST(Replay, FreeingPeersOnReacquisitionHelpsAgentsThatDriftTogether) {
   // to the old error. reinit_peer_keyframes frees the peer's recent
   // keyframes as well. The recovery guard is off here, since its bounded
   // re-solve of the recent keyframes does much the same (next test): with it
-  // on, 11.85 m held and 11.48 m with 200 free; off, 16.13 and 11.49 m.
+  // on, 11.85 m held and 11.48 m with 200 free (function_tolerance 1e-6);
+  // off, 15.97 and 11.46 m.
   const auto s = threeAgents();
   auto realtimeRms = [&](int peer_keyframes) {
     fusion::SolverConfig cfg;
@@ -619,7 +624,7 @@ TEST(Replay, FreeingPeersOnReacquisitionHelpsAgentsThatDriftTogether) {
     return rms;
   };
   const double held = realtimeRms(0), freed = realtimeRms(200);
-  EXPECT_LT(freed, 12.5);  // 11.49 m, against 16.13 m held
+  EXPECT_LT(freed, 12.5);  // 11.46 m, against 15.97 m held
   EXPECT_LT(freed, held - 2.0);
 }
 
@@ -637,21 +642,14 @@ TEST(Replay, RecoveryLooksAtRecentRangesAndStaysBounded) {
     std::size_t most_freed = 0;
   };
   auto run = [&](const fusion::SolverConfig& cfg, const char* name) {
-    fusion::SwarmGraph g({}, s.setups, s.anchors);
-    fusion::FusionSolver solver(g, cfg);
-    RealtimeError realtime(s);
     Outcome o;
-    for (const auto& e : s.events) {
-      agent::feedEvent(g, e);
-      const auto st = solver.update();
-      if (st.local_recovery) {
-        ++o.local;
-        o.most_freed = std::max(o.most_freed, st.window_keyframes);
-      }
-      o.canonical += st.canonical_fallback ? 1 : 0;
-      realtime.record(g);
-    }
-    o.rms = realtime.rms();
+    o.rms = runInOrder(s, cfg, [&](const fusion::UpdateStats& st) {
+              if (st.local_recovery) {
+                ++o.local;
+                o.most_freed = std::max(o.most_freed, st.window_keyframes);
+              }
+              o.canonical += st.canonical_fallback ? 1 : 0;
+            }).rms();
     std::printf("%s: real-time RMS %.2f m, %d bounded and %d canonical re-solves, at most %zu "
                 "keyframes free\n", name, o.rms, o.local, o.canonical, o.most_freed);
     return o;
@@ -669,7 +667,7 @@ TEST(Replay, RecoveryLooksAtRecentRangesAndStaysBounded) {
   EXPECT_EQ(now.canonical, 0);
   EXPECT_LE(now.most_freed, static_cast<std::size_t>(defaults.recover_keyframes));
   EXPECT_GE(before.canonical, 1);
-  // 11.85 m, against 14.64 m with the guard before and 16.13 m without one.
+  // 11.81 m, against 14.53 m with the guard before and 15.97 m without one.
   EXPECT_LT(now.rms, 12.5);
   EXPECT_LT(now.rms, before.rms - 2.0);
   EXPECT_LT(now.rms, none.rms - 3.0);
