@@ -11,6 +11,19 @@ endif()
 option(COVOR_WERROR "Treat warnings as errors" OFF)
 option(COVOR_BUILD_TESTS "Build tests" ON)
 option(COVOR_BUILD_BENCHMARKS "Build benchmarks" ON)
+set(COVOR_SANITIZE "" CACHE STRING
+    "Sanitizers for every CoVOR target, e.g. address,undefined (empty: none)")
+
+if(COVOR_SANITIZE)
+  # Applied to CoVOR's own code only; the Debian libraries are not instrumented.
+  add_compile_options(-fsanitize=${COVOR_SANITIZE} -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=${COVOR_SANITIZE})
+  # Eigen stops trusting glibc's 16-byte aligned malloc under ASan and frees
+  # with its own aligned_free, but Ceres (not instrumented) allocates with
+  # plain malloc: matrices passing between them would be freed wrongly.
+  add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
+endif()
 
 # Per-target warnings (not global), so third-party headers are not affected.
 function(covor_warnings target)

@@ -69,6 +69,24 @@ set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad
                      TIMEOUT 600 RUN_SERIAL TRUE)
 add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
 
+# Fuzz targets (tests/fuzz): on a deterministic corpus in the suite, and under
+# libFuzzer with -DCOVOR_FUZZ=ON (clang; combine with -DCOVOR_SANITIZE=address,undefined).
+add_library(covor_fuzz_targets STATIC fuzz/fuzz_graph.cc fuzz/fuzz_io.cc)
+target_link_libraries(covor_fuzz_targets PUBLIC covor::agent)
+covor_warnings(covor_fuzz_targets)
+covor_test(test_fuzz test_fuzz.cc)
+target_link_libraries(test_fuzz PRIVATE covor_fuzz_targets)
+option(COVOR_FUZZ "Build libFuzzer executables fuzz_<target> (needs clang)" OFF)
+if(COVOR_FUZZ)
+  foreach(t uwbLines swarmGraph agentConfig trajectoryFile)
+    add_executable(fuzz_${t} fuzz/libfuzzer_main.cc)
+    target_compile_definitions(fuzz_${t} PRIVATE COVOR_FUZZ_TARGET=${t})
+    target_compile_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
+    target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
+    target_link_libraries(fuzz_${t} PRIVATE covor_fuzz_targets)
+  endforeach()
+endif()
+
 covor_test(test_vo test_vo.cc)
 target_link_libraries(test_vo PRIVATE covor::vo)
 add_test(NAME agent_builtin_vo_kitti06 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vo_agent_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})

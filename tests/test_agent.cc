@@ -122,6 +122,9 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
                       "\"q_xyzw\": [0,0,0,1]}}]}}"),
             "/swarm/agents/0/S_G_L/t");
   EXPECT_NE(errorPath("{\"agent_id\": 1, " + scen).find("covor_cfg_x.json"), std::string::npos);  // truncated
+  // A number JSON cannot hold is a ConfigError naming the file, not an
+  // escaping nlohmann exception (found by tests/fuzz).
+  EXPECT_NE(errorPath("{\"agent_id\": 1e400, " + scen + "}").find("covor_cfg_x.json"), std::string::npos);
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));

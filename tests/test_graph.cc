@@ -131,10 +131,26 @@ TEST(SwarmGraph, RejectsBadInputWithReasons) {
   EXPECT_EQ(g.addInterRange({1, 2, 0.5, 3.0, 0.0}).reason, Reject::kBadSigma);
   EXPECT_EQ(g.addAnchorRange({1, 5, 0.5, 3.0, 0.1}).reason, Reject::kUnknownAnchor);
   EXPECT_EQ(g.addAnchorRange({1, 0, -5.0, 3.0, 0.1}).reason, Reject::kBeforeFirstKeyframe);
+  // Finite but absurd (found by tests/fuzz): a log scale of -DBL_MAX made
+  // the dead-reckoned estimate NaN and Ceres CHECK-failed (abort); a time of
+  // 1e13 s overflows the microsecond key.
+  auto tiny = kf(1, 1, 1.0, 1.0);
+  tiny.S_L_Ck = Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, 1),
+                      std::numeric_limits<double>::lowest());
+  EXPECT_EQ(g.addKeyframe(tiny).reason, Reject::kOutOfBounds);
+  auto far = kf(1, 1, 1.0, 1.0);
+  far.S_L_Ck = Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, 1e300), 0.0);
+  EXPECT_EQ(g.addKeyframe(far).reason, Reject::kOutOfBounds);
+  auto sharp = kf(1, 1, 1.0, 1.0);
+  sharp.info_odom *= 1e15;
+  EXPECT_EQ(g.addKeyframe(sharp).reason, Reject::kOutOfBounds);
+  EXPECT_EQ(g.addKeyframe(kf(1, 1, 1e13, 1.0)).reason, Reject::kOutOfBounds);
+  EXPECT_EQ(g.addInterRange({1, 2, 1e13, 3.0, 0.1}).reason, Reject::kOutOfBounds);
+  EXPECT_EQ(g.addAnchorRange({1, 0, -1e13, 3.0, 0.1}).reason, Reject::kOutOfBounds);
   // Nothing bad entered the graph.
   EXPECT_EQ(g.numActive(1), 1u);
   EXPECT_EQ(g.factors().size(), 1u);
-  EXPECT_EQ(g.counters().totalRejected(), 13u);
+  EXPECT_EQ(g.counters().totalRejected(), 19u);
   // And the graph still works.
   EXPECT_TRUE(g.addKeyframe(kf(1, 1, 1.0, 1.0)).ok());
   EXPECT_EQ(g.numActive(1), 2u);
@@ -154,6 +170,17 @@ TEST(SwarmGraph, DuplicatesAreIdempotentAndConflictsRejected) {
   EXPECT_EQ(g.counters().duplicates, 1u + 2u * 6u);
   EXPECT_EQ(g.addKeyframe(kf(1, 1, 1.0, 1.5)).reason, Reject::kConflict);
   EXPECT_EQ(g.addInterRange({1, 2, 0.5, 5.5, 0.1}).reason, Reject::kConflict);
+  // A quaternion within the accepted tolerance of unit norm is stored
+  // normalised; its resend is a duplicate, not a conflict (found by
+  // tests/fuzz), and so is the same rotation as -q.
+  auto skew = kf(1, 2, 2.0, 2.0);
+  skew.S_L_Ck = Sim3d::fromParams(std::array<double, 8>{0, 0.01, 0, 1.0004, 0, 0, 2.0, 0}.data());
+  ASSERT_TRUE(g.addKeyframe(skew).ok());
+  const auto dups = g.counters().duplicates;
+  EXPECT_EQ(g.addKeyframe(skew).status, AddResult::Status::kDuplicate);
+  skew.S_L_Ck = Sim3d::fromParams(std::array<double, 8>{0, -0.01, 0, -1.0004, 0, 0, 2.0, 0}.data());
+  EXPECT_EQ(g.addKeyframe(skew).status, AddResult::Status::kDuplicate);
+  EXPECT_EQ(g.counters().duplicates, dups + 2);
 }
 
 TEST(SwarmGraph, EarlyRangesWaitForTheirKeyframes) {

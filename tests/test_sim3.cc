@@ -2,6 +2,8 @@
 #include <ceres/manifold_test_utils.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
 #include <random>
 
 #include "covor/fusion/sim3.h"
@@ -156,4 +158,32 @@ TEST(Sim3Manifold, NearPi) {
   Vec7 delta;
   delta << 0.01, -0.01, 0.02, 0.001, 0.001, 0.0005, -0.01;
   EXPECT_THAT_MANIFOLD_INVARIANTS_HOLD(mm, x, delta, y, 1e-8);
+}
+
+TEST(Sim3Manifold, HugeStepsStayFiniteAndScaleStaysBounded) {
+  // Ceres evaluates Plus(x, -gradient) for its convergence test: a large
+  // finite step must succeed with a finite state, or the solve ends. A log
+  // scale beyond kMaxLogScale (found by tests/fuzz: -2248 after garbage
+  // ranges, so the scale underflowed to 0 and every residual was NaN) is
+  // clamped; within it, Plus is exact.
+  using covor::fusion::kMaxLogScale;
+  auto m = covor::fusion::makeSim3Manifold();
+  Vec7 xi;
+  xi << 1, 2, 3, 0.1, -0.2, 0.3, 0.5;
+  Eigen::Matrix<double, 8, 1> x, y;
+  Sim3d::exp(xi).toParams(x.data());
+  for (const double sigma : {1e6, -1e6, 1e300, -1e300}) {
+    Vec7 d = Vec7::Zero();
+    d(6) = sigma;
+    d(0) = 1e8;
+    ASSERT_TRUE(m->Plus(x.data(), d.data(), y.data())) << sigma;
+    EXPECT_TRUE(y.allFinite()) << sigma;
+    EXPECT_DOUBLE_EQ(std::abs(y(7)), kMaxLogScale) << sigma;
+  }
+  Vec7 d = Vec7::Zero();
+  d(6) = kMaxLogScale - 1.0;
+  ASSERT_TRUE(m->Plus(x.data(), d.data(), y.data()));
+  EXPECT_NEAR(y(7), 0.5 + kMaxLogScale - 1.0, 1e-12);
+  d(6) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(m->Plus(x.data(), d.data(), y.data()));
 }

@@ -11,7 +11,7 @@ Json loadJsonFile(const std::string& file) {
   if (!f) throw ConfigError(file, "cannot open config file");
   try {
     return Json::parse(f, nullptr, true, /*ignore_comments=*/true);
-  } catch (const Json::parse_error& e) {
+  } catch (const Json::exception& e) {  // parse errors, number overflow (1e400), ...
     throw ConfigError(file, std::string("invalid JSON: ") + e.what());
   }
 }
@@ -102,7 +102,8 @@ void Node::allowOnly(std::initializer_list<const char*> allowed) const {
 
 fusion::GraphConfig parseGraphConfig(const Node& n) {
   n.allowOnly({"max_range", "min_sigma", "max_sigma", "estimate_bias", "bias_prior_mean",
-               "bias_prior_sigma", "max_pending", "max_id_gap"});
+               "bias_prior_sigma", "max_pending", "max_id_gap", "max_abs_time", "max_abs_position",
+               "max_abs_log_scale", "max_information"});
   fusion::GraphConfig c;
   c.max_range = n.number("max_range", c.max_range, 1e-3, 1e5);
   c.min_sigma = n.number("min_sigma", c.min_sigma, 1e-6, 1e3);
@@ -114,6 +115,12 @@ fusion::GraphConfig parseGraphConfig(const Node& n) {
       n.integer("max_pending", static_cast<int>(c.max_pending), 1, 100'000'000));
   c.max_id_gap = static_cast<std::uint32_t>(
       n.integer("max_id_gap", static_cast<int>(c.max_id_gap), 1, 100'000'000));
+  // Upper limits keep timeKey (microseconds in int64) and the solve's
+  // arithmetic in range.
+  c.max_abs_time = n.number("max_abs_time", c.max_abs_time, 1.0, 1e12);
+  c.max_abs_position = n.number("max_abs_position", c.max_abs_position, 1.0, 1e10);
+  c.max_abs_log_scale = n.number("max_abs_log_scale", c.max_abs_log_scale, 0.1, 50.0);
+  c.max_information = n.number("max_information", c.max_information, 1.0, 1e24);
   return c;
 }
 

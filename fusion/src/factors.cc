@@ -1,6 +1,8 @@
 // The only translation unit that instantiates autodiff (bias prior, manifold Minus).
 #include "covor/fusion/factors.h"
 
+#include <algorithm>
+
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/autodiff_manifold.h>
 #include <ceres/sized_cost_function.h>
@@ -268,10 +270,18 @@ class Sim3Manifold final : public ceres::Manifold {
   int AmbientSize() const override { return 8; }
   int TangentSize() const override { return 7; }
 
+  // Exact for every step that keeps |log s| <= kMaxLogScale. Beyond, the log
+  // scale is clamped, so that no state of the solver can reach a scale that
+  // underflows to 0 or overflows (NaN residuals, and Ceres CHECK-fails on a
+  // non-finite state). Plus must not fail for a large finite step either:
+  // Ceres also evaluates Plus(x, -gradient) and ends the solve if it fails.
   bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
-    const Eigen::Map<const Vec7> d(delta);
+    Vec7 d = Eigen::Map<const Vec7>(delta);
+    if (!d.allFinite()) return false;
+    d(6) = std::clamp(d(6), -2.0 * kMaxLogScale, 2.0 * kMaxLogScale);
     (Sim3d::exp(d) * Sim3d::fromParams(x)).toParams(x_plus_delta);
-    return true;
+    x_plus_delta[7] = std::clamp(x_plus_delta[7], -kMaxLogScale, kMaxLogScale);
+    return Eigen::Map<const Eigen::Matrix<double, 8, 1>>(x_plus_delta).allFinite();
   }
 
   // d/d delta of params(Exp(delta) * X) at delta = 0; rows [qx qy qz qw tx ty tz ls],

@@ -23,6 +23,7 @@ const char* toString(Reject r) {
     case Reject::kBadRotation: return "quaternion not of unit norm";
     case Reject::kBeforeFirstKeyframe: return "measured before the agent's first keyframe";
     case Reject::kBufferFull: return "pending buffer full";
+    case Reject::kOutOfBounds: return "value beyond its plausible bound";
     case Reject::kCount: break;
   }
   return "unknown";
@@ -35,7 +36,10 @@ bool finite(const Sim3d& S) {
 }
 Sim3d paramsToSim3(const std::array<double, 8>& p) { return Sim3d::fromParams(p.data()); }
 bool sameSim3(const Sim3d& a, const Sim3d& b) {
-  return (a.quat().coeffs() - b.quat().coeffs()).cwiseAbs().maxCoeff() < 1e-9 &&
+  // q and -q are the same rotation.
+  const auto& qa = a.quat().coeffs();
+  const auto& qb = b.quat().coeffs();
+  return std::min((qa - qb).cwiseAbs().maxCoeff(), (qa + qb).cwiseAbs().maxCoeff()) < 1e-9 &&
          (a.translation() - b.translation()).cwiseAbs().maxCoeff() < 1e-9 &&
          std::abs(a.logScale() - b.logScale()) < 1e-9;
 }
@@ -110,14 +114,21 @@ AddResult SwarmGraph::addKeyframe(const KeyframeMeasurement& m) {
   if (!std::isfinite(m.t) || !finite(m.S_L_Ck) || !m.info_odom.allFinite())
     return reject(Reject::kNonFinite);
   if (std::abs(m.S_L_Ck.quat().norm() - 1.0) > 1e-3) return reject(Reject::kBadRotation);
+  if (std::abs(m.t) > config_.max_abs_time ||
+      m.S_L_Ck.translation().cwiseAbs().maxCoeff() > config_.max_abs_position ||
+      std::abs(m.S_L_Ck.logScale()) > config_.max_abs_log_scale ||
+      m.info_odom.cwiseAbs().maxCoeff() > config_.max_information)
+    return reject(Reject::kOutOfBounds);
   Mat7 U;
   if (m.id > 0 && !sqrtInformation(m.info_odom, &U)) return reject(Reject::kBadCovariance);
   AgentState& ag = it->second;
   if (m.id > ag.n_active + config_.max_id_gap) return reject(Reject::kOutOfOrder);
+  // Stored normalised; a resend compares in the same form.
+  const Sim3d S_L_Ck(m.S_L_Ck.quat().normalized(), m.S_L_Ck.translation(), m.S_L_Ck.logScale());
   auto existing = ag.kfs.find(m.id);
   if (existing != ag.kfs.end()) {
     const auto& e = existing->second.meas;
-    if (std::abs(e.t - m.t) < 1e-9 && sameSim3(e.S_L_Ck, m.S_L_Ck) &&
+    if (std::abs(e.t - m.t) < 1e-9 && sameSim3(e.S_L_Ck, S_L_Ck) &&
         (e.info_odom - m.info_odom).cwiseAbs().maxCoeff() <=
             1e-9 * (1.0 + e.info_odom.cwiseAbs().maxCoeff())) {
       ++counters_.duplicates;
@@ -134,8 +145,7 @@ AddResult SwarmGraph::addKeyframe(const KeyframeMeasurement& m) {
   }
   KeyframeNode node;
   node.meas = m;
-  node.meas.S_L_Ck = Sim3d(m.S_L_Ck.quat().normalized(), m.S_L_Ck.translation(),
-                           m.S_L_Ck.logScale());
+  node.meas.S_L_Ck = S_L_Ck;
   ag.kfs.emplace(m.id, std::move(node));
   ++counters_.keyframes;
   const std::size_t before = ag.n_active;
@@ -308,6 +318,7 @@ bool SwarmGraph::tryAddAnchor(const AnchorRangeMeasurement& m) {
 AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
   if (!std::isfinite(m.t) || !std::isfinite(m.Z_a_b) || !std::isfinite(m.sigma))
     return reject(Reject::kNonFinite);
+  if (std::abs(m.t) > config_.max_abs_time) return reject(Reject::kOutOfBounds);
   if (!hasAgent(m.agent_a) || !hasAgent(m.agent_b)) return reject(Reject::kUnknownAgent);
   if (m.agent_a == m.agent_b) return reject(Reject::kSelfRange);
   if (!(m.Z_a_b > 0.0) || m.Z_a_b > config_.max_range) return reject(Reject::kBadRange);
@@ -343,6 +354,7 @@ AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
 AddResult SwarmGraph::addAnchorRange(const AnchorRangeMeasurement& m) {
   if (!std::isfinite(m.t) || !std::isfinite(m.Z_a_anc) || !std::isfinite(m.sigma))
     return reject(Reject::kNonFinite);
+  if (std::abs(m.t) > config_.max_abs_time) return reject(Reject::kOutOfBounds);
   if (!hasAgent(m.agent)) return reject(Reject::kUnknownAgent);
   if (anchors_.count(m.anchor) == 0) return reject(Reject::kUnknownAnchor);
   if (!(m.Z_a_anc > 0.0) || m.Z_a_anc > config_.max_range) return reject(Reject::kBadRange);

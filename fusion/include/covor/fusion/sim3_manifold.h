@@ -8,6 +8,10 @@
 
 namespace covor::fusion {
 
+/// The manifold keeps every state's |log s| at most this (a scale within
+/// [1e-13, 1e13]): Plus clamps beyond it, and is exact within it.
+constexpr double kMaxLogScale = 30.0;
+
 std::unique_ptr<ceres::Manifold> makeSim3Manifold();
 
 }  // namespace covor::fusion

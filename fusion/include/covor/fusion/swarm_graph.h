@@ -35,6 +35,7 @@ enum class Reject : std::uint8_t {
   kBadRotation,        ///< quaternion far from unit norm
   kBeforeFirstKeyframe,
   kBufferFull,
+  kOutOfBounds,        ///< finite but beyond a plausible bound (GraphConfig max_abs_*)
   kCount
 };
 const char* toString(Reject r);
@@ -58,6 +59,16 @@ struct GraphConfig {
   /// Keyframe ids further than this beyond an agent's connected keyframes are
   /// rejected (a spoofed or corrupt id would otherwise wait forever).
   std::uint32_t max_id_gap = 100'000;
+  /// Bounds on finite values, far beyond any real robot's, so that one
+  /// absurd sample (a corrupt file, a rogue peer) cannot overflow the solve:
+  /// |t| of any measurement [s] (keeps timeKey in range),
+  double max_abs_time = 1e11;
+  /// |translation| of a keyframe's VO pose [VO units],
+  double max_abs_position = 1e8;
+  /// |log scale| of a keyframe's VO pose (scale within [1e-6, 1e6]),
+  double max_abs_log_scale = 13.8;
+  /// and the largest entry of an odometry information matrix (sigma >= 1e-6).
+  double max_information = 1e12;
 };
 
 enum class FactorKind : std::uint8_t { kPrior, kOdometry, kInterRange, kAnchorRange, kBiasPrior };

@@ -1,0 +1,117 @@
+// Fuzz targets: UWB device lines, configuration files, trajectory files.
+#include <unistd.h>
+
+#include <cmath>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "covor/agent/agent_config.h"
+#include "covor/ranging/line_protocols.h"
+#include "covor/vo/trajectory_io.h"
+#include "fuzz_targets.h"
+
+namespace covor::fuzz {
+namespace {
+
+/// A temporary file holding the bytes, removed at scope exit.
+class TempFile {
+ public:
+  TempFile(const std::uint8_t* data, std::size_t size, const char* suffix) {
+    std::string tmpl = std::string("/tmp/covor-fuzz-XXXXXX") + suffix;
+    const int fd = mkstemps(tmpl.data(), static_cast<int>(std::string(suffix).size()));
+    FUZZ_CHECK(fd >= 0);
+    std::size_t done = 0;
+    while (done < size) {
+      const ssize_t w = ::write(fd, data + done, size - done);
+      FUZZ_CHECK(w > 0);
+      done += static_cast<std::size_t>(w);
+    }
+    ::close(fd);
+    path_ = tmpl;
+  }
+  ~TempFile() { ::unlink(path_.c_str()); }
+  TempFile(const TempFile&) = delete;
+  TempFile& operator=(const TempFile&) = delete;
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+void checkSamples(const std::vector<ranging::RangeSample>& out, const ranging::DecoderConfig& c) {
+  for (const auto& s : out) {
+    FUZZ_CHECK(std::isfinite(s.t));
+    FUZZ_CHECK(std::isfinite(s.range) && s.range >= 0.0 && s.range <= c.max_range);
+    FUZZ_CHECK(std::isfinite(s.sigma) && s.sigma > 0.0);
+    FUZZ_CHECK(s.agent == c.agent);
+  }
+}
+
+}  // namespace
+
+void uwbLines(const std::uint8_t* data, std::size_t size) {
+  ranging::DecoderConfig c;
+  c.agent = 3;
+  // The first byte splits the input into chunks, as reads from a serial port do.
+  const std::size_t chunk = size == 0 ? 1 : 1 + data[0] % 64;
+  for (const std::string protocol : {"dwm1001", "covor"}) {
+    auto decoder = ranging::makeDecoder(protocol, c);
+    FUZZ_CHECK(decoder != nullptr);
+    ranging::LineSplitter split(256);
+    ranging::DecodeStats stats;
+    std::vector<std::string> lines;
+    std::vector<ranging::RangeSample> out;
+    double t_host = 100.0;
+    for (std::size_t i = 0; i < size; i += chunk) {
+      const std::size_t n = std::min(chunk, size - i);
+      lines.clear();
+      split.process(std::string_view(reinterpret_cast<const char*>(data) + i, n), lines, stats);
+      for (const auto& line : lines) {
+        FUZZ_CHECK(line.size() <= 256);
+        t_host += 0.01;
+        decoder->process(line, t_host, out, stats);
+      }
+    }
+    checkSamples(out, c);
+    FUZZ_CHECK(stats.samples == out.size());
+  }
+}
+
+void agentConfig(const std::uint8_t* data, std::size_t size) {
+  TempFile f(data, size, ".json");
+  try {
+    const agent::AgentConfig c = agent::parseAgentConfig(f.path());
+    FUZZ_CHECK(c.rate > 0.0 && std::isfinite(c.rate));
+    FUZZ_CHECK(c.domain_id <= 232);
+    FUZZ_CHECK(c.output_period_s > 0.0 && c.flush_period_s > 0.0);
+  } catch (const config::ConfigError& e) {
+    FUZZ_CHECK(!e.path().empty());
+  }
+}
+
+void trajectoryFile(const std::uint8_t* data, std::size_t size) {
+  TempFile f(data, size, ".txt");
+  auto check = [](const vo::Trajectory& traj) {
+    for (const auto& p : traj) {
+      FUZZ_CHECK(std::isfinite(p.t));
+      FUZZ_CHECK(p.S_W_C.translation().allFinite() && p.S_W_C.quat().coeffs().allFinite());
+      FUZZ_CHECK(std::abs(p.S_W_C.quat().norm() - 1.0) < 1e-6);
+    }
+  };
+  try {
+    check(vo::readKitti(f.path()));
+  } catch (const std::runtime_error&) {
+  }
+  try {
+    check(vo::readTum(f.path()));
+  } catch (const std::runtime_error&) {
+  }
+  try {
+    check(vo::readAny(f.path()));
+  } catch (const std::runtime_error&) {
+  }
+}
+
+}  // namespace covor::fuzz

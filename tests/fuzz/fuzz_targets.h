@@ -1,0 +1,37 @@
+// Fuzz targets: each takes arbitrary bytes and drives one input boundary of
+// CoVOR (UWB device lines, peers' samples into the swarm graph and solver,
+// configuration files, trajectory files). They return normally for every
+// input; a broken invariant aborts (FUZZ_CHECK), so that libFuzzer
+// (tests/fuzz/libfuzzer_main.cc, -DCOVOR_FUZZ=ON with clang) and the
+// deterministic corpus test (tests/test_fuzz.cc, in the normal suite) both
+// catch it.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+namespace covor::fuzz {
+
+/// Bytes -> LineSplitter -> the DWM1001 and CoVOR line decoders.
+void uwbLines(const std::uint8_t* data, std::size_t size);
+/// Bytes -> a script of keyframes, ranges, duplicates and updates from three
+/// agents, with extreme and non-finite values mixed in, into a SwarmGraph and
+/// its FusionSolver.
+void swarmGraph(const std::uint8_t* data, std::size_t size);
+/// Bytes -> a JSON file -> parseAgentConfig (a ConfigError or a valid config).
+void agentConfig(const std::uint8_t* data, std::size_t size);
+/// Bytes -> a trajectory file -> the KITTI and TUM readers.
+void trajectoryFile(const std::uint8_t* data, std::size_t size);
+
+[[noreturn]] inline void fuzzFail(const char* what, const char* file, int line) {
+  std::fprintf(stderr, "%s:%d: fuzz invariant broken: %s\n", file, line, what);
+  std::abort();
+}
+
+}  // namespace covor::fuzz
+
+#define FUZZ_CHECK(cond) \
+  ((cond) ? (void)0 : ::covor::fuzz::fuzzFail(#cond, __FILE__, __LINE__))
