@@ -22,6 +22,9 @@ endif()
 
 function(covor_test name)
   add_executable(${name} ${ARGN})
+  if(COVOR_SANITIZE)
+    target_sources(${name} PRIVATE lsan_suppressions.cc)
+  endif()
   target_link_libraries(${name} PRIVATE GTest::gtest GTest::gmock GTest::gtest_main)
   covor_warnings(${name})
   # One variable only: gtest_discover_tests splits a ;-list of them into
@@ -89,6 +92,9 @@ endif()
 
 covor_test(test_vo test_vo.cc)
 target_link_libraries(test_vo PRIVATE covor::vo)
+if(COVOR_SANITIZE)
+  target_sources(test_vo PRIVATE asan_slow_unwind.cc)
+endif()
 add_test(NAME agent_builtin_vo_kitti06 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vo_agent_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_builtin_vo_kitti06 PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE
                      ENVIRONMENT "COVOR_SHARED_DATA=${COVOR_SHARED_DATA_DIR}")
