@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <string>
 #include <random>
 #include <thread>
@@ -61,6 +62,20 @@ int main(int argc, char** argv) {
     covor_msg_KeyframeMsg u = c;
     u.agent = 999;
     w_kf.write(&u);
+    // Finite but absurd poses for ids a real agent is about to publish (a log
+    // scale of -3e38 once aborted every daemon that connected it): rejected
+    // as out of bounds, and the real keyframe of that id is accepted later.
+    covor_msg_KeyframeMsg x = c;
+    for (auto& v : x.corr) v = 0;
+    x.agent = static_cast<std::uint16_t>(1 + rng() % 3);
+    x.id = 10 + static_cast<std::uint32_t>(sent / 10 % 200);
+    x.t_us = static_cast<std::int64_t>(x.id) * 1000000;
+    if (rng() % 2) {
+      x.log_s = -3e38f;
+    } else {
+      x.p[2] = 3e38f;
+    }
+    w_kf.write(&x);
     // Ranges: NaN, negative, absurd, unknown anchor, self range.
     covor_msg_InterRangeMsg r{};
     r.agent_a = 1;
@@ -88,8 +103,11 @@ int main(int argc, char** argv) {
     a.range = 10;
     a.sigma = 0.1f;
     w_ar.write(&a);
+    a.anchor = 0;  // the real anchor, at a time beyond any plausible mission
+    a.t_us = std::numeric_limits<std::int64_t>::max() - static_cast<std::int64_t>(rng() % 1000);
+    w_ar.write(&a);
     for (auto* w : {&w_kf, &w_ir, &w_ar}) w->flush();
-    sent += 9;
+    sent += 11;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   std::printf("rogue peer sent %llu bad samples\n", static_cast<unsigned long long>(sent));

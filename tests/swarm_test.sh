@@ -32,6 +32,10 @@ if "--rogue" in args:
         s = json.load(open(f))
         rejected += sum(s["counters"]["rejected"].values())
         malformed += s["malformed_messages"]
+        # The rogue's finite but absurd keyframes and range times (one such
+        # keyframe used to abort every daemon that connected it).
+        absurd = s["counters"]["rejected"].get("value beyond its plausible bound", 0)
+        check(absurd > 0, "%s: %d out-of-bounds samples rejected" % (f, absurd))
     check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
 sys.exit(0 if ok else 1)
 PY
