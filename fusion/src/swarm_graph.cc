@@ -213,6 +213,7 @@ void SwarmGraph::resetToDeadReckoning() {
       if (k == 0) {
         (ag.setup.S_G_L * n.meas.S_L_Ck).toParams(n.S_G_C.data());
       } else {
+        assert(prev != nullptr && "active keyframes are a prefix from id 0");
         const Sim3d Z = prev->meas.S_L_Ck.inverse() * n.meas.S_L_Ck;
         (paramsToSim3(prev->S_G_C) * Z).toParams(n.S_G_C.data());
       }

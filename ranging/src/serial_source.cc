@@ -8,8 +8,14 @@
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
+#include <system_error>
 
 namespace covor::ranging {
+
+namespace {
+// strerror is not thread-safe; the serial thread runs beside others.
+std::string errnoText() { return std::system_category().message(errno); }
+}  // namespace
 
 int baudConstant(int baud) {
   switch (baud) {
@@ -29,10 +35,10 @@ SerialPort::SerialPort(const std::string& path, int baud) {
   const int speed = baudConstant(baud);
   if (speed < 0) throw std::runtime_error("unsupported baud rate " + std::to_string(baud));
   fd_ = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-  if (fd_ < 0) throw std::runtime_error(path + ": " + std::strerror(errno));
+  if (fd_ < 0) throw std::runtime_error(path + ": " + errnoText());
   termios tio{};
   if (::tcgetattr(fd_, &tio) != 0) {
-    const std::string why = std::strerror(errno);
+    const std::string why = errnoText();
     ::close(fd_);
     fd_ = -1;
     throw std::runtime_error(path + ": not a terminal (" + why + ")");
@@ -45,7 +51,7 @@ SerialPort::SerialPort(const std::string& path, int baud) {
   ::cfsetispeed(&tio, static_cast<speed_t>(speed));
   ::cfsetospeed(&tio, static_cast<speed_t>(speed));
   if (::tcsetattr(fd_, TCSANOW, &tio) != 0) {
-    const std::string why = std::strerror(errno);
+    const std::string why = errnoText();
     ::close(fd_);
     fd_ = -1;
     throw std::runtime_error(path + ": cannot configure (" + why + ")");
@@ -143,7 +149,7 @@ std::size_t SerialSource::poll(std::chrono::milliseconds timeout, std::vector<Ra
   const ssize_t n = ::read(port_->fd(), buf, sizeof buf);
   if (n < 0) {
     if (errno == EAGAIN || errno == EINTR) return 0;
-    disconnect(now, std::strerror(errno));
+    disconnect(now, errnoText().c_str());
     return 0;
   }
   if (n == 0) {
