@@ -98,6 +98,14 @@ TEST(Fuzz, SwarmGraphSamplesAndUpdates) {
   fuzzCorpus(covor::fuzz::swarmGraph, seeds, 300);
 }
 
+TEST(Fuzz, WireSamples) {
+  std::mt19937_64 rng(kSeed + 1);
+  std::printf("seed %llu\n", static_cast<unsigned long long>(kSeed + 1));
+  std::vector<Bytes> seeds;
+  for (int i = 0; i < 40; ++i) seeds.push_back(randomBytes(rng, 100 + rng() % 3000));
+  fuzzCorpus(covor::fuzz::wireSamples, seeds, 2000);
+}
+
 TEST(Fuzz, AgentConfigFiles) {
   const std::string src = covor::test::sourceDir();
   const std::vector<Bytes> seeds = {

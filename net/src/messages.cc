@@ -61,7 +61,7 @@ std::optional<fusion::KeyframeMeasurement> fromMsg(const covor_msg_KeyframeMsg& 
       cov(i, j) = cov(j, i) = (w.corr[k++] / 127.0) * w.sd[i] * w.sd[j];
     }
   m.info_odom = cov.inverse();
-  m.info_odom = 0.5 * (m.info_odom + m.info_odom.transpose());  // exact symmetry
+  m.info_odom = fusion::symmetrised(m.info_odom);  // exactly symmetric
   return m;
 }
 

@@ -21,6 +21,9 @@ void uwbLines(const std::uint8_t* data, std::size_t size);
 /// agents, with extreme and non-finite values mixed in, into a SwarmGraph and
 /// its FusionSolver.
 void swarmGraph(const std::uint8_t* data, std::size_t size);
+/// Bytes -> own measurements of any value through the wire conversion, and
+/// raw DDS message structs from peers through fromMsg, into a SwarmGraph.
+void wireSamples(const std::uint8_t* data, std::size_t size);
 /// Bytes -> a JSON file -> parseAgentConfig (a ConfigError or a valid config).
 void agentConfig(const std::uint8_t* data, std::size_t size);
 /// Bytes -> a trajectory file -> the KITTI and TUM readers.

@@ -306,7 +306,7 @@ fusion::KeyframeMeasurement MonoVo::toMeasurement(const Keyframe& kf, const Keyf
                                                                 : Eigen::Matrix3d::Zero());
     cov(6, 6) = s_drift * s_drift;
     m.info_odom = cov.inverse();
-    m.info_odom = 0.5 * (m.info_odom + m.info_odom.transpose());
+    m.info_odom = fusion::symmetrised(m.info_odom);  // exactly symmetric
   }
   return m;
 }

@@ -72,6 +72,14 @@ inline Mat7 makeInformation(double sigma_trans, double sigma_rot, double sigma_l
   return d.asDiagonal();
 }
 
+/// (A + A^T) / 2, exactly symmetric. Written `A = 0.5 * (A + A.transpose())`
+/// in place, Eigen reads coefficients it has already overwritten (aliasing),
+/// and the result is not symmetric (found by tests/fuzz).
+inline Mat7 symmetrised(const Mat7& A) {
+  Mat7 S = A + A.transpose();
+  return 0.5 * S;
+}
+
 /// The same with a standard deviation per rotation axis (of the tangent).
 inline Mat7 makeInformation(double sigma_trans, const Eigen::Vector3d& sigma_rot,
                             double sigma_log_scale) {

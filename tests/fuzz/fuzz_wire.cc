@@ -1,0 +1,99 @@
+// Fuzz target: the DDS boundary. Own measurements of any value go through
+// the wire conversion (toMsg, as published, and quantise, as inserted), and
+// raw message bytes from a peer through fromMsg; everything ends in a graph.
+#include <cmath>
+#include <cstring>
+
+#include "covor/fusion/swarm_graph.h"
+#include "covor/net/messages.h"
+#include "fuzz_input.h"
+#include "fuzz_targets.h"
+
+namespace covor::fuzz {
+
+namespace {
+template <typename Msg>
+Msg rawMessage(FuzzInput& in) {
+  Msg m;
+  auto* bytes = reinterpret_cast<unsigned char*>(&m);
+  for (std::size_t i = 0; i < sizeof m; ++i) bytes[i] = in.u8();
+  return m;
+}
+
+void checkKeyframe(const fusion::KeyframeMeasurement& m) {
+  // What fromMsg returns is either finite or left for the graph to reject;
+  // its information is exactly symmetric, as the graph's check requires.
+  FUZZ_CHECK((m.info_odom - m.info_odom.transpose()).cwiseAbs().maxCoeff() == 0.0 ||
+             !m.info_odom.allFinite());
+}
+}  // namespace
+
+void wireSamples(const std::uint8_t* data, std::size_t size) {
+  FuzzInput in(data, size);
+  std::vector<fusion::AgentSetup> setups(3);
+  for (std::size_t k = 0; k < setups.size(); ++k) setups[k].id = static_cast<fusion::AgentId>(k + 1);
+  fusion::Anchor anchor;
+  fusion::SwarmGraph graph({}, setups, {anchor});
+  for (int op = 0; op < 200 && !in.done(); ++op) {
+    switch (in.u8() % 6) {
+      case 0: {  // own keyframe, any values
+        fusion::KeyframeMeasurement m;
+        m.agent = 1 + in.u8() % 3;
+        m.id = in.u8() % 8;
+        m.t = in.pick(0.1 * m.id);
+        m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond(in.pick(1.0), in.pick(0.0), 0.0, 0.0),
+                                 Eigen::Vector3d(in.pick(0.0), 0.0, in.pick(1.0 * m.id)), in.pick(0.0));
+        m.info_odom = fusion::makeInformation(0.02, 0.002, 0.01);
+        const std::uint8_t r = in.u8() % 7, c = in.u8() % 7;
+        m.info_odom(r, c) = m.info_odom(c, r) = in.pick(m.info_odom(r, c));
+        const covor_msg_KeyframeMsg w = net::toMsg(m);
+        (void)w;
+        const fusion::KeyframeMeasurement q = net::quantise(m);
+        checkKeyframe(q);
+        graph.addKeyframe(q);
+        break;
+      }
+      case 1: {  // own ranges, any values
+        const fusion::InterRangeMeasurement m{1 + in.u8() % 3u, 1 + in.u8() % 3u, in.pick(0.5),
+                                              in.pick(10.0), in.pick(0.1)};
+        (void)net::toMsg(m, in.pick(3.0));
+        graph.addInterRange(net::quantise(m));
+        const fusion::AnchorRangeMeasurement a{1 + in.u8() % 3u, 0, in.pick(0.5), in.pick(100.0),
+                                               in.pick(0.1)};
+        (void)net::toMsg(a, in.pick(3.0));
+        graph.addAnchorRange(net::quantise(a));
+        break;
+      }
+      case 2: {
+        const auto w = rawMessage<covor_msg_KeyframeMsg>(in);
+        if (const auto m = net::fromMsg(w)) {
+          checkKeyframe(*m);
+          graph.addKeyframe(*m);
+        }
+        break;
+      }
+      case 3: graph.addInterRange(net::fromMsg(rawMessage<covor_msg_InterRangeMsg>(in))); break;
+      case 4: graph.addAnchorRange(net::fromMsg(rawMessage<covor_msg_AnchorRangeMsg>(in))); break;
+      default: {  // a peer's message with a valid frame but one field replaced
+        covor_msg_KeyframeMsg w{};
+        w.agent = static_cast<std::uint16_t>(1 + in.u8() % 3);
+        w.id = in.u8() % 8;
+        w.t_us = static_cast<std::int64_t>(w.id) * 100000;
+        w.q[3] = 1.0f;
+        for (float& s : w.sd) s = 0.01f;
+        const std::uint8_t field = in.u8() % 4;
+        const float v = static_cast<float>(in.rawDouble());
+        if (field == 0) w.p[2] = v;
+        if (field == 1) w.log_s = v;
+        if (field == 2) w.sd[in.u8() % 7] = v;
+        if (field == 3) w.corr[in.u8() % 21] = static_cast<std::int8_t>(in.u8());
+        if (const auto m = net::fromMsg(w)) {
+          checkKeyframe(*m);
+          graph.addKeyframe(*m);
+        }
+      }
+    }
+  }
+}
+
+}  // namespace covor::fuzz
