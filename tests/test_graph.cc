@@ -9,6 +9,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <memory>
 #include <random>
 
 #include "covor/agent/scenario.h"
@@ -201,6 +202,35 @@ TEST(SwarmGraph, EarlyRangesWaitForTheirKeyframes) {
   std::size_t ranges = 0;
   for (const auto& f : g.factors()) ranges += f.is_range;
   EXPECT_EQ(ranges, 2u);
+
+  // A range that waited for an agent's first keyframe and is older than it
+  // is rejected when the keyframe comes, as in the other arrival order; it
+  // does not wait for ever. Both orders end in the same state.
+  auto run = [](bool range_first) {
+    auto g2 = std::make_unique<SwarmGraph>(GraphConfig{}, std::vector<AgentSetup>{setup(1), setup(2)},
+                                           std::vector<Anchor>{Anchor{}});
+    const InterRangeMeasurement early{1, 2, 0.5, 5.0, 0.1};
+    const AnchorRangeMeasurement early_anchor{2, 0, 0.5, 5.0, 0.1};
+    if (range_first) {
+      EXPECT_EQ(g2->addInterRange(early).status, AddResult::Status::kPending);
+      EXPECT_EQ(g2->addAnchorRange(early_anchor).status, AddResult::Status::kPending);
+    }
+    g2->addKeyframe(kf(1, 0, 0.0, 0.0));
+    g2->addKeyframe(kf(1, 1, 2.0, 1.0));
+    g2->addKeyframe(kf(2, 0, 1.0, 5.0));  // agent 2 starts after the range
+    g2->addKeyframe(kf(2, 1, 2.0, 6.0));
+    if (!range_first) {
+      EXPECT_EQ(g2->addInterRange(early).reason, Reject::kBeforeFirstKeyframe);
+      EXPECT_EQ(g2->addAnchorRange(early_anchor).reason, Reject::kBeforeFirstKeyframe);
+    }
+    EXPECT_EQ(g2->numPending(), 0u) << range_first;
+    EXPECT_EQ(g2->counters().inter_ranges + g2->counters().anchor_ranges, 0u) << range_first;
+    EXPECT_EQ(g2->counters().rejected[static_cast<std::size_t>(Reject::kBeforeFirstKeyframe)], 2u)
+        << range_first;
+    EXPECT_TRUE(g2->measurements().inter.empty()) << range_first;
+    return g2->factors().size();
+  };
+  EXPECT_EQ(run(true), run(false));
 }
 
 TEST(SwarmGraph, BatchIsIndependentOfInsertionOrder) {

@@ -385,15 +385,33 @@ AddResult SwarmGraph::addAnchorRange(const AnchorRangeMeasurement& m) {
 }
 
 void SwarmGraph::retryPending() {
+  // A range that waited for an agent's first keyframe and turns out to be
+  // older than it is rejected now, as it would have been had the keyframe
+  // come first: the graph's state does not depend on the arrival order, and
+  // the range does not wait for ever.
+  Bracket tmp{};
+  auto before = [&](AgentId a, double t) { return bracket(a, t, &tmp) == BracketStatus::kBefore; };
   for (auto it = pending_inter_.begin(); it != pending_inter_.end();) {
-    if (tryAddInter(it->second)) {
+    const InterRangeMeasurement& m = it->second;
+    if (tryAddInter(m)) {
+      it = pending_inter_.erase(it);
+    } else if (before(m.agent_a, m.t) || before(m.agent_b, m.t)) {
+      seen_inter_.erase(it->first);
+      --counters_.inter_ranges;
+      reject(Reject::kBeforeFirstKeyframe);
       it = pending_inter_.erase(it);
     } else {
       ++it;
     }
   }
   for (auto it = pending_anchor_.begin(); it != pending_anchor_.end();) {
-    if (tryAddAnchor(it->second)) {
+    const AnchorRangeMeasurement& m = it->second;
+    if (tryAddAnchor(m)) {
+      it = pending_anchor_.erase(it);
+    } else if (before(m.agent, m.t)) {
+      seen_anchor_.erase(it->first);
+      --counters_.anchor_ranges;
+      reject(Reject::kBeforeFirstKeyframe);
       it = pending_anchor_.erase(it);
     } else {
       ++it;

@@ -57,11 +57,11 @@ void swarmGraph(const std::uint8_t* data, std::size_t size) {
 
   std::map<fusion::AgentId, AgentTrack> track;
   std::vector<Sample> sent;
-  std::uint64_t rejected = 0;
+  std::array<std::uint64_t, static_cast<std::size_t>(fusion::Reject::kCount)> rejected{};
   auto account = [&](const AddResult& r, const Sample& s) {
     if (r.status == AddResult::Status::kRejected) {
       FUZZ_CHECK(r.reason != fusion::Reject::kCount);
-      ++rejected;
+      ++rejected[static_cast<std::size_t>(r.reason)];
     } else {
       FUZZ_CHECK(r.reason == fusion::Reject::kCount);
       sent.push_back(s);
@@ -136,8 +136,13 @@ void swarmGraph(const std::uint8_t* data, std::size_t size) {
       if (const auto* k = std::get_if<fusion::KeyframeMeasurement>(&s)) r = graph.addKeyframe(*k);
       if (const auto* i = std::get_if<fusion::InterRangeMeasurement>(&s)) r = graph.addInterRange(*i);
       if (const auto* c = std::get_if<fusion::AnchorRangeMeasurement>(&s)) r = graph.addAnchorRange(*c);
-      FUZZ_CHECK(r.status == AddResult::Status::kDuplicate);
-      FUZZ_CHECK(graph.counters().duplicates == dups + 1);
+      // Unless it was a range that waited for a first keyframe older than
+      // itself and was dropped when that came.
+      const bool dropped = r.reason == fusion::Reject::kBeforeFirstKeyframe &&
+                           !std::holds_alternative<fusion::KeyframeMeasurement>(s);
+      FUZZ_CHECK(r.status == AddResult::Status::kDuplicate || dropped);
+      FUZZ_CHECK(graph.counters().duplicates == dups + (dropped ? 0 : 1));
+      if (dropped) ++rejected[static_cast<std::size_t>(r.reason)];
     } else if (code == 6 && updates < 40) {
       ++updates;
       solver.update();
@@ -150,7 +155,13 @@ void swarmGraph(const std::uint8_t* data, std::size_t size) {
       }
     }
   }
-  FUZZ_CHECK(graph.counters().totalRejected() == rejected);
+  // Every rejection is counted once with its reason; ranges dropped from the
+  // pending buffer when a first keyframe arrives are counted then.
+  for (std::size_t i = 0; i < rejected.size(); ++i) {
+    const bool deferred = i == static_cast<std::size_t>(fusion::Reject::kBeforeFirstKeyframe);
+    FUZZ_CHECK(deferred ? graph.counters().rejected[i] >= rejected[i]
+                        : graph.counters().rejected[i] == rejected[i]);
+  }
   solver.finish();
   // Whatever was accepted, the estimate stays finite.
   for (const auto a : graph.agentIds()) {
