@@ -67,8 +67,8 @@ struct GraphConfig {
   double max_abs_position = 1e8;
   /// |log scale| of a keyframe's VO pose (scale within [1e-6, 1e6]),
   double max_abs_log_scale = 13.8;
-  /// and the largest entry of an odometry information matrix (sigma >= 1e-6).
-  double max_information = 1e12;
+  /// and the largest entry of an odometry information matrix (sigma >= 1e-8).
+  double max_information = 1e16;
 };
 
 enum class FactorKind : std::uint8_t { kPrior, kOdometry, kInterRange, kAnchorRange, kBiasPrior };
