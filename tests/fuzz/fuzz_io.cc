@@ -1,8 +1,8 @@
 // Fuzz targets: UWB device lines, configuration files, trajectory files.
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
-#include <fstream>
 #include <stdexcept>
 #include <string>
 #include <vector>

@@ -2,7 +2,7 @@
 // the wire conversion (toMsg, as published, and quantise, as inserted), and
 // raw message bytes from a peer through fromMsg; everything ends in a graph.
 #include <cmath>
-#include <cstring>
+#include <vector>
 
 #include "covor/fusion/swarm_graph.h"
 #include "covor/net/messages.h"
@@ -46,8 +46,7 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
         m.info_odom = fusion::makeInformation(0.02, 0.002, 0.01);
         const std::uint8_t r = in.u8() % 7, c = in.u8() % 7;
         m.info_odom(r, c) = m.info_odom(c, r) = in.pick(m.info_odom(r, c));
-        const covor_msg_KeyframeMsg w = net::toMsg(m);
-        (void)w;
+        (void)net::toMsg(m);  // as published
         const fusion::KeyframeMeasurement q = net::quantise(m);
         checkKeyframe(q);
         graph.addKeyframe(q);
