@@ -66,7 +66,8 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 # and 110 the swarms below, 106 AgentNode.ThreeAgentsInOneProcessAgree, 107
 # sigterm_test.sh, 108 AgentNode.RefusedCredentialsFailTheStart, 109
 # vo_agent_test.sh, 111 AgentNode.ARestartAfterThePeersLeftLosesNothing, 112
-# vo_restart_test.sh, 113 DdsLogRoute (refused before it opens).
+# vo_restart_test.sh, 113 DdsLogRoute (refused before it opens), 114
+# AgentNode.RunsTheBuiltInVoOnALiveDistortedCamera.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
@@ -119,6 +120,11 @@ set_tests_properties(agent_builtin_vo_restart PROPERTIES TIMEOUT 180 RUN_SERIAL 
 
 covor_test(test_journal test_journal.cc)
 target_link_libraries(test_journal PRIVATE covor::agent)
+
+covor_test(test_camera test_camera.cc)
+target_link_libraries(test_camera PRIVATE covor::agent)
+covor_test(test_live_camera test_live_camera.cc)
+target_link_libraries(test_live_camera PRIVATE covor::agent)
 
 covor_test(test_dds_log test_dds_log.cc)
 target_link_libraries(test_dds_log PRIVATE covor::agent)

@@ -151,7 +151,36 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
                       "\"/dev/ttyACM0\", \"baud\": 12345}}"),
             "/ranging/baud");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\"}}"),
+            "/odometry/camera");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"lidar\"}}"),
             "/odometry/source");
+  // A live camera: real time, a device, a calibration with its size and a
+  // distortion of 4 or 5 numbers.
+  const std::string cam = "\"camera\": {\"device\": \"/dev/video0\"}";
+  const std::string cal = "\"fx\": 700, \"fy\": 700, \"cx\": 320, \"cy\": 240";
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam + "}}"),
+            "/odometry/calibration");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": 5, " + scen + ", \"odometry\": {\"source\": \"camera\", " +
+                      cam + ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480}}}"),
+            "/rate");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
+                      ", \"calibration\": {" + cal + "}}}"),
+            "/odometry/calibration/width");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
+                      ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480, \"distortion\": [0.1, 0]}}}"),
+            "/odometry/calibration/distortion");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
+                      ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480, \"distortion\": [0.1, 0, \"x\", 0]}}}"),
+            "/odometry/calibration/distortion/2");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", \"camera\": "
+                      "{\"device\": \"0\", \"width\": 1280}, \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480}}}"),
+            "/odometry/camera/width");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
+                      ", \"calibration\": {\"fx\": -1, \"fy\": 700, \"cx\": 320, \"cy\": 240, \"width\": 640, \"height\": 480}}}"),
+            "/odometry/calibration/fx");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"video\", \"video\": \"/nope.avi\", "
+                      "\"calibration\": {" + cal + "}}}"),
+            "/odometry/video");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"fusion\": {\"solver\": {\"window\": 0}}}"),
             "/fusion/solver/window");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"swarm\": {\"agents\": [{\"id\": 1, \"S_G_L\": {\"t\": [0,0], "
@@ -168,6 +197,7 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));
+  EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/rover.json"));
 }
 
 TEST(AgentNode, RefusedCredentialsFailTheStart) {

@@ -421,5 +421,5 @@ TEST(VoSources, TumEurocAndVideoLayouts) {
     ++n;
   }
   EXPECT_EQ(n, images.size());
-  EXPECT_THROW(openVideo((root / "missing.avi").string(), smallCamera()), std::runtime_error);
+  EXPECT_THROW(openVideo((root / "missing.avi").string(), CameraCalibration{smallCamera(), {}, 0, 0}), std::runtime_error);
 }

@@ -3,6 +3,8 @@ add_library(covor_vo
   src/trajectory_io.cc
   src/simulated_vo.cc
   src/frame_source.cc
+  src/undistorter.cc
+  src/live_camera.cc
   src/mono_vo.cc
   src/local_ba.cc
   src/renderer.cc)

@@ -1,5 +1,6 @@
 #include "covor/agent/agent_config.h"
 
+#include <cmath>
 #include <filesystem>
 
 #include "covor/config/json_config.h"
@@ -23,6 +24,43 @@ fusion::Sim3d parsePose(const Node& n) {
 void requireFile(const Node& n, const std::string& key, const std::string& path) {
   if (!std::filesystem::exists(path)) throw ConfigError(n.pathOf(key), "file not found: " + path);
 }
+}  // namespace
+
+namespace {
+
+// A real camera's calibration: the raw image's intrinsics, its distortion
+// (OpenCV's k1 k2 p1 p2 [k3]) and the size they hold for. A live camera needs
+// the size (a wrong one would silently misuse the intrinsics); a video may
+// take the file's own.
+vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required) {
+  n.allowOnly({"fx", "fy", "cx", "cy", "distortion", "width", "height"});
+  vo::CameraCalibration c;
+  c.pinhole.fx = n.number("fx", 1e-3, 1e6);
+  c.pinhole.fy = n.number("fy", 1e-3, 1e6);
+  c.pinhole.cx = n.number("cx", -1e5, 1e5);
+  c.pinhole.cy = n.number("cy", -1e5, 1e5);
+  const bool sized = n.has("width") || n.has("height");
+  if (size_required || sized) {
+    c.width = n.integer("width", 0, 1, 16384);
+    c.height = n.integer("height", 0, 1, 16384);
+    if (!n.has("width")) throw config::ConfigError(n.pathOf("width"), "required key is missing");
+    if (!n.has("height")) throw config::ConfigError(n.pathOf("height"), "required key is missing");
+  }
+  if (n.has("distortion")) {
+    const auto& d = n.json().at("distortion");
+    if (!d.is_array() || (d.size() != 4 && d.size() != 5))
+      throw config::ConfigError(n.pathOf("distortion"), "expected [k1, k2, p1, p2] or [k1, k2, p1, p2, k3]");
+    double k[5] = {0, 0, 0, 0, 0};
+    for (std::size_t i = 0; i < d.size(); ++i) {
+      if (!d[i].is_number() || !std::isfinite(d[i].get<double>()) || std::abs(d[i].get<double>()) > 100)
+        throw config::ConfigError(n.pathOf("distortion") + "/" + std::to_string(i), "expected a number in [-100, 100]");
+      k[i] = d[i].get<double>();
+    }
+    c.distortion = {k[0], k[1], k[2], k[3], k[4]};
+  }
+  return c;
+}
+
 }  // namespace
 
 AgentConfig parseAgentConfig(const std::string& file) {
@@ -140,7 +178,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
 
   {
     const Node o = root.child("odometry");
-    o.allowOnly({"source", "trajectory", "kitti", "stereo"});
+    o.allowOnly({"source", "trajectory", "kitti", "stereo", "video", "camera", "calibration"});
     c.odometry_source = o.string("source", "simulated");
     if (c.odometry_source == "simulated") {
       if (!c.use_scenario) throw ConfigError(o.pathOf("source"), "\"simulated\" odometry needs a \"scenario\"");
@@ -151,12 +189,33 @@ AgentConfig parseAgentConfig(const std::string& file) {
       c.images_kitti = o.string("kitti");
       requireFile(o, "kitti", c.images_kitti + "/calib.txt");
       c.images_stereo = o.boolean("stereo", false);
+    } else if (c.odometry_source == "video") {
+      c.video_path = o.string("video");
+      requireFile(o, "video", c.video_path);
+      if (!o.has("calibration")) throw ConfigError(o.pathOf("calibration"), "required for a video");
+      c.calibration = parseCalibration(o.child("calibration"), false);
     } else if (c.odometry_source == "camera") {
-      throw ConfigError(o.pathOf("source"), "a live camera needs its calibration; not supported by the "
-                                            "daemon yet (use \"images\", \"simulated\" or \"trajectory\")");
+      if (c.rate != 1.0)
+        throw ConfigError(root.pathOf("rate"), "a live camera runs in real time: rate must be 1");
+      if (!o.has("camera")) throw ConfigError(o.pathOf("camera"), "required: {\"device\": ...}");
+      const Node cam = o.child("camera");
+      cam.allowOnly({"device", "width", "height", "fps", "latency_s"});
+      if (!cam.has("device")) throw ConfigError(cam.pathOf("device"), "required key is missing");
+      c.camera.device = cam.string("device");
+      if (c.camera.device.empty()) throw ConfigError(cam.pathOf("device"), "must not be empty");
+      c.camera.width = cam.integer("width", 0, 0, 16384);
+      c.camera.height = cam.integer("height", 0, 0, 16384);
+      c.camera.fps = cam.number("fps", 0, 0, 1000);
+      c.camera.latency_s = cam.number("latency_s", 0, 0, 1);
+      if (!o.has("calibration")) throw ConfigError(o.pathOf("calibration"), "required for a camera");
+      c.calibration = parseCalibration(o.child("calibration"), true);
+      if (c.camera.width > 0 && c.camera.width != c.calibration.width)
+        throw ConfigError(cam.pathOf("width"), "differs from calibration/width");
+      if (c.camera.height > 0 && c.camera.height != c.calibration.height)
+        throw ConfigError(cam.pathOf("height"), "differs from calibration/height");
     } else {
-      throw ConfigError(o.pathOf("source"), "expected \"simulated\", \"trajectory\" or \"images\", got \"" +
-                                                c.odometry_source + "\"");
+      throw ConfigError(o.pathOf("source"), "expected \"simulated\", \"trajectory\", \"images\", \"video\" or "
+                                            "\"camera\", got \"" + c.odometry_source + "\"");
     }
   }
   {

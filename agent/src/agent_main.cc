@@ -8,7 +8,10 @@
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <cstdlib>
 #include <thread>
+
+#include <opencv2/core/utils/logger.hpp>
 
 #include "covor/agent/agent_node.h"
 #include "covor/agent/ceres_log.h"
@@ -58,6 +61,11 @@ int main(int argc, char** argv) {
   log->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
   const covor::agent::CeresLogRoute ceres_log(
       std::make_shared<spdlog::logger>(log->name() + ".ceres", log->sinks().begin(), log->sinks().end()));
+
+  // OpenCV prints every video back-end's failed attempt to open a camera
+  // (several lines per retry); the camera thread logs the failure itself.
+  // OPENCV_LOG_LEVEL in the environment still chooses otherwise.
+  if (!std::getenv("OPENCV_LOG_LEVEL")) cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
 
   // Signals are taken synchronously by this thread (no async handlers).
   sigset_t set;

@@ -1,5 +1,6 @@
 #include "covor/agent/agent_node.h"
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -19,6 +20,7 @@
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/frame_source.h"
+#include "covor/vo/live_camera.h"
 #include "covor/vo/mono_vo.h"
 #include "covor/vo/trajectory_io.h"
 
@@ -73,9 +75,16 @@ struct AgentNode::Impl {
   Traffic traffic;        ///< guarded by status_mutex
   FusionTally tally;      ///< fusion thread only
 
-  std::thread odo_thread, rng_thread, net_thread, fusion_thread;
+  std::thread odo_thread, rng_thread, net_thread, fusion_thread, cam_thread;
   std::unique_ptr<net::Participant> pp;  ///< opened by start(), before the threads
-  std::unique_ptr<vo::FrameSource> frames;  ///< "images" odometry
+  std::unique_ptr<vo::FrameSource> frames;  ///< "images" and "video" odometry
+  // "camera" odometry: the camera thread grabs, the VO takes the newest frame.
+  std::unique_ptr<vo::LiveCamera> live_cam;
+  BoundedQueue<vo::Frame> frame_q{2};
+  mutable std::mutex cam_mutex;
+  vo::LiveCameraStats cam_stats;  ///< guarded by cam_mutex (a copy of the camera thread's)
+  std::atomic<int> vo_losses{0};
+  bool builtInVo() const { return frames || live_cam; }
   // Fused pose of the agent's own latest keyframe, for the VO's map update.
   std::mutex fused_mutex;
   std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused_own;  ///< (id, S_G_Ck)
@@ -106,6 +115,7 @@ struct AgentNode::Impl {
   void openJournal();
   void openDds();
   void odometryLoop();
+  void cameraLoop();
   void rangingLoop();
   void netLoop();
   void fusionLoop();
@@ -154,6 +164,10 @@ void AgentNode::Impl::setUp() {
     }
   }
   if (cfg.odometry_source == "images") frames = vo::openKitti(cfg.images_kitti, cfg.images_stereo);
+  if (cfg.odometry_source == "video") frames = vo::openVideo(cfg.video_path, cfg.calibration);
+  if (cfg.odometry_source == "camera")  // opened by the camera thread, and re-opened when it goes away
+    live_cam = std::make_unique<vo::LiveCamera>(cfg.camera, cfg.calibration, vo::openCvCaptureDevice(cfg.camera),
+                                                [this] { return swarmNow(); });
   if (cfg.ranging_source == "simulated") {
     std::vector<ranging::RangeSample> sim;
     for (const auto& e : own_ranges) sim.push_back(e.range);
@@ -166,12 +180,42 @@ void AgentNode::Impl::setUp() {
   }
 }
 
+void AgentNode::Impl::cameraLoop() {
+  // Grabs as fast as the camera delivers; a VO slower than the camera takes
+  // the newest frame (the others are counted as dropped).
+  while (!stop.load()) {
+    auto g = live_cam->grab();
+    if (!g.event.empty()) {
+      if (g.frame || live_cam->stats().connected)
+        log->info("{}", g.event);
+      else
+        log->warn("{}", g.event);
+    }
+    {
+      std::lock_guard<std::mutex> lk(cam_mutex);
+      cam_stats = live_cam->stats();
+    }
+    if (g.frame) {
+      frame_q.pushLatest(std::move(*g.frame));
+    } else if (!live_cam->stats().connected) {
+      std::this_thread::sleep_for(std::chrono::duration<double>(std::clamp(live_cam->untilRetry(), 0.001, 0.05)));
+    }
+  }
+}
+
 void AgentNode::Impl::odometryLoop() {
-  if (frames) {
-    // The built-in VO on an image folder, paced by the frame times.
+  if (builtInVo()) {
+    // The built-in VO: on an image folder or a video, paced by the frame
+    // times; on a live camera, on frames stamped by the mission clock.
     vo::MonoVoConfig vc;
     vc.stereo = cfg.images_stereo;
-    vo::MonoVo vo_(cfg.agent_id, frames->camera(), vc);
+    vo::MonoVo vo_(cfg.agent_id, live_cam ? live_cam->camera() : frames->camera(), vc);
+    auto nextFrame = [&]() -> std::optional<vo::Frame> {
+      if (!live_cam) return frames->next();
+      while (!stop.load())
+        if (auto f = frame_q.pop(100ms)) return f;
+      return std::nullopt;
+    };
     std::map<fusion::KeyframeId, fusion::Sim3d> own_poses = std::move(restored_own_poses);  // S_L_Ck as published
     // A restart: the VO goes on after the journal's last own keyframe, from
     // the first frame after it.
@@ -184,15 +228,20 @@ void AgentNode::Impl::odometryLoop() {
       if (s.id == cfg.agent_id) S_G_L = s.S_G_L;
     std::optional<double> t0;
     while (!stop.load()) {
-      auto f = frames->next();
+      auto f = nextFrame();
       if (!f) break;
-      if (!t0) t0 = f->t;
-      f->t -= *t0;
+      if (!live_cam) {  // a recording's own times, from 0
+        if (!t0) t0 = f->t;
+        f->t -= *t0;
+      }
       if (resume_kf && f->t <= resume_kf->t) continue;
       if (!waitUntil(f->t)) break;
       if (!f->error.empty()) log->warn("frame {}: {}", f->index, f->error);
       const auto out = vo_.process(*f);
-      if (out.lost) log->warn("frame {}: tracking lost, re-initialising", f->index);
+      if (out.lost) {
+        log->warn("frame {}: tracking lost, re-initialising", f->index);
+        ++vo_losses;
+      }
       for (const auto& k : out.keyframes) {
         own_poses[k.id] = k.S_L_Ck;
         fusion_q.push({k, true, cfg.agent_id});
@@ -262,6 +311,7 @@ void AgentNode::Impl::openJournal() {
   if (!cfg.journal.enabled) return;
   // What determines the measurements: a journal of another set-up is refused.
   std::string tag = "odometry=" + cfg.odometry_source + " " + cfg.trajectory_path + cfg.images_kitti +
+                    cfg.video_path + (cfg.odometry_source == "camera" ? cfg.camera.device : "") +
                     (cfg.images_stereo ? " stereo" : "") + " ranging=" + cfg.ranging_source + " " + cfg.csv_path;
   if (cfg.use_scenario)
     tag += " scenario=" + cfg.gt_path + "|" + cfg.times_path + "|" + std::to_string(cfg.scenario.agents) + "|" +
@@ -540,6 +590,18 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
                     {"error", journal->error()}};
+  if (live_cam) {
+    std::lock_guard<std::mutex> lk(cam_mutex);
+    const auto& cs = cam_stats;
+    j["camera"] = {{"device", cfg.camera.device},     {"connected", cs.connected},
+                   {"frames", cs.frames},              {"dropped", frame_q.evicted()},
+                   {"opens", cs.opens},                {"open_failures", cs.open_failures},
+                   {"read_failures", cs.read_failures}, {"rejected_size", cs.rejected_size},
+                   {"rejected_format", cs.rejected_format}, {"rejected_time", cs.rejected_time},
+                   {"tracking_losses", vo_losses.load()}};
+  } else if (frames) {
+    j["vo"] = {{"tracking_losses", vo_losses.load()}};
+  }
   j["queues"] = {{"fusion", fusion_q.size()}, {"net", net_q.size()}, {"dropped", fusion_q.dropped() + net_q.dropped()}};
   {
     std::lock_guard<std::mutex> lk(status_mutex);
@@ -670,7 +732,7 @@ void AgentNode::Impl::fusionLoop() {
     }
     if (new_keyframe) fuse();
     journalFlush(false);
-    if (frames) {
+    if (builtInVo()) {
       if (auto last = graph.latest(cfg.agent_id)) {
         std::lock_guard<std::mutex> lk(fused_mutex);
         fused_own = std::make_pair(*last, *graph.estimate(cfg.agent_id, *last));
@@ -763,16 +825,18 @@ void AgentNode::start() {
   impl_->net_thread = std::thread([this] { impl_->netLoop(); });
   impl_->odo_thread = std::thread([this] { impl_->odometryLoop(); });
   impl_->rng_thread = std::thread([this] { impl_->rangingLoop(); });
+  if (impl_->live_cam) impl_->cam_thread = std::thread([this] { impl_->cameraLoop(); });
 }
 
 void AgentNode::requestStop() {
   impl_->stop = true;
   impl_->fusion_q.close();
   impl_->net_q.close();
+  impl_->frame_q.close();
 }
 
 void AgentNode::wait() {
-  for (auto* t : {&impl_->odo_thread, &impl_->rng_thread, &impl_->fusion_thread, &impl_->net_thread})
+  for (auto* t : {&impl_->cam_thread, &impl_->odo_thread, &impl_->rng_thread, &impl_->fusion_thread, &impl_->net_thread})
     if (t->joinable()) t->join();
 }
 

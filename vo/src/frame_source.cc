@@ -9,6 +9,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "covor/vo/undistorter.h"
+
 namespace covor::vo {
 namespace fs = std::filesystem;
 
@@ -74,29 +76,46 @@ class ImageListSource final : public FrameSource {
 
 class VideoSource final : public FrameSource {
  public:
-  VideoSource(const std::string& what, PinholeCamera cam) : cam_(cam) {
-    const bool device = !what.empty() && what.find_first_not_of("0123456789") == std::string::npos;
-    if (device ? !cap_.open(std::stoi(what)) : !cap_.open(what))
-      throw std::runtime_error(what + ": cannot open " + (device ? "camera" : "video"));
+  VideoSource(const std::string& path, CameraCalibration calib) {
+    if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": no such video file");
+    if (!cap_.open(path)) throw std::runtime_error(path + ": cannot open video (no backend decodes it)");
+    if (calib.width <= 0) {  // the file's own size
+      calib.width = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH));
+      calib.height = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT));
+      if (calib.distortion.any() && !(calib.width > 0 && calib.height > 0))
+        throw std::runtime_error(path + ": the video does not tell its frame size; give the calibrated size");
+    }
+    undistort_.emplace(calib);
   }
   std::optional<Frame> next() override {
-    cv::Mat bgr;
-    if (!cap_.read(bgr) || bgr.empty()) return std::nullopt;
+    cv::Mat raw;
+    if (!cap_.read(raw) || raw.empty()) return std::nullopt;
     Frame fr;
     fr.index = i_++;
     fr.t = cap_.get(cv::CAP_PROP_POS_MSEC) * 1e-3;
-    if (bgr.channels() == 3) {
-      cv::cvtColor(bgr, fr.gray, cv::COLOR_BGR2GRAY);
+    cv::Mat gray;
+    if (raw.channels() == 3) {
+      cv::cvtColor(raw, gray, cv::COLOR_BGR2GRAY);
+    } else if (raw.channels() == 4) {
+      cv::cvtColor(raw, gray, cv::COLOR_BGRA2GRAY);
     } else {
-      fr.gray = bgr;
+      gray = raw;
+    }
+    if (gray.depth() != CV_8U) {
+      fr.error = "frame " + std::to_string(fr.index) + ": not an 8-bit image";
+    } else if (auto rect = undistort_->process(gray)) {
+      fr.gray = std::move(*rect);
+    } else {
+      fr.error = "frame " + std::to_string(fr.index) + ": " + std::to_string(gray.cols) + "x" +
+                 std::to_string(gray.rows) + ", not the calibrated size";
     }
     return fr;
   }
-  const PinholeCamera& camera() const override { return cam_; }
+  const PinholeCamera& camera() const override { return undistort_->camera(); }
 
  private:
   cv::VideoCapture cap_;
-  PinholeCamera cam_;
+  std::optional<Undistorter> undistort_;
   std::size_t i_ = 0;
 };
 
@@ -173,8 +192,8 @@ std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCame
   return std::make_unique<ImageListSource>(files, times, camera);
 }
 
-std::unique_ptr<FrameSource> openVideo(const std::string& path_or_device, const PinholeCamera& camera) {
-  return std::make_unique<VideoSource>(path_or_device, camera);
+std::unique_ptr<FrameSource> openVideo(const std::string& path, const CameraCalibration& calib) {
+  return std::make_unique<VideoSource>(path, calib);
 }
 
 }  // namespace covor::vo

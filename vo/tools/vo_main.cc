@@ -5,23 +5,75 @@
 #include <cmath>
 #include <map>
 #include <cstdio>
+#include <cstdlib>
 #include <iostream>
 #include <string>
 
 #include "covor/fusion/metrics.h"
 #include "covor/vo/frame_source.h"
+#include "covor/vo/live_camera.h"
 #include "covor/vo/mono_vo.h"
 
 using namespace covor;
 
+namespace {
+
+std::vector<double> numberList(const std::string& opt, const std::string& v) {
+  std::vector<double> out;
+  std::size_t i = 0;
+  while (i <= v.size()) {
+    const std::size_t j = std::min(v.find(',', i), v.size());
+    const std::string item = v.substr(i, j - i);
+    char* end = nullptr;
+    const double x = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(x)) throw std::runtime_error(opt + ": '" + item + "' is not a number");
+    out.push_back(x);
+    i = j + 1;
+  }
+  return out;
+}
+
+// A live camera as a frame source for this tool: it ends when the device
+// cannot be opened at first, or fails after it ran (a stream that ended).
+class CameraFrames final : public vo::FrameSource {
+ public:
+  CameraFrames(const vo::LiveCameraConfig& c, const vo::CameraCalibration& calib)
+      : device_(c.device),
+        t0_(std::chrono::steady_clock::now()),
+        cam_(c, calib, vo::openCvCaptureDevice(c),
+             [this] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }) {}
+  std::optional<vo::Frame> next() override {
+    for (;;) {
+      auto g = cam_.grab();
+      if (!g.event.empty()) std::fprintf(stderr, "%s\n", g.event.c_str());
+      if (g.frame) return g.frame;
+      if (!cam_.stats().connected) {
+        if (cam_.stats().opens == 0) throw std::runtime_error("camera " + device_ + ": cannot open");
+        return std::nullopt;
+      }
+    }
+  }
+  const vo::PinholeCamera& camera() const override { return cam_.camera(); }
+
+ private:
+  std::string device_;
+  std::chrono::steady_clock::time_point t0_;
+  vo::LiveCamera cam_;
+};
+
+}  // namespace
+
 int main(int argc, char** argv) {
-  std::string kitti, tum, euroc, video, camera_dev, out;
+  std::string kitti, tum, euroc, video, camera_dev, out, gt_path, gt_times, distortion, size;
   bool stereo = false;
   long max_frames = -1;
   vo::PinholeCamera cam;
   const char* usage =
-      "usage: covor-vo (--kitti DIR | --tum DIR | --euroc DIR | --video FILE | --camera N) --out TRAJ.tum\n"
-      "                [--fx F --fy F --cx C --cy C] [--max-frames N] [--stereo]\n";
+      "usage: covor-vo (--kitti DIR | --tum DIR | --euroc DIR | --video FILE | --camera DEV) --out TRAJ.tum\n"
+      "                [--fx F --fy F --cx C --cy C [--distortion k1,k2,p1,p2[,k3]] [--size WxH]]\n"
+      "                [--gt POSES [--gt-times TIMES]] [--max-frames N] [--stereo]\n"
+      "  DEV: a device index (0), /dev/videoN, a stream URL or a GStreamer pipeline ending in appsink\n"
+      "  --gt: ground truth of the frames (KITTI or TUM), for the ATE of a video or camera\n";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -43,6 +95,10 @@ int main(int argc, char** argv) {
     else if (a == "--fy") cam.fy = std::stod(next());
     else if (a == "--cx") cam.cx = std::stod(next());
     else if (a == "--cy") cam.cy = std::stod(next());
+    else if (a == "--distortion") distortion = next();
+    else if (a == "--size") size = next();
+    else if (a == "--gt") gt_path = next();
+    else if (a == "--gt-times") gt_times = next();
     else if (a == "-h" || a == "--help") { std::cout << usage; return 0; }
     else { std::fprintf(stderr, "covor-vo: unknown option '%s'\n%s", a.c_str(), usage); return 2; }
   }
@@ -56,12 +112,35 @@ int main(int argc, char** argv) {
     if (need_cam && !(cam.fx > 0 && cam.fy > 0))
       throw std::runtime_error("--fx/--fy/--cx/--cy are required for this source");
     if (stereo && kitti.empty()) throw std::runtime_error("--stereo needs --kitti (image_0 and image_1)");
+    vo::CameraCalibration calib;
+    calib.pinhole = cam;
+    if (!distortion.empty()) {
+      const auto d = numberList("--distortion", distortion);
+      if (d.size() != 4 && d.size() != 5) throw std::runtime_error("--distortion: expected k1,k2,p1,p2[,k3]");
+      calib.distortion = {d[0], d[1], d[2], d[3], d.size() == 5 ? d[4] : 0.0};
+    }
+    if (!size.empty()) {
+      int w = 0, h = 0;
+      char x = 0, extra = 0;
+      if (std::sscanf(size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || x != 'x' || w <= 0 || h <= 0)
+        throw std::runtime_error("--size: expected WxH, e.g. 1226x370");
+      calib.width = w;
+      calib.height = h;
+    }
+    if ((!distortion.empty() || !size.empty()) && (video.empty() && camera_dev.empty()))
+      throw std::runtime_error("--distortion and --size are for --video and --camera");
     if (!kitti.empty()) src = vo::openKitti(kitti, stereo);
     else if (!tum.empty()) src = vo::openTum(tum, cam);
     else if (!euroc.empty()) src = vo::openEuroc(euroc, cam);
-    else if (!video.empty()) src = vo::openVideo(video, cam);
-    else if (!camera_dev.empty()) src = vo::openVideo(camera_dev, cam);
-    else throw std::runtime_error("no input given");
+    else if (!video.empty()) src = vo::openVideo(video, calib);
+    else if (!camera_dev.empty()) {
+      if (calib.distortion.any() && calib.width <= 0) throw std::runtime_error("--distortion with --camera needs --size");
+      vo::LiveCameraConfig lc;
+      lc.device = camera_dev;
+      lc.width = calib.width;
+      lc.height = calib.height;
+      src = std::make_unique<CameraFrames>(lc, calib);
+    } else throw std::runtime_error("no input given");
     std::printf("camera fx %.2f fy %.2f cx %.2f cy %.2f\n", src->camera().fx, src->camera().fy, src->camera().cx,
                 src->camera().cy);
     vo::MonoVoConfig vc;
@@ -95,7 +174,7 @@ int main(int argc, char** argv) {
     vo::writeTum(out, kfs);
     std::printf("%zu frames, %zu keyframes, %.1f frames/s, %d tracking losses, %zu unreadable frames; wrote %s\n",
                 frames, kfs.size(), static_cast<double>(frames) / secs, vo_.losses(), unreadable, out.c_str());
-    const auto& gt = src->groundTruth();
+    const vo::Trajectory gt = gt_path.empty() ? src->groundTruth() : vo::readAny(gt_path, gt_times);
     if (!gt.empty() && kfs.size() >= 3) {
       std::vector<Eigen::Vector3d> e, g;
       for (std::size_t i = 0; i < kfs.size(); ++i) {

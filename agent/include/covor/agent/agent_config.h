@@ -10,6 +10,7 @@
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
 #include "covor/ranging/serial_source.h"
+#include "covor/vo/camera.h"
 
 namespace covor::agent {
 
@@ -48,10 +49,13 @@ struct AgentConfig {
   std::vector<fusion::AgentSetup> agents;  ///< explicit swarm
   std::vector<fusion::Anchor> anchors;
 
-  std::string odometry_source = "simulated";  ///< simulated | trajectory | images
+  std::string odometry_source = "simulated";  ///< simulated | trajectory | images | video | camera
   std::string trajectory_path;                ///< for "trajectory": KITTI/TUM VO poses of this agent
   std::string images_kitti;                   ///< for "images": a KITTI odometry folder (built-in VO)
   bool images_stereo = false;
+  std::string video_path;                     ///< for "video": a video file (built-in VO)
+  vo::LiveCameraConfig camera;                ///< for "camera": the device (built-in VO)
+  vo::CameraCalibration calibration;          ///< for "video" and "camera"
   std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
   std::string csv_path;
   ranging::SerialSourceConfig serial;

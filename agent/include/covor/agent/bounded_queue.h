@@ -26,6 +26,19 @@ class BoundedQueue {
     return true;
   }
 
+  /// Never waits: when full, the oldest item gives way (counted by
+  /// evicted()). For a camera, where only the newest frame matters.
+  void pushLatest(T v) {
+    std::lock_guard<std::mutex> lk(m_);
+    if (closed_) return;
+    while (q_.size() >= capacity_ && !q_.empty()) {
+      q_.pop_front();
+      ++evicted_;
+    }
+    q_.push_back(std::move(v));
+    not_empty_.notify_one();
+  }
+
   std::optional<T> pop(std::chrono::milliseconds timeout) {
     std::unique_lock<std::mutex> lk(m_);
     if (!not_empty_.wait_for(lk, timeout, [&] { return !q_.empty() || closed_; }) || q_.empty())
@@ -50,13 +63,17 @@ class BoundedQueue {
     std::lock_guard<std::mutex> lk(m_);
     return dropped_;
   }
+  std::size_t evicted() const {
+    std::lock_guard<std::mutex> lk(m_);
+    return evicted_;
+  }
 
  private:
   mutable std::mutex m_;
   std::condition_variable not_empty_, not_full_;
   std::deque<T> q_;
   std::size_t capacity_;
-  std::size_t dropped_ = 0;
+  std::size_t dropped_ = 0, evicted_ = 0;
   bool closed_ = false;
 };
 

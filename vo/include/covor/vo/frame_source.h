@@ -1,5 +1,5 @@
 // Frame sources behind one interface: a KITTI odometry folder, TUM RGB-D and
-// EuRoC layouts, a video file or a live camera. Image sequences are read in
+// EuRoC layouts and a video file (a live camera: live_camera.h). Image sequences are read in
 // grayscale with imread (VideoCapture through FFMPEG returns BGR).
 #pragma once
 
@@ -43,7 +43,9 @@ std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo = fal
 std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera);
 /// EuRoC MAV: mav0/cam0/data.csv and mav0/cam0/data/*.png.
 std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCamera& camera);
-/// A video file or a camera device index ("0").
-std::unique_ptr<FrameSource> openVideo(const std::string& path_or_device, const PinholeCamera& camera);
+/// A video file (frames timed by the file), converted to grey and
+/// undistorted with `calib`; frames not of the calibrated size come out empty
+/// with the reason. A live camera is a LiveCamera (live_camera.h).
+std::unique_ptr<FrameSource> openVideo(const std::string& path, const CameraCalibration& calib);
 
 }  // namespace covor::vo
