@@ -311,6 +311,59 @@ TEST_F(JournalFile, AJournalOfAnotherSetUpIsRefused) {
   EXPECT_EQ(fs::file_size(path_), 50u) << "a file that is not ours is left alone";
 }
 
+TEST_F(JournalFile, ACutOffHeaderIsSetAsideAndANewJournalStarted) {
+  // A power loss while the journal was created: part of the header, or a
+  // header-sized run of zeros (a file system's unwritten extent). It holds no
+  // measurement, so the restart goes on with a new journal instead of being
+  // refused (a systemd unit would fail again at every restart).
+  { JournalWriter w(path_, 3, 99, 1.5e9, nullptr); }
+  const auto header = bytes();
+  ASSERT_EQ(header.size(), kJournalHeaderBytes);
+  for (const std::size_t n : {std::size_t{1}, std::size_t{7}, std::size_t{20}, kJournalHeaderBytes - 1}) {
+    {
+      std::ofstream out(path_, std::ios::binary | std::ios::trunc);
+      out.write(reinterpret_cast<const char*>(header.data()), static_cast<std::streamsize>(n));
+    }
+    EXPECT_FALSE(readJournalHeader(path_)) << n;  // no journal yet, as for a missing file
+    JournalLoad l;
+    {
+      JournalWriter w(path_, 3, 99, 1.6e9, &l);
+      w.append(sampleEntries(18, 1).front());
+    }
+    EXPECT_TRUE(l.created) << n;
+    EXPECT_EQ(l.damaged_bytes, n);
+    EXPECT_NE(l.damage.find("cut-off journal header"), std::string::npos) << l.damage;
+    EXPECT_EQ(fs::file_size(path_ + ".damaged"), n);
+    JournalLoad again;
+    JournalWriter w(path_, 3, 99, 1.6e9, &again);
+    EXPECT_EQ(again.entries.size(), 1u) << n;
+    EXPECT_EQ(readJournalHeader(path_)->epoch, 1.6e9);
+  }
+  {
+    std::ofstream out(path_, std::ios::binary | std::ios::trunc);
+    const std::vector<char> zeros(kJournalHeaderBytes, 0);
+    out.write(zeros.data(), static_cast<std::streamsize>(zeros.size()));
+  }
+  JournalLoad l;
+  { JournalWriter w(path_, 3, 99, 1.5e9, &l); }
+  EXPECT_TRUE(l.created);
+  // A damaged header with records after it is not a cut-off creation: the
+  // records' set-up cannot be known, so the start is refused as before.
+  { JournalWriter w(path_, 3, 99, 1.5e9, nullptr); }
+  {
+    JournalWriter w(path_, 3, 99, 1.5e9, nullptr);
+    w.append(sampleEntries(19, 1).front());
+  }
+  auto b = bytes();
+  b[12] ^= 1;
+  {
+    std::ofstream out(path_, std::ios::binary | std::ios::trunc);
+    out.write(reinterpret_cast<const char*>(b.data()), static_cast<std::streamsize>(b.size()));
+  }
+  EXPECT_THROW(readJournalHeader(path_), JournalError);
+  EXPECT_THROW(JournalWriter(path_, 3, 99, 1.5e9, nullptr), JournalError);
+}
+
 TEST_F(JournalFile, AWriteFailureIsReportedAndCounted) {
   // A full disk, as a file size limit: writes beyond it fail with EFBIG.
   rlimit old{};

@@ -4,6 +4,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <cerrno>
 #include <cmath>
@@ -282,6 +283,25 @@ const char* headerProblem(JournalDecode::Header h) {
          : h == H::kBadEpoch    ? "a journal header with an impossible epoch"
                                 : "a damaged journal header";
 }
+
+// The header goes to a new file in one write() and a sync, before any record.
+// A file no longer than a header that is a cut-off or zero-filled header (a
+// power loss while the journal was created) holds no measurement: it is set
+// aside and a new journal started, so that a restart is not refused.
+bool cutOffHeader(const std::vector<std::uint8_t>& b) {
+  if (b.empty() || b.size() > kJournalHeaderBytes) return false;
+  const bool zeros = std::all_of(b.begin(), b.end(), [](std::uint8_t x) { return x == 0; });
+  return zeros || std::memcmp(b.data(), kMagic, std::min(b.size(), sizeof kMagic)) == 0;
+}
+
+std::vector<std::uint8_t> readPrefix(const std::string& path, std::size_t n) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw JournalError(errnoText("journal: cannot read", path));
+  std::vector<std::uint8_t> b(n);
+  in.read(reinterpret_cast<char*>(b.data()), static_cast<std::streamsize>(b.size()));
+  b.resize(static_cast<std::size_t>(in.gcount()));
+  return b;
+}
 }  // namespace
 
 std::optional<JournalHeader> readJournalHeader(const std::string& path) {
@@ -289,13 +309,9 @@ std::optional<JournalHeader> readJournalHeader(const std::string& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) return std::nullopt;
   if (!fs::is_regular_file(path, ec)) throw JournalError("journal " + path + ": not a regular file");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw JournalError(errnoText("journal: cannot read", path));
-  std::vector<std::uint8_t> b(kJournalHeaderBytes);
-  in.read(reinterpret_cast<char*>(b.data()), static_cast<std::streamsize>(b.size()));
-  b.resize(static_cast<std::size_t>(in.gcount()));
-  if (b.empty()) return std::nullopt;
-  const JournalDecode d = decodeJournal(b.data(), b.size());
+  const auto b = readPrefix(path, kJournalHeaderBytes + 1);
+  if (b.empty() || cutOffHeader(b)) return std::nullopt;  // no journal yet; the writer starts one
+  const JournalDecode d = decodeJournal(b.data(), std::min(b.size(), kJournalHeaderBytes));
   if (d.header != JournalDecode::Header::kOk)
     throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal");
   return JournalHeader{d.agent, d.fingerprint, d.epoch};
@@ -325,6 +341,15 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
     using H = JournalDecode::Header;
     if (d.header == H::kTooShort && bytes.empty()) {
       load.created = true;  // an empty file (e.g. created, then killed): start it
+    } else if (d.header != H::kOk && cutOffHeader(bytes)) {
+      load.created = true;
+      load.damaged_bytes = bytes.size();
+      load.damage = "a cut-off journal header (" + std::to_string(bytes.size()) +
+                    " bytes, no measurement), from a start that was interrupted; a new journal started";
+      fs::copy_file(p, path + ".damaged", fs::copy_options::overwrite_existing, ec);
+      if (ec) throw JournalError("journal: cannot keep " + path + ".damaged: " + ec.message());
+      fs::resize_file(p, 0, ec);
+      if (ec) throw JournalError("journal: cannot truncate " + path + ": " + ec.message());
     } else if (d.header != H::kOk) {
       throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal");
     } else if (d.agent != agent || d.fingerprint != fingerprint || !(d.epoch == epoch)) {
