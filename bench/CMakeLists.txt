@@ -7,3 +7,7 @@ covor_warnings(bench_fusion)
 add_executable(bench_ranging bench_ranging.cc)
 target_link_libraries(bench_ranging PRIVATE covor::ranging benchmark::benchmark)
 covor_warnings(bench_ranging)
+
+add_executable(bench_camera bench_camera.cc)
+target_link_libraries(bench_camera PRIVATE covor::vo benchmark::benchmark)
+covor_warnings(bench_camera)
