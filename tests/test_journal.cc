@@ -319,6 +319,9 @@ TEST_F(JournalFile, ACutOffHeaderIsSetAsideAndANewJournalStarted) {
   { JournalWriter w(path_, 3, 99, 1.5e9, nullptr); }
   const auto header = bytes();
   ASSERT_EQ(header.size(), kJournalHeaderBytes);
+  // A whole header with nothing after it is a journal (of no measurement yet).
+  ASSERT_TRUE(readJournalHeader(path_));
+  EXPECT_EQ(readJournalHeader(path_)->epoch, 1.5e9);
   for (const std::size_t n : {std::size_t{1}, std::size_t{7}, std::size_t{20}, kJournalHeaderBytes - 1}) {
     {
       std::ofstream out(path_, std::ios::binary | std::ios::trunc);

@@ -310,8 +310,10 @@ std::optional<JournalHeader> readJournalHeader(const std::string& path) {
   if (!fs::exists(path, ec)) return std::nullopt;
   if (!fs::is_regular_file(path, ec)) throw JournalError("journal " + path + ": not a regular file");
   const auto b = readPrefix(path, kJournalHeaderBytes + 1);
-  if (b.empty() || cutOffHeader(b)) return std::nullopt;  // no journal yet; the writer starts one
+  if (b.empty()) return std::nullopt;
   const JournalDecode d = decodeJournal(b.data(), std::min(b.size(), kJournalHeaderBytes));
+  // A cut-off header is no journal yet: the writer sets it aside and starts one.
+  if (d.header != JournalDecode::Header::kOk && cutOffHeader(b)) return std::nullopt;
   if (d.header != JournalDecode::Header::kOk)
     throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal");
   return JournalHeader{d.agent, d.fingerprint, d.epoch};
