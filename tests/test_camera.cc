@@ -253,9 +253,12 @@ TEST(BoundedQueue, PushLatestKeepsTheNewest) {
 
 namespace {
 
-// KITTI-06 frames 0-50 as the test lens sees them, as an MJPEG video file.
+// KITTI-06 frames 0-50 as the test lens sees them, as an MJPEG video file
+// of the running test's own (ctest runs tests side by side).
 std::string writeDistortedVideo() {
-  const auto path = fs::temp_directory_path() / "covor_distorted_kitti06.avi";
+  const auto path = fs::temp_directory_path() /
+                    ("covor_distorted_kitti06_" +
+                     std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + ".avi");
   const auto kitti = vo::readKittiCalib(kitti06Dir() + "/calib.txt");
   const auto calib = distortedKittiCamera();
   const cv::Size size(calib.width, calib.height);
