@@ -206,4 +206,12 @@ TEST(AgentNode, AMissingCameraIsRetriedAndStopsCleanly) {
   std::ifstream lf(dir / "agent.log");
   const std::string logtext((std::istreambuf_iterator<char>(lf)), std::istreambuf_iterator<char>());
   EXPECT_NE(logtext.find("camera /nonexistent/video7: cannot open (no such device or file); retrying"), std::string::npos) << logtext;
+  // Restarted with the camera under another name (USB cameras re-enumerate
+  // across boots): the same mission, so its journal is continued, not refused.
+  auto cfg2 = cfg;
+  cfg2.camera.device = "/nonexistent/video9";
+  agent::AgentNode again(cfg2, log);
+  EXPECT_NO_THROW(again.start());
+  again.requestStop();
+  again.wait();
 }

@@ -310,9 +310,10 @@ void AgentNode::Impl::rangingLoop() {
 void AgentNode::Impl::openJournal() {
   if (!cfg.journal.enabled) return;
   // What determines the measurements: a journal of another set-up is refused.
+  // A live camera's device name is not part of it (USB cameras re-enumerate:
+  // /dev/video0 after one boot is /dev/video2 after the next).
   std::string tag = "odometry=" + cfg.odometry_source + " " + cfg.trajectory_path + cfg.images_kitti +
-                    cfg.video_path + (cfg.odometry_source == "camera" ? cfg.camera.device : "") +
-                    (cfg.images_stereo ? " stereo" : "") + " ranging=" + cfg.ranging_source + " " + cfg.csv_path;
+                    cfg.video_path + (cfg.images_stereo ? " stereo" : "") + " ranging=" + cfg.ranging_source + " " + cfg.csv_path;
   if (cfg.use_scenario)
     tag += " scenario=" + cfg.gt_path + "|" + cfg.times_path + "|" + std::to_string(cfg.scenario.agents) + "|" +
            std::to_string(cfg.scenario.seed) + "|" + std::to_string(cfg.scenario.uwb.rate_hz) + "|" +
