@@ -67,7 +67,9 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 # sigterm_test.sh, 108 AgentNode.RefusedCredentialsFailTheStart, 109
 # vo_agent_test.sh, 111 AgentNode.ARestartAfterThePeersLeftLosesNothing, 112
 # vo_restart_test.sh, 113 DdsLogRoute (refused before it opens), 114
-# AgentNode.RunsTheBuiltInVoOnALiveDistortedCamera.
+# AgentNode.RunsTheBuiltInVoOnALiveDistortedCamera, 115
+# AgentNode.AMissingCameraIsRetriedAndStopsCleanly, 116
+# AgentNode.RunsTheBuiltInVoOnADistortedVideoFile.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)

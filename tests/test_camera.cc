@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -11,11 +10,6 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <thread>
-
-#include <fcntl.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -328,4 +322,46 @@ TEST(VideoVo, AVideoOfAnotherSizeGivesEmptyFramesWithTheReason) {
   EXPECT_TRUE(f->gray.empty());
   EXPECT_NE(f->error.find("not the calibrated size"), std::string::npos) << f->error;
   EXPECT_THROW(vo::openVideo("/nonexistent.avi", calib), std::runtime_error);
+}
+
+TEST(AgentNode, RunsTheBuiltInVoOnADistortedVideoFile) {
+  // covor-agent with "odometry": {"source": "video"}: the file's own times
+  // (from 0), paced at twice real time, undistorted with the calibration.
+  const std::string video = writeDistortedVideo();
+  ASSERT_FALSE(video.empty());
+  const auto lens = distortedKittiCamera();
+  const auto dir = fs::temp_directory_path() / "covor_video_agent";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  char text[2048];
+  std::snprintf(text, sizeof text,
+                R"({"agent_id": 1, "domain_id": 116, "output_dir": "%s", "rate": 2.0, "linger_s": 1,
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}]},
+  "odometry": {"source": "video", "video": "%s",
+               "calibration": {"fx": %.9g, "fy": %.9g, "cx": %.9g, "cy": %.9g,
+                               "distortion": [%.9g, %.9g, %.9g, %.9g, %.9g]}},
+  "ranging": {"source": "none"}})",
+                (dir / "agent_1").string().c_str(), video.c_str(), lens.pinhole.fx, lens.pinhole.fy, lens.pinhole.cx,
+                lens.pinhole.cy, lens.distortion.k1, lens.distortion.k2, lens.distortion.p1, lens.distortion.p2,
+                lens.distortion.k3);
+  std::ofstream(dir / "agent.json") << text;
+  const auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  EXPECT_EQ(cfg.calibration.width, 0);  // a video may leave its size to the file
+  auto log = std::make_shared<spdlog::logger>("a1");  // no sinks: quiet
+  agent::AgentNode node(cfg, log);
+  node.start();
+  node.wait();  // the video ends, the agent finishes on its own
+  EXPECT_TRUE(node.finished());
+  const auto kfs = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
+  ASSERT_GE(kfs.size(), 15u);
+  // The file's times are 0.1 s apart from 0: keyframe k is frame round(t / 0.1).
+  std::vector<std::size_t> frame_of;
+  for (const auto& k : kfs) frame_of.push_back(static_cast<std::size_t>(std::lround(k.t / 0.1)));
+  const double ate = alignedAte(kfs, frame_of);
+  std::ifstream in(dir / "agent_1" / "status.json");
+  const auto st = nlohmann::json::parse(in);
+  std::printf("covor-agent on the distorted video: %zu keyframes, ATE %.3f m; %s\n", kfs.size(), ate,
+              st.at("vo").dump().c_str());
+  EXPECT_EQ(st.at("vo").at("tracking_losses").get<int>(), 0);
+  EXPECT_LT(ate, 0.6);
 }
