@@ -178,6 +178,10 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
                       ", \"calibration\": {\"fx\": -1, \"fy\": 700, \"cx\": 320, \"cy\": 240, \"width\": 640, \"height\": 480}}}"),
             "/odometry/calibration/fx");
+  // A distortion that folds the image over (no usable undistorted view).
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
+                      ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480, \"distortion\": [-90, 0, 0, 0]}}}"),
+            "/odometry/calibration/distortion");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"video\", \"video\": \"/nope.avi\", "
                       "\"calibration\": {" + cal + "}}}"),
             "/odometry/video");

@@ -133,6 +133,20 @@ TEST(Undistorter, PassesAnUndistortedCameraAndRefusesAnotherSize) {
   EXPECT_FALSE(u.process(cv::Mat()));
 }
 
+TEST(Undistorter, ALensModelThatFoldsOverIsRefused) {
+  auto c = distortedKittiCamera();
+  ASSERT_TRUE(vo::rectifiedCamera(c));
+  c.distortion.k1 = -3.0;  // r_d turns back at r = 0.33, before the image corner (0.68)
+  EXPECT_FALSE(vo::rectifiedCamera(c));
+  c.distortion.k1 = -0.30;
+  c.width = 0;  // distortion without the image size
+  EXPECT_FALSE(vo::rectifiedCamera(c));
+  c.distortion = {};
+  const auto raw = vo::rectifiedCamera(c);  // no distortion: the raw camera
+  ASSERT_TRUE(raw);
+  EXPECT_EQ(raw->fx, c.pinhole.fx);
+}
+
 namespace {
 
 // A scripted device: each step of the script is an open result or a frame.

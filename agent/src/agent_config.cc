@@ -41,8 +41,8 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
   c.pinhole.cy = n.number("cy", -1e5, 1e5);
   const bool sized = n.has("width") || n.has("height");
   if (size_required || sized) {
-    c.width = n.integer("width", 0, 1, 16384);
-    c.height = n.integer("height", 0, 1, 16384);
+    c.width = n.integer("width", 0, 1, 8192);
+    c.height = n.integer("height", 0, 1, 8192);
     if (!n.has("width")) throw config::ConfigError(n.pathOf("width"), "required key is missing");
     if (!n.has("height")) throw config::ConfigError(n.pathOf("height"), "required key is missing");
   }
@@ -57,6 +57,9 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
       k[i] = d[i].get<double>();
     }
     c.distortion = {k[0], k[1], k[2], k[3], k[4]};
+    if (c.width > 0 && !vo::rectifiedCamera(c))
+      throw config::ConfigError(n.pathOf("distortion"),
+                                "the lens model folds over inside the image: no usable undistorted view");
   }
   return c;
 }
@@ -203,8 +206,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
       if (!cam.has("device")) throw ConfigError(cam.pathOf("device"), "required key is missing");
       c.camera.device = cam.string("device");
       if (c.camera.device.empty()) throw ConfigError(cam.pathOf("device"), "must not be empty");
-      c.camera.width = cam.integer("width", 0, 0, 16384);
-      c.camera.height = cam.integer("height", 0, 0, 16384);
+      c.camera.width = cam.integer("width", 0, 0, 8192);
+      c.camera.height = cam.integer("height", 0, 0, 8192);
       c.camera.fps = cam.number("fps", 0, 0, 1000);
       c.camera.latency_s = cam.number("latency_s", 0, 0, 1);
       if (!o.has("calibration")) throw ConfigError(o.pathOf("calibration"), "required for a camera");

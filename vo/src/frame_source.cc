@@ -85,6 +85,8 @@ class VideoSource final : public FrameSource {
       if (calib.distortion.any() && !(calib.width > 0 && calib.height > 0))
         throw std::runtime_error(path + ": the video does not tell its frame size; give the calibrated size");
     }
+    if (!rectifiedCamera(calib))
+      throw std::runtime_error(path + ": the calibration's distortion gives no usable undistorted view");
     undistort_.emplace(calib);
   }
   std::optional<Frame> next() override {

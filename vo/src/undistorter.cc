@@ -1,6 +1,8 @@
 #include "covor/vo/undistorter.h"
 
+#include <algorithm>
 #include <cassert>
+#include <cmath>
 #include <vector>
 
 #include <opencv2/calib3d.hpp>
@@ -15,19 +17,54 @@ cv::Vec<double, 5> coefficients(const Distortion& d) { return {d.k1, d.k2, d.p1,
 
 }  // namespace
 
+std::optional<PinholeCamera> rectifiedCamera(const CameraCalibration& calib) {
+  if (!calib.distortion.any()) return calib.pinhole;
+  if (!(calib.width > 0 && calib.height > 0)) return std::nullopt;
+  // The radial model r_d = r (1 + k1 r^2 + k2 r^4 + k3 r^6) must increase
+  // until it reaches the farthest image corner: where it turns back first, one
+  // raw pixel belongs to two rays (the lens model folds over) and the
+  // undistortion is meaningless. Tangential terms are small and left out.
+  const auto& d = calib.distortion;
+  const auto& K = calib.pinhole;
+  double corner = 0;
+  for (const double u : {0.0, static_cast<double>(calib.width)})
+    for (const double v : {0.0, static_cast<double>(calib.height)})
+      corner = std::max(corner, std::hypot((u - K.cx) / K.fx, (v - K.cy) / K.fy));
+  auto rd = [&](double r) {
+    const double r2 = r * r;
+    return r * (1 + r2 * (d.k1 + r2 * (d.k2 + r2 * d.k3)));
+  };
+  bool reached = false;
+  for (double r = 0, prev = 0; r < 10.0 && !reached; r += 1e-3) {
+    const double now = rd(r + 1e-3);
+    if (!(now > prev)) return std::nullopt;
+    prev = now;
+    reached = now >= corner;
+  }
+  if (!reached) return std::nullopt;
+  const cv::Size size(calib.width, calib.height);
+  // alpha 0: every pixel of the rectified image comes from inside the raw one.
+  const cv::Mat newK = cv::getOptimalNewCameraMatrix(intrinsics(calib.pinhole), coefficients(calib.distortion), size,
+                                                     0.0, size);
+  PinholeCamera r = calib.pinhole;
+  r.fx = newK.at<double>(0, 0);
+  r.fy = newK.at<double>(1, 1);
+  r.cx = newK.at<double>(0, 2);
+  r.cy = newK.at<double>(1, 2);
+  auto sane = [](double f, double raw) { return std::isfinite(f) && f > 0.2 * raw && f < 5.0 * raw; };
+  if (!sane(r.fx, calib.pinhole.fx) || !sane(r.fy, calib.pinhole.fy) || !std::isfinite(r.cx) || !std::isfinite(r.cy))
+    return std::nullopt;
+  return r;
+}
+
 Undistorter::Undistorter(const CameraCalibration& calib) : calib_(calib), rectified_(calib.pinhole) {
   if (!calib.distortion.any()) return;
-  assert(calib.width > 0 && calib.height > 0 && "a distorted camera needs its calibrated image size");
-  const cv::Size size(calib.width, calib.height);
-  const cv::Matx33d K = intrinsics(calib.pinhole);
-  const auto D = coefficients(calib.distortion);
-  // alpha 0: every pixel of the rectified image comes from inside the raw one.
-  const cv::Mat newK = cv::getOptimalNewCameraMatrix(K, D, size, 0.0, size);
-  rectified_.fx = newK.at<double>(0, 0);
-  rectified_.fy = newK.at<double>(1, 1);
-  rectified_.cx = newK.at<double>(0, 2);
-  rectified_.cy = newK.at<double>(1, 2);
-  cv::initUndistortRectifyMap(K, D, cv::noArray(), newK, size, CV_16SC2, map1_, map2_);
+  const auto r = rectifiedCamera(calib);
+  assert(r && "validate the calibration with rectifiedCamera() first");
+  if (!r) return;  // release builds: images pass unchanged
+  rectified_ = *r;
+  cv::initUndistortRectifyMap(intrinsics(calib.pinhole), coefficients(calib.distortion), cv::noArray(),
+                              intrinsics(rectified_), cv::Size(calib.width, calib.height), CV_16SC2, map1_, map2_);
 }
 
 std::optional<cv::Mat> Undistorter::process(const cv::Mat& raw) const {

@@ -135,6 +135,7 @@ int main(int argc, char** argv) {
     else if (!video.empty()) src = vo::openVideo(video, calib);
     else if (!camera_dev.empty()) {
       if (calib.distortion.any() && calib.width <= 0) throw std::runtime_error("--distortion with --camera needs --size");
+      if (!vo::rectifiedCamera(calib)) throw std::runtime_error("--distortion: no usable undistorted view");
       vo::LiveCameraConfig lc;
       lc.device = camera_dev;
       lc.width = calib.width;

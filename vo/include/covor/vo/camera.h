@@ -2,6 +2,7 @@
 // KITTI calibration files.
 #pragma once
 
+#include <optional>
 #include <string>
 
 namespace covor::vo {
@@ -25,6 +26,13 @@ struct CameraCalibration {
   Distortion distortion;
   int width = 0, height = 0;
 };
+
+/// The pinhole camera of the undistorted images (keeping only valid pixels:
+/// no border), or nullopt when the lens model is unusable over the image: a
+/// rectified focal length that is not finite and positive, or more than 5
+/// times off the raw one, as a distortion that folds over inside the image
+/// gives. Without distortion, the raw camera. Needs the size when distorted.
+std::optional<PinholeCamera> rectifiedCamera(const CameraCalibration& calib);
 
 struct LiveCameraConfig {
   /// "0" (a device index), "/dev/video0", a file or stream URL that FFMPEG

@@ -15,7 +15,7 @@ class Undistorter {
   /// Maps for `calib`'s image size. The rectified camera keeps only valid
   /// pixels (no black border, whose edge would draw features): its
   /// intrinsics are camera(). Without distortion, images pass unchanged.
-  /// Asserts a calibration with a size when there is distortion.
+  /// Asserts a calibration that rectifiedCamera() accepts.
   explicit Undistorter(const CameraCalibration& calib);
 
   /// The pinhole camera of the rectified images.
