@@ -158,30 +158,24 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   // distortion of 4 or 5 numbers.
   const std::string cam = "\"camera\": {\"device\": \"/dev/video0\"}";
   const std::string cal = "\"fx\": 700, \"fy\": 700, \"cx\": 320, \"cy\": 240";
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam + "}}"),
-            "/odometry/calibration");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": 5, " + scen + ", \"odometry\": {\"source\": \"camera\", " +
-                      cam + ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480}}}"),
-            "/rate");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
-                      ", \"calibration\": {" + cal + "}}}"),
-            "/odometry/calibration/width");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
-                      ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480, \"distortion\": [0.1, 0]}}}"),
-            "/odometry/calibration/distortion");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
-                      ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480, \"distortion\": [0.1, 0, \"x\", 0]}}}"),
-            "/odometry/calibration/distortion/2");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", \"camera\": "
-                      "{\"device\": \"0\", \"width\": 1280}, \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480}}}"),
-            "/odometry/camera/width");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
-                      ", \"calibration\": {\"fx\": -1, \"fy\": 700, \"cx\": 320, \"cy\": 240, \"width\": 640, \"height\": 480}}}"),
+  // The odometry section of a camera with this calibration (and camera) body.
+  auto cameraError = [&](const std::string& calibration, const std::string& camera = "", const std::string& top = "") {
+    return errorPath("{\"agent_id\": 1, " + top + scen + ", \"odometry\": {\"source\": \"camera\", " +
+                     (camera.empty() ? cam : camera) +
+                     (calibration.empty() ? "" : ", \"calibration\": {" + calibration + "}") + "}}");
+  };
+  const std::string sized = cal + ", \"width\": 640, \"height\": 480";
+  EXPECT_EQ(cameraError(""), "/odometry/calibration");
+  EXPECT_EQ(cameraError(sized, cam, "\"rate\": 5, "), "/rate");
+  EXPECT_EQ(cameraError(cal), "/odometry/calibration/width");
+  EXPECT_EQ(cameraError(sized + ", \"distortion\": [0.1, 0]"), "/odometry/calibration/distortion");
+  EXPECT_EQ(cameraError(sized + ", \"distortion\": [0.1, 0, \"x\", 0]"), "/odometry/calibration/distortion/2");
+  EXPECT_EQ(cameraError(sized, "\"camera\": {\"device\": \"0\", \"width\": 1280}"), "/odometry/camera/width");
+  EXPECT_EQ(cameraError("\"fx\": -1, \"fy\": 700, \"cx\": 320, \"cy\": 240, \"width\": 640, \"height\": 480"),
             "/odometry/calibration/fx");
   // A distortion that folds the image over (no usable undistorted view).
-  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"camera\", " + cam +
-                      ", \"calibration\": {" + cal + ", \"width\": 640, \"height\": 480, \"distortion\": [-90, 0, 0, 0]}}}"),
-            "/odometry/calibration/distortion");
+  EXPECT_EQ(cameraError(sized + ", \"distortion\": [-90, 0, 0, 0]"), "/odometry/calibration/distortion");
+  EXPECT_EQ(cameraError(sized + ", \"distortion\": [-0.28, 0.08, 0, 0, 0]"), "(no error)");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"video\", \"video\": \"/nope.avi\", "
                       "\"calibration\": {" + cal + "}}}"),
             "/odometry/video");
