@@ -24,9 +24,6 @@ fusion::Sim3d parsePose(const Node& n) {
 void requireFile(const Node& n, const std::string& key, const std::string& path) {
   if (!std::filesystem::exists(path)) throw ConfigError(n.pathOf(key), "file not found: " + path);
 }
-}  // namespace
-
-namespace {
 
 // A real camera's calibration: the raw image's intrinsics, its distortion
 // (OpenCV's k1 k2 p1 p2 [k3]) and the size they hold for. A live camera needs

@@ -7,8 +7,8 @@
 
 #include <chrono>
 #include <cstdio>
-#include <iostream>
 #include <cstdlib>
+#include <iostream>
 #include <thread>
 
 #include <opencv2/core/utils/logger.hpp>

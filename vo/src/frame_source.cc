@@ -6,7 +6,6 @@
 #include <stdexcept>
 
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "covor/vo/undistorter.h"
@@ -95,21 +94,14 @@ class VideoSource final : public FrameSource {
     Frame fr;
     fr.index = i_++;
     fr.t = cap_.get(cv::CAP_PROP_POS_MSEC) * 1e-3;
-    cv::Mat gray;
-    if (raw.channels() == 3) {
-      cv::cvtColor(raw, gray, cv::COLOR_BGR2GRAY);
-    } else if (raw.channels() == 4) {
-      cv::cvtColor(raw, gray, cv::COLOR_BGRA2GRAY);
-    } else {
-      gray = raw;
-    }
-    if (gray.depth() != CV_8U) {
-      fr.error = "frame " + std::to_string(fr.index) + ": not an 8-bit image";
-    } else if (auto rect = undistort_->process(gray)) {
+    const auto gray = toGray8(raw);
+    if (!gray) {
+      fr.error = "frame " + std::to_string(fr.index) + ": not an 8-bit grey, BGR or BGRA image";
+    } else if (auto rect = undistort_->process(*gray)) {
       fr.gray = std::move(*rect);
     } else {
-      fr.error = "frame " + std::to_string(fr.index) + ": " + std::to_string(gray.cols) + "x" +
-                 std::to_string(gray.rows) + ", not the calibrated size";
+      fr.error = "frame " + std::to_string(fr.index) + ": " + std::to_string(gray->cols) + "x" +
+                 std::to_string(gray->rows) + ", not the calibrated size";
     }
     return fr;
   }

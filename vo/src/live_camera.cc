@@ -5,7 +5,6 @@
 
 #include <unistd.h>
 
-#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 namespace covor::vo {
@@ -117,24 +116,18 @@ LiveCamera::Grab LiveCamera::grab() {
     return g;
   }
   const double t = stamp_() - config_.latency_s;
-  cv::Mat gray;
-  if (raw.type() == CV_8UC1) {
-    gray = raw;
-  } else if (raw.type() == CV_8UC3) {
-    cv::cvtColor(raw, gray, cv::COLOR_BGR2GRAY);
-  } else if (raw.type() == CV_8UC4) {
-    cv::cvtColor(raw, gray, cv::COLOR_BGRA2GRAY);
-  } else {
+  const auto gray = toGray8(raw);
+  if (!gray) {
     ++stats_.rejected_format;
     if (!told_format_) g.event = name + ": frames of an unsupported pixel format are rejected";
     told_format_ = true;
     return g;
   }
-  auto rect = undistort_.process(gray);
+  auto rect = undistort_.process(*gray);
   if (!rect) {
     ++stats_.rejected_size;
     if (!told_size_)
-      g.event = name + ": delivers " + sizeText(gray.cols, gray.rows) + " frames, calibrated for " +
+      g.event = name + ": delivers " + sizeText(gray->cols, gray->rows) + " frames, calibrated for " +
                 sizeText(calib_.width, calib_.height) + "; they are rejected";
     told_size_ = true;
     return g;

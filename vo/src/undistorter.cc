@@ -17,6 +17,19 @@ cv::Vec<double, 5> coefficients(const Distortion& d) { return {d.k1, d.k2, d.p1,
 
 }  // namespace
 
+std::optional<cv::Mat> toGray8(const cv::Mat& frame) {
+  cv::Mat gray;
+  if (frame.type() == CV_8UC1) return frame;
+  if (frame.type() == CV_8UC3) {
+    cv::cvtColor(frame, gray, cv::COLOR_BGR2GRAY);
+  } else if (frame.type() == CV_8UC4) {
+    cv::cvtColor(frame, gray, cv::COLOR_BGRA2GRAY);
+  } else {
+    return std::nullopt;
+  }
+  return gray;
+}
+
 std::optional<PinholeCamera> rectifiedCamera(const CameraCalibration& calib) {
   if (!calib.distortion.any()) return calib.pinhole;
   if (!(calib.width > 0 && calib.height > 0)) return std::nullopt;

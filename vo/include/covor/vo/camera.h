@@ -29,9 +29,10 @@ struct CameraCalibration {
 
 /// The pinhole camera of the undistorted images (keeping only valid pixels:
 /// no border), or nullopt when the lens model is unusable over the image: a
-/// rectified focal length that is not finite and positive, or more than 5
-/// times off the raw one, as a distortion that folds over inside the image
-/// gives. Without distortion, the raw camera. Needs the size when distorted.
+/// radial model that turns back before the farthest image corner (it folds
+/// over), or a rectified focal length that is not finite or more than 5 times
+/// off the raw one. Without distortion, the raw camera. Needs the size when
+/// distorted.
 std::optional<PinholeCamera> rectifiedCamera(const CameraCalibration& calib);
 
 struct LiveCameraConfig {

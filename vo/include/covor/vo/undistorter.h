@@ -10,6 +10,10 @@
 
 namespace covor::vo {
 
+/// An 8-bit grey image of an 8-bit grey, BGR or BGRA frame (grey frames are
+/// not copied); nullopt for any other format.
+std::optional<cv::Mat> toGray8(const cv::Mat& frame);
+
 class Undistorter {
  public:
   /// Maps for `calib`'s image size. The rectified camera keeps only valid
