@@ -25,7 +25,22 @@ struct Run {
   std::size_t keyframes = 0, solves = 0;
   std::vector<double> quartile_ms_per_kf;  ///< DataFusion per keyframe in each quarter of the run
   std::vector<std::size_t> quartile_graph;  ///< graph size (keyframes) at the end of each quarter
+  /// DataFusion time [ms] and count by kind of update (kindOf), over the run.
+  std::vector<double> kind_ms = std::vector<double>(5, 0.0);
+  std::vector<std::size_t> kind_n = std::vector<std::size_t>(5, 0);
 };
+
+// The kind of an update, for the breakdown: 0 windowed, 1 triggered full,
+// 2 re-acquisition or initialisation, 3 local recovery, 4 bounded in place
+// of a whole-graph solve (whole_graph_max_keyframes).
+constexpr const char* kKindNames[5] = {"window", "full", "reacquire", "recovery", "bounded"};
+std::size_t kindOf(const fusion::UpdateStats& st) {
+  if (st.bounded_instead_of_whole) return 4;
+  if (st.local_recovery) return 3;
+  if (st.reacquired > 0) return 2;
+  if (st.full) return 1;
+  return 0;
+}
 
 Run runOnce(const vo::Trajectory& gt, int agents, const fusion::SolverConfig& solver_config = {},
             double* max_update_ms = nullptr) {
@@ -55,6 +70,8 @@ Run runOnce(const vo::Trajectory& gt, int agents, const fusion::SolverConfig& so
       r.total_ms += st.fusion_ms;
       r.quartile_ms_per_kf[q] += st.fusion_ms;
       ++r.solves;
+      r.kind_ms[kindOf(st)] += st.fusion_ms;
+      ++r.kind_n[kindOf(st)];
     }
   }
   for (int q = 0; q < 4; ++q)
@@ -232,6 +249,16 @@ int main(int argc, char** argv) {
       for (int q = 0; q < 4; ++q)
         std::printf("   %.3f (%5zu)", r.quartile_ms_per_kf[static_cast<std::size_t>(q)],
                     r.quartile_graph[static_cast<std::size_t>(q)]);
+      std::printf("\n");
+    }
+    std::printf("\nLong missions: DataFusion time [ms per keyframe of the run] (number of updates) by kind:\n");
+    std::printf("laps  limit");
+    for (const char* n : kKindNames) std::printf(" %18s", n);
+    std::printf("\n");
+    for (const auto& [key, r] : long_runs) {
+      std::printf("%4d %6d", key.first, key.second);
+      for (std::size_t k = 0; k < 5; ++k)
+        std::printf("   %7.3f (%6zu)", r.kind_ms[k] / static_cast<double>(r.keyframes), r.kind_n[k]);
       std::printf("\n");
     }
   }

@@ -85,3 +85,10 @@ n=$(grep -cx 'WATCHDOG=1' "$out/notify.txt" || true)
 [ "$n" -ge 10 ] || { echo "FAIL: $n watchdog notifications in 4 s"; cat "$out/notify.log"; exit 1; }
 ! grep -q 'no progress' "$out/notify.log" || { echo "FAIL: a stall was reported"; cat "$out/notify.log"; exit 1; }
 echo "PASS notify: READY, $n watchdog notifications in 4 s, STOPPING"
+
+# A hung fusion thread: the watchdog stops being fed, and comes back with it.
+cat > "$out/agent.json" <<JSON
+{"agent_id": 1, "domain_id": 107, "output_dir": "$out/stall", "rate": 1, "output_period_s": 0.5,
+ "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 4, "seed": 1}}
+JSON
+/usr/bin/python3 "$root/tests/watchdog_stall.py" "$build/agent/covor-agent" "$out/agent.json" "$out/stall.sock" "$out/stall.log"

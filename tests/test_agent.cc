@@ -14,12 +14,60 @@
 
 #include "covor/agent/agent_config.h"
 #include "covor/agent/agent_node.h"
+#include "covor/agent/watchdog.h"
 #include "covor/vo/trajectory_io.h"
 #include "covor/config/json_config.h"
 #include "covor/fusion/factors.h"
 #include "covor/net/messages.h"
 
 using namespace covor;
+
+TEST(Watchdog, StallLimitIsHalfTheUnitsPeriod) {
+  using std::chrono::microseconds;
+  EXPECT_EQ(agent::WatchdogGate::stallLimit(2'000'000), microseconds(1'000'000));
+  EXPECT_EQ(agent::WatchdogGate::stallLimit(30'000'000), microseconds(15'000'000));
+  EXPECT_EQ(agent::WatchdogGate::stallLimit(0), microseconds(5'000'000));  // no watchdog: for the log
+  EXPECT_EQ(agent::WatchdogGate::stallLimit(1), microseconds(1));         // never 0
+}
+
+TEST(Watchdog, FedOnlyWhileTheFusionThreadShowsProgressAndEachStallReportedOnce) {
+  using namespace std::chrono_literals;
+  agent::WatchdogGate gate(1s);
+  // Progress: fed every tick, nothing to report.
+  for (const auto since : {0ms, 200ms, 999ms}) {
+    const auto d = gate.process(since);
+    EXPECT_TRUE(d.notify);
+    EXPECT_FALSE(d.stall_began);
+    EXPECT_FALSE(d.stall_ended);
+  }
+  // A stall: not fed from the limit on, and reported once, at its start.
+  int began = 0;
+  for (const auto since : {1000ms, 1200ms, 3400ms, 2000ms}) {
+    const auto d = gate.process(since);
+    EXPECT_FALSE(d.notify) << since.count();
+    EXPECT_FALSE(d.stall_ended);
+    began += d.stall_began;
+    EXPECT_TRUE(gate.stalled());
+  }
+  EXPECT_EQ(began, 1);
+  EXPECT_EQ(gate.stalls(), 1u);
+  // Progress again: fed, and the end reported once with the stall's length.
+  auto d = gate.process(10ms);
+  EXPECT_TRUE(d.notify);
+  EXPECT_TRUE(d.stall_ended);
+  EXPECT_EQ(d.stall_length, std::chrono::steady_clock::duration(3400ms));
+  EXPECT_FALSE(gate.stalled());
+  d = gate.process(20ms);
+  EXPECT_TRUE(d.notify);
+  EXPECT_FALSE(d.stall_ended);
+  // A second, shorter stall: counted, with its own length; the longest kept.
+  EXPECT_TRUE(gate.process(1500ms).stall_began);
+  d = gate.process(0ms);
+  EXPECT_TRUE(d.stall_ended);
+  EXPECT_EQ(d.stall_length, std::chrono::steady_clock::duration(1500ms));
+  EXPECT_EQ(gate.stalls(), 2u);
+  EXPECT_EQ(gate.longestStall(), std::chrono::steady_clock::duration(3400ms));
+}
 
 TEST(Messages, KeyframeRoundTrip) {
   fusion::KeyframeMeasurement m;

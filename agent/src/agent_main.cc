@@ -5,11 +5,14 @@
 #include <spdlog/spdlog.h>
 #include <systemd/sd-daemon.h>
 
+#include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <optional>
 #include <thread>
 
 #include <opencv2/core/utils/logger.hpp>
@@ -17,7 +20,19 @@
 #include "covor/agent/agent_node.h"
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/dds_log.h"
+#include "covor/agent/watchdog.h"
 #include "covor/config/json_config.h"
+
+namespace {
+// A positive finite number, or nullopt (the caller names the option).
+std::optional<double> positiveNumber(const char* text) {
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(text, &end);
+  if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v) || v <= 0) return std::nullopt;
+  return v;
+}
+}  // namespace
 
 int main(int argc, char** argv) {
   std::string config_path;
@@ -27,10 +42,14 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if ((a == "--config" || a == "-c") && i + 1 < argc) {
       config_path = argv[++i];
-    } else if (a == "--epoch" && i + 1 < argc) {
-      epoch = std::atof(argv[++i]);
-    } else if (a == "--rate" && i + 1 < argc) {
-      rate = std::atof(argv[++i]);
+    } else if ((a == "--epoch" || a == "--rate") && i + 1 < argc) {
+      const auto v = positiveNumber(argv[++i]);
+      if (!v) {
+        std::fprintf(stderr, "covor-agent: %s wants a positive number of %s, not '%s'\n", a.c_str(),
+                     a == "--epoch" ? "seconds" : "swarm seconds per wall second", argv[i]);
+        return 2;
+      }
+      (a == "--epoch" ? epoch : rate) = *v;
     } else if (a == "--out" && i + 1 < argc) {
       out = argv[++i];
     } else if (a == "-h" || a == "--help") {
@@ -95,8 +114,7 @@ int main(int argc, char** argv) {
     // the journal restores what it held.
     std::uint64_t watchdog_usec = 0;
     const bool watchdog = sd_watchdog_enabled(0, &watchdog_usec) > 0;
-    const std::chrono::microseconds stall_limit(watchdog ? watchdog_usec / 2 : 5'000'000);
-    bool stalled = false;
+    covor::agent::WatchdogGate gate(covor::agent::WatchdogGate::stallLimit(watchdog ? watchdog_usec : 0));
     const timespec tick{0, 200'000'000};
     while (!node.finished()) {
       const int sig = sigtimedwait(&set, nullptr, &tick);
@@ -107,17 +125,20 @@ int main(int argc, char** argv) {
         break;
       }
       const auto since = node.sinceFusionProgress();
-      if (since < stall_limit) {
-        sd_notify(0, "WATCHDOG=1");
-        if (stalled) log->info("the fusion thread makes progress again");
-        stalled = false;
-      } else if (!stalled) {
-        stalled = true;
-        log->error("the fusion thread has shown no progress for {:.1f} s{}",
-                   std::chrono::duration<double>(since).count(),
+      const auto d = gate.process(since);
+      const double since_s = std::chrono::duration<double>(since).count();
+      if (d.notify) sd_notify(0, "WATCHDOG=1");
+      if (d.stall_ended)
+        log->info("the fusion thread makes progress again, after at least {:.1f} s without (stall {})",
+                  std::chrono::duration<double>(d.stall_length).count(), gate.stalls());
+      if (d.stall_began)
+        log->error("the fusion thread has shown no progress for {:.1f} s{}", since_s,
                    watchdog ? "; the systemd watchdog is no longer notified" : "");
-      }
-      sd_notifyf(0, "STATUS=%s", node.statusLine().c_str());
+      const std::string status = node.statusLine();
+      if (gate.stalled())
+        sd_notifyf(0, "STATUS=fusion stalled for %.1f s; %s", since_s, status.c_str());
+      else
+        sd_notifyf(0, "STATUS=%s", status.c_str());
     }
     node.wait();
   } catch (const std::exception& e) {

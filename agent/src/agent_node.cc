@@ -9,6 +9,7 @@
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <pthread.h>
 #include <set>
 #include <thread>
 
@@ -874,11 +875,20 @@ void AgentNode::start() {
   impl_->setUp();
   impl_->openJournal();  // a journal of another set-up, or an unusable file, throws here
   impl_->openDds();  // a refused configuration or credentials throw here, before any thread runs
-  impl_->fusion_thread = std::thread([this] { impl_->fusionLoop(); });
-  impl_->net_thread = std::thread([this] { impl_->netLoop(); });
-  impl_->odo_thread = std::thread([this] { impl_->odometryLoop(); });
-  impl_->rng_thread = std::thread([this] { impl_->rangingLoop(); });
-  if (impl_->live_cam) impl_->cam_thread = std::thread([this] { impl_->cameraLoop(); });
+  // Named "a<id>-<role>" (top -H, gdb, /proc/<pid>/task/*/comm; at most 15 characters).
+  const auto run = [this](const char* role, void (Impl::*loop)()) {
+    std::string name = "a" + std::to_string(impl_->cfg.agent_id) + "-" + role;
+    name.resize(std::min<std::size_t>(name.size(), 15));
+    return std::thread([this, loop, name] {
+      pthread_setname_np(pthread_self(), name.c_str());
+      (impl_.get()->*loop)();
+    });
+  };
+  impl_->fusion_thread = run("fusion", &Impl::fusionLoop);
+  impl_->net_thread = run("net", &Impl::netLoop);
+  impl_->odo_thread = run("odometry", &Impl::odometryLoop);
+  impl_->rng_thread = run("ranging", &Impl::rangingLoop);
+  if (impl_->live_cam) impl_->cam_thread = run("camera", &Impl::cameraLoop);
 }
 
 void AgentNode::requestStop() {
