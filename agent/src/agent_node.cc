@@ -699,8 +699,22 @@ void AgentNode::Impl::fusionLoop() {
     }
     return false;
   };
+  auto last_sync = Clock::now();
+  // The journal gets what the graph took before each update and at the end
+  // of each cycle (a kill loses at most the measurements taken since the
+  // last update began), the disk at most every sync_period_s.
+  auto journalFlush = [&](bool force_sync) {
+    if (!journal) return;
+    const bool sync = force_sync || Clock::now() - last_sync >= std::chrono::duration<double>(cfg.journal.sync_period_s);
+    const bool was_ok = journal->error().empty();
+    journal->flush(sync);
+    if (sync) last_sync = Clock::now();
+    if (was_ok && !journal->error().empty())
+      log->error("journal: {}; it stops here, the fusion goes on in memory", journal->error());
+  };
   // One update; what it did is counted, and the rare remedies are logged.
   auto fuse = [&] {
+    journalFlush(false);  // before a solve that may take long (a recovery on a long mission)
     const fusion::UpdateStats st = solver.update();
     ++tally.updates;
     if (!st.solved) return;
@@ -739,18 +753,6 @@ void AgentNode::Impl::fusionLoop() {
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
   }
-  auto last_sync = Clock::now();
-  // The journal gets each cycle's measurements at once (a kill loses at most
-  // the cycle in progress), the disk at most every sync_period_s.
-  auto journalFlush = [&](bool force_sync) {
-    if (!journal) return;
-    const bool sync = force_sync || Clock::now() - last_sync >= std::chrono::duration<double>(cfg.journal.sync_period_s);
-    const bool was_ok = journal->error().empty();
-    journal->flush(sync);
-    if (sync) last_sync = Clock::now();
-    if (was_ok && !journal->error().empty())
-      log->error("journal: {}; it stops here, the fusion goes on in memory", journal->error());
-  };
   auto last_output = Clock::now(), last_trajectories = Clock::now();
   std::optional<Clock::time_point> own_done_at;
   Clock::time_point complete_at;
