@@ -114,7 +114,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
     throw ConfigError(root.pathOf("final_solve"), "expected \"warm\" or \"canonical\"");
 
   if (root.has("scenario") == root.has("swarm"))
-    throw ConfigError(root.path(), "exactly one of \"scenario\" (simulation) or \"swarm\" (explicit) is required");
+    throw ConfigError(root.pathOf(""), "exactly one of \"scenario\" (simulation) or \"swarm\" (explicit) is required");
   if (root.has("scenario")) {
     const Node s = root.child("scenario");
     s.allowOnly({"gt", "times", "agents", "seed", "monocular", "uwb_rate_hz", "anchor", "vo_trajectory"});
