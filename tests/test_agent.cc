@@ -195,7 +195,7 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"scenario\": {\"gt\": \"/nope.txt\"}}"), "/scenario/gt");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": -2, " + scen + "}"), "/rate");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"colour\": 1, " + scen + "}"), "/colour");
-  EXPECT_EQ(errorPath("{\"agent_id\": 1}"), "");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1}"), "/");  // the root: neither "scenario" nor "swarm"
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
                       "\"/dev/ttyACM0\", \"baud\": 12345}}"),
             "/ranging/baud");
