@@ -46,6 +46,22 @@ want = 0.5 * max(1.0, kf / 5)
 assert abs(s["trajectories_period_s"] - want) < 1e-9, (s["trajectories_period_s"], want)
 PY
 echo "PASS long mission: SIGTERM without the final whole-graph solve, outputs flushed"
+# Its restart replays the journal in time order without the whole-graph finish.
+"$build/agent/covor-agent" --config "$out/agent.json" > "$out/long_restart.log" 2>&1 &
+pid=$!
+sleep 4
+kill -TERM "$pid"
+rc=0; wait "$pid" || rc=$?
+[ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIGTERM (long mission, restart)"; cat "$out/long_restart.log"; exit 1; }
+grep -q 'replayed in time order (no whole-graph solve)' "$out/long_restart.log" ||
+  { echo "FAIL: the restart did not replay in order"; cat "$out/long_restart.log"; exit 1; }
+/usr/bin/python3 - "$out/long/status.json" <<'PY' || { echo "FAIL: restart status"; exit 1; }
+import json, sys
+j = json.load(open(sys.argv[1]))["journal"]
+assert j["restored"] > 0 and j["restore_solve"] == "in_order" and j["restore_ms"] > 0, j
+print(f"restart: {j['restored']} measurements restored, replayed in order in {j['restore_ms']:.0f} ms")
+PY
+echo "PASS long mission restart: the journal replayed in order, exit 0"
 
 # Type=notify as systemd sees it: READY, the watchdog fed while the fusion
 # thread makes progress (WatchdogSec 2 s: within 1 s), STOPPING on SIGTERM.

@@ -783,6 +783,46 @@ TEST(Replay, LongMissionsKeepTheRunTimeWorkBounded) {
   }
 }
 
+TEST(Replay, ARestartBeyondTheLimitReplaysInOrderWithoutTheWholeGraphFinish) {
+  // What a daemon's restart does beyond whole_graph_max_keyframes: the
+  // in-order run of the canonical solution without its whole-graph finish.
+  // Still a function of the measurements only (here inserted forwards and
+  // backwards), cheaper than the canonical solution, and a live estimate as
+  // good as the in-order live path's.
+  const auto s = threeAgents();
+  fusion::SolverConfig cfg;
+  cfg.whole_graph_max_keyframes = 200;
+  fusion::SwarmGraph forwards({}, s.setups, s.anchors), backwards({}, s.setups, s.anchors),
+      canonical({}, s.setups, s.anchors);
+  for (const auto& e : s.events) {
+    agent::feedEvent(forwards, e);
+    agent::feedEvent(canonical, e);
+  }
+  for (auto it = s.events.rbegin(); it != s.events.rend(); ++it) agent::feedEvent(backwards, *it);
+  fusion::FusionSolver fw(forwards, cfg), bw(backwards, cfg), cn(canonical, cfg);
+  ASSERT_FALSE(fw.wholeGraphAffordable());
+  const auto st_fw = fw.replayInOrder(), st_bw = bw.replayInOrder(), st_cn = cn.solveCanonical();
+  EXPECT_TRUE(st_fw.solved);
+  EXPECT_FALSE(st_fw.full);
+  EXPECT_EQ(st_bw.iterations, st_fw.iterations);
+  EXPECT_TRUE(st_cn.full);
+  const double diff = maxDifference(s, forwards, backwards);
+  auto rms = [&](const fusion::SwarmGraph& g) {
+    RealtimeError r(s);
+    r.record(g);
+    return r.rms();
+  };
+  // The live path in time order, as the guard sees it at the end.
+  const double live = runInOrder(s, cfg).rms();
+  std::printf("replayInOrder: %d LM iterations (solveCanonical %d); forwards vs backwards %.1e m; RMS of "
+              "every keyframe %.2f m (canonical %.2f m; real-time RMS of the in-order live path %.2f m)\n",
+              st_fw.iterations, st_cn.iterations, diff, rms(forwards), rms(canonical), live);
+  EXPECT_EQ(diff, 0.0);
+  EXPECT_LT(st_fw.iterations, st_cn.iterations);
+  EXPECT_LT(rms(forwards), live);
+  EXPECT_GT(forwards.counters().inter_ranges + forwards.counters().anchor_ranges, 0u);
+}
+
 TEST(Replay, LongSolvesReportProgress) {
   // The daemon feeds the systemd watchdog only while the fusion shows
   // progress; the canonical solution, which replays every measurement

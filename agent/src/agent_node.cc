@@ -103,6 +103,10 @@ struct AgentNode::Impl {
   JournalLoad journal_load;
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
+  /// How a restart solved what the journal held: "canonical", or "in_order"
+  /// beyond whole_graph_max_keyframes (status.json journal.restore_solve), and in how long.
+  std::string restore_solve = "none";
+  double restore_ms = 0.0;
   std::optional<fusion::KeyframeMeasurement> resume_kf;  ///< own last journalled keyframe
   double resume_spacing = 1.0;                            ///< [L units] before it
   std::map<fusion::KeyframeId, fusion::Sim3d> restored_own_poses;  ///< S_L_Ck (for the VO's corrections)
@@ -612,6 +616,8 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                     {"records_lost", journal->recordsLost()},
                     {"bytes", journal->bytes()},
                     {"restored", journal_restored},
+                    {"restore_solve", restore_solve},
+                    {"restore_ms", restore_ms},
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
                     {"error", journal->error()}};
@@ -746,10 +752,17 @@ void AgentNode::Impl::fusionLoop() {
       fusionBeat();
       apply(FusionItem{std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from}, true);
     }
-    const fusion::UpdateStats st = solver.solveCanonical();
-    log->info("journal: graph restored, {} keyframes, {} ranges, {} waiting; solved in {:.0f} ms",
+    // Beyond whole_graph_max_keyframes the whole-graph finish is left to
+    // the end of the mission, as during the run: the in-order run alone
+    // gives the live estimate, in time linear in the mission.
+    const bool whole = solver.wholeGraphAffordable();
+    const fusion::UpdateStats st = whole ? solver.solveCanonical() : solver.replayInOrder();
+    restore_solve = whole ? "canonical" : "in_order";
+    restore_ms = st.fusion_ms;
+    log->info("journal: graph restored, {} keyframes, {} ranges, {} waiting; {} in {:.0f} ms",
               graph.numActiveTotal(), graph.counters().inter_ranges + graph.counters().anchor_ranges,
-              graph.numPending(), st.fusion_ms);
+              graph.numPending(), whole ? "canonical solution" : "replayed in time order (no whole-graph solve)",
+              st.fusion_ms);
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
   }

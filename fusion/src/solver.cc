@@ -615,7 +615,11 @@ void FusionSolver::resolveCanonical(UpdateStats& st) {
   st.canonical_fallback = true;
 }
 
-UpdateStats FusionSolver::solveCanonical() {
+UpdateStats FusionSolver::solveCanonical() { return inOrderRun(true); }
+
+UpdateStats FusionSolver::replayInOrder() { return inOrderRun(false); }
+
+UpdateStats FusionSolver::inOrderRun(bool whole_graph_finish) {
   const auto t0 = std::chrono::steady_clock::now();
   // The measurements in the canonical order: by time; at equal times
   // keyframes, then inter-agent ranges, then anchor ranges; then by ids.
@@ -663,8 +667,7 @@ UpdateStats FusionSolver::solveCanonical() {
     st.iterations += solver.update().iterations;
     if (progress_) progress_();
   }
-  const UpdateStats fin = solver.finish(FinishMode::kWarm);
-  st.iterations += fin.iterations;
+  if (whole_graph_finish) st.iterations += solver.finish(FinishMode::kWarm).iterations;
 
   // Its estimate, gates and per-agent state become this solver's.
   graph_.copyEstimatesFrom(replica);
@@ -681,7 +684,8 @@ UpdateStats FusionSolver::solveCanonical() {
     f.gated = gated;
   }
   graph_.countGated(change);
-  st.solved = st.full = true;
+  st.solved = true;
+  st.full = whole_graph_finish;
   st.gated = graph_.counters().gated;
   st.window_keyframes = graph_.numActiveTotal();
   st.window_factors = graph_.factors().size();
