@@ -5,16 +5,23 @@
 #include <filesystem>
 #include <fstream>
 
+#include <dds/ddsi/ddsi_serdata.h>
 #include <spdlog/logger.h>
 #include <spdlog/sinks/null_sink.h>
 
 #include <chrono>
 #include <cstdlib>
+#include <map>
+#include <random>
 #include <thread>
 
 #include "covor/agent/agent_config.h"
 #include "covor/agent/agent_node.h"
+#include "covor/agent/scenario.h"
 #include "covor/agent/watchdog.h"
+#include "covor/fusion/metrics.h"
+#include "covor/net/dds.h"
+#include "covor/net/pose_output.h"
 #include "covor/vo/trajectory_io.h"
 #include "covor/config/json_config.h"
 #include "covor/fusion/factors.h"
@@ -241,6 +248,17 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
             "/dds_security/identity_ca");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"dds_security\": {\"cert\": \"x\"}}"),
             "/dds_security/cert");
+  // The pose output: a ROS 2 topic name, a frame, a domain.
+  auto poseError = [&](const std::string& body) {
+    return errorPath("{\"agent_id\": 1, " + scen + ", \"pose_output\": {" + body + "}}");
+  };
+  EXPECT_EQ(poseError(""), "(no error)");
+  EXPECT_EQ(poseError("\"topic\": \"covor/pose\""), "/pose_output/topic");
+  EXPECT_EQ(poseError("\"topic\": \"/covor/9pose\""), "/pose_output/topic");
+  EXPECT_EQ(poseError("\"frame_id\": \"\""), "/pose_output/frame_id");
+  EXPECT_EQ(poseError("\"domain_id\": 233"), "/pose_output/domain_id");
+  EXPECT_EQ(poseError("\"covariance_period_s\": 0"), "/pose_output/covariance_period_s");
+  EXPECT_EQ(poseError("\"rate_hz\": 10"), "/pose_output/rate_hz");
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));
@@ -431,3 +449,292 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
 
 }  // namespace
 }  // namespace covor
+
+// ---- The pose output (docs/pose_output.md) ----
+
+TEST(PoseOutput, ASectionEnablesItWithDefaultsFromTheAgent) {
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  const std::string root = src ? src : ".";
+  const std::string head = "{\"agent_id\": 3, \"domain_id\": 42, \"scenario\": {\"gt\": \"" + root +
+                           "/data/kitti00/00.txt\"}";
+  const auto off = agent::parseAgentConfig(writeConfig("pose_off", head + "}")).pose_output;
+  EXPECT_FALSE(off.enabled);
+  const auto on = agent::parseAgentConfig(writeConfig("pose_on", head + ", \"pose_output\": {}}")).pose_output;
+  EXPECT_TRUE(on.enabled);
+  EXPECT_EQ(on.domain_id, 42u);
+  EXPECT_EQ(on.topic, "/covor/agent_3/pose");
+  EXPECT_EQ(on.frame_id, "covor_g");
+  EXPECT_EQ(on.covariance_period_s, 1.0);
+  const auto set = agent::parseAgentConfig(writeConfig(
+      "pose_set", head + ", \"pose_output\": {\"enabled\": false, \"domain_id\": 0, \"topic\": \"/nav/fused\", "
+                         "\"frame_id\": \"map_cv\"}}")).pose_output;
+  EXPECT_FALSE(set.enabled);
+  EXPECT_EQ(set.domain_id, 0u);
+  EXPECT_EQ(set.topic, "/nav/fused");
+  EXPECT_EQ(set.frame_id, "map_cv");
+}
+
+TEST(PoseOutput, RosTopicNamesMapToDdsWithTheRtPrefix) {
+  EXPECT_EQ(net::rosTopicToDds("/covor/agent_1/pose"), "rt/covor/agent_1/pose");
+  EXPECT_EQ(net::rosTopicToDds("/pose"), "rt/pose");
+  for (const char* bad : {"", "/", "covor/pose", "/covor//pose", "/covor/pose/", "/covor/1pose", "/covor/po-se",
+                          "/covor/pose ", "/covor/p\xc3\xb6se"})
+    EXPECT_EQ(net::rosTopicToDds(bad), "") << bad;
+}
+
+TEST(PoseOutput, TheMessageHoldsThePoseStampAndSymmetricCovariance) {
+  net::PoseSample s;
+  s.stamp_s = 1765950000.9999999996;  // rounds up to the next second
+  fusion::Vec7 xi;
+  xi << 1.0, -2.0, 3.0, 0.2, -0.1, 0.3, 0.4;
+  s.S_G_C = fusion::Sim3d::exp(xi);
+  for (int r = 0; r < 6; ++r)
+    for (int c = 0; c < 6; ++c) s.cov(r, c) = r == c ? 1.0 + r : 0.01 * (r + 2 * c);  // not symmetric
+  const std::string frame = "covor_g";
+  geometry_msgs_msg_dds__PoseWithCovarianceStamped_ m{};
+  net::toRosPose(s, frame, m);
+  EXPECT_EQ(std::string(m.header.frame_id), "covor_g");
+  EXPECT_EQ(m.header.stamp.nanosec, 0u);
+  EXPECT_EQ(m.header.stamp.sec, 1765950001);
+  s.stamp_s = 12.25;
+  net::toRosPose(s, frame, m);
+  EXPECT_EQ(m.header.stamp.sec, 12);
+  EXPECT_EQ(m.header.stamp.nanosec, 250'000'000u);
+  EXPECT_DOUBLE_EQ(m.pose.pose.position.x, s.S_G_C.translation().x());
+  EXPECT_DOUBLE_EQ(m.pose.pose.position.z, s.S_G_C.translation().z());
+  const Eigen::Quaterniond q(m.pose.pose.orientation.w, m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                             m.pose.pose.orientation.z);
+  EXPECT_LT(q.angularDistance(s.S_G_C.quat()), 1e-12);
+  for (int r = 0; r < 6; ++r)
+    for (int c = 0; c < 6; ++c) {
+      EXPECT_DOUBLE_EQ(m.pose.covariance[6 * r + c], m.pose.covariance[6 * c + r]);
+      EXPECT_DOUBLE_EQ(m.pose.covariance[6 * r + c], 0.5 * (s.cov(r, c) + s.cov(c, r)));
+    }
+}
+
+TEST(PoseOutput, PoseCovarianceIsTheFirstOrderPropagationOfTheSim3Covariance) {
+  // Sample S = Exp(d) S0 with d ~ N(0, P) (small), and compare the sample
+  // covariance of (position, rotation vector of R R0^T) with poseCovariance.
+  const std::uint64_t seed = 7;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01;
+  fusion::Vec7 xi;
+  xi << 30.0, -2.0, 150.0, 0.1, 1.2, -0.2, 0.3;
+  const fusion::Sim3d S0 = fusion::Sim3d::exp(xi);
+  fusion::Mat7 A = fusion::Mat7::Identity();
+  for (int i = 0; i < 7; ++i)
+    for (int j = 0; j < 7; ++j) A(i, j) += 0.2 * std::sin(1.0 + i + 3 * j);
+  const fusion::Mat7 P = 1e-6 * A * A.transpose();
+  const Eigen::LLT<fusion::Mat7> L(P);
+  const int N = 200000;
+  Eigen::Matrix<double, 6, 6> C = Eigen::Matrix<double, 6, 6>::Zero();
+  for (int k = 0; k < N; ++k) {
+    fusion::Vec7 z;
+    for (int i = 0; i < 7; ++i) z(i) = n01(rng);
+    const fusion::Sim3d S = fusion::Sim3d::exp(L.matrixL() * z) * S0;
+    Eigen::Matrix<double, 6, 1> e;
+    e.head<3>() = S.translation() - S0.translation();
+    const Eigen::AngleAxisd aa(S.rotation() * S0.rotation().transpose());
+    e.tail<3>() = aa.angle() * aa.axis();
+    C += e * e.transpose() / N;
+  }
+  const Eigen::Matrix<double, 6, 6> want = fusion::poseCovariance(S0, P);
+  const double rel = (C - want).norm() / want.norm();
+  std::printf("poseCovariance vs %d samples: relative difference %.4f\n", N, rel);
+  EXPECT_LT(rel, 0.02);
+  EXPECT_LT((want.topLeftCorner<3, 3>() - fusion::positionCovariance(S0, P)).norm(), 1e-15);
+}
+
+namespace {
+// Takes every pose published on one DDS topic (its own participant; keep all).
+class PoseListener {
+ public:
+  PoseListener(std::uint32_t domain, const std::string& dds_topic)
+      : pp_(domain, net::loopbackConfig()),
+        topic_(pp_, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, dds_topic) {
+    dds_qos_t* q = dds_create_qos();
+    dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(10));
+    dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+    dds_qset_history(q, DDS_HISTORY_KEEP_ALL, 0);
+    reader_ = net::Entity(dds_create_reader(pp_.get(), topic_.get(), q, nullptr));
+    dds_delete_qos(q);
+  }
+  struct Pose {
+    double stamp;
+    std::string frame;
+    Eigen::Vector3d p;
+    Eigen::Quaterniond q;
+    Eigen::Matrix<double, 6, 6> cov;
+  };
+  void poll() {
+    void* samples[32] = {nullptr};
+    dds_sample_info_t infos[32];
+    const dds_return_t n = dds_take(reader_.get(), samples, infos, 32, 32);  // loaned
+    for (dds_return_t i = 0; i < n; ++i) {
+      if (!infos[i].valid_data) continue;
+      const auto* m = static_cast<const geometry_msgs_msg_dds__PoseWithCovarianceStamped_*>(samples[i]);
+      Pose p;
+      p.stamp = m->header.stamp.sec + 1e-9 * m->header.stamp.nanosec;
+      p.frame = m->header.frame_id;
+      p.p = {m->pose.pose.position.x, m->pose.pose.position.y, m->pose.pose.position.z};
+      p.q = Eigen::Quaterniond(m->pose.pose.orientation.w, m->pose.pose.orientation.x, m->pose.pose.orientation.y,
+                               m->pose.pose.orientation.z);
+      for (int r = 0; r < 6; ++r)
+        for (int c = 0; c < 6; ++c) p.cov(r, c) = m->pose.covariance[6 * r + c];
+      poses.push_back(p);
+    }
+    if (n > 0) dds_return_loan(reader_.get(), samples, n);
+  }
+  std::vector<Pose> poses;
+
+ private:
+  net::Participant pp_;
+  net::Topic topic_;
+  net::Entity reader_;
+};
+}  // namespace
+
+TEST(AgentNode, PublishesItsFusedPoseForTheRobotsOwnConsumers) {
+  // Two daemons in this process (domain 118), each publishing its fused pose
+  // as geometry_msgs/msg/PoseWithCovarianceStamped on its own ROS 2 topic; a
+  // listener takes them all and compares them with the ground truth.
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  const std::string root = src ? src : ".";
+  const auto out = std::filesystem::temp_directory_path() / "covor_pose_output";
+  std::filesystem::remove_all(out);
+  const double epoch = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + 1.0;
+  const std::string scen = "\"scenario\": {\"gt\": \"" + root + "/data/kitti00/00.txt\", \"times\": \"" + root +
+                           "/data/kitti00/times.txt\", \"agents\": 2, \"seed\": 3}";
+  std::printf("scenario seed 3\n");
+  std::vector<std::unique_ptr<PoseListener>> listeners;
+  std::vector<std::unique_ptr<agent::AgentNode>> nodes;
+  for (int k = 1; k <= 2; ++k)
+    listeners.push_back(std::make_unique<PoseListener>(118, "rt/covor/agent_" + std::to_string(k) + "/pose"));
+  for (int k = 1; k <= 2; ++k) {
+    const std::string cfg = "{\"agent_id\": " + std::to_string(k) +
+                            ", \"domain_id\": 118, \"rate\": 40, \"linger_s\": 20, \"output_dir\": \"" +
+                            (out / ("agent_" + std::to_string(k))).string() + "\", \"pose_output\": {}, " + scen + "}";
+    auto c = agent::parseAgentConfig(writeConfig("pose" + std::to_string(k), cfg));
+    c.epoch_unix = epoch;
+    nodes.push_back(std::make_unique<agent::AgentNode>(c, std::make_shared<spdlog::logger>("a" + std::to_string(k))));
+  }
+  for (auto& n : nodes) n->start();
+  while (!nodes[0]->finished() || !nodes[1]->finished()) {
+    for (auto& l : listeners) l->poll();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  for (auto& n : nodes) n->wait();
+  for (int i = 0; i < 20; ++i) {  // the final poses
+    for (auto& l : listeners) l->poll();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+
+  agent::ScenarioConfig sc;
+  sc.agents = 2;
+  sc.seed = 3;
+  sc.anchors = {agent::defaultAnchor()};
+  const auto s = agent::buildScenario(vo::readKitti(root + "/data/kitti00/00.txt", root + "/data/kitti00/times.txt"), sc);
+  for (int k = 1; k <= 2; ++k) {
+    const auto& poses = listeners[static_cast<std::size_t>(k - 1)]->poses;
+    std::map<double, Eigen::Vector3d> truth;  // swarm time -> true position
+    for (const auto& e : agent::agentKeyframes(s, static_cast<fusion::AgentId>(k)))
+      truth[e.kf.t] = e.S_G_C_true.translation();
+    ASSERT_GT(poses.size(), 20u) << "agent " << k;
+    double se = 0, last_stamp = 0;
+    std::size_t matched = 0;
+    for (const auto& p : poses) {
+      EXPECT_EQ(p.frame, "covor_g");
+      EXPECT_GE(p.stamp, last_stamp);
+      last_stamp = p.stamp;
+      // Stamps are epoch + a keyframe's swarm time (to the nanosecond).
+      const auto it = truth.lower_bound(p.stamp - epoch - 1e-6);
+      ASSERT_NE(it, truth.end());
+      ASSERT_LT(std::abs(it->first - (p.stamp - epoch)), 1e-5);
+      se += (p.p - it->second).squaredNorm();
+      ++matched;
+      EXPECT_LT(std::abs(p.q.norm() - 1.0), 1e-9);
+      EXPECT_LT((p.cov - p.cov.transpose()).norm(), 1e-12);
+      for (int i = 0; i < 6; ++i) EXPECT_GT(p.cov(i, i), 0.0);
+    }
+    const double rms = std::sqrt(se / static_cast<double>(matched));
+    // The final pose is the final estimate of the last keyframe, as written.
+    const auto tum = vo::readTum((out / ("agent_" + std::to_string(k)) / ("agent_" + std::to_string(k) + ".tum")).string());
+    ASSERT_FALSE(tum.empty());
+    const double final_diff = (poses.back().p - tum.back().S_W_C.translation()).norm();
+    const double sigma = std::sqrt(poses.back().cov.topLeftCorner<3, 3>().trace());
+    const double final_err = (poses.back().p - truth.rbegin()->second).norm();
+    std::printf("agent %d: %zu poses, RMS %.2f m against the ground truth; the final one %.2e m from the "
+                "trajectory file, %.2f m from the truth, position sigma %.2f m\n",
+                k, poses.size(), rms, final_diff, final_err, sigma);
+    EXPECT_LT(rms, 10.0);
+    EXPECT_LT(final_diff, 1e-3);
+    EXPECT_GT(sigma, 0.05);
+    EXPECT_LT(sigma, 20.0);
+    std::ifstream in(out / ("agent_" + std::to_string(k)) / "status.json");
+    const auto st = nlohmann::json::parse(in).at("pose_output");
+    EXPECT_EQ(st.at("dds_topic").get<std::string>(), "rt/covor/agent_" + std::to_string(k) + "/pose");
+    EXPECT_EQ(st.at("failures").get<std::uint64_t>(), 0u);
+    EXPECT_GE(st.at("published").get<std::uint64_t>() + 1, poses.size());  // the final pose may come after it
+  }
+}
+
+TEST(PoseOutput, OnTheWireItIsPlainLittleEndianCdrAsRos2WritesIt) {
+  // rmw_cyclonedds writes ROS 2 messages as plain CDR (encapsulation
+  // CDR_LE, XCDR1: doubles 8-aligned from the start of the body). The bytes
+  // DDS sends for a published pose are compared with that encoding built by
+  // hand, so that a ROS 2 subscriber reads the same fields.
+  net::Participant pp(119, net::loopbackConfig());
+  net::Topic topic(pp, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, "rt/covor/wire_check");
+  const net::Qos qos;
+  net::Writer w(pp, topic, qos);
+  net::Reader r(pp, topic, qos);
+  net::PoseSample s;
+  s.stamp_s = 1000.5;
+  fusion::Vec7 xi;
+  xi << 1.5, -2.5, 3.5, 0.1, 0.2, -0.3, 0.0;
+  s.S_G_C = fusion::Sim3d::exp(xi);
+  for (int i = 0; i < 6; ++i) s.cov(i, i) = 0.25 * (i + 1);
+  const std::string frame = "covor_g";
+  geometry_msgs_msg_dds__PoseWithCovarianceStamped_ m{};
+  net::toRosPose(s, frame, m);
+  ASSERT_TRUE(w.write(&m));
+  struct ddsi_serdata* sd = nullptr;
+  dds_sample_info_t info;
+  dds_return_t n = 0;
+  for (int i = 0; i < 200 && n <= 0; ++i) {
+    n = dds_takecdr(r.get(), &sd, 1, &info, DDS_ANY_STATE);
+    if (n <= 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_EQ(n, 1);
+  std::vector<unsigned char> got(ddsi_serdata_size(sd));
+  ddsi_serdata_to_ser(sd, 0, got.size(), got.data());
+  ddsi_serdata_unref(sd);
+
+  std::vector<unsigned char> want = {0x00, 0x01, 0x00, 0x00};  // CDR_LE, options 0
+  const std::size_t body = want.size();
+  auto align = [&](std::size_t a) {
+    while ((want.size() - body) % a) want.push_back(0);
+  };
+  auto put = [&](const void* p, std::size_t size) {
+    align(size);
+    const auto* b = static_cast<const unsigned char*>(p);
+    want.insert(want.end(), b, b + size);  // this host is little-endian (x86-64)
+  };
+  const std::int32_t sec = 1000;
+  const std::uint32_t nsec = 500'000'000u, len = static_cast<std::uint32_t>(frame.size() + 1);
+  put(&sec, 4);
+  put(&nsec, 4);
+  put(&len, 4);
+  want.insert(want.end(), frame.c_str(), frame.c_str() + len);
+  for (double v : {m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z, m.pose.pose.orientation.x,
+                   m.pose.pose.orientation.y, m.pose.pose.orientation.z, m.pose.pose.orientation.w})
+    put(&v, 8);
+  for (double v : m.pose.covariance) put(&v, 8);
+  // DDS pads the serialised form to a multiple of 4 bytes.
+  ASSERT_GE(got.size(), want.size());
+  ASSERT_LT(got.size(), want.size() + 4);
+  got.resize(want.size());
+  std::printf("serialised pose: %zu bytes (encapsulation %02x %02x)\n", got.size(), got[0], got[1]);
+  EXPECT_EQ(got, want);
+}

@@ -4,6 +4,7 @@
 #include <filesystem>
 
 #include "covor/config/json_config.h"
+#include "covor/net/pose_output.h"
 
 namespace covor::agent {
 
@@ -67,7 +68,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "flush_period_s", "final_solve", "linger_s", "journal", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "flush_period_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -108,6 +109,25 @@ AgentConfig parseAgentConfig(const std::string& file) {
     c.journal.path = jn.string("path", "");  // empty: <output_dir>/journal.covor
     if (jn.has("path") && c.journal.path.empty()) throw ConfigError(jn.pathOf("path"), "must not be empty");
     c.journal.sync_period_s = jn.number("sync_period_s", c.journal.sync_period_s, 0.0, 3600);
+  }
+  {
+    const Node pn = root.child("pose_output");
+    pn.allowOnly({"enabled", "domain_id", "topic", "frame_id", "covariance_period_s"});
+    auto& po = c.pose_output;
+    po.enabled = pn.boolean("enabled", root.has("pose_output"));  // a section enables it
+    po.domain_id = static_cast<std::uint32_t>(pn.integer("domain_id", static_cast<int>(c.domain_id), 0, 232));
+    po.topic = pn.string("topic", "/covor/agent_" + std::to_string(c.agent_id) + "/pose");
+    if (net::rosTopicToDds(po.topic).empty())
+      throw ConfigError(pn.pathOf("topic"), "'" + po.topic +
+                                                "' is not an absolute ROS 2 topic name (/name/name...: letters, "
+                                                "digits and '_', no token starting with a digit)");
+    po.frame_id = pn.string("frame_id", po.frame_id);
+    if (po.frame_id.empty()) throw ConfigError(pn.pathOf("frame_id"), "must not be empty");
+    po.covariance_period_s = pn.number("covariance_period_s", po.covariance_period_s, 0.01, 3600);
+    // Its participant is never secured: it is for the robot's own consumers.
+    if (po.enabled && c.dds_security.enabled() && po.domain_id == c.domain_id)
+      throw ConfigError(pn.pathOf("domain_id"), "must differ from the secure swarm's domain_id (" +
+                                                    std::to_string(c.domain_id) + "): the pose output is not secured");
   }
   c.final_solve = root.string("final_solve", c.final_solve);
   if (c.final_solve != "warm" && c.final_solve != "canonical")

@@ -18,6 +18,7 @@
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
 #include "covor/net/messages.h"
+#include "covor/net/pose_output.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/frame_source.h"
@@ -96,6 +97,15 @@ struct AgentNode::Impl {
   std::mutex fused_mutex;
   std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused_own;  ///< (id, S_G_Ck)
   std::optional<fusion::Sim3d> live_S_G_C;  ///< VO live pose in G after the correction
+  std::optional<fusion::Mat7> own_cov;      ///< latest covariance of the own latest keyframe (pose output)
+  // The pose output (docs/pose_output.md): the fusion thread (or, with the
+  // built-in VO, the odometry thread at every frame) queues, the pose thread publishes.
+  std::unique_ptr<net::PoseOutput> pose_out;  ///< opened by start(), before the threads
+  BoundedQueue<net::PoseSample> pose_q{16};
+  std::atomic<std::uint64_t> pose_published{0}, pose_failures{0};
+  std::atomic<bool> fusion_done{false};  ///< the fusion thread queued its last pose
+  std::thread pose_thread;
+  void poseLoop();
   std::atomic<bool>* finished = nullptr;
   // The measurement journal: opened by start(); restored entries are applied
   // by the fusion thread before anything new (and own ones published again).
@@ -275,8 +285,15 @@ void AgentNode::Impl::odometryLoop() {
         const fusion::Sim3d S_L_Ck_fused = S_G_L.inverse() * fused->second;
         vo_.applyCorrection(S_L_Ck_fused * own_poses.at(fused->first).inverse());
       }
-      std::lock_guard<std::mutex> lk(fused_mutex);
-      live_S_G_C = S_G_L * out.S_F_C;
+      std::optional<fusion::Mat7> cov;
+      {
+        std::lock_guard<std::mutex> lk(fused_mutex);
+        live_S_G_C = S_G_L * out.S_F_C;
+        cov = own_cov;
+      }
+      // The live pose at every frame, with the covariance of the latest fused keyframe.
+      if (pose_out && cov && fused)
+        pose_q.pushLatest({epoch + f->t, S_G_L * out.S_F_C, fusion::poseCovariance(S_G_L * out.S_F_C, *cov)});
     }
     odo_done = true;
     return;
@@ -383,6 +400,27 @@ void AgentNode::Impl::openDds() {
   const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast) : cfg.dds_config;
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
+  if (cfg.pose_output.enabled) {
+    pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id, xml, cfg.pose_output.topic,
+                                                 cfg.pose_output.frame_id);
+    log->info("pose output: {} (DDS topic {}, domain {}, frame '{}')", cfg.pose_output.topic, pose_out->ddsTopic(),
+              cfg.pose_output.domain_id, cfg.pose_output.frame_id);
+  }
+}
+
+void AgentNode::Impl::poseLoop() {
+  // Until the fusion thread is done and the queue drained: the final pose still goes out.
+  for (;;) {
+    auto p = pose_q.pop(100ms);
+    if (!p) {
+      if (fusion_done.load() && pose_q.size() == 0) return;
+      continue;
+    }
+    if (pose_out->publish(*p))
+      ++pose_published;
+    else
+      ++pose_failures;
+  }
 }
 
 namespace {
@@ -621,6 +659,10 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
                     {"error", journal->error()}};
+  if (pose_out)
+    j["pose_output"] = {{"topic", cfg.pose_output.topic},        {"dds_topic", pose_out->ddsTopic()},
+                        {"domain_id", cfg.pose_output.domain_id}, {"published", pose_published.load()},
+                        {"failures", pose_failures.load()},       {"superseded", pose_q.evicted()}};
   if (live_cam) {
     std::lock_guard<std::mutex> lk(cam_mutex);
     const auto& cs = cam_stats;
@@ -718,6 +760,36 @@ void AgentNode::Impl::fusionLoop() {
     if (was_ok && !journal->error().empty())
       log->error("journal: {}; it stops here, the fusion goes on in memory", journal->error());
   };
+  // The pose output after the solves of a cycle: the own latest keyframe's
+  // fused pose (with the built-in VO the odometry thread publishes its live
+  // pose at every frame instead), with that keyframe's covariance, which is
+  // recomputed at most every covariance_period_s (latestCovariance: about
+  // 20 ms on KITTI-00).
+  bool solved_since_pose = false;
+  std::optional<Clock::time_point> last_cov_at;
+  auto poseOutput = [&](bool final_pose = false) {
+    if (!pose_out || !solved_since_pose) return;
+    solved_since_pose = false;
+    const auto last = graph.latest(cfg.agent_id);
+    if (!last) return;
+    if (!last_cov_at ||
+        Clock::now() - *last_cov_at >= std::chrono::duration<double>(cfg.pose_output.covariance_period_s)) {
+      last_cov_at = Clock::now();
+      if (auto c = solver.latestCovariance(cfg.agent_id)) {
+        std::lock_guard<std::mutex> lk(fused_mutex);
+        own_cov = *c;
+      }
+    }
+    std::optional<fusion::Mat7> cov;
+    {
+      std::lock_guard<std::mutex> lk(fused_mutex);
+      cov = own_cov;
+    }
+    if (!cov || (builtInVo() && !final_pose)) return;
+    const auto S = graph.estimate(cfg.agent_id, *last);
+    const double t = graph.node(fusion::makeNodeId(cfg.agent_id, *last))->meas.t;
+    pose_q.pushLatest({epoch + t, *S, fusion::poseCovariance(*S, *cov)});
+  };
   // One update; what it did is counted, and the rare remedies are logged.
   auto fuse = [&] {
     journalFlush(false);  // before a solve that may take long (a recovery on a long mission)
@@ -725,6 +797,7 @@ void AgentNode::Impl::fusionLoop() {
     ++tally.updates;
     if (!st.solved) return;
     ++tally.solves;
+    solved_since_pose = true;
     tally.full_solves += st.full ? 1 : 0;
     tally.reacquired += st.reacquired;
     tally.fusion_ms += st.fusion_ms;
@@ -790,6 +863,7 @@ void AgentNode::Impl::fusionLoop() {
         fused_own = std::make_pair(*last, *graph.estimate(cfg.agent_id, *last));
       }
     }
+    poseOutput();
 
     // Gaps: a peer announced more keyframes than we have connected.
     for (const auto& [a, p] : peers) {
@@ -870,6 +944,11 @@ void AgentNode::Impl::fusionLoop() {
               complete ? "all peers complete" : "stopped",
               st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical solve" : "");
   }
+  // The final estimate of the own latest keyframe, with its covariance.
+  solved_since_pose = true;
+  last_cov_at.reset();
+  poseOutput(true);
+  fusion_done = true;
   writeOutputs(graph, &solver, true, peers);
   stop = true;
   if (finished) *finished = true;
@@ -904,6 +983,7 @@ void AgentNode::start() {
   impl_->odo_thread = run("odometry", &Impl::odometryLoop);
   impl_->rng_thread = run("ranging", &Impl::rangingLoop);
   if (impl_->live_cam) impl_->cam_thread = run("camera", &Impl::cameraLoop);
+  if (impl_->pose_out) impl_->pose_thread = run("pose", &Impl::poseLoop);
 }
 
 void AgentNode::requestStop() {
@@ -914,7 +994,8 @@ void AgentNode::requestStop() {
 }
 
 void AgentNode::wait() {
-  for (auto* t : {&impl_->cam_thread, &impl_->odo_thread, &impl_->rng_thread, &impl_->fusion_thread, &impl_->net_thread})
+  for (auto* t : {&impl_->cam_thread, &impl_->odo_thread, &impl_->rng_thread, &impl_->fusion_thread,
+                  &impl_->net_thread, &impl_->pose_thread})
     if (t->joinable()) t->join();
 }
 

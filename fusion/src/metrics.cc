@@ -106,12 +106,26 @@ std::optional<SegmentErrors> kittiSegmentErrors(const std::vector<Sim3d>& est,
   return out;
 }
 
-Eigen::Matrix3d positionCovariance(const Sim3d& S_G_C, const Mat7& cov) {
+namespace {
+// d(position, rotation) / d(rho, phi, sigma) for Exp(d) S_G_C.
+Eigen::Matrix<double, 6, 7> poseJacobian(const Sim3d& S_G_C) {
   const Eigen::Vector3d t = S_G_C.translation();
-  Eigen::Matrix<double, 3, 7> J;
+  Eigen::Matrix<double, 6, 7> J = Eigen::Matrix<double, 6, 7>::Zero();
   J.block<3, 3>(0, 0).setIdentity();
   J.block<3, 3>(0, 3) << 0, t.z(), -t.y(), -t.z(), 0, t.x(), t.y(), -t.x(), 0;
-  J.col(6) = t;
+  J.block<3, 1>(0, 6) = t;
+  J.block<3, 3>(3, 3).setIdentity();
+  return J;
+}
+}  // namespace
+
+Eigen::Matrix3d positionCovariance(const Sim3d& S_G_C, const Mat7& cov) {
+  const Eigen::Matrix<double, 3, 7> J = poseJacobian(S_G_C).topRows<3>();
+  return J * cov * J.transpose();
+}
+
+Eigen::Matrix<double, 6, 6> poseCovariance(const Sim3d& S_G_C, const Mat7& cov) {
+  const Eigen::Matrix<double, 6, 7> J = poseJacobian(S_G_C);
   return J * cov * J.transpose();
 }
 

@@ -41,6 +41,15 @@ struct AgentConfig {
     std::string path;            ///< empty: <output_dir>/journal.covor (after --out)
     double sync_period_s = 1.0;  ///< fdatasync at most this often (written every fusion cycle)
   } journal;
+  /// The fused pose for the robot's own consumers (docs/pose_output.md):
+  /// geometry_msgs/msg/PoseWithCovarianceStamped in ROS 2's DDS mapping.
+  struct PoseOutput {
+    bool enabled = false;
+    std::uint32_t domain_id = 0;   ///< default: the swarm's domain_id
+    std::string topic;             ///< ROS 2 name; default "/covor/agent_<id>/pose"
+    std::string frame_id = "covor_g";
+    double covariance_period_s = 1.0;  ///< the covariance is recomputed at most this often
+  } pose_output;
 
   // Swarm description: from the scenario (simulation), or explicit (rover).
   bool use_scenario = true;

@@ -53,4 +53,10 @@ std::optional<SegmentErrors> kittiSegmentErrors(const std::vector<Sim3d>& est,
 /// Exp(d) S moves t by rho - t^ phi + sigma t to first order.
 Eigen::Matrix3d positionCovariance(const Sim3d& S_G_C, const Mat7& cov);
 
+/// Covariance (6x6) of the rigid pose of S_G_C in the order (position in G,
+/// rotation about G's axes), what ROS's PoseWithCovariance holds: the
+/// position block as positionCovariance, the rotation block phi's, and their
+/// cross terms. The scale's own variance goes into the position only.
+Eigen::Matrix<double, 6, 6> poseCovariance(const Sim3d& S_G_C, const Mat7& cov);
+
 }  // namespace covor::fusion
