@@ -248,6 +248,25 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
             "/dds_security/identity_ca");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"dds_security\": {\"cert\": \"x\"}}"),
             "/dds_security/cert");
+  // A robot's network.
+  auto netError = [&](const std::string& body, const std::string& more = "") {
+    return errorPath("{\"agent_id\": 1, " + scen + more + ", \"dds_network\": {" + body + "}}");
+  };
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"peers\": [\"10.0.0.2\", \"rover3.local\", \"fe80::1\"]"),
+            "(no error)");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"multicast\": true"), "(no error)");
+  EXPECT_EQ(netError("\"peers\": [\"10.0.0.2\"]"), "/dds_network/interface");
+  EXPECT_EQ(netError("\"interface\": \"wlan0 \", \"peers\": [\"10.0.0.2\"]"), "/dds_network/interface");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\""), "/dds_network/peers");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"peers\": \"10.0.0.2\""), "/dds_network/peers");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"peers\": [\"10.0.0.2\", 7]"), "/dds_network/peers/1");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"peers\": [\"10.0.0.2\", \"a\\\"/><x\"]"),
+            "/dds_network/peers/1");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"multicast\": true, \"max_participants\": 1"),
+            "/dds_network/max_participants");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"multicast\": true", ", \"dds_config\": \"<CycloneDDS/>\""),
+            "/dds_network");
+  EXPECT_EQ(netError("\"interface\": \"wlan0\", \"multicast\": true", ", \"dds_multicast\": true"), "/dds_network");
   // The pose output: a ROS 2 topic name, a frame, a domain.
   auto poseError = [&](const std::string& body) {
     return errorPath("{\"agent_id\": 1, " + scen + ", \"pose_output\": {" + body + "}}");
@@ -449,6 +468,56 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
 
 }  // namespace
 }  // namespace covor
+
+TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
+  // The generated XML for a robot's network, here the loopback interface
+  // with one peer address: Cyclone accepts it, and two participants of this
+  // process exchange a sample over it (domain 120).
+  net::NetworkConfig n;
+  n.interface = "lo";
+  n.peers = {"127.0.0.1"};
+  n.max_participants = 10;
+  ASSERT_FALSE(net::checkNetworkConfig(n));
+  const std::string xml = net::networkConfig(n);
+  EXPECT_NE(xml.find("<NetworkInterface name=\"lo\"/>"), std::string::npos);
+  EXPECT_NE(xml.find("<Peer address=\"127.0.0.1\"/>"), std::string::npos);
+  EXPECT_NE(xml.find("<MaxAutoParticipantIndex>10</MaxAutoParticipantIndex>"), std::string::npos);
+  net::Participant a(120, xml), b(120, xml);
+  net::Topic ta(a, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, "rt/covor/network_check");
+  net::Topic tb(b, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, "rt/covor/network_check");
+  const net::Qos qos;
+  net::Writer w(a, ta, qos);
+  net::Reader r(b, tb, qos);
+  net::PoseSample s;
+  s.stamp_s = 3.0;
+  const std::string frame = "f";
+  geometry_msgs_msg_dds__PoseWithCovarianceStamped_ m{};
+  net::toRosPose(s, frame, m);
+  ASSERT_TRUE(w.write(&m));
+  dds_return_t got = 0;
+  for (int i = 0; i < 300 && got <= 0; ++i) {
+    void* samples[1] = {nullptr};
+    dds_sample_info_t info;
+    got = dds_take(r.get(), samples, &info, 1, 1);
+    if (got > 0) {
+      EXPECT_EQ(static_cast<geometry_msgs_msg_dds__PoseWithCovarianceStamped_*>(samples[0])->header.stamp.sec, 3);
+      dds_return_loan(r.get(), samples, got);
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  }
+  EXPECT_EQ(got, 1);
+  // Multicast on an interface: no peer list, no participant index.
+  n.multicast = true;
+  n.peers.clear();
+  n.interface = "wlan0";
+  ASSERT_FALSE(net::checkNetworkConfig(n));
+  const std::string mc = net::networkConfig(n);
+  EXPECT_NE(mc.find("<NetworkInterface name=\"wlan0\" multicast=\"true\"/>"), std::string::npos);
+  EXPECT_NE(mc.find("<AllowMulticast>true</AllowMulticast>"), std::string::npos);
+  EXPECT_EQ(mc.find("<Peers>"), std::string::npos);
+  EXPECT_EQ(mc.find("ParticipantIndex"), std::string::npos);
+}
 
 // ---- The pose output (docs/pose_output.md) ----
 

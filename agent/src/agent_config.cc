@@ -67,7 +67,7 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
 AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
-  root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
+  root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
                   "status_period_s", "flush_period_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
@@ -76,6 +76,30 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.dds_config = root.string("dds_config", "");
   c.dds_participants = root.integer("dds_participants", c.dds_participants, 2, 120);
   c.dds_multicast = root.boolean("dds_multicast", c.dds_multicast);
+  if (root.has("dds_network")) {
+    const Node nn = root.child("dds_network");
+    nn.allowOnly({"interface", "peers", "multicast", "max_participants"});
+    if (root.has("dds_config"))
+      throw ConfigError(nn.path(), "give either dds_network or dds_config (a whole Cyclone configuration), not both");
+    if (root.has("dds_multicast") || root.has("dds_participants"))
+      throw ConfigError(nn.path(), "dds_multicast and dds_participants are for the loopback default; use "
+                                   "dds_network's multicast and max_participants");
+    net::NetworkConfig n;
+    n.interface = nn.string("interface");
+    n.multicast = nn.boolean("multicast", false);
+    n.max_participants = nn.integer("max_participants", n.max_participants, 2, 120);
+    if (nn.has("peers")) {
+      const auto& arr = nn.json().at("peers");
+      if (!arr.is_array()) throw ConfigError(nn.pathOf("peers"), "expected an array of addresses");
+      for (std::size_t i = 0; i < arr.size(); ++i) {
+        if (!arr[i].is_string())
+          throw ConfigError(nn.pathOf("peers") + "/" + std::to_string(i), "expected a string, got " + arr[i].dump());
+        n.peers.push_back(arr[i].get<std::string>());
+      }
+    }
+    if (const auto e = net::checkNetworkConfig(n)) throw ConfigError(nn.pathOf(e->field), e->reason);
+    c.dds_network = n;
+  }
   if (root.has("dds_security")) {
     const Node sec = root.child("dds_security");
     sec.allowOnly({"identity_ca", "identity_certificate", "private_key", "permissions_ca", "governance",

@@ -397,7 +397,15 @@ void AgentNode::Impl::openJournal() {
 }
 
 void AgentNode::Impl::openDds() {
-  const std::string xml = cfg.dds_config.empty() ? net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast) : cfg.dds_config;
+  const std::string xml = !cfg.dds_config.empty() ? cfg.dds_config
+                          : cfg.dds_network       ? net::networkConfig(*cfg.dds_network)
+                                                  : net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast);
+  if (cfg.dds_network)
+    log->info("DDS on {} ({})", cfg.dds_network->interface,
+              cfg.dds_network->multicast ? "multicast" : std::to_string(cfg.dds_network->peers.size()) + " peer addresses");
+  else if (cfg.dds_config.empty() && !cfg.use_scenario)
+    log->warn("DDS on the loopback interface only (no dds_network or dds_config): robots on other hosts will "
+              "not be found");
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
   if (cfg.pose_output.enabled) {

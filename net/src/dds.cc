@@ -1,5 +1,8 @@
 #include "covor/net/dds.h"
 
+#include <cassert>
+#include <cctype>
+#include <cstring>
 #include <string>
 #include <utility>
 
@@ -27,6 +30,53 @@ std::string loopbackConfig(int max_participants, bool multicast) {
          "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
          "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
          "</Domain></CycloneDDS>";
+}
+
+namespace {
+bool allOf(const std::string& s, const char* extra) {
+  for (const char c : s)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && std::strchr(extra, c) == nullptr) return false;
+  return true;
+}
+// What both configurations share after <Discovery>'s peers.
+const char* kTiming =
+    "<SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration></Discovery>"
+    "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
+    "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
+    "</Domain></CycloneDDS>";
+}  // namespace
+
+std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n) {
+  if (n.interface.empty() || n.interface.size() > 15 || !allOf(n.interface, "_.-"))
+    return NetworkConfigError{"interface", "'" + n.interface +
+                                               "' is not a network interface name (1-15 characters: letters, "
+                                               "digits, _ . -)"};
+  for (std::size_t i = 0; i < n.peers.size(); ++i) {
+    const std::string& p = n.peers[i];
+    if (p.empty() || p.size() > 253 || !allOf(p, "_.:-[]"))
+      return NetworkConfigError{"peers/" + std::to_string(i), "'" + p + "' is not an IPv4 or IPv6 address or a host name"};
+  }
+  if (n.peers.empty() && !n.multicast)
+    return NetworkConfigError{"peers", "no peers: list the other robots' addresses, or set multicast"};
+  if (n.max_participants < 2 || n.max_participants > 120)
+    return NetworkConfigError{"max_participants", "expected 2 to 120"};
+  return std::nullopt;
+}
+
+std::string networkConfig(const NetworkConfig& n) {
+  assert(!checkNetworkConfig(n));
+  std::string x = "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"" + n.interface +
+                  "\"" + (n.multicast ? " multicast=\"true\"" : "") + "/></Interfaces><AllowMulticast>" +
+                  (n.multicast ? "true" : "false") + "</AllowMulticast></General><Discovery>";
+  if (!n.peers.empty()) {
+    x += "<Peers>";
+    for (const auto& p : n.peers) x += "<Peer address=\"" + p + "\"/>";
+    x += "</Peers>";
+  }
+  if (!n.multicast)
+    x += "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>" + std::to_string(n.max_participants) +
+         "</MaxAutoParticipantIndex>";
+  return x + kTiming;
 }
 
 void shutdownDds() { dds_delete(DDS_CYCLONEDDS_HANDLE); }

@@ -2,6 +2,7 @@
 // path. Samples: config/swarm_sim_agent.json, config/rover.json.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -17,7 +18,10 @@ namespace covor::agent {
 struct AgentConfig {
   fusion::AgentId agent_id = 1;
   std::uint32_t domain_id = 0;
-  std::string dds_config;  ///< XML; empty = the loopback unicast default
+  /// Cyclone's configuration (XML, or file:///path.xml); empty = dds_network, or the loopback default.
+  std::string dds_config;
+  /// The robot's network ("dds_network": interface, peers or multicast); none = loopback only.
+  std::optional<net::NetworkConfig> dds_network;
   int dds_participants = 20;  ///< MaxAutoParticipantIndex of the default configuration
   bool dds_multicast = false;  ///< loopback multicast (only where lo has multicast enabled)
   /// DDS Security credentials ("dds_security"; docs/security.md); none = an open swarm.

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -29,6 +30,26 @@ class DdsError : public std::runtime_error {
 /// enabled, e.g. in the swarm simulation's own network namespace) discovery
 /// and data go once to all readers instead of once per peer.
 std::string loopbackConfig(int max_participants = 50, bool multicast = false);
+
+/// A robot's network: the interface the swarm's radio is on, and either the
+/// peers' addresses (unicast discovery) or multicast on that interface.
+struct NetworkConfig {
+  std::string interface;           ///< e.g. "wlan0"
+  std::vector<std::string> peers;  ///< addresses or host names ("10.0.0.2", "rover3.local")
+  bool multicast = false;
+  int max_participants = 20;  ///< MaxAutoParticipantIndex (unicast discovery): per host
+};
+/// The Cyclone configuration for `n`, with the same timing and batching as
+/// loopbackConfig. `n` must be valid (checkNetworkConfig).
+std::string networkConfig(const NetworkConfig& n);
+/// Why `n` cannot be used: the field ("interface", "peers", "peers/<i>",
+/// "max_participants") and the reason; nullopt when it can. An interface
+/// name of 1-15 characters of [A-Za-z0-9_.-], peers of [A-Za-z0-9_.:-] and
+/// [] (nothing XML would read as markup), at least one peer unless multicast.
+struct NetworkConfigError {
+  std::string field, reason;
+};
+std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n);
 
 /// Deletes every DDS entity of the process and stops Cyclone's threads. For
 /// the end of main(), once no Participant is left: without it, Cyclone's
