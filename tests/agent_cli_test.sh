@@ -23,6 +23,7 @@ echo '{"agent_id": 1, "domain_id": 117, "fusion": {"solver": {"window": "eight"}
 echo '{"agent_id": 1, ' > "$out/truncated.json"
 echo '{"agent_id": 1, "domain_id": 117}' > "$out/no_source.json"
 expect 0 "usage: covor-agent" --help
+expect 0 "covor-agent 0\.[0-9]*\.[0-9]* (Cyclone DDS 0\.10" --version
 expect 2 "--config FILE is required"
 expect 2 "unknown or incomplete option '--frobnicate'" --frobnicate
 expect 2 "unknown or incomplete option '--config'" --config

@@ -3,6 +3,7 @@
 #include <signal.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <dds/version.h>
 #include <systemd/sd-daemon.h>
 
 #include <cerrno>
@@ -52,8 +53,11 @@ int main(int argc, char** argv) {
       (a == "--epoch" ? epoch : rate) = *v;
     } else if (a == "--out" && i + 1 < argc) {
       out = argv[++i];
+    } else if (a == "--version") {
+      std::cout << "covor-agent " << COVOR_VERSION << " (Cyclone DDS " << DDS_VERSION << ")\n";
+      return 0;
     } else if (a == "-h" || a == "--help") {
-      std::cout << "usage: covor-agent --config FILE [--epoch UNIX_TIME] [--rate X] [--out DIR]\n"
+      std::cout << "usage: covor-agent --config FILE [--epoch UNIX_TIME] [--rate X] [--out DIR] | --version\n"
                    "  --epoch  wall time of swarm time 0 (all agents of a swarm share it; a restarted\n"
                    "           agent catches up from it)\n"
                    "  --rate   swarm time per wall time (overrides the config)\n";
