@@ -17,7 +17,7 @@ expect() {  # expect RC PATTERN ARGS...
     echo "PASS: covor-agent $* -> exit $got: $(head -n1 "$out/stderr" "$out/stdout" | grep -v '^==>' | grep -m1 .)"
   fi
 }
-echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/run", "scenario": {"agents": 4}}' > "$out/ok.json"
+echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/run", "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/ok.json"
 echo '{"agent_id": 1, "domain_id": 117, "fusion": {"solver": {"window": "eight"}},
       "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/bad_key.json"
 echo '{"agent_id": 1, ' > "$out/truncated.json"
@@ -36,5 +36,10 @@ expect 2 "config error" --config "$out/missing.json"
 expect 2 "/fusion/solver/window: expected an integer" --config "$out/bad_key.json"
 expect 2 "invalid JSON" --config "$out/truncated.json"
 expect 2 "no_source.json:/: exactly one of" --config "$out/no_source.json"
+expect 0 "is valid" --config "$root/config/rover.json" --check
+expect 0 "network wlan0 (1 peer)" --config "$root/config/rover.json" --check
+expect 0 "pose output /covor/agent_1/pose on domain 0" --config "$root/config/rover.json" --check
+expect 0 "swarm: simulated scenario, 4 agents" --config "$out/ok.json" --check
+expect 2 "--rate wants a positive number" --config "$out/ok.json" --check --rate -3
 [ ! -e "$out/run" ] || { echo "FAIL: a refused command line started the agent"; fails=$((fails + 1)); }
 [ "$fails" -eq 0 ] || exit 1

@@ -312,4 +312,36 @@ vo::SimulatedVoConfig parseVoNoise(const config::Node& v, vo::SimulatedVoConfig 
   return c;
 }
 
+std::string describe(const AgentConfig& c) {
+  std::string s = "agent " + std::to_string(c.agent_id) + " on DDS domain " + std::to_string(c.domain_id) + ", ";
+  if (!c.dds_config.empty())
+    s += "Cyclone configuration given";
+  else if (c.dds_network)
+    s += "network " + c.dds_network->interface +
+         (c.dds_network->multicast ? " (multicast)"
+                                    : " (" + std::to_string(c.dds_network->peers.size()) +
+                                          (c.dds_network->peers.size() == 1 ? " peer)" : " peers)"));
+  else
+    s += std::string("loopback only") + (c.dds_multicast ? " (multicast)" : "");
+  s += c.dds_security.enabled() ? ", DDS Security\n" : ", open swarm\n";
+  if (c.use_scenario)
+    s += "swarm: simulated scenario, " + std::to_string(c.scenario.agents) + " agents, seed " +
+         std::to_string(c.scenario.seed) + ", ground truth " + c.gt_path + "\n";
+  else
+    s += "swarm: " + std::to_string(c.agents.size()) + " agents, " + std::to_string(c.anchors.size()) + " anchors\n";
+  s += "odometry: " + c.odometry_source;
+  if (c.odometry_source == "camera") s += " " + c.camera.device;
+  if (c.odometry_source == "video") s += " " + c.video_path;
+  if (c.odometry_source == "images") s += " " + c.images_kitti;
+  if (c.odometry_source == "trajectory") s += " " + c.trajectory_path;
+  s += "; ranging: " + c.ranging_source;
+  if (c.ranging_source == "serial") s += " " + c.serial.device + " (" + c.serial.protocol + ", " + std::to_string(c.serial.baud) + " baud)";
+  if (c.ranging_source == "csv") s += " " + c.csv_path;
+  s += "\noutputs: " + c.output_dir + ", journal " +
+       (c.journal.enabled ? (c.journal.path.empty() ? c.output_dir + "/journal.covor" : c.journal.path) : std::string("off"));
+  if (c.pose_output.enabled)
+    s += ", pose output " + c.pose_output.topic + " on domain " + std::to_string(c.pose_output.domain_id);
+  return s + "\n";
+}
+
 }  // namespace covor::agent

@@ -37,6 +37,7 @@ std::optional<double> positiveNumber(const char* text) {
 
 int main(int argc, char** argv) {
   std::string config_path;
+  bool check = false;
   double epoch = 0, rate = 0;
   std::string out;
   for (int i = 1; i < argc; ++i) {
@@ -53,14 +54,17 @@ int main(int argc, char** argv) {
       (a == "--epoch" ? epoch : rate) = *v;
     } else if (a == "--out" && i + 1 < argc) {
       out = argv[++i];
+    } else if (a == "--check") {
+      check = true;
     } else if (a == "--version") {
       std::cout << "covor-agent " << COVOR_VERSION << " (Cyclone DDS " << DDS_VERSION << ")\n";
       return 0;
     } else if (a == "-h" || a == "--help") {
-      std::cout << "usage: covor-agent --config FILE [--epoch UNIX_TIME] [--rate X] [--out DIR] | --version\n"
+      std::cout << "usage: covor-agent --config FILE [--epoch UNIX_TIME] [--rate X] [--out DIR] [--check] | --version\n"
                    "  --epoch  wall time of swarm time 0 (all agents of a swarm share it; a restarted\n"
                    "           agent catches up from it)\n"
-                   "  --rate   swarm time per wall time (overrides the config)\n";
+                   "  --rate   swarm time per wall time (overrides the config)\n"
+                   "  --check  validate the configuration, say what it sets up, and exit (0: valid, 2: not)\n";
       return 0;
     } else {
       std::fprintf(stderr, "covor-agent: unknown or incomplete option '%s' (see --help)\n", a.c_str());
@@ -81,6 +85,10 @@ int main(int argc, char** argv) {
   if (epoch > 0) cfg.epoch_unix = epoch;
   if (rate > 0) cfg.rate = rate;
   if (!out.empty()) cfg.output_dir = out;
+  if (check) {
+    std::cout << "configuration " << config_path << " is valid\n" << covor::agent::describe(cfg);
+    return 0;
+  }
   auto log = spdlog::stderr_color_mt("a" + std::to_string(cfg.agent_id));
   log->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
   const covor::agent::CeresLogRoute ceres_log(

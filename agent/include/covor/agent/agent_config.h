@@ -80,6 +80,9 @@ struct AgentConfig {
 /// Parses and validates; throws config::ConfigError naming the key path.
 AgentConfig parseAgentConfig(const std::string& file);
 
+/// What a configuration sets up, in a few lines (covor-agent --check).
+std::string describe(const AgentConfig& c);
+
 /// The simulated VO's noise from a "vo" object (keys sigma_rot [3], sigma_trans_frac,
 /// sigma_log_scale, sigma_log_scale_stereo; see docs/vo_model.md); absent keys keep `base`.
 /// Throws config::ConfigError naming the key path.
