@@ -39,3 +39,8 @@ install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 add_executable(covor-swarm-report src/swarm_report_main.cc)
 target_link_libraries(covor-swarm-report PRIVATE covor::agent)
 covor_warnings(covor-swarm-report)
+
+add_executable(covor-pose-echo src/pose_echo_main.cc)
+target_link_libraries(covor-pose-echo PRIVATE covor::net)
+covor_warnings(covor-pose-echo)
+install(TARGETS covor-pose-echo RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

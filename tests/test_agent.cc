@@ -278,6 +278,8 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(poseError("\"domain_id\": 233"), "/pose_output/domain_id");
   EXPECT_EQ(poseError("\"covariance_period_s\": 0"), "/pose_output/covariance_period_s");
   EXPECT_EQ(poseError("\"rate_hz\": 10"), "/pose_output/rate_hz");
+  EXPECT_EQ(poseError("\"dds_config\": \"file:///etc/cyclonedds.xml\""), "/pose_output/dds_config");  // swarm's domain
+  EXPECT_EQ(poseError("\"domain_id\": 5, \"dds_config\": \"file:///etc/cyclonedds.xml\""), "(no error)");
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));

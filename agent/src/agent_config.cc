@@ -136,7 +136,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   }
   {
     const Node pn = root.child("pose_output");
-    pn.allowOnly({"enabled", "domain_id", "topic", "frame_id", "covariance_period_s"});
+    pn.allowOnly({"enabled", "domain_id", "topic", "frame_id", "covariance_period_s", "dds_config"});
     auto& po = c.pose_output;
     po.enabled = pn.boolean("enabled", root.has("pose_output"));  // a section enables it
     po.domain_id = static_cast<std::uint32_t>(pn.integer("domain_id", static_cast<int>(c.domain_id), 0, 232));
@@ -148,6 +148,10 @@ AgentConfig parseAgentConfig(const std::string& file) {
     po.frame_id = pn.string("frame_id", po.frame_id);
     if (po.frame_id.empty()) throw ConfigError(pn.pathOf("frame_id"), "must not be empty");
     po.covariance_period_s = pn.number("covariance_period_s", po.covariance_period_s, 0.01, 3600);
+    po.dds_config = pn.string("dds_config", "");
+    if (!po.dds_config.empty() && po.domain_id == c.domain_id)
+      throw ConfigError(pn.pathOf("dds_config"), "on the swarm's domain (" + std::to_string(c.domain_id) +
+                                                     ") the swarm's DDS configuration holds; give another domain_id");
     // Its participant is never secured: it is for the robot's own consumers.
     if (po.enabled && c.dds_security.enabled() && po.domain_id == c.domain_id)
       throw ConfigError(pn.pathOf("domain_id"), "must differ from the secure swarm's domain_id (" +

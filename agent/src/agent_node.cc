@@ -409,8 +409,9 @@ void AgentNode::Impl::openDds() {
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
   if (cfg.pose_output.enabled) {
-    pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id, xml, cfg.pose_output.topic,
-                                                 cfg.pose_output.frame_id);
+    pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
+                                                 cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,
+                                                 cfg.pose_output.topic, cfg.pose_output.frame_id);
     log->info("pose output: {} (DDS topic {}, domain {}, frame '{}')", cfg.pose_output.topic, pose_out->ddsTopic(),
               cfg.pose_output.domain_id, cfg.pose_output.frame_id);
   }
@@ -768,18 +769,21 @@ void AgentNode::Impl::fusionLoop() {
     if (was_ok && !journal->error().empty())
       log->error("journal: {}; it stops here, the fusion goes on in memory", journal->error());
   };
-  // The pose output after the solves of a cycle: the own latest keyframe's
-  // fused pose (with the built-in VO the odometry thread publishes its live
+  // The pose output after each cycle that solved or brought an own keyframe:
+  // the own latest keyframe's fused pose (with the built-in VO the odometry thread publishes its live
   // pose at every frame instead), with that keyframe's covariance, which is
   // recomputed at most every covariance_period_s (latestCovariance: about
   // 20 ms on KITTI-00).
   bool solved_since_pose = false;
+  std::optional<fusion::KeyframeId> last_pose_kf;
   std::optional<Clock::time_point> last_cov_at;
   auto poseOutput = [&](bool final_pose = false) {
-    if (!pose_out || !solved_since_pose) return;
-    solved_since_pose = false;
+    if (!pose_out) return;
     const auto last = graph.latest(cfg.agent_id);
-    if (!last) return;
+    // After a solve, or a new own keyframe (dead-reckoned from the last solve).
+    if (!last || (!solved_since_pose && last == last_pose_kf)) return;
+    solved_since_pose = false;
+    last_pose_kf = last;
     if (!last_cov_at ||
         Clock::now() - *last_cov_at >= std::chrono::duration<double>(cfg.pose_output.covariance_period_s)) {
       last_cov_at = Clock::now();

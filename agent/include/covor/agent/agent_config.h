@@ -53,6 +53,10 @@ struct AgentConfig {
     std::string topic;             ///< ROS 2 name; default "/covor/agent_<id>/pose"
     std::string frame_id = "covor_g";
     double covariance_period_s = 1.0;  ///< the covariance is recomputed at most this often
+    /// Cyclone configuration of its participant (XML or file:// URI, e.g. the
+    /// CYCLONEDDS_URI the consumers use); empty: the swarm's. On the swarm's
+    /// domain the swarm's configuration holds whatever this says.
+    std::string dds_config;
   } pose_output;
 
   // Swarm description: from the scenario (simulation), or explicit (rover).
