@@ -191,6 +191,42 @@ std::string errorPath(const std::string& text) {
 }
 }  // namespace
 
+namespace {
+// Agents of a swarm that runs in this process: a KITTI scenario (by default
+// the bundled KITTI-00), agent k writing to out/agent_k, all on one epoch.
+struct InProcessSwarm {
+  std::string name;  ///< config file prefix
+  int domain = 0, agents = 2, seed = 1;
+  double rate = 40, linger_s = 30;
+  std::filesystem::path out;
+  std::string gt, times;  ///< empty: data/kitti00
+  std::string extra;      ///< more top-level JSON members, e.g. "\"pose_output\": {}, "
+  double epoch = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + 1.0;
+
+  static std::string root() {
+    const char* src = std::getenv("COVOR_SOURCE_DIR");
+    return src ? src : ".";
+  }
+  agent::AgentConfig config(int k, std::optional<double> linger = std::nullopt) const {
+    const std::string g = gt.empty() ? root() + "/data/kitti00/00.txt" : gt;
+    const std::string t = times.empty() ? root() + "/data/kitti00/times.txt" : times;
+    const std::string text = "{\"agent_id\": " + std::to_string(k) + ", \"domain_id\": " + std::to_string(domain) +
+                             ", \"rate\": " + std::to_string(rate) + ", \"linger_s\": " +
+                             std::to_string(linger.value_or(linger_s)) + ", \"output_dir\": \"" +
+                             (out / ("agent_" + std::to_string(k))).string() + "\", " + extra +
+                             "\"scenario\": {\"gt\": \"" + g + "\", \"times\": \"" + t + "\", \"agents\": " +
+                             std::to_string(agents) + ", \"seed\": " + std::to_string(seed) + "}}";
+    auto c = agent::parseAgentConfig(writeConfig(name + std::to_string(k), text));
+    c.epoch_unix = epoch;
+    return c;
+  }
+  /// Agent k's daemon with a quiet logger (no sinks).
+  std::unique_ptr<agent::AgentNode> node(int k, std::optional<double> linger = std::nullopt) const {
+    return std::make_unique<agent::AgentNode>(config(k, linger), std::make_shared<spdlog::logger>("a" + std::to_string(k)));
+  }
+};
+}  // namespace
+
 TEST(AgentConfig, ErrorsNameTheKeyPath) {
   const char* src = std::getenv("COVOR_SOURCE_DIR");
   const std::string root = src ? src : ".";
@@ -326,23 +362,16 @@ TEST(AgentNode, RefusedCredentialsFailTheStart) {
 
 TEST(AgentNode, ThreeAgentsInOneProcessAgree) {
   // No global state: three daemons share this process (and one DDS domain).
-  const char* src = std::getenv("COVOR_SOURCE_DIR");
-  const std::string root = src ? src : ".";
-  const auto out = std::filesystem::temp_directory_path() / "covor_inproc";
-  std::filesystem::remove_all(out);
-  const double epoch = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + 1.0;
+  InProcessSwarm swarm;
+  swarm.name = "inproc";
+  swarm.domain = 106;
+  swarm.agents = 3;
+  swarm.seed = 2;
+  swarm.out = std::filesystem::temp_directory_path() / "covor_inproc";
+  std::filesystem::remove_all(swarm.out);
+  const auto& out = swarm.out;
   std::vector<std::unique_ptr<agent::AgentNode>> nodes;
-  for (int k = 1; k <= 3; ++k) {
-    const std::string cfg = "{\"agent_id\": " + std::to_string(k) +
-                            ", \"domain_id\": 106, \"rate\": 40, \"linger_s\": 30, \"output_dir\": \"" +
-                            (out / ("agent_" + std::to_string(k))).string() + "\", \"scenario\": {\"gt\": \"" + root +
-                            "/data/kitti00/00.txt\", \"times\": \"" + root +
-                            "/data/kitti00/times.txt\", \"agents\": 3, \"seed\": 2}}";
-    auto c = agent::parseAgentConfig(writeConfig("inproc" + std::to_string(k), cfg));
-    c.epoch_unix = epoch;
-    auto log = std::make_shared<spdlog::logger>("a" + std::to_string(k));  // no sinks: quiet
-    nodes.push_back(std::make_unique<agent::AgentNode>(c, log));
-  }
+  for (int k = 1; k <= 3; ++k) nodes.push_back(swarm.node(k));
   for (auto& n : nodes) n->start();
   // The fusion threads show progress often enough for the systemd watchdog
   // (fed while it is under WatchdogSec / 2 = 5 s), the final solves included.
@@ -394,29 +423,25 @@ namespace {
 // no peer is there to send anything again. Without the journal it would hold
 // only its own measurements.
 TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
-  const char* src = std::getenv("COVOR_SOURCE_DIR");
-  const std::string root = src ? src : ".";
-  const auto out = std::filesystem::temp_directory_path() / "covor_restart";
+  InProcessSwarm swarm;
+  swarm.name = "restart";
+  swarm.domain = 111;
+  swarm.rate = 50;
+  swarm.seed = 4;
+  swarm.out = std::filesystem::temp_directory_path() / "covor_restart";
+  const auto& out = swarm.out;
   std::filesystem::remove_all(out);
   std::filesystem::create_directories(out);
   // The first 1500 frames of KITTI-00 (150 s), split between two agents.
   {
-    std::ifstream gi(root + "/data/kitti00/00.txt"), ti(root + "/data/kitti00/times.txt");
+    std::ifstream gi(InProcessSwarm::root() + "/data/kitti00/00.txt"), ti(InProcessSwarm::root() + "/data/kitti00/times.txt");
     std::ofstream go(out / "gt.txt"), to(out / "times.txt");
     std::string line;
     for (int i = 0; i < 1500 && std::getline(gi, line); ++i) go << line << '\n';
     for (int i = 0; i < 1500 && std::getline(ti, line); ++i) to << line << '\n';
   }
-  const double epoch = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + 1.0;
-  auto config = [&](int k, double linger) {
-    const std::string cfg = "{\"agent_id\": " + std::to_string(k) + ", \"domain_id\": 111, \"rate\": 50, \"linger_s\": " +
-                            std::to_string(linger) + ", \"output_dir\": \"" + (out / ("agent_" + std::to_string(k))).string() +
-                            "\", \"scenario\": {\"gt\": \"" + (out / "gt.txt").string() + "\", \"times\": \"" +
-                            (out / "times.txt").string() + "\", \"agents\": 2, \"seed\": 4}}";
-    auto c = agent::parseAgentConfig(writeConfig("restart" + std::to_string(k), cfg));
-    c.epoch_unix = epoch;
-    return c;
-  };
+  swarm.gt = (out / "gt.txt").string();
+  swarm.times = (out / "times.txt").string();
   auto readAll = [&](int k) {
     std::vector<vo::Trajectory> t;
     for (int a = 1; a <= 2; ++a)
@@ -429,8 +454,7 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   };
   {
     std::vector<std::unique_ptr<agent::AgentNode>> nodes;
-    for (int k = 1; k <= 2; ++k)
-      nodes.push_back(std::make_unique<agent::AgentNode>(config(k, 30), std::make_shared<spdlog::logger>("a" + std::to_string(k))));
+    for (int k = 1; k <= 2; ++k) nodes.push_back(swarm.node(k, 30));
     for (auto& n : nodes) n->start();
     for (auto& n : nodes) n->wait();
   }
@@ -442,9 +466,9 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   EXPECT_EQ(first.at("journal").at("records_lost").get<std::uint64_t>(), 0u);
   // Agent 2 again, alone: agent 1 has gone for good.
   {
-    agent::AgentNode node(config(2, 1.0), std::make_shared<spdlog::logger>("a2"));
-    node.start();
-    node.wait();
+    const auto node = swarm.node(2, 1.0);
+    node->start();
+    node->wait();
   }
   const auto after = readAll(2);
   const auto second = status(2);
@@ -670,26 +694,23 @@ TEST(AgentNode, PublishesItsFusedPoseForTheRobotsOwnConsumers) {
   // Two daemons in this process (domain 118), each publishing its fused pose
   // as geometry_msgs/msg/PoseWithCovarianceStamped on its own ROS 2 topic; a
   // listener takes them all and compares them with the ground truth.
-  const char* src = std::getenv("COVOR_SOURCE_DIR");
-  const std::string root = src ? src : ".";
-  const auto out = std::filesystem::temp_directory_path() / "covor_pose_output";
-  std::filesystem::remove_all(out);
-  const double epoch = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + 1.0;
-  const std::string scen = "\"scenario\": {\"gt\": \"" + root + "/data/kitti00/00.txt\", \"times\": \"" + root +
-                           "/data/kitti00/times.txt\", \"agents\": 2, \"seed\": 3}";
+  InProcessSwarm swarm;
+  swarm.name = "pose";
+  swarm.domain = 118;
+  swarm.seed = 3;
+  swarm.linger_s = 20;
+  swarm.extra = "\"pose_output\": {}, ";
+  swarm.out = std::filesystem::temp_directory_path() / "covor_pose_output";
+  std::filesystem::remove_all(swarm.out);
+  const auto& out = swarm.out;
+  const double epoch = swarm.epoch;
+  const std::string root = InProcessSwarm::root();
   std::printf("scenario seed 3\n");
   std::vector<std::unique_ptr<PoseListener>> listeners;
   std::vector<std::unique_ptr<agent::AgentNode>> nodes;
   for (int k = 1; k <= 2; ++k)
     listeners.push_back(std::make_unique<PoseListener>(118, "rt/covor/agent_" + std::to_string(k) + "/pose"));
-  for (int k = 1; k <= 2; ++k) {
-    const std::string cfg = "{\"agent_id\": " + std::to_string(k) +
-                            ", \"domain_id\": 118, \"rate\": 40, \"linger_s\": 20, \"output_dir\": \"" +
-                            (out / ("agent_" + std::to_string(k))).string() + "\", \"pose_output\": {}, " + scen + "}";
-    auto c = agent::parseAgentConfig(writeConfig("pose" + std::to_string(k), cfg));
-    c.epoch_unix = epoch;
-    nodes.push_back(std::make_unique<agent::AgentNode>(c, std::make_shared<spdlog::logger>("a" + std::to_string(k))));
-  }
+  for (int k = 1; k <= 2; ++k) nodes.push_back(swarm.node(k));
   for (auto& n : nodes) n->start();
   while (!nodes[0]->finished() || !nodes[1]->finished()) {
     for (auto& l : listeners) l->poll();
