@@ -3,17 +3,23 @@
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/sigterm_test"; rm -rf "$out"; mkdir -p "$out"
+# Runs covor-agent on $out/agent.json for 4 s, then stops it with signal $2;
+# the log is $out/$1.log; fails unless it exits 0.
+run_and_stop() {
+  local name="$1" sig="$2" pid rc=0
+  "$build/agent/covor-agent" --config "$out/agent.json" > "$out/$name.log" 2>&1 &
+  pid=$!
+  sleep 4
+  kill -"$sig" "$pid"
+  wait "$pid" || rc=$?
+  [ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIG$sig ($name)"; cat "$out/$name.log"; exit 1; }
+}
 for sig in TERM INT; do
   cat > "$out/agent.json" <<JSON
 {"agent_id": 1, "domain_id": 107, "output_dir": "$out/$sig", "rate": 1, "output_period_s": 0.5,
  "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 4, "seed": 1}}
 JSON
-  "$build/agent/covor-agent" --config "$out/agent.json" > "$out/$sig.log" 2>&1 &
-  pid=$!
-  sleep 4
-  kill -"$sig" "$pid"
-  rc=0; wait "$pid" || rc=$?
-  [ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIG$sig"; cat "$out/$sig.log"; exit 1; }
+  run_and_stop "$sig" "$sig"
   grep -q '"final": true' "$out/$sig/status.json" || { echo "FAIL: no final status after SIG$sig"; exit 1; }
   grep -q '"final_solve": "canonical"' "$out/$sig/status.json" || { echo "FAIL: no final solve after SIG$sig"; exit 1; }
   [ -s "$out/$sig/agent_1.tum" ] || { echo "FAIL: no trajectory after SIG$sig"; exit 1; }
@@ -28,12 +34,7 @@ cat > "$out/agent.json" <<JSON
  "fusion": {"solver": {"whole_graph_max_keyframes": 5}},
  "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 4, "seed": 1}}
 JSON
-"$build/agent/covor-agent" --config "$out/agent.json" > "$out/long.log" 2>&1 &
-pid=$!
-sleep 4
-kill -TERM "$pid"
-rc=0; wait "$pid" || rc=$?
-[ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIGTERM (long mission)"; cat "$out/long.log"; exit 1; }
+run_and_stop long TERM
 grep -q '"final_solve": "skipped"' "$out/long/status.json" || { echo "FAIL: the final solve ran"; cat "$out/long.log"; exit 1; }
 grep -q 'no final solve' "$out/long.log" || { echo "FAIL: the skipped solve is not logged"; exit 1; }
 [ -s "$out/long/agent_1.tum" ] || { echo "FAIL: no trajectory (long mission)"; exit 1; }
@@ -47,12 +48,7 @@ assert abs(s["trajectories_period_s"] - want) < 1e-9, (s["trajectories_period_s"
 PY
 echo "PASS long mission: SIGTERM without the final whole-graph solve, outputs flushed"
 # Its restart replays the journal in time order without the whole-graph finish.
-"$build/agent/covor-agent" --config "$out/agent.json" > "$out/long_restart.log" 2>&1 &
-pid=$!
-sleep 4
-kill -TERM "$pid"
-rc=0; wait "$pid" || rc=$?
-[ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIGTERM (long mission, restart)"; cat "$out/long_restart.log"; exit 1; }
+run_and_stop long_restart TERM
 grep -q 'replayed in time order (no whole-graph solve)' "$out/long_restart.log" ||
   { echo "FAIL: the restart did not replay in order"; cat "$out/long_restart.log"; exit 1; }
 /usr/bin/python3 - "$out/long/status.json" <<'PY' || { echo "FAIL: restart status"; exit 1; }
