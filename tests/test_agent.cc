@@ -316,6 +316,16 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(poseError("\"rate_hz\": 10"), "/pose_output/rate_hz");
   EXPECT_EQ(poseError("\"dds_config\": \"file:///etc/cyclonedds.xml\""), "/pose_output/dds_config");  // swarm's domain
   EXPECT_EQ(poseError("\"domain_id\": 5, \"dds_config\": \"file:///etc/cyclonedds.xml\""), "(no error)");
+  // In a secure swarm the (unsecured) pose output must be on another domain.
+  // The credential files are only checked to exist here.
+  const std::string f = "\"" + root + "/README.md\"";
+  const std::string sec = "\"dds_security\": {\"identity_ca\": " + f + ", \"identity_certificate\": " + f +
+                          ", \"private_key\": " + f + ", \"permissions_ca\": " + f + ", \"governance\": " + f +
+                          ", \"permissions\": " + f + "}, ";
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"domain_id\": 7, " + sec + scen + ", \"pose_output\": {}}"),
+            "/pose_output/domain_id");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"domain_id\": 7, " + sec + scen + ", \"pose_output\": {\"domain_id\": 0}}"),
+            "(no error)");
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));
