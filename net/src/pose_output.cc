@@ -61,6 +61,10 @@ bool PoseOutput::publish(const PoseSample& s) {
   geometry_msgs_msg_dds__PoseWithCovarianceStamped_ msg{};
   toRosPose(s, frame_id_, msg);
   if (!writer_.write(&msg)) return false;
+  // Out at once: the CoVOR configurations batch writes (WriteBatch), which
+  // would hold a pose back until the next heartbeat, and a newer one replaces
+  // it meanwhile in the writer's history of one.
+  writer_.flush();
   ++published_;
   return true;
 }
