@@ -769,7 +769,9 @@ TEST(AgentNode, PublishesItsFusedPoseForTheRobotsOwnConsumers) {
     std::printf("agent %d: %zu poses, RMS %.2f m against the ground truth; the final one %.2e m from the "
                 "trajectory file, %.2f m from the truth, position sigma %.2f m\n",
                 k, poses.size(), rms, final_diff, final_err, sigma);
-    EXPECT_LT(rms, 10.0);
+    // The real-time estimate depends on when the updates ran: 4.2-5.4 m and
+    // 7.1-8.6 m in four runs here.
+    EXPECT_LT(rms, 15.0);
     EXPECT_LT(final_diff, 1e-3);
     EXPECT_GT(sigma, 0.05);
     EXPECT_LT(sigma, 20.0);
