@@ -24,10 +24,10 @@ assert len(lines) == 5, len(lines)
 last = 0.0
 for f in lines:
     assert len(f) == 10 and f[1] == "covor_g", f
-    stamp, q, sigma = float(f[0]), [float(v) for v in f[6:10]], float(f[9])
-    assert stamp >= last > 0 or last == 0, (stamp, last)
+    stamp, q, sigma = float(f[0]), [float(v) for v in f[5:9]], float(f[9])
+    assert stamp >= last, (stamp, last)
     last = stamp
-    assert abs(math.sqrt(sum(v * v for v in [float(v) for v in f[5:9]])) - 1) < 1e-5, f
+    assert abs(math.sqrt(sum(v * v for v in q)) - 1) < 1e-5, f
     assert 0 < sigma < 1e3, f
 print(f"echoed 5 poses, last stamp {last:.3f} s, last position {lines[-1][2:5]} m, sigma {lines[-1][9]} m")
 PY

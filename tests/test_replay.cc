@@ -46,6 +46,12 @@ class RealtimeError {
         err.push_back((tr[k].second.translation() - truth[k]).norm());
     }
   }
+  /// The errors of g's estimate as it is now.
+  static RealtimeError of(const agent::Scenario& s, const fusion::SwarmGraph& g) {
+    RealtimeError r(s);
+    r.record(g);
+    return r;
+  }
   double error(fusion::AgentId a, std::size_t k) const { return errors_.at(a).at(k); }
   double rms() const {
     double se = 0;
@@ -560,16 +566,8 @@ TEST(Replay, ReplicasAgreeBitForBitOnKitti02) {
   }
   fusion::FusionSolver(canonical, {}).solveCanonical();
   fusion::FusionSolver(batch, {}).solveBatch({});
-  const RealtimeError err_canonical = [&] {
-    RealtimeError r(s);
-    r.record(canonical);
-    return r;
-  }();
-  const RealtimeError err_batch = [&] {
-    RealtimeError r(s);
-    r.record(batch);
-    return r;
-  }();
+  const RealtimeError err_canonical = RealtimeError::of(s, canonical);
+  const RealtimeError err_batch = RealtimeError::of(s, batch);
   std::printf("RMS error over all keyframes: canonical %.2f m, batch from dead reckoning %.2f m\n",
               err_canonical.rms(), err_batch.rms());
   EXPECT_LT(err_canonical.rms(), 0.5 * err_batch.rms());
@@ -757,11 +755,7 @@ TEST(Replay, LongMissionsKeepTheRunTimeWorkBounded) {
   // for bit whatever the delivery schedule, and as accurate.
   fusion::SolverConfig cfg;
   cfg.whole_graph_max_keyframes = 200;
-  auto finalRms = [&](const fusion::SwarmGraph& g) {
-    RealtimeError r(s);
-    r.record(g);
-    return r.rms();
-  };
+  auto finalRms = [&](const fusion::SwarmGraph& g) { return RealtimeError::of(s, g).rms(); };
   fusion::SwarmGraph in_order({}, s.setups, s.anchors), unlimited_final({}, s.setups, s.anchors);
   for (const auto& e : s.events) {
     agent::feedEvent(in_order, e);
@@ -807,11 +801,7 @@ TEST(Replay, ARestartBeyondTheLimitReplaysInOrderWithoutTheWholeGraphFinish) {
   EXPECT_EQ(st_bw.iterations, st_fw.iterations);
   EXPECT_TRUE(st_cn.full);
   const double diff = maxDifference(s, forwards, backwards);
-  auto rms = [&](const fusion::SwarmGraph& g) {
-    RealtimeError r(s);
-    r.record(g);
-    return r.rms();
-  };
+  auto rms = [&](const fusion::SwarmGraph& g) { return RealtimeError::of(s, g).rms(); };
   // The live path in time order, as the guard sees it at the end.
   const double live = runInOrder(s, cfg).rms();
   std::printf("replayInOrder: %d LM iterations (solveCanonical %d); forwards vs backwards %.1e m; RMS of "

@@ -285,15 +285,15 @@ void AgentNode::Impl::odometryLoop() {
         const fusion::Sim3d S_L_Ck_fused = S_G_L.inverse() * fused->second;
         vo_.applyCorrection(S_L_Ck_fused * own_poses.at(fused->first).inverse());
       }
+      const fusion::Sim3d S_G_C = S_G_L * out.S_F_C;
       std::optional<fusion::Mat7> cov;
       {
         std::lock_guard<std::mutex> lk(fused_mutex);
-        live_S_G_C = S_G_L * out.S_F_C;
+        live_S_G_C = S_G_C;
         cov = own_cov;
       }
       // The live pose at every frame, with the covariance of the latest fused keyframe.
-      if (pose_out && cov && fused)
-        pose_q.pushLatest({epoch + f->t, S_G_L * out.S_F_C, fusion::poseCovariance(S_G_L * out.S_F_C, *cov)});
+      if (pose_out && cov && fused) pose_q.pushLatest({epoch + f->t, S_G_C, fusion::poseCovariance(S_G_C, *cov)});
     }
     odo_done = true;
     return;
@@ -831,7 +831,8 @@ void AgentNode::Impl::fusionLoop() {
     }
   };
   // A restart: what the journal holds first, solved as the canonical
-  // solution of it (openJournal queued our own for publishing again).
+  // solution of it, or beyond whole_graph_max_keyframes replayed in time
+  // order (openJournal queued our own for publishing again).
   if (!journal_load.entries.empty()) {
     for (const auto& e : journal_load.entries) {
       fusionBeat();

@@ -496,6 +496,13 @@ UpdateStats FusionSolver::update() {
   // without robust loss (it is not initialised yet), then correct its past.
   const std::vector<AgentId> became = countRanges(fresh);
   std::vector<NodeId> init_nodes;  // the bounded initialisation's free keyframes
+  // Its solves: the whole-graph ones (plain, then robust) over init_nodes only.
+  const auto boundedInitialisation = [&](bool plain) {
+    SolveSpec spec = wholeGraph(config_.max_iterations, plain);
+    spec.all_factors = false;
+    spec.uninitialised_ranges_need_whole_history = true;
+    return spec;
+  };
   if (!became.empty()) {
     // Plain least squares for these agents' ranges: their scale can only
     // change through all their keyframes at once. The whole graph while it is
@@ -505,9 +512,7 @@ UpdateStats FusionSolver::update() {
       full = true;
     } else {
       init_nodes = initialisationNodes(became);
-      SolveSpec spec = wholeGraph(config_.max_iterations, true);
-      spec.all_factors = false;
-      spec.uninitialised_ranges_need_whole_history = true;
+      SolveSpec spec = boundedInitialisation(true);
       spec.initialising = became;
       st.iterations += solveOver(init_nodes, spec).iterations;
       st.bounded_instead_of_whole = true;
@@ -532,10 +537,7 @@ UpdateStats FusionSolver::update() {
     keyframes_at_last_full_ = kfs;
   } else if (!init_nodes.empty()) {
     // The robust, re-gated solve that follows an initialisation, over the same keyframes.
-    SolveSpec spec = wholeGraph(config_.max_iterations, false);
-    spec.all_factors = false;
-    spec.uninitialised_ranges_need_whole_history = true;
-    const SolveResult r = solveOver(init_nodes, spec);
+    const SolveResult r = solveOver(init_nodes, boundedInitialisation(false));
     st.iterations += r.iterations;
     st.gated += r.gated;
     st.window_keyframes = init_nodes.size();

@@ -8,37 +8,15 @@
 
 namespace covor::net {
 
-std::string loopbackConfig(int max_participants, bool multicast) {
-  // Unicast discovery sends each SPDP announcement to every possible
-  // participant port, so the index limit is kept to what the swarm needs.
-  // Writes are batched per network-thread iteration (dds_write_flush), and
-  // acknowledgements are delayed a little so that they coalesce.
-  if (multicast)
-    return "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\" "
-           "multicast=\"true\"/></Interfaces><AllowMulticast>true</AllowMulticast></General>"
-           "<Discovery><SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration></Discovery>"
-           "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
-           "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
-           "</Domain></CycloneDDS>";
-  return "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/>"
-         "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><Peers>"
-         "<Peer address=\"127.0.0.1\"/></Peers><ParticipantIndex>auto</ParticipantIndex>"
-         "<MaxAutoParticipantIndex>" +
-         std::to_string(max_participants) +
-         "</MaxAutoParticipantIndex><SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration>"
-         "</Discovery>"
-         "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
-         "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
-         "</Domain></CycloneDDS>";
-}
-
 namespace {
 bool allOf(const std::string& s, const char* extra) {
   for (const char c : s)
     if (!std::isalnum(static_cast<unsigned char>(c)) && std::strchr(extra, c) == nullptr) return false;
   return true;
 }
-// What both configurations share after <Discovery>'s peers.
+// What every configuration shares after <Discovery>'s peers: writes are
+// batched per network-thread iteration (dds_write_flush), and
+// acknowledgements are delayed a little so that they coalesce.
 const char* kTiming =
     "<SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration></Discovery>"
     "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
@@ -77,6 +55,17 @@ std::string networkConfig(const NetworkConfig& n) {
     x += "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>" + std::to_string(n.max_participants) +
          "</MaxAutoParticipantIndex>";
   return x + kTiming;
+}
+
+std::string loopbackConfig(int max_participants, bool multicast) {
+  // Unicast discovery sends each SPDP announcement to every possible
+  // participant port, so the index limit is kept to what the swarm needs.
+  NetworkConfig n;
+  n.interface = "lo";
+  n.multicast = multicast;
+  if (!multicast) n.peers = {"127.0.0.1"};
+  n.max_participants = max_participants;
+  return networkConfig(n);
 }
 
 void shutdownDds() { dds_delete(DDS_CYCLONEDDS_HANDLE); }

@@ -205,9 +205,10 @@ class FusionSolver {
   /// end, as deterministic. Beyond whole_graph_max_keyframes each of its
   /// updates is bounded, so its time grows only linearly with the mission:
   /// a restart of a long mission (KITTI-00 driven back and forth 10 times,
-  /// 13,284 keyframes) takes 9 s instead of solveCanonical's 35 s, whose
-  /// warm finish alone takes 26 s. What its last measurements did not yet
-  /// trigger, the next update() fuses.
+  /// 13,284 keyframes, seeds 1 and 2) takes 10.0 and 15.7 s instead of
+  /// solveCanonical's 37.6 and 42.5 s, whose warm finish alone takes 26 s
+  /// on seed 1. What its last measurements did not yet trigger, the next
+  /// update() fuses.
   UpdateStats replayInOrder();
   /// Marginal covariance (7x7, tangent order rho, phi, sigma, left
   /// perturbation) of the latest keyframe of an agent under the Gaussian model,
