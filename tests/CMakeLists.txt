@@ -56,6 +56,9 @@ add_executable(covor-rogue-peer rogue_peer.cc)
 target_link_libraries(covor-rogue-peer PRIVATE covor::net)
 covor_warnings(covor-rogue-peer)
 
+covor_test(test_clock_sync test_clock_sync.cc)
+target_link_libraries(test_clock_sync PRIVATE covor::net)
+
 covor_test(test_ceres_log test_ceres_log.cc)
 target_link_libraries(test_ceres_log PRIVATE covor::agent)
 
@@ -69,7 +72,11 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 # vo_restart_test.sh, 113 DdsLogRoute (refused before it opens), 114
 # AgentNode.RunsTheBuiltInVoOnALiveDistortedCamera, 115
 # AgentNode.AMissingCameraIsRetriedAndStopsCleanly, 116
-# AgentNode.RunsTheBuiltInVoOnADistortedVideoFile.
+# AgentNode.RunsTheBuiltInVoOnADistortedVideoFile, 117 agent_cli_test.sh, 118
+# AgentNode.PublishesItsFusedPoseForTheRobotsOwnConsumers, 119 the pose wire
+# check, 120 Dds.ANetworkConfigurationIsOneCycloneTakes, 122 pose_echo_test.sh,
+# 123 Messages.EachSwarmMessageHasTheWireSizeDocumented, 124
+# AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
@@ -83,8 +90,10 @@ add_test(NAME swarm_secure_rogue COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.
          ${PROJECT_BINARY_DIR} secure --agents 3 --rate 20 --domain 105 --secure --rogue 6)
 add_test(NAME swarm_secure_insider COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} insider --agents 3 --rate 20 --domain 110 --secure --rogue 6 --rogue-as 2)
+add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} clock --agents 3 --rate 20 --domain 125 --clock-offset 3:0.01)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
-                     swarm_secure_insider PROPERTIES
+                     swarm_secure_insider swarm_clock_offset PROPERTIES
                      TIMEOUT 600 RUN_SERIAL TRUE)
 add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
 

@@ -18,6 +18,9 @@ def check(cond, what):
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
 check(r["replica_max_disagreement_m"] < 0.01, "replicas agree within 1 cm (max %.2e m)" % r["replica_max_disagreement_m"])
 for a in r["agents"]:
+    if "--clock-offset" in args:  # not the offline replay's measurement times: only reported
+        print("agent %d ATE %.3f m (the offline replay, clocks in step: %.3f m)" % (a["id"], a["ate_m"], a["ate_offline_m"]))
+        continue
     check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m within 5%% of the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
     check(a["ate_m"] < 6.0, "agent %d ATE %.3f m < 6 m" % (a["id"], a["ate_m"]))
 for f in sorted(glob.glob(out + "/agent_*/status.json")):
@@ -71,6 +74,33 @@ if "--kill-restart" in args:
     j = s["journal"]
     check(j["restored"] > 100 and j["damaged_bytes"] == 0 and j["records_lost"] == 0,
           "agent %d restored %d measurements from its journal (%d torn bytes dropped)" % (k, j["restored"], j["torn_bytes"]))
+# Clocks: every agent measured every peer's offset. On one host the truth is
+# 0, or with --clock-offset K:S agent K's clock is S * rate swarm seconds behind.
+rate = float(args[args.index("--rate") + 1]) if "--rate" in args else 10.0
+shifted, shift_s = None, 0.0
+if "--clock-offset" in args:
+    k, v = args[args.index("--clock-offset") + 1].split(":")
+    shifted, shift_s = int(k), float(v) * rate
+n_agents = int(args[args.index("--agents") + 1]) if "--agents" in args else 4
+for f in sorted(glob.glob(out + "/agent_*/status.json")):
+    me = int(f.split("agent_")[-1].split("/")[0])
+    c = json.load(open(f))["clocks"]
+    for peer in range(1, n_agents + 1):
+        if peer == me:
+            continue
+        p = c["peers"].get(str(peer))
+        check(p is not None and p["exchanges"] >= 1, "%s: agent %d's clock measured" % (f, peer))
+        if p is None:
+            continue
+        truth = (-shift_s if peer == shifted else shift_s if me == shifted else 0.0) * 1e3
+        check(abs(p["offset_ms"] - truth) <= p["uncertainty_ms"] + 0.01,
+              "%s: agent %d's clock %+.2f ms +- %.2f ms (truth %+.0f ms)" % (f, peer, p["offset_ms"], p["uncertainty_ms"], truth))
+        check(p["beyond_limit"] == (shifted is not None and shifted in (me, peer)),
+              "%s: agent %d beyond max_clock_offset_s: %s" % (f, peer, p["beyond_limit"]))
+if shifted is not None:
+    for k in range(1, n_agents + 1):
+        log = open(out + "/logs/agent_%d.log" % k).read()
+        check(("beyond max_clock_offset_s" in log) == True, "agent %d logged the clock offset" % k)
 for f in sorted(glob.glob(out + "/agent_*/status.json")):
     j = json.load(open(f))["journal"]
     check(j["error"] == "" and j["records_lost"] == 0, "%s: journal intact (%d records, %d bytes)" % (f, j["records_written"], j["bytes"]))

@@ -842,3 +842,89 @@ TEST(PoseOutput, OnTheWireItIsPlainLittleEndianCdrAsRos2WritesIt) {
   std::printf("serialised pose: %zu bytes (encapsulation %02x %02x)\n", got.size(), got[0], got[1]);
   EXPECT_EQ(got, want);
 }
+
+// ---- Clocks (docs/clocks.md) ----
+
+TEST(Messages, EachSwarmMessageHasTheWireSizeDocumented) {
+  // The payload sizes in docs/messages.md (and the traffic counts in
+  // status.json) against what DDS serialises (domain 123): XCDR1, without
+  // the 4-byte encapsulation, padded by DDS to a multiple of 4.
+  net::Participant pp(123, net::loopbackConfig());
+  const net::Qos qos;
+  auto serialised = [&](const dds_topic_descriptor_t* desc, const char* name, const void* sample) {
+    net::Topic topic(pp, desc, name);
+    net::Writer w(pp, topic, qos);
+    net::Reader r(pp, topic, qos);
+    EXPECT_TRUE(w.write(sample));
+    struct ddsi_serdata* sd = nullptr;
+    dds_sample_info_t info;
+    dds_return_t n = 0;
+    for (int i = 0; i < 200 && n <= 0; ++i) {
+      n = dds_takecdr(r.get(), &sd, 1, &info, DDS_ANY_STATE);
+      if (n <= 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    EXPECT_EQ(n, 1) << name;
+    if (n != 1) return std::size_t{0};
+    const std::size_t size = ddsi_serdata_size(sd) - 4;
+    ddsi_serdata_unref(sd);
+    return size;
+  };
+  auto expectSize = [](std::size_t got, std::size_t documented, const char* name) {
+    std::printf("%s: %zu bytes serialised, %zu documented\n", name, got, documented);
+    EXPECT_GE(got, documented) << name;
+    EXPECT_EQ(got, (documented + 3) / 4 * 4) << name;
+  };
+  const covor_msg_KeyframeMsg kf{};
+  const covor_msg_InterRangeMsg ir{};
+  const covor_msg_AnchorRangeMsg ar{};
+  const covor_msg_StatusMsg st{};
+  const covor_msg_RepairRequestMsg rp{};
+  expectSize(serialised(&covor_msg_KeyframeMsg_desc, "wire_kf", &kf), net::kKeyframeCdrBytes, "KeyframeMsg");
+  expectSize(serialised(&covor_msg_InterRangeMsg_desc, "wire_ir", &ir), net::kInterRangeCdrBytes, "InterRangeMsg");
+  expectSize(serialised(&covor_msg_AnchorRangeMsg_desc, "wire_ar", &ar), net::kAnchorRangeCdrBytes, "AnchorRangeMsg");
+  expectSize(serialised(&covor_msg_StatusMsg_desc, "wire_st", &st), net::kStatusCdrBytes, "StatusMsg");
+  expectSize(serialised(&covor_msg_RepairRequestMsg_desc, "wire_rp", &rp), net::kRepairCdrBytes, "RepairRequestMsg");
+}
+
+TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {
+  // Two daemons in this process (domain 124) share the host's clock, but
+  // agent 2 is given an epoch 0.25 s later: its swarm clock is 0.25 s behind
+  // agent 1's, as if its clock were off by that much. Each must find the
+  // other's offset from their status exchanges, within the uncertainty it
+  // reports, and report it as beyond max_clock_offset_s (0.02 s).
+  InProcessSwarm swarm;
+  swarm.name = "clock";
+  swarm.domain = 124;
+  swarm.rate = 1;  // swarm seconds are wall seconds
+  swarm.linger_s = 0;
+  swarm.extra = "\"status_period_s\": 0.2, \"journal\": {\"enabled\": false}, ";
+  swarm.out = std::filesystem::temp_directory_path() / "covor_clock";
+  std::filesystem::remove_all(swarm.out);
+  const double shift = 0.25;
+  std::vector<std::unique_ptr<agent::AgentNode>> nodes;
+  for (int k = 1; k <= 2; ++k) {
+    auto c = swarm.config(k);
+    if (k == 2) c.epoch_unix += shift;
+    nodes.push_back(std::make_unique<agent::AgentNode>(c, std::make_shared<spdlog::logger>("a" + std::to_string(k))));
+  }
+  for (auto& n : nodes) n->start();
+  std::this_thread::sleep_for(std::chrono::seconds(5));
+  for (auto& n : nodes) n->requestStop();
+  for (auto& n : nodes) n->wait();
+  for (int k = 1; k <= 2; ++k) {
+    std::ifstream in(swarm.out / ("agent_" + std::to_string(k)) / "status.json");
+    const auto clocks = nlohmann::json::parse(in).at("clocks");
+    const std::string peer = k == 1 ? "2" : "1";
+    ASSERT_TRUE(clocks.at("peers").contains(peer)) << clocks.dump();
+    const auto& c = clocks.at("peers").at(peer);
+    const double truth_ms = (k == 1 ? -shift : shift) * 1e3;
+    const double offset = c.at("offset_ms").get<double>(), unc = c.at("uncertainty_ms").get<double>();
+    std::printf("agent %d: agent %s's clock %+.2f ms (truth %+.0f ms) +- %.2f ms, %d exchanges\n", k, peer.c_str(),
+                offset, truth_ms, unc, c.at("exchanges").get<int>());
+    EXPECT_LE(std::abs(offset - truth_ms), unc + 1e-3);
+    EXPECT_LT(unc, 50.0);
+    EXPECT_GE(c.at("exchanges").get<int>(), 5);
+    EXPECT_TRUE(c.at("beyond_limit").get<bool>());
+    EXPECT_EQ(clocks.at("rejected_exchanges").get<int>(), 0);
+  }
+}

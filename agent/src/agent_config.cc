@@ -68,7 +68,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "flush_period_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "flush_period_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -126,6 +126,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.status_period_s = root.number("status_period_s", c.status_period_s, 0.05, 3600);
   c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
   c.flush_period_s = root.number("flush_period_s", c.flush_period_s, 0.0, 10.0);
+  c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);
   {
     const Node jn = root.child("journal");
     jn.allowOnly({"enabled", "path", "sync_period_s"});
@@ -165,7 +166,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     throw ConfigError(root.pathOf(""), "exactly one of \"scenario\" (simulation) or \"swarm\" (explicit) is required");
   if (root.has("scenario")) {
     const Node s = root.child("scenario");
-    s.allowOnly({"gt", "times", "agents", "seed", "monocular", "uwb_rate_hz", "anchor", "vo_trajectory"});
+    s.allowOnly({"gt", "times", "agents", "seed", "monocular", "uwb_rate_hz", "anchor", "vo_trajectory",
+                 "clock_offset_s"});
     c.use_scenario = true;
     c.gt_path = s.string("gt");
     requireFile(s, "gt", c.gt_path);
@@ -177,6 +179,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     c.scenario.uwb.rate_hz = s.number("uwb_rate_hz", 1.0, 0.01, 100);
     if (s.boolean("anchor", true)) c.scenario.anchors = {defaultAnchor()};
     c.scenario.vo_trajectory = s.string("vo_trajectory", "");
+    // A drill: this robot's clock off by this much (its stamps; docs/clocks.md).
+    if (s.has("clock_offset_s")) c.scenario.clock_offset_s[c.agent_id] = s.number("clock_offset_s", 0.0, -1e4, 1e4);
     if (static_cast<int>(c.agent_id) > c.scenario.agents)
       throw ConfigError(root.pathOf("agent_id"), "agent " + std::to_string(c.agent_id) + " is not in a swarm of " +
                                                      std::to_string(c.scenario.agents));

@@ -16,6 +16,7 @@
 #include "covor/agent/journal.h"
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/solver.h"
+#include "covor/net/clock_sync.h"
 #include "covor/net/dds.h"
 #include "covor/net/messages.h"
 #include "covor/net/pose_output.h"
@@ -45,6 +46,9 @@ struct Traffic {
   std::map<std::string, net::TopicTraffic> topics;
   std::uint64_t malformed = 0;  ///< messages that cannot describe a measurement
   std::uint64_t foreign = 0;    ///< secure swarm: samples from a peer about another agent's id
+  /// Each peer's clock against ours (docs/clocks.md), from the status exchanges.
+  std::map<fusion::AgentId, net::ClockEstimate> clocks;
+  std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
 };
 
 /// What the fusion thread's updates did (status.json "fusion").
@@ -348,10 +352,13 @@ void AgentNode::Impl::openJournal() {
   // /dev/video0 after one boot is /dev/video2 after the next).
   std::string tag = "odometry=" + cfg.odometry_source + " " + cfg.trajectory_path + cfg.images_kitti +
                     cfg.video_path + (cfg.images_stereo ? " stereo" : "") + " ranging=" + cfg.ranging_source + " " + cfg.csv_path;
-  if (cfg.use_scenario)
+  if (cfg.use_scenario) {
     tag += " scenario=" + cfg.gt_path + "|" + cfg.times_path + "|" + std::to_string(cfg.scenario.agents) + "|" +
            std::to_string(cfg.scenario.seed) + "|" + std::to_string(cfg.scenario.uwb.rate_hz) + "|" +
            (cfg.scenario.monocular ? "mono" : "stereo") + "|" + cfg.scenario.vo_trajectory;
+    if (const auto off = cfg.scenario.clock_offset_s.find(cfg.agent_id); off != cfg.scenario.clock_offset_s.end())
+      tag += fmt::format("|clock{:+.9g}", off->second);
+  }
   const std::string path = cfg.journal.path.empty()
                                ? (std::filesystem::path(cfg.output_dir) / "journal.covor").string()
                                : cfg.journal.path;
@@ -500,6 +507,30 @@ void AgentNode::Impl::netLoop() {
   };
   auto last_status = Clock::now() - 1h;
   auto last_flush = Clock::now();
+  // Clock offsets: each status answers one peer's, and our statuses'
+  // answers give each peer's offset (net/clock_sync.h).
+  net::EchoScheduler echoes;
+  std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of;
+  std::set<fusion::AgentId> clock_warned;
+  auto clockExchange = [&](const covor_msg_StatusMsg& m, std::int64_t rx_us) {
+    echoes.received(m.agent, m.t_us, rx_us);
+    if (m.echo_agent != me) return;
+    auto& est = clock_of[m.agent];
+    const std::size_t rejected_before = est.rejected();
+    const auto e = est.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx_us});
+    std::lock_guard<std::mutex> lk(status_mutex);
+    traffic.clock_rejected += est.rejected() - rejected_before;
+    if (!e) return;
+    traffic.clocks[m.agent] = *e;
+    if (e->beyond(cfg.max_clock_offset_s) && clock_warned.insert(m.agent).second)
+      log->warn("agent {}: its swarm clock is {:+.3f} s from ours (within {:.3f} s), beyond max_clock_offset_s "
+                "{} s: its measurements are that far off in time; synchronise the clocks (chrony, PTP) and "
+                "check that every agent has the same epoch_unix and rate",
+                m.agent, e->offset_s, e->uncertainty_s, cfg.max_clock_offset_s);
+    else if (std::abs(e->offset_s) <= cfg.max_clock_offset_s && clock_warned.erase(m.agent))
+      log->info("agent {}: its swarm clock is back within {} s of ours ({:+.3f} s)", m.agent,
+                cfg.max_clock_offset_s, e->offset_s);
+  };
   while (!stop.load()) {
     // Outgoing measurements.
     while (auto o = net_q.pop(0ms)) {
@@ -551,8 +582,15 @@ void AgentNode::Impl::netLoop() {
       s.anchor_ranges = pub_anchor.load();
       s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
       s.complete = self_complete.load();
+      if (const auto e = echoes.next()) {
+        s.echo_agent = e->peer;
+        s.echo_t_us = e->t1_us;
+        s.echo_rx_us = e->t2_us;
+      }
       s.t_us = net::toMicros(swarmNow());
+      // Sent at once, not with the next batch: its stamp is a clock reading.
       if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
+      w_st.flush();
     }
     // Batched writes go out a few times a second: more samples per datagram.
     if (Clock::now() - last_flush >= std::chrono::duration<double>(cfg.flush_period_s)) {
@@ -562,6 +600,18 @@ void AgentNode::Impl::netLoop() {
     ws.wait(0.1);
     for (auto& rd : readers) {
       PeerReaders& r = *rd;
+      // Statuses first, stamped just after they are taken: the stamp is
+      // then never before their arrival, as the clock exchange needs.
+      const auto statuses = r.st.take<covor_msg_StatusMsg>();
+      const std::int64_t rx_us = net::toMicros(swarmNow());
+      for (const auto& m : statuses) {
+        if (foreign(r, m)) continue;
+        if (m.agent == me) continue;
+        count("status", false, net::kStatusCdrBytes);
+        clockExchange(m, rx_us);
+        fusion_q.push(
+            {PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
+      }
       for (const auto& m : r.kf.take<covor_msg_KeyframeMsg>()) {
         if (foreign(r, m)) continue;
         if (m.agent == me) continue;  // our own, delivered locally (open swarm)
@@ -584,13 +634,6 @@ void AgentNode::Impl::netLoop() {
         if (m.publisher == me) continue;
         count("anchor_ranges", false, net::kAnchorRangeCdrBytes);
         fusion_q.push({net::fromMsg(m), false, m.publisher});
-      }
-      for (const auto& m : r.st.take<covor_msg_StatusMsg>()) {
-        if (foreign(r, m)) continue;
-        if (m.agent == me) continue;
-        count("status", false, net::kStatusCdrBytes);
-        fusion_q.push(
-            {PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
       }
       for (const auto& m : r.rp.take<covor_msg_RepairRequestMsg>()) {
         if (foreign(r, m)) continue;
@@ -694,6 +737,15 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
     j["traffic"] = tj;
     j["malformed_messages"] = traffic.malformed;
     j["foreign_id_samples"] = traffic.foreign;
+    nlohmann::json cj = nlohmann::json::object();
+    for (const auto& [a, e] : traffic.clocks)
+      cj[std::to_string(a)] = {{"offset_ms", e.offset_s * 1e3},
+                               {"uncertainty_ms", e.uncertainty_s * 1e3},
+                               {"round_trip_ms", e.round_trip_s * 1e3},
+                               {"exchanges", e.exchanges},
+                               {"beyond_limit", e.beyond(cfg.max_clock_offset_s)}};
+    j["clocks"] = {{"max_offset_ms", cfg.max_clock_offset_s * 1e3}, {"peers", cj},
+                   {"rejected_exchanges", traffic.clock_rejected}};
     status = j;
   }
   {
@@ -776,7 +828,7 @@ void AgentNode::Impl::fusionLoop() {
   // 20 ms on KITTI-00).
   bool solved_since_pose = false;
   std::optional<fusion::KeyframeId> last_pose_kf;
-  std::optional<Clock::time_point> last_cov_at;
+  std::optional<Clock::time_point> next_cov_at;  ///< when the covariance may be recomputed next
   auto poseOutput = [&](bool final_pose = false) {
     if (!pose_out) return;
     const auto last = graph.latest(cfg.agent_id);
@@ -784,10 +836,14 @@ void AgentNode::Impl::fusionLoop() {
     if (!last || (!solved_since_pose && last == last_pose_kf)) return;
     solved_since_pose = false;
     last_pose_kf = last;
-    if (!last_cov_at ||
-        Clock::now() - *last_cov_at >= std::chrono::duration<double>(cfg.pose_output.covariance_period_s)) {
-      last_cov_at = Clock::now();
-      if (auto c = solver.latestCovariance(cfg.agent_id)) {
+    if (!next_cov_at || Clock::now() >= *next_cov_at) {
+      // The next attempt after covariance_period_s, or after a failed one
+      // (e.g. before the scale is observed) sooner: at most every 0.2 s.
+      const auto c = solver.latestCovariance(cfg.agent_id);
+      next_cov_at = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                                       c ? cfg.pose_output.covariance_period_s
+                                         : std::min(0.2, cfg.pose_output.covariance_period_s)));
+      if (c) {
         std::lock_guard<std::mutex> lk(fused_mutex);
         own_cov = *c;
       }
@@ -959,7 +1015,7 @@ void AgentNode::Impl::fusionLoop() {
   }
   // The final estimate of the own latest keyframe, with its covariance.
   solved_since_pose = true;
-  last_cov_at.reset();
+  next_cov_at.reset();
   poseOutput(true);
   fusion_done = true;
   writeOutputs(graph, &solver, true, peers);

@@ -2,6 +2,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -29,6 +30,9 @@ and timing. Without arguments: the embedded KITTI-00, 4 agents, 1 anchor.
   --stereo             stereo VO model (scale ~1, small drift); default monocular
   --vo-trajectory FILE real VO/SLAM trajectory (KITTI or TUM, one pose per gt frame)
   --uwb-rate HZ        ranging epochs per second (default 1)
+  --clock-offset K:S   agent K's clock is S seconds off: its keyframes and the
+                       ranges it measures are stamped S late (S < 0: early);
+                       repeatable (docs/clocks.md)
   --no-anchor          no anchor (the third mode then equals the second)
   --config FILE        JSON with "graph", "solver" and "vo" sections (see config/replay.json)
   --uwb-model FILE     simulate ranges with a model fitted by covor-uwb-fit
@@ -101,6 +105,21 @@ int main(int argc, char** argv) {
         sc.vo_trajectory = next();
       } else if (a == "--uwb-rate") {
         sc.uwb.rate_hz = num(0.01, 100);
+      } else if (a == "--clock-offset") {
+        const std::string v = next();
+        const auto colon = v.find(':');
+        std::size_t p1 = 0, p2 = 0;
+        int k = 0;
+        double off_s = 0;
+        try {
+          k = std::stoi(v.substr(0, colon), &p1);
+          off_s = std::stod(v.substr(colon + 1), &p2);
+        } catch (...) {
+          p1 = 0;
+        }
+        if (colon == std::string::npos || p1 != colon || p2 != v.size() - colon - 1 || k < 1 || !(std::abs(off_s) <= 1e4))
+          throw std::invalid_argument("--clock-offset: expected AGENT:SECONDS, got '" + v + "'");
+        sc.clock_offset_s[static_cast<fusion::AgentId>(k)] = off_s;
       } else if (a == "--no-anchor") {
         anchor = false;
       } else if (a == "--config") {
@@ -117,6 +136,10 @@ int main(int argc, char** argv) {
         throw std::invalid_argument("unknown option '" + a + "' (see --help)");
       }
     }
+    for (const auto& [k, off] : sc.clock_offset_s)
+      if (static_cast<int>(k) > sc.agents)
+        throw std::invalid_argument("--clock-offset: agent " + std::to_string(k) + " is not in a swarm of " +
+                                    std::to_string(sc.agents));
   } catch (const std::exception& e) {
     std::fprintf(stderr, "covor-replay: %s\n", e.what());
     return 2;

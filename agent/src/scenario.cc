@@ -172,6 +172,17 @@ Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config) {
       }
     }
   }
+  // Clocks that are off stamp what their robot measures off by as much.
+  for (auto& e : s.events) {
+    const fusion::AgentId by = e.kind == Event::Kind::kKeyframe ? e.kf.agent : e.range.agent;
+    const auto off = config.clock_offset_s.find(by);
+    if (off == config.clock_offset_s.end()) continue;
+    e.t += off->second;
+    if (e.kind == Event::Kind::kKeyframe)
+      e.kf.t += off->second;
+    else
+      e.range.t += off->second;
+  }
   std::stable_sort(s.events.begin(), s.events.end(), [](const Event& x, const Event& y) {
     if (x.t != y.t) return x.t < y.t;
     return x.kind == Event::Kind::kKeyframe && y.kind != Event::Kind::kKeyframe;

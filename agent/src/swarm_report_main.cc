@@ -140,6 +140,32 @@ int main(int argc, char** argv) {
     std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing)\n",
                 max_disagreement, missing);
 
+    // Clocks: each agent's measured offset of every peer's swarm clock
+    // (docs/clocks.md). On one host the truth is 0 unless a drill shifted one.
+    {
+      nlohmann::json pairs = nlohmann::json::array();
+      double worst = 0, worst_unc = 0;
+      int beyond = 0;
+      for (int k = 1; k <= agents; ++k) {
+        const auto p = fs::path(out) / ("agent_" + std::to_string(k)) / "status.json";
+        if (!fs::exists(p)) continue;
+        std::ifstream f(p);
+        const auto st = nlohmann::json::parse(f);
+        if (!st.contains("clocks")) continue;
+        for (const auto& [peer, c] : st["clocks"]["peers"].items()) {
+          const double off = c["offset_ms"].get<double>(), unc = c["uncertainty_ms"].get<double>();
+          pairs.push_back({{"agent", k}, {"peer", std::stoi(peer)}, {"offset_ms", off}, {"uncertainty_ms", unc},
+                           {"beyond_limit", c["beyond_limit"].get<bool>()}});
+          beyond += c["beyond_limit"].get<bool>() ? 1 : 0;
+          if (std::abs(off) >= std::abs(worst)) worst = off, worst_unc = unc;
+        }
+      }
+      report["clocks"] = {{"pairs", pairs}, {"max_abs_offset_ms", std::abs(worst)}, {"beyond_limit", beyond}};
+      std::printf("clocks: %zu agent pairs measured, largest offset %+.2f ms (+- %.2f ms, swarm time), %d beyond "
+                  "max_clock_offset_s\n",
+                  pairs.size(), worst, worst_unc, beyond);
+    }
+
     // Bandwidth: payload counts from every agent's status, wire bytes measured.
     std::map<std::string, std::pair<double, double>> topics;  // samples, bytes (out)
     double kfs_total = 0;

@@ -32,6 +32,9 @@ struct AgentConfig {
   double output_period_s = 2.0;
   double status_period_s = 2.0;
   double flush_period_s = 0.3;  ///< how often batched DDS writes are sent
+  /// A peer's swarm clock further than this from ours [swarm s] is warned of
+  /// (status.json "clocks"; docs/clocks.md): 0.02 s is 0.2 m at 10 m/s.
+  double max_clock_offset_s = 0.02;
   /// The solve after the last sample: "canonical" (FusionSolver::solveCanonical:
   /// bit-identical across replicas with the same measurements, whatever order
   /// they arrived in) or "warm" (from the incremental estimate; cheaper, and

@@ -7,6 +7,8 @@
 // frame L_k is its own first pose; S_G_Lk is known (as the paper assumes).
 #pragma once
 
+#include <map>
+
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -38,6 +40,10 @@ struct ScenarioConfig {
   double prior_sigma_log_scale_mono = 2.0, prior_sigma_log_scale_stereo = 0.01;
   /// Optional real odometry (one pose per ground-truth frame, KITTI or TUM).
   std::string vo_trajectory;
+  /// Robots whose clocks are off: agent -> its clock minus the true swarm
+  /// time [s]. Its keyframes and the ranges it measures carry stamps that far
+  /// from when they were taken (docs/clocks.md). None by default.
+  std::map<fusion::AgentId, double> clock_offset_s;
 };
 
 /// The paper's single anchor at [-50, 150, 10] m (x-y horizontal, z up),

@@ -15,7 +15,7 @@ namespace covor::net {
 constexpr std::size_t kKeyframeCdrBytes = 100;
 constexpr std::size_t kInterRangeCdrBytes = 25;
 constexpr std::size_t kAnchorRangeCdrBytes = 25;
-constexpr std::size_t kStatusCdrBytes = 32;  // 2+2 pad+4+4+4+1+1+2 pad+8 = 28, padded
+constexpr std::size_t kStatusCdrBytes = 48;  // 2+2+4+4+4+1+1+6 pad+8+8+8
 constexpr std::size_t kRepairCdrBytes = 12;
 
 covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m);

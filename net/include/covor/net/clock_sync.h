@@ -1,0 +1,89 @@
+// Clock offsets between agents, measured from the status samples they
+// exchange anyway (docs/clocks.md). The fusion puts every agent's
+// measurements on one time axis, so a peer whose swarm clock is off by dt
+// puts its ranges and keyframes dt away from where they belong: about v * dt
+// of position error at speed v. CoVOR does not set clocks (chrony or PTP do);
+// it measures and reports how far apart they are.
+//
+// The exchange is NTP's (RFC 5905, "on-wire protocol"): agent A stamps its
+// status with t1 on its clock; B notes when it received it (t2, B's clock)
+// and echoes (t1, t2) in its next status, stamped t3; A receives that at t4.
+// Then theta = ((t2 - t1) + (t3 - t4)) / 2 is B's clock minus A's, and
+// delta = (t4 - t1) - (t3 - t2) the round trip. Whatever the path delays,
+// the true offset lies within theta +- delta / 2, so the estimate is the
+// exchange with the smallest round trip among the recent ones (NTP's
+// clock filter). Pure: no DDS, no clock reading, no threads.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <optional>
+
+namespace covor::net {
+
+/// One exchange, all in microseconds of swarm time: t1 and t4 on our clock,
+/// t2 and t3 on the peer's.
+struct ClockExchange {
+  std::int64_t t1_us = 0;  ///< our status's stamp
+  std::int64_t t2_us = 0;  ///< when the peer received it
+  std::int64_t t3_us = 0;  ///< the peer's answering status's stamp
+  std::int64_t t4_us = 0;  ///< when we received that
+};
+
+struct ClockEstimate {
+  double offset_s = 0.0;       ///< the peer's clock minus ours
+  double round_trip_s = 0.0;   ///< of the exchange the offset comes from
+  double uncertainty_s = 0.0;  ///< the true offset is within offset_s +- this (round_trip_s / 2)
+  std::size_t exchanges = 0;   ///< accepted so far
+  std::size_t rejected = 0;    ///< exchanges that cannot be (negative round trip, beyond max_round_trip_s)
+  /// The offset is certainly beyond the limit: |offset| - uncertainty > limit.
+  bool beyond(double limit_s) const;
+};
+
+struct ClockSyncConfig {
+  std::size_t window = 8;          ///< the estimate is the best of the last `window` exchanges
+  double max_round_trip_s = 60.0;  ///< longer ones tell nothing useful (a peer's held-back status)
+};
+
+/// The offset of one peer's clock from ours.
+class ClockOffsetEstimator {
+ public:
+  explicit ClockOffsetEstimator(ClockSyncConfig config = {}) : cfg_(config) {}
+  /// Takes one exchange; the estimate after it, or nullopt when it is
+  /// impossible (counted in rejected) and nothing was accepted before.
+  std::optional<ClockEstimate> process(const ClockExchange& x);
+  std::optional<ClockEstimate> estimate() const;
+  std::size_t rejected() const { return rejected_; }
+
+ private:
+  struct Sample {
+    double offset_s, round_trip_s;
+  };
+  ClockSyncConfig cfg_;
+  std::deque<Sample> recent_;
+  std::size_t accepted_ = 0, rejected_ = 0;
+};
+
+/// Which peer's status the next own status answers. Each peer's latest
+/// status is answered once; with several peers waiting, in turn by id after
+/// the one answered last, so that every peer gets its answers.
+class EchoScheduler {
+ public:
+  struct Echo {
+    std::uint16_t peer = 0;
+    std::int64_t t1_us = 0;  ///< the peer's stamp
+    std::int64_t t2_us = 0;  ///< when we received it
+  };
+  /// A status from `peer` stamped t1 (its clock), received at t2 (ours).
+  void received(std::uint16_t peer, std::int64_t t1_us, std::int64_t t2_us);
+  /// The echo for the next own status, if any is waiting; it is then spent.
+  std::optional<Echo> next();
+
+ private:
+  std::map<std::uint16_t, Echo> waiting_;
+  std::uint16_t last_ = 0;
+};
+
+}  // namespace covor::net

@@ -1,0 +1,58 @@
+#include "covor/net/clock_sync.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace covor::net {
+
+bool ClockEstimate::beyond(double limit_s) const { return std::abs(offset_s) - uncertainty_s > limit_s; }
+
+std::optional<ClockEstimate> ClockOffsetEstimator::process(const ClockExchange& x) {
+  // In microseconds as integers first: a round trip of a few microseconds
+  // between large stamps is exact that way.
+  const std::int64_t rtt_us = (x.t4_us - x.t1_us) - (x.t3_us - x.t2_us);
+  const double rtt = static_cast<double>(rtt_us) * 1e-6;
+  // Our own stamps must not go backwards, nor the peer's, and the round trip
+  // cannot be negative whatever the offset: such an exchange is a stale or
+  // corrupt echo.
+  if (x.t4_us < x.t1_us || x.t3_us < x.t2_us || rtt_us < 0 || rtt > cfg_.max_round_trip_s) {
+    ++rejected_;
+    return estimate();
+  }
+  const double offset = 0.5 * static_cast<double>((x.t2_us - x.t1_us) + (x.t3_us - x.t4_us)) * 1e-6;
+  recent_.push_back({offset, rtt});
+  while (recent_.size() > std::max<std::size_t>(cfg_.window, 1)) recent_.pop_front();
+  ++accepted_;
+  return estimate();
+}
+
+std::optional<ClockEstimate> ClockOffsetEstimator::estimate() const {
+  if (recent_.empty()) return std::nullopt;
+  // The smallest round trip; of equal ones the newest.
+  const Sample* best = &recent_.front();
+  for (const Sample& s : recent_)
+    if (s.round_trip_s <= best->round_trip_s) best = &s;
+  ClockEstimate e;
+  e.offset_s = best->offset_s;
+  e.round_trip_s = best->round_trip_s;
+  e.uncertainty_s = 0.5 * best->round_trip_s;
+  e.exchanges = accepted_;
+  e.rejected = rejected_;
+  return e;
+}
+
+void EchoScheduler::received(std::uint16_t peer, std::int64_t t1_us, std::int64_t t2_us) {
+  waiting_[peer] = Echo{peer, t1_us, t2_us};
+}
+
+std::optional<EchoScheduler::Echo> EchoScheduler::next() {
+  if (waiting_.empty()) return std::nullopt;
+  auto it = waiting_.upper_bound(last_);
+  if (it == waiting_.end()) it = waiting_.begin();
+  const Echo e = it->second;
+  waiting_.erase(it);
+  last_ = e.peer;
+  return e;
+}
+
+}  // namespace covor::net

@@ -1,0 +1,140 @@
+// The clock-offset exchange (net/clock_sync.h) against known offsets.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <random>
+
+#include "covor/net/clock_sync.h"
+
+using covor::net::ClockExchange;
+using covor::net::ClockOffsetEstimator;
+using covor::net::ClockSyncConfig;
+using covor::net::EchoScheduler;
+
+namespace {
+/// An exchange with a peer whose clock is `offset_us` ahead of ours: our
+/// status leaves at t1 and takes `there_us` to arrive, the peer answers
+/// `hold_us` later, and the answer takes `back_us`.
+ClockExchange exchange(std::int64_t t1, std::int64_t offset_us, std::int64_t there_us, std::int64_t hold_us,
+                       std::int64_t back_us) {
+  ClockExchange x;
+  x.t1_us = t1;
+  x.t2_us = t1 + there_us + offset_us;
+  x.t3_us = x.t2_us + hold_us;
+  x.t4_us = t1 + there_us + hold_us + back_us;
+  return x;
+}
+}  // namespace
+
+TEST(ClockSync, TheOffsetIsWithinItsUncertaintyWhateverThePathDelays) {
+  const unsigned seed = 7;
+  std::printf("seed %u\n", seed);
+  std::mt19937 rng(seed);
+  // Delays of 0.2-40 ms each way, independent (asymmetric paths), answers
+  // held 0-2 s; a peer 372.5 ms ahead, and one 1.25 s behind.
+  std::uniform_int_distribution<std::int64_t> delay(200, 40'000), hold(0, 2'000'000);
+  for (const std::int64_t offset : {std::int64_t{372'500}, std::int64_t{-1'250'000}}) {
+    ClockOffsetEstimator est;
+    std::int64_t t = 1'000'000'000;
+    double best_rtt = 1e9;
+    for (int i = 0; i < 40; ++i) {
+      const std::int64_t there = delay(rng), back = delay(rng);
+      const auto e = est.process(exchange(t, offset, there, hold(rng), back));
+      ASSERT_TRUE(e);
+      best_rtt = std::min(best_rtt, 1e-6 * static_cast<double>(there + back));
+      const double truth = 1e-6 * static_cast<double>(offset);
+      EXPECT_LE(std::abs(e->offset_s - truth), e->uncertainty_s + 1e-9) << i;
+      EXPECT_DOUBLE_EQ(e->uncertainty_s, 0.5 * e->round_trip_s);
+      t += 2'000'000;
+    }
+    const auto e = *est.estimate();
+    std::printf("offset %+.4f s: estimated %+.4f s +- %.4f s after %zu exchanges\n",
+                1e-6 * static_cast<double>(offset), e.offset_s, e.uncertainty_s, e.exchanges);
+    EXPECT_EQ(e.exchanges, 40u);
+    EXPECT_EQ(e.rejected, 0u);
+    EXPECT_LT(e.uncertainty_s, 0.02);  // the best of the last 8, not the last one
+    EXPECT_GE(e.round_trip_s, best_rtt - 1e-9);
+  }
+}
+
+TEST(ClockSync, SymmetricDelaysGiveTheOffsetExactly) {
+  ClockOffsetEstimator est;
+  const auto e = est.process(exchange(5'000'000, -83'000, 1'500, 700'000, 1'500));
+  ASSERT_TRUE(e);
+  EXPECT_NEAR(e->offset_s, -0.083, 1e-12);
+  EXPECT_NEAR(e->round_trip_s, 0.003, 1e-12);
+}
+
+TEST(ClockSync, ImpossibleExchangesAreRejectedAndCounted) {
+  ClockOffsetEstimator est(ClockSyncConfig{8, 10.0});
+  // Before anything is accepted, a rejection leaves no estimate.
+  ClockExchange neg = exchange(1'000'000, 0, 1'000, 10'000, 1'000);
+  neg.t4_us = neg.t1_us + 5'000;  // back before the peer even answered: negative round trip
+  EXPECT_FALSE(est.process(neg));
+  EXPECT_EQ(est.rejected(), 1u);
+  const auto good = est.process(exchange(2'000'000, 50'000, 1'000, 10'000, 1'000));
+  ASSERT_TRUE(good);
+  ClockExchange backwards = exchange(3'000'000, 50'000, 1'000, 10'000, 1'000);
+  backwards.t3_us = backwards.t2_us - 1;  // the peer's clock ran backwards
+  ClockExchange ours_backwards = exchange(3'000'000, 50'000, 1'000, 10'000, 1'000);
+  ours_backwards.t4_us = ours_backwards.t1_us - 1;
+  // A held-back status answered long after (a late joiner's historical sample).
+  const ClockExchange stale = exchange(4'000'000, 50'000, 30'000'000, 10'000, 1'000);
+  for (const auto& x : {backwards, ours_backwards, stale}) {
+    const auto e = est.process(x);
+    ASSERT_TRUE(e);
+    EXPECT_DOUBLE_EQ(e->offset_s, good->offset_s);  // unchanged
+  }
+  EXPECT_EQ(est.rejected(), 4u);
+  EXPECT_EQ(est.estimate()->exchanges, 1u);
+  EXPECT_EQ(est.estimate()->rejected, 4u);
+}
+
+TEST(ClockSync, TheBestExchangeAgesOutOfTheWindow) {
+  ClockOffsetEstimator est(ClockSyncConfig{3, 60.0});
+  // One exchange with a 2 ms round trip and the offset +10 ms, then three of
+  // 20 ms with the offset +30 ms (the peer's clock stepped).
+  est.process(exchange(0, 10'000, 1'000, 0, 1'000));
+  for (int i = 1; i <= 2; ++i) {
+    const auto e = est.process(exchange(i * 1'000'000, 30'000, 10'000, 0, 10'000));
+    EXPECT_NEAR(e->offset_s, 0.010, 1e-12) << i;  // still the best of the window
+  }
+  const auto e = est.process(exchange(3'000'000, 30'000, 10'000, 0, 10'000));
+  EXPECT_NEAR(e->offset_s, 0.030, 1e-12);
+  EXPECT_NEAR(e->uncertainty_s, 0.010, 1e-12);
+}
+
+TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
+  covor::net::ClockEstimate e;
+  e.offset_s = -0.05;
+  e.uncertainty_s = 0.02;
+  EXPECT_TRUE(e.beyond(0.02));   // at least 30 ms off
+  EXPECT_FALSE(e.beyond(0.04));  // could be 30 ms
+  e.offset_s = 0.03;
+  EXPECT_FALSE(e.beyond(0.02));  // could be 10 ms
+}
+
+TEST(ClockSync, EachPeersLatestStatusIsAnsweredOnceInTurn) {
+  EchoScheduler s;
+  EXPECT_FALSE(s.next());
+  s.received(3, 100, 110);
+  s.received(2, 200, 210);
+  s.received(3, 300, 310);  // replaces the waiting one: only the latest is answered
+  s.received(7, 400, 410);
+  auto a = s.next(), b = s.next(), c = s.next();
+  ASSERT_TRUE(a && b && c);
+  EXPECT_EQ(a->peer, 2);
+  EXPECT_EQ(b->peer, 3);
+  EXPECT_EQ(b->t1_us, 300);
+  EXPECT_EQ(b->t2_us, 310);
+  EXPECT_EQ(c->peer, 7);
+  EXPECT_FALSE(s.next());
+  // In turn after the last answered (7): 2 before 3 again, wrapping round.
+  s.received(3, 500, 510);
+  s.received(2, 600, 610);
+  EXPECT_EQ(s.next()->peer, 2);
+  s.received(9, 700, 710);
+  EXPECT_EQ(s.next()->peer, 3);
+  EXPECT_EQ(s.next()->peer, 9);
+}
