@@ -909,6 +909,10 @@ TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {
   }
   for (auto& n : nodes) n->start();
   std::this_thread::sleep_for(std::chrono::seconds(5));
+  // systemd's STATUS= line (systemctl status) names the peer.
+  const std::string line = nodes[0]->statusLine();
+  std::printf("agent 1's status line: %s\n", line.c_str());
+  EXPECT_NE(line.find("agent 2's clock off by -0.25"), std::string::npos) << line;
   for (auto& n : nodes) n->requestStop();
   for (auto& n : nodes) n->wait();
   for (int k = 1; k <= 2; ++k) {

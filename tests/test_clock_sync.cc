@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <random>
 
 #include "covor/net/clock_sync.h"
@@ -81,14 +82,18 @@ TEST(ClockSync, ImpossibleExchangesAreRejectedAndCounted) {
   ours_backwards.t4_us = ours_backwards.t1_us - 1;
   // A held-back status answered long after (a late joiner's historical sample).
   const ClockExchange stale = exchange(4'000'000, 50'000, 30'000'000, 10'000, 1'000);
-  for (const auto& x : {backwards, ours_backwards, stale}) {
+  // Garbage from the network: stamps whose differences would overflow.
+  ClockExchange garbage = exchange(3'000'000, 50'000, 1'000, 10'000, 1'000);
+  garbage.t1_us = std::numeric_limits<std::int64_t>::min();
+  garbage.t3_us = std::numeric_limits<std::int64_t>::max();
+  for (const auto& x : {backwards, ours_backwards, stale, garbage}) {
     const auto e = est.process(x);
     ASSERT_TRUE(e);
     EXPECT_DOUBLE_EQ(e->offset_s, good->offset_s);  // unchanged
   }
-  EXPECT_EQ(est.rejected(), 4u);
+  EXPECT_EQ(est.rejected(), 5u);
   EXPECT_EQ(est.estimate()->exchanges, 1u);
-  EXPECT_EQ(est.estimate()->rejected, 4u);
+  EXPECT_EQ(est.estimate()->rejected, 5u);
 }
 
 TEST(ClockSync, TheBestExchangeAgesOutOfTheWindow) {

@@ -1080,6 +1080,9 @@ std::string AgentNode::statusLine() const {
   std::string s = "agent " + std::to_string(impl_->cfg.agent_id) + ", keyframes";
   for (auto it = impl_->status["keyframes"].begin(); it != impl_->status["keyframes"].end(); ++it)
     s += " " + it.key() + ":" + std::to_string(it.value().get<std::size_t>());
+  // What an operator must act on: a peer whose clock is certainly too far off.
+  for (const auto& [a, e] : impl_->traffic.clocks)
+    if (e.beyond(impl_->cfg.max_clock_offset_s)) s += fmt::format("; agent {}'s clock off by {:+.3f} s", a, e.offset_s);
   return s;
 }
 

@@ -8,6 +8,14 @@ namespace covor::net {
 bool ClockEstimate::beyond(double limit_s) const { return std::abs(offset_s) - uncertainty_s > limit_s; }
 
 std::optional<ClockEstimate> ClockOffsetEstimator::process(const ClockExchange& x) {
+  // Stamps from the network may be anything: beyond 1e11 s (the graph's
+  // bound on measurement times) the differences below could overflow.
+  constexpr std::int64_t kMaxAbsUs = 100'000'000'000'000'000;  // 1e11 s
+  for (const std::int64_t t : {x.t1_us, x.t2_us, x.t3_us, x.t4_us})
+    if (t > kMaxAbsUs || t < -kMaxAbsUs) {
+      ++rejected_;
+      return estimate();
+    }
   // In microseconds as integers first: a round trip of a few microseconds
   // between large stamps is exact that way.
   const std::int64_t rtt_us = (x.t4_us - x.t1_us) - (x.t3_us - x.t2_us);

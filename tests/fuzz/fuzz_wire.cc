@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "covor/fusion/swarm_graph.h"
+#include "covor/net/clock_sync.h"
 #include "covor/net/messages.h"
 #include "fuzz_input.h"
 #include "fuzz_targets.h"
@@ -34,8 +35,10 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
   for (std::size_t k = 0; k < setups.size(); ++k) setups[k].id = static_cast<fusion::AgentId>(k + 1);
   fusion::Anchor anchor;
   fusion::SwarmGraph graph({}, setups, {anchor});
+  net::ClockOffsetEstimator clock;
+  net::EchoScheduler echoes;
   for (int op = 0; op < 200 && !in.done(); ++op) {
-    switch (in.u8() % 6) {
+    switch (in.u8() % 7) {
       case 0: {  // own keyframe, any values
         fusion::KeyframeMeasurement m;
         m.agent = 1 + in.u8() % 3;
@@ -73,6 +76,17 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
       }
       case 3: graph.addInterRange(net::fromMsg(rawMessage<covor_msg_InterRangeMsg>(in))); break;
       case 4: graph.addAnchorRange(net::fromMsg(rawMessage<covor_msg_AnchorRangeMsg>(in))); break;
+      case 5: {  // a peer's status, any bytes: its clock exchange
+        const auto m = rawMessage<covor_msg_StatusMsg>(in);
+        const std::int64_t rx = static_cast<std::int64_t>(op) * 1'000'000;
+        echoes.received(m.agent, m.t_us, rx);
+        if (const auto e = clock.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx})) {
+          FUZZ_CHECK(std::isfinite(e->offset_s) && e->round_trip_s >= 0.0 && e->uncertainty_s >= 0.0);
+          FUZZ_CHECK(e->round_trip_s <= 60.0);
+        }
+        if (const auto echo = echoes.next()) FUZZ_CHECK(echo->peer == m.agent);
+        break;
+      }
       default: {  // a peer's message with a valid frame but one field replaced
         covor_msg_KeyframeMsg w{};
         w.agent = static_cast<std::uint16_t>(1 + in.u8() % 3);
