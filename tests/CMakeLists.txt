@@ -76,7 +76,8 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 # AgentNode.PublishesItsFusedPoseForTheRobotsOwnConsumers, 119 the pose wire
 # check, 120 Dds.ANetworkConfigurationIsOneCycloneTakes, 122 pose_echo_test.sh,
 # 123 Messages.EachSwarmMessageHasTheWireSizeDocumented, 124
-# AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset.
+# AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
+# swarm_two_hosts.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
@@ -95,6 +96,10 @@ add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
                      swarm_secure_insider swarm_clock_offset PROPERTIES
                      TIMEOUT 600 RUN_SERIAL TRUE)
+# Two robots on two "hosts" (network namespaces and a veth pair, as root):
+# dds_network with unicast peers and with multicast, nothing over loopback (126).
+add_test(NAME swarm_two_hosts COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/two_hosts_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(swarm_two_hosts PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
 add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
 
 # Fuzz targets (tests/fuzz): on a deterministic corpus in the suite, and under

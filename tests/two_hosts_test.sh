@@ -1,0 +1,80 @@
+#!/usr/bin/env bash
+# Two robots on two "hosts": network namespaces joined by a veth pair, each
+# covor-agent on its own interface with the dds_network a rover uses, once with
+# unicast discovery (each names the other's address) and once with multicast.
+# Nothing goes over loopback: the swarm must find itself over the "radio",
+# agree bit for bit and match the offline replay. Needs root (ip netns);
+# otherwise it is skipped (exit 77).
+set -euo pipefail
+root="$1"; build="$2"
+if [ "$(id -u)" -ne 0 ] || ! command -v ip >/dev/null; then echo "SKIP: needs root and ip(8)"; exit 77; fi
+out="$build/two_hosts_test"; rm -rf "$out"; mkdir -p "$out"
+h1="covor-h1-$$"; h2="covor-h2-$$"
+cleanup() { ip netns del "$h1" 2>/dev/null || true; ip netns del "$h2" 2>/dev/null || true; }
+trap cleanup EXIT
+ip netns add "$h1"; ip netns add "$h2"
+ip link add "vh1-$$" type veth peer name "vh2-$$"
+ip link set "vh1-$$" netns "$h1"; ip link set "vh2-$$" netns "$h2"
+ip -n "$h1" link set "vh1-$$" name radio0; ip -n "$h2" link set "vh2-$$" name radio0
+ip -n "$h1" addr add 10.213.47.1/24 dev radio0; ip -n "$h2" addr add 10.213.47.2/24 dev radio0
+for h in "$h1" "$h2"; do ip -n "$h" link set radio0 up; ip -n "$h" link set lo up; done
+# Multicast on the "radio" needs a route for it.
+for h in "$h1" "$h2"; do ip -n "$h" route add 224.0.0.0/4 dev radio0; done
+gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
+radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
+lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
+
+run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's
+  local name="$1" dir="$out/$1" epoch pids=() k h rc=0
+  mkdir -p "$dir"
+  for k in 1 2; do
+    local net="$2"; [ "$k" = 2 ] && net="$3"
+    cat > "$dir/agent_$k.json" <<JSON
+{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": 40, "linger_s": 30,
+ "dds_network": $net,
+ "scenario": {"gt": "$gt", "times": "$times", "agents": 2, "seed": 1}}
+JSON
+  done
+  local tx1 tx2 lo1 lo2
+  tx1=$(radio_tx "$h1"); tx2=$(radio_tx "$h2"); lo1=$(lo_tx "$h1"); lo2=$(lo_tx "$h2")
+  epoch=$(awk "BEGIN {printf \"%.3f\", $(date +%s.%N) + 1.5}")
+  for k in 1 2; do
+    h="$h1"; [ "$k" = 2 ] && h="$h2"
+    ip netns exec "$h" "$build/agent/covor-agent" --config "$dir/agent_$k.json" --epoch "$epoch" > "$dir/agent_$k.log" 2>&1 &
+    pids+=($!)
+  done
+  for p in "${pids[@]}"; do wait "$p" || rc=1; done
+  [ "$rc" -eq 0 ] || { echo "FAIL $name: an agent failed"; tail -20 "$dir"/agent_*.log; exit 1; }
+  local radio=$(( $(radio_tx "$h1") - tx1 + $(radio_tx "$h2") - tx2 ))
+  local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
+  "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
+    { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
+  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" <<'PY'
+import json, sys
+d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+r = json.load(open(d + "/report.json"))
+ok = True
+def check(cond, what):
+    global ok
+    print(("PASS " if cond else "FAIL ") + name + ": " + what)
+    ok = ok and cond
+check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
+check(r["replica_max_disagreement_m"] < 0.01, "the replicas agree (max %.2e m)" % r["replica_max_disagreement_m"])
+for a in r["agents"]:
+    check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m, the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
+for k in (1, 2):
+    s = json.load(open("%s/agent_%d/status.json" % (d, k)))
+    inn = s["traffic"]["keyframes"]["samples_in"]
+    check(inn > 100, "agent %d received %d keyframes from the other host" % (k, inn))
+    c = s["clocks"]["peers"].get(str(3 - k))
+    check(c is not None and abs(c["offset_ms"]) <= c["uncertainty_ms"] + 0.01,
+          "agent %d measured the other's clock: %s" % (k, c and "%+.2f +- %.2f ms" % (c["offset_ms"], c["uncertainty_ms"])))
+check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
+check(lo < 1000, "%d bytes over loopback" % lo)
+sys.exit(0 if ok else 1)
+PY
+}
+
+run unicast '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}'
+run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}'
+echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface"
