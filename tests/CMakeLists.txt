@@ -77,7 +77,7 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 # check, 120 Dds.ANetworkConfigurationIsOneCycloneTakes, 122 pose_echo_test.sh,
 # 123 Messages.EachSwarmMessageHasTheWireSizeDocumented, 124
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
-# swarm_two_hosts.
+# swarm_two_hosts, 127 restore_window_test.sh.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
@@ -130,6 +130,8 @@ set_tests_properties(agent_builtin_vo_kitti06 PROPERTIES TIMEOUT 180 RUN_SERIAL 
                      ENVIRONMENT "COVOR_SHARED_DATA=${COVOR_SHARED_DATA_DIR}")
 add_test(NAME agent_clean_shutdown COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sigterm_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_clean_shutdown PROPERTIES TIMEOUT 120)
+add_test(NAME agent_restore_window COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/restore_window_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(agent_restore_window PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 add_test(NAME agent_builtin_vo_restart COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vo_restart_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_builtin_vo_restart PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE
                      ENVIRONMENT "COVOR_SHARED_DATA=${COVOR_SHARED_DATA_DIR}")

@@ -184,6 +184,64 @@ TEST(SwarmGraph, DuplicatesAreIdempotentAndConflictsRejected) {
   EXPECT_EQ(g.counters().duplicates, dups + 2);
 }
 
+TEST(SwarmGraph, CheckSaysWhatAddWouldWithoutChangingAnything) {
+  // A random stream of keyframes and ranges, good ones, resends, conflicts,
+  // out-of-order and bad values: before each add, check() must give the
+  // same verdict (kAccepted standing for "taken": accepted or waiting), and
+  // leave the counters and the graph as they were.
+  const unsigned seed = 11;
+  std::printf("seed %u\n", seed);
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> pick(0, 99), agent(1, 3), id(0, 12);
+  SwarmGraph g({}, {setup(1), setup(2), setup(3)}, {Anchor{}});
+  std::size_t taken = 0, refused = 0, dups = 0;
+  auto same = [&](AddResult c, AddResult a, const char* what) {
+    const bool took = a.ok() && a.status != AddResult::Status::kDuplicate;
+    if (took) {
+      EXPECT_EQ(c.status, AddResult::Status::kAccepted) << what;
+      ++taken;
+    } else {
+      EXPECT_EQ(c.status, a.status) << what;
+      EXPECT_EQ(c.reason, a.reason) << what;
+      (a.status == AddResult::Status::kDuplicate ? dups : refused)++;
+    }
+  };
+  for (int i = 0; i < 3000; ++i) {
+    const std::uint64_t dup_before = g.counters().duplicates, rej_before = g.counters().totalRejected();
+    const std::size_t factors_before = g.factors().size(), pending_before = g.numPending();
+    const int k = pick(rng);
+    const AgentId a = static_cast<AgentId>(agent(rng));
+    if (k < 40) {
+      const auto n = static_cast<KeyframeId>(id(rng));
+      // Mostly the consistent time and position of that id; sometimes another value.
+      auto m = kf(a, n, 1.0 * n + (pick(rng) < 10 ? 0.3 : 0.0), 1.0 * n + (pick(rng) < 10 ? 0.5 : 0.0));
+      if (pick(rng) < 3) m.info_odom(2, 2) = -1.0;
+      const AddResult c = g.check(m);
+      EXPECT_EQ(g.counters().duplicates, dup_before);
+      EXPECT_EQ(g.counters().totalRejected(), rej_before);
+      same(c, g.addKeyframe(m), "keyframe");
+    } else if (k < 75) {
+      const AgentId b = static_cast<AgentId>(agent(rng));
+      const double t = 0.25 * pick(rng) / 4.0 - (pick(rng) < 5 ? 10.0 : 0.0);
+      InterRangeMeasurement m{a, b, t, 5.0 + (pick(rng) < 10 ? 0.2 : 0.0), pick(rng) < 3 ? 0.0 : 0.1};
+      const AddResult c = g.check(m);
+      EXPECT_EQ(g.numPending(), pending_before);
+      EXPECT_EQ(g.factors().size(), factors_before);
+      same(c, g.addInterRange(m), "inter-agent range");
+    } else {
+      const double t = 0.25 * pick(rng) / 4.0 - (pick(rng) < 5 ? 10.0 : 0.0);
+      AnchorRangeMeasurement m{a, pick(rng) < 3 ? 4u : 0u, t, 20.0 + (pick(rng) < 10 ? 0.2 : 0.0), 0.1};
+      const AddResult c = g.check(m);
+      EXPECT_EQ(g.numPending(), pending_before);
+      same(c, g.addAnchorRange(m), "anchor range");
+    }
+  }
+  std::printf("%zu taken, %zu duplicates, %zu refused\n", taken, dups, refused);
+  EXPECT_GT(taken, 100u);
+  EXPECT_GT(dups, 100u);
+  EXPECT_GT(refused, 100u);
+}
+
 TEST(SwarmGraph, EarlyRangesWaitForTheirKeyframes) {
   SwarmGraph g({}, {setup(1), setup(2)}, {Anchor{}});
   // Ranges before the bracketing keyframes exist, and keyframes out of order.

@@ -121,6 +121,7 @@ struct AgentNode::Impl {
   /// beyond whole_graph_max_keyframes (status.json journal.restore_solve), and in how long.
   std::string restore_solve = "none";
   double restore_ms = 0.0;
+  std::size_t restore_arrivals = 0;  ///< samples that arrived during that solve (journalled at once)
   std::optional<fusion::KeyframeMeasurement> resume_kf;  ///< own last journalled keyframe
   double resume_spacing = 1.0;                            ///< [L units] before it
   std::map<fusion::KeyframeId, fusion::Sim3d> restored_own_poses;  ///< S_L_Ck (for the VO's corrections)
@@ -708,6 +709,7 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                     {"restored", journal_restored},
                     {"restore_solve", restore_solve},
                     {"restore_ms", restore_ms},
+                    {"restore_arrivals", restore_arrivals},
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
                     {"error", journal->error()}};
@@ -773,6 +775,20 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
   fs::rename(path.string() + ".tmp", path);
 }
 
+namespace {
+/// A measurement as the graph and the journal hold it (own ones through the
+/// wire quantisation); nullopt for a peer's status.
+std::optional<JournalValue> wireForm(const FusionItem& item) {
+  if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item.value))
+    return item.own ? net::quantise(*kf) : *kf;
+  if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item.value))
+    return item.own ? net::quantise(*ir) : *ir;
+  if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item.value))
+    return item.own ? net::quantise(*ar) : *ar;
+  return std::nullopt;
+}
+}  // namespace
+
 void AgentNode::Impl::fusionLoop() {
   fusion::SwarmGraph graph(cfg.graph, setups, anchors);
   fusion::FusionSolver solver(graph, cfg.solver);
@@ -783,25 +799,26 @@ void AgentNode::Impl::fusionLoop() {
   std::map<fusion::AgentId, Clock::time_point> gap_since;
   // What the graph takes (accepted, or waiting for its keyframes) goes to
   // the journal; duplicates and rejections do not.
-  auto keep = [&](const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool restoring) {
-    if (journal && !restoring && r.ok() && r.status != fusion::AddResult::Status::kDuplicate) journal->append({v, from});
+  auto keep = [&](const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled) {
+    if (journal && !journalled && r.ok() && r.status != fusion::AddResult::Status::kDuplicate) journal->append({v, from});
   };
   // Inserts one item (own measurements through the wire quantisation, so
   // that every replica holds the same numbers); true for a keyframe.
-  auto apply = [&](const FusionItem& item, bool restoring = false) {
+  // (journalled: it is in the journal already, restored from it or taken during the restore's solve.)
+  auto apply = [&](const FusionItem& item, bool journalled = false) {
     if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item.value)) {
       const auto m = item.own ? net::quantise(*kf) : *kf;
-      keep(graph.addKeyframe(m), m, item.from, restoring);
+      keep(graph.addKeyframe(m), m, item.from, journalled);
       return true;
     }
     if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item.value)) {
       const auto m = item.own ? net::quantise(*ir) : *ir;
-      keep(graph.addInterRange(m), m, item.from, restoring);
+      keep(graph.addInterRange(m), m, item.from, journalled);
       ranges_from[item.from].insert({0, std::min(m.agent_a, m.agent_b), std::max(m.agent_a, m.agent_b),
                                      net::toMicros(m.t)});
     } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item.value)) {
       const auto m = item.own ? net::quantise(*ar) : *ar;
-      keep(graph.addAnchorRange(m), m, item.from, restoring);
+      keep(graph.addAnchorRange(m), m, item.from, journalled);
       ranges_from[item.from].insert({1, m.agent, m.anchor, net::toMicros(m.t)});
     } else if (auto* st = std::get_if<PeerStatus>(&item.value)) {
       if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
@@ -894,17 +911,46 @@ void AgentNode::Impl::fusionLoop() {
       fusionBeat();
       apply(FusionItem{std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from}, true);
     }
+    // That solve holds the graph for as long as it takes (10-16 s on a long
+    // mission). What arrives meanwhile is taken from the queue as the solve
+    // reports progress, and what the graph would take is journalled at once,
+    // so that a kill during the solve loses none of it; it goes into the
+    // graph after the solve.
+    std::vector<std::pair<FusionItem, bool>> arrived;  // (item, journalled)
+    auto last_intake_flush = Clock::now();
+    solver.setProgressCallback([&] {
+      fusionBeat();
+      while (auto item = fusion_q.pop(0ms)) {
+        bool journalled = false;
+        if (const auto v = journal ? wireForm(*item) : std::nullopt) {
+          const fusion::AddResult r = std::visit([&](const auto& m) { return graph.check(m); }, *v);
+          if (r.ok() && r.status != fusion::AddResult::Status::kDuplicate) {
+            journal->append({*v, item->from});
+            journalled = true;
+          }
+        }
+        arrived.emplace_back(std::move(*item), journalled);
+      }
+      if (Clock::now() - last_intake_flush >= 50ms) {
+        last_intake_flush = Clock::now();
+        journalFlush(false);
+      }
+    });
     // Beyond whole_graph_max_keyframes the whole-graph finish is left to
     // the end of the mission, as during the run: the in-order run alone
     // gives the live estimate, in time linear in the mission.
     const bool whole = solver.wholeGraphAffordable();
     const fusion::UpdateStats st = whole ? solver.solveCanonical() : solver.replayInOrder();
+    solver.setProgressCallback([this] { fusionBeat(); });
+    for (const auto& [item, journalled] : arrived) apply(item, journalled);
+    restore_arrivals = arrived.size();
     restore_solve = whole ? "canonical" : "in_order";
     restore_ms = st.fusion_ms;
-    log->info("journal: graph restored, {} keyframes, {} ranges, {} waiting; {} in {:.0f} ms",
+    log->info("journal: graph restored, {} keyframes, {} ranges, {} waiting; {} in {:.0f} ms; {} samples arrived "
+              "meanwhile",
               graph.numActiveTotal(), graph.counters().inter_ranges + graph.counters().anchor_ranges,
               graph.numPending(), whole ? "canonical solution" : "replayed in time order (no whole-graph solve)",
-              st.fusion_ms);
+              st.fusion_ms, arrived.size());
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
   }

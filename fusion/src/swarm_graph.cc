@@ -45,6 +45,7 @@ bool sameSim3(const Sim3d& a, const Sim3d& b) {
          (a.translation() - b.translation()).cwiseAbs().maxCoeff() < 1e-9 &&
          std::abs(a.logScale() - b.logScale()) < 1e-9;
 }
+Sim3d normalised(const Sim3d& S) { return Sim3d(S.quat().normalized(), S.translation(), S.logScale()); }
 
 // Removes and returns, in key order, the waiting ranges older than t_last.
 template <class Key>
@@ -72,6 +73,18 @@ SwarmGraph::SwarmGraph(GraphConfig config, const std::vector<AgentSetup>& agents
 AddResult SwarmGraph::reject(Reject r) {
   ++counters_.rejected[static_cast<std::size_t>(r)];
   return {AddResult::Status::kRejected, r};
+}
+
+namespace {
+constexpr AddResult refused(Reject r) { return {AddResult::Status::kRejected, r}; }
+constexpr AddResult kDuplicateResult{AddResult::Status::kDuplicate, Reject::kCount};
+constexpr AddResult kTaken{AddResult::Status::kAccepted, Reject::kCount};
+}  // namespace
+
+AddResult SwarmGraph::counted(const AddResult& r) {
+  if (r.status == AddResult::Status::kRejected) return reject(r.reason);
+  if (r.status == AddResult::Status::kDuplicate) ++counters_.duplicates;
+  return r;
 }
 
 std::vector<AgentId> SwarmGraph::agentIds() const {
@@ -122,41 +135,46 @@ std::size_t SwarmGraph::numActiveTotal() const {
   return n;
 }
 
-AddResult SwarmGraph::addKeyframe(const KeyframeMeasurement& m) {
+AddResult SwarmGraph::check(const KeyframeMeasurement& m) const {
   auto it = agents_.find(m.agent);
-  if (it == agents_.end()) return reject(Reject::kUnknownAgent);
+  if (it == agents_.end()) return refused(Reject::kUnknownAgent);
   if (!std::isfinite(m.t) || !finite(m.S_L_Ck) || !m.info_odom.allFinite())
-    return reject(Reject::kNonFinite);
-  if (std::abs(m.S_L_Ck.quat().norm() - 1.0) > 1e-3) return reject(Reject::kBadRotation);
+    return refused(Reject::kNonFinite);
+  if (std::abs(m.S_L_Ck.quat().norm() - 1.0) > 1e-3) return refused(Reject::kBadRotation);
   if (std::abs(m.t) > config_.max_abs_time ||
       m.S_L_Ck.translation().cwiseAbs().maxCoeff() > config_.max_abs_position ||
       std::abs(m.S_L_Ck.logScale()) > config_.max_abs_log_scale ||
       m.info_odom.cwiseAbs().maxCoeff() > config_.max_information)
-    return reject(Reject::kOutOfBounds);
+    return refused(Reject::kOutOfBounds);
   Mat7 U;
-  if (m.id > 0 && !sqrtInformation(m.info_odom, &U)) return reject(Reject::kBadCovariance);
-  AgentState& ag = it->second;
-  if (m.id > ag.n_active + config_.max_id_gap) return reject(Reject::kOutOfOrder);
-  // Stored normalised; a resend compares in the same form.
-  const Sim3d S_L_Ck(m.S_L_Ck.quat().normalized(), m.S_L_Ck.translation(), m.S_L_Ck.logScale());
+  if (m.id > 0 && !sqrtInformation(m.info_odom, &U)) return refused(Reject::kBadCovariance);
+  const AgentState& ag = it->second;
+  if (m.id > ag.n_active + config_.max_id_gap) return refused(Reject::kOutOfOrder);
   auto existing = ag.kfs.find(m.id);
   if (existing != ag.kfs.end()) {
+    // Stored normalised; a resend compares in the same form.
     const auto& e = existing->second.meas;
-    if (std::abs(e.t - m.t) < 1e-9 && sameSim3(e.S_L_Ck, S_L_Ck) &&
+    if (std::abs(e.t - m.t) < 1e-9 && sameSim3(e.S_L_Ck, normalised(m.S_L_Ck)) &&
         (e.info_odom - m.info_odom).cwiseAbs().maxCoeff() <=
-            1e-9 * (1.0 + e.info_odom.cwiseAbs().maxCoeff())) {
-      ++counters_.duplicates;
-      return {AddResult::Status::kDuplicate, Reject::kCount};
-    }
-    return reject(Reject::kConflict);
+            1e-9 * (1.0 + e.info_odom.cwiseAbs().maxCoeff()))
+      return kDuplicateResult;
+    return refused(Reject::kConflict);
   }
   // Times must increase with ids, against both neighbours present.
   auto next = ag.kfs.upper_bound(m.id);
-  if (next != ag.kfs.end() && !(m.t < next->second.meas.t)) return reject(Reject::kOutOfOrder);
+  if (next != ag.kfs.end() && !(m.t < next->second.meas.t)) return refused(Reject::kOutOfOrder);
   if (next != ag.kfs.begin()) {
     auto prev = std::prev(next);
-    if (!(prev->second.meas.t < m.t)) return reject(Reject::kOutOfOrder);
+    if (!(prev->second.meas.t < m.t)) return refused(Reject::kOutOfOrder);
   }
+  return kTaken;
+}
+
+AddResult SwarmGraph::addKeyframe(const KeyframeMeasurement& m) {
+  const AddResult r = check(m);
+  if (r.status != AddResult::Status::kAccepted) return counted(r);
+  AgentState& ag = agents_.at(m.agent);
+  const Sim3d S_L_Ck = normalised(m.S_L_Ck);
   KeyframeNode node;
   node.meas = m;
   node.meas.S_L_Ck = S_L_Ck;
@@ -265,6 +283,11 @@ SwarmGraph::BracketStatus SwarmGraph::bracket(AgentId a, double t, Bracket* out)
   return BracketStatus::kOk;
 }
 
+bool SwarmGraph::beforeFirstKeyframe(AgentId a, double t) const {
+  const AgentState& ag = agents_.at(a);
+  return ag.n_active > 0 && t < ag.kfs.at(0).meas.t;  // as bracket() says kBefore
+}
+
 bool SwarmGraph::waitsOn(AgentId a, double t) const {
   const AgentState& ag = agents_.at(a);
   return ag.n_active == 0 || t >= ag.kfs.at(static_cast<KeyframeId>(ag.n_active - 1)).meas.t;
@@ -363,30 +386,37 @@ bool SwarmGraph::tryAddAnchor(const AnchorRangeMeasurement& m) {
   return true;
 }
 
-AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
-  if (!std::isfinite(m.t) || !std::isfinite(m.Z_a_b) || !std::isfinite(m.sigma))
-    return reject(Reject::kNonFinite);
-  if (std::abs(m.t) > config_.max_abs_time) return reject(Reject::kOutOfBounds);
-  if (!hasAgent(m.agent_a) || !hasAgent(m.agent_b)) return reject(Reject::kUnknownAgent);
-  if (m.agent_a == m.agent_b) return reject(Reject::kSelfRange);
-  if (!(m.Z_a_b > 0.0) || m.Z_a_b > config_.max_range) return reject(Reject::kBadRange);
-  if (m.sigma < config_.min_sigma || m.sigma > config_.max_sigma) return reject(Reject::kBadSigma);
-  // Two-way ranging: (a, b) and (b, a) at the same time are one measurement.
+namespace {
+// Two-way ranging: (a, b) and (b, a) at the same time are one measurement.
+InterRangeMeasurement ordered(const InterRangeMeasurement& m) {
   InterRangeMeasurement c = m;
   if (c.agent_a > c.agent_b) std::swap(c.agent_a, c.agent_b);
+  return c;
+}
+}  // namespace
+
+AddResult SwarmGraph::check(const InterRangeMeasurement& m) const {
+  if (!std::isfinite(m.t) || !std::isfinite(m.Z_a_b) || !std::isfinite(m.sigma))
+    return refused(Reject::kNonFinite);
+  if (std::abs(m.t) > config_.max_abs_time) return refused(Reject::kOutOfBounds);
+  if (!hasAgent(m.agent_a) || !hasAgent(m.agent_b)) return refused(Reject::kUnknownAgent);
+  if (m.agent_a == m.agent_b) return refused(Reject::kSelfRange);
+  if (!(m.Z_a_b > 0.0) || m.Z_a_b > config_.max_range) return refused(Reject::kBadRange);
+  if (m.sigma < config_.min_sigma || m.sigma > config_.max_sigma) return refused(Reject::kBadSigma);
+  const InterRangeMeasurement c = ordered(m);
+  auto seen = seen_inter_.find(std::make_tuple(c.agent_a, c.agent_b, timeKey(c.t)));
+  if (seen != seen_inter_.end())
+    return std::abs(seen->second.Z_a_b - c.Z_a_b) < 1e-6 ? kDuplicateResult : refused(Reject::kConflict);
+  if (beforeFirstKeyframe(c.agent_a, c.t) || beforeFirstKeyframe(c.agent_b, c.t))
+    return refused(Reject::kBeforeFirstKeyframe);
+  return kTaken;
+}
+
+AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
+  const AddResult r = check(m);
+  if (r.status != AddResult::Status::kAccepted) return counted(r);
+  const InterRangeMeasurement c = ordered(m);
   const auto key = std::make_tuple(c.agent_a, c.agent_b, timeKey(c.t));
-  auto seen = seen_inter_.find(key);
-  if (seen != seen_inter_.end()) {
-    if (std::abs(seen->second.Z_a_b - c.Z_a_b) < 1e-6) {
-      ++counters_.duplicates;
-      return {AddResult::Status::kDuplicate, Reject::kCount};
-    }
-    return reject(Reject::kConflict);
-  }
-  Bracket tmp{};
-  if (bracket(c.agent_a, c.t, &tmp) == BracketStatus::kBefore ||
-      bracket(c.agent_b, c.t, &tmp) == BracketStatus::kBefore)
-    return reject(Reject::kBeforeFirstKeyframe);
   if (tryAddInter(c)) {
     seen_inter_[key] = c;
     ++counters_.inter_ranges;
@@ -401,26 +431,25 @@ AddResult SwarmGraph::addInterRange(const InterRangeMeasurement& m) {
   return {AddResult::Status::kPending, Reject::kCount};
 }
 
-AddResult SwarmGraph::addAnchorRange(const AnchorRangeMeasurement& m) {
+AddResult SwarmGraph::check(const AnchorRangeMeasurement& m) const {
   if (!std::isfinite(m.t) || !std::isfinite(m.Z_a_anc) || !std::isfinite(m.sigma))
-    return reject(Reject::kNonFinite);
-  if (std::abs(m.t) > config_.max_abs_time) return reject(Reject::kOutOfBounds);
-  if (!hasAgent(m.agent)) return reject(Reject::kUnknownAgent);
-  if (anchors_.count(m.anchor) == 0) return reject(Reject::kUnknownAnchor);
-  if (!(m.Z_a_anc > 0.0) || m.Z_a_anc > config_.max_range) return reject(Reject::kBadRange);
-  if (m.sigma < config_.min_sigma || m.sigma > config_.max_sigma) return reject(Reject::kBadSigma);
+    return refused(Reject::kNonFinite);
+  if (std::abs(m.t) > config_.max_abs_time) return refused(Reject::kOutOfBounds);
+  if (!hasAgent(m.agent)) return refused(Reject::kUnknownAgent);
+  if (anchors_.count(m.anchor) == 0) return refused(Reject::kUnknownAnchor);
+  if (!(m.Z_a_anc > 0.0) || m.Z_a_anc > config_.max_range) return refused(Reject::kBadRange);
+  if (m.sigma < config_.min_sigma || m.sigma > config_.max_sigma) return refused(Reject::kBadSigma);
+  auto seen = seen_anchor_.find(std::make_tuple(m.agent, m.anchor, timeKey(m.t)));
+  if (seen != seen_anchor_.end())
+    return std::abs(seen->second.Z_a_anc - m.Z_a_anc) < 1e-6 ? kDuplicateResult : refused(Reject::kConflict);
+  if (beforeFirstKeyframe(m.agent, m.t)) return refused(Reject::kBeforeFirstKeyframe);
+  return kTaken;
+}
+
+AddResult SwarmGraph::addAnchorRange(const AnchorRangeMeasurement& m) {
+  const AddResult r = check(m);
+  if (r.status != AddResult::Status::kAccepted) return counted(r);
   const auto key = std::make_tuple(m.agent, m.anchor, timeKey(m.t));
-  auto seen = seen_anchor_.find(key);
-  if (seen != seen_anchor_.end()) {
-    if (std::abs(seen->second.Z_a_anc - m.Z_a_anc) < 1e-6) {
-      ++counters_.duplicates;
-      return {AddResult::Status::kDuplicate, Reject::kCount};
-    }
-    return reject(Reject::kConflict);
-  }
-  Bracket tmp{};
-  if (bracket(m.agent, m.t, &tmp) == BracketStatus::kBefore)
-    return reject(Reject::kBeforeFirstKeyframe);
   if (tryAddAnchor(m)) {
     seen_anchor_[key] = m;
     ++counters_.anchor_ranges;

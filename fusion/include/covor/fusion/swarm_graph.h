@@ -144,6 +144,13 @@ class SwarmGraph {
   AddResult addKeyframe(const KeyframeMeasurement& m);
   AddResult addInterRange(const InterRangeMeasurement& m);
   AddResult addAnchorRange(const AnchorRangeMeasurement& m);
+  /// What add would say now, without adding or counting anything: kRejected
+  /// with the reason, kDuplicate, or kAccepted for a measurement it would
+  /// take (fused or waiting; only kBufferFull is left to add). The daemon
+  /// journals what arrives while a long solve holds the graph with it.
+  AddResult check(const KeyframeMeasurement& m) const;
+  AddResult check(const InterRangeMeasurement& m) const;
+  AddResult check(const AnchorRangeMeasurement& m) const;
 
   // ---- read access ----
   const GraphConfig& config() const { return config_; }
@@ -216,8 +223,12 @@ class SwarmGraph {
   enum class BracketStatus { kOk, kPending, kBefore };
 
   AddResult reject(Reject r);
+  /// Counts a result that took nothing (a rejection or a duplicate).
+  AddResult counted(const AddResult& r);
   void activateFrom(AgentId a);
   BracketStatus bracket(AgentId a, double t, Bracket* out);
+  /// Whether t is before a's first keyframe (bracket kBefore).
+  bool beforeFirstKeyframe(AgentId a, double t) const;
   /// Whether a range at time t waits for a's keyframes (bracket kPending).
   bool waitsOn(AgentId a, double t) const;
   bool tryAddInter(const InterRangeMeasurement& m);
