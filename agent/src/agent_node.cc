@@ -574,29 +574,30 @@ void AgentNode::Impl::netLoop() {
       m.to_id = rq->to;
       if (w_rp.write(&m)) count("repair", true, net::kRepairCdrBytes);
     }
-    if (Clock::now() - last_status >= std::chrono::duration<double>(cfg.status_period_s)) {
-      last_status = Clock::now();
-      covor_msg_StatusMsg s{};
-      s.agent = me;
-      s.keyframes = pub_kf.load();
-      s.inter_ranges = pub_inter.load();
-      s.anchor_ranges = pub_anchor.load();
-      s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
-      s.complete = self_complete.load();
-      if (const auto e = echoes.next()) {
-        s.echo_agent = e->peer;
-        s.echo_t_us = e->t1_us;
-        s.echo_rx_us = e->t2_us;
-      }
-      s.t_us = net::toMicros(swarmNow());
-      // Sent at once, not with the next batch: its stamp is a clock reading.
-      if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
-      w_st.flush();
-    }
     // Batched writes go out a few times a second: more samples per datagram.
+    // A status that is due is written just before such a flush: it shares
+    // the datagram, and its stamp is a clock reading of its sending, as the
+    // clock exchange needs (docs/clocks.md).
     if (Clock::now() - last_flush >= std::chrono::duration<double>(cfg.flush_period_s)) {
+      if (Clock::now() - last_status >= std::chrono::duration<double>(cfg.status_period_s)) {
+        last_status = Clock::now();
+        covor_msg_StatusMsg s{};
+        s.agent = me;
+        s.keyframes = pub_kf.load();
+        s.inter_ranges = pub_inter.load();
+        s.anchor_ranges = pub_anchor.load();
+        s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
+        s.complete = self_complete.load();
+        if (const auto e = echoes.next()) {
+          s.echo_agent = e->peer;
+          s.echo_t_us = e->t1_us;
+          s.echo_rx_us = e->t2_us;
+        }
+        s.t_us = net::toMicros(swarmNow());
+        if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
+      }
       last_flush = Clock::now();
-      for (auto* w : {&w_kf, &w_ir, &w_ar, &w_st, &w_rp}) w->flush();
+      for (auto* w : {&w_st, &w_kf, &w_ir, &w_ar, &w_rp}) w->flush();
     }
     ws.wait(0.1);
     for (auto& rd : readers) {
