@@ -21,16 +21,16 @@ cat > "$out/slow.json" <<JSON
 JSON
 agent="$build/agent/covor-agent"
 
-# Run 1: 6 s of the mission (120 s of swarm time), then SIGTERM.
+# Run 1: 8 s of the mission (160 s of swarm time), then SIGTERM.
 "$agent" --config "$out/agent.json" > "$out/run1.log" 2>&1 & pid=$!
-sleep 6; kill -TERM "$pid"; wait "$pid"
+sleep 8; kill -TERM "$pid"; wait "$pid"
 written=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['journal']['records_written'])" "$out/agent/status.json")
 echo "run 1: $written measurements journalled"
 
-# Run 2: killed 1.5 s into its restore solve.
+# Run 2: killed 1 s into its restore solve (which takes about 3 s here).
 "$agent" --config "$out/slow.json" > "$out/run2.log" 2>&1 & pid=$!
 for _ in $(seq 100); do grep -q 'measurements restored' "$out/run2.log" && break; sleep 0.05; done
-sleep 1.5
+sleep 1
 if grep -q 'graph restored' "$out/run2.log"; then
   kill -KILL "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true
   echo "FAIL: the restore solve ended before the kill (the test could not open its window)"; cat "$out/run2.log"; exit 1
@@ -44,7 +44,7 @@ for _ in $(seq 200); do grep -q 'graph restored' "$out/run3.log" && break; sleep
 kill -TERM "$pid"; wait "$pid"
 restored=$(sed -n 's/.*journal: \([0-9]*\) measurements restored.*/\1/p' "$out/run3.log" | head -1)
 echo "run 3: $restored measurements restored, $((restored - written)) of them from run 2's restore"
-/usr/bin/python3 - "$out/agent/status.json" "$written" "$restored" <<'PY'
+/usr/bin/python3 - "$out/agent/status.json" "$written" "$restored" <<'PY' || { tail -5 "$out"/run*.log; exit 1; }
 import json, sys
 j = json.load(open(sys.argv[1]))["journal"]
 written, restored = int(sys.argv[2]), int(sys.argv[3])

@@ -519,10 +519,12 @@ void AgentNode::Impl::netLoop() {
     auto& est = clock_of[m.agent];
     const std::size_t rejected_before = est.rejected();
     const auto e = est.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx_us});
-    std::lock_guard<std::mutex> lk(status_mutex);
-    traffic.clock_rejected += est.rejected() - rejected_before;
+    {
+      std::lock_guard<std::mutex> lk(status_mutex);
+      traffic.clock_rejected += est.rejected() - rejected_before;
+      if (e) traffic.clocks[m.agent] = *e;
+    }
     if (!e) return;
-    traffic.clocks[m.agent] = *e;
     if (e->beyond(cfg.max_clock_offset_s) && clock_warned.insert(m.agent).second)
       log->warn("agent {}: its swarm clock is {:+.3f} s from ours (within {:.3f} s), beyond max_clock_offset_s "
                 "{} s: its measurements are that far off in time; synchronise the clocks (chrony, PTP) and "
@@ -807,22 +809,22 @@ void AgentNode::Impl::fusionLoop() {
   // that every replica holds the same numbers); true for a keyframe.
   // (journalled: it is in the journal already, restored from it or taken during the restore's solve.)
   auto apply = [&](const FusionItem& item, bool journalled = false) {
-    if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item.value)) {
-      const auto m = item.own ? net::quantise(*kf) : *kf;
-      keep(graph.addKeyframe(m), m, item.from, journalled);
+    if (auto* st = std::get_if<PeerStatus>(&item.value)) {
+      if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
+      return false;
+    }
+    const JournalValue v = *wireForm(item);
+    if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&v)) {
+      keep(graph.addKeyframe(*kf), v, item.from, journalled);
       return true;
     }
-    if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item.value)) {
-      const auto m = item.own ? net::quantise(*ir) : *ir;
-      keep(graph.addInterRange(m), m, item.from, journalled);
-      ranges_from[item.from].insert({0, std::min(m.agent_a, m.agent_b), std::max(m.agent_a, m.agent_b),
-                                     net::toMicros(m.t)});
-    } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item.value)) {
-      const auto m = item.own ? net::quantise(*ar) : *ar;
-      keep(graph.addAnchorRange(m), m, item.from, journalled);
-      ranges_from[item.from].insert({1, m.agent, m.anchor, net::toMicros(m.t)});
-    } else if (auto* st = std::get_if<PeerStatus>(&item.value)) {
-      if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
+    if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&v)) {
+      keep(graph.addInterRange(*ir), v, item.from, journalled);
+      ranges_from[item.from].insert({0, std::min(ir->agent_a, ir->agent_b), std::max(ir->agent_a, ir->agent_b),
+                                     net::toMicros(ir->t)});
+    } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&v)) {
+      keep(graph.addAnchorRange(*ar), v, item.from, journalled);
+      ranges_from[item.from].insert({1, ar->agent, ar->anchor, net::toMicros(ar->t)});
     }
     return false;
   };
