@@ -783,6 +783,25 @@ TEST(AgentNode, PublishesItsFusedPoseForTheRobotsOwnConsumers) {
   }
 }
 
+namespace {
+/// The serialised form (with its 4-byte encapsulation) of the next sample
+/// `r` takes, waiting up to 2 s; empty if none came.
+std::vector<unsigned char> takeSerialised(const net::Reader& r) {
+  struct ddsi_serdata* sd = nullptr;
+  dds_sample_info_t info;
+  dds_return_t n = 0;
+  for (int i = 0; i < 200 && n <= 0; ++i) {
+    n = dds_takecdr(r.get(), &sd, 1, &info, DDS_ANY_STATE);
+    if (n <= 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  if (n != 1) return {};
+  std::vector<unsigned char> bytes(ddsi_serdata_size(sd));
+  ddsi_serdata_to_ser(sd, 0, bytes.size(), bytes.data());
+  ddsi_serdata_unref(sd);
+  return bytes;
+}
+}  // namespace
+
 TEST(PoseOutput, OnTheWireItIsPlainLittleEndianCdrAsRos2WritesIt) {
   // rmw_cyclonedds writes ROS 2 messages as plain CDR (encapsulation
   // CDR_LE, XCDR1: doubles 8-aligned from the start of the body). The bytes
@@ -803,17 +822,8 @@ TEST(PoseOutput, OnTheWireItIsPlainLittleEndianCdrAsRos2WritesIt) {
   geometry_msgs_msg_dds__PoseWithCovarianceStamped_ m{};
   net::toRosPose(s, frame, m);
   ASSERT_TRUE(w.write(&m));
-  struct ddsi_serdata* sd = nullptr;
-  dds_sample_info_t info;
-  dds_return_t n = 0;
-  for (int i = 0; i < 200 && n <= 0; ++i) {
-    n = dds_takecdr(r.get(), &sd, 1, &info, DDS_ANY_STATE);
-    if (n <= 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  ASSERT_EQ(n, 1);
-  std::vector<unsigned char> got(ddsi_serdata_size(sd));
-  ddsi_serdata_to_ser(sd, 0, got.size(), got.data());
-  ddsi_serdata_unref(sd);
+  std::vector<unsigned char> got = takeSerialised(r);
+  ASSERT_FALSE(got.empty());
 
   std::vector<unsigned char> want = {0x00, 0x01, 0x00, 0x00};  // CDR_LE, options 0
   const std::size_t body = want.size();
@@ -856,18 +866,9 @@ TEST(Messages, EachSwarmMessageHasTheWireSizeDocumented) {
     net::Writer w(pp, topic, qos);
     net::Reader r(pp, topic, qos);
     EXPECT_TRUE(w.write(sample));
-    struct ddsi_serdata* sd = nullptr;
-    dds_sample_info_t info;
-    dds_return_t n = 0;
-    for (int i = 0; i < 200 && n <= 0; ++i) {
-      n = dds_takecdr(r.get(), &sd, 1, &info, DDS_ANY_STATE);
-      if (n <= 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    EXPECT_EQ(n, 1) << name;
-    if (n != 1) return std::size_t{0};
-    const std::size_t size = ddsi_serdata_size(sd) - 4;
-    ddsi_serdata_unref(sd);
-    return size;
+    const auto bytes = takeSerialised(r);
+    EXPECT_FALSE(bytes.empty()) << name;
+    return bytes.empty() ? std::size_t{0} : bytes.size() - 4;
   };
   auto expectSize = [](std::size_t got, std::size_t documented, const char* name) {
     std::printf("%s: %zu bytes serialised, %zu documented\n", name, got, documented);

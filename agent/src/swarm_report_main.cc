@@ -140,23 +140,29 @@ int main(int argc, char** argv) {
     std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing)\n",
                 max_disagreement, missing);
 
+    // Every agent's final status.json.
+    std::map<int, nlohmann::json> statuses;
+    for (int k = 1; k <= agents; ++k) {
+      const auto p = fs::path(out) / ("agent_" + std::to_string(k)) / "status.json";
+      if (!fs::exists(p)) continue;
+      std::ifstream f(p);
+      statuses[k] = nlohmann::json::parse(f);
+    }
+
     // Clocks: each agent's measured offset of every peer's swarm clock
     // (docs/clocks.md). On one host the truth is 0 unless a drill shifted one.
     {
       nlohmann::json pairs = nlohmann::json::array();
       double worst = 0, worst_unc = 0;
       int beyond = 0;
-      for (int k = 1; k <= agents; ++k) {
-        const auto p = fs::path(out) / ("agent_" + std::to_string(k)) / "status.json";
-        if (!fs::exists(p)) continue;
-        std::ifstream f(p);
-        const auto st = nlohmann::json::parse(f);
+      for (const auto& [k, st] : statuses) {
         if (!st.contains("clocks")) continue;
-        for (const auto& [peer, c] : st["clocks"]["peers"].items()) {
-          const double off = c["offset_ms"].get<double>(), unc = c["uncertainty_ms"].get<double>();
+        for (const auto& [peer, c] : st.at("clocks").at("peers").items()) {
+          const double off = c.at("offset_ms").get<double>(), unc = c.at("uncertainty_ms").get<double>();
+          const bool out_of_limit = c.at("beyond_limit").get<bool>();
           pairs.push_back({{"agent", k}, {"peer", std::stoi(peer)}, {"offset_ms", off}, {"uncertainty_ms", unc},
-                           {"beyond_limit", c["beyond_limit"].get<bool>()}});
-          beyond += c["beyond_limit"].get<bool>() ? 1 : 0;
+                           {"beyond_limit", out_of_limit}});
+          beyond += out_of_limit ? 1 : 0;
           if (std::abs(off) >= std::abs(worst)) worst = off, worst_unc = unc;
         }
       }
@@ -169,16 +175,13 @@ int main(int argc, char** argv) {
     // Bandwidth: payload counts from every agent's status, wire bytes measured.
     std::map<std::string, std::pair<double, double>> topics;  // samples, bytes (out)
     double kfs_total = 0;
-    for (int k = 1; k <= agents; ++k) {
-      const auto p = fs::path(out) / ("agent_" + std::to_string(k)) / "status.json";
-      if (!fs::exists(p)) continue;
-      std::ifstream f(p);
-      const auto st = nlohmann::json::parse(f);
-      for (auto it = st["traffic"].begin(); it != st["traffic"].end(); ++it) {
-        topics[it.key()].first += it.value()["samples_out"].get<double>();
-        topics[it.key()].second += it.value()["bytes_out"].get<double>();
+    for (const auto& entry : statuses) {
+      const nlohmann::json& st = entry.second;
+      for (auto it = st.at("traffic").begin(); it != st.at("traffic").end(); ++it) {
+        topics[it.key()].first += it.value().at("samples_out").get<double>();
+        topics[it.key()].second += it.value().at("bytes_out").get<double>();
       }
-      kfs_total += st["published"]["keyframes"].get<double>();
+      kfs_total += st.at("published").at("keyframes").get<double>();
     }
     nlohmann::json bw;
     double payload = 0;
