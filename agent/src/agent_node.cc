@@ -534,6 +534,23 @@ void AgentNode::Impl::netLoop() {
       log->info("agent {}: its swarm clock is back within {} s of ours ({:+.3f} s)", m.agent,
                 cfg.max_clock_offset_s, e->offset_s);
   };
+  auto sendStatus = [&] {
+    last_status = Clock::now();
+    covor_msg_StatusMsg s{};
+    s.agent = me;
+    s.keyframes = pub_kf.load();
+    s.inter_ranges = pub_inter.load();
+    s.anchor_ranges = pub_anchor.load();
+    s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
+    s.complete = self_complete.load();
+    if (const auto e = echoes.next()) {
+      s.echo_agent = e->peer;
+      s.echo_t_us = e->t1_us;
+      s.echo_rx_us = e->t2_us;
+    }
+    s.t_us = net::toMicros(swarmNow());
+    if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
+  };
   while (!stop.load()) {
     // Outgoing measurements.
     while (auto o = net_q.pop(0ms)) {
@@ -581,23 +598,7 @@ void AgentNode::Impl::netLoop() {
     // the datagram, and its stamp is a clock reading of its sending, as the
     // clock exchange needs (docs/clocks.md).
     if (Clock::now() - last_flush >= std::chrono::duration<double>(cfg.flush_period_s)) {
-      if (Clock::now() - last_status >= std::chrono::duration<double>(cfg.status_period_s)) {
-        last_status = Clock::now();
-        covor_msg_StatusMsg s{};
-        s.agent = me;
-        s.keyframes = pub_kf.load();
-        s.inter_ranges = pub_inter.load();
-        s.anchor_ranges = pub_anchor.load();
-        s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
-        s.complete = self_complete.load();
-        if (const auto e = echoes.next()) {
-          s.echo_agent = e->peer;
-          s.echo_t_us = e->t1_us;
-          s.echo_rx_us = e->t2_us;
-        }
-        s.t_us = net::toMicros(swarmNow());
-        if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
-      }
+      if (Clock::now() - last_status >= std::chrono::duration<double>(cfg.status_period_s)) sendStatus();
       last_flush = Clock::now();
       for (auto* w : {&w_st, &w_kf, &w_ir, &w_ar, &w_rp}) w->flush();
     }
@@ -649,6 +650,13 @@ void AgentNode::Impl::netLoop() {
       }
     }
   }
+  // Leaving: a last status, so that the peers learn at once that this agent
+  // is done and complete. The last agent to complete would otherwise leave
+  // without having said so, and its peers would wait out linger_s for it.
+  // Sent, and acknowledged by the readers within 1 s.
+  sendStatus();
+  for (auto* w : {&w_st, &w_kf, &w_ir, &w_ar, &w_rp}) w->flush();
+  dds_wait_for_acks(w_st.get(), DDS_SECS(1));
 }
 
 double AgentNode::Impl::trajectoryPeriod(const fusion::SwarmGraph& g) const {
