@@ -195,6 +195,12 @@ namespace {
 // Agents of a swarm that runs in this process: a KITTI scenario (by default
 // the bundled KITTI-00), agent k writing to out/agent_k, all on one epoch.
 struct InProcessSwarm {
+  /// Config files named after `name`, outputs in a fresh <tmp>/covor_<name>.
+  InProcessSwarm(std::string name_, int domain_)
+      : name(std::move(name_)), domain(domain_), out(std::filesystem::temp_directory_path() / ("covor_" + name)) {
+    std::filesystem::remove_all(out);
+    std::filesystem::create_directories(out);
+  }
   std::string name;  ///< config file prefix
   int domain = 0, agents = 2, seed = 1;
   double rate = 40, linger_s = 30;
@@ -372,13 +378,9 @@ TEST(AgentNode, RefusedCredentialsFailTheStart) {
 
 TEST(AgentNode, ThreeAgentsInOneProcessAgree) {
   // No global state: three daemons share this process (and one DDS domain).
-  InProcessSwarm swarm;
-  swarm.name = "inproc";
-  swarm.domain = 106;
+  InProcessSwarm swarm("inproc", 106);
   swarm.agents = 3;
   swarm.seed = 2;
-  swarm.out = std::filesystem::temp_directory_path() / "covor_inproc";
-  std::filesystem::remove_all(swarm.out);
   const auto& out = swarm.out;
   std::vector<std::unique_ptr<agent::AgentNode>> nodes;
   for (int k = 1; k <= 3; ++k) nodes.push_back(swarm.node(k));
@@ -433,15 +435,10 @@ namespace {
 // no peer is there to send anything again. Without the journal it would hold
 // only its own measurements.
 TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
-  InProcessSwarm swarm;
-  swarm.name = "restart";
-  swarm.domain = 111;
+  InProcessSwarm swarm("restart", 111);
   swarm.rate = 50;
   swarm.seed = 4;
-  swarm.out = std::filesystem::temp_directory_path() / "covor_restart";
   const auto& out = swarm.out;
-  std::filesystem::remove_all(out);
-  std::filesystem::create_directories(out);
   // The first 1500 frames of KITTI-00 (150 s), split between two agents.
   {
     std::ifstream gi(InProcessSwarm::root() + "/data/kitti00/00.txt"), ti(InProcessSwarm::root() + "/data/kitti00/times.txt");
@@ -704,14 +701,10 @@ TEST(AgentNode, PublishesItsFusedPoseForTheRobotsOwnConsumers) {
   // Two daemons in this process (domain 118), each publishing its fused pose
   // as geometry_msgs/msg/PoseWithCovarianceStamped on its own ROS 2 topic; a
   // listener takes them all and compares them with the ground truth.
-  InProcessSwarm swarm;
-  swarm.name = "pose";
-  swarm.domain = 118;
+  InProcessSwarm swarm("pose", 118);
   swarm.seed = 3;
   swarm.linger_s = 20;
   swarm.extra = "\"pose_output\": {}, ";
-  swarm.out = std::filesystem::temp_directory_path() / "covor_pose_output";
-  std::filesystem::remove_all(swarm.out);
   const auto& out = swarm.out;
   const double epoch = swarm.epoch;
   const std::string root = InProcessSwarm::root();
@@ -893,14 +886,10 @@ TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {
   // agent 1's, as if its clock were off by that much. Each must find the
   // other's offset from their status exchanges, within the uncertainty it
   // reports, and report it as beyond max_clock_offset_s (0.02 s).
-  InProcessSwarm swarm;
-  swarm.name = "clock";
-  swarm.domain = 124;
+  InProcessSwarm swarm("clock", 124);
   swarm.rate = 1;  // swarm seconds are wall seconds
   swarm.linger_s = 0;
   swarm.extra = "\"status_period_s\": 0.2, \"journal\": {\"enabled\": false}, ";
-  swarm.out = std::filesystem::temp_directory_path() / "covor_clock";
-  std::filesystem::remove_all(swarm.out);
   const double shift = 0.25;
   std::vector<std::unique_ptr<agent::AgentNode>> nodes;
   for (int k = 1; k <= 2; ++k) {
