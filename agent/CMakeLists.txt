@@ -3,6 +3,8 @@ add_library(covor_agent
   src/replay.cc
   src/agent_config.cc
   src/agent_node.cc
+  src/replica.cc
+  src/swarm_link.cc
   src/journal.cc
   src/ceres_log.cc
   src/dds_log.cc

@@ -65,6 +65,9 @@ target_link_libraries(test_ceres_log PRIVATE covor::agent)
 covor_test(test_agent test_agent.cc)
 target_link_libraries(test_agent PRIVATE covor::agent)
 
+covor_test(test_stages test_stages.cc)
+target_link_libraries(test_stages PRIVATE covor::agent)
+
 # DDS domain ids: one per test, as tests run in parallel (ctest -j): 101-105
 # and 110 the swarms below, 106 AgentNode.ThreeAgentsInOneProcessAgree, 107
 # sigterm_test.sh, 108 AgentNode.RefusedCredentialsFailTheStart, 109
@@ -77,7 +80,8 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 # check, 120 Dds.ANetworkConfigurationIsOneCycloneTakes, 122 pose_echo_test.sh,
 # 123 Messages.EachSwarmMessageHasTheWireSizeDocumented, 124
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
-# swarm_two_hosts, 127 restore_window_test.sh.
+# swarm_two_hosts, 127 restore_window_test.sh, 128
+# SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)

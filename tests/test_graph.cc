@@ -16,28 +16,13 @@
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/solver.h"
 #include "covor/fusion/swarm_graph.h"
+#include "synthetic_drive.h"
 
 using namespace covor;
 using namespace covor::fusion;
 
 namespace {
 constexpr std::uint64_t kSeed = 42;
-
-// A synthetic ground truth: 450 m around a 60 m-radius loop with a gentle
-// up-and-down, at 5 m/s (x right, y down, z forward).
-vo::Trajectory syntheticDrive(std::size_t n = 900) {
-  vo::Trajectory t;
-  const double r = 60.0, v = 5.0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double ti = 0.1 * static_cast<double>(i);
-    const double th = v * ti / r;
-    const Eigen::Vector3d p(r * (1.0 - std::cos(th)), 0.5 * std::sin(0.3 * ti), r * std::sin(th));
-    // Heading along the tangent: rotate about the down axis (-y is up).
-    const Eigen::Quaterniond q(Eigen::AngleAxisd(th, Eigen::Vector3d(0, -1, 0)));
-    t.push_back({ti, Sim3d(q, p, 0.0)});
-  }
-  return t;
-}
 
 agent::Scenario smallScenario(bool noisy, int agents = 3) {
   agent::ScenarioConfig sc;
@@ -55,7 +40,7 @@ agent::Scenario smallScenario(bool noisy, int agents = 3) {
     sc.uwb.reported_sigma = 0.05;
   }
   sc.uwb.rate_hz = 2.0;
-  return agent::buildScenario(syntheticDrive(), sc);
+  return agent::buildScenario(test::syntheticDrive(), sc);
 }
 
 void feed(SwarmGraph& g, const agent::Event& e) { agent::feedEvent(g, e); }
@@ -80,7 +65,7 @@ agent::Scenario consistentScenario(std::uint64_t seed) {
   sc.uwb.nlos_rate = sc.uwb.dropout = 0;
   sc.uwb.sigma = sc.uwb.reported_sigma = 0.1;
   sc.uwb.rate_hz = 1.0;
-  return agent::buildScenario(syntheticDrive(), sc);
+  return agent::buildScenario(test::syntheticDrive(), sc);
 }
 
 std::vector<Sim3d> allEstimates(const SwarmGraph& g) {

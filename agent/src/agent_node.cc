@@ -1,7 +1,6 @@
 #include "covor/agent/agent_node.h"
 
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -10,15 +9,14 @@
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <pthread.h>
-#include <set>
 #include <thread>
 
 #include "covor/agent/journal.h"
+#include "covor/agent/replica.h"
+#include "covor/agent/swarm_link.h"
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/solver.h"
-#include "covor/net/clock_sync.h"
 #include "covor/net/dds.h"
-#include "covor/net/messages.h"
 #include "covor/net/pose_output.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
@@ -36,28 +34,6 @@ using namespace std::chrono_literals;
 double unixNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
-
-struct RepairRequest {
-  fusion::AgentId target = 0;
-  std::uint32_t from = 0, to = 0;
-};
-
-struct Traffic {
-  std::map<std::string, net::TopicTraffic> topics;
-  std::uint64_t malformed = 0;  ///< messages that cannot describe a measurement
-  std::uint64_t foreign = 0;    ///< secure swarm: samples from a peer about another agent's id
-  /// Each peer's clock against ours (docs/clocks.md), from the status exchanges.
-  std::map<fusion::AgentId, net::ClockEstimate> clocks;
-  std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
-};
-
-/// What the fusion thread's updates did (status.json "fusion").
-struct FusionTally {
-  std::uint64_t updates = 0, solves = 0, full_solves = 0, reacquired = 0;
-  std::uint64_t local_recoveries = 0, canonical_recoveries = 0;
-  std::uint64_t bounded_instead_of_whole = 0;  ///< SolverConfig::whole_graph_max_keyframes
-  double fusion_ms = 0.0;
-};
 
 }  // namespace
 
@@ -80,12 +56,10 @@ struct AgentNode::Impl {
   void fusionBeat() {
     fusion_beat_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()).count();
   }
-  std::atomic<std::uint32_t> pub_kf{0}, pub_inter{0}, pub_anchor{0};
+  LinkLedger link_ledger;  ///< what crossed the network (the network thread writes it)
 
   mutable std::mutex status_mutex;
   nlohmann::json status;  ///< last status snapshot
-  Traffic traffic;        ///< guarded by status_mutex
-  FusionTally tally;      ///< fusion thread only
 
   std::thread odo_thread, rng_thread, net_thread, fusion_thread, cam_thread;
   std::unique_ptr<net::Participant> pp;  ///< opened by start(), before the threads
@@ -147,8 +121,7 @@ struct AgentNode::Impl {
   void netLoop();
   void fusionLoop();
   /// status.json, and the trajectories when `trajectories` (always when final).
-  void writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSolver* solver, bool final,
-                    const std::map<fusion::AgentId, PeerStatus>& peers, bool trajectories = true);
+  void writeOutputs(Replica& rep, bool final, bool trajectories = true);
   /// How often the trajectories are rewritten: output_period_s, and beyond
   /// whole_graph_max_keyframes keyframes in proportion to the graph, so that
   /// the bytes written per second do not grow with the mission.
@@ -440,223 +413,19 @@ void AgentNode::Impl::poseLoop() {
   }
 }
 
-namespace {
-// One reader per topic, for the samples of one peer (owner: a secure swarm,
-// where each agent publishes in its own partition) or of anyone (owner 0).
-struct PeerReaders {
-  PeerReaders(const net::Participant& pp, const std::array<const net::Topic*, 5>& t, const net::Qos& q,
-              std::uint16_t owner_id)
-      : owner(owner_id), kf(pp, *t[0], q), ir(pp, *t[1], q), ar(pp, *t[2], q), st(pp, *t[3], q), rp(pp, *t[4], q) {}
-  std::uint16_t owner;
-  net::Reader kf, ir, ar, st, rp;
-};
-}  // namespace
-
 void AgentNode::Impl::netLoop() {
-  const bool secure = cfg.dds_security.enabled();
-  const auto me = static_cast<std::uint16_t>(cfg.agent_id);
-  const net::Qos qos;
-  const net::Qos own_qos(net::agentPartition(me));
-  net::Topic t_kf(*pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes");
-  net::Topic t_ir(*pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges");
-  net::Topic t_ar(*pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges");
-  net::Topic t_st(*pp, &covor_msg_StatusMsg_desc, "covor_status");
-  net::Topic t_rp(*pp, &covor_msg_RepairRequestMsg_desc, "covor_repair");
-  const net::Qos& wq = secure ? own_qos : qos;
-  net::Writer w_kf(*pp, t_kf, wq), w_ir(*pp, t_ir, wq), w_ar(*pp, t_ar, wq), w_st(*pp, t_st, wq),
-      w_rp(*pp, t_rp, wq);
-  // Open swarm: one reader per topic, for everyone. Secure swarm: one per peer
-  // in that peer's partition, and a sample must be about its publisher (a
-  // credentialed robot cannot publish for another's id).
-  const std::array<const net::Topic*, 5> topics{&t_kf, &t_ir, &t_ar, &t_st, &t_rp};
-  std::vector<std::unique_ptr<net::Qos>> peer_qos;
-  std::vector<std::unique_ptr<PeerReaders>> readers;
-  if (secure) {
-    for (const auto& s : setups) {
-      if (s.id == cfg.agent_id) continue;
-      peer_qos.push_back(std::make_unique<net::Qos>(net::agentPartition(s.id)));
-      readers.push_back(std::make_unique<PeerReaders>(*pp, topics, *peer_qos.back(), static_cast<std::uint16_t>(s.id)));
-    }
-  } else {
-    readers.push_back(std::make_unique<PeerReaders>(*pp, topics, qos, 0));
-  }
-  net::WaitSet ws(*pp);
-  for (const auto& r : readers)
-    for (const auto* x : {&r->kf, &r->ir, &r->ar, &r->st, &r->rp}) ws.attach(*x);
-  // What went out, by key: for repairs, and so that a key goes out once (a
-  // restart publishes the journal's own measurements, then its sources may
-  // produce them again) and the announced counts are counts of distinct keys.
-  std::map<std::uint32_t, covor_msg_KeyframeMsg> sent_kf;
-  std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>> sent_ranges;
-  // A sample from a peer's partition about another agent's id: refused, counted.
-  auto foreign = [&](const PeerReaders& r, const auto& m) {
-    if (r.owner == 0 || net::isAbout(m, r.owner)) return false;
-    std::lock_guard<std::mutex> lk(status_mutex);
-    ++traffic.foreign;
-    return true;
+  SwarmLink link(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log);
+  const auto announcement = [this] {
+    return Announcement{odo_done.load() && rng_done.load() && net_q.size() == 0, self_complete.load()};
   };
-  auto count = [&](const char* topic, bool out, std::size_t bytes) {
-    std::lock_guard<std::mutex> lk(status_mutex);
-    auto& t = traffic.topics[topic];
-    if (out) {
-      ++t.samples_out;
-      t.bytes_out += bytes;
-    } else {
-      ++t.samples_in;
-      t.bytes_in += bytes;
-    }
-  };
-  auto last_status = Clock::now() - 1h;
-  auto last_flush = Clock::now();
-  // Clock offsets: each status answers one peer's, and our statuses'
-  // answers give each peer's offset (net/clock_sync.h).
-  net::EchoScheduler echoes;
-  std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of;
-  std::set<fusion::AgentId> clock_warned;
-  auto clockExchange = [&](const covor_msg_StatusMsg& m, std::int64_t rx_us) {
-    echoes.received(m.agent, m.t_us, rx_us);
-    if (m.echo_agent != me) return;
-    auto& est = clock_of[m.agent];
-    const std::size_t rejected_before = est.rejected();
-    const auto e = est.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx_us});
-    {
-      std::lock_guard<std::mutex> lk(status_mutex);
-      traffic.clock_rejected += est.rejected() - rejected_before;
-      if (e) traffic.clocks[m.agent] = *e;
-    }
-    if (!e) return;
-    if (e->beyond(cfg.max_clock_offset_s) && clock_warned.insert(m.agent).second)
-      log->warn("agent {}: its swarm clock is {:+.3f} s from ours (within {:.3f} s), beyond max_clock_offset_s "
-                "{} s: its measurements are that far off in time; synchronise the clocks (chrony, PTP) and "
-                "check that every agent has the same epoch_unix and rate",
-                m.agent, e->offset_s, e->uncertainty_s, cfg.max_clock_offset_s);
-    else if (std::abs(e->offset_s) <= cfg.max_clock_offset_s && clock_warned.erase(m.agent))
-      log->info("agent {}: its swarm clock is back within {} s of ours ({:+.3f} s)", m.agent,
-                cfg.max_clock_offset_s, e->offset_s);
-  };
-  auto sendStatus = [&] {
-    last_status = Clock::now();
-    covor_msg_StatusMsg s{};
-    s.agent = me;
-    s.keyframes = pub_kf.load();
-    s.inter_ranges = pub_inter.load();
-    s.anchor_ranges = pub_anchor.load();
-    s.done = odo_done.load() && rng_done.load() && net_q.size() == 0;
-    s.complete = self_complete.load();
-    if (const auto e = echoes.next()) {
-      s.echo_agent = e->peer;
-      s.echo_t_us = e->t1_us;
-      s.echo_rx_us = e->t2_us;
-    }
-    s.t_us = net::toMicros(swarmNow());
-    if (w_st.write(&s)) count("status", true, net::kStatusCdrBytes);
-  };
+  const auto toFusion = [this](FusionItem item) { fusion_q.push(std::move(item)); };
   while (!stop.load()) {
-    // Outgoing measurements.
-    while (auto o = net_q.pop(0ms)) {
-      if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&*o)) {
-        const auto m = net::toMsg(*kf);
-        if (sent_kf.count(m.id)) continue;
-        if (w_kf.write(&m)) {
-          sent_kf[m.id] = m;
-          count("keyframes", true, net::kKeyframeCdrBytes);
-          pub_kf = static_cast<std::uint32_t>(sent_kf.size());
-        }
-      } else if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&*o)) {
-        auto m = net::toMsg(*ir);
-        m.publisher = me;
-        const auto key = std::make_tuple(0, std::min<std::uint32_t>(m.agent_a, m.agent_b),
-                                         std::max<std::uint32_t>(m.agent_a, m.agent_b), m.t_us);
-        if (sent_ranges.count(key)) continue;
-        if (w_ir.write(&m)) {
-          sent_ranges.insert(key);
-          count("inter_ranges", true, net::kInterRangeCdrBytes);
-          ++pub_inter;
-        }
-      } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&*o)) {
-        auto m = net::toMsg(*ar);
-        m.publisher = me;
-        const auto key = std::make_tuple(1, std::uint32_t{m.agent}, std::uint32_t{m.anchor}, m.t_us);
-        if (sent_ranges.count(key)) continue;
-        if (w_ar.write(&m)) {
-          sent_ranges.insert(key);
-          count("anchor_ranges", true, net::kAnchorRangeCdrBytes);
-          ++pub_anchor;
-        }
-      }
-    }
-    while (auto rq = repair_q.pop(0ms)) {
-      covor_msg_RepairRequestMsg m{};
-      m.requester = me;
-      m.target = static_cast<std::uint16_t>(rq->target);
-      m.from_id = rq->from;
-      m.to_id = rq->to;
-      if (w_rp.write(&m)) count("repair", true, net::kRepairCdrBytes);
-    }
-    // Batched writes go out a few times a second: more samples per datagram.
-    // A status that is due is written just before such a flush: it shares
-    // the datagram, and its stamp is a clock reading of its sending, as the
-    // clock exchange needs (docs/clocks.md).
-    if (Clock::now() - last_flush >= std::chrono::duration<double>(cfg.flush_period_s)) {
-      if (Clock::now() - last_status >= std::chrono::duration<double>(cfg.status_period_s)) sendStatus();
-      last_flush = Clock::now();
-      for (auto* w : {&w_st, &w_kf, &w_ir, &w_ar, &w_rp}) w->flush();
-    }
-    ws.wait(0.1);
-    for (auto& rd : readers) {
-      PeerReaders& r = *rd;
-      // Statuses first, stamped just after they are taken: the stamp is
-      // then never before their arrival, as the clock exchange needs.
-      const auto statuses = r.st.take<covor_msg_StatusMsg>();
-      const std::int64_t rx_us = net::toMicros(swarmNow());
-      for (const auto& m : statuses) {
-        if (foreign(r, m)) continue;
-        if (m.agent == me) continue;
-        count("status", false, net::kStatusCdrBytes);
-        clockExchange(m, rx_us);
-        fusion_q.push(
-            {PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
-      }
-      for (const auto& m : r.kf.take<covor_msg_KeyframeMsg>()) {
-        if (foreign(r, m)) continue;
-        if (m.agent == me) continue;  // our own, delivered locally (open swarm)
-        count("keyframes", false, net::kKeyframeCdrBytes);
-        if (auto kf = net::fromMsg(m)) {
-          fusion_q.push({*kf, false, m.agent});
-        } else {
-          std::lock_guard<std::mutex> lk(status_mutex);
-          ++traffic.malformed;
-        }
-      }
-      for (const auto& m : r.ir.take<covor_msg_InterRangeMsg>()) {
-        if (foreign(r, m)) continue;
-        if (m.publisher == me) continue;
-        count("inter_ranges", false, net::kInterRangeCdrBytes);
-        fusion_q.push({net::fromMsg(m), false, m.publisher});
-      }
-      for (const auto& m : r.ar.take<covor_msg_AnchorRangeMsg>()) {
-        if (foreign(r, m)) continue;
-        if (m.publisher == me) continue;
-        count("anchor_ranges", false, net::kAnchorRangeCdrBytes);
-        fusion_q.push({net::fromMsg(m), false, m.publisher});
-      }
-      for (const auto& m : r.rp.take<covor_msg_RepairRequestMsg>()) {
-        if (foreign(r, m)) continue;
-        if (m.target != me) continue;
-        count("repair", false, net::kRepairCdrBytes);
-        for (auto it = sent_kf.lower_bound(m.from_id); it != sent_kf.end() && it->first <= m.to_id; ++it)
-          if (w_kf.write(&it->second)) count("keyframes", true, net::kKeyframeCdrBytes);
-        w_kf.flush();
-      }
-    }
+    while (auto o = net_q.pop(0ms)) link.publish(*o);
+    while (auto rq = repair_q.pop(0ms)) link.requestRepair(*rq);
+    link.flushIfDue(announcement());
+    link.receive(0.1, toFusion);
   }
-  // Leaving: a last status, so that the peers learn at once that this agent
-  // is done and complete. The last agent to complete would otherwise leave
-  // without having said so, and its peers would wait out linger_s for it.
-  // Sent, and acknowledged by the readers within 1 s.
-  sendStatus();
-  for (auto* w : {&w_st, &w_kf, &w_ir, &w_ar, &w_rp}) w->flush();
-  dds_wait_for_acks(w_st.get(), DDS_SECS(1));
+  link.leave(announcement());
 }
 
 double AgentNode::Impl::trajectoryPeriod(const fusion::SwarmGraph& g) const {
@@ -665,9 +434,12 @@ double AgentNode::Impl::trajectoryPeriod(const fusion::SwarmGraph& g) const {
   return cfg.output_period_s * std::max(1.0, static_cast<double>(g.numActiveTotal()) / cap);
 }
 
-void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSolver* solver, bool final,
-                                   const std::map<fusion::AgentId, PeerStatus>& peers, bool trajectories) {
+void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) {
   namespace fs = std::filesystem;
+  const fusion::SwarmGraph& g = rep.graph();
+  fusion::FusionSolver& solver = rep.solver();
+  const FusionTally& tally = rep.tally();
+  const LinkLedger::Snapshot traffic = link_ledger.snapshot();
   fs::create_directories(cfg.output_dir);
   if (trajectories || final) {
     for (fusion::AgentId a : g.agentIds()) {
@@ -695,14 +467,15 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                    {"duplicates", c.duplicates}, {"gated", c.gated},          {"pending", g.numPending()},
                    {"rejected", rej}};
   nlohmann::json pj;
-  for (const auto& [a, p] : peers)
+  for (const auto& [a, p] : rep.peers())
     pj[std::to_string(a)] = {{"keyframes", p.keyframes}, {"inter_ranges", p.inter_ranges},
                              {"anchor_ranges", p.anchor_ranges}, {"done", p.done}};
   j["peers"] = pj;
-  j["published"] = {{"keyframes", pub_kf.load()}, {"inter_ranges", pub_inter.load()}, {"anchor_ranges", pub_anchor.load()}};
+  j["published"] = {{"keyframes", traffic.published_keyframes},
+                    {"inter_ranges", traffic.published_inter},
+                    {"anchor_ranges", traffic.published_anchor}};
   nlohmann::json scale_observed;
-  if (solver)
-    for (fusion::AgentId a : g.agentIds()) scale_observed[std::to_string(a)] = solver->initialised(a);
+  for (fusion::AgentId a : g.agentIds()) scale_observed[std::to_string(a)] = solver.initialised(a);
   j["fusion"] = {{"scale_observed", scale_observed},
                  {"updates", tally.updates},
                  {"solves", tally.solves},
@@ -742,7 +515,6 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
   }
   j["queues"] = {{"fusion", fusion_q.size()}, {"net", net_q.size()}, {"dropped", fusion_q.dropped() + net_q.dropped()}};
   {
-    std::lock_guard<std::mutex> lk(status_mutex);
     nlohmann::json tj;
     for (const auto& [name, t] : traffic.topics)
       tj[name] = {{"samples_out", t.samples_out}, {"bytes_out", t.bytes_out}, {"samples_in", t.samples_in},
@@ -759,6 +531,9 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
                                {"beyond_limit", e.beyond(cfg.max_clock_offset_s)}};
     j["clocks"] = {{"max_offset_ms", cfg.max_clock_offset_s * 1e3}, {"peers", cj},
                    {"rejected_exchanges", traffic.clock_rejected}};
+  }
+  {
+    std::lock_guard<std::mutex> lk(status_mutex);
     status = j;
   }
   {
@@ -768,8 +543,8 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
       j["live_pose_G"] = {p.x(), p.y(), p.z()};
     }
   }
-  if (solver) {
-    if (auto cov = solver->latestCovariance(cfg.agent_id)) {
+  {
+    if (auto cov = solver.latestCovariance(cfg.agent_id)) {
       // diagonal() is a strided view: copy it (its data() walks the first column).
       const fusion::Vec7 diag = cov->diagonal();
       j["latest_covariance_diag"] = std::vector<double>(diag.data(), diag.data() + diag.size());
@@ -786,69 +561,9 @@ void AgentNode::Impl::writeOutputs(const fusion::SwarmGraph& g, fusion::FusionSo
   fs::rename(path.string() + ".tmp", path);
 }
 
-namespace {
-/// A measurement as the graph and the journal hold it (own ones through the
-/// wire quantisation); nullopt for a peer's status.
-std::optional<JournalValue> wireForm(const FusionItem& item) {
-  if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item.value))
-    return item.own ? net::quantise(*kf) : *kf;
-  if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item.value))
-    return item.own ? net::quantise(*ir) : *ir;
-  if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item.value))
-    return item.own ? net::quantise(*ar) : *ar;
-  return std::nullopt;
-}
-}  // namespace
-
 void AgentNode::Impl::fusionLoop() {
-  fusion::SwarmGraph graph(cfg.graph, setups, anchors);
-  fusion::FusionSolver solver(graph, cfg.solver);
-  fusionBeat();
-  solver.setProgressCallback([this] { fusionBeat(); });
-  std::map<fusion::AgentId, PeerStatus> peers;
-  std::map<fusion::AgentId, std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>>> ranges_from;
-  std::map<fusion::AgentId, Clock::time_point> gap_since;
-  // What the graph takes (accepted, or waiting for its keyframes) goes to
-  // the journal; duplicates and rejections do not.
-  auto keep = [&](const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled) {
-    if (journal && !journalled && r.ok() && r.status != fusion::AddResult::Status::kDuplicate) journal->append({v, from});
-  };
-  // Inserts one item (own measurements through the wire quantisation, so
-  // that every replica holds the same numbers); true for a keyframe.
-  // (journalled: it is in the journal already, restored from it or taken during the restore's solve.)
-  auto apply = [&](const FusionItem& item, bool journalled = false) {
-    if (auto* st = std::get_if<PeerStatus>(&item.value)) {
-      if (graph.hasAgent(st->agent)) peers[st->agent] = *st;
-      return false;
-    }
-    const JournalValue v = *wireForm(item);
-    if (auto* kf = std::get_if<fusion::KeyframeMeasurement>(&v)) {
-      keep(graph.addKeyframe(*kf), v, item.from, journalled);
-      return true;
-    }
-    if (auto* ir = std::get_if<fusion::InterRangeMeasurement>(&v)) {
-      keep(graph.addInterRange(*ir), v, item.from, journalled);
-      ranges_from[item.from].insert({0, std::min(ir->agent_a, ir->agent_b), std::max(ir->agent_a, ir->agent_b),
-                                     net::toMicros(ir->t)});
-    } else if (auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&v)) {
-      keep(graph.addAnchorRange(*ar), v, item.from, journalled);
-      ranges_from[item.from].insert({1, ar->agent, ar->anchor, net::toMicros(ar->t)});
-    }
-    return false;
-  };
-  auto last_sync = Clock::now();
-  // The journal gets what the graph took before each update and at the end
-  // of each cycle (a kill loses at most the measurements taken since the
-  // last update began), the disk at most every sync_period_s.
-  auto journalFlush = [&](bool force_sync) {
-    if (!journal) return;
-    const bool sync = force_sync || Clock::now() - last_sync >= std::chrono::duration<double>(cfg.journal.sync_period_s);
-    const bool was_ok = journal->error().empty();
-    journal->flush(sync);
-    if (sync) last_sync = Clock::now();
-    if (was_ok && !journal->error().empty())
-      log->error("journal: {}; it stops here, the fusion goes on in memory", journal->error());
-  };
+  Replica rep(cfg, setups, anchors, journal.get(), log, [this] { fusionBeat(); });
+  const fusion::SwarmGraph& graph = rep.graph();
   // The pose output after each cycle that solved or brought an own keyframe:
   // the own latest keyframe's fused pose (with the built-in VO the odometry thread publishes its live
   // pose at every frame instead), with that keyframe's covariance, which is
@@ -867,7 +582,7 @@ void AgentNode::Impl::fusionLoop() {
     if (!next_cov_at || Clock::now() >= *next_cov_at) {
       // The next attempt after covariance_period_s, or after a failed one
       // (e.g. before the scale is observed) sooner: at most every 0.2 s.
-      const auto c = solver.latestCovariance(cfg.agent_id);
+      const auto c = rep.solver().latestCovariance(cfg.agent_id);
       next_cov_at = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
                                        c ? cfg.pose_output.covariance_period_s
                                          : std::min(0.2, cfg.pose_output.covariance_period_s)));
@@ -886,88 +601,21 @@ void AgentNode::Impl::fusionLoop() {
     const double t = graph.node(fusion::makeNodeId(cfg.agent_id, *last))->meas.t;
     pose_q.pushLatest({epoch + t, *S, fusion::poseCovariance(*S, *cov)});
   };
-  // One update; what it did is counted, and the rare remedies are logged.
   auto fuse = [&] {
-    journalFlush(false);  // before a solve that may take long (a recovery on a long mission)
-    const fusion::UpdateStats st = solver.update();
-    ++tally.updates;
-    if (!st.solved) return;
-    ++tally.solves;
-    solved_since_pose = true;
-    tally.full_solves += st.full ? 1 : 0;
-    tally.reacquired += st.reacquired;
-    tally.fusion_ms += st.fusion_ms;
-    if (st.bounded_instead_of_whole) {
-      if (tally.bounded_instead_of_whole == 0)
-        log->info("the graph holds more than {} keyframes: initialisations and recoveries now solve the "
-                  "recent keyframes only; the whole graph is left to the end of the mission",
-                  cfg.solver.whole_graph_max_keyframes);
-      ++tally.bounded_instead_of_whole;
-    }
-    if (st.reacquired)
-      log->info("{} agent(s) re-acquired: their history re-solved after drifting out of range", st.reacquired);
-    if (st.local_recovery || st.canonical_fallback) {
-      tally.local_recoveries += st.local_recovery ? 1 : 0;
-      tally.canonical_recoveries += st.canonical_fallback ? 1 : 0;
-      log->warn("too many recent ranges gated: {} in {:.1f} ms ({} of all ranges gated now)",
-                st.canonical_fallback ? "re-solved the canonical solution" : "re-solved the recent keyframes",
-                st.fusion_ms, graph.counters().gated);
-    }
+    if (rep.fuse().solved) solved_since_pose = true;
   };
-  // A restart: what the journal holds first, solved as the canonical
-  // solution of it, or beyond whole_graph_max_keyframes replayed in time
-  // order (openJournal queued our own for publishing again).
+  // A restart: what the journal holds first (openJournal queued our own for
+  // publishing again); what arrives during its solve is journalled at once.
   if (!journal_load.entries.empty()) {
-    for (const auto& e : journal_load.entries) {
-      fusionBeat();
-      apply(FusionItem{std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from}, true);
-    }
-    // That solve holds the graph for as long as it takes (10-16 s on a long
-    // mission). What arrives meanwhile is taken from the queue as the solve
-    // reports progress, and what the graph would take is journalled at once,
-    // so that a kill during the solve loses none of it; it goes into the
-    // graph after the solve.
-    std::vector<std::pair<FusionItem, bool>> arrived;  // (item, journalled)
-    auto last_intake_flush = Clock::now();
-    solver.setProgressCallback([&] {
-      fusionBeat();
-      while (auto item = fusion_q.pop(0ms)) {
-        bool journalled = false;
-        if (const auto v = journal ? wireForm(*item) : std::nullopt) {
-          const fusion::AddResult r = std::visit([&](const auto& m) { return graph.check(m); }, *v);
-          if (r.ok() && r.status != fusion::AddResult::Status::kDuplicate) {
-            journal->append({*v, item->from});
-            journalled = true;
-          }
-        }
-        arrived.emplace_back(std::move(*item), journalled);
-      }
-      if (Clock::now() - last_intake_flush >= 50ms) {
-        last_intake_flush = Clock::now();
-        journalFlush(false);
-      }
-    });
-    // Beyond whole_graph_max_keyframes the whole-graph finish is left to
-    // the end of the mission, as during the run: the in-order run alone
-    // gives the live estimate, in time linear in the mission.
-    const bool whole = solver.wholeGraphAffordable();
-    const fusion::UpdateStats st = whole ? solver.solveCanonical() : solver.replayInOrder();
-    solver.setProgressCallback([this] { fusionBeat(); });
-    for (const auto& [item, journalled] : arrived) apply(item, journalled);
-    restore_arrivals = arrived.size();
-    restore_solve = whole ? "canonical" : "in_order";
-    restore_ms = st.fusion_ms;
-    log->info("journal: graph restored, {} keyframes, {} ranges, {} waiting; {} in {:.0f} ms; {} samples arrived "
-              "meanwhile",
-              graph.numActiveTotal(), graph.counters().inter_ranges + graph.counters().anchor_ranges,
-              graph.numPending(), whole ? "canonical solution" : "replayed in time order (no whole-graph solve)",
-              st.fusion_ms, arrived.size());
+    const Replica::Restored r = rep.restore(journal_load.entries, [this] { return fusion_q.pop(0ms); });
+    restore_arrivals = r.arrivals;
+    restore_solve = r.solve;
+    restore_ms = r.ms;
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
   }
   auto last_output = Clock::now(), last_trajectories = Clock::now();
   std::optional<Clock::time_point> own_done_at;
-  Clock::time_point complete_at;
   bool complete = false;
   while (!stop.load()) {
     fusionBeat();
@@ -975,14 +623,14 @@ void AgentNode::Impl::fusionLoop() {
     for (int burst = 0; burst < 256; ++burst) {
       auto item = fusion_q.pop(burst == 0 ? 50ms : 0ms);
       if (!item) break;
-      new_keyframe = apply(*item) || new_keyframe;
+      new_keyframe = rep.apply(*item) || new_keyframe;
       if (new_keyframe && burst % 8 == 7) {
         fuse();
         new_keyframe = false;
       }
     }
     if (new_keyframe) fuse();
-    journalFlush(false);
+    rep.flushJournal(false);
     if (builtInVo()) {
       if (auto last = graph.latest(cfg.agent_id)) {
         std::lock_guard<std::mutex> lk(fused_mutex);
@@ -990,47 +638,20 @@ void AgentNode::Impl::fusionLoop() {
       }
     }
     poseOutput();
-
     // Gaps: a peer announced more keyframes than we have connected.
-    for (const auto& [a, p] : peers) {
-      const std::size_t have = graph.numActive(a);
-      if (p.keyframes > have) {
-        auto it = gap_since.emplace(a, Clock::now()).first;
-        if (Clock::now() - it->second > 3s) {
-          repair_q.push({a, static_cast<std::uint32_t>(have), p.keyframes - 1}, 0ms);
-          it->second = Clock::now();
-          log->warn("agent {}: {} keyframes announced, {} connected; repair requested", a, p.keyframes, have);
-        }
-      } else {
-        gap_since.erase(a);
-      }
-    }
+    for (const auto& rq : rep.gaps(Clock::now())) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.
     const bool own_done = odo_done.load() && rng_done.load() && fusion_q.size() == 0;
     if (own_done && !own_done_at) own_done_at = Clock::now();
     if (own_done) {
-      bool all = true;
-      for (const auto& s : setups) {
-        if (s.id == cfg.agent_id) continue;
-        auto it = peers.find(s.id);
-        if (it == peers.end() || !it->second.done || graph.numActive(s.id) < it->second.keyframes ||
-            ranges_from[s.id].size() < it->second.inter_ranges + it->second.anchor_ranges) {
-          all = false;
-          break;
-        }
-      }
-      if (all && !complete) {
+      if (!complete && rep.holdsEverything()) {
         complete = true;
         self_complete = true;
-        complete_at = Clock::now();
         log->info("holding every peer's data");
       }
       // Leave once every peer holds everything too (they may still need our
       // data, e.g. after a restart), or after the linger time.
-      bool peers_complete = true;
-      for (const auto& s : setups)
-        if (s.id != cfg.agent_id && !(peers.count(s.id) && peers.at(s.id).complete)) peers_complete = false;
-      if (complete && peers_complete) break;
+      if (complete && rep.peersComplete()) break;
       if (Clock::now() - *own_done_at > std::chrono::duration<double>(cfg.linger_s)) {
         log->warn("peers incomplete after {} s; finishing with what arrived", cfg.linger_s);
         break;
@@ -1041,41 +662,22 @@ void AgentNode::Impl::fusionLoop() {
       const bool trajectories =
           last_output - last_trajectories >= std::chrono::duration<double>(trajectoryPeriod(graph));
       if (trajectories) last_trajectories = last_output;
-      writeOutputs(graph, &solver, false, peers, trajectories);
+      writeOutputs(rep, false, trajectories);
     }
   }
-  // Drain what is still queued, then a full solve: "canonical" (the
+  // Drain what is still queued, then the final solve: "canonical" (the
   // default) ends every replica with the same measurements bit for bit at
   // the same estimate, whatever order they arrived in; "warm" is cheaper and
-  // ends at the optimum nearest the incremental estimate.
-  while (auto item = fusion_q.pop(0ms)) apply(*item);
-  journalFlush(true);
-  // A stop by signal (systemctl stop, Ctrl-C) must end within the service's
-  // stop timeout: beyond whole_graph_max_keyframes the final whole-graph
-  // solve, whose work grows with the mission, is left out and the live
-  // estimate is written (the journal holds every measurement, and the next
-  // start solves them).
-  if (stop.load() && !solver.wholeGraphAffordable()) {
-    final_solve = "skipped";
-    log->warn("stopped with {} keyframes (more than whole_graph_max_keyframes {}): no final solve, the live "
-              "estimate is written{}",
-              graph.numActiveTotal(), cfg.solver.whole_graph_max_keyframes,
-              journal ? "; the journal holds every measurement for the next start" : "");
-  } else {
-    const fusion::UpdateStats st = solver.finish(cfg.final_solve == "warm"
-                                                     ? fusion::FusionSolver::FinishMode::kWarm
-                                                     : fusion::FusionSolver::FinishMode::kCanonical);
-    final_solve = st.canonical_fallback || cfg.final_solve != "warm" ? "canonical" : "warm";
-    log->info("final solve over {} keyframes in {:.1f} ms ({}{})", st.window_keyframes, st.fusion_ms,
-              complete ? "all peers complete" : "stopped",
-              st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical solve" : "");
-  }
+  // ends at the optimum nearest the incremental estimate. A stop by signal
+  // beyond whole_graph_max_keyframes skips it (Replica::finish).
+  while (auto item = fusion_q.pop(0ms)) rep.apply(*item);
+  final_solve = rep.finish(stop.load(), complete);
   // The final estimate of the own latest keyframe, with its covariance.
   solved_since_pose = true;
   next_cov_at.reset();
   poseOutput(true);
   fusion_done = true;
-  writeOutputs(graph, &solver, true, peers);
+  writeOutputs(rep, true);
   stop = true;
   if (finished) *finished = true;
 }
@@ -1138,7 +740,7 @@ std::string AgentNode::statusLine() const {
   for (auto it = impl_->status["keyframes"].begin(); it != impl_->status["keyframes"].end(); ++it)
     s += " " + it.key() + ":" + std::to_string(it.value().get<std::size_t>());
   // What an operator must act on: a peer whose clock is certainly too far off.
-  for (const auto& [a, e] : impl_->traffic.clocks)
+  for (const auto& [a, e] : impl_->link_ledger.snapshot().clocks)
     if (e.beyond(impl_->cfg.max_clock_offset_s)) s += fmt::format("; agent {}'s clock off by {:+.3f} s", a, e.offset_s);
   return s;
 }

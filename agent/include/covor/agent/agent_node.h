@@ -9,31 +9,12 @@
 #include <memory>
 #include <string>
 #include <thread>
-#include <variant>
 
 #include "covor/agent/agent_config.h"
 #include "covor/agent/bounded_queue.h"
+#include "covor/agent/pipeline.h"
 
 namespace covor::agent {
-
-/// What the fusion thread consumes. `own` marks this agent's measurements.
-struct PeerStatus {
-  fusion::AgentId agent = 0;
-  std::uint32_t keyframes = 0, inter_ranges = 0, anchor_ranges = 0;
-  bool done = false;
-  bool complete = false;
-};
-using FusionInput = std::variant<fusion::KeyframeMeasurement, fusion::InterRangeMeasurement,
-                                 fusion::AnchorRangeMeasurement, PeerStatus>;
-struct FusionItem {
-  FusionInput value;
-  bool own = false;
-  fusion::AgentId from = 0;  ///< publishing agent (for range completeness counts)
-};
-
-/// What the network thread publishes.
-using NetOutput = std::variant<fusion::KeyframeMeasurement, fusion::InterRangeMeasurement,
-                               fusion::AnchorRangeMeasurement>;
 
 class AgentNode {
  public:

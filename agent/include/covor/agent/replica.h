@@ -1,0 +1,124 @@
+// This robot's replica of the swarm's factor graph: the fusion stage of
+// covor-agent without its thread. The daemon's fusion thread feeds it what
+// the queues bring and calls it each cycle; tests call it directly.
+//
+// It holds the graph and its incremental solver, journals what the graph
+// takes, keeps the peers' announcements, and decides from them which
+// keyframes to ask for again (gaps) and when it holds all of the swarm's data.
+#pragma once
+
+#include <spdlog/logger.h>
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <set>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "covor/agent/agent_config.h"
+#include "covor/agent/journal.h"
+#include "covor/agent/pipeline.h"
+#include "covor/fusion/solver.h"
+#include "covor/fusion/swarm_graph.h"
+
+namespace covor::agent {
+
+/// What the replica's updates did (status.json "fusion").
+struct FusionTally {
+  std::uint64_t updates = 0, solves = 0, full_solves = 0, reacquired = 0;
+  std::uint64_t local_recoveries = 0, canonical_recoveries = 0;
+  std::uint64_t bounded_instead_of_whole = 0;  ///< SolverConfig::whole_graph_max_keyframes
+  double fusion_ms = 0.0;
+};
+
+/// A measurement as the graph and the journal hold it: own ones through the
+/// wire quantisation, so that every replica holds the same numbers; nullopt
+/// for a peer's status.
+std::optional<JournalValue> wireForm(const FusionItem& item);
+
+class Replica {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  /// `journal` may be null (no journal); it and `cfg` must outlive the
+  /// replica. `beat` is called at every sign of progress, also from inside
+  /// long solves (the daemon's watchdog).
+  Replica(const AgentConfig& cfg, const std::vector<fusion::AgentSetup>& setups,
+          const std::vector<fusion::Anchor>& anchors, JournalWriter* journal, std::shared_ptr<spdlog::logger> log,
+          std::function<void()> beat = [] {});
+  Replica(const Replica&) = delete;
+  Replica& operator=(const Replica&) = delete;
+
+  /// Takes one item. What the graph takes (accepted, or waiting for its
+  /// keyframes) is journalled unless `journalled` (it is in the journal
+  /// already); duplicates and rejections are not. True for a keyframe.
+  bool apply(const FusionItem& item, bool journalled = false);
+
+  /// One incremental update of the solver (CheckFusion, and DataFusion when
+  /// worth it); the journal is written first, since a solve may take long.
+  fusion::UpdateStats fuse(Clock::time_point now = Clock::now());
+
+  /// A restart: solves what the journal held, as the canonical solution or,
+  /// beyond whole_graph_max_keyframes, replayed in time order. That solve
+  /// holds the graph for as long as it takes, so what arrives meanwhile
+  /// (`arrival` returns it, nullopt when there is nothing) is taken as the
+  /// solve reports progress, and what the graph would take is journalled at
+  /// once: a kill during the solve loses none of it. It goes into the graph
+  /// after the solve.
+  struct Restored {
+    std::string solve = "none";  ///< "canonical" or "in_order"
+    double ms = 0.0;
+    std::size_t arrivals = 0;  ///< samples that arrived during the solve
+  };
+  Restored restore(const std::vector<JournalEntry>& entries,
+                   const std::function<std::optional<FusionItem>()>& arrival);
+
+  /// Keyframes that a peer announced and that are not connected here for
+  /// more than `after`: one request per peer, repeated every `after`.
+  std::vector<RepairRequest> gaps(Clock::time_point now, Clock::duration after = std::chrono::seconds(3));
+
+  /// Every peer has said it is done, and everything it announced is here.
+  bool holdsEverything() const;
+  /// Every peer has said that it holds everything (its `complete`).
+  bool peersComplete() const;
+
+  /// End of the mission: the final solve ("canonical" by default, or "warm"),
+  /// or none when `stopped` by a signal beyond whole_graph_max_keyframes
+  /// (it must end within the service's stop timeout). Returns how it was
+  /// solved: "canonical", "warm" or "skipped".
+  std::string finish(bool stopped, bool complete);
+
+  /// Writes the journal's buffer, and syncs it when `force_sync` or
+  /// sync_period_s has passed. A failure is logged once; the fusion goes on.
+  void flushJournal(bool force_sync, Clock::time_point now = Clock::now());
+
+  const fusion::SwarmGraph& graph() const { return graph_; }
+  fusion::FusionSolver& solver() { return solver_; }
+  const fusion::FusionSolver& solver() const { return solver_; }
+  const std::map<fusion::AgentId, PeerStatus>& peers() const { return peers_; }
+  const FusionTally& tally() const { return tally_; }
+
+ private:
+  void keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled);
+
+  const AgentConfig& cfg_;
+  std::vector<fusion::AgentSetup> setups_;
+  JournalWriter* journal_;
+  std::shared_ptr<spdlog::logger> log_;
+  std::function<void()> beat_;
+  fusion::SwarmGraph graph_;
+  fusion::FusionSolver solver_;
+  std::map<fusion::AgentId, PeerStatus> peers_;
+  /// Distinct ranges received from each publisher (against its announced counts).
+  std::map<fusion::AgentId, std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>>> ranges_from_;
+  std::map<fusion::AgentId, Clock::time_point> gap_since_;
+  Clock::time_point last_sync_;
+  FusionTally tally_;
+};
+
+}  // namespace covor::agent

@@ -1,0 +1,128 @@
+// The network stage of covor-agent without its thread: this robot's side of
+// the swarm's DDS topics (docs/messages.md). It publishes the own
+// measurements (each key once), announces the robot's progress in status
+// samples that also carry the clock exchange (docs/clocks.md), serves the
+// peers' repair requests, and hands what arrives to a sink. The daemon's
+// network thread is a loop around publish / flushIfDue / receive.
+#pragma once
+
+#include <spdlog/logger.h>
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <set>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "covor/agent/agent_config.h"
+#include "covor/agent/pipeline.h"
+#include "covor/net/clock_sync.h"
+#include "covor/net/dds.h"
+#include "covor/net/messages.h"
+
+namespace covor::agent {
+
+/// What crossed the network and what was measured on it (status.json
+/// "traffic", "clocks", "published"): written by the link, read by the
+/// status writers of other threads. Thread-safe.
+class LinkLedger {
+ public:
+  struct Snapshot {
+    std::map<std::string, net::TopicTraffic> topics;
+    std::uint64_t malformed = 0;  ///< messages that cannot describe a measurement
+    std::uint64_t foreign = 0;    ///< secure swarm: samples from a peer about another agent's id
+    /// Each peer's clock against ours, from the status exchanges.
+    std::map<fusion::AgentId, net::ClockEstimate> clocks;
+    std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
+    /// Distinct own measurements published (what the statuses announce).
+    std::uint32_t published_keyframes = 0, published_inter = 0, published_anchor = 0;
+  };
+  void count(const char* topic, bool out, std::size_t bytes);
+  void countMalformed();
+  void countForeign();
+  void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
+  void published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor);
+  Snapshot snapshot() const;
+
+ private:
+  mutable std::mutex m_;
+  Snapshot s_;
+};
+
+/// What this robot's statuses announce.
+struct Announcement {
+  bool done = false;      ///< its sources are exhausted and everything is published
+  bool complete = false;  ///< it holds every peer's data
+};
+
+class SwarmLink {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  /// Creates the topics, writers and readers on `pp` (in a secure swarm one
+  /// reader per peer, in the peer's partition). `swarm_now` reads the swarm
+  /// clock. Throws net::DdsError when DDS refuses an entity.
+  SwarmLink(const net::Participant& pp, const AgentConfig& cfg, const std::vector<fusion::AgentSetup>& setups,
+            LinkLedger& ledger, std::function<double()> swarm_now, std::shared_ptr<spdlog::logger> log);
+  ~SwarmLink();
+  SwarmLink(const SwarmLink&) = delete;
+  SwarmLink& operator=(const SwarmLink&) = delete;
+
+  /// Publishes an own measurement; a key already published (a restart's
+  /// journal, then its source again) is not sent twice.
+  void publish(const NetOutput& o);
+  /// Asks a peer to publish some of its keyframes again.
+  void requestRepair(const RepairRequest& r);
+  /// Batched writes go out every flush_period_s; a status that is due
+  /// (status_period_s) is written just before such a flush: it shares the
+  /// datagram, and its stamp is a clock reading of its sending.
+  void flushIfDue(const Announcement& a, Clock::time_point now = Clock::now());
+  /// Waits up to `timeout_s` for samples, then takes what arrived: the
+  /// peers' statuses, keyframes and ranges go to `sink` (malformed ones and,
+  /// in a secure swarm, those about another id than their publisher's are
+  /// counted and dropped); repair requests for this robot are served.
+  void receive(double timeout_s, const std::function<void(FusionItem)>& sink);
+  /// Leaving: a last status, so that the peers learn at once that this agent
+  /// is done and complete (else the last one to complete would leave without
+  /// having said so, and its peers would wait out linger_s), flushed and
+  /// acknowledged by the readers within 1 s.
+  void leave(const Announcement& a);
+
+ private:
+  struct Readers;
+  void sendStatus(const Announcement& a);
+  void clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us);
+  template <typename M>
+  bool foreign(const Readers& r, const M& m);
+  void flushAll();
+
+  const AgentConfig& cfg_;
+  LinkLedger& ledger_;
+  std::function<double()> swarm_now_;
+  std::shared_ptr<spdlog::logger> log_;
+  std::uint16_t me_;
+  net::Qos qos_, own_qos_;
+  net::Topic t_kf_, t_ir_, t_ar_, t_st_, t_rp_;
+  net::Writer w_kf_, w_ir_, w_ar_, w_st_, w_rp_;
+  std::vector<std::unique_ptr<net::Qos>> peer_qos_;
+  std::vector<std::unique_ptr<Readers>> readers_;
+  std::unique_ptr<net::WaitSet> ws_;
+  // What went out, by key: for repairs, and so that a key goes out once and
+  // the announced counts are counts of distinct keys.
+  std::map<std::uint32_t, covor_msg_KeyframeMsg> sent_kf_;
+  std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>> sent_ranges_;
+  std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
+  Clock::time_point last_status_, last_flush_;
+  // Clock offsets: each status answers one peer's, and the answers to ours
+  // give each peer's offset (net/clock_sync.h).
+  net::EchoScheduler echoes_;
+  std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;
+  std::set<fusion::AgentId> clock_warned_;
+};
+
+}  // namespace covor::agent

@@ -1,0 +1,201 @@
+#include "covor/agent/replica.h"
+
+#include <algorithm>
+
+#include "covor/net/messages.h"
+
+namespace covor::agent {
+
+std::optional<JournalValue> wireForm(const FusionItem& item) {
+  if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&item.value))
+    return item.own ? net::quantise(*kf) : *kf;
+  if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&item.value))
+    return item.own ? net::quantise(*ir) : *ir;
+  if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&item.value))
+    return item.own ? net::quantise(*ar) : *ar;
+  return std::nullopt;
+}
+
+Replica::Replica(const AgentConfig& cfg, const std::vector<fusion::AgentSetup>& setups,
+                 const std::vector<fusion::Anchor>& anchors, JournalWriter* journal,
+                 std::shared_ptr<spdlog::logger> log, std::function<void()> beat)
+    : cfg_(cfg),
+      setups_(setups),
+      journal_(journal),
+      log_(std::move(log)),
+      beat_(std::move(beat)),
+      graph_(cfg.graph, setups, anchors),
+      solver_(graph_, cfg.solver),
+      last_sync_(Clock::now()) {
+  beat_();
+  solver_.setProgressCallback(beat_);
+}
+
+void Replica::keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled) {
+  if (journal_ && !journalled && r.ok() && r.status != fusion::AddResult::Status::kDuplicate)
+    journal_->append({v, from});
+}
+
+bool Replica::apply(const FusionItem& item, bool journalled) {
+  if (const auto* st = std::get_if<PeerStatus>(&item.value)) {
+    if (graph_.hasAgent(st->agent)) peers_[st->agent] = *st;
+    return false;
+  }
+  const JournalValue v = *wireForm(item);
+  if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&v)) {
+    keep(graph_.addKeyframe(*kf), v, item.from, journalled);
+    return true;
+  }
+  if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&v)) {
+    keep(graph_.addInterRange(*ir), v, item.from, journalled);
+    ranges_from_[item.from].insert({0, std::min(ir->agent_a, ir->agent_b), std::max(ir->agent_a, ir->agent_b),
+                                    net::toMicros(ir->t)});
+  } else if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&v)) {
+    keep(graph_.addAnchorRange(*ar), v, item.from, journalled);
+    ranges_from_[item.from].insert({1, ar->agent, ar->anchor, net::toMicros(ar->t)});
+  }
+  return false;
+}
+
+void Replica::flushJournal(bool force_sync, Clock::time_point now) {
+  if (!journal_) return;
+  const bool sync = force_sync || now - last_sync_ >= std::chrono::duration<double>(cfg_.journal.sync_period_s);
+  const bool was_ok = journal_->error().empty();
+  journal_->flush(sync);
+  if (sync) last_sync_ = now;
+  if (was_ok && !journal_->error().empty())
+    log_->error("journal: {}; it stops here, the fusion goes on in memory", journal_->error());
+}
+
+fusion::UpdateStats Replica::fuse(Clock::time_point now) {
+  flushJournal(false, now);  // before a solve that may take long (a recovery on a long mission)
+  const fusion::UpdateStats st = solver_.update();
+  ++tally_.updates;
+  if (!st.solved) return st;
+  ++tally_.solves;
+  tally_.full_solves += st.full ? 1 : 0;
+  tally_.reacquired += st.reacquired;
+  tally_.fusion_ms += st.fusion_ms;
+  if (st.bounded_instead_of_whole) {
+    if (tally_.bounded_instead_of_whole == 0)
+      log_->info("the graph holds more than {} keyframes: initialisations and recoveries now solve the "
+                 "recent keyframes only; the whole graph is left to the end of the mission",
+                 cfg_.solver.whole_graph_max_keyframes);
+    ++tally_.bounded_instead_of_whole;
+  }
+  if (st.reacquired)
+    log_->info("{} agent(s) re-acquired: their history re-solved after drifting out of range", st.reacquired);
+  if (st.local_recovery || st.canonical_fallback) {
+    tally_.local_recoveries += st.local_recovery ? 1 : 0;
+    tally_.canonical_recoveries += st.canonical_fallback ? 1 : 0;
+    log_->warn("too many recent ranges gated: {} in {:.1f} ms ({} of all ranges gated now)",
+               st.canonical_fallback ? "re-solved the canonical solution" : "re-solved the recent keyframes",
+               st.fusion_ms, graph_.counters().gated);
+  }
+  return st;
+}
+
+Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,
+                                   const std::function<std::optional<FusionItem>()>& arrival) {
+  Restored out;
+  if (entries.empty()) return out;
+  for (const auto& e : entries) {
+    beat_();
+    apply(FusionItem{std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from}, true);
+  }
+  std::vector<std::pair<FusionItem, bool>> arrived;  // (item, journalled)
+  auto last_intake_flush = Clock::now();
+  solver_.setProgressCallback([&] {
+    beat_();
+    while (auto item = arrival()) {
+      bool journalled = false;
+      if (const auto v = journal_ ? wireForm(*item) : std::nullopt) {
+        const fusion::AddResult r = std::visit([&](const auto& m) { return graph_.check(m); }, *v);
+        if (r.ok() && r.status != fusion::AddResult::Status::kDuplicate) {
+          journal_->append({*v, item->from});
+          journalled = true;
+        }
+      }
+      arrived.emplace_back(std::move(*item), journalled);
+    }
+    if (Clock::now() - last_intake_flush >= std::chrono::milliseconds(50)) {
+      last_intake_flush = Clock::now();
+      flushJournal(false);
+    }
+  });
+  // Beyond whole_graph_max_keyframes the whole-graph finish is left to the
+  // end of the mission, as during the run: the in-order run alone gives the
+  // live estimate, in time linear in the mission.
+  const bool whole = solver_.wholeGraphAffordable();
+  const fusion::UpdateStats st = whole ? solver_.solveCanonical() : solver_.replayInOrder();
+  solver_.setProgressCallback(beat_);
+  for (const auto& [item, journalled] : arrived) apply(item, journalled);
+  out.solve = whole ? "canonical" : "in_order";
+  out.ms = st.fusion_ms;
+  out.arrivals = arrived.size();
+  log_->info("journal: graph restored, {} keyframes, {} ranges, {} waiting; {} in {:.0f} ms; {} samples arrived "
+             "meanwhile",
+             graph_.numActiveTotal(), graph_.counters().inter_ranges + graph_.counters().anchor_ranges,
+             graph_.numPending(), whole ? "canonical solution" : "replayed in time order (no whole-graph solve)",
+             st.fusion_ms, arrived.size());
+  return out;
+}
+
+std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration after) {
+  std::vector<RepairRequest> out;
+  for (const auto& [a, p] : peers_) {
+    const std::size_t have = graph_.numActive(a);
+    if (p.keyframes > have) {
+      auto it = gap_since_.emplace(a, now).first;
+      if (now - it->second > after) {
+        out.push_back({a, static_cast<std::uint32_t>(have), p.keyframes - 1});
+        it->second = now;
+        log_->warn("agent {}: {} keyframes announced, {} connected; repair requested", a, p.keyframes, have);
+      }
+    } else {
+      gap_since_.erase(a);
+    }
+  }
+  return out;
+}
+
+bool Replica::holdsEverything() const {
+  for (const auto& s : setups_) {
+    if (s.id == cfg_.agent_id) continue;
+    const auto it = peers_.find(s.id);
+    if (it == peers_.end() || !it->second.done || graph_.numActive(s.id) < it->second.keyframes) return false;
+    const auto r = ranges_from_.find(s.id);
+    const std::size_t ranges = r == ranges_from_.end() ? 0 : r->second.size();
+    if (ranges < std::size_t{it->second.inter_ranges} + it->second.anchor_ranges) return false;
+  }
+  return true;
+}
+
+bool Replica::peersComplete() const {
+  for (const auto& s : setups_) {
+    if (s.id == cfg_.agent_id) continue;
+    const auto it = peers_.find(s.id);
+    if (it == peers_.end() || !it->second.complete) return false;
+  }
+  return true;
+}
+
+std::string Replica::finish(bool stopped, bool complete) {
+  flushJournal(true);
+  if (stopped && !solver_.wholeGraphAffordable()) {
+    log_->warn("stopped with {} keyframes (more than whole_graph_max_keyframes {}): no final solve, the live "
+               "estimate is written{}",
+               graph_.numActiveTotal(), cfg_.solver.whole_graph_max_keyframes,
+               journal_ ? "; the journal holds every measurement for the next start" : "");
+    return "skipped";
+  }
+  const bool warm = cfg_.final_solve == "warm";
+  const fusion::UpdateStats st =
+      solver_.finish(warm ? fusion::FusionSolver::FinishMode::kWarm : fusion::FusionSolver::FinishMode::kCanonical);
+  log_->info("final solve over {} keyframes in {:.1f} ms ({}{})", st.window_keyframes, st.fusion_ms,
+             complete ? "all peers complete" : "stopped",
+             st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical solve" : "");
+  return st.canonical_fallback || !warm ? "canonical" : "warm";
+}
+
+}  // namespace covor::agent

@@ -1,0 +1,249 @@
+#include "covor/agent/swarm_link.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+
+namespace covor::agent {
+
+void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
+  std::lock_guard<std::mutex> lk(m_);
+  auto& t = s_.topics[topic];
+  if (out) {
+    ++t.samples_out;
+    t.bytes_out += bytes;
+  } else {
+    ++t.samples_in;
+    t.bytes_in += bytes;
+  }
+}
+
+void LinkLedger::countMalformed() {
+  std::lock_guard<std::mutex> lk(m_);
+  ++s_.malformed;
+}
+
+void LinkLedger::countForeign() {
+  std::lock_guard<std::mutex> lk(m_);
+  ++s_.foreign;
+}
+
+void LinkLedger::clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected) {
+  std::lock_guard<std::mutex> lk(m_);
+  s_.clock_rejected += newly_rejected;
+  if (e) s_.clocks[peer] = *e;
+}
+
+void LinkLedger::published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor) {
+  std::lock_guard<std::mutex> lk(m_);
+  s_.published_keyframes = keyframes;
+  s_.published_inter = inter;
+  s_.published_anchor = anchor;
+}
+
+LinkLedger::Snapshot LinkLedger::snapshot() const {
+  std::lock_guard<std::mutex> lk(m_);
+  return s_;
+}
+
+// One reader per topic, for the samples of one peer (owner: a secure swarm,
+// where each agent publishes in its own partition) or of anyone (owner 0).
+struct SwarmLink::Readers {
+  Readers(const net::Participant& pp, const std::array<const net::Topic*, 5>& t, const net::Qos& q,
+          std::uint16_t owner_id)
+      : owner(owner_id), kf(pp, *t[0], q), ir(pp, *t[1], q), ar(pp, *t[2], q), st(pp, *t[3], q), rp(pp, *t[4], q) {}
+  std::uint16_t owner;
+  net::Reader kf, ir, ar, st, rp;
+};
+
+SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
+                     const std::vector<fusion::AgentSetup>& setups, LinkLedger& ledger,
+                     std::function<double()> swarm_now, std::shared_ptr<spdlog::logger> log)
+    : cfg_(cfg),
+      ledger_(ledger),
+      swarm_now_(std::move(swarm_now)),
+      log_(std::move(log)),
+      me_(static_cast<std::uint16_t>(cfg.agent_id)),
+      own_qos_(net::agentPartition(me_)),
+      t_kf_(pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes"),
+      t_ir_(pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges"),
+      t_ar_(pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges"),
+      t_st_(pp, &covor_msg_StatusMsg_desc, "covor_status"),
+      t_rp_(pp, &covor_msg_RepairRequestMsg_desc, "covor_repair"),
+      // A secure swarm: each agent writes in its own partition only.
+      w_kf_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      w_ir_(pp, t_ir_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      w_ar_(pp, t_ar_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      w_st_(pp, t_st_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      w_rp_(pp, t_rp_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      last_status_(Clock::now() - std::chrono::hours(1)),
+      last_flush_(Clock::now()) {
+  // Open swarm: one reader per topic, for everyone. Secure swarm: one per
+  // peer in that peer's partition, and a sample must be about its publisher
+  // (a credentialed robot cannot publish for another's id).
+  const std::array<const net::Topic*, 5> topics{&t_kf_, &t_ir_, &t_ar_, &t_st_, &t_rp_};
+  if (cfg.dds_security.enabled()) {
+    for (const auto& s : setups) {
+      if (s.id == cfg.agent_id) continue;
+      peer_qos_.push_back(std::make_unique<net::Qos>(net::agentPartition(s.id)));
+      readers_.push_back(std::make_unique<Readers>(pp, topics, *peer_qos_.back(), static_cast<std::uint16_t>(s.id)));
+    }
+  } else {
+    readers_.push_back(std::make_unique<Readers>(pp, topics, qos_, 0));
+  }
+  ws_ = std::make_unique<net::WaitSet>(pp);
+  for (const auto& r : readers_)
+    for (const auto* x : {&r->kf, &r->ir, &r->ar, &r->st, &r->rp}) ws_->attach(*x);
+}
+
+SwarmLink::~SwarmLink() = default;
+
+template <typename M>
+bool SwarmLink::foreign(const Readers& r, const M& m) {
+  if (r.owner == 0 || net::isAbout(m, r.owner)) return false;
+  ledger_.countForeign();
+  return true;
+}
+
+void SwarmLink::publish(const NetOutput& o) {
+  bool sent = false;
+  if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&o)) {
+    const auto m = net::toMsg(*kf);
+    if (sent_kf_.count(m.id)) return;
+    if (w_kf_.write(&m)) {
+      sent_kf_[m.id] = m;
+      ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
+      sent = true;
+    }
+  } else if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&o)) {
+    auto m = net::toMsg(*ir);
+    m.publisher = me_;
+    const auto key = std::make_tuple(0, std::min<std::uint32_t>(m.agent_a, m.agent_b),
+                                     std::max<std::uint32_t>(m.agent_a, m.agent_b), m.t_us);
+    if (sent_ranges_.count(key)) return;
+    if (w_ir_.write(&m)) {
+      sent_ranges_.insert(key);
+      ledger_.count("inter_ranges", true, net::kInterRangeCdrBytes);
+      ++pub_inter_;
+      sent = true;
+    }
+  } else if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&o)) {
+    auto m = net::toMsg(*ar);
+    m.publisher = me_;
+    const auto key = std::make_tuple(1, std::uint32_t{m.agent}, std::uint32_t{m.anchor}, m.t_us);
+    if (sent_ranges_.count(key)) return;
+    if (w_ar_.write(&m)) {
+      sent_ranges_.insert(key);
+      ledger_.count("anchor_ranges", true, net::kAnchorRangeCdrBytes);
+      ++pub_anchor_;
+      sent = true;
+    }
+  }
+  if (sent) ledger_.published(static_cast<std::uint32_t>(sent_kf_.size()), pub_inter_, pub_anchor_);
+}
+
+void SwarmLink::requestRepair(const RepairRequest& r) {
+  covor_msg_RepairRequestMsg m{};
+  m.requester = me_;
+  m.target = static_cast<std::uint16_t>(r.target);
+  m.from_id = r.from;
+  m.to_id = r.to;
+  if (w_rp_.write(&m)) ledger_.count("repair", true, net::kRepairCdrBytes);
+}
+
+void SwarmLink::sendStatus(const Announcement& a) {
+  last_status_ = Clock::now();
+  covor_msg_StatusMsg s{};
+  s.agent = me_;
+  s.keyframes = static_cast<std::uint32_t>(sent_kf_.size());
+  s.inter_ranges = pub_inter_;
+  s.anchor_ranges = pub_anchor_;
+  s.done = a.done;
+  s.complete = a.complete;
+  if (const auto e = echoes_.next()) {
+    s.echo_agent = static_cast<std::uint16_t>(e->peer);
+    s.echo_t_us = e->t1_us;
+    s.echo_rx_us = e->t2_us;
+  }
+  s.t_us = net::toMicros(swarm_now_());
+  if (w_st_.write(&s)) ledger_.count("status", true, net::kStatusCdrBytes);
+}
+
+void SwarmLink::flushAll() {
+  for (auto* w : {&w_st_, &w_kf_, &w_ir_, &w_ar_, &w_rp_}) w->flush();
+}
+
+void SwarmLink::flushIfDue(const Announcement& a, Clock::time_point now) {
+  if (now - last_flush_ < std::chrono::duration<double>(cfg_.flush_period_s)) return;
+  if (now - last_status_ >= std::chrono::duration<double>(cfg_.status_period_s)) sendStatus(a);
+  last_flush_ = now;
+  flushAll();
+}
+
+void SwarmLink::clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us) {
+  echoes_.received(m.agent, m.t_us, rx_us);
+  if (m.echo_agent != me_) return;
+  auto& est = clock_of_[m.agent];
+  const std::size_t rejected_before = est.rejected();
+  const auto e = est.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx_us});
+  ledger_.clock(m.agent, e, est.rejected() - rejected_before);
+  if (!e) return;
+  if (e->beyond(cfg_.max_clock_offset_s) && clock_warned_.insert(m.agent).second)
+    log_->warn("agent {}: its swarm clock is {:+.3f} s from ours (within {:.3f} s), beyond max_clock_offset_s "
+               "{} s: its measurements are that far off in time; synchronise the clocks (chrony, PTP) and "
+               "check that every agent has the same epoch_unix and rate",
+               m.agent, e->offset_s, e->uncertainty_s, cfg_.max_clock_offset_s);
+  else if (std::abs(e->offset_s) <= cfg_.max_clock_offset_s && clock_warned_.erase(m.agent))
+    log_->info("agent {}: its swarm clock is back within {} s of ours ({:+.3f} s)", m.agent,
+               cfg_.max_clock_offset_s, e->offset_s);
+}
+
+void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>& sink) {
+  ws_->wait(timeout_s);
+  for (auto& rd : readers_) {
+    Readers& r = *rd;
+    // Statuses first, stamped just after they are taken: the stamp is then
+    // never before their arrival, as the clock exchange needs.
+    const auto statuses = r.st.take<covor_msg_StatusMsg>();
+    const std::int64_t rx_us = net::toMicros(swarm_now_());
+    for (const auto& m : statuses) {
+      if (foreign(r, m) || m.agent == me_) continue;
+      ledger_.count("status", false, net::kStatusCdrBytes);
+      clockExchange(m, rx_us);
+      sink({PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
+    }
+    for (const auto& m : r.kf.take<covor_msg_KeyframeMsg>()) {
+      if (foreign(r, m) || m.agent == me_) continue;  // our own, delivered locally (open swarm)
+      ledger_.count("keyframes", false, net::kKeyframeCdrBytes);
+      if (auto kf = net::fromMsg(m))
+        sink({*kf, false, m.agent});
+      else
+        ledger_.countMalformed();
+    }
+    for (const auto& m : r.ir.take<covor_msg_InterRangeMsg>()) {
+      if (foreign(r, m) || m.publisher == me_) continue;
+      ledger_.count("inter_ranges", false, net::kInterRangeCdrBytes);
+      sink({net::fromMsg(m), false, m.publisher});
+    }
+    for (const auto& m : r.ar.take<covor_msg_AnchorRangeMsg>()) {
+      if (foreign(r, m) || m.publisher == me_) continue;
+      ledger_.count("anchor_ranges", false, net::kAnchorRangeCdrBytes);
+      sink({net::fromMsg(m), false, m.publisher});
+    }
+    for (const auto& m : r.rp.take<covor_msg_RepairRequestMsg>()) {
+      if (foreign(r, m) || m.target != me_) continue;
+      ledger_.count("repair", false, net::kRepairCdrBytes);
+      for (auto it = sent_kf_.lower_bound(m.from_id); it != sent_kf_.end() && it->first <= m.to_id; ++it)
+        if (w_kf_.write(&it->second)) ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
+      w_kf_.flush();
+    }
+  }
+}
+
+void SwarmLink::leave(const Announcement& a) {
+  sendStatus(a);
+  flushAll();
+  dds_wait_for_acks(w_st_.get(), DDS_SECS(1));
+}
+
+}  // namespace covor::agent

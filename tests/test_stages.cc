@@ -1,0 +1,349 @@
+// The daemon's stages driven directly, without its threads. The replica (the
+// fusion stage, no DDS): when it holds the swarm's data, which keyframes it
+// asks for again, what it journals, and a restart that ends where an
+// uninterrupted run does. The swarm link (the network stage, DDS domain 128):
+// each key published once, announcements, repairs and the clock exchange.
+#include <gtest/gtest.h>
+#include <spdlog/logger.h>
+#include <spdlog/sinks/null_sink.h>
+
+#include <cstdio>
+#include <cstring>
+#include <deque>
+#include <filesystem>
+#include <map>
+
+#include "covor/agent/replica.h"
+#include "covor/agent/scenario.h"
+#include "covor/agent/swarm_link.h"
+#include "synthetic_drive.h"
+
+namespace covor::agent {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+constexpr std::uint64_t kSeed = 7;
+
+std::shared_ptr<spdlog::logger> quietLog() {
+  return std::make_shared<spdlog::logger>("a1.fusion", std::make_shared<spdlog::sinks::null_sink_mt>());
+}
+
+Scenario threeAgents() {
+  std::printf("scenario seed %llu\n", static_cast<unsigned long long>(kSeed));
+  ScenarioConfig sc;
+  sc.agents = 3;
+  sc.seed = kSeed;
+  sc.anchors = {defaultAnchor()};
+  sc.anchors[0].p_G_anc = Eigen::Vector3d(60, -10, 0);
+  sc.uwb.rate_hz = 1.0;
+  return buildScenario(test::syntheticDrive(), sc);
+}
+
+/// An event as the fusion thread receives it: from its source when agent
+/// `self` measured it, else from the measuring peer over the network.
+FusionItem item(const Event& e, fusion::AgentId self) {
+  const fusion::AgentId from = e.kind == Event::Kind::kKeyframe ? e.kf.agent : e.range.agent;
+  const auto& r = e.range;
+  switch (e.kind) {
+    case Event::Kind::kKeyframe: return {e.kf, from == self, from};
+    case Event::Kind::kInterRange:
+      return {fusion::InterRangeMeasurement{r.agent, r.peer, r.t, r.range, r.sigma}, from == self, from};
+    case Event::Kind::kAnchorRange: break;
+  }
+  return {fusion::AnchorRangeMeasurement{r.agent, r.peer, r.t, r.range, r.sigma}, from == self, from};
+}
+
+/// What each agent publishes in a scenario, as its status announces it.
+std::map<fusion::AgentId, PeerStatus> announcements(const Scenario& s) {
+  std::map<fusion::AgentId, PeerStatus> out;
+  for (const auto& e : s.events) {
+    const fusion::AgentId a = e.kind == Event::Kind::kKeyframe ? e.kf.agent : e.range.agent;
+    PeerStatus& p = out[a];
+    p.agent = a;
+    p.done = true;
+    if (e.kind == Event::Kind::kKeyframe) ++p.keyframes;
+    if (e.kind == Event::Kind::kInterRange) ++p.inter_ranges;
+    if (e.kind == Event::Kind::kAnchorRange) ++p.anchor_ranges;
+  }
+  return out;
+}
+
+AgentConfig agentOne() {
+  AgentConfig c;
+  c.agent_id = 1;
+  return c;
+}
+
+TEST(Replica, HoldsEverythingOnlyOnceEveryPeerIsDoneAndWhatItAnnouncedIsHere) {
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  Replica rep(cfg, s.setups, s.anchors, nullptr, quietLog());
+  const auto ann = announcements(s);
+  // Everything but agent 3's last keyframe and one range agent 2 measured.
+  std::optional<Event> last_kf3, range2;
+  for (const auto& e : s.events) {
+    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 3 && e.kf.id + 1 == ann.at(3).keyframes) {
+      last_kf3 = e;
+      continue;
+    }
+    if (!range2 && e.kind == Event::Kind::kInterRange && e.range.agent == 2) {
+      range2 = e;
+      continue;
+    }
+    rep.apply(item(e, 1));
+  }
+  ASSERT_TRUE(last_kf3 && range2);
+  EXPECT_FALSE(rep.holdsEverything()) << "no peer has announced anything yet";
+  PeerStatus st2 = ann.at(2), st3 = ann.at(3);
+  rep.apply({st2, false, 2});
+  rep.apply({st3, false, 3});
+  rep.apply({PeerStatus{9, 5, 0, 0, true, true}, false, 9});  // not of this swarm: ignored
+  EXPECT_EQ(rep.peers().size(), 2u);
+  EXPECT_FALSE(rep.holdsEverything()) << "a keyframe and a range are missing";
+  rep.apply(item(*last_kf3, 1));
+  EXPECT_FALSE(rep.holdsEverything()) << "a range is missing";
+  rep.apply(item(*range2, 1));
+  EXPECT_TRUE(rep.holdsEverything());
+  rep.apply(item(*range2, 1));  // a duplicate counts once
+  EXPECT_TRUE(rep.holdsEverything());
+  st2.done = false;  // agent 2 still has data to send
+  rep.apply({st2, false, 2});
+  EXPECT_FALSE(rep.holdsEverything());
+  st2.done = true;
+  rep.apply({st2, false, 2});
+  EXPECT_TRUE(rep.holdsEverything());
+
+  EXPECT_FALSE(rep.peersComplete());
+  st2.complete = true;
+  rep.apply({st2, false, 2});
+  EXPECT_FALSE(rep.peersComplete()) << "agent 3 has not said it holds everything";
+  st3.complete = true;
+  rep.apply({st3, false, 3});
+  EXPECT_TRUE(rep.peersComplete());
+}
+
+TEST(Replica, AsksAPeerAgainForAnnouncedKeyframesThatStayMissing) {
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  Replica rep(cfg, s.setups, s.anchors, nullptr, quietLog());
+  const auto ann = announcements(s);
+  const std::uint32_t n2 = ann.at(2).keyframes;
+  ASSERT_GT(n2, 20u);
+  std::vector<Event> held_back;
+  for (const auto& e : s.events) {
+    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 2 && e.kf.id >= 10 && e.kf.id < 15) {
+      held_back.push_back(e);  // lost on the way
+      continue;
+    }
+    rep.apply(item(e, 1));
+  }
+  for (const auto& [a, p] : ann)
+    if (a != 1) rep.apply({p, false, a});
+  const auto t0 = Replica::Clock::time_point{} + 1h;
+  EXPECT_TRUE(rep.gaps(t0).empty()) << "a gap is given time to fill by itself";
+  EXPECT_TRUE(rep.gaps(t0 + 2s).empty());
+  auto rq = rep.gaps(t0 + 3500ms);
+  ASSERT_EQ(rq.size(), 1u) << "only agent 2 has a gap";
+  EXPECT_EQ(rq[0].target, 2u);
+  EXPECT_EQ(rq[0].from, 10u) << "the first keyframe not connected";
+  EXPECT_EQ(rq[0].to, n2 - 1) << "up to the last announced";
+  EXPECT_TRUE(rep.gaps(t0 + 4s).empty()) << "not asked again at once";
+  EXPECT_EQ(rep.gaps(t0 + 7s).size(), 1u) << "asked again after another 3 s";
+  for (const auto& e : held_back) rep.apply(item(e, 1));
+  EXPECT_EQ(rep.graph().numActive(2), n2);
+  EXPECT_TRUE(rep.gaps(t0 + 20s).empty());
+  EXPECT_TRUE(rep.holdsEverything());
+}
+
+std::vector<fusion::Sim3d> estimates(const fusion::SwarmGraph& g) {
+  std::vector<fusion::Sim3d> out;
+  for (fusion::AgentId a : g.agentIds())
+    for (const auto& [t, S] : g.trajectory(a)) out.push_back(S);
+  return out;
+}
+
+bool bitEqual(const fusion::Sim3d& a, const fusion::Sim3d& b) {
+  double pa[7], pb[7];
+  a.toParams(pa);
+  b.toParams(pb);
+  return std::memcmp(pa, pb, sizeof pa) == 0;
+}
+
+TEST(Replica, JournalsWhatItTakesAndARestartEndsWhereAnUninterruptedRunDoes) {
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  const fs::path dir = fs::temp_directory_path() / ("covor_replica_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  const std::string path = (dir / "journal.covor").string();
+  const std::uint64_t fp = journalFingerprint(1, s.setups, s.anchors, "replica test");
+
+  // The reference: every event, without interruption.
+  Replica whole(cfg, s.setups, s.anchors, nullptr, quietLog());
+  for (const auto& e : s.events)
+    if (whole.apply(item(e, 1))) whole.fuse();
+  EXPECT_EQ(whole.finish(false, true), "canonical");
+
+  // The first run takes 60 % of the events, each of them twice, and some
+  // that cannot be; it is killed (its journal flushed as after each cycle).
+  const std::size_t cut = s.events.size() * 6 / 10;
+  std::size_t taken = 0;
+  {
+    JournalLoad load;
+    JournalWriter jw(path, 1, fp, 100.0, &load);
+    ASSERT_TRUE(load.created);
+    Replica first(cfg, s.setups, s.anchors, &jw, quietLog());
+    for (std::size_t i = 0; i < cut; ++i) {
+      const FusionItem it = item(s.events[i], 1);
+      const fusion::AddResult verdict = std::visit([&](const auto& m) { return first.graph().check(m); }, *wireForm(it));
+      taken += verdict.ok() && verdict.status != fusion::AddResult::Status::kDuplicate ? 1 : 0;
+      if (first.apply(it)) first.fuse();
+      first.apply(it);  // a resend: a duplicate, not journalled again
+    }
+    first.apply({fusion::InterRangeMeasurement{1, 2, 10.0, std::nan(""), 0.1}, false, 2});  // rejected
+    first.apply({fusion::AnchorRangeMeasurement{2, 77, 10.0, 30.0, 0.1}, false, 2});        // unknown anchor
+    first.flushJournal(true);
+    EXPECT_GT(first.graph().counters().duplicates, cut / 2);
+    EXPECT_EQ(first.graph().counters().rejected[static_cast<std::size_t>(fusion::Reject::kNonFinite)], 1u);
+    EXPECT_EQ(jw.recordsWritten(), taken)
+        << "what the graph took or holds until its keyframes arrive; no duplicate, no rejection";
+  }
+
+  // The restart: the journal, and the rest of the events arriving during its solve.
+  JournalLoad load;
+  JournalWriter jw(path, 1, fp, 100.0, &load);
+  ASSERT_FALSE(load.created);
+  const std::size_t restored = load.entries.size();
+  std::deque<FusionItem> rest;
+  for (std::size_t i = cut; i < s.events.size(); ++i) rest.push_back(item(s.events[i], 1));
+  const std::size_t n_rest = rest.size();
+  Replica again(cfg, s.setups, s.anchors, &jw, quietLog());
+  const Replica::Restored r = again.restore(load.entries, [&]() -> std::optional<FusionItem> {
+    if (rest.empty()) return std::nullopt;
+    FusionItem it = rest.front();
+    rest.pop_front();
+    return it;
+  });
+  EXPECT_EQ(r.solve, "canonical");
+  EXPECT_EQ(r.arrivals, n_rest) << "everything arrived during the solve";
+  EXPECT_EQ(again.finish(false, true), "canonical");
+  EXPECT_GT(jw.recordsWritten(), n_rest / 2) << "the arrivals are journalled";
+  EXPECT_EQ(again.graph().numActiveTotal(), whole.graph().numActiveTotal());
+  const auto a = estimates(again.graph()), b = estimates(whole.graph());
+  ASSERT_EQ(a.size(), b.size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) differ += bitEqual(a[i], b[i]) ? 0 : 1;
+  EXPECT_EQ(differ, 0u) << "the canonical solution of the same measurements, bit for bit";
+
+  // A third start holds everything: the first run's records and the arrivals.
+  {
+    JournalLoad third;
+    JournalWriter j3(path, 1, fp, 100.0, &third);
+    EXPECT_EQ(third.entries.size(), restored + jw.recordsWritten());
+    Replica check(cfg, s.setups, s.anchors, nullptr, quietLog());
+    for (const auto& e : third.entries)
+      check.apply({std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from});
+    EXPECT_EQ(check.graph().numActiveTotal(), whole.graph().numActiveTotal());
+  }
+  fs::remove_all(dir);
+}
+
+double unixNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
+  const Scenario s = threeAgents();
+  AgentConfig c1 = agentOne(), c2 = agentOne();
+  c2.agent_id = 2;
+  for (AgentConfig* c : {&c1, &c2}) {
+    c->flush_period_s = 0.01;
+    c->status_period_s = 0.05;
+  }
+  net::Participant p1(128, net::loopbackConfig()), p2(128, net::loopbackConfig());
+  LinkLedger l1, l2;
+  SwarmLink a1(p1, c1, s.setups, l1, unixNow, quietLog());
+  SwarmLink a2(p2, c2, s.setups, l2, unixNow, quietLog());
+  // Agent 1 publishes what it measured, every key twice (a restart's journal, then its source).
+  std::uint32_t n_kf = 0, n_ir = 0, n_ar = 0;
+  for (int pass = 0; pass < 2; ++pass)
+    for (const auto& e : s.events) {
+      const FusionItem it = item(e, 1);
+      if (!it.own) continue;
+      if (pass == 0) {
+        n_kf += e.kind == Event::Kind::kKeyframe ? 1 : 0;
+        n_ir += e.kind == Event::Kind::kInterRange ? 1 : 0;
+        n_ar += e.kind == Event::Kind::kAnchorRange ? 1 : 0;
+      }
+      std::visit(
+          [&](const auto& v) {
+            if constexpr (!std::is_same_v<std::decay_t<decltype(v)>, PeerStatus>) a1.publish(v);
+          },
+          it.value);
+    }
+  ASSERT_GT(n_kf, 20u);
+  ASSERT_GT(n_ir, 0u);
+  std::map<std::uint32_t, int> kf_seen;  // at agent 2, by id
+  std::size_t ranges_seen = 0;
+  std::optional<PeerStatus> last1;
+  const auto sink2 = [&](FusionItem it) {
+    if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&it.value)) {
+      EXPECT_EQ(it.from, 1u);
+      EXPECT_FALSE(it.own);
+      ++kf_seen[kf->id];
+    } else if (const auto* st = std::get_if<PeerStatus>(&it.value)) {
+      last1 = *st;
+    } else {
+      ++ranges_seen;
+    }
+  };
+  const auto sink1 = [&](FusionItem it) { EXPECT_TRUE(std::holds_alternative<PeerStatus>(it.value)); };
+  const auto pump = [&](const std::function<bool()>& until, std::chrono::seconds limit = 20s) {
+    const auto end = std::chrono::steady_clock::now() + limit;
+    while (std::chrono::steady_clock::now() < end && !until()) {
+      a1.flushIfDue({true, false});
+      a2.flushIfDue({false, false});
+      a1.receive(0.01, sink1);
+      a2.receive(0.01, sink2);
+    }
+    return until();
+  };
+  ASSERT_TRUE(pump([&] {
+    return kf_seen.size() == n_kf && ranges_seen == n_ir + n_ar && last1 && last1->keyframes == n_kf &&
+           l1.snapshot().clocks.count(2) && l2.snapshot().clocks.count(1);
+  })) << kf_seen.size() << " of " << n_kf << " keyframes, " << ranges_seen << " ranges";
+  for (const auto& [id, n] : kf_seen) EXPECT_EQ(n, 1) << "keyframe " << id << " went out once";
+  EXPECT_EQ(last1->inter_ranges, n_ir);
+  EXPECT_EQ(last1->anchor_ranges, n_ar);
+  EXPECT_TRUE(last1->done);
+  EXPECT_FALSE(last1->complete);
+  const auto t1 = l1.snapshot();
+  EXPECT_EQ(t1.published_keyframes, n_kf);
+  EXPECT_EQ(t1.topics.at("keyframes").samples_out, n_kf);
+  EXPECT_EQ(t1.topics.at("keyframes").bytes_out, n_kf * net::kKeyframeCdrBytes);
+  // One host, one clock: each offset is within its uncertainty.
+  const auto t2 = l2.snapshot();
+  for (const net::ClockEstimate* t : {&t1.clocks.at(2), &t2.clocks.at(1)}) {
+    std::printf("clock offset %+.3f ms +- %.3f ms\n", t->offset_s * 1e3, t->uncertainty_s * 1e3);
+    EXPECT_LE(std::abs(t->offset_s), t->uncertainty_s + 1e-6);
+  }
+
+  // Agent 2 lost keyframes 3..5 (say): agent 1 sends them again on request.
+  kf_seen.clear();
+  a2.requestRepair({1, 3, 5});
+  ASSERT_TRUE(pump([&] { return kf_seen.size() == 3; }));
+  EXPECT_EQ(kf_seen.begin()->first, 3u);
+  EXPECT_EQ(kf_seen.rbegin()->first, 5u);
+  EXPECT_EQ(l1.snapshot().topics.at("repair").samples_in, 1u);
+  // A repair asked of another agent is not served by agent 1.
+  kf_seen.clear();
+  a2.requestRepair({3, 0, 10});
+  pump([&] { return !kf_seen.empty(); }, 1s);
+  EXPECT_TRUE(kf_seen.empty());
+  // Leaving, agent 1 says at once that it is complete.
+  a1.leave({true, true});
+  ASSERT_TRUE(pump([&] { return last1 && last1->complete; }));
+}
+
+}  // namespace
+}  // namespace covor::agent
