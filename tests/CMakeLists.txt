@@ -81,7 +81,7 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 123 Messages.EachSwarmMessageHasTheWireSizeDocumented, 124
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
 # swarm_two_hosts, 127 restore_window_test.sh, 128
-# SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs.
+# SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
@@ -97,8 +97,11 @@ add_test(NAME swarm_secure_insider COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_tes
          ${PROJECT_BINARY_DIR} insider --agents 3 --rate 20 --domain 110 --secure --rogue 6 --rogue-as 2)
 add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} clock --agents 3 --rate 20 --domain 125 --clock-offset 3:0.01)
+# Every agent's DDS drops a fifth of the datagrams it sends (Cyclone's XmitLossiness).
+add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} lossy --agents 3 --rate 20 --domain 129 --loss 200)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
-                     swarm_secure_insider swarm_clock_offset PROPERTIES
+                     swarm_secure_insider swarm_clock_offset swarm_lossy_network PROPERTIES
                      TIMEOUT 600 RUN_SERIAL TRUE)
 # Two robots on two "hosts" (network namespaces and a veth pair, as root):
 # dds_network with unicast peers and with multicast, nothing over loopback (126).

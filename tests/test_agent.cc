@@ -244,6 +244,11 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"scenario\": {\"gt\": \"/nope.txt\"}}"), "/scenario/gt");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": -2, " + scen + "}"), "/rate");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"colour\": 1, " + scen + "}"), "/colour");
+  // A configuration fragment for Cyclone: XML, and no comma (Cyclone's list separator).
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"Tracing on\", " + scen + "}"), "/dds_config_extra");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"  \", " + scen + "}"), "/dds_config_extra");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"<CycloneDDS>a,b</CycloneDDS>\", " + scen + "}"),
+            "/dds_config_extra");
   EXPECT_EQ(errorPath("{\"agent_id\": 1}"), "/");  // the root: neither "scenario" nor "swarm"
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
                       "\"/dev/ttyACM0\", \"baud\": 12345}}"),

@@ -67,13 +67,25 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
 AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
-  root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
+  root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
                   "status_period_s", "flush_period_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
   c.domain_id = static_cast<std::uint32_t>(root.integer("domain_id", 0, 0, 232));
   c.dds_config = root.string("dds_config", "");
+  c.dds_config_extra = root.string("dds_config_extra", "");
+  if (!c.dds_config_extra.empty()) {
+    // Cyclone takes a comma-separated list of configurations, each XML or a
+    // file:// URI; a fragment is one more element of that list.
+    const auto first = c.dds_config_extra.find_first_not_of(" \t\r\n");
+    if (first == std::string::npos || c.dds_config_extra.compare(first, 11, "<CycloneDDS") != 0)
+      throw ConfigError(root.pathOf("dds_config_extra"),
+                        "expected an XML fragment <CycloneDDS><Domain id=\"any\">...</Domain></CycloneDDS>");
+    if (c.dds_config_extra.find(',') != std::string::npos)
+      throw ConfigError(root.pathOf("dds_config_extra"),
+                        "a comma would split it into two configurations (Cyclone's list separator)");
+  }
   c.dds_participants = root.integer("dds_participants", c.dds_participants, 2, 120);
   c.dds_multicast = root.boolean("dds_multicast", c.dds_multicast);
   if (root.has("dds_network")) {

@@ -378,9 +378,12 @@ void AgentNode::Impl::openJournal() {
 }
 
 void AgentNode::Impl::openDds() {
-  const std::string xml = !cfg.dds_config.empty() ? cfg.dds_config
-                          : cfg.dds_network       ? net::networkConfig(*cfg.dds_network)
-                                                  : net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast);
+  const std::string base = !cfg.dds_config.empty() ? cfg.dds_config
+                           : cfg.dds_network       ? net::networkConfig(*cfg.dds_network)
+                                                   : net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast);
+  // Cyclone merges a comma-separated list of configurations, later ones winning.
+  const std::string xml = cfg.dds_config_extra.empty() ? base : base + "," + cfg.dds_config_extra;
+  if (!cfg.dds_config_extra.empty()) log->info("DDS configuration extended by dds_config_extra");
   if (cfg.dds_network)
     log->info("DDS on {} ({})", cfg.dds_network->interface,
               cfg.dds_network->multicast ? "multicast" : std::to_string(cfg.dds_network->peers.size()) + " peer addresses");
@@ -518,7 +521,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
     nlohmann::json tj;
     for (const auto& [name, t] : traffic.topics)
       tj[name] = {{"samples_out", t.samples_out}, {"bytes_out", t.bytes_out}, {"samples_in", t.samples_in},
-                  {"bytes_in", t.bytes_in}};
+                  {"bytes_in", t.bytes_in}, {"write_failures", t.write_failures}};
     j["traffic"] = tj;
     j["malformed_messages"] = traffic.malformed;
     j["foreign_id_samples"] = traffic.foreign;

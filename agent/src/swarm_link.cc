@@ -18,6 +18,11 @@ void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
   }
 }
 
+void LinkLedger::countWriteFailure(const char* topic) {
+  std::lock_guard<std::mutex> lk(m_);
+  ++s_.topics[topic].write_failures;
+}
+
 void LinkLedger::countMalformed() {
   std::lock_guard<std::mutex> lk(m_);
   ++s_.malformed;
@@ -106,40 +111,53 @@ bool SwarmLink::foreign(const Readers& r, const M& m) {
 }
 
 void SwarmLink::publish(const NetOutput& o) {
+  // After a refused write, later ones wait behind it: the order of the own
+  // keyframes on the wire stays the order of their ids.
+  if (!retry_.empty() || !write(o)) retry_.push_back(o);
+}
+
+bool SwarmLink::write(const NetOutput& o) {
   bool sent = false;
   if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&o)) {
     const auto m = net::toMsg(*kf);
-    if (sent_kf_.count(m.id)) return;
-    if (w_kf_.write(&m)) {
-      sent_kf_[m.id] = m;
-      ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
-      sent = true;
+    if (sent_kf_.count(m.id)) return true;
+    if (!w_kf_.write(&m)) {
+      ledger_.countWriteFailure("keyframes");
+      return false;
     }
+    sent_kf_[m.id] = m;
+    ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
+    sent = true;
   } else if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&o)) {
     auto m = net::toMsg(*ir);
     m.publisher = me_;
     const auto key = std::make_tuple(0, std::min<std::uint32_t>(m.agent_a, m.agent_b),
                                      std::max<std::uint32_t>(m.agent_a, m.agent_b), m.t_us);
-    if (sent_ranges_.count(key)) return;
-    if (w_ir_.write(&m)) {
-      sent_ranges_.insert(key);
-      ledger_.count("inter_ranges", true, net::kInterRangeCdrBytes);
-      ++pub_inter_;
-      sent = true;
+    if (sent_ranges_.count(key)) return true;
+    if (!w_ir_.write(&m)) {
+      ledger_.countWriteFailure("inter_ranges");
+      return false;
     }
+    sent_ranges_.insert(key);
+    ledger_.count("inter_ranges", true, net::kInterRangeCdrBytes);
+    ++pub_inter_;
+    sent = true;
   } else if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&o)) {
     auto m = net::toMsg(*ar);
     m.publisher = me_;
     const auto key = std::make_tuple(1, std::uint32_t{m.agent}, std::uint32_t{m.anchor}, m.t_us);
-    if (sent_ranges_.count(key)) return;
-    if (w_ar_.write(&m)) {
-      sent_ranges_.insert(key);
-      ledger_.count("anchor_ranges", true, net::kAnchorRangeCdrBytes);
-      ++pub_anchor_;
-      sent = true;
+    if (sent_ranges_.count(key)) return true;
+    if (!w_ar_.write(&m)) {
+      ledger_.countWriteFailure("anchor_ranges");
+      return false;
     }
+    sent_ranges_.insert(key);
+    ledger_.count("anchor_ranges", true, net::kAnchorRangeCdrBytes);
+    ++pub_anchor_;
+    sent = true;
   }
   if (sent) ledger_.published(static_cast<std::uint32_t>(sent_kf_.size()), pub_inter_, pub_anchor_);
+  return true;
 }
 
 void SwarmLink::requestRepair(const RepairRequest& r) {
@@ -148,7 +166,10 @@ void SwarmLink::requestRepair(const RepairRequest& r) {
   m.target = static_cast<std::uint16_t>(r.target);
   m.from_id = r.from;
   m.to_id = r.to;
-  if (w_rp_.write(&m)) ledger_.count("repair", true, net::kRepairCdrBytes);
+  if (w_rp_.write(&m))
+    ledger_.count("repair", true, net::kRepairCdrBytes);
+  else
+    ledger_.countWriteFailure("repair");  // the replica asks again while the gap stays
 }
 
 void SwarmLink::sendStatus(const Announcement& a) {
@@ -158,7 +179,7 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.keyframes = static_cast<std::uint32_t>(sent_kf_.size());
   s.inter_ranges = pub_inter_;
   s.anchor_ranges = pub_anchor_;
-  s.done = a.done;
+  s.done = a.done && retry_.empty();  // not done while a refused write waits
   s.complete = a.complete;
   if (const auto e = echoes_.next()) {
     s.echo_agent = static_cast<std::uint16_t>(e->peer);
@@ -166,7 +187,10 @@ void SwarmLink::sendStatus(const Announcement& a) {
     s.echo_rx_us = e->t2_us;
   }
   s.t_us = net::toMicros(swarm_now_());
-  if (w_st_.write(&s)) ledger_.count("status", true, net::kStatusCdrBytes);
+  if (w_st_.write(&s))
+    ledger_.count("status", true, net::kStatusCdrBytes);
+  else
+    ledger_.countWriteFailure("status");  // the next one follows after status_period_s
 }
 
 void SwarmLink::flushAll() {
@@ -175,6 +199,7 @@ void SwarmLink::flushAll() {
 
 void SwarmLink::flushIfDue(const Announcement& a, Clock::time_point now) {
   if (now - last_flush_ < std::chrono::duration<double>(cfg_.flush_period_s)) return;
+  while (!retry_.empty() && write(retry_.front())) retry_.pop_front();
   if (now - last_status_ >= std::chrono::duration<double>(cfg_.status_period_s)) sendStatus(a);
   last_flush_ = now;
   flushAll();
@@ -234,16 +259,20 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
       if (foreign(r, m) || m.target != me_) continue;
       ledger_.count("repair", false, net::kRepairCdrBytes);
       for (auto it = sent_kf_.lower_bound(m.from_id); it != sent_kf_.end() && it->first <= m.to_id; ++it)
-        if (w_kf_.write(&it->second)) ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
+        if (w_kf_.write(&it->second))
+          ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
+        else
+          ledger_.countWriteFailure("keyframes");  // the peer asks again
       w_kf_.flush();
     }
   }
 }
 
 void SwarmLink::leave(const Announcement& a) {
+  while (!retry_.empty() && write(retry_.front())) retry_.pop_front();
   sendStatus(a);
   flushAll();
-  dds_wait_for_acks(w_st_.get(), DDS_SECS(1));
+  dds_wait_for_acks(w_st_.get(), DDS_SECS(5));
 }
 
 }  // namespace covor::agent

@@ -20,6 +20,10 @@ struct AgentConfig {
   std::uint32_t domain_id = 0;
   /// Cyclone's configuration (XML, or file:///path.xml); empty = dds_network, or the loopback default.
   std::string dds_config;
+  /// Cyclone configuration layered over the one above (an XML fragment
+  /// `<CycloneDDS><Domain id="any">...</Domain></CycloneDDS>`; its settings
+  /// win): tracing, socket buffers, or a loss drill (docs/messages.md).
+  std::string dds_config_extra;
   /// The robot's network ("dds_network": interface, peers or multicast); none = loopback only.
   std::optional<net::NetworkConfig> dds_network;
   int dds_participants = 20;  ///< MaxAutoParticipantIndex of the default configuration

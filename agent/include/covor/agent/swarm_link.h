@@ -10,6 +10,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <map>
 #include <memory>
@@ -43,6 +44,7 @@ class LinkLedger {
     std::uint32_t published_keyframes = 0, published_inter = 0, published_anchor = 0;
   };
   void count(const char* topic, bool out, std::size_t bytes);
+  void countWriteFailure(const char* topic);
   void countMalformed();
   void countForeign();
   void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
@@ -74,8 +76,12 @@ class SwarmLink {
   SwarmLink& operator=(const SwarmLink&) = delete;
 
   /// Publishes an own measurement; a key already published (a restart's
-  /// journal, then its source again) is not sent twice.
+  /// journal, then its source again) is not sent twice. A write that DDS
+  /// refuses is counted and tried again at each flush, in order, so that no
+  /// measurement is lost and the announced counts stay counts of what went out.
   void publish(const NetOutput& o);
+  /// Own measurements waiting for a write that DDS refused.
+  std::size_t waitingToBeWritten() const { return retry_.size(); }
   /// Asks a peer to publish some of its keyframes again.
   void requestRepair(const RepairRequest& r);
   /// Batched writes go out every flush_period_s; a status that is due
@@ -90,11 +96,14 @@ class SwarmLink {
   /// Leaving: a last status, so that the peers learn at once that this agent
   /// is done and complete (else the last one to complete would leave without
   /// having said so, and its peers would wait out linger_s), flushed and
-  /// acknowledged by the readers within 1 s.
+  /// acknowledged by the readers within 5 s (a lossy radio may need a few
+  /// retransmissions; a peer that died before its lease ran out costs the wait).
   void leave(const Announcement& a);
 
  private:
   struct Readers;
+  /// False when DDS refused the write (counted); true when sent or sent before.
+  bool write(const NetOutput& o);
   void sendStatus(const Announcement& a);
   void clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us);
   template <typename M>
@@ -117,6 +126,7 @@ class SwarmLink {
   std::map<std::uint32_t, covor_msg_KeyframeMsg> sent_kf_;
   std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>> sent_ranges_;
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
+  std::deque<NetOutput> retry_;  ///< refused writes, oldest first
   Clock::time_point last_status_, last_flush_;
   // Clock offsets: each status answers one peer's, and the answers to ours
   // give each peer's offset (net/clock_sync.h).

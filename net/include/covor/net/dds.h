@@ -111,6 +111,7 @@ class Qos {
 /// measured separately, see docs/messages.md).
 struct TopicTraffic {
   std::uint64_t samples_out = 0, bytes_out = 0, samples_in = 0, bytes_in = 0;
+  std::uint64_t write_failures = 0;  ///< writes DDS refused (e.g. its history full past max_blocking_time)
 };
 
 /// DDS Security credentials of one participant (files in PEM, and the
