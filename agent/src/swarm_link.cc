@@ -81,6 +81,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       w_ar_(pp, t_ar_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_st_(pp, t_st_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_rp_(pp, t_rp_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      w_kf_repair_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       last_status_(Clock::now() - std::chrono::hours(1)),
       last_flush_(Clock::now()) {
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
@@ -194,7 +195,7 @@ void SwarmLink::sendStatus(const Announcement& a) {
 }
 
 void SwarmLink::flushAll() {
-  for (auto* w : {&w_st_, &w_kf_, &w_ir_, &w_ar_, &w_rp_}) w->flush();
+  for (auto* w : {&w_st_, &w_kf_, &w_ir_, &w_ar_, &w_rp_, &w_kf_repair_}) w->flush();
 }
 
 void SwarmLink::flushIfDue(const Announcement& a, Clock::time_point now) {
@@ -259,11 +260,11 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
       if (foreign(r, m) || m.target != me_) continue;
       ledger_.count("repair", false, net::kRepairCdrBytes);
       for (auto it = sent_kf_.lower_bound(m.from_id); it != sent_kf_.end() && it->first <= m.to_id; ++it)
-        if (w_kf_.write(&it->second))
+        if (w_kf_repair_.write(&it->second))
           ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
         else
           ledger_.countWriteFailure("keyframes");  // the peer asks again
-      w_kf_.flush();
+      w_kf_repair_.flush();
     }
   }
 }

@@ -118,6 +118,10 @@ class SwarmLink {
   net::Qos qos_, own_qos_;
   net::Topic t_kf_, t_ir_, t_ar_, t_st_, t_rp_;
   net::Writer w_kf_, w_ir_, w_ar_, w_st_, w_rp_;
+  /// Keyframes sent again on a peer's request: a writer of their own, whose
+  /// samples are not held up behind a gap in w_kf_'s reliable, in-order stream
+  /// (the gap the peer is asking about).
+  net::Writer w_kf_repair_;
   std::vector<std::unique_ptr<net::Qos>> peer_qos_;
   std::vector<std::unique_ptr<Readers>> readers_;
   std::unique_ptr<net::WaitSet> ws_;
