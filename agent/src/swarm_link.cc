@@ -117,8 +117,22 @@ void SwarmLink::publish(const NetOutput& o) {
   if (!retry_.empty() || !write(o)) retry_.push_back(o);
 }
 
+template <typename Msg>
+bool SwarmLink::writeRange(net::Writer& w, const Msg& m, const RangeKey& key, const char* topic, std::size_t bytes,
+                           std::uint32_t& published) {
+  if (sent_ranges_.count(key)) return true;
+  if (!w.write(&m)) {
+    ledger_.countWriteFailure(topic);
+    return false;
+  }
+  sent_ranges_.insert(key);
+  ledger_.count(topic, true, bytes);
+  ++published;
+  ledger_.published(static_cast<std::uint32_t>(sent_kf_.size()), pub_inter_, pub_anchor_);
+  return true;
+}
+
 bool SwarmLink::write(const NetOutput& o) {
-  bool sent = false;
   if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&o)) {
     const auto m = net::toMsg(*kf);
     if (sent_kf_.count(m.id)) return true;
@@ -128,37 +142,20 @@ bool SwarmLink::write(const NetOutput& o) {
     }
     sent_kf_[m.id] = m;
     ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
-    sent = true;
-  } else if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&o)) {
+    ledger_.published(static_cast<std::uint32_t>(sent_kf_.size()), pub_inter_, pub_anchor_);
+    return true;
+  }
+  if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&o)) {
     auto m = net::toMsg(*ir);
     m.publisher = me_;
-    const auto key = std::make_tuple(0, std::min<std::uint32_t>(m.agent_a, m.agent_b),
-                                     std::max<std::uint32_t>(m.agent_a, m.agent_b), m.t_us);
-    if (sent_ranges_.count(key)) return true;
-    if (!w_ir_.write(&m)) {
-      ledger_.countWriteFailure("inter_ranges");
-      return false;
-    }
-    sent_ranges_.insert(key);
-    ledger_.count("inter_ranges", true, net::kInterRangeCdrBytes);
-    ++pub_inter_;
-    sent = true;
-  } else if (const auto* ar = std::get_if<fusion::AnchorRangeMeasurement>(&o)) {
-    auto m = net::toMsg(*ar);
-    m.publisher = me_;
-    const auto key = std::make_tuple(1, std::uint32_t{m.agent}, std::uint32_t{m.anchor}, m.t_us);
-    if (sent_ranges_.count(key)) return true;
-    if (!w_ar_.write(&m)) {
-      ledger_.countWriteFailure("anchor_ranges");
-      return false;
-    }
-    sent_ranges_.insert(key);
-    ledger_.count("anchor_ranges", true, net::kAnchorRangeCdrBytes);
-    ++pub_anchor_;
-    sent = true;
+    const RangeKey key{0, std::min<std::uint32_t>(m.agent_a, m.agent_b), std::max<std::uint32_t>(m.agent_a, m.agent_b),
+                       m.t_us};
+    return writeRange(w_ir_, m, key, "inter_ranges", net::kInterRangeCdrBytes, pub_inter_);
   }
-  if (sent) ledger_.published(static_cast<std::uint32_t>(sent_kf_.size()), pub_inter_, pub_anchor_);
-  return true;
+  auto m = net::toMsg(std::get<fusion::AnchorRangeMeasurement>(o));
+  m.publisher = me_;
+  return writeRange(w_ar_, m, RangeKey{1, m.agent, m.anchor, m.t_us}, "anchor_ranges", net::kAnchorRangeCdrBytes,
+                    pub_anchor_);
 }
 
 void SwarmLink::requestRepair(const RepairRequest& r) {

@@ -102,8 +102,12 @@ class SwarmLink {
 
  private:
   struct Readers;
+  using RangeKey = std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>;  ///< (kind, ends, t_us)
   /// False when DDS refused the write (counted); true when sent or sent before.
   bool write(const NetOutput& o);
+  template <typename Msg>
+  bool writeRange(net::Writer& w, const Msg& m, const RangeKey& key, const char* topic, std::size_t bytes,
+                  std::uint32_t& published);
   void sendStatus(const Announcement& a);
   void clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us);
   template <typename M>
@@ -128,7 +132,7 @@ class SwarmLink {
   // What went out, by key: for repairs, and so that a key goes out once and
   // the announced counts are counts of distinct keys.
   std::map<std::uint32_t, covor_msg_KeyframeMsg> sent_kf_;
-  std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>> sent_ranges_;
+  std::set<RangeKey> sent_ranges_;
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
   std::deque<NetOutput> retry_;  ///< refused writes, oldest first
   Clock::time_point last_status_, last_flush_;
