@@ -91,11 +91,8 @@ struct AgentNode::Impl {
   JournalLoad journal_load;
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
-  /// How a restart solved what the journal held: "canonical", or "in_order"
-  /// beyond whole_graph_max_keyframes (status.json journal.restore_solve), and in how long.
-  std::string restore_solve = "none";
-  double restore_ms = 0.0;
-  std::size_t restore_arrivals = 0;  ///< samples that arrived during that solve (journalled at once)
+  /// How a restart solved what the journal held (status.json journal.restore_*).
+  Replica::Restored restored;
   std::optional<fusion::KeyframeMeasurement> resume_kf;  ///< own last journalled keyframe
   double resume_spacing = 1.0;                            ///< [L units] before it
   std::map<fusion::KeyframeId, fusion::Sim3d> restored_own_poses;  ///< S_L_Ck (for the VO's corrections)
@@ -494,9 +491,9 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                     {"records_lost", journal->recordsLost()},
                     {"bytes", journal->bytes()},
                     {"restored", journal_restored},
-                    {"restore_solve", restore_solve},
-                    {"restore_ms", restore_ms},
-                    {"restore_arrivals", restore_arrivals},
+                    {"restore_solve", restored.solve},
+                    {"restore_ms", restored.ms},
+                    {"restore_arrivals", restored.arrivals},
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
                     {"error", journal->error()}};
@@ -610,10 +607,7 @@ void AgentNode::Impl::fusionLoop() {
   // A restart: what the journal holds first (openJournal queued our own for
   // publishing again); what arrives during its solve is journalled at once.
   if (!journal_load.entries.empty()) {
-    const Replica::Restored r = rep.restore(journal_load.entries, [this] { return fusion_q.pop(0ms); });
-    restore_arrivals = r.arrivals;
-    restore_solve = r.solve;
-    restore_ms = r.ms;
+    restored = rep.restore(journal_load.entries, [this] { return fusion_q.pop(0ms); });
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
   }
