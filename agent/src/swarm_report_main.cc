@@ -172,6 +172,24 @@ int main(int argc, char** argv) {
                   pairs.size(), worst, worst_unc, beyond);
     }
 
+    // Loss and its remedies (docs/messages.md, "Loss"): repairs asked, keyframes
+    // sent again to serve them, and writes that DDS refused (retried).
+    {
+      double repairs = 0, kf_sent = 0, kf_published = 0, refused = 0;
+      for (const auto& [k, st] : statuses) {
+        const auto& tr = st.at("traffic");
+        if (tr.contains("repair")) repairs += tr.at("repair").at("samples_out").get<double>();
+        if (tr.contains("keyframes")) kf_sent += tr.at("keyframes").at("samples_out").get<double>();
+        kf_published += st.at("published").at("keyframes").get<double>();
+        for (const auto& [topic, t] : tr.items()) refused += t.value("write_failures", 0.0);
+      }
+      report["network"] = {{"repair_requests", repairs},
+                           {"keyframes_sent_again", kf_sent - kf_published},
+                           {"writes_refused", refused}};
+      std::printf("network: %.0f repair requests, %.0f keyframes sent again, %.0f writes refused by DDS\n", repairs,
+                  kf_sent - kf_published, refused);
+    }
+
     // Bandwidth: payload counts from every agent's status, wire bytes measured.
     std::map<std::string, std::pair<double, double>> topics;  // samples, bytes (out)
     double kfs_total = 0;
