@@ -164,7 +164,7 @@ std::vector<fusion::Sim3d> estimates(const fusion::SwarmGraph& g) {
 }
 
 bool bitEqual(const fusion::Sim3d& a, const fusion::Sim3d& b) {
-  double pa[7], pb[7];
+  double pa[fusion::Sim3d::kNumParameters], pb[fusion::Sim3d::kNumParameters];
   a.toParams(pa);
   b.toParams(pb);
   return std::memcmp(pa, pb, sizeof pa) == 0;
