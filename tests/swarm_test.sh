@@ -66,6 +66,12 @@ elif "--rogue" in args:
         pending = s["counters"]["pending"]
         check(pending >= 1000, "%s: %d far-future ranges wait in the buffer" % (f, pending))
     check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
+if "--loss" in args:
+    # Loss is mended by DDS's retransmissions and the replicas' repairs; no
+    # write may have been refused (their retry is not what this drill tests).
+    n = r["network"]
+    print("network: %d repair requests, %d keyframes sent again" % (n["repair_requests"], n["keyframes_sent_again"]))
+    check(n["writes_refused"] == 0, "no write refused by DDS (%d)" % n["writes_refused"])
 if "--kill-restart" in args:
     # The restarted agent started from its journal (what it had received
     # before the kill), then its peers and its own sources sent it again.
