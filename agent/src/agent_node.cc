@@ -63,6 +63,9 @@ struct AgentNode::Impl {
 
   std::thread odo_thread, rng_thread, net_thread, fusion_thread, cam_thread;
   std::unique_ptr<net::Participant> pp;  ///< opened by start(), before the threads
+  /// The swarm's topics, opened by start() (a refusal throws there, not in a
+  /// thread); then the network thread's alone.
+  std::unique_ptr<SwarmLink> swarm_link;
   std::unique_ptr<vo::FrameSource> frames;  ///< "images" and "video" odometry
   // "camera" odometry: the camera thread grabs, the VO takes the newest frame.
   std::unique_ptr<vo::LiveCamera> live_cam;
@@ -389,6 +392,7 @@ void AgentNode::Impl::openDds() {
               "not be found");
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
+  swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log);
   if (cfg.pose_output.enabled) {
     pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
                                                  cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,
@@ -414,7 +418,7 @@ void AgentNode::Impl::poseLoop() {
 }
 
 void AgentNode::Impl::netLoop() {
-  SwarmLink link(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log);
+  SwarmLink& link = *swarm_link;
   const auto announcement = [this] {
     return Announcement{odo_done.load() && rng_done.load() && net_q.size() == 0, self_complete.load()};
   };

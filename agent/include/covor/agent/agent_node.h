@@ -25,7 +25,8 @@ class AgentNode {
 
   /// Starts the threads; returns when the node is set up (DDS up, sources open).
   /// Throws (net::DdsError, std::runtime_error) when DDS refuses the
-  /// configuration or the security credentials, or a source cannot open.
+  /// configuration, the security credentials or the swarm's topics and
+  /// endpoints, or a source cannot open.
   void start();
   /// Asks every thread to stop (signal handler path); outputs are flushed.
   void requestStop();
