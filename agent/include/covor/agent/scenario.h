@@ -7,9 +7,8 @@
 // frame L_k is its own first pose; S_G_Lk is known (as the paper assumes).
 #pragma once
 
-#include <map>
-
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
