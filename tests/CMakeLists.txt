@@ -58,6 +58,8 @@ covor_warnings(covor-rogue-peer)
 
 covor_test(test_clock_sync test_clock_sync.cc)
 target_link_libraries(test_clock_sync PRIVATE covor::net)
+covor_test(test_peer_liveness test_peer_liveness.cc)
+target_link_libraries(test_peer_liveness PRIVATE covor::net)
 
 covor_test(test_ceres_log test_ceres_log.cc)
 target_link_libraries(test_ceres_log PRIVATE covor::agent)

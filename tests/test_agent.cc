@@ -246,6 +246,8 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"colour\": 1, " + scen + "}"), "/colour");
   // A configuration fragment for Cyclone: XML, and no comma (Cyclone's list separator).
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"Tracing on\", " + scen + "}"), "/dds_config_extra");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"peer_silence_s\": 1.5, " + scen + "}"), "/peer_silence_s");  // <= status_period_s
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"peer_silence_s\": -3, " + scen + "}"), "/peer_silence_s");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"  \", " + scen + "}"), "/dds_config_extra");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"<CycloneDDS>a,b</CycloneDDS>\", " + scen + "}"),
             "/dds_config_extra");

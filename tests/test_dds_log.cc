@@ -38,3 +38,32 @@ TEST(DdsLogRoute, TextAndLevel) {
   EXPECT_EQ(covor::agent::DdsLogRoute::level(4u), spdlog::level::warn);
   EXPECT_EQ(covor::agent::DdsLogRoute::level(8u), spdlog::level::info);
 }
+
+TEST(RepeatFilter, OneOfAKindPerWindowAndTheRestCounted) {
+  using covor::agent::RepeatFilter;
+  EXPECT_EQ(RepeatFilter::kind("ddsi_udp_conn_write to udp/10.213.47.2:39911 failed with retcode -1"),
+            "ddsi_udp_conn_write to udp/#.#.#.#:# failed with retcode -#");
+  RepeatFilter f(10.0, 3);
+  const std::string a = "ddsi_udp_conn_write to udp/10.0.0.2:7410 failed with retcode -1";
+  const std::string b = "ddsi_udp_conn_write to udp/10.0.0.2:7413 failed with retcode -1";  // the same kind
+  const std::string c = "malformed packet received from vendor 1.16";
+  EXPECT_TRUE(f.process(a, 0.0).pass);
+  EXPECT_FALSE(f.process(b, 0.3).pass);
+  EXPECT_TRUE(f.process(c, 0.4).pass);  // another kind is not held back by the first
+  for (int i = 0; i < 40; ++i) EXPECT_FALSE(f.process(i % 2 ? a : b, 0.5 + 0.2 * i).pass);
+  const auto v = f.process(a, 10.5);  // the window has passed: it goes out with the count
+  EXPECT_TRUE(v.pass);
+  EXPECT_EQ(v.held_back, 41u);
+  EXPECT_DOUBLE_EQ(v.over_s, 10.5);
+  EXPECT_FALSE(f.process(a, 11.0).pass);
+  EXPECT_FALSE(f.process(b, 12.0).pass);
+  const auto s = f.summary();
+  ASSERT_EQ(s.size(), 1u);
+  EXPECT_EQ(s.begin()->first, b);  // the latest example
+  EXPECT_EQ(s.begin()->second, 2u);
+  EXPECT_TRUE(f.summary().empty());  // counted once
+  // Bounded: the fourth kind starts the bookkeeping afresh, so nothing is held back wrongly.
+  EXPECT_TRUE(f.process("x", 13.0).pass);
+  EXPECT_TRUE(f.process("y", 13.0).pass);
+  EXPECT_TRUE(f.process(a, 13.1).pass);
+}

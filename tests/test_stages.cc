@@ -259,6 +259,7 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   for (AgentConfig* c : {&c1, &c2}) {
     c->flush_period_s = 0.01;
     c->status_period_s = 0.05;
+    c->peer_silence_s = 0.5;
   }
   net::Participant p1(128, net::loopbackConfig()), p2(128, net::loopbackConfig());
   LinkLedger l1, l2;
@@ -327,6 +328,17 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
     std::printf("clock offset %+.3f ms +- %.3f ms\n", t->offset_s * 1e3, t->uncertainty_s * 1e3);
     EXPECT_LE(std::abs(t->offset_s), t->uncertainty_s + 1e-6);
   }
+  // Agent 3 of the scenario does not run: out of reach, never heard; agent 2 is heard.
+  ASSERT_TRUE(pump([&] { return l1.snapshot().links.at(3).lost; }));
+  for (const auto& t : {l1.snapshot(), l2.snapshot()}) {
+    EXPECT_FALSE(t.links.at(3).silent_s);
+    EXPECT_EQ(t.links.at(3).outages, 0u);  // never heard is not an outage
+  }
+  const auto heard2 = l1.snapshot().links.at(2);
+  ASSERT_TRUE(heard2.silent_s);
+  EXPECT_LT(*heard2.silent_s, 0.5);
+  EXPECT_FALSE(heard2.lost);
+  EXPECT_FALSE(l2.snapshot().links.at(1).lost);
 
   // Agent 2 lost keyframes 3..5 (say): agent 1 sends them again on request.
   kf_seen.clear();

@@ -3,8 +3,11 @@
 # covor-agent on its own interface with the dds_network a rover uses, once with
 # unicast discovery (each names the other's address) and once with multicast.
 # Nothing goes over loopback: the swarm must find itself over the "radio",
-# agree bit for bit and match the offline replay. Needs root (ip netns);
-# otherwise it is skipped (exit 77).
+# agree bit for bit and match the offline replay. A third run takes the radio
+# down for longer than peer_silence_s in the middle of the mission: each robot
+# must carry on, report the other out of reach and back, hold back the flood
+# of DDS send errors, and still end in agreement with everything. Needs root
+# (ip netns); otherwise it is skipped (exit 77).
 set -euo pipefail
 root="$1"; build="$2"
 if [ "$(id -u)" -ne 0 ] || ! command -v ip >/dev/null; then echo "SKIP: needs root and ip(8)"; exit 77; fi
@@ -24,13 +27,13 @@ gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
 radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
 lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
 
-run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's
-  local name="$1" dir="$out/$1" epoch pids=() k h rc=0
+run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S"]
+  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" epoch pids=() k h rc=0
   mkdir -p "$dir"
   for k in 1 2; do
     local net="$2"; [ "$k" = 2 ] && net="$3"
     cat > "$dir/agent_$k.json" <<JSON
-{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": 40, "linger_s": 30,
+{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": $rate, "linger_s": 30,
  "dds_network": $net,
  "scenario": {"gt": "$gt", "times": "$times", "agents": 2, "seed": 1}}
 JSON
@@ -43,15 +46,25 @@ JSON
     ip netns exec "$h" "$build/agent/covor-agent" --config "$dir/agent_$k.json" --epoch "$epoch" > "$dir/agent_$k.log" 2>&1 &
     pids+=($!)
   done
+  if [ -n "$outage" ]; then
+    # Host 1's radio goes down: its sends fail at once (Cyclone logs each),
+    # and what host 2 sends vanishes.
+    read -r o_start o_len <<< "$outage"
+    sleep "$(awk "BEGIN {print $epoch - $(date +%s.%N) + $o_start}")"
+    ip -n "$h1" link set radio0 down; echo "$name: radio down at $o_start s for $o_len s"
+    sleep "$o_len"
+    ip -n "$h1" link set radio0 up
+  fi
   for p in "${pids[@]}"; do wait "$p" || rc=1; done
   [ "$rc" -eq 0 ] || { echo "FAIL $name: an agent failed"; tail -20 "$dir"/agent_*.log; exit 1; }
   local radio=$(( $(radio_tx "$h1") - tx1 + $(radio_tx "$h2") - tx2 ))
   local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
   "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
     { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
-  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" <<'PY'
+  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" "$outage" <<'PY'
 import json, sys
 d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+outage = [float(x) for x in sys.argv[5].split()] if sys.argv[5] else None
 r = json.load(open(d + "/report.json"))
 ok = True
 def check(cond, what):
@@ -69,12 +82,31 @@ for k in (1, 2):
     c = s["clocks"]["peers"].get(str(3 - k))
     check(c is not None and abs(c["offset_ms"]) <= c["uncertainty_ms"] + 0.01,
           "agent %d measured the other's clock: %s" % (k, c and "%+.2f +- %.2f ms" % (c["offset_ms"], c["uncertainty_ms"])))
+if outage:
+    o_len = outage[1]
+    for k in (1, 2):
+        s = json.load(open("%s/agent_%d/status.json" % (d, k)))
+        p = s["peers"][str(3 - k)]
+        check(p["outages"] == 1 and o_len - 1 <= p["longest_silence_s"] <= o_len + 12,
+              "agent %d saw the other out of reach once, for %.1f s (the radio was down %.0f s)"
+              % (k, p["longest_silence_s"], o_len))
+        log = open("%s/agent_%d.log" % (d, k)).read()
+        check("agent %d: nothing heard for" % (3 - k) in log and "agent %d: heard again after" % (3 - k) in log,
+              "agent %d logged the other out of reach and back" % k)
+    errors = open(d + "/agent_1.log").read().count("ddsi_udp_conn_write")
+    check(1 <= errors <= 2 + o_len / 10, "agent 1 logged %d lines of failed sends while its radio was down" % errors)
 check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
-check(lo < 1000, "%d bytes over loopback" % lo)
+# During an outage the kernel answers host 2's sends with ICMP "host
+# unreachable" (no neighbour on the radio), which it delivers over loopback.
+if not outage:
+    check(lo < 1000, "%d bytes over loopback" % lo)
 sys.exit(0 if ok else 1)
 PY
 }
 
 run unicast '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}'
 run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}'
-echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface"
+# The radio down for 15 s of a 24 s mission, from 7 s on (longer than
+# peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
+run outage '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "7 15"
+echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, and a radio outage"

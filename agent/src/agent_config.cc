@@ -68,7 +68,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "flush_period_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "peer_silence_s", "flush_period_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -136,6 +136,11 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.epoch_unix = root.number("epoch_unix", 0.0, 0.0, 1e11);
   c.output_period_s = root.number("output_period_s", c.output_period_s, 0.05, 3600);
   c.status_period_s = root.number("status_period_s", c.status_period_s, 0.05, 3600);
+  c.peer_silence_s = root.number("peer_silence_s", c.peer_silence_s, 0.1, 86400);
+  if (c.peer_silence_s <= c.status_period_s)
+    throw ConfigError(root.pathOf("peer_silence_s"), "must be more than status_period_s (" +
+                                                        std::to_string(c.status_period_s) +
+                                                        " s): a peer is silent between two statuses");
   c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
   c.flush_period_s = root.number("flush_period_s", c.flush_period_s, 0.0, 10.0);
   c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);

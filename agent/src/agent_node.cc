@@ -461,7 +461,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   j["trajectories_period_s"] = trajectoryPeriod(g);
   if (final) j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"
   j["swarm_time"] = swarmNow();
-  nlohmann::json kfs, rej;
+  nlohmann::json kfs = nlohmann::json::object(), rej = nlohmann::json::object();
   for (fusion::AgentId a : g.agentIds()) kfs[std::to_string(a)] = g.numActive(a);
   j["keyframes"] = kfs;
   const auto& c = g.counters();
@@ -470,10 +470,20 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   j["counters"] = {{"keyframes", c.keyframes}, {"inter_ranges", c.inter_ranges}, {"anchor_ranges", c.anchor_ranges},
                    {"duplicates", c.duplicates}, {"gated", c.gated},          {"pending", g.numPending()},
                    {"rejected", rej}};
-  nlohmann::json pj;
+  nlohmann::json pj = nlohmann::json::object();
   for (const auto& [a, p] : rep.peers())
     pj[std::to_string(a)] = {{"keyframes", p.keyframes}, {"inter_ranges", p.inter_ranges},
                              {"anchor_ranges", p.anchor_ranges}, {"done", p.done}};
+  // Whether each peer is heard from (net/peer_liveness.h): a peer never heard
+  // from appears here too.
+  for (const auto& [a, l] : traffic.links) {
+    auto& o = pj[std::to_string(a)];
+    o["heard"] = l.silent_s.has_value();
+    o["silent_s"] = l.silent_s ? nlohmann::json(*l.silent_s) : nlohmann::json();
+    o["out_of_reach"] = l.lost;
+    o["outages"] = l.outages;
+    o["longest_silence_s"] = l.longest_silence_s;
+  }
   j["peers"] = pj;
   j["published"] = {{"keyframes", traffic.published_keyframes},
                     {"inter_ranges", traffic.published_inter},

@@ -3,16 +3,60 @@
 #include <dds/dds.h>
 #include <dds/ddsrt/log.h>
 
+#include <cctype>
+
 namespace covor::agent {
 namespace {
 
 void sink(void* user, const dds_log_data_t* d) {
-  auto* log = static_cast<spdlog::logger*>(user);
   // d->message starts after Cyclone's header (which precedes it in the same buffer).
-  log->log(DdsLogRoute::level(d->priority), "{}", DdsLogRoute::text(d->message, d->size));
+  static_cast<DdsLogRoute*>(user)->route(d->priority, d->message, d->size);
 }
 
 }  // namespace
+
+std::string RepeatFilter::kind(const std::string& text) {
+  std::string k;
+  k.reserve(text.size());
+  for (const char c : text) {
+    const bool digit = std::isdigit(static_cast<unsigned char>(c)) != 0;
+    if (!digit)
+      k += c;
+    else if (k.empty() || k.back() != '#')
+      k += '#';
+  }
+  return k;
+}
+
+RepeatFilter::Verdict RepeatFilter::process(const std::string& text, double now_s) {
+  const std::string k = kind(text);
+  auto it = kinds_.find(k);
+  if (it == kinds_.end()) {
+    // Bounded: a flood of distinct kinds starts the bookkeeping afresh.
+    if (kinds_.size() >= max_kinds_) kinds_.clear();
+    kinds_[k] = Kind{now_s, 0, text};
+    return {true, 0, 0};
+  }
+  Kind& e = it->second;
+  if (now_s - e.passed_at < window_s_) {
+    ++e.held_back;
+    e.example = text;
+    return {false, 0, 0};
+  }
+  const Verdict v{true, e.held_back, now_s - e.passed_at};
+  e = Kind{now_s, 0, text};
+  return v;
+}
+
+std::map<std::string, std::uint64_t> RepeatFilter::summary() {
+  std::map<std::string, std::uint64_t> s;
+  for (auto& [k, e] : kinds_)
+    if (e.held_back) {
+      s[e.example] = e.held_back;
+      e.held_back = 0;
+    }
+  return s;
+}
 
 std::string DdsLogRoute::text(const char* message, std::size_t size) {
   if (!message) return {};
@@ -29,10 +73,29 @@ spdlog::level::level_enum DdsLogRoute::level(std::uint32_t priority) {
   return spdlog::level::debug;
 }
 
-DdsLogRoute::DdsLogRoute(std::shared_ptr<spdlog::logger> log) : log_(std::move(log)) {
-  dds_set_log_sink(&sink, log_.get());
+void DdsLogRoute::route(std::uint32_t priority, const char* message, std::size_t size) {
+  const std::string t = text(message, size);
+  const auto lvl = level(priority);
+  std::lock_guard<std::mutex> lk(m_);
+  const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+  const auto v = filter_.process(t, now);
+  if (!v.pass) return;
+  if (v.held_back)
+    log_->log(lvl, "{} (and {} more like it in the last {:.0f} s)", t, v.held_back, v.over_s);
+  else
+    log_->log(lvl, "{}", t);
 }
 
-DdsLogRoute::~DdsLogRoute() { dds_set_log_sink(nullptr, nullptr); }
+DdsLogRoute::DdsLogRoute(std::shared_ptr<spdlog::logger> log, double repeat_window_s)
+    : log_(std::move(log)), filter_(repeat_window_s) {
+  dds_set_log_sink(&sink, this);
+}
+
+DdsLogRoute::~DdsLogRoute() {
+  dds_set_log_sink(nullptr, nullptr);
+  std::lock_guard<std::mutex> lk(m_);
+  for (const auto& [example, n] : filter_.summary())
+    log_->warn("{} more like this were held back: {}", n, example);
+}
 
 }  // namespace covor::agent

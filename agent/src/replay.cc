@@ -352,7 +352,7 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
   for (const auto& mr : r.modes) {
     if (mr.mode == Mode::kVo) continue;
     const auto& c = mr.counters;
-    json rej;
+    json rej = json::object();
     for (std::size_t i = 0; i < c.rejected.size(); ++i)
       if (c.rejected[i]) rej[fusion::toString(static_cast<fusion::Reject>(i))] = c.rejected[i];
     counters[modeName(mr.mode)] = {{"keyframes", c.keyframes},     {"inter_ranges", c.inter_ranges},

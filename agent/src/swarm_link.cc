@@ -5,6 +5,14 @@
 #include <cmath>
 
 namespace covor::agent {
+namespace {
+std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setups, fusion::AgentId me) {
+  std::vector<fusion::AgentId> p;
+  for (const auto& s : setups)
+    if (s.id != me) p.push_back(s.id);
+  return p;
+}
+}  // namespace
 
 void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
   std::lock_guard<std::mutex> lk(m_);
@@ -46,6 +54,17 @@ void LinkLedger::published(std::uint32_t keyframes, std::uint32_t inter, std::ui
   s_.published_anchor = anchor;
 }
 
+void LinkLedger::links(const net::PeerLiveness& l, double now_s) {
+  std::lock_guard<std::mutex> lk(m_);
+  for (const auto& [p, s] : l.peers()) {
+    auto& o = s_.links[p];
+    o.silent_s = s.last_heard_s ? std::optional<double>(now_s - *s.last_heard_s) : std::nullopt;
+    o.lost = s.lost;
+    o.outages = s.outages;
+    o.longest_silence_s = s.longest_silence_s;
+  }
+}
+
 LinkLedger::Snapshot LinkLedger::snapshot() const {
   std::lock_guard<std::mutex> lk(m_);
   return s_;
@@ -83,7 +102,8 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       w_rp_(pp, t_rp_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_kf_repair_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       last_status_(Clock::now() - std::chrono::hours(1)),
-      last_flush_(Clock::now()) {
+      last_flush_(Clock::now()),
+      liveness_(peersOf(setups, cfg.agent_id), cfg.peer_silence_s, 0.0) {
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).
@@ -232,12 +252,14 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
     for (const auto& m : statuses) {
       if (foreign(r, m) || m.agent == me_) continue;
       ledger_.count("status", false, net::kStatusCdrBytes);
+      heard(m.agent, m.done && m.complete);
       clockExchange(m, rx_us);
       sink({PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
     }
     for (const auto& m : r.kf.take<covor_msg_KeyframeMsg>()) {
       if (foreign(r, m) || m.agent == me_) continue;  // our own, delivered locally (open swarm)
       ledger_.count("keyframes", false, net::kKeyframeCdrBytes);
+      heard(m.agent);
       if (auto kf = net::fromMsg(m))
         sink({*kf, false, m.agent});
       else
@@ -246,16 +268,19 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
     for (const auto& m : r.ir.take<covor_msg_InterRangeMsg>()) {
       if (foreign(r, m) || m.publisher == me_) continue;
       ledger_.count("inter_ranges", false, net::kInterRangeCdrBytes);
+      heard(m.publisher);
       sink({net::fromMsg(m), false, m.publisher});
     }
     for (const auto& m : r.ar.take<covor_msg_AnchorRangeMsg>()) {
       if (foreign(r, m) || m.publisher == me_) continue;
       ledger_.count("anchor_ranges", false, net::kAnchorRangeCdrBytes);
+      heard(m.publisher);
       sink({net::fromMsg(m), false, m.publisher});
     }
     for (const auto& m : r.rp.take<covor_msg_RepairRequestMsg>()) {
       if (foreign(r, m) || m.target != me_) continue;
       ledger_.count("repair", false, net::kRepairCdrBytes);
+      heard(m.requester);
       for (auto it = sent_kf_.lower_bound(m.from_id); it != sent_kf_.end() && it->first <= m.to_id; ++it)
         if (w_kf_repair_.write(&it->second))
           ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
@@ -263,6 +288,38 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
           ledger_.countWriteFailure("keyframes");  // the peer asks again
       w_kf_repair_.flush();
     }
+  }
+  const double now = nowS();
+  for (const auto& e : liveness_.check(now)) logLiveness(e);
+  ledger_.links(liveness_, now);
+}
+
+void SwarmLink::heard(fusion::AgentId peer, bool finished) {
+  if (const auto e = liveness_.heard(peer, nowS(), finished)) logLiveness(*e);
+}
+
+void SwarmLink::logLiveness(const net::PeerLiveness::Event& e) {
+  using C = net::PeerLiveness::Change;
+  switch (e.change) {
+    case C::kFirstHeard:
+      log_->info("agent {}: first heard, {:.1f} s after the start", e.peer, e.silent_s);
+      break;
+    case C::kLost:
+      log_->warn("agent {}: nothing heard for {:.0f} s: out of reach (its radio, its range, or its daemon). Carrying "
+                 "on with what arrived; what it sends meanwhile follows when it is back",
+                 e.peer, e.silent_s);
+      break;
+    case C::kBack:
+      log_->info("agent {}: heard again after {:.1f} s of silence", e.peer, e.silent_s);
+      break;
+    case C::kLeft:
+      log_->info("agent {}: silent since it finished", e.peer);
+      break;
+    case C::kNeverHeard:
+      log_->warn("agent {}: nothing heard from it {:.0f} s after the start: check that it runs, with DDS domain {}, "
+                 "and that the network reaches it (dds_network: interface, peers)",
+                 e.peer, e.silent_s, cfg_.domain_id);
+      break;
   }
 }
 

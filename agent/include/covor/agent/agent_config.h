@@ -35,6 +35,9 @@ struct AgentConfig {
   double epoch_unix = 0.0;   ///< wall time [s since 1970] of swarm time 0; 0 = at start
   double output_period_s = 2.0;
   double status_period_s = 2.0;
+  /// A peer that has sent nothing for this long [wall s] is reported out of
+  /// reach (logged, status.json "peers"); more than status_period_s.
+  double peer_silence_s = 10.0;
   double flush_period_s = 0.3;  ///< how often batched DDS writes are sent
   /// A peer's swarm clock further than this from ours [swarm s] is warned of
   /// (status.json "clocks"; docs/clocks.md): 0.02 s is 0.2 m at 10 m/s.

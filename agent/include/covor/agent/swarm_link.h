@@ -25,6 +25,7 @@
 #include "covor/net/clock_sync.h"
 #include "covor/net/dds.h"
 #include "covor/net/messages.h"
+#include "covor/net/peer_liveness.h"
 
 namespace covor::agent {
 
@@ -40,6 +41,14 @@ class LinkLedger {
     /// Each peer's clock against ours, from the status exchanges.
     std::map<fusion::AgentId, net::ClockEstimate> clocks;
     std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
+    /// Whether each peer is heard from (net/peer_liveness.h).
+    struct PeerLink {
+      std::optional<double> silent_s;  ///< since its last sample; none: never heard
+      bool lost = false;
+      std::uint32_t outages = 0;
+      double longest_silence_s = 0;
+    };
+    std::map<fusion::AgentId, PeerLink> links;
     /// Distinct own measurements published (what the statuses announce).
     std::uint32_t published_keyframes = 0, published_inter = 0, published_anchor = 0;
   };
@@ -49,6 +58,7 @@ class LinkLedger {
   void countForeign();
   void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
   void published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor);
+  void links(const net::PeerLiveness& l, double now_s);
   Snapshot snapshot() const;
 
  private:
@@ -101,6 +111,9 @@ class SwarmLink {
   void leave(const Announcement& a);
 
  private:
+  double nowS() const { return std::chrono::duration<double>(Clock::now() - t0_).count(); }
+  void heard(fusion::AgentId peer, bool finished = false);
+  void logLiveness(const net::PeerLiveness::Event& e);
   struct Readers;
   using RangeKey = std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>;  ///< (kind, ends, t_us)
   /// False when DDS refused the write (counted); true when sent or sent before.
@@ -141,6 +154,8 @@ class SwarmLink {
   net::EchoScheduler echoes_;
   std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;
   std::set<fusion::AgentId> clock_warned_;
+  Clock::time_point t0_ = Clock::now();
+  net::PeerLiveness liveness_;
 };
 
 }  // namespace covor::agent
