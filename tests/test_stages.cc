@@ -147,12 +147,26 @@ TEST(Replica, AsksAPeerAgainForAnnouncedKeyframesThatStayMissing) {
   ASSERT_EQ(rq.size(), 1u) << "only agent 2 has a gap";
   EXPECT_EQ(rq[0].target, 2u);
   EXPECT_EQ(rq[0].from, 10u) << "the first keyframe not connected";
-  EXPECT_EQ(rq[0].to, n2 - 1) << "up to the last announced";
+  EXPECT_EQ(rq[0].to, 14u) << "exactly the missing ones: 15 on are here, waiting";
   EXPECT_TRUE(rep.gaps(t0 + 4s).empty()) << "not asked again at once";
-  EXPECT_EQ(rep.gaps(t0 + 7s).size(), 1u) << "asked again after another 3 s";
-  for (const auto& e : held_back) rep.apply(item(e, 1));
+  EXPECT_TRUE(rep.gaps(t0 + 9s).empty()) << "backing off: twice the time";
+  EXPECT_EQ(rep.gaps(t0 + 9600ms).size(), 1u) << "asked again after 6 s without progress";
+  EXPECT_TRUE(rep.gaps(t0 + 21s).empty()) << "then after 12 s";
+  EXPECT_EQ(rep.gaps(t0 + 21700ms).size(), 1u);
+  // Keyframes 10 and 11 arrive: the gap is shrinking, and a shrinking gap is
+  // in flight (a slow radio), so nothing is asked until it stops shrinking.
+  rep.apply(item(held_back[0], 1));
+  rep.apply(item(held_back[1], 1));
+  EXPECT_EQ(rep.graph().numActive(2), 12u);
+  EXPECT_TRUE(rep.gaps(t0 + 22s).empty());
+  EXPECT_TRUE(rep.gaps(t0 + 24500ms).empty()) << "a shrinking gap is in flight";
+  rq = rep.gaps(t0 + 25500ms, 3s, 2);
+  ASSERT_EQ(rq.size(), 1u) << "3 s without progress";
+  EXPECT_EQ(rq[0].from, 12u);
+  EXPECT_EQ(rq[0].to, 13u) << "max_keyframes 2";
+  for (std::size_t i = 2; i < held_back.size(); ++i) rep.apply(item(held_back[i], 1));
   EXPECT_EQ(rep.graph().numActive(2), n2);
-  EXPECT_TRUE(rep.gaps(t0 + 20s).empty());
+  EXPECT_TRUE(rep.gaps(t0 + 40s).empty());
   EXPECT_TRUE(rep.holdsEverything());
 }
 

@@ -6,8 +6,10 @@
 # agree bit for bit and match the offline replay. A third run takes the radio
 # down for longer than peer_silence_s in the middle of the mission: each robot
 # must carry on, report the other out of reach and back, hold back the flood
-# of DDS send errors, and still end in agreement with everything. Needs root
-# (ip netns); otherwise it is skipped (exit 77).
+# of DDS send errors, and still end in agreement with everything. A fourth
+# runs over a narrow radio (a 64 kbit/s token bucket with a shallow queue on
+# each side): queueing delay and bursts of tail drops, with the link three
+# quarters full. Needs root (ip netns); otherwise it is skipped (exit 77).
 set -euo pipefail
 root="$1"; build="$2"
 if [ "$(id -u)" -ne 0 ] || ! command -v ip >/dev/null; then echo "SKIP: needs root and ip(8)"; exit 77; fi
@@ -27,8 +29,8 @@ gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
 radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
 lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
 
-run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S"]
-  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" epoch pids=() k h rc=0
+run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc]
+  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" epoch pids=() k h rc=0
   mkdir -p "$dir"
   for k in 1 2; do
     local net="$2"; [ "$k" = 2 ] && net="$3"
@@ -38,7 +40,10 @@ run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5
  "scenario": {"gt": "$gt", "times": "$times", "agents": 2, "seed": 1}}
 JSON
   done
-  local tx1 tx2 lo1 lo2
+  local tx1 tx2 lo1 lo2 drops=0
+  if [ -n "$qdisc" ]; then
+    for h in "$h1" "$h2"; do ip netns exec "$h" tc qdisc replace dev radio0 root $qdisc; done
+  fi
   tx1=$(radio_tx "$h1"); tx2=$(radio_tx "$h2"); lo1=$(lo_tx "$h1"); lo2=$(lo_tx "$h2")
   epoch=$(awk "BEGIN {printf \"%.3f\", $(date +%s.%N) + 1.5}")
   for k in 1 2; do
@@ -56,15 +61,23 @@ JSON
     ip -n "$h1" link set radio0 up
   fi
   for p in "${pids[@]}"; do wait "$p" || rc=1; done
+  if [ -n "$qdisc" ]; then
+    for h in "$h1" "$h2"; do
+      drops=$(( drops + $(ip netns exec "$h" tc -s qdisc show dev radio0 | awk '/dropped/ {sub(",", "", $7); print $7}') ))
+      ip netns exec "$h" tc qdisc del dev radio0 root
+    done
+    echo "$name: $qdisc; $drops datagrams dropped by the radio's queues"
+  fi
   [ "$rc" -eq 0 ] || { echo "FAIL $name: an agent failed"; tail -20 "$dir"/agent_*.log; exit 1; }
   local radio=$(( $(radio_tx "$h1") - tx1 + $(radio_tx "$h2") - tx2 ))
   local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
   "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
     { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
-  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" "$outage" <<'PY'
+  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" "$outage" "$drops" <<'PY'
 import json, sys
 d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 outage = [float(x) for x in sys.argv[5].split()] if sys.argv[5] else None
+drops = int(sys.argv[6])
 r = json.load(open(d + "/report.json"))
 ok = True
 def check(cond, what):
@@ -95,6 +108,11 @@ if outage:
               "agent %d logged the other out of reach and back" % k)
     errors = open(d + "/agent_1.log").read().count("ddsi_udp_conn_write")
     check(1 <= errors <= 2 + o_len / 10, "agent 1 logged %d lines of failed sends while its radio was down" % errors)
+if drops:
+    r2 = json.load(open(d + "/report.json"))
+    again = r2["network"]["keyframes_sent_again"]
+    kf = sum(a["keyframes"] for a in r2["agents"])
+    check(again <= 0.05 * kf, "%d keyframes sent again for %d (the repairs do not add to a full queue)" % (again, kf))
 check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
 # During an outage the kernel answers host 2's sends with ICMP "host
 # unreachable" (no neighbour on the radio), which it delivers over loopback.
@@ -109,4 +127,7 @@ run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio
 # The radio down for 15 s of a 24 s mission, from 7 s on (longer than
 # peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
 run outage '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "7 15"
-echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, and a radio outage"
+# 64 kbit/s each way with an 8 kB queue; the mission at rate 10 needs about 48.
+run narrow '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "" \
+  "tbf rate 64kbit burst 1600 limit 8000"
+echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage, a narrow radio"

@@ -1,6 +1,7 @@
 #include "covor/agent/replica.h"
 
 #include <algorithm>
+#include <cassert>
 
 #include "covor/net/messages.h"
 
@@ -141,20 +142,30 @@ Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,
   return out;
 }
 
-std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration after) {
+std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration after,
+                                         std::uint32_t max_keyframes) {
+  assert(max_keyframes > 0);
   std::vector<RepairRequest> out;
   for (const auto& [a, p] : peers_) {
     const std::size_t have = graph_.numActive(a);
-    if (p.keyframes > have) {
-      auto it = gap_since_.emplace(a, now).first;
-      if (now - it->second > after) {
-        out.push_back({a, static_cast<std::uint32_t>(have), p.keyframes - 1});
-        it->second = now;
-        log_->warn("agent {}: {} keyframes announced, {} connected; repair requested", a, p.keyframes, have);
-      }
-    } else {
-      gap_since_.erase(a);
+    if (p.keyframes <= have) {
+      gap_.erase(a);
+      continue;
     }
+    Gap& g = gap_.emplace(a, Gap{now, have, after}).first->second;
+    if (have != g.have) {  // keyframes are connecting: the rest is on its way
+      g = Gap{now, have, after};
+      continue;
+    }
+    if (now - g.since <= g.wait) continue;
+    const auto from = static_cast<std::uint32_t>(have);
+    std::uint32_t to = std::min(p.keyframes - 1, from + (max_keyframes - 1));
+    if (const auto held = graph_.firstWaiting(a)) to = std::min(to, *held - 1);
+    out.push_back({a, from, to});
+    log_->warn("agent {}: {} keyframes announced, {} connected and none for {:.0f} s; repair of {}-{} requested", a,
+               p.keyframes, have, std::chrono::duration<double>(now - g.since).count(), from, to);
+    g.since = now;
+    g.wait = std::min(g.wait * 2, after * 8);
   }
   return out;
 }

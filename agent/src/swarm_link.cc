@@ -281,17 +281,31 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
       if (foreign(r, m) || m.target != me_) continue;
       ledger_.count("repair", false, net::kRepairCdrBytes);
       heard(m.requester);
-      for (auto it = sent_kf_.lower_bound(m.from_id); it != sent_kf_.end() && it->first <= m.to_id; ++it)
-        if (w_kf_repair_.write(&it->second))
-          ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
-        else
-          ledger_.countWriteFailure("keyframes");  // the peer asks again
-      w_kf_repair_.flush();
+      serveRepair(m.from_id, m.to_id);
     }
   }
   const double now = nowS();
   for (const auto& e : liveness_.check(now)) logLiveness(e);
   ledger_.links(liveness_, now);
+}
+
+void SwarmLink::serveRepair(std::uint32_t from, std::uint32_t to) {
+  // Every reader gets a repair, so a keyframe sent again a moment ago (for
+  // another peer's request) is not sent again; and one request is bounded,
+  // whatever range it names.
+  const auto now = Clock::now();
+  std::size_t n = 0;
+  for (auto it = sent_kf_.lower_bound(from); it != sent_kf_.end() && it->first <= to && n < kMaxRepair; ++it) {
+    auto [at, fresh] = resent_at_.emplace(it->first, now);
+    if (!fresh && now - at->second < std::chrono::seconds(2)) continue;
+    at->second = now;
+    ++n;
+    if (w_kf_repair_.write(&it->second))
+      ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
+    else
+      ledger_.countWriteFailure("keyframes");  // the peer asks again
+  }
+  w_kf_repair_.flush();
 }
 
 void SwarmLink::heard(fusion::AgentId peer, bool finished) {

@@ -78,9 +78,14 @@ class Replica {
   Restored restore(const std::vector<JournalEntry>& entries,
                    const std::function<std::optional<FusionItem>()>& arrival);
 
-  /// Keyframes that a peer announced and that are not connected here for
-  /// more than `after`: one request per peer, repeated every `after`.
-  std::vector<RepairRequest> gaps(Clock::time_point now, Clock::duration after = std::chrono::seconds(3));
+  /// Keyframes that a peer announced and that are not connected here, while
+  /// none has connected for more than `after`: one request per peer for the
+  /// missing ones before the first held (at most `max_keyframes`), asked
+  /// again while nothing connects after 2, 4, then 8 times `after`.
+  /// A gap that is shrinking is in flight (a slow or congested radio), not
+  /// lost: asking for it again would only add to the queue it waits in.
+  std::vector<RepairRequest> gaps(Clock::time_point now, Clock::duration after = std::chrono::seconds(3),
+                                  std::uint32_t max_keyframes = 64);
 
   /// Every peer has said it is done, and everything it announced is here.
   bool holdsEverything() const;
@@ -116,7 +121,12 @@ class Replica {
   std::map<fusion::AgentId, PeerStatus> peers_;
   /// Distinct ranges received from each publisher (against its announced counts).
   std::map<fusion::AgentId, std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>>> ranges_from_;
-  std::map<fusion::AgentId, Clock::time_point> gap_since_;
+  struct Gap {
+    Clock::time_point since;  ///< of the last progress or request
+    std::size_t have = 0;     ///< keyframes connected then
+    Clock::duration wait{};   ///< before the next request
+  };
+  std::map<fusion::AgentId, Gap> gap_;
   Clock::time_point last_sync_;
   FusionTally tally_;
 };

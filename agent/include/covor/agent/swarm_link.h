@@ -113,6 +113,10 @@ class SwarmLink {
  private:
   double nowS() const { return std::chrono::duration<double>(Clock::now() - t0_).count(); }
   void heard(fusion::AgentId peer, bool finished = false);
+  /// Sends own keyframes from..to again: at most kMaxRepair, none that went
+  /// out again within the last 2 s.
+  void serveRepair(std::uint32_t from, std::uint32_t to);
+  static constexpr std::size_t kMaxRepair = 256;
   void logLiveness(const net::PeerLiveness::Event& e);
   struct Readers;
   using RangeKey = std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>;  ///< (kind, ends, t_us)
@@ -146,6 +150,7 @@ class SwarmLink {
   // the announced counts are counts of distinct keys.
   std::map<std::uint32_t, covor_msg_KeyframeMsg> sent_kf_;
   std::set<RangeKey> sent_ranges_;
+  std::map<std::uint32_t, Clock::time_point> resent_at_;  ///< keyframes sent again, by id
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
   std::deque<NetOutput> retry_;  ///< refused writes, oldest first
   Clock::time_point last_status_, last_flush_;

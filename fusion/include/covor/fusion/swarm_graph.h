@@ -160,6 +160,13 @@ class SwarmGraph {
   const AgentSetup& setup(AgentId a) const { return agents_.at(a).setup; }
   /// Number of active (connected) keyframes of an agent.
   std::size_t numActive(AgentId a) const { return agents_.at(a).n_active; }
+  /// The lowest id of a's keyframes held beyond the connected ones (waiting
+  /// for a missing predecessor): the missing ones are numActive(a) to it.
+  std::optional<KeyframeId> firstWaiting(AgentId a) const {
+    const auto& k = agents_.at(a).kfs;
+    const auto it = k.lower_bound(static_cast<KeyframeId>(agents_.at(a).n_active));
+    return it == k.end() ? std::nullopt : std::optional<KeyframeId>(it->first);
+  }
   std::size_t numActiveTotal() const;
   std::size_t numPending() const { return pending_inter_.size() + pending_anchor_.size(); }
   /// Self-check of the pending buffer (for tests and fuzzing; O(n log n)):
