@@ -753,6 +753,11 @@ std::string AgentNode::statusLine() const {
   // What an operator must act on: a peer whose clock is certainly too far off.
   for (const auto& [a, e] : impl_->link_ledger.snapshot().clocks)
     if (e.beyond(impl_->cfg.max_clock_offset_s)) s += fmt::format("; agent {}'s clock off by {:+.3f} s", a, e.offset_s);
+  // And a peer out of reach (not one that finished and left).
+  for (const auto& [a, l] : impl_->link_ledger.snapshot().links)
+    if (l.lost && !l.finished)
+      s += l.silent_s ? fmt::format("; agent {} out of reach for {:.0f} s", a, *l.silent_s)
+                      : fmt::format("; agent {} never heard", a);
   return s;
 }
 

@@ -60,6 +60,7 @@ void LinkLedger::links(const net::PeerLiveness& l, double now_s) {
     auto& o = s_.links[p];
     o.silent_s = s.last_heard_s ? std::optional<double>(now_s - *s.last_heard_s) : std::nullopt;
     o.lost = s.lost;
+    o.finished = s.finished;
     o.outages = s.outages;
     o.longest_silence_s = s.longest_silence_s;
   }

@@ -45,6 +45,7 @@ class LinkLedger {
     struct PeerLink {
       std::optional<double> silent_s;  ///< since its last sample; none: never heard
       bool lost = false;
+      bool finished = false;  ///< its latest status said done and complete
       std::uint32_t outages = 0;
       double longest_silence_s = 0;
     };
