@@ -30,7 +30,7 @@ TEST(PeerLiveness, ReportsSilenceOnceAndTheReturnWithItsLength) {
   EXPECT_EQ(ev[0].peer, 4u);
   EXPECT_EQ(ev[0].change, C::kNeverHeard);
   EXPECT_DOUBLE_EQ(ev[0].silent_s, 10.0);
-  EXPECT_TRUE(l.check(200.0).size() == 2);  // 2 and 3 went silent after 109.5; 4 is not reported twice
+  EXPECT_EQ(l.check(200.0).size(), 2u);  // 2 and 3 went silent after 109.5; 4 is not reported twice
   EXPECT_TRUE(l.check(300.0).empty());
   EXPECT_TRUE(l.peers().at(2).lost);
   EXPECT_EQ(l.peers().at(2).outages, 1u);
@@ -53,12 +53,13 @@ TEST(PeerLiveness, APeerThatFinishedLeavesWithoutAnOutage) {
   PeerLiveness l({1}, 5.0, 0.0);
   l.heard(1, 1.0);
   l.heard(1, 2.0, /*finished=*/true);
-  const auto ev = l.check(7.5);
+  l.heard(1, 3.0);  // a keyframe it sends again on a peer's request: still finished
+  const auto ev = l.check(8.5);
   ASSERT_EQ(ev.size(), 1u);
   EXPECT_EQ(ev[0].change, C::kLeft);
   EXPECT_EQ(l.peers().at(1).outages, 0u);
   // A restarted peer is back, and its next silence is an outage again.
-  const auto e = l.heard(1, 20.0);
+  const auto e = l.heard(1, 20.0, false);
   ASSERT_TRUE(e);
   EXPECT_EQ(e->change, C::kBack);
   const auto ev2 = l.check(26.0);

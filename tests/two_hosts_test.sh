@@ -73,11 +73,11 @@ JSON
   local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
   "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
     { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
-  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" "$outage" "$drops" <<'PY'
+  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" "$outage" "$qdisc" "$drops" <<'PY'
 import json, sys
 d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 outage = [float(x) for x in sys.argv[5].split()] if sys.argv[5] else None
-drops = int(sys.argv[6])
+qdisc, drops = sys.argv[6], int(sys.argv[7])
 r = json.load(open(d + "/report.json"))
 ok = True
 def check(cond, what):
@@ -108,10 +108,10 @@ if outage:
               "agent %d logged the other out of reach and back" % k)
     errors = open(d + "/agent_1.log").read().count("ddsi_udp_conn_write")
     check(1 <= errors <= 2 + o_len / 10, "agent 1 logged %d lines of failed sends while its radio was down" % errors)
-if drops:
-    r2 = json.load(open(d + "/report.json"))
-    again = r2["network"]["keyframes_sent_again"]
-    kf = sum(a["keyframes"] for a in r2["agents"])
+if qdisc:
+    print("%s: the radio's queues dropped %d datagrams" % (name, drops))  # varies: 43-585 seen
+    again = r["network"]["keyframes_sent_again"]
+    kf = sum(a["keyframes"] for a in r["agents"])
     check(again <= 0.05 * kf, "%d keyframes sent again for %d (the repairs do not add to a full queue)" % (again, kf))
 check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
 # During an outage the kernel answers host 2's sends with ICMP "host
@@ -128,6 +128,12 @@ run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio
 # peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
 run outage '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "7 15"
 # 64 kbit/s each way with an 8 kB queue; the mission at rate 10 needs about 48.
-run narrow '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "" \
-  "tbf rate 64kbit burst 1600 limit 8000"
-echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage, a narrow radio"
+narrow="tbf rate 64kbit burst 1600 limit 8000"
+if ip netns exec "$h1" tc qdisc replace dev radio0 root $narrow 2>/dev/null; then
+  ip netns exec "$h1" tc qdisc del dev radio0 root
+  run narrow '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "" "$narrow"
+  echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage, a narrow radio"
+else
+  echo "SKIP narrow: this kernel has no tbf queueing discipline"
+  echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage"
+fi

@@ -1,5 +1,7 @@
 #include "covor/agent/agent_config.h"
 
+#include <spdlog/fmt/fmt.h>
+
 #include <cmath>
 #include <filesystem>
 
@@ -138,9 +140,9 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.status_period_s = root.number("status_period_s", c.status_period_s, 0.05, 3600);
   c.peer_silence_s = root.number("peer_silence_s", c.peer_silence_s, 0.1, 86400);
   if (c.peer_silence_s <= c.status_period_s)
-    throw ConfigError(root.pathOf("peer_silence_s"), "must be more than status_period_s (" +
-                                                        std::to_string(c.status_period_s) +
-                                                        " s): a peer is silent between two statuses");
+    throw ConfigError(root.pathOf("peer_silence_s"),
+                      fmt::format("must be more than status_period_s ({} s): a peer is silent between two statuses",
+                                  c.status_period_s));
   c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
   c.flush_period_s = root.number("flush_period_s", c.flush_period_s, 0.0, 10.0);
   c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);

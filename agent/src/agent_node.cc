@@ -751,10 +751,11 @@ std::string AgentNode::statusLine() const {
   for (auto it = impl_->status["keyframes"].begin(); it != impl_->status["keyframes"].end(); ++it)
     s += " " + it.key() + ":" + std::to_string(it.value().get<std::size_t>());
   // What an operator must act on: a peer whose clock is certainly too far off.
-  for (const auto& [a, e] : impl_->link_ledger.snapshot().clocks)
+  const LinkLedger::Snapshot link = impl_->link_ledger.snapshot();
+  for (const auto& [a, e] : link.clocks)
     if (e.beyond(impl_->cfg.max_clock_offset_s)) s += fmt::format("; agent {}'s clock off by {:+.3f} s", a, e.offset_s);
   // And a peer out of reach (not one that finished and left).
-  for (const auto& [a, l] : impl_->link_ledger.snapshot().links)
+  for (const auto& [a, l] : link.links)
     if (l.lost && !l.finished)
       s += l.silent_s ? fmt::format("; agent {} out of reach for {:.0f} s", a, *l.silent_s)
                       : fmt::format("; agent {} never heard", a);

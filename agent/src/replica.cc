@@ -160,7 +160,7 @@ std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration 
     if (now - g.since <= g.wait) continue;
     const auto from = static_cast<std::uint32_t>(have);
     std::uint32_t to = std::min(p.keyframes - 1, from + (max_keyframes - 1));
-    if (const auto held = graph_.firstWaiting(a)) to = std::min(to, *held - 1);
+    if (const auto held = graph_.firstWaiting(a); held && *held > from) to = std::min(to, *held - 1);
     out.push_back({a, from, to});
     log_->warn("agent {}: {} keyframes announced, {} connected and none for {:.0f} s; repair of {}-{} requested", a,
                p.keyframes, have, std::chrono::duration<double>(now - g.since).count(), from, to);

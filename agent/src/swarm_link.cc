@@ -253,7 +253,7 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
     for (const auto& m : statuses) {
       if (foreign(r, m) || m.agent == me_) continue;
       ledger_.count("status", false, net::kStatusCdrBytes);
-      heard(m.agent, m.done && m.complete);
+      heard(m.agent, static_cast<bool>(m.done && m.complete));
       clockExchange(m, rx_us);
       sink({PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});
     }
@@ -309,7 +309,7 @@ void SwarmLink::serveRepair(std::uint32_t from, std::uint32_t to) {
   w_kf_repair_.flush();
 }
 
-void SwarmLink::heard(fusion::AgentId peer, bool finished) {
+void SwarmLink::heard(fusion::AgentId peer, std::optional<bool> finished) {
   if (const auto e = liveness_.heard(peer, nowS(), finished)) logLiveness(*e);
 }
 

@@ -11,7 +11,8 @@ PeerLiveness::PeerLiveness(const std::vector<fusion::AgentId>& peers, double sil
   for (const auto p : peers) peers_[p] = State{};
 }
 
-std::optional<PeerLiveness::Event> PeerLiveness::heard(fusion::AgentId peer, double now_s, bool finished) {
+std::optional<PeerLiveness::Event> PeerLiveness::heard(fusion::AgentId peer, double now_s,
+                                                       std::optional<bool> finished) {
   const auto it = peers_.find(peer);
   if (it == peers_.end()) return std::nullopt;
   State& s = it->second;
@@ -25,7 +26,7 @@ std::optional<PeerLiveness::Event> PeerLiveness::heard(fusion::AgentId peer, dou
   }
   s.last_heard_s = std::max(now_s, s.last_heard_s.value_or(now_s));
   s.lost = false;
-  s.finished = finished;
+  if (finished) s.finished = *finished;
   return e;
 }
 

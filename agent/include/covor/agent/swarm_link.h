@@ -113,7 +113,7 @@ class SwarmLink {
 
  private:
   double nowS() const { return std::chrono::duration<double>(Clock::now() - t0_).count(); }
-  void heard(fusion::AgentId peer, bool finished = false);
+  void heard(fusion::AgentId peer, std::optional<bool> finished = std::nullopt);
   /// Sends own keyframes from..to again: at most kMaxRepair, none that went
   /// out again within the last 2 s.
   void serveRepair(std::uint32_t from, std::uint32_t to);

@@ -43,9 +43,10 @@ class PeerLiveness {
     double longest_silence_s = 0;  ///< of the outages that ended
   };
 
-  /// Something arrived from `peer` (an id outside the swarm is ignored);
-  /// `finished` when it is a status saying done and complete.
-  std::optional<Event> heard(fusion::AgentId peer, double now_s, bool finished = false);
+  /// Something arrived from `peer` (an id outside the swarm is ignored).
+  /// `finished` is given for a status (done and complete, or not); other
+  /// samples (a finished peer still serves repairs) leave it as it was.
+  std::optional<Event> heard(fusion::AgentId peer, double now_s, std::optional<bool> finished = std::nullopt);
   /// The peers that fell silent since the last call.
   std::vector<Event> check(double now_s);
   const std::map<fusion::AgentId, State>& peers() const { return peers_; }
