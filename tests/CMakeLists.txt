@@ -60,6 +60,8 @@ covor_test(test_clock_sync test_clock_sync.cc)
 target_link_libraries(test_clock_sync PRIVATE covor::net)
 covor_test(test_peer_liveness test_peer_liveness.cc)
 target_link_libraries(test_peer_liveness PRIVATE covor::net)
+covor_test(test_radio_budget test_radio_budget.cc)
+target_link_libraries(test_radio_budget PRIVATE covor::net)
 
 covor_test(test_ceres_log test_ceres_log.cc)
 target_link_libraries(test_ceres_log PRIVATE covor::agent)

@@ -248,6 +248,8 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"Tracing on\", " + scen + "}"), "/dds_config_extra");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"peer_silence_s\": 1.5, " + scen + "}"), "/peer_silence_s");  // <= status_period_s
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"peer_silence_s\": -3, " + scen + "}"), "/peer_silence_s");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"radio_kbit_s\": 0.5, " + scen + "}"), "/radio_kbit_s");  // not a radio
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"radio_kbit_s\": -16, " + scen + "}"), "/radio_kbit_s");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"  \", " + scen + "}"), "/dds_config_extra");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"<CycloneDDS>a,b</CycloneDDS>\", " + scen + "}"),
             "/dds_config_extra");
@@ -509,20 +511,10 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
 }  // namespace
 }  // namespace covor
 
-TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
-  // The generated XML for a robot's network, here the loopback interface
-  // with one peer address: Cyclone accepts it, and two participants of this
-  // process exchange a sample over it (domain 120).
-  net::NetworkConfig n;
-  n.interface = "lo";
-  n.peers = {"127.0.0.1"};
-  n.max_participants = 10;
-  ASSERT_FALSE(net::checkNetworkConfig(n));
-  const std::string xml = net::networkConfig(n);
-  EXPECT_NE(xml.find("<NetworkInterface name=\"lo\"/>"), std::string::npos);
-  EXPECT_NE(xml.find("<Peer address=\"127.0.0.1\"/>"), std::string::npos);
-  EXPECT_NE(xml.find("<MaxAutoParticipantIndex>10</MaxAutoParticipantIndex>"), std::string::npos);
-  net::Participant a(120, xml), b(120, xml);
+// Two participants of this process on `domain` with configuration `xml`
+// exchange a sample: Cyclone took the configuration.
+void expectASampleExchanged(std::uint32_t domain, const std::string& xml) {
+  net::Participant a(domain, xml), b(domain, xml);
   net::Topic ta(a, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, "rt/covor/network_check");
   net::Topic tb(b, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, "rt/covor/network_check");
   const net::Qos qos;
@@ -547,6 +539,24 @@ TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
     }
   }
   EXPECT_EQ(got, 1);
+}
+
+TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
+  // The generated XML for a robot's network, here the loopback interface
+  // with one peer address: Cyclone accepts it, and two participants of this
+  // process exchange a sample over it (domain 120); so they do with a narrow
+  // radio's timing layered over it (domain 131).
+  net::NetworkConfig n;
+  n.interface = "lo";
+  n.peers = {"127.0.0.1"};
+  n.max_participants = 10;
+  ASSERT_FALSE(net::checkNetworkConfig(n));
+  const std::string xml = net::networkConfig(n);
+  EXPECT_NE(xml.find("<NetworkInterface name=\"lo\"/>"), std::string::npos);
+  EXPECT_NE(xml.find("<Peer address=\"127.0.0.1\"/>"), std::string::npos);
+  EXPECT_NE(xml.find("<MaxAutoParticipantIndex>10</MaxAutoParticipantIndex>"), std::string::npos);
+  expectASampleExchanged(120, xml);
+  expectASampleExchanged(131, xml + "," + net::narrowRadioConfig());
   // Multicast on an interface: no peer list, no participant index.
   n.multicast = true;
   n.peers.clear();

@@ -1,8 +1,9 @@
 // The daemon's stages driven directly, without its threads. The replica (the
 // fusion stage, no DDS): when it holds the swarm's data, which keyframes it
 // asks for again, what it journals, and a restart that ends where an
-// uninterrupted run does. The swarm link (the network stage, DDS domain 128):
-// each key published once, announcements, repairs and the clock exchange.
+// uninterrupted run does. The swarm link (the network stage, DDS domains 128
+// and 130): each key published once, announcements, repairs, the clock
+// exchange, and a radio budget.
 #include <gtest/gtest.h>
 #include <spdlog/logger.h>
 #include <spdlog/sinks/null_sink.h>
@@ -12,6 +13,7 @@
 #include <deque>
 #include <filesystem>
 #include <map>
+#include <thread>
 
 #include "covor/agent/replica.h"
 #include "covor/agent/scenario.h"
@@ -164,9 +166,20 @@ TEST(Replica, AsksAPeerAgainForAnnouncedKeyframesThatStayMissing) {
   ASSERT_EQ(rq.size(), 1u) << "3 s without progress";
   EXPECT_EQ(rq[0].from, 12u);
   EXPECT_EQ(rq[0].to, 13u) << "max_keyframes 2";
-  for (std::size_t i = 2; i < held_back.size(); ++i) rep.apply(item(held_back[i], 1));
+  // Agent 2's link holds samples for up to 4 s (a congested radio's queue,
+  // from the clock exchanges): a gap is in flight for three round trips.
+  rep.linkDelay(2, 4.0);
+  rep.apply(item(held_back[2], 1));
+  EXPECT_TRUE(rep.gaps(t0 + 26s).empty());
+  EXPECT_TRUE(rep.gaps(t0 + 37s).empty()) << "11 s: less than three round trips";
+  rq = rep.gaps(t0 + 38500ms);
+  ASSERT_EQ(rq.size(), 1u) << "12.5 s without progress";
+  EXPECT_EQ(rq[0].from, 13u);
+  EXPECT_TRUE(rep.gaps(t0 + 60s).empty()) << "then twice that";
+  EXPECT_EQ(rep.gaps(t0 + 63s).size(), 1u);
+  for (std::size_t i = 3; i < held_back.size(); ++i) rep.apply(item(held_back[i], 1));
   EXPECT_EQ(rep.graph().numActive(2), n2);
-  EXPECT_TRUE(rep.gaps(t0 + 40s).empty());
+  EXPECT_TRUE(rep.gaps(t0 + 80s).empty());
   EXPECT_TRUE(rep.holdsEverything());
 }
 
@@ -369,6 +382,104 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   // Leaving, agent 1 says at once that it is complete.
   a1.leave({true, true});
   ASSERT_TRUE(pump([&] { return last1 && last1->complete; }));
+}
+
+
+TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
+  // 64 kbit/s: 4000 B/s for the own samples; on the loopback's unicast each
+  // sample goes to both peers of the three-agent swarm (2 copies).
+  const Scenario s = threeAgents();
+  AgentConfig c1 = agentOne(), c2 = agentOne();
+  c2.agent_id = 2;
+  c1.radio_kbit_s = 64;
+  for (AgentConfig* c : {&c1, &c2}) {
+    c->flush_period_s = 0.01;
+    c->status_period_s = 0.05;
+    c->peer_silence_s = 0.5;
+  }
+  net::Participant p1(130, net::loopbackConfig()), p2(130, net::loopbackConfig());
+  LinkLedger l1, l2;
+  SwarmLink a1(p1, c1, s.setups, l1, unixNow, quietLog());
+  SwarmLink a2(p2, c2, s.setups, l2, unixNow, quietLog());
+  const double rate = 64e3 / 8 * net::kRadioShare;
+  double cost = 0;  // on the radio, of all the own samples
+  std::uint32_t n_kf = 0, n_rg = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (const auto& e : s.events) {
+    const FusionItem it = item(e, 1);
+    if (!it.own) continue;
+    std::visit(
+        [&](const auto& v) {
+          using T = std::decay_t<decltype(v)>;
+          if constexpr (std::is_same_v<T, fusion::KeyframeMeasurement>) {
+            ++n_kf;
+            cost += net::sampleWireBytes(net::kKeyframeCdrBytes, 2);
+          } else if constexpr (!std::is_same_v<T, PeerStatus>) {
+            ++n_rg;
+            cost += net::sampleWireBytes(net::kInterRangeCdrBytes, 2);
+          }
+          if constexpr (!std::is_same_v<T, PeerStatus>) a1.publish(v);
+        },
+        it.value);
+  }
+  std::printf("%u keyframes and %u ranges, %.0f B on the radio at %.0f B/s\n", n_kf, n_rg, cost, rate);
+  ASSERT_GT(cost, 3 * rate);
+  // At once only the burst (1 s of the budget) went out; the rest waits.
+  std::this_thread::sleep_for(20ms);  // flush_period_s
+  a1.flushIfDue({true, false});
+  const auto first = l1.snapshot();
+  EXPECT_LE(first.published_keyframes * net::sampleWireBytes(net::kKeyframeCdrBytes, 2) +
+                (first.published_inter + first.published_anchor) * net::sampleWireBytes(net::kInterRangeCdrBytes, 2),
+            rate * 1.1 + 400);
+  EXPECT_GT(first.radio.waiting, 0u);
+  EXPECT_EQ(first.radio.waiting + first.published_keyframes + first.published_inter + first.published_anchor,
+            n_kf + n_rg);
+  EXPECT_DOUBLE_EQ(first.radio.budget_kbit_s, 64);
+
+  std::map<std::uint32_t, int> kf_seen;
+  std::size_t ranges_seen = 0;
+  std::optional<PeerStatus> last1;
+  const auto sink2 = [&](FusionItem it) {
+    if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&it.value)) {
+      ++kf_seen[kf->id];
+    } else if (const auto* st = std::get_if<PeerStatus>(&it.value)) {
+      last1 = *st;
+    } else {
+      ++ranges_seen;
+    }
+  };
+  const auto sink1 = [&](FusionItem) {};
+  const auto pump = [&](const std::function<bool()>& until, std::chrono::seconds limit = 40s) {
+    const auto end = std::chrono::steady_clock::now() + limit;
+    while (std::chrono::steady_clock::now() < end && !until()) {
+      a1.flushIfDue({true, false});
+      a2.flushIfDue({false, false});
+      a1.receive(0.01, sink1);
+      a2.receive(0.01, sink2);
+    }
+    return until();
+  };
+  ASSERT_TRUE(pump([&] { return kf_seen.size() == n_kf && ranges_seen == n_rg && last1 && last1->done; }))
+      << kf_seen.size() << " of " << n_kf << " keyframes, " << ranges_seen << " of " << n_rg << " ranges";
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::printf("all arrived after %.2f s (the budget allows no less than %.2f s)\n", took, (cost - rate) / rate);
+  // The bucket cannot let more out than its burst plus its rate.
+  EXPECT_GE(took, (cost - rate) / rate - 0.05);
+  for (const auto& [id, n] : kf_seen) EXPECT_EQ(n, 1) << "keyframe " << id << " went out once";
+  EXPECT_EQ(last1->keyframes, n_kf);
+  const auto done = l1.snapshot();
+  EXPECT_EQ(done.radio.waiting, 0u);
+  EXPECT_GT(done.radio.waited, 0u);
+  EXPECT_GT(done.radio.longest_wait_s, 0.5);
+  EXPECT_EQ(done.topics.at("keyframes").write_failures, 0u);  // waiting for the budget is no failure
+
+  // A repair of 30 keyframes (more than one burst) goes out as the budget
+  // allows, all of it.
+  kf_seen.clear();
+  a2.requestRepair({1, 0, 29});
+  ASSERT_TRUE(pump([&] { return kf_seen.size() == 30; })) << kf_seen.size() << " of 30 sent again";
+  EXPECT_EQ(l1.snapshot().topics.at("keyframes").samples_out, n_kf + 30);
+  EXPECT_EQ(l1.snapshot().radio.waiting_repairs, 0u);
 }
 
 }  // namespace

@@ -70,7 +70,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "peer_silence_s", "flush_period_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -145,6 +145,11 @@ AgentConfig parseAgentConfig(const std::string& file) {
                                   c.status_period_s));
   c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
   c.flush_period_s = root.number("flush_period_s", c.flush_period_s, 0.0, 10.0);
+  c.radio_kbit_s = root.number("radio_kbit_s", c.radio_kbit_s, 0.0, 1e7);
+  if (c.radio_kbit_s > 0 && c.radio_kbit_s < 1)
+    throw ConfigError(root.pathOf("radio_kbit_s"),
+                      fmt::format("{} kbit/s cannot carry a swarm: give the radio's rate (1 or more), or 0 for no "
+                                  "budget", c.radio_kbit_s));
   c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);
   {
     const Node jn = root.child("journal");

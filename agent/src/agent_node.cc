@@ -381,9 +381,19 @@ void AgentNode::Impl::openDds() {
   const std::string base = !cfg.dds_config.empty() ? cfg.dds_config
                            : cfg.dds_network       ? net::networkConfig(*cfg.dds_network)
                                                    : net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast);
-  // Cyclone merges a comma-separated list of configurations, later ones winning.
-  const std::string xml = cfg.dds_config_extra.empty() ? base : base + "," + cfg.dds_config_extra;
-  if (!cfg.dds_config_extra.empty()) log->info("DDS configuration extended by dds_config_extra");
+  // Cyclone merges a comma-separated list of configurations, later ones
+  // winning: a narrow radio's timing, then the user's fragment.
+  std::string xml = base;
+  if (cfg.radio_kbit_s > 0) {
+    xml += "," + net::narrowRadioConfig();
+    log->info("narrow radio ({} kbit/s): DDS heartbeats every 4 s, NACKs after 1 s, repeated acknowledgements "
+              "held 2 s",
+              cfg.radio_kbit_s);
+  }
+  if (!cfg.dds_config_extra.empty()) {
+    xml += "," + cfg.dds_config_extra;
+    log->info("DDS configuration extended by dds_config_extra");
+  }
   if (cfg.dds_network)
     log->info("DDS on {} ({})", cfg.dds_network->interface,
               cfg.dds_network->multicast ? "multicast" : std::to_string(cfg.dds_network->peers.size()) + " peer addresses");
@@ -534,6 +544,10 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
       tj[name] = {{"samples_out", t.samples_out}, {"bytes_out", t.bytes_out}, {"samples_in", t.samples_in},
                   {"bytes_in", t.bytes_in}, {"write_failures", t.write_failures}};
     j["traffic"] = tj;
+    const auto& r = traffic.radio;
+    j["radio"] = {{"budget_kbit_s", r.budget_kbit_s},   {"waiting", r.waiting},
+                  {"waiting_repairs", r.waiting_repairs}, {"oldest_wait_s", r.oldest_wait_s},
+                  {"longest_wait_s", r.longest_wait_s}, {"waited", r.waited}};
     j["malformed_messages"] = traffic.malformed;
     j["foreign_id_samples"] = traffic.foreign;
     nlohmann::json cj = nlohmann::json::object();
@@ -541,6 +555,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
       cj[std::to_string(a)] = {{"offset_ms", e.offset_s * 1e3},
                                {"uncertainty_ms", e.uncertainty_s * 1e3},
                                {"round_trip_ms", e.round_trip_s * 1e3},
+                               {"longest_round_trip_ms", e.longest_round_trip_s * 1e3},
                                {"exchanges", e.exchanges},
                                {"beyond_limit", e.beyond(cfg.max_clock_offset_s)}};
     j["clocks"] = {{"max_offset_ms", cfg.max_clock_offset_s * 1e3}, {"peers", cj},
@@ -625,7 +640,7 @@ void AgentNode::Impl::fusionLoop() {
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
   }
-  auto last_output = Clock::now(), last_trajectories = Clock::now();
+  auto last_output = Clock::now(), last_trajectories = Clock::now(), last_delays = Clock::now();
   std::optional<Clock::time_point> own_done_at;
   bool complete = false;
   while (!stop.load()) {
@@ -649,7 +664,12 @@ void AgentNode::Impl::fusionLoop() {
       }
     }
     poseOutput();
-    // Gaps: a peer announced more keyframes than we have connected.
+    // Gaps: a peer announced more keyframes than we have connected (given
+    // the time its link takes, from the clock exchanges).
+    if (Clock::now() - last_delays > 1s) {
+      last_delays = Clock::now();
+      for (const auto& [peer, e] : link_ledger.snapshot().clocks) rep.linkDelay(peer, e.longest_round_trip_s);
+    }
     for (const auto& rq : rep.gaps(Clock::now())) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.
     const bool own_done = odo_done.load() && rng_done.load() && fusion_q.size() == 0;

@@ -66,6 +66,11 @@ void LinkLedger::links(const net::PeerLiveness& l, double now_s) {
   }
 }
 
+void LinkLedger::radio(const Snapshot::Radio& r) {
+  std::lock_guard<std::mutex> lk(m_);
+  s_.radio = r;
+}
+
 LinkLedger::Snapshot LinkLedger::snapshot() const {
   std::lock_guard<std::mutex> lk(m_);
   return s_;
@@ -121,6 +126,16 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
   ws_ = std::make_unique<net::WaitSet>(pp);
   for (const auto& r : readers_)
     for (const auto* x : {&r->kf, &r->ir, &r->ar, &r->st, &r->rp}) ws_->attach(*x);
+  if (cfg.radio_kbit_s > 0) {
+    // Unicast discovery sends each sample to each peer; multicast once.
+    const bool multicast = cfg.dds_network ? cfg.dds_network->multicast : cfg.dds_multicast;
+    receivers_ = multicast || setups.size() < 2 ? 1 : setups.size() - 1;
+    const double rate = cfg.radio_kbit_s * 1000.0 / 8.0 * net::kRadioShare;
+    budget_.emplace(rate, std::max(rate, net::sampleWireBytes(net::kKeyframeCdrBytes, receivers_)), nowS());
+    log_->info("radio budget: {} kbit/s, {:.0f} B/s of it for the own samples ({} on the radio each)",
+               cfg.radio_kbit_s, rate, receivers_ == 1 ? std::string("one copy") : fmt::format("{} copies", receivers_));
+  }
+  reportRadio();
 }
 
 SwarmLink::~SwarmLink() = default;
@@ -133,15 +148,52 @@ bool SwarmLink::foreign(const Readers& r, const M& m) {
 }
 
 void SwarmLink::publish(const NetOutput& o) {
-  // After a refused write, later ones wait behind it: the order of the own
-  // keyframes on the wire stays the order of their ids.
-  if (!retry_.empty() || !write(o)) retry_.push_back(o);
+  // After a refused write (or one over the budget), later ones wait behind
+  // it: the order of the own keyframes on the wire stays the order of their
+  // ids. Keyframes a peer asked for again go first: later ones are of no use
+  // to it before the gap is filled.
+  if (!backlog_.empty() || !repair_due_.empty() || !write(o)) backlog_.push_back({o, nowS()});
+}
+
+bool SwarmLink::afford(std::size_t cdr_bytes) {
+  return !budget_ || budget_->take(nowS(), net::sampleWireBytes(cdr_bytes, receivers_));
+}
+
+void SwarmLink::drain() {
+  while (!backlog_.empty() && repair_due_.empty() && write(backlog_.front().o)) {
+    const double wait = nowS() - backlog_.front().since_s;
+    longest_wait_s_ = std::max(longest_wait_s_, wait);
+    ++waited_;
+    backlog_.pop_front();
+  }
+}
+
+void SwarmLink::reportRadio() {
+  LinkLedger::Snapshot::Radio r;
+  r.budget_kbit_s = budget_ ? cfg_.radio_kbit_s : 0.0;
+  r.waiting = backlog_.size();
+  r.waiting_repairs = repair_due_.size();
+  r.oldest_wait_s = backlog_.empty() ? 0.0 : nowS() - backlog_.front().since_s;
+  r.longest_wait_s = longest_wait_s_;
+  r.waited = waited_;
+  ledger_.radio(r);
+  // A backlog that does not clear: the budget is too small for the mission.
+  if (budget_ && !backlog_warned_ && r.oldest_wait_s > 30.0) {
+    backlog_warned_ = true;
+    log_->warn("{} own measurements waiting for the radio budget ({} kbit/s), the oldest for {:.0f} s: the radio "
+               "is too narrow for this mission (or radio_kbit_s too small); the peers get them late",
+               r.waiting, cfg_.radio_kbit_s, r.oldest_wait_s);
+  } else if (backlog_warned_ && backlog_.empty()) {
+    backlog_warned_ = false;
+    log_->info("the radio budget has caught up: nothing waiting (the longest wait was {:.1f} s)", longest_wait_s_);
+  }
 }
 
 template <typename Msg>
 bool SwarmLink::writeRange(net::Writer& w, const Msg& m, const RangeKey& key, const char* topic, std::size_t bytes,
                            std::uint32_t& published) {
   if (sent_ranges_.count(key)) return true;
+  if (!afford(bytes)) return false;
   if (!w.write(&m)) {
     ledger_.countWriteFailure(topic);
     return false;
@@ -157,6 +209,7 @@ bool SwarmLink::write(const NetOutput& o) {
   if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&o)) {
     const auto m = net::toMsg(*kf);
     if (sent_kf_.count(m.id)) return true;
+    if (!afford(net::kKeyframeCdrBytes)) return false;
     if (!w_kf_.write(&m)) {
       ledger_.countWriteFailure("keyframes");
       return false;
@@ -198,7 +251,7 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.keyframes = static_cast<std::uint32_t>(sent_kf_.size());
   s.inter_ranges = pub_inter_;
   s.anchor_ranges = pub_anchor_;
-  s.done = a.done && retry_.empty();  // not done while a refused write waits
+  s.done = a.done && backlog_.empty();  // not done while a refused write waits
   s.complete = a.complete;
   if (const auto e = echoes_.next()) {
     s.echo_agent = static_cast<std::uint16_t>(e->peer);
@@ -218,7 +271,9 @@ void SwarmLink::flushAll() {
 
 void SwarmLink::flushIfDue(const Announcement& a, Clock::time_point now) {
   if (now - last_flush_ < std::chrono::duration<double>(cfg_.flush_period_s)) return;
-  while (!retry_.empty() && write(retry_.front())) retry_.pop_front();
+  sendRepairs();
+  drain();
+  reportRadio();
   if (now - last_status_ >= std::chrono::duration<double>(cfg_.status_period_s)) sendStatus(a);
   last_flush_ = now;
   flushAll();
@@ -297,11 +352,22 @@ void SwarmLink::serveRepair(std::uint32_t from, std::uint32_t to) {
   const auto now = Clock::now();
   std::size_t n = 0;
   for (auto it = sent_kf_.lower_bound(from); it != sent_kf_.end() && it->first <= to && n < kMaxRepair; ++it) {
-    auto [at, fresh] = resent_at_.emplace(it->first, now);
-    if (!fresh && now - at->second < std::chrono::seconds(2)) continue;
-    at->second = now;
-    ++n;
-    if (w_kf_repair_.write(&it->second))
+    const auto at = resent_at_.find(it->first);
+    if (at != resent_at_.end() && now - at->second < std::chrono::seconds(2)) continue;
+    if (repair_due_.insert(it->first).second) ++n;
+  }
+  sendRepairs();
+}
+
+void SwarmLink::sendRepairs() {
+  if (repair_due_.empty()) return;
+  const auto now = Clock::now();
+  while (!repair_due_.empty()) {
+    const std::uint32_t id = *repair_due_.begin();
+    if (!afford(net::kKeyframeCdrBytes)) break;  // the rest at the next flush
+    repair_due_.erase(repair_due_.begin());
+    resent_at_[id] = now;
+    if (w_kf_repair_.write(&sent_kf_.at(id)))
       ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
     else
       ledger_.countWriteFailure("keyframes");  // the peer asks again
@@ -339,7 +405,8 @@ void SwarmLink::logLiveness(const net::PeerLiveness::Event& e) {
 }
 
 void SwarmLink::leave(const Announcement& a) {
-  while (!retry_.empty() && write(retry_.front())) retry_.pop_front();
+  sendRepairs();
+  drain();
   sendStatus(a);
   flushAll();
   dds_wait_for_acks(w_st_.get(), DDS_SECS(5));

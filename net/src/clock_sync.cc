@@ -38,9 +38,11 @@ std::optional<ClockEstimate> ClockOffsetEstimator::estimate() const {
   if (recent_.empty()) return std::nullopt;
   // The smallest round trip; of equal ones the newest.
   const Sample* best = &recent_.front();
-  for (const Sample& s : recent_)
-    if (s.round_trip_s <= best->round_trip_s) best = &s;
   ClockEstimate e;
+  for (const Sample& s : recent_) {
+    if (s.round_trip_s <= best->round_trip_s) best = &s;
+    e.longest_round_trip_s = std::max(e.longest_round_trip_s, s.round_trip_s);
+  }
   e.offset_s = best->offset_s;
   e.round_trip_s = best->round_trip_s;
   e.uncertainty_s = 0.5 * best->round_trip_s;

@@ -57,6 +57,11 @@ std::string networkConfig(const NetworkConfig& n) {
   return x + kTiming;
 }
 
+std::string narrowRadioConfig() {
+  return "<CycloneDDS><Domain id=\"any\"><Internal><HeartbeatInterval min=\"1 s\" minsched=\"1 s\" max=\"8 s\">4 s"
+         "</HeartbeatInterval><AckDelay>2 s</AckDelay><NackDelay>1 s</NackDelay></Internal></Domain></CycloneDDS>";
+}
+
 std::string loopbackConfig(int max_participants, bool multicast) {
   // Unicast discovery sends each SPDP announcement to every possible
   // participant port, so the index limit is kept to what the swarm needs.

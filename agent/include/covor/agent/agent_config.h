@@ -39,6 +39,10 @@ struct AgentConfig {
   /// reach (logged, status.json "peers"); more than status_period_s.
   double peer_silence_s = 10.0;
   double flush_period_s = 0.3;  ///< how often batched DDS writes are sent
+  /// The radio's rate [kbit/s] for a narrow radio: the own samples go out at
+  /// net::kRadioShare of it, the rest wait in order (net/radio_budget.h,
+  /// docs/messages.md "Outages"); 0 = no budget.
+  double radio_kbit_s = 0.0;
   /// A peer's swarm clock further than this from ours [swarm s] is warned of
   /// (status.json "clocks"; docs/clocks.md): 0.02 s is 0.2 m at 10 m/s.
   double max_clock_offset_s = 0.02;

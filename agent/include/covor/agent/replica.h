@@ -83,9 +83,15 @@ class Replica {
   /// missing ones before the first held (at most `max_keyframes`), asked
   /// again while nothing connects after 2, 4, then 8 times `after`.
   /// A gap that is shrinking is in flight (a slow or congested radio), not
-  /// lost: asking for it again would only add to the queue it waits in.
+  /// lost: asking for it again would only add to the queue it waits in. Nor
+  /// is one younger than three of the peer's recent round trips (linkDelay):
+  /// a congested radio's queue holds samples for seconds.
   std::vector<RepairRequest> gaps(Clock::time_point now, Clock::duration after = std::chrono::seconds(3),
                                   std::uint32_t max_keyframes = 64);
+
+  /// The longest recent round trip to `peer` (its clock exchanges,
+  /// net::ClockEstimate::longest_round_trip_s).
+  void linkDelay(fusion::AgentId peer, double round_trip_s) { round_trip_s_[peer] = round_trip_s; }
 
   /// Every peer has said it is done, and everything it announced is here.
   bool holdsEverything() const;
@@ -127,6 +133,7 @@ class Replica {
     Clock::duration wait{};   ///< before the next request
   };
   std::map<fusion::AgentId, Gap> gap_;
+  std::map<fusion::AgentId, double> round_trip_s_;
   Clock::time_point last_sync_;
   FusionTally tally_;
 };

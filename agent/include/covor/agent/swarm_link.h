@@ -15,6 +15,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <string>
 #include <tuple>
@@ -26,6 +27,7 @@
 #include "covor/net/dds.h"
 #include "covor/net/messages.h"
 #include "covor/net/peer_liveness.h"
+#include "covor/net/radio_budget.h"
 
 namespace covor::agent {
 
@@ -52,6 +54,16 @@ class LinkLedger {
     std::map<fusion::AgentId, PeerLink> links;
     /// Distinct own measurements published (what the statuses announce).
     std::uint32_t published_keyframes = 0, published_inter = 0, published_anchor = 0;
+    /// Own samples not yet written: refused by DDS, or waiting for the radio
+    /// budget (radio_kbit_s; net/radio_budget.h).
+    struct Radio {
+      double budget_kbit_s = 0;        ///< the radio's rate; 0 = no budget
+      std::size_t waiting = 0;         ///< own measurements waiting, oldest first
+      std::size_t waiting_repairs = 0; ///< keyframes to send again for a repair
+      double oldest_wait_s = 0;        ///< of those waiting now
+      double longest_wait_s = 0;       ///< of all that went out
+      std::uint64_t waited = 0;        ///< measurements that went out later than they came
+    } radio;
   };
   void count(const char* topic, bool out, std::size_t bytes);
   void countWriteFailure(const char* topic);
@@ -60,6 +72,7 @@ class LinkLedger {
   void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
   void published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor);
   void links(const net::PeerLiveness& l, double now_s);
+  void radio(const Snapshot::Radio& r);
   Snapshot snapshot() const;
 
  private:
@@ -90,9 +103,11 @@ class SwarmLink {
   /// journal, then its source again) is not sent twice. A write that DDS
   /// refuses is counted and tried again at each flush, in order, so that no
   /// measurement is lost and the announced counts stay counts of what went out.
+  /// With a radio budget (radio_kbit_s), one that the budget cannot pay for
+  /// yet waits in the same order; keyframes sent again for a repair go first.
   void publish(const NetOutput& o);
-  /// Own measurements waiting for a write that DDS refused.
-  std::size_t waitingToBeWritten() const { return retry_.size(); }
+  /// Own measurements waiting: refused by DDS, or for the radio budget.
+  std::size_t waitingToBeWritten() const { return backlog_.size(); }
   /// Asks a peer to publish some of its keyframes again.
   void requestRepair(const RepairRequest& r);
   /// Batched writes go out every flush_period_s; a status that is due
@@ -115,8 +130,14 @@ class SwarmLink {
   double nowS() const { return std::chrono::duration<double>(Clock::now() - t0_).count(); }
   void heard(fusion::AgentId peer, std::optional<bool> finished = std::nullopt);
   /// Sends own keyframes from..to again: at most kMaxRepair, none that went
-  /// out again within the last 2 s.
+  /// out again within the last 2 s (with a radio budget, as it allows).
   void serveRepair(std::uint32_t from, std::uint32_t to);
+  void sendRepairs();
+  /// Writes what waits, oldest first, as far as DDS and the budget allow.
+  void drain();
+  /// Whether the radio budget pays for a sample of `cdr_bytes` now (taken).
+  bool afford(std::size_t cdr_bytes);
+  void reportRadio();
   static constexpr std::size_t kMaxRepair = 256;
   void logLiveness(const net::PeerLiveness::Event& e);
   struct Readers;
@@ -153,7 +174,17 @@ class SwarmLink {
   std::set<RangeKey> sent_ranges_;
   std::map<std::uint32_t, Clock::time_point> resent_at_;  ///< keyframes sent again, by id
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
-  std::deque<NetOutput> retry_;  ///< refused writes, oldest first
+  struct Waiting {
+    NetOutput o;
+    double since_s;  ///< nowS() when it was published
+  };
+  std::deque<Waiting> backlog_;         ///< refused or over budget, oldest first
+  std::set<std::uint32_t> repair_due_;  ///< own keyframes to send again
+  std::optional<net::TokenBucket> budget_;
+  std::size_t receivers_ = 1;  ///< copies of a sample on the radio
+  double longest_wait_s_ = 0;
+  std::uint64_t waited_ = 0;
+  bool backlog_warned_ = false;
   Clock::time_point last_status_, last_flush_;
   // Clock offsets: each status answers one peer's, and the answers to ours
   // give each peer's offset (net/clock_sync.h).

@@ -36,6 +36,9 @@ struct ClockEstimate {
   double offset_s = 0.0;       ///< the peer's clock minus ours
   double round_trip_s = 0.0;   ///< of the exchange the offset comes from
   double uncertainty_s = 0.0;  ///< the true offset is within offset_s +- this (round_trip_s / 2)
+  /// The longest round trip of the recent exchanges: how long the link holds
+  /// a sample now (a congested radio's queue), for the repairs' patience.
+  double longest_round_trip_s = 0.0;
   std::size_t exchanges = 0;   ///< accepted so far
   std::size_t rejected = 0;    ///< exchanges that cannot be (negative round trip, beyond max_round_trip_s)
   /// The offset is certainly beyond the limit: |offset| - uncertainty > limit.

@@ -42,6 +42,15 @@ struct NetworkConfig {
 /// The Cyclone configuration for `n`, with the same timing and batching as
 /// loopbackConfig. `n` must be valid (checkNetworkConfig).
 std::string networkConfig(const NetworkConfig& n);
+
+/// A Cyclone fragment for a narrow radio (radio_kbit_s; docs/messages.md,
+/// "Outages"), layered over the configuration in force: heartbeats every 4 s
+/// instead of 1 s, a reader's NACK 1 s after the heartbeat that shows a gap,
+/// and an identical acknowledgement not repeated within 2 s. On a radio whose
+/// queue holds samples for seconds, the defaults NACK a lost sample again at
+/// every heartbeat before its retransmission can arrive, and each NACK sends
+/// it once more.
+std::string narrowRadioConfig();
 /// Why `n` cannot be used: the field ("interface", "peers", "peers/<i>",
 /// "max_participants") and the reason; nullopt when it can. An interface
 /// name of 1-15 characters of [A-Za-z0-9_.-], peers of [A-Za-z0-9_.:-] and
