@@ -110,7 +110,7 @@ set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad
 # Two robots on two "hosts" (network namespaces and a veth pair, as root):
 # dds_network with unicast peers and with multicast, nothing over loopback (126).
 add_test(NAME swarm_two_hosts COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/two_hosts_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
-set_tests_properties(swarm_two_hosts PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+set_tests_properties(swarm_two_hosts PROPERTIES TIMEOUT 480 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
 add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
 
 # Fuzz targets (tests/fuzz): on a deterministic corpus in the suite, and under

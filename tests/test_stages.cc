@@ -142,6 +142,7 @@ TEST(Replica, AsksAPeerAgainForAnnouncedKeyframesThatStayMissing) {
   }
   for (const auto& [a, p] : ann)
     if (a != 1) rep.apply({p, false, a});
+  for (const auto& [a, p] : ann) rep.linkDelay(a, 0.002);  // a fast link: round trips of 2 ms
   const auto t0 = Replica::Clock::time_point{} + 1h;
   EXPECT_TRUE(rep.gaps(t0).empty()) << "a gap is given time to fill by itself";
   EXPECT_TRUE(rep.gaps(t0 + 2s).empty());
@@ -181,6 +182,27 @@ TEST(Replica, AsksAPeerAgainForAnnouncedKeyframesThatStayMissing) {
   EXPECT_EQ(rep.graph().numActive(2), n2);
   EXPECT_TRUE(rep.gaps(t0 + 80s).empty());
   EXPECT_TRUE(rep.holdsEverything());
+}
+
+TEST(Replica, GivesAGapThreeTimesLongerWhileThePeersRoundTripIsUnknown) {
+  // At the start no clock exchange has measured the link yet, and on a
+  // narrow radio discovery and the peers' history take seconds.
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  Replica rep(cfg, s.setups, s.anchors, nullptr, quietLog());
+  for (const auto& e : s.events)
+    if (!(e.kind == Event::Kind::kKeyframe && e.kf.agent == 2 && e.kf.id >= 10 && e.kf.id < 15)) rep.apply(item(e, 1));
+  for (const auto& [a, p] : announcements(s))
+    if (a != 1) rep.apply({p, false, a});
+  const auto t0 = Replica::Clock::time_point{} + 1h;
+  EXPECT_TRUE(rep.gaps(t0).empty());
+  EXPECT_TRUE(rep.gaps(t0 + 8500ms).empty()) << "no round trip measured: 9 s";
+  const auto rq = rep.gaps(t0 + 9500ms);
+  ASSERT_EQ(rq.size(), 1u);
+  EXPECT_EQ(rq[0].from, 10u);
+  rep.linkDelay(2, 0.002);  // measured now: a fast link, 3 s, backing off to 6
+  EXPECT_TRUE(rep.gaps(t0 + 15s).empty());
+  EXPECT_EQ(rep.gaps(t0 + 15600ms).size(), 1u);
 }
 
 std::vector<fusion::Sim3d> estimates(const fusion::SwarmGraph& g) {

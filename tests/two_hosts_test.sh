@@ -9,7 +9,11 @@
 # of DDS send errors, and still end in agreement with everything. A fourth
 # runs over a narrow radio (a 64 kbit/s token bucket with a shallow queue on
 # each side): queueing delay and bursts of tail drops, with the link three
-# quarters full. Needs root (ip netns); otherwise it is skipped (exit 77).
+# quarters full. A fifth runs over a radio narrower than the mission needs
+# (32 kbit/s) with "radio_kbit_s" set: the own samples are paced and DDS's
+# timing suits the long round trips, so the queue drains, the clocks are
+# measured to within milliseconds, and nothing is lost or asked for twice.
+# Needs root (ip netns); otherwise it is skipped (exit 77).
 set -euo pipefail
 root="$1"; build="$2"
 if [ "$(id -u)" -ne 0 ] || ! command -v ip >/dev/null; then echo "SKIP: needs root and ip(8)"; exit 77; fi
@@ -29,13 +33,13 @@ gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
 radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
 lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
 
-run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc]
-  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" epoch pids=() k h rc=0
+run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s]
+  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" radio="${7:-0}" epoch pids=() k h rc=0
   mkdir -p "$dir"
   for k in 1 2; do
     local net="$2"; [ "$k" = 2 ] && net="$3"
     cat > "$dir/agent_$k.json" <<JSON
-{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": $rate, "linger_s": 30,
+{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": $rate, "linger_s": 30, "radio_kbit_s": $radio,
  "dds_network": $net,
  "scenario": {"gt": "$gt", "times": "$times", "agents": 2, "seed": 1}}
 JSON
@@ -69,15 +73,15 @@ JSON
     echo "$name: $qdisc; $drops datagrams dropped by the radio's queues"
   fi
   [ "$rc" -eq 0 ] || { echo "FAIL $name: an agent failed"; tail -20 "$dir"/agent_*.log; exit 1; }
-  local radio=$(( $(radio_tx "$h1") - tx1 + $(radio_tx "$h2") - tx2 ))
+  local radio_bytes=$(( $(radio_tx "$h1") - tx1 + $(radio_tx "$h2") - tx2 ))
   local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
   "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
     { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
-  /usr/bin/python3 - "$dir" "$name" "$radio" "$lo" "$outage" "$qdisc" "$drops" <<'PY'
+  /usr/bin/python3 - "$dir" "$name" "$radio_bytes" "$lo" "$outage" "$qdisc" "$drops" "$radio" <<'PY'
 import json, sys
 d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 outage = [float(x) for x in sys.argv[5].split()] if sys.argv[5] else None
-qdisc, drops = sys.argv[6], int(sys.argv[7])
+qdisc, drops, budget = sys.argv[6], int(sys.argv[7]), float(sys.argv[8])
 r = json.load(open(d + "/report.json"))
 ok = True
 def check(cond, what):
@@ -113,6 +117,16 @@ if qdisc:
     again = r["network"]["keyframes_sent_again"]
     kf = sum(a["keyframes"] for a in r["agents"])
     check(again <= 0.05 * kf, "%d keyframes sent again for %d (the repairs do not add to a full queue)" % (again, kf))
+if budget:
+    for k in (1, 2):
+        s = json.load(open("%s/agent_%d/status.json" % (d, k)))
+        r = s["radio"]
+        check(r["budget_kbit_s"] == budget and r["waiting"] == 0 and r["waited"] > 0,
+              "agent %d paced its samples to the radio: %d waited (up to %.1f s), none left" % (k, r["waited"], r["longest_wait_s"]))
+        c = s["clocks"]["peers"][str(3 - k)]
+        # Without the budget the queue stays full and the round trips hold
+        # seconds of it (offsets within +-1.5 s measured).
+        check(c["uncertainty_ms"] <= 50, "agent %d: the radio's queue drains (clock offset within %.2f ms)" % (k, c["uncertainty_ms"]))
 check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
 # During an outage the kernel answers host 2's sends with ICMP "host
 # unreachable" (no neighbour on the radio), which it delivers over loopback.
@@ -132,7 +146,12 @@ narrow="tbf rate 64kbit burst 1600 limit 8000"
 if ip netns exec "$h1" tc qdisc replace dev radio0 root $narrow 2>/dev/null; then
   ip netns exec "$h1" tc qdisc del dev radio0 root
   run narrow '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "" "$narrow"
-  echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage, a narrow radio"
+  # 32 kbit/s: unpaced, the mission at rate 4 fills it (about 29 kbit/s
+  # each way with DDS's traffic, CoVOR's own samples about 18 of it); paced
+  # to 16, the own samples wait up to a few seconds and the queue drains.
+  run budget '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 4 "" \
+    "tbf rate 32kbit burst 1600 limit 8000" 32
+  echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage, a narrow radio, a radio narrower than the mission"
 else
   echo "SKIP narrow: this kernel has no tbf queueing discipline"
   echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage"

@@ -154,16 +154,15 @@ std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration 
     }
     // Three round trips: a sample lost on the way is sent again after the
     // writer's next heartbeat and the reader's answer.
-    Clock::duration base = after;
+    Clock::duration base = 3 * after;
     if (const auto rt = round_trip_s_.find(a); rt != round_trip_s_.end())
-      base = std::max(base, std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(3 * rt->second)));
-    Gap& g = gap_.emplace(a, Gap{now, have, base}).first->second;
+      base = std::max(after, std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(3 * rt->second)));
+    Gap& g = gap_.emplace(a, Gap{now, have, 0}).first->second;
     if (have != g.have) {  // keyframes are connecting: the rest is on its way
-      g = Gap{now, have, base};
+      g = Gap{now, have, 0};
       continue;
     }
-    g.wait = std::max(g.wait, base);
-    if (now - g.since <= g.wait) continue;
+    if (now - g.since <= base * (1 << std::min(g.asked, 3u))) continue;
     const auto from = static_cast<std::uint32_t>(have);
     std::uint32_t to = std::min(p.keyframes - 1, from + (max_keyframes - 1));
     if (const auto held = graph_.firstWaiting(a); held && *held > from) to = std::min(to, *held - 1);
@@ -171,7 +170,7 @@ std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration 
     log_->warn("agent {}: {} keyframes announced, {} connected and none for {:.0f} s; repair of {}-{} requested", a,
                p.keyframes, have, std::chrono::duration<double>(now - g.since).count(), from, to);
     g.since = now;
-    g.wait = std::min(g.wait * 2, base * 8);
+    ++g.asked;
   }
   return out;
 }

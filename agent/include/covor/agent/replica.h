@@ -85,7 +85,9 @@ class Replica {
   /// A gap that is shrinking is in flight (a slow or congested radio), not
   /// lost: asking for it again would only add to the queue it waits in. Nor
   /// is one younger than three of the peer's recent round trips (linkDelay):
-  /// a congested radio's queue holds samples for seconds.
+  /// a congested radio's queue holds samples for seconds. Until a round trip
+  /// to the peer is measured, `after` is tripled (at the start, discovery and
+  /// the history may take that long on a narrow radio).
   std::vector<RepairRequest> gaps(Clock::time_point now, Clock::duration after = std::chrono::seconds(3),
                                   std::uint32_t max_keyframes = 64);
 
@@ -130,7 +132,7 @@ class Replica {
   struct Gap {
     Clock::time_point since;  ///< of the last progress or request
     std::size_t have = 0;     ///< keyframes connected then
-    Clock::duration wait{};   ///< before the next request
+    unsigned asked = 0;       ///< requests since the last progress
   };
   std::map<fusion::AgentId, Gap> gap_;
   std::map<fusion::AgentId, double> round_trip_s_;
