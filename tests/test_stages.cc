@@ -301,19 +301,51 @@ double unixNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
-  const Scenario s = threeAgents();
-  AgentConfig c1 = agentOne(), c2 = agentOne();
-  c2.agent_id = 2;
-  for (AgentConfig* c : {&c1, &c2}) {
-    c->flush_period_s = 0.01;
-    c->status_period_s = 0.05;
-    c->peer_silence_s = 0.5;
+// Agents 1 and 2 of the three-agent scenario, each with its swarm link, in
+// this process on DDS domain `domain`; fast flushes, statuses and liveness,
+// so that a test takes seconds. Agent 1 may have a radio budget.
+struct TwoLinks {
+  explicit TwoLinks(std::uint32_t domain, double radio_kbit_s = 0)
+      : c1(fast(1, radio_kbit_s)),
+        c2(fast(2, 0)),
+        p1(domain, net::loopbackConfig()),
+        p2(domain, net::loopbackConfig()),
+        a1(p1, c1, s.setups, l1, unixNow, quietLog()),
+        a2(p2, c2, s.setups, l2, unixNow, quietLog()) {}
+  static AgentConfig fast(fusion::AgentId id, double radio_kbit_s) {
+    AgentConfig c = agentOne();
+    c.agent_id = id;
+    c.radio_kbit_s = radio_kbit_s;
+    c.flush_period_s = 0.01;
+    c.status_period_s = 0.05;
+    c.peer_silence_s = 0.5;
+    return c;
   }
-  net::Participant p1(128, net::loopbackConfig()), p2(128, net::loopbackConfig());
+  /// Flushes and receives on both (agent 1 done, neither complete) until
+  /// `until` holds or `limit` has passed; whether it holds.
+  bool pump(const std::function<void(FusionItem)>& sink1, const std::function<void(FusionItem)>& sink2,
+            const std::function<bool()>& until, std::chrono::seconds limit) {
+    const auto end = std::chrono::steady_clock::now() + limit;
+    while (std::chrono::steady_clock::now() < end && !until()) {
+      a1.flushIfDue({true, false});
+      a2.flushIfDue({false, false});
+      a1.receive(0.01, sink1);
+      a2.receive(0.01, sink2);
+    }
+    return until();
+  }
+  const Scenario s = threeAgents();
+  AgentConfig c1, c2;
+  net::Participant p1, p2;
   LinkLedger l1, l2;
-  SwarmLink a1(p1, c1, s.setups, l1, unixNow, quietLog());
-  SwarmLink a2(p2, c2, s.setups, l2, unixNow, quietLog());
+  SwarmLink a1, a2;
+};
+
+TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
+  TwoLinks w(128);
+  const Scenario& s = w.s;
+  SwarmLink &a1 = w.a1, &a2 = w.a2;
+  LinkLedger &l1 = w.l1, &l2 = w.l2;
   // Agent 1 publishes what it measured, every key twice (a restart's journal, then its source).
   std::uint32_t n_kf = 0, n_ir = 0, n_ar = 0;
   for (int pass = 0; pass < 2; ++pass)
@@ -349,14 +381,7 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   };
   const auto sink1 = [&](FusionItem it) { EXPECT_TRUE(std::holds_alternative<PeerStatus>(it.value)); };
   const auto pump = [&](const std::function<bool()>& until, std::chrono::seconds limit = 20s) {
-    const auto end = std::chrono::steady_clock::now() + limit;
-    while (std::chrono::steady_clock::now() < end && !until()) {
-      a1.flushIfDue({true, false});
-      a2.flushIfDue({false, false});
-      a1.receive(0.01, sink1);
-      a2.receive(0.01, sink2);
-    }
-    return until();
+    return w.pump(sink1, sink2, until, limit);
   };
   ASSERT_TRUE(pump([&] {
     return kf_seen.size() == n_kf && ranges_seen == n_ir + n_ar && last1 && last1->keyframes == n_kf &&
@@ -406,23 +431,13 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   ASSERT_TRUE(pump([&] { return last1 && last1->complete; }));
 }
 
-
 TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
   // 64 kbit/s: 4000 B/s for the own samples; on the loopback's unicast each
   // sample goes to both peers of the three-agent swarm (2 copies).
-  const Scenario s = threeAgents();
-  AgentConfig c1 = agentOne(), c2 = agentOne();
-  c2.agent_id = 2;
-  c1.radio_kbit_s = 64;
-  for (AgentConfig* c : {&c1, &c2}) {
-    c->flush_period_s = 0.01;
-    c->status_period_s = 0.05;
-    c->peer_silence_s = 0.5;
-  }
-  net::Participant p1(130, net::loopbackConfig()), p2(130, net::loopbackConfig());
-  LinkLedger l1, l2;
-  SwarmLink a1(p1, c1, s.setups, l1, unixNow, quietLog());
-  SwarmLink a2(p2, c2, s.setups, l2, unixNow, quietLog());
+  TwoLinks w(130, 64);
+  const Scenario& s = w.s;
+  SwarmLink &a1 = w.a1, &a2 = w.a2;
+  LinkLedger& l1 = w.l1;
   const double rate = 64e3 / 8 * net::kRadioShare;
   double cost = 0;  // on the radio, of all the own samples
   std::uint32_t n_kf = 0, n_rg = 0;
@@ -472,14 +487,7 @@ TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
   };
   const auto sink1 = [&](FusionItem) {};
   const auto pump = [&](const std::function<bool()>& until, std::chrono::seconds limit = 40s) {
-    const auto end = std::chrono::steady_clock::now() + limit;
-    while (std::chrono::steady_clock::now() < end && !until()) {
-      a1.flushIfDue({true, false});
-      a2.flushIfDue({false, false});
-      a1.receive(0.01, sink1);
-      a2.receive(0.01, sink2);
-    }
-    return until();
+    return w.pump(sink1, sink2, until, limit);
   };
   ASSERT_TRUE(pump([&] { return kf_seen.size() == n_kf && ranges_seen == n_rg && last1 && last1->done; }))
       << kf_seen.size() << " of " << n_kf << " keyframes, " << ranges_seen << " of " << n_rg << " ranges";
