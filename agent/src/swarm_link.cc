@@ -251,7 +251,7 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.keyframes = static_cast<std::uint32_t>(sent_kf_.size());
   s.inter_ranges = pub_inter_;
   s.anchor_ranges = pub_anchor_;
-  s.done = a.done && backlog_.empty();  // not done while a refused write waits
+  s.done = a.done && backlog_.empty();  // not done while a refused (or unpaid) write waits
   s.complete = a.complete;
   if (const auto e = echoes_.next()) {
     s.echo_agent = static_cast<std::uint16_t>(e->peer);
