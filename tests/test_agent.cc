@@ -318,6 +318,16 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(netError("\"interface\": \"wlan0\", \"multicast\": true", ", \"dds_config\": \"<CycloneDDS/>\""),
             "/dds_network");
   EXPECT_EQ(netError("\"interface\": \"wlan0\", \"multicast\": true", ", \"dds_multicast\": true"), "/dds_network");
+  // A narrow radio announces itself to fewer participant ports, unless told.
+  auto maxParticipants = [&](const std::string& body, const std::string& more) {
+    return agent::parseAgentConfig(writeConfig("narrow", "{\"agent_id\": 1, " + scen + more +
+                                                              ", \"dds_network\": {" + body + "}}"))
+        .dds_network->max_participants;
+  };
+  const std::string wlan = "\"interface\": \"wlan0\", \"peers\": [\"10.0.0.2\"]";
+  EXPECT_EQ(maxParticipants(wlan, ""), 20);
+  EXPECT_EQ(maxParticipants(wlan, ", \"radio_kbit_s\": 16"), net::kNarrowRadioMaxParticipants);
+  EXPECT_EQ(maxParticipants(wlan + ", \"max_participants\": 9", ", \"radio_kbit_s\": 16"), 9);
   // The pose output: a ROS 2 topic name, a frame, a domain.
   auto poseError = [&](const std::string& body) {
     return errorPath("{\"agent_id\": 1, " + scen + ", \"pose_output\": {" + body + "}}");

@@ -150,6 +150,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     throw ConfigError(root.pathOf("radio_kbit_s"),
                       fmt::format("{} kbit/s cannot carry a swarm: give the radio's rate (1 or more), or 0 for no "
                                   "budget", c.radio_kbit_s));
+  if (c.radio_kbit_s > 0 && c.dds_network && !root.child("dds_network").has("max_participants"))
+    c.dds_network->max_participants = net::kNarrowRadioMaxParticipants;
   c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);
   {
     const Node jn = root.child("journal");

@@ -39,6 +39,10 @@ struct NetworkConfig {
   bool multicast = false;
   int max_participants = 20;  ///< MaxAutoParticipantIndex (unicast discovery): per host
 };
+/// max_participants on a narrow radio unless given: each SPDP announcement
+/// goes to max_participants + 1 ports of every peer (about 300 B each), every
+/// 30 s and a few times at the start.
+constexpr int kNarrowRadioMaxParticipants = 4;
 /// The Cyclone configuration for `n`, with the same timing and batching as
 /// loopbackConfig. `n` must be valid (checkNetworkConfig).
 std::string networkConfig(const NetworkConfig& n);
