@@ -110,6 +110,20 @@ TEST(ClockSync, TheBestExchangeAgesOutOfTheWindow) {
   EXPECT_NEAR(e->uncertainty_s, 0.010, 1e-12);
 }
 
+TEST(ClockSync, TheLongestRecentRoundTripIsHowLongTheLinkHoldsASample) {
+  // A congested radio: one exchange waits 6 s in its queue, the others 4 ms.
+  ClockOffsetEstimator est(ClockSyncConfig{3, 60.0});
+  est.process(exchange(0, 0, 2'000, 0, 2'000));
+  auto e = est.process(exchange(1'000'000, 0, 5'000'000, 0, 1'000'000));
+  EXPECT_NEAR(e->longest_round_trip_s, 6.0, 1e-12);
+  EXPECT_NEAR(e->round_trip_s, 0.004, 1e-12);  // the offset still comes from the best
+  est.process(exchange(10'000'000, 0, 2'000, 0, 2'000));
+  e = est.process(exchange(11'000'000, 0, 2'000, 0, 2'000));
+  EXPECT_NEAR(e->longest_round_trip_s, 6.0, 1e-12) << "still in the window of 3";
+  e = est.process(exchange(12'000'000, 0, 2'000, 0, 2'000));
+  EXPECT_NEAR(e->longest_round_trip_s, 0.004, 1e-12) << "aged out: the queue has drained";
+}
+
 TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
   covor::net::ClockEstimate e;
   e.offset_s = -0.05;
