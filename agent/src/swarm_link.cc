@@ -129,7 +129,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
   if (cfg.radio_kbit_s > 0) {
     // Unicast discovery sends each sample to each peer; multicast once.
     const bool multicast = cfg.dds_network ? cfg.dds_network->multicast : cfg.dds_multicast;
-    receivers_ = multicast || setups.size() < 2 ? 1 : setups.size() - 1;
+    receivers_ = multicast ? 1 : std::max<std::size_t>(1, peersOf(setups, cfg.agent_id).size());
     const double rate = cfg.radio_kbit_s * 1000.0 / 8.0 * net::kRadioShare;
     budget_.emplace(rate, std::max(rate, net::sampleWireBytes(net::kKeyframeCdrBytes, receivers_)), nowS());
     log_->info("radio budget: {} kbit/s, {:.0f} B/s of it for the own samples ({} on the radio each)",

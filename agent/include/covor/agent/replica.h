@@ -81,7 +81,7 @@ class Replica {
   /// Keyframes that a peer announced and that are not connected here, while
   /// none has connected for more than `after`: one request per peer for the
   /// missing ones before the first held (at most `max_keyframes`), asked
-  /// again while nothing connects after 2, 4, then 8 times `after`.
+  /// again while nothing connects after 2, 4, then 8 times that first wait.
   /// A gap that is shrinking is in flight (a slow or congested radio), not
   /// lost: asking for it again would only add to the queue it waits in. Nor
   /// is one younger than three of the peer's recent round trips (linkDelay):

@@ -106,8 +106,6 @@ class SwarmLink {
   /// With a radio budget (radio_kbit_s), one that the budget cannot pay for
   /// yet waits in the same order; keyframes sent again for a repair go first.
   void publish(const NetOutput& o);
-  /// Own measurements waiting: refused by DDS, or for the radio budget.
-  std::size_t waitingToBeWritten() const { return backlog_.size(); }
   /// Asks a peer to publish some of its keyframes again.
   void requestRepair(const RepairRequest& r);
   /// Batched writes go out every flush_period_s; a status that is due

@@ -35,8 +35,6 @@ class TokenBucket {
   bool take(double now_s, double bytes);
   /// What the bucket holds at `now_s` (a clock that went back does not add).
   double tokens(double now_s) const;
-  double rate() const { return rate_; }
-  double burst() const { return burst_; }
 
  private:
   double rate_, burst_, tokens_, last_s_;
