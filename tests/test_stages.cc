@@ -205,6 +205,29 @@ TEST(Replica, GivesAGapThreeTimesLongerWhileThePeersRoundTripIsUnknown) {
   EXPECT_EQ(rep.gaps(t0 + 15600ms).size(), 1u);
 }
 
+TEST(Replica, TakesThePeersRoundTripInSwarmTimeAndWaitsOnTheWallClock) {
+  // A simulation at rate 10: the clock exchanges measure 4 s of swarm time,
+  // i.e. 0.4 s on the wall, so the gap waits 3 s (the least), not 12 s, and
+  // surely not 120 s.
+  const Scenario s = threeAgents();
+  AgentConfig cfg = agentOne();
+  cfg.rate = 10;
+  Replica rep(cfg, s.setups, s.anchors, nullptr, quietLog());
+  for (const auto& e : s.events)
+    if (!(e.kind == Event::Kind::kKeyframe && e.kf.agent == 2 && e.kf.id >= 10 && e.kf.id < 15)) rep.apply(item(e, 1));
+  for (const auto& [a, p] : announcements(s))
+    if (a != 1) rep.apply({p, false, a});
+  rep.linkDelay(2, 4.0);
+  const auto t0 = Replica::Clock::time_point{} + 1h;
+  EXPECT_TRUE(rep.gaps(t0).empty());
+  EXPECT_TRUE(rep.gaps(t0 + 2900ms).empty());
+  ASSERT_EQ(rep.gaps(t0 + 3100ms).size(), 1u) << "three wall round trips are 1.2 s: the 3 s least wait";
+  // 20 s of swarm time: 2 s on the wall, three of them 6 s.
+  rep.linkDelay(2, 20.0);
+  EXPECT_TRUE(rep.gaps(t0 + 3100ms + 11900ms).empty()) << "the first request's back-off: twice 6 s";
+  EXPECT_EQ(rep.gaps(t0 + 3100ms + 12100ms).size(), 1u);
+}
+
 std::vector<fusion::Sim3d> estimates(const fusion::SwarmGraph& g) {
   std::vector<fusion::Sim3d> out;
   for (fusion::AgentId a : g.agentIds())

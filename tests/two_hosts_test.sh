@@ -12,14 +12,22 @@
 # quarters full. A fifth runs over a radio narrower than the mission needs
 # (32 kbit/s) with "radio_kbit_s" set: the own samples are paced and DDS's
 # timing suits the long round trips, so the queue drains, the clocks are
-# measured to within milliseconds, and nothing is lost or asked for twice.
+# measured to within milliseconds, and nothing is lost or asked for twice. A
+# sixth puts a bridge between the hosts that holds every frame for a random
+# 20-200 ms (tests/jitter_bridge.py, netem in user space): most datagrams
+# arrive out of order, and the round trips vary by a factor of five.
+# COVOR_TWO_HOSTS_RUNS="narrow jitter" runs only those.
 # Needs root (ip netns); otherwise it is skipped (exit 77).
 set -euo pipefail
 root="$1"; build="$2"
 if [ "$(id -u)" -ne 0 ] || ! command -v ip >/dev/null; then echo "SKIP: needs root and ip(8)"; exit 77; fi
 out="$build/two_hosts_test"; rm -rf "$out"; mkdir -p "$out"
 h1="covor-h1-$$"; h2="covor-h2-$$"
-cleanup() { ip netns del "$h1" 2>/dev/null || true; ip netns del "$h2" 2>/dev/null || true; }
+hm="covor-hm-$$"; bridge_pid=""
+cleanup() {
+  [ -n "$bridge_pid" ] && kill "$bridge_pid" 2>/dev/null || true
+  for h in "$h1" "$h2" "$hm"; do ip netns del "$h" 2>/dev/null || true; done
+}
 trap cleanup EXIT
 ip netns add "$h1"; ip netns add "$h2"
 ip link add "vh1-$$" type veth peer name "vh2-$$"
@@ -33,8 +41,8 @@ gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
 radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
 lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
 
-run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s]
-  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" radio="${7:-0}" epoch pids=() k h rc=0
+run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s, $8 = the radio's least delay each way, ms]
+  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" radio="${7:-0}" delay="${8:-0}" epoch pids=() k h rc=0
   mkdir -p "$dir"
   for k in 1 2; do
     local net="$2"; [ "$k" = 2 ] && net="$3"
@@ -77,11 +85,12 @@ JSON
   local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
   "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
     { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
-  /usr/bin/python3 - "$dir" "$name" "$radio_bytes" "$lo" "$outage" "$qdisc" "$drops" "$radio" <<'PY'
+  /usr/bin/python3 - "$dir" "$name" "$radio_bytes" "$lo" "$outage" "$qdisc" "$drops" "$radio" "$delay" "$rate" <<'PY'
 import json, sys
 d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 outage = [float(x) for x in sys.argv[5].split()] if sys.argv[5] else None
-qdisc, drops, budget = sys.argv[6], int(sys.argv[7]), float(sys.argv[8])
+qdisc, drops, budget, delay = sys.argv[6], int(sys.argv[7]), float(sys.argv[8]), float(sys.argv[9])
+rate = float(sys.argv[10])
 r = json.load(open(d + "/report.json"))
 ok = True
 def check(cond, what):
@@ -114,6 +123,7 @@ if outage:
     check(1 <= errors <= 2 + o_len / 10, "agent 1 logged %d lines of failed sends while its radio was down" % errors)
 if qdisc:
     print("%s: the radio's queues dropped %d datagrams" % (name, drops))  # varies: 43-585 seen
+if qdisc or delay:
     again = r["network"]["keyframes_sent_again"]
     kf = sum(a["keyframes"] for a in r["agents"])
     check(again <= 0.05 * kf, "%d keyframes sent again for %d (the repairs do not add to a full queue)" % (again, kf))
@@ -127,6 +137,14 @@ if budget:
         # Without the budget the queue stays full and the round trips hold
         # seconds of it (offsets within +-1.5 s measured).
         check(c["uncertainty_ms"] <= 50, "agent %d: the radio's queue drains (clock offset within %.2f ms)" % (k, c["uncertainty_ms"]))
+if delay:
+    for k in (1, 2):
+        c = json.load(open("%s/agent_%d/status.json" % (d, k)))["clocks"]["peers"][str(3 - k)]
+        # No round trip is shorter than the radio's delay both ways, so the
+        # uncertainty (half the shortest) is at least one way: in swarm time,
+        # as the stamps are, `rate` times the wall's.
+        check(c["uncertainty_ms"] >= delay * rate, "agent %d: the clock's uncertainty, %.1f ms of swarm time (%.1f ms "
+              "on the wall), is at least the radio's least delay, %.0f ms" % (k, c["uncertainty_ms"], c["uncertainty_ms"] / rate, delay))
 check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
 # During an outage the kernel answers host 2's sends with ICMP "host
 # unreachable" (no neighbour on the radio), which it delivers over loopback.
@@ -136,23 +154,62 @@ sys.exit(0 if ok else 1)
 PY
 }
 
-run unicast '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}'
-run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}'
+runs="${COVOR_TWO_HOSTS_RUNS:-unicast multicast outage narrow budget jitter}"
+want() { [[ " $runs " == *" $1 "* ]]; }
+uni1='{"interface": "radio0", "peers": ["10.213.47.2"]}' uni2='{"interface": "radio0", "peers": ["10.213.47.1"]}'
+done_runs=()
+want unicast && run unicast "$uni1" "$uni2" && done_runs+=("unicast discovery over a non-loopback interface")
+want multicast && run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}' &&
+  done_runs+=("multicast discovery")
 # The radio down for 15 s of a 24 s mission, from 7 s on (longer than
 # peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
-run outage '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "7 15"
+want outage && run outage "$uni1" "$uni2" 10 "7 15" && done_runs+=("a radio outage")
 # 64 kbit/s each way with an 8 kB queue; the mission at rate 10 needs about 48.
 narrow="tbf rate 64kbit burst 1600 limit 8000"
 if ip netns exec "$h1" tc qdisc replace dev radio0 root $narrow 2>/dev/null; then
   ip netns exec "$h1" tc qdisc del dev radio0 root
-  run narrow '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 10 "" "$narrow"
+  want narrow && run narrow "$uni1" "$uni2" 10 "" "$narrow" && done_runs+=("a narrow radio")
   # 32 kbit/s: unpaced, the mission at rate 4 fills it (about 29 kbit/s
   # each way with DDS's traffic, CoVOR's own samples about 18 of it); paced
   # to 16, the own samples wait up to a few seconds and the queue drains.
-  run budget '{"interface": "radio0", "peers": ["10.213.47.2"]}' '{"interface": "radio0", "peers": ["10.213.47.1"]}' 4 "" \
-    "tbf rate 32kbit burst 1600 limit 8000" 32
-  echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage, a narrow radio, a radio narrower than the mission"
+  want budget && run budget "$uni1" "$uni2" 4 "" "tbf rate 32kbit burst 1600 limit 8000" 32 &&
+    done_runs+=("a radio narrower than the mission")
 else
-  echo "SKIP narrow: this kernel has no tbf queueing discipline"
-  echo "PASS two hosts: unicast and multicast discovery over a non-loopback interface, a radio outage"
+  echo "SKIP narrow, budget: this kernel has no tbf queueing discipline"
 fi
+if want jitter; then
+  # The hosts' radios now lead to a third namespace, where the bridge holds
+  # each frame for 20-200 ms: at rate 10 a host sends a frame every few ms,
+  # so most overtake or are overtaken.
+  ip -n "$h1" link del radio0  # and its peer in h2
+  ip netns add "$hm"
+  for k in 1 2; do
+    h="$h1"; [ "$k" = 2 ] && h="$h2"
+    ip link add "vj$k-$$" type veth peer name "vm$k-$$"
+    ip link set "vj$k-$$" netns "$h"; ip link set "vm$k-$$" netns "$hm"
+    ip -n "$h" link set "vj$k-$$" name radio0; ip -n "$h" addr add "10.213.47.$k/24" dev radio0; ip -n "$h" link set radio0 up
+    ip netns exec "$hm" sysctl -qw "net.ipv6.conf.vm$k-$$.disable_ipv6=1"
+    ip -n "$hm" link set "vm$k-$$" promisc on; ip -n "$hm" link set "vm$k-$$" up
+  done
+  ip netns exec "$hm" /usr/bin/python3 "$root/tests/jitter_bridge.py" "vm1-$$" "vm2-$$" --delay-ms 20 200 --seed 1 \
+    --stats "$out/jitter_bridge.json" > "$out/jitter_bridge.log" 2>&1 &
+  bridge_pid=$!
+  sleep 0.5
+  run jitter "$uni1" "$uni2" 10 "" "" 0 20
+  kill "$bridge_pid"; wait "$bridge_pid" || true; bridge_pid=""
+  cat "$out/jitter_bridge.log"
+  /usr/bin/python3 - "$out/jitter_bridge.json" <<'PY' || exit 1
+import json, sys
+b = json.load(open(sys.argv[1]))
+ok = True
+for name, d in b["directions"].items():
+    share = d["out_of_order"] / max(1, d["frames"])
+    good = d["frames"] > 200 and share > 0.2
+    print(("PASS" if good else "FAIL") + " jitter: %s: %d frames, %.0f %% of them out of order" % (name, d["frames"], 100 * share))
+    ok = ok and good
+sys.exit(0 if ok else 1)
+PY
+  done_runs+=("a radio of random delays that reorders most datagrams")
+fi
+joined=$(printf '%s, ' "${done_runs[@]}")
+echo "PASS two hosts: ${joined%, }"

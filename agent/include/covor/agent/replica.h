@@ -92,8 +92,12 @@ class Replica {
                                   std::uint32_t max_keyframes = 64);
 
   /// The longest recent round trip to `peer` (its clock exchanges,
-  /// net::ClockEstimate::longest_round_trip_s).
-  void linkDelay(fusion::AgentId peer, double round_trip_s) { round_trip_s_[peer] = round_trip_s; }
+  /// net::ClockEstimate::longest_round_trip_s). That is in swarm time, like
+  /// every stamp, and the waits of gaps() are on the wall clock: at `rate`
+  /// r a round trip of 1 s on the wall is r s of swarm time.
+  void linkDelay(fusion::AgentId peer, double swarm_round_trip_s) {
+    round_trip_s_[peer] = swarm_round_trip_s / cfg_.rate;
+  }
 
   /// Every peer has said it is done, and everything it announced is here.
   bool holdsEverything() const;
@@ -135,7 +139,7 @@ class Replica {
     unsigned asked = 0;       ///< requests since the last progress
   };
   std::map<fusion::AgentId, Gap> gap_;
-  std::map<fusion::AgentId, double> round_trip_s_;
+  std::map<fusion::AgentId, double> round_trip_s_;  ///< wall seconds
   Clock::time_point last_sync_;
   FusionTally tally_;
 };
