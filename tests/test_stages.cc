@@ -328,10 +328,11 @@ double unixNow() {
 // this process on DDS domain `domain`; fast flushes, statuses and liveness,
 // so that a test takes seconds. Agent 1 may have a radio budget.
 struct TwoLinks {
-  explicit TwoLinks(std::uint32_t domain, double radio_kbit_s = 0)
+  /// `dds_extra`: a Cyclone fragment over the loopback configuration.
+  explicit TwoLinks(std::uint32_t domain, double radio_kbit_s = 0, const std::string& dds_extra = "")
       : c1(fast(1, radio_kbit_s)),
         c2(fast(2, 0)),
-        p1(domain, net::loopbackConfig()),
+        p1(domain, net::loopbackConfig() + (dds_extra.empty() ? "" : "," + dds_extra)),
         p2(domain, net::loopbackConfig()),
         a1(p1, c1, s.setups, l1, unixNow, quietLog()),
         a2(p2, c2, s.setups, l2, unixNow, quietLog()) {}
@@ -533,6 +534,57 @@ TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
   ASSERT_TRUE(pump([&] { return kf_seen.size() == 30; })) << kf_seen.size() << " of 30 sent again";
   EXPECT_EQ(l1.snapshot().topics.at("keyframes").samples_out, n_kf + 30);
   EXPECT_EQ(l1.snapshot().radio.waiting_repairs, 0u);
+}
+
+TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) {
+  // Cyclone refuses a sample larger than Internal/MaxSampleSize: at 80 B a
+  // keyframe (about 100 B) is refused, a range (25 B) and a status (48 B)
+  // are not. (A reliable KEEP_LAST writer never blocks for a slow reader:
+  // Cyclone does not throttle such writers, so a refusal has other causes.)
+  TwoLinks w(132, 0,
+             "<CycloneDDS><Domain id=\"any\"><Internal><MaxSampleSize>80 B</MaxSampleSize></Internal></Domain>"
+             "</CycloneDDS>");
+  const Scenario& s = w.s;
+  SwarmLink& a1 = w.a1;
+  LinkLedger& l1 = w.l1;
+  std::optional<fusion::KeyframeMeasurement> kf;
+  std::vector<fusion::InterRangeMeasurement> ranges;
+  for (const auto& e : s.events) {
+    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 1 && !kf) kf = e.kf;
+    if (e.kind == Event::Kind::kInterRange && e.range.agent == 1 && ranges.size() < 2)
+      ranges.push_back(std::get<fusion::InterRangeMeasurement>(item(e, 1).value));
+  }
+  ASSERT_TRUE(kf);
+  ASSERT_EQ(ranges.size(), 2u);
+  std::size_t ranges_in = 0, kf_in = 0;
+  std::optional<PeerStatus> last1;
+  const auto sink2 = [&](FusionItem it) {
+    if (std::holds_alternative<fusion::KeyframeMeasurement>(it.value)) ++kf_in;
+    if (std::holds_alternative<fusion::InterRangeMeasurement>(it.value)) ++ranges_in;
+    if (const auto* st = std::get_if<PeerStatus>(&it.value)) last1 = *st;
+  };
+  const auto sink1 = [&](FusionItem) {};
+  a1.publish(ranges[0]);  // goes out
+  a1.publish(*kf);        // refused
+  a1.publish(ranges[1]);  // waits behind it: the own samples keep their order
+  EXPECT_EQ(l1.snapshot().topics["keyframes"].write_failures, 1u);
+  ASSERT_TRUE(w.pump(sink1, sink2, [&] { return last1 && ranges_in >= 1; }, 20s)) << "nothing arrived";
+  w.pump(sink1, sink2, [] { return false; }, 1s);  // 100 flushes
+  auto l = l1.snapshot();
+  const std::uint64_t refused = l.topics["keyframes"].write_failures;
+  std::printf("%llu writes of the keyframe refused in 1 s\n", static_cast<unsigned long long>(refused));
+  EXPECT_GT(refused, 10u) << "tried again at each flush (every 10 ms here)";
+  EXPECT_EQ(l.topics["keyframes"].samples_out, 0u);
+  EXPECT_EQ(l.radio.waiting, 2u) << "the keyframe and the range after it wait; nothing is dropped";
+  EXPECT_EQ(l.published_keyframes, 0u);
+  EXPECT_EQ(l.published_inter, 1u);
+  EXPECT_EQ(ranges_in, 1u) << "the second range waits behind the refused keyframe";
+  EXPECT_EQ(kf_in, 0u);
+  ASSERT_TRUE(last1);
+  EXPECT_EQ(last1->agent, 1u);
+  EXPECT_FALSE(last1->done) << "agent 1 is not done while a refused write waits";
+  EXPECT_EQ(last1->keyframes, 0u) << "the status announces what went out only";
+  EXPECT_EQ(last1->inter_ranges, 1u);
 }
 
 }  // namespace

@@ -195,9 +195,10 @@ bool SwarmLink::writeRange(net::Writer& w, const Msg& m, const RangeKey& key, co
   if (sent_ranges_.count(key)) return true;
   if (!afford(bytes)) return false;
   if (!w.write(&m)) {
-    ledger_.countWriteFailure(topic);
+    refused(topic, w);
     return false;
   }
+  wrote(topic);
   sent_ranges_.insert(key);
   ledger_.count(topic, true, bytes);
   ++published;
@@ -211,9 +212,10 @@ bool SwarmLink::write(const NetOutput& o) {
     if (sent_kf_.count(m.id)) return true;
     if (!afford(net::kKeyframeCdrBytes)) return false;
     if (!w_kf_.write(&m)) {
-      ledger_.countWriteFailure("keyframes");
+      refused("keyframes", w_kf_);
       return false;
     }
+    wrote("keyframes");
     sent_kf_[m.id] = m;
     ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
     ledger_.published(static_cast<std::uint32_t>(sent_kf_.size()), pub_inter_, pub_anchor_);
@@ -232,16 +234,33 @@ bool SwarmLink::write(const NetOutput& o) {
                     pub_anchor_);
 }
 
+void SwarmLink::refused(const char* topic, const net::Writer& w) {
+  ledger_.countWriteFailure(topic);
+  if (refusing_[topic]++ == 0)
+    log_->warn("DDS refused a write on covor_{}: {}. It is tried again at each flush; an own measurement waits, "
+               "with every own measurement after it, until it goes out (status.json: traffic.{}.write_failures)",
+               topic, w.lastError(), topic);
+}
+
+void SwarmLink::wrote(const char* topic) {
+  const auto it = refusing_.find(topic);
+  if (it == refusing_.end()) return;
+  log_->info("writes on covor_{} go out again, after {} refused", topic, it->second);
+  refusing_.erase(it);
+}
+
 void SwarmLink::requestRepair(const RepairRequest& r) {
   covor_msg_RepairRequestMsg m{};
   m.requester = me_;
   m.target = static_cast<std::uint16_t>(r.target);
   m.from_id = r.from;
   m.to_id = r.to;
-  if (w_rp_.write(&m))
+  if (w_rp_.write(&m)) {
+    wrote("repair");
     ledger_.count("repair", true, net::kRepairCdrBytes);
-  else
-    ledger_.countWriteFailure("repair");  // the replica asks again while the gap stays
+  } else {
+    refused("repair", w_rp_);  // the replica asks again while the gap stays
+  }
 }
 
 void SwarmLink::sendStatus(const Announcement& a) {
@@ -259,10 +278,12 @@ void SwarmLink::sendStatus(const Announcement& a) {
     s.echo_rx_us = e->t2_us;
   }
   s.t_us = net::toMicros(swarm_now_());
-  if (w_st_.write(&s))
+  if (w_st_.write(&s)) {
+    wrote("status");
     ledger_.count("status", true, net::kStatusCdrBytes);
-  else
-    ledger_.countWriteFailure("status");  // the next one follows after status_period_s
+  } else {
+    refused("status", w_st_);  // the next one follows after status_period_s
+  }
 }
 
 void SwarmLink::flushAll() {
@@ -367,10 +388,12 @@ void SwarmLink::sendRepairs() {
     if (!afford(net::kKeyframeCdrBytes)) break;  // the rest at the next flush
     repair_due_.erase(repair_due_.begin());
     resent_at_[id] = now;
-    if (w_kf_repair_.write(&sent_kf_.at(id)))
+    if (w_kf_repair_.write(&sent_kf_.at(id))) {
+      wrote("keyframes");
       ledger_.count("keyframes", true, net::kKeyframeCdrBytes);
-    else
-      ledger_.countWriteFailure("keyframes");  // the peer asks again
+    } else {
+      refused("keyframes", w_kf_repair_);  // the peer asks again
+    }
   }
   w_kf_repair_.flush();
 }

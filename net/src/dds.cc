@@ -148,10 +148,13 @@ bool Writer::write(const void* sample) {
   const dds_return_t rc = dds_write(w_.get(), sample);
   if (rc != DDS_RETCODE_OK) {
     ++failures_;
+    last_error_ = rc;
     return false;
   }
   return true;
 }
+
+std::string Writer::lastError() const { return last_error_ == DDS_RETCODE_OK ? "" : dds_strretcode(last_error_); }
 
 Reader::Reader(const Participant& p, const Topic& t, const Qos& q) {
   const dds_entity_t r = dds_create_reader(p.get(), t.get(), q.get(), nullptr);

@@ -145,6 +145,11 @@ class SwarmLink {
   template <typename Msg>
   bool writeRange(net::Writer& w, const Msg& m, const RangeKey& key, const char* topic, std::size_t bytes,
                   std::uint32_t& published);
+  /// A write on `topic` that DDS refused: counted, and logged when it is the
+  /// first refusal on the topic since a write on it went out.
+  void refused(const char* topic, const net::Writer& w);
+  /// A write on `topic` went out: logged when it ends a run of refusals.
+  void wrote(const char* topic);
   void sendStatus(const Announcement& a);
   void clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us);
   template <typename M>
@@ -172,6 +177,7 @@ class SwarmLink {
   std::set<RangeKey> sent_ranges_;
   std::map<std::uint32_t, Clock::time_point> resent_at_;  ///< keyframes sent again, by id
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
+  std::map<std::string, std::uint64_t> refusing_;  ///< refusals since the topic's last write
   struct Waiting {
     NetOutput o;
     double since_s;  ///< nowS() when it was published

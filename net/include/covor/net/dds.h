@@ -124,7 +124,7 @@ class Qos {
 /// measured separately, see docs/messages.md).
 struct TopicTraffic {
   std::uint64_t samples_out = 0, bytes_out = 0, samples_in = 0, bytes_in = 0;
-  std::uint64_t write_failures = 0;  ///< writes DDS refused (e.g. its history full past max_blocking_time)
+  std::uint64_t write_failures = 0;  ///< writes DDS refused (e.g. a sample over Internal/MaxSampleSize)
 };
 
 /// DDS Security credentials of one participant (files in PEM, and the
@@ -179,10 +179,13 @@ class Writer {
   void flush();
   dds_entity_t get() const { return w_.get(); }
   std::uint64_t failures() const { return failures_; }
+  /// Why the last failed write failed (DDS's words), "" if none did.
+  std::string lastError() const;
 
  private:
   Entity w_;
   std::uint64_t failures_ = 0;
+  dds_return_t last_error_ = DDS_RETCODE_OK;
 };
 
 class Reader {
