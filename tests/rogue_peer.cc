@@ -61,7 +61,8 @@ int main(int argc, char** argv) {
       std::printf("a writer in another agent's partition was refused: %s\n", e.what());
     }
   }
-  net::Writer w_kf(pp, t_kf, qos), w_ir(pp, t_ir, qos), w_ar(pp, t_ar, qos);
+  net::Topic t_hl(pp, &covor_msg_HelloMsg_desc, "covor_hello");
+  net::Writer w_kf(pp, t_kf, qos), w_ir(pp, t_ir, qos), w_ar(pp, t_ar, qos), w_hl(pp, t_hl, qos);
   const auto t0 = std::chrono::steady_clock::now();
   std::uint64_t sent = 0, flooded = 0;
   constexpr int kFloodPerRound = 100;
@@ -152,8 +153,14 @@ int main(int argc, char** argv) {
       f.sigma = 0.1f;
       w_ir.write(&f);
     }
-    for (auto* w : {&w_kf, &w_ir, &w_ar}) w->flush();
-    sent += 11 + kFloodPerRound;
+    // A hello of random bytes (no NUL in its version, an unknown agent).
+    covor_msg_HelloMsg h{};
+    for (auto& ch : h.version) ch = static_cast<char>(rng());
+    h.agent = static_cast<std::uint16_t>(900 + rng() % 100);
+    h.protocol = static_cast<std::uint16_t>(rng());
+    w_hl.write(&h);
+    for (auto* w : {&w_kf, &w_ir, &w_ar, &w_hl}) w->flush();
+    sent += 12 + kFloodPerRound;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   std::printf("rogue peer sent %llu bad samples, %llu of them far-future ranges\n",

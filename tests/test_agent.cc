@@ -905,6 +905,8 @@ TEST(Messages, EachSwarmMessageHasTheWireSizeDocumented) {
   expectSize(serialised(&covor_msg_AnchorRangeMsg_desc, "wire_ar", &ar), net::kAnchorRangeCdrBytes, "AnchorRangeMsg");
   expectSize(serialised(&covor_msg_StatusMsg_desc, "wire_st", &st), net::kStatusCdrBytes, "StatusMsg");
   expectSize(serialised(&covor_msg_RepairRequestMsg_desc, "wire_rp", &rp), net::kRepairCdrBytes, "RepairRequestMsg");
+  const covor_msg_HelloMsg hl = net::helloMsg(1, COVOR_VERSION);
+  expectSize(serialised(&covor_msg_HelloMsg_desc, "wire_hl", &hl), net::kHelloCdrBytes, "HelloMsg");
 }
 
 TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {

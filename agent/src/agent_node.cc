@@ -470,6 +470,8 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   }
   nlohmann::json j;
   j["agent"] = cfg.agent_id;
+  j["version"] = COVOR_VERSION;
+  j["swarm_protocol"] = net::kSwarmProtocol;
   j["final"] = final;
   j["trajectories_period_s"] = trajectoryPeriod(g);
   if (final) j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"
@@ -496,6 +498,13 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
     o["out_of_reach"] = l.lost;
     o["outages"] = l.outages;
     o["longest_silence_s"] = l.longest_silence_s;
+  }
+  // What each peer said it runs (its hello).
+  for (const auto& [a, h] : traffic.hellos) {
+    auto& o = pj[std::to_string(a)];
+    o["version"] = h.version;
+    o["protocol"] = h.protocol;
+    o["protocol_matches"] = h.protocol == net::kSwarmProtocol;
   }
   j["peers"] = pj;
   j["published"] = {{"keyframes", traffic.published_keyframes},
@@ -777,6 +786,11 @@ std::string AgentNode::statusLine() const {
   const LinkLedger::Snapshot link = impl_->link_ledger.snapshot();
   for (const auto& [a, e] : link.clocks)
     if (e.beyond(impl_->cfg.max_clock_offset_s)) s += fmt::format("; agent {}'s clock off by {:+.3f} s", a, e.offset_s);
+  // A peer that speaks another swarm protocol.
+  for (const auto& [a, h] : link.hellos)
+    if (h.protocol != net::kSwarmProtocol)
+      s += fmt::format("; agent {} runs CoVOR {} (swarm protocol {}, this one {})", a, h.version, h.protocol,
+                       net::kSwarmProtocol);
   // And a peer out of reach (not one that finished and left).
   for (const auto& [a, l] : link.links)
     if (l.lost && !l.finished)

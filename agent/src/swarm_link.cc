@@ -54,6 +54,11 @@ void LinkLedger::published(std::uint32_t keyframes, std::uint32_t inter, std::ui
   s_.published_anchor = anchor;
 }
 
+void LinkLedger::hello(fusion::AgentId peer, const Snapshot::Hello& h) {
+  std::lock_guard<std::mutex> lk(m_);
+  s_.hellos[peer] = h;
+}
+
 void LinkLedger::links(const net::PeerLiveness& l, double now_s) {
   std::lock_guard<std::mutex> lk(m_);
   for (const auto& [p, s] : l.peers()) {
@@ -79,11 +84,17 @@ LinkLedger::Snapshot LinkLedger::snapshot() const {
 // One reader per topic, for the samples of one peer (owner: a secure swarm,
 // where each agent publishes in its own partition) or of anyone (owner 0).
 struct SwarmLink::Readers {
-  Readers(const net::Participant& pp, const std::array<const net::Topic*, 5>& t, const net::Qos& q,
+  Readers(const net::Participant& pp, const std::array<const net::Topic*, 6>& t, const net::Qos& q,
           std::uint16_t owner_id)
-      : owner(owner_id), kf(pp, *t[0], q), ir(pp, *t[1], q), ar(pp, *t[2], q), st(pp, *t[3], q), rp(pp, *t[4], q) {}
+      : owner(owner_id),
+        kf(pp, *t[0], q),
+        ir(pp, *t[1], q),
+        ar(pp, *t[2], q),
+        st(pp, *t[3], q),
+        rp(pp, *t[4], q),
+        hl(pp, *t[5], q) {}
   std::uint16_t owner;
-  net::Reader kf, ir, ar, st, rp;
+  net::Reader kf, ir, ar, st, rp, hl;
 };
 
 SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
@@ -100,20 +111,23 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       t_ar_(pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges"),
       t_st_(pp, &covor_msg_StatusMsg_desc, "covor_status"),
       t_rp_(pp, &covor_msg_RepairRequestMsg_desc, "covor_repair"),
+      t_hl_(pp, &covor_msg_HelloMsg_desc, "covor_hello"),
       // A secure swarm: each agent writes in its own partition only.
       w_kf_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_ir_(pp, t_ir_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_ar_(pp, t_ar_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_st_(pp, t_st_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_rp_(pp, t_rp_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      w_hl_(pp, t_hl_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_kf_repair_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       last_status_(Clock::now() - std::chrono::hours(1)),
       last_flush_(Clock::now()),
       liveness_(peersOf(setups, cfg.agent_id), cfg.peer_silence_s, 0.0) {
+  for (const fusion::AgentId p : peersOf(setups, cfg.agent_id)) peers_.insert(p);
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).
-  const std::array<const net::Topic*, 5> topics{&t_kf_, &t_ir_, &t_ar_, &t_st_, &t_rp_};
+  const std::array<const net::Topic*, 6> topics{&t_kf_, &t_ir_, &t_ar_, &t_st_, &t_rp_, &t_hl_};
   if (cfg.dds_security.enabled()) {
     for (const auto& s : setups) {
       if (s.id == cfg.agent_id) continue;
@@ -125,7 +139,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
   }
   ws_ = std::make_unique<net::WaitSet>(pp);
   for (const auto& r : readers_)
-    for (const auto* x : {&r->kf, &r->ir, &r->ar, &r->st, &r->rp}) ws_->attach(*x);
+    for (const auto* x : {&r->kf, &r->ir, &r->ar, &r->st, &r->rp, &r->hl}) ws_->attach(*x);
   if (cfg.radio_kbit_s > 0) {
     // Unicast discovery sends each sample to each peer; multicast once.
     const bool multicast = cfg.dds_network ? cfg.dds_network->multicast : cfg.dds_multicast;
@@ -136,9 +150,33 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
                cfg.radio_kbit_s, rate, receivers_ == 1 ? std::string("one copy") : fmt::format("{} copies", receivers_));
   }
   reportRadio();
+  sendHello();
 }
 
 SwarmLink::~SwarmLink() = default;
+
+void SwarmLink::sendHello() {
+  const covor_msg_HelloMsg m = net::helloMsg(me_, COVOR_VERSION);
+  if (!w_hl_.write(&m)) {
+    refused("hello", w_hl_);
+    return;
+  }
+  wrote("hello");
+  hello_sent_ = true;
+  ledger_.count("hello", true, net::kHelloCdrBytes);
+}
+
+void SwarmLink::heardHello(const covor_msg_HelloMsg& m) {
+  const LinkLedger::Snapshot::Hello h{m.protocol, net::helloVersion(m)};
+  ledger_.hello(m.agent, h);
+  if (h.protocol == net::kSwarmProtocol) {
+    log_->info("agent {}: runs CoVOR {}", m.agent, h.version);
+  } else if (protocol_warned_.insert(m.agent).second) {
+    log_->error("agent {}: runs CoVOR {}, which speaks swarm protocol {}; this agent runs {} (protocol {}). They "
+                "cannot exchange measurements: run the same CoVOR version on every robot",
+                m.agent, h.version, h.protocol, COVOR_VERSION, net::kSwarmProtocol);
+  }
+}
 
 template <typename M>
 bool SwarmLink::foreign(const Readers& r, const M& m) {
@@ -287,11 +325,12 @@ void SwarmLink::sendStatus(const Announcement& a) {
 }
 
 void SwarmLink::flushAll() {
-  for (auto* w : {&w_st_, &w_kf_, &w_ir_, &w_ar_, &w_rp_, &w_kf_repair_}) w->flush();
+  for (auto* w : {&w_hl_, &w_st_, &w_kf_, &w_ir_, &w_ar_, &w_rp_, &w_kf_repair_}) w->flush();
 }
 
 void SwarmLink::flushIfDue(const Announcement& a, Clock::time_point now) {
   if (now - last_flush_ < std::chrono::duration<double>(cfg_.flush_period_s)) return;
+  if (!hello_sent_) sendHello();
   sendRepairs();
   drain();
   reportRadio();
@@ -353,6 +392,15 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
       ledger_.count("anchor_ranges", false, net::kAnchorRangeCdrBytes);
       heard(m.publisher);
       sink({net::fromMsg(m), false, m.publisher});
+    }
+    for (const auto& m : r.hl.take<covor_msg_HelloMsg>()) {
+      if (foreign(r, m) || m.agent == me_) continue;
+      ledger_.count("hello", false, net::kHelloCdrBytes);
+      if (!peers_.count(m.agent)) {  // not an agent of this swarm
+        ledger_.countMalformed();
+        continue;
+      }
+      heardHello(m);
     }
     for (const auto& m : r.rp.take<covor_msg_RepairRequestMsg>()) {
       if (foreign(r, m) || m.target != me_) continue;
@@ -420,9 +468,15 @@ void SwarmLink::logLiveness(const net::PeerLiveness::Event& e) {
       log_->info("agent {}: silent since it finished", e.peer);
       break;
     case C::kNeverHeard:
-      log_->warn("agent {}: nothing heard from it {:.0f} s after the start: check that it runs, with DDS domain {}, "
-                 "and that the network reaches it (dds_network: interface, peers)",
-                 e.peer, e.silent_s, cfg_.domain_id);
+      if (protocol_warned_.count(e.peer))
+        log_->warn("agent {}: nothing heard from it {:.0f} s after the start: it speaks another swarm protocol (its "
+                   "hello, above)",
+                   e.peer, e.silent_s);
+      else
+        log_->warn("agent {}: nothing heard from it {:.0f} s after the start: check that it runs, with DDS domain {}, "
+                   "that the network reaches it (dds_network: interface, peers), and that it runs the same CoVOR "
+                   "version",
+                   e.peer, e.silent_s, cfg_.domain_id);
       break;
   }
 }

@@ -127,4 +127,21 @@ fusion::KeyframeMeasurement quantise(const fusion::KeyframeMeasurement& m) {
 fusion::InterRangeMeasurement quantise(const fusion::InterRangeMeasurement& m) { return fromMsg(toMsg(m)); }
 fusion::AnchorRangeMeasurement quantise(const fusion::AnchorRangeMeasurement& m) { return fromMsg(toMsg(m)); }
 
+covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version) {
+  covor_msg_HelloMsg m{};
+  m.agent = agent;
+  m.protocol = kSwarmProtocol;
+  version.copy(m.version, sizeof m.version - 1);
+  return m;
+}
+
+std::string helloVersion(const covor_msg_HelloMsg& m) {
+  std::string v;
+  for (std::size_t i = 0; i + 1 < sizeof m.version && m.version[i] != '\0'; ++i) {
+    const auto c = static_cast<unsigned char>(m.version[i]);
+    v += (c >= 0x20 && c < 0x7f) ? static_cast<char>(c) : '?';
+  }
+  return v;
+}
+
 }  // namespace covor::net

@@ -43,6 +43,12 @@ class LinkLedger {
     /// Each peer's clock against ours, from the status exchanges.
     std::map<fusion::AgentId, net::ClockEstimate> clocks;
     std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
+    /// What each peer said it runs (its hello; net::kSwarmProtocol).
+    struct Hello {
+      std::uint16_t protocol = 0;
+      std::string version;
+    };
+    std::map<fusion::AgentId, Hello> hellos;
     /// Whether each peer is heard from (net/peer_liveness.h).
     struct PeerLink {
       std::optional<double> silent_s;  ///< since its last sample; none: never heard
@@ -71,6 +77,7 @@ class LinkLedger {
   void countForeign();
   void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
   void published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor);
+  void hello(fusion::AgentId peer, const Snapshot::Hello& h);
   void links(const net::PeerLiveness& l, double now_s);
   void radio(const Snapshot::Radio& r);
   Snapshot snapshot() const;
@@ -151,6 +158,9 @@ class SwarmLink {
   /// A write on `topic` went out: logged when it ends a run of refusals.
   void wrote(const char* topic);
   void sendStatus(const Announcement& a);
+  /// The own hello, once (again at the next flush if DDS refused it).
+  void sendHello();
+  void heardHello(const covor_msg_HelloMsg& m);
   void clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us);
   template <typename M>
   bool foreign(const Readers& r, const M& m);
@@ -162,8 +172,11 @@ class SwarmLink {
   std::shared_ptr<spdlog::logger> log_;
   std::uint16_t me_;
   net::Qos qos_, own_qos_;
-  net::Topic t_kf_, t_ir_, t_ar_, t_st_, t_rp_;
-  net::Writer w_kf_, w_ir_, w_ar_, w_st_, w_rp_;
+  net::Topic t_kf_, t_ir_, t_ar_, t_st_, t_rp_, t_hl_;
+  net::Writer w_kf_, w_ir_, w_ar_, w_st_, w_rp_, w_hl_;
+  bool hello_sent_ = false;
+  std::set<fusion::AgentId> peers_;  ///< the swarm's other agents
+  std::set<fusion::AgentId> protocol_warned_;
   /// Keyframes sent again on a peer's request: a writer of their own, whose
   /// samples are not held up behind a gap in w_kf_'s reliable, in-order stream
   /// (the gap the peer is asking about).
