@@ -275,12 +275,13 @@ bool SwarmLink::write(const NetOutput& o) {
 void SwarmLink::refused(const char* topic, const net::Writer& w) {
   ledger_.countWriteFailure(topic);
   if (refusing_[topic]++ == 0)
-    log_->warn("DDS refused a write on covor_{}: {}. It is tried again at each flush; an own measurement waits, "
-               "with every own measurement after it, until it goes out (status.json: traffic.{}.write_failures)",
+    log_->warn("DDS refused a write on covor_{}: {}. It is tried again; a measurement that DDS refused waits, with "
+               "the own measurements after it, until it goes out (status.json: traffic.{}.write_failures)",
                topic, w.lastError(), topic);
 }
 
 void SwarmLink::wrote(const char* topic) {
+  if (refusing_.empty()) return;
   const auto it = refusing_.find(topic);
   if (it == refusing_.end()) return;
   log_->info("writes on covor_{} go out again, after {} refused", topic, it->second);

@@ -190,7 +190,7 @@ class SwarmLink {
   std::set<RangeKey> sent_ranges_;
   std::map<std::uint32_t, Clock::time_point> resent_at_;  ///< keyframes sent again, by id
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
-  std::map<std::string, std::uint64_t> refusing_;  ///< refusals since the topic's last write
+  std::map<std::string, std::uint64_t, std::less<>> refusing_;  ///< refusals since the topic's last write
   struct Waiting {
     NetOutput o;
     double since_s;  ///< nowS() when it was published
