@@ -331,13 +331,13 @@ double unixNow() {
 struct TwoLinks {
   /// `dds_extra`: a Cyclone fragment over the loopback configuration.
   explicit TwoLinks(std::uint32_t domain, double radio_kbit_s = 0, const std::string& dds_extra = "",
-                    std::shared_ptr<spdlog::logger> log1 = quietLog())
+                    std::shared_ptr<spdlog::logger> log1 = quietLog(), std::uint64_t setup = 0)
       : c1(fast(1, radio_kbit_s)),
         c2(fast(2, 0)),
         p1(domain, net::loopbackConfig() + (dds_extra.empty() ? "" : "," + dds_extra)),
         p2(domain, net::loopbackConfig()),
-        a1(p1, c1, s.setups, l1, unixNow, std::move(log1)),
-        a2(p2, c2, s.setups, l2, unixNow, quietLog()) {}
+        a1(p1, c1, s.setups, l1, unixNow, std::move(log1), setup),
+        a2(p2, c2, s.setups, l2, unixNow, quietLog(), setup) {}
   static AgentConfig fast(fusion::AgentId id, double radio_kbit_s) {
     AgentConfig c = agentOne();
     c.agent_id = id;
@@ -589,37 +589,54 @@ TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) 
   EXPECT_EQ(last1->inter_ranges, 1u);
 }
 
-TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolDiffers) {
-  // Agent 2 runs this CoVOR; "agent 3" one of another swarm protocol, whose
-  // other messages this one could not read: its hello says so.
+TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
+  // Agent 2 runs this CoVOR with the same swarm set-up. "Agent 3" first says
+  // it has another set-up (its replica would not agree), then that it speaks
+  // another swarm protocol (this one could not read its other messages).
   auto ring = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(64);
-  TwoLinks w(133, 0, "", std::make_shared<spdlog::logger>("a1.net", ring));
+  const Scenario s3 = threeAgents();
+  const std::uint64_t setup = swarmFingerprint(s3.setups, s3.anchors, 1.0, 1.8e9);
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 2.0, 1.8e9)) << "the rate is part of it";
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 1.0, 0.0)) << "so is the epoch";
+  TwoLinks w(133, 0, "", std::make_shared<spdlog::logger>("a1.net", ring), setup);
   net::Topic t_hello(w.p2, &covor_msg_HelloMsg_desc, "covor_hello");
   net::Writer other(w.p2, t_hello, net::Qos());
-  covor_msg_HelloMsg h = net::helloMsg(3, "9.9.9\n\x01.rc");
-  h.protocol = static_cast<std::uint16_t>(net::kSwarmProtocol + 1);
+  const auto none = [](FusionItem) {};
+  const auto errors = [&] {
+    std::string e;
+    for (const auto& line : ring->last_formatted())
+      if (line.find("[error]") != std::string::npos) e += line;
+    return e;
+  };
+  covor_msg_HelloMsg h = net::helloMsg(3, "0.1.0", setup ^ 1);
   ASSERT_TRUE(other.write(&h));
   other.flush();
-  const auto none = [](FusionItem) {};
   ASSERT_TRUE(w.pump(none, none, [&] {
     const auto h1 = w.l1.snapshot().hellos, h2 = w.l2.snapshot().hellos;
     return h1.count(2) && h1.count(3) && h2.count(1);
   }, 20s)) << "the hellos did not arrive";
-  const auto h1 = w.l1.snapshot().hellos;
+  auto h1 = w.l1.snapshot().hellos;
   EXPECT_EQ(h1.at(2).protocol, net::kSwarmProtocol);
   EXPECT_EQ(h1.at(2).version, COVOR_VERSION);
+  EXPECT_TRUE(h1.at(2).setup_matches);
   EXPECT_EQ(w.l2.snapshot().hellos.at(1).version, COVOR_VERSION);
+  EXPECT_FALSE(h1.at(3).setup_matches);
+  EXPECT_NE(errors().find("agent 3: its swarm set-up differs from this agent's"), std::string::npos) << errors();
+  EXPECT_FALSE(w.l1.snapshot().hellos.count(1)) << "its own hello is not a peer's";
+
+  h = net::helloMsg(3, "9.9.9\n\x01.rc", 0);
+  h.protocol = static_cast<std::uint16_t>(net::kSwarmProtocol + 1);
+  ASSERT_TRUE(other.write(&h));
+  other.flush();
+  ASSERT_TRUE(w.pump(none, none, [&] { return w.l1.snapshot().hellos.at(3).protocol != net::kSwarmProtocol; }, 20s));
+  h1 = w.l1.snapshot().hellos;
   EXPECT_EQ(h1.at(3).protocol, net::kSwarmProtocol + 1);
   EXPECT_EQ(h1.at(3).version, "9.9.9??.rc") << "unprintable characters are not logged as they came";
-  EXPECT_FALSE(w.l1.snapshot().hellos.count(1)) << "its own hello is not a peer's";
-  std::string errors;
-  for (const auto& line : ring->last_formatted())
-    if (line.find("[error]") != std::string::npos) errors += line;
-  EXPECT_NE(errors.find("agent 3: runs CoVOR 9.9.9??.rc, which speaks swarm protocol " +
-                        std::to_string(net::kSwarmProtocol + 1)),
+  EXPECT_NE(errors().find("agent 3: runs CoVOR 9.9.9??.rc, which speaks swarm protocol " +
+                          std::to_string(net::kSwarmProtocol + 1)),
             std::string::npos)
-      << errors;
-  EXPECT_EQ(errors.find("agent 2"), std::string::npos) << "agent 2 speaks this protocol";
+      << errors();
+  EXPECT_EQ(errors().find("agent 2"), std::string::npos) << "agent 2 speaks this protocol, with this set-up";
   // The hello is kept for late joiners (transient-local): a link that starts
   // now still learns what agent 3 runs, and says so once.
   LinkLedger l3;

@@ -405,7 +405,8 @@ void AgentNode::Impl::openDds() {
               "not be found");
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
-  swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log);
+  swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log,
+                                           swarmFingerprint(setups, anchors, cfg.rate, cfg.epoch_unix));
   if (cfg.pose_output.enabled) {
     pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
                                                  cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,
@@ -505,6 +506,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
     o["version"] = h.version;
     o["protocol"] = h.protocol;
     o["protocol_matches"] = h.protocol == net::kSwarmProtocol;
+    o["setup_matches"] = h.setup_matches;
   }
   j["peers"] = pj;
   j["published"] = {{"keyframes", traffic.published_keyframes},

@@ -4,6 +4,8 @@
 #include <array>
 #include <cmath>
 
+#include "covor/agent/journal.h"
+
 namespace covor::agent {
 namespace {
 std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setups, fusion::AgentId me) {
@@ -13,6 +15,14 @@ std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setu
   return p;
 }
 }  // namespace
+
+std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
+                               double rate, double epoch_unix) {
+  // The journal's fingerprint of the same set-up, for no agent in particular.
+  return journalFingerprint(0, setups, anchors,
+                            fmt::format("swarm rate={:.17g} epoch={}", rate,
+                                        epoch_unix > 0 ? fmt::format("{:.17g}", epoch_unix) : std::string("own")));
+}
 
 void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
   std::lock_guard<std::mutex> lk(m_);
@@ -99,7 +109,8 @@ struct SwarmLink::Readers {
 
 SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
                      const std::vector<fusion::AgentSetup>& setups, LinkLedger& ledger,
-                     std::function<double()> swarm_now, std::shared_ptr<spdlog::logger> log)
+                     std::function<double()> swarm_now, std::shared_ptr<spdlog::logger> log,
+                     std::uint64_t setup)
     : cfg_(cfg),
       ledger_(ledger),
       swarm_now_(std::move(swarm_now)),
@@ -124,6 +135,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       last_flush_(Clock::now()),
       liveness_(peersOf(setups, cfg.agent_id), cfg.peer_silence_s, 0.0) {
   for (const fusion::AgentId p : peersOf(setups, cfg.agent_id)) peers_.insert(p);
+  setup_ = setup;
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).
@@ -156,7 +168,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
 SwarmLink::~SwarmLink() = default;
 
 void SwarmLink::sendHello() {
-  const covor_msg_HelloMsg m = net::helloMsg(me_, COVOR_VERSION);
+  const covor_msg_HelloMsg m = net::helloMsg(me_, COVOR_VERSION, setup_);
   if (!w_hl_.write(&m)) {
     refused("hello", w_hl_);
     return;
@@ -167,10 +179,15 @@ void SwarmLink::sendHello() {
 }
 
 void SwarmLink::heardHello(const covor_msg_HelloMsg& m) {
-  const LinkLedger::Snapshot::Hello h{m.protocol, net::helloVersion(m)};
+  const LinkLedger::Snapshot::Hello h{m.protocol, net::helloVersion(m), m.setup == 0 || setup_ == 0 || m.setup == setup_};
   ledger_.hello(m.agent, h);
   if (h.protocol == net::kSwarmProtocol) {
     log_->info("agent {}: runs CoVOR {}", m.agent, h.version);
+    if (!h.setup_matches && setup_warned_.insert(m.agent).second)
+      log_->error("agent {}: its swarm set-up differs from this agent's (fingerprint {:016x}, this one {:016x}): "
+                  "the agents' initial frames, lever arms or priors, the anchors, rate or epoch_unix. Their "
+                  "replicas will not agree: give every robot the same swarm configuration",
+                  m.agent, m.setup, setup_);
   } else if (protocol_warned_.insert(m.agent).second) {
     log_->error("agent {}: runs CoVOR {}, which speaks swarm protocol {}; this agent runs {} (protocol {}). They "
                 "cannot exchange measurements: run the same CoVOR version on every robot",

@@ -127,10 +127,11 @@ fusion::KeyframeMeasurement quantise(const fusion::KeyframeMeasurement& m) {
 fusion::InterRangeMeasurement quantise(const fusion::InterRangeMeasurement& m) { return fromMsg(toMsg(m)); }
 fusion::AnchorRangeMeasurement quantise(const fusion::AnchorRangeMeasurement& m) { return fromMsg(toMsg(m)); }
 
-covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version) {
+covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version, std::uint64_t setup) {
   covor_msg_HelloMsg m{};
   m.agent = agent;
   m.protocol = kSwarmProtocol;
+  m.setup = setup;
   version.copy(m.version, sizeof m.version - 1);
   return m;
 }

@@ -47,6 +47,7 @@ class LinkLedger {
     struct Hello {
       std::uint16_t protocol = 0;
       std::string version;
+      bool setup_matches = true;  ///< its swarm set-up's fingerprint is ours (or either is unknown)
     };
     std::map<fusion::AgentId, Hello> hellos;
     /// Whether each peer is heard from (net/peer_liveness.h).
@@ -87,6 +88,13 @@ class LinkLedger {
   Snapshot s_;
 };
 
+/// What every agent of a swarm must share, fingerprinted for the hellos:
+/// every agent's initial frame, lever arm and prior, the anchors, the rate,
+/// and the epoch when one is configured (`epoch_unix`, --epoch; each agent's
+/// own start time otherwise, which the clock exchange checks instead).
+std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
+                               double rate, double epoch_unix);
+
 /// What this robot's statuses announce.
 struct Announcement {
   bool done = false;      ///< its sources are exhausted and everything is published
@@ -99,9 +107,12 @@ class SwarmLink {
 
   /// Creates the topics, writers and readers on `pp` (in a secure swarm one
   /// reader per peer, in the peer's partition). `swarm_now` reads the swarm
-  /// clock. Throws net::DdsError when DDS refuses an entity.
+  /// clock. `setup` is the fingerprint of the swarm's set-up that every
+  /// agent must share (swarmFingerprint; 0: not checked). Throws
+  /// net::DdsError when DDS refuses an entity.
   SwarmLink(const net::Participant& pp, const AgentConfig& cfg, const std::vector<fusion::AgentSetup>& setups,
-            LinkLedger& ledger, std::function<double()> swarm_now, std::shared_ptr<spdlog::logger> log);
+            LinkLedger& ledger, std::function<double()> swarm_now, std::shared_ptr<spdlog::logger> log,
+            std::uint64_t setup = 0);
   ~SwarmLink();
   SwarmLink(const SwarmLink&) = delete;
   SwarmLink& operator=(const SwarmLink&) = delete;
@@ -175,6 +186,8 @@ class SwarmLink {
   net::Topic t_kf_, t_ir_, t_ar_, t_st_, t_rp_, t_hl_;
   net::Writer w_kf_, w_ir_, w_ar_, w_st_, w_rp_, w_hl_;
   bool hello_sent_ = false;
+  std::uint64_t setup_ = 0;
+  std::set<fusion::AgentId> setup_warned_;
   std::set<fusion::AgentId> peers_;  ///< the swarm's other agents
   std::set<fusion::AgentId> protocol_warned_;
   /// Keyframes sent again on a peer's request: a writer of their own, whose

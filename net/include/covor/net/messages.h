@@ -18,14 +18,15 @@ constexpr std::size_t kInterRangeCdrBytes = 25;
 constexpr std::size_t kAnchorRangeCdrBytes = 25;
 constexpr std::size_t kStatusCdrBytes = 48;  // 2+2+4+4+4+1+1+6 pad+8+8+8
 constexpr std::size_t kRepairCdrBytes = 12;
-constexpr std::size_t kHelloCdrBytes = 28;
+constexpr std::size_t kHelloCdrBytes = 40;  // 2+2+24+4 pad+8
 
 /// The swarm protocol: one more whenever a message on the swarm's topics, or
 /// what it means, changes (HelloMsg itself never does). Robots that speak
 /// different protocols cannot exchange measurements.
 constexpr std::uint16_t kSwarmProtocol = 1;
-/// This agent's hello: its id, kSwarmProtocol and `version` (truncated).
-covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version);
+/// This agent's hello: its id, kSwarmProtocol, `version` (truncated) and the
+/// fingerprint of its swarm set-up (0: none).
+covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version, std::uint64_t setup = 0);
 /// A hello's version string as it may be printed: at most 23 characters,
 /// anything unprintable as '?'.
 std::string helloVersion(const covor_msg_HelloMsg& m);
