@@ -595,9 +595,11 @@ TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   // another swarm protocol (this one could not read its other messages).
   auto ring = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(64);
   const Scenario s3 = threeAgents();
-  const std::uint64_t setup = swarmFingerprint(s3.setups, s3.anchors, 1.0, 1.8e9);
-  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 2.0, 1.8e9)) << "the rate is part of it";
-  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 1.0, 0.0)) << "so is the epoch";
+  const std::uint64_t setup = swarmFingerprint(s3.setups, s3.anchors, 1.0);
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 2.0)) << "the rate is part of it";
+  auto moved = s3.anchors;
+  moved.at(0).p_G_anc.x() += 0.5;
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, moved, 1.0)) << "so are the anchors";
   TwoLinks w(133, 0, "", std::make_shared<spdlog::logger>("a1.net", ring), setup);
   net::Topic t_hello(w.p2, &covor_msg_HelloMsg_desc, "covor_hello");
   net::Writer other(w.p2, t_hello, net::Qos());

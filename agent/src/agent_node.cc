@@ -406,7 +406,7 @@ void AgentNode::Impl::openDds() {
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
   swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log,
-                                           swarmFingerprint(setups, anchors, cfg.rate, cfg.epoch_unix));
+                                           swarmFingerprint(setups, anchors, cfg.rate));
   if (cfg.pose_output.enabled) {
     pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
                                                  cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,

@@ -17,11 +17,9 @@ std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setu
 }  // namespace
 
 std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
-                               double rate, double epoch_unix) {
+                               double rate) {
   // The journal's fingerprint of the same set-up, for no agent in particular.
-  return journalFingerprint(0, setups, anchors,
-                            fmt::format("swarm rate={:.17g} epoch={}", rate,
-                                        epoch_unix > 0 ? fmt::format("{:.17g}", epoch_unix) : std::string("own")));
+  return journalFingerprint(0, setups, anchors, fmt::format("swarm rate={:.17g}", rate));
 }
 
 void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
@@ -185,7 +183,7 @@ void SwarmLink::heardHello(const covor_msg_HelloMsg& m) {
     log_->info("agent {}: runs CoVOR {}", m.agent, h.version);
     if (!h.setup_matches && setup_warned_.insert(m.agent).second)
       log_->error("agent {}: its swarm set-up differs from this agent's (fingerprint {:016x}, this one {:016x}): "
-                  "the agents' initial frames, lever arms or priors, the anchors, rate or epoch_unix. Their "
+                  "the agents' initial frames, lever arms or priors, the anchors, or the rate. Their "
                   "replicas will not agree: give every robot the same swarm configuration",
                   m.agent, m.setup, setup_);
   } else if (protocol_warned_.insert(m.agent).second) {

@@ -89,11 +89,11 @@ class LinkLedger {
 };
 
 /// What every agent of a swarm must share, fingerprinted for the hellos:
-/// every agent's initial frame, lever arm and prior, the anchors, the rate,
-/// and the epoch when one is configured (`epoch_unix`, --epoch; each agent's
-/// own start time otherwise, which the clock exchange checks instead).
+/// every agent's initial frame, lever arm and prior, the anchors and the
+/// rate. Not the epoch: an agent with another epoch is an agent whose swarm
+/// clock is off, which the clock exchange measures (docs/clocks.md).
 std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
-                               double rate, double epoch_unix);
+                               double rate);
 
 /// What this robot's statuses announce.
 struct Announcement {
