@@ -129,11 +129,10 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       w_rp_(pp, t_rp_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_hl_(pp, t_hl_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_kf_repair_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
+      setup_(setup),
       last_status_(Clock::now() - std::chrono::hours(1)),
       last_flush_(Clock::now()),
       liveness_(peersOf(setups, cfg.agent_id), cfg.peer_silence_s, 0.0) {
-  for (const fusion::AgentId p : peersOf(setups, cfg.agent_id)) peers_.insert(p);
-  setup_ = setup;
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).
@@ -153,7 +152,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
   if (cfg.radio_kbit_s > 0) {
     // Unicast discovery sends each sample to each peer; multicast once.
     const bool multicast = cfg.dds_network ? cfg.dds_network->multicast : cfg.dds_multicast;
-    receivers_ = multicast ? 1 : std::max<std::size_t>(1, peersOf(setups, cfg.agent_id).size());
+    receivers_ = multicast ? 1 : std::max<std::size_t>(1, liveness_.peers().size());
     const double rate = cfg.radio_kbit_s * 1000.0 / 8.0 * net::kRadioShare;
     budget_.emplace(rate, std::max(rate, net::sampleWireBytes(net::kKeyframeCdrBytes, receivers_)), nowS());
     log_->info("radio budget: {} kbit/s, {:.0f} B/s of it for the own samples ({} on the radio each)",
@@ -412,7 +411,7 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
     for (const auto& m : r.hl.take<covor_msg_HelloMsg>()) {
       if (foreign(r, m) || m.agent == me_) continue;
       ledger_.count("hello", false, net::kHelloCdrBytes);
-      if (!peers_.count(m.agent)) {  // not an agent of this swarm
+      if (!liveness_.peers().count(m.agent)) {  // not an agent of this swarm
         ledger_.countMalformed();
         continue;
       }

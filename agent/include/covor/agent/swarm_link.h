@@ -185,11 +185,6 @@ class SwarmLink {
   net::Qos qos_, own_qos_;
   net::Topic t_kf_, t_ir_, t_ar_, t_st_, t_rp_, t_hl_;
   net::Writer w_kf_, w_ir_, w_ar_, w_st_, w_rp_, w_hl_;
-  bool hello_sent_ = false;
-  std::uint64_t setup_ = 0;
-  std::set<fusion::AgentId> setup_warned_;
-  std::set<fusion::AgentId> peers_;  ///< the swarm's other agents
-  std::set<fusion::AgentId> protocol_warned_;
   /// Keyframes sent again on a peer's request: a writer of their own, whose
   /// samples are not held up behind a gap in w_kf_'s reliable, in-order stream
   /// (the gap the peer is asking about).
@@ -203,6 +198,10 @@ class SwarmLink {
   std::set<RangeKey> sent_ranges_;
   std::map<std::uint32_t, Clock::time_point> resent_at_;  ///< keyframes sent again, by id
   std::uint32_t pub_inter_ = 0, pub_anchor_ = 0;
+  // The hellos (net::kSwarmProtocol, swarmFingerprint).
+  std::uint64_t setup_ = 0;
+  bool hello_sent_ = false;
+  std::set<fusion::AgentId> protocol_warned_, setup_warned_;
   std::map<std::string, std::uint64_t, std::less<>> refusing_;  ///< refusals since the topic's last write
   struct Waiting {
     NetOutput o;
