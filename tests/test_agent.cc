@@ -9,6 +9,7 @@
 #include <spdlog/logger.h>
 #include <spdlog/sinks/null_sink.h>
 
+#include <array>
 #include <chrono>
 #include <cstdlib>
 #include <map>
@@ -907,6 +908,63 @@ TEST(Messages, EachSwarmMessageHasTheWireSizeDocumented) {
   expectSize(serialised(&covor_msg_RepairRequestMsg_desc, "wire_rp", &rp), net::kRepairCdrBytes, "RepairRequestMsg");
   const covor_msg_HelloMsg hl = net::helloMsg(1, COVOR_VERSION);
   expectSize(serialised(&covor_msg_HelloMsg_desc, "wire_hl", &hl), net::kHelloCdrBytes, "HelloMsg");
+}
+
+// What robots of one swarm protocol must agree on: each topic's name and its
+// type, as DDS matches it (the XTypes type information idlc generates from
+// idl/covor.idl: names, fields, their types and order, keys, extensibility).
+// A change to any of them makes a new protocol: raise net::kSwarmProtocol
+// and add its row here. The hello's topic and type are the same in every
+// protocol, since it is how robots of different protocols tell each other so.
+TEST(Messages, TheSwarmProtocolPinsEachTopicsNameAndType) {
+  auto fnv = [](const dds_topic_descriptor_t& d) {
+    std::uint64_t h = 0xcbf29ce484222325ull;
+    for (std::uint32_t i = 0; i < d.type_information.sz; ++i) h = (h ^ d.type_information.data[i]) * 0x100000001b3ull;
+    return h;
+  };
+  struct Pinned {
+    const char* topic;
+    std::uint64_t type;
+  };
+  // protocol -> keyframes, inter ranges, anchor ranges, status, repair, hello
+  const std::map<std::uint16_t, std::array<Pinned, 6>> protocols = {
+      {1,
+       {{{"covor_keyframes", 0x839f150f908ca28cull},
+         {"covor_inter_ranges", 0x0945a716c9cd7505ull},
+         {"covor_anchor_ranges", 0x70082d5bd2efccb7ull},
+         {"covor_status", 0xf548b8c11e962643ull},
+         {"covor_repair", 0x8040031abba7f167ull},
+         {"covor_hello", 0xde36ec49c1749172ull}}}},
+  };
+  const std::array<std::pair<const char*, const dds_topic_descriptor_t*>, 6> now = {{
+      {net::kKeyframeTopic, &covor_msg_KeyframeMsg_desc},
+      {net::kInterRangeTopic, &covor_msg_InterRangeMsg_desc},
+      {net::kAnchorRangeTopic, &covor_msg_AnchorRangeMsg_desc},
+      {net::kStatusTopic, &covor_msg_StatusMsg_desc},
+      {net::kRepairTopic, &covor_msg_RepairRequestMsg_desc},
+      {net::kHelloTopic, &covor_msg_HelloMsg_desc},
+  }};
+  for (const auto& [topic, desc] : now) {
+    ASSERT_TRUE(desc->m_flagset & DDS_TOPIC_XTYPES_METADATA) << desc->m_typename << " has no type information";
+    std::printf("protocol %u: %s %s type %016llx\n", unsigned{net::kSwarmProtocol}, topic, desc->m_typename,
+                static_cast<unsigned long long>(fnv(*desc)));
+  }
+  const auto it = protocols.find(net::kSwarmProtocol);
+  ASSERT_NE(it, protocols.end()) << "swarm protocol " << net::kSwarmProtocol
+                                 << " is new: add its row (printed above) to this test";
+  for (std::size_t i = 0; i < now.size(); ++i) {
+    EXPECT_STREQ(now[i].first, it->second[i].topic)
+        << "a topic was renamed: robots of protocol " << net::kSwarmProtocol << " would not find each other. "
+        << (i == 5 ? "The hello's topic never changes" : "Raise net::kSwarmProtocol");
+    EXPECT_EQ(fnv(*now[i].second), it->second[i].type)
+        << now[i].second->m_typename << " changed on the wire. "
+        << (i == 5 ? "HelloMsg never changes: it is how robots of different protocols say so"
+                   : "Raise net::kSwarmProtocol and add the new protocol's row");
+  }
+  for (const auto& [p, row] : protocols) {
+    EXPECT_STREQ(row[5].topic, "covor_hello") << "protocol " << p;
+    EXPECT_EQ(row[5].type, protocols.begin()->second[5].type) << "protocol " << p << "'s hello differs";
+  }
 }
 
 TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {

@@ -187,6 +187,40 @@ TEST(Config, ReplayJsonHoldsTheDefaults) {
   EXPECT_EQ(v.sigma_log_scale_stereo, v0.sigma_log_scale_stereo);
 }
 
+// toJson is what the swarm fingerprints, so that replicas solving with other
+// settings say so: it must hold every key the parser reads, with the value it
+// read. Each key in turn is changed in the JSON; the change must come back out
+// of toJson, and only that one.
+TEST(Config, TheSettingsInEffectHoldEveryKeyWithTheValueRead) {
+  auto changed = [](const config::Json& v) -> config::Json {
+    if (v.is_boolean()) return !v.get<bool>();
+    if (v.is_string()) return v.get<std::string>() == "huber" ? "cauchy" : "huber";
+    if (v.is_number_integer()) return v.get<long long>() + 1;
+    const double x = v.get<double>();
+    return x == 0.0 ? 0.5 : x * 0.75;
+  };
+  auto check = [&](const char* section, const std::vector<std::string>& keys, auto parse) {
+    const config::Json d = parse(config::Json::object());
+    std::vector<std::string> got;
+    for (const auto& [k, _] : d.items()) got.push_back(k);
+    std::vector<std::string> want = keys;
+    std::sort(want.begin(), want.end());
+    EXPECT_EQ(got, want) << section << ": toJson holds other keys than the parser reads";
+    EXPECT_EQ(parse(d), d) << section << ": the defaults do not read back the same";
+    for (const auto& k : keys) {
+      config::Json j = d;
+      j[k] = changed(d.at(k));
+      const config::Json back = parse(j);
+      EXPECT_EQ(back, j) << section << "/" << k << " set to " << j[k].dump() << " is not what toJson gives";
+      EXPECT_NE(back.dump(), d.dump()) << section << "/" << k << " changes nothing in the fingerprinted settings";
+    }
+  };
+  check("graph", config::graphConfigKeys(),
+        [](const config::Json& j) { return config::toJson(config::parseGraphConfig(config::Node(j, "graph"))); });
+  check("solver", config::solverConfigKeys(),
+        [](const config::Json& j) { return config::toJson(config::parseSolverConfig(config::Node(j, "solver"))); });
+}
+
 TEST(Config, ErrorsNameTheKeyPath) {
   auto expectError = [](const std::string& text, const std::string& path) {
     const auto j = config::Json::parse(text);

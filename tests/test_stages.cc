@@ -595,11 +595,20 @@ TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   // another swarm protocol (this one could not read its other messages).
   auto ring = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(64);
   const Scenario s3 = threeAgents();
-  const std::uint64_t setup = swarmFingerprint(s3.setups, s3.anchors, 1.0);
-  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 2.0)) << "the rate is part of it";
+  const AgentConfig defaults = agentOne();
+  const std::string fusion = fusionSettings(defaults);
+  const std::uint64_t setup = swarmFingerprint(s3.setups, s3.anchors, 1.0, fusion);
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 2.0, fusion)) << "the rate is part of it";
   auto moved = s3.anchors;
   moved.at(0).p_G_anc.x() += 0.5;
-  EXPECT_NE(setup, swarmFingerprint(s3.setups, moved, 1.0)) << "so are the anchors";
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, moved, 1.0, fusion)) << "so are the anchors";
+  AgentConfig wider;
+  wider.solver.window += 1;
+  EXPECT_NE(setup, swarmFingerprint(s3.setups, s3.anchors, 1.0, fusionSettings(wider))) << "and the fusion's settings";
+  AgentConfig other_robot = TwoLinks::fast(2, 0);
+  other_robot.output_dir = "/elsewhere";
+  EXPECT_EQ(setup, swarmFingerprint(s3.setups, s3.anchors, 1.0, fusionSettings(other_robot)))
+      << "but not what is the robot's own";
   TwoLinks w(133, 0, "", std::make_shared<spdlog::logger>("a1.net", ring), setup);
   net::Topic t_hello(w.p2, &covor_msg_HelloMsg_desc, "covor_hello");
   net::Writer other(w.p2, t_hello, net::Qos());
@@ -623,6 +632,7 @@ TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   EXPECT_TRUE(h1.at(2).setup_matches);
   EXPECT_EQ(w.l2.snapshot().hellos.at(1).version, COVOR_VERSION);
   EXPECT_FALSE(h1.at(3).setup_matches);
+  EXPECT_EQ(h1.at(3).setup, setup ^ 1);
   EXPECT_NE(errors().find("agent 3: its swarm set-up differs from this agent's"), std::string::npos) << errors();
   EXPECT_FALSE(w.l1.snapshot().hellos.count(1)) << "its own hello is not a peer's";
 

@@ -346,6 +346,10 @@ vo::SimulatedVoConfig parseVoNoise(const config::Node& v, vo::SimulatedVoConfig 
   return c;
 }
 
+std::string fusionSettings(const AgentConfig& c) {
+  return config::Json{{"graph", config::toJson(c.graph)}, {"solver", config::toJson(c.solver)}}.dump();
+}
+
 std::string describe(const AgentConfig& c) {
   std::string s = "agent " + std::to_string(c.agent_id) + " on DDS domain " + std::to_string(c.domain_id) + ", ";
   if (!c.dds_config.empty())

@@ -66,6 +66,7 @@ struct AgentNode::Impl {
   /// The swarm's topics, opened by start() (a refusal throws there, not in a
   /// thread); then the network thread's alone.
   std::unique_ptr<SwarmLink> swarm_link;
+  std::uint64_t setup_fingerprint = 0;  ///< swarmFingerprint, which the hellos carry
   std::unique_ptr<vo::FrameSource> frames;  ///< "images" and "video" odometry
   // "camera" odometry: the camera thread grabs, the VO takes the newest frame.
   std::unique_ptr<vo::LiveCamera> live_cam;
@@ -405,8 +406,14 @@ void AgentNode::Impl::openDds() {
               "not be found");
   pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
+  // What the hellos compare; its parts are logged so that two robots whose
+  // fingerprints differ can be compared by their logs.
+  const std::string fusion = fusionSettings(cfg);
+  setup_fingerprint = swarmFingerprint(setups, anchors, cfg.rate, fusion);
+  log->info("swarm set-up fingerprint {:016x}: {} agents, {} anchors, rate {:g}, fusion settings {:016x}",
+            setup_fingerprint, setups.size(), anchors.size(), cfg.rate, journalFingerprint(0, {}, {}, fusion));
   swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log,
-                                           swarmFingerprint(setups, anchors, cfg.rate));
+                                           setup_fingerprint);
   if (cfg.pose_output.enabled) {
     pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
                                                  cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,
@@ -473,6 +480,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   j["agent"] = cfg.agent_id;
   j["version"] = COVOR_VERSION;
   j["swarm_protocol"] = net::kSwarmProtocol;
+  j["setup_fingerprint"] = fmt::format("{:016x}", setup_fingerprint);
   j["final"] = final;
   j["trajectories_period_s"] = trajectoryPeriod(g);
   if (final) j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"
@@ -507,6 +515,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
     o["protocol"] = h.protocol;
     o["protocol_matches"] = h.protocol == net::kSwarmProtocol;
     o["setup_matches"] = h.setup_matches;
+    o["setup_fingerprint"] = fmt::format("{:016x}", h.setup);
   }
   j["peers"] = pj;
   j["published"] = {{"keyframes", traffic.published_keyframes},
@@ -788,11 +797,13 @@ std::string AgentNode::statusLine() const {
   const LinkLedger::Snapshot link = impl_->link_ledger.snapshot();
   for (const auto& [a, e] : link.clocks)
     if (e.beyond(impl_->cfg.max_clock_offset_s)) s += fmt::format("; agent {}'s clock off by {:+.3f} s", a, e.offset_s);
-  // A peer that speaks another swarm protocol.
+  // A peer that speaks another swarm protocol, or whose replica cannot agree.
   for (const auto& [a, h] : link.hellos)
     if (h.protocol != net::kSwarmProtocol)
       s += fmt::format("; agent {} runs CoVOR {} (swarm protocol {}, this one {})", a, h.version, h.protocol,
                        net::kSwarmProtocol);
+    else if (!h.setup_matches)
+      s += fmt::format("; agent {} has another swarm set-up", a);
   // And a peer out of reach (not one that finished and left).
   for (const auto& [a, l] : link.links)
     if (l.lost && !l.finished)

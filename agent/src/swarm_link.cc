@@ -17,9 +17,9 @@ std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setu
 }  // namespace
 
 std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
-                               double rate) {
+                               double rate, const std::string& fusion_settings) {
   // The journal's fingerprint of the same set-up, for no agent in particular.
-  return journalFingerprint(0, setups, anchors, fmt::format("swarm rate={:.17g}", rate));
+  return journalFingerprint(0, setups, anchors, fmt::format("swarm rate={:.17g} fusion={}", rate, fusion_settings));
 }
 
 void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
@@ -115,12 +115,12 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       log_(std::move(log)),
       me_(static_cast<std::uint16_t>(cfg.agent_id)),
       own_qos_(net::agentPartition(me_)),
-      t_kf_(pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes"),
-      t_ir_(pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges"),
-      t_ar_(pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges"),
-      t_st_(pp, &covor_msg_StatusMsg_desc, "covor_status"),
-      t_rp_(pp, &covor_msg_RepairRequestMsg_desc, "covor_repair"),
-      t_hl_(pp, &covor_msg_HelloMsg_desc, "covor_hello"),
+      t_kf_(pp, &covor_msg_KeyframeMsg_desc, net::kKeyframeTopic),
+      t_ir_(pp, &covor_msg_InterRangeMsg_desc, net::kInterRangeTopic),
+      t_ar_(pp, &covor_msg_AnchorRangeMsg_desc, net::kAnchorRangeTopic),
+      t_st_(pp, &covor_msg_StatusMsg_desc, net::kStatusTopic),
+      t_rp_(pp, &covor_msg_RepairRequestMsg_desc, net::kRepairTopic),
+      t_hl_(pp, &covor_msg_HelloMsg_desc, net::kHelloTopic),
       // A secure swarm: each agent writes in its own partition only.
       w_kf_(pp, t_kf_, cfg.dds_security.enabled() ? own_qos_ : qos_),
       w_ir_(pp, t_ir_, cfg.dds_security.enabled() ? own_qos_ : qos_),
@@ -176,14 +176,16 @@ void SwarmLink::sendHello() {
 }
 
 void SwarmLink::heardHello(const covor_msg_HelloMsg& m) {
-  const LinkLedger::Snapshot::Hello h{m.protocol, net::helloVersion(m), m.setup == 0 || setup_ == 0 || m.setup == setup_};
+  const LinkLedger::Snapshot::Hello h{m.protocol, net::helloVersion(m), m.setup == 0 || setup_ == 0 || m.setup == setup_,
+                                      m.setup};
   ledger_.hello(m.agent, h);
   if (h.protocol == net::kSwarmProtocol) {
     log_->info("agent {}: runs CoVOR {}", m.agent, h.version);
     if (!h.setup_matches && setup_warned_.insert(m.agent).second)
       log_->error("agent {}: its swarm set-up differs from this agent's (fingerprint {:016x}, this one {:016x}): "
-                  "the agents' initial frames, lever arms or priors, the anchors, or the rate. Their "
-                  "replicas will not agree: give every robot the same swarm configuration",
+                  "the agents' initial frames, lever arms or priors, the anchors, the rate, or the fusion's "
+                  "settings. Their replicas will not agree: give every robot the same swarm configuration "
+                  "(each agent logs what its fingerprint covers at start-up)",
                   m.agent, m.setup, setup_);
   } else if (protocol_warned_.insert(m.agent).second) {
     log_->error("agent {}: runs CoVOR {}, which speaks swarm protocol {}; this agent runs {} (protocol {}). They "

@@ -186,6 +186,55 @@ fusion::SolverConfig parseSolverConfig(const Node& n) {
   return c;
 }
 
+Json toJson(const fusion::GraphConfig& c) {
+  return Json{{"max_range", c.max_range},
+              {"min_sigma", c.min_sigma},
+              {"max_sigma", c.max_sigma},
+              {"estimate_bias", c.estimate_bias},
+              {"bias_prior_mean", c.bias_prior_mean},
+              {"bias_prior_sigma", c.bias_prior_sigma},
+              {"max_pending", c.max_pending},
+              {"max_id_gap", c.max_id_gap},
+              {"max_abs_time", c.max_abs_time},
+              {"max_abs_position", c.max_abs_position},
+              {"max_abs_log_scale", c.max_abs_log_scale},
+              {"max_information", c.max_information}};
+}
+
+Json toJson(const fusion::SolverConfig& c) {
+  const char* loss = c.loss == fusion::RobustLoss::kNone    ? "none"
+                     : c.loss == fusion::RobustLoss::kHuber ? "huber"
+                                                            : "cauchy";
+  return Json{{"loss", loss},
+              {"loss_scale", c.loss_scale},
+              {"gating", c.gating},
+              {"gate_chi2", c.gate_chi2},
+              {"window", c.window},
+              {"check_chi2", c.check_chi2},
+              {"max_keyframes_between_solves", c.max_keyframes_between_solves},
+              {"full_solve_every", c.full_solve_every},
+              {"max_iterations", c.max_iterations},
+              {"lm_initial_radius", c.lm_initial_radius},
+              {"function_tolerance", c.function_tolerance},
+              {"batch_max_iterations", c.batch_max_iterations},
+              {"init_min_ranges", c.init_min_ranges},
+              {"reinit_chi2", c.reinit_chi2},
+              {"reinit_min_ranges", c.reinit_min_ranges},
+              {"reinit_cooldown", c.reinit_cooldown},
+              {"reinit_peer_keyframes", c.reinit_peer_keyframes},
+              {"max_bridge", c.max_bridge},
+              {"propagate_chi2", c.propagate_chi2},
+              {"max_extensions", c.max_extensions},
+              {"covariance_keyframes", c.covariance_keyframes},
+              {"finish_fallback_gated", c.finish_fallback_gated},
+              {"recover_gated", c.recover_gated},
+              {"recover_ranges", c.recover_ranges},
+              {"recover_cooldown", c.recover_cooldown},
+              {"recover_keyframes", c.recover_keyframes},
+              {"recover_iterations", c.recover_iterations},
+              {"whole_graph_max_keyframes", c.whole_graph_max_keyframes}};
+}
+
 ranging::UwbModelConfig parseUwbModel(const std::string& file, ranging::UwbModelConfig c) {
   const Json j = loadJsonFile(file);
   const Node root(j, file + ":");

@@ -98,6 +98,10 @@ struct AgentConfig {
 /// Parses and validates; throws config::ConfigError naming the key path.
 AgentConfig parseAgentConfig(const std::string& file);
 
+/// The fusion's settings in effect ("fusion": graph and solver, defaults
+/// included) as canonical JSON: part of the swarm fingerprint.
+std::string fusionSettings(const AgentConfig& c);
+
 /// What a configuration sets up, in a few lines (covor-agent --check).
 std::string describe(const AgentConfig& c);
 

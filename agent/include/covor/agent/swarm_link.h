@@ -48,6 +48,7 @@ class LinkLedger {
       std::uint16_t protocol = 0;
       std::string version;
       bool setup_matches = true;  ///< its swarm set-up's fingerprint is ours (or either is unknown)
+      std::uint64_t setup = 0;    ///< that fingerprint (swarmFingerprint; 0: none given)
     };
     std::map<fusion::AgentId, Hello> hellos;
     /// Whether each peer is heard from (net/peer_liveness.h).
@@ -89,11 +90,13 @@ class LinkLedger {
 };
 
 /// What every agent of a swarm must share, fingerprinted for the hellos:
-/// every agent's initial frame, lever arm and prior, the anchors and the
-/// rate. Not the epoch: an agent with another epoch is an agent whose swarm
-/// clock is off, which the clock exchange measures (docs/clocks.md).
+/// every agent's initial frame, lever arm and prior, the anchors, the rate
+/// and the fusion's settings (`fusion_settings`: fusionSettings(cfg), since
+/// replicas that solve with other settings do not agree either). Not the
+/// epoch: an agent with another epoch is an agent whose swarm clock is off,
+/// which the clock exchange measures (docs/clocks.md).
 std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
-                               double rate);
+                               double rate, const std::string& fusion_settings);
 
 /// What this robot's statuses announce.
 struct Announcement {

@@ -60,6 +60,13 @@ fusion::SolverConfig parseSolverConfig(const Node& n);
 /// (config/replay.json lists each with its default).
 std::vector<std::string> graphConfigKeys();
 std::vector<std::string> solverConfigKeys();
+/// The settings in effect, every key of graphConfigKeys() / solverConfigKeys()
+/// with its value, defaults included: parseGraphConfig / parseSolverConfig
+/// read them back to the same config. Equal configs give equal JSON, so its
+/// dump() (keys sorted) can be fingerprinted: every replica of a swarm must
+/// solve with the same settings to agree.
+Json toJson(const fusion::GraphConfig& c);
+Json toJson(const fusion::SolverConfig& c);
 
 /// Reads the "model" section written by covor-uwb-fit into the simulator's
 /// parameters (b0, b_dist, sigma, multipath, outlier rate); keys it does not

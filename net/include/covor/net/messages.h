@@ -24,6 +24,15 @@ constexpr std::size_t kHelloCdrBytes = 40;  // 2+2+24+4 pad+8
 /// what it means, changes (HelloMsg itself never does). Robots that speak
 /// different protocols cannot exchange measurements.
 constexpr std::uint16_t kSwarmProtocol = 1;
+/// The swarm's topics. Their names and types are part of the protocol
+/// (tests/test_agent.cc, Messages.TheSwarmProtocolPinsEachTopicsNameAndType,
+/// holds each protocol's).
+inline constexpr const char* kKeyframeTopic = "covor_keyframes";
+inline constexpr const char* kInterRangeTopic = "covor_inter_ranges";
+inline constexpr const char* kAnchorRangeTopic = "covor_anchor_ranges";
+inline constexpr const char* kStatusTopic = "covor_status";
+inline constexpr const char* kRepairTopic = "covor_repair";
+inline constexpr const char* kHelloTopic = "covor_hello";
 /// This agent's hello: its id, kSwarmProtocol, `version` (truncated) and the
 /// fingerprint of its swarm set-up (0: none).
 covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version, std::uint64_t setup = 0);
