@@ -41,5 +41,21 @@ expect 0 "network wlan0 (1 peer)" --config "$root/config/rover.json" --check
 expect 0 "pose output /covor/agent_1/pose on domain 0" --config "$root/config/rover.json" --check
 expect 0 "swarm: simulated scenario, 4 agents" --config "$out/ok.json" --check
 expect 2 "--rate wants a positive number" --config "$out/ok.json" --check --rate -3
+# The swarm set-up fingerprint that --check prints is what the hellos compare:
+# the same for the swarm's other robot and for the defaults written out, another
+# for another solver window.
+sed 's/"agent_id": 1/"agent_id": 2/; s/192\.168\.50\.12/192.168.50.11/' "$root/config/rover.json" > "$out/rover2.json"
+sed 's/"solver": {"window": 8}/"solver": {}/' "$root/config/rover.json" > "$out/rover_defaults.json"
+sed 's/"solver": {"window": 8}/"solver": {"window": 9}/' "$root/config/rover.json" > "$out/rover_wide.json"
+fp() { "$agent" --config "$1" --check | sed -n 's/^swarm set-up fingerprint \([0-9a-f]\{16\}\) .*/\1/p'; }
+fp1=$(fp "$root/config/rover.json"); fp2=$(fp "$out/rover2.json")
+fpd=$(fp "$out/rover_defaults.json"); fpw=$(fp "$out/rover_wide.json")
+if [ -n "$fp1" ] && [ "$fp1" = "$fp2" ] && [ "$fp1" = "$fpd" ] && [ -n "$fpw" ] && [ "$fpw" != "$fp1" ]; then
+  echo "PASS: swarm set-up fingerprints: robots 1 and 2 $fp1, the defaults written out $fpd, another window $fpw"
+else
+  echo "FAIL: swarm set-up fingerprints: robot 1 '$fp1', robot 2 '$fp2', defaults '$fpd', another window '$fpw'"
+  fails=$((fails + 1))
+fi
+expect 0 "swarm set-up fingerprint: from the scenario" --config "$out/ok.json" --check
 [ ! -e "$out/run" ] || { echo "FAIL: a refused command line started the agent"; fails=$((fails + 1)); }
 [ "$fails" -eq 0 ] || exit 1

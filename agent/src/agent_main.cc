@@ -21,6 +21,7 @@
 #include "covor/agent/agent_node.h"
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/dds_log.h"
+#include "covor/agent/swarm_link.h"
 #include "covor/agent/watchdog.h"
 #include "covor/config/json_config.h"
 
@@ -87,6 +88,16 @@ int main(int argc, char** argv) {
   if (!out.empty()) cfg.output_dir = out;
   if (check) {
     std::cout << "configuration " << config_path << " is valid\n" << covor::agent::describe(cfg);
+    // What the hellos compare: every robot of a swarm must print the same.
+    const std::string fusion = covor::agent::fusionSettings(cfg);
+    if (cfg.use_scenario)
+      std::cout << "swarm set-up fingerprint: from the scenario, at start-up (fusion settings "
+                << fmt::format("{:016x}", covor::agent::settingsFingerprint(fusion)) << ")\n";
+    else
+      std::cout << fmt::format("swarm set-up fingerprint {:016x} (fusion settings {:016x}): the same on every robot "
+                               "of the swarm, or their replicas will not agree\n",
+                               covor::agent::swarmFingerprint(cfg.agents, cfg.anchors, cfg.rate, fusion),
+                               covor::agent::settingsFingerprint(fusion));
     return 0;
   }
   auto log = spdlog::stderr_color_mt("a" + std::to_string(cfg.agent_id));

@@ -411,7 +411,7 @@ void AgentNode::Impl::openDds() {
   const std::string fusion = fusionSettings(cfg);
   setup_fingerprint = swarmFingerprint(setups, anchors, cfg.rate, fusion);
   log->info("swarm set-up fingerprint {:016x}: {} agents, {} anchors, rate {:g}, fusion settings {:016x}",
-            setup_fingerprint, setups.size(), anchors.size(), cfg.rate, journalFingerprint(0, {}, {}, fusion));
+            setup_fingerprint, setups.size(), anchors.size(), cfg.rate, settingsFingerprint(fusion));
   swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log,
                                            setup_fingerprint);
   if (cfg.pose_output.enabled) {

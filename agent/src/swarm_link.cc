@@ -22,6 +22,10 @@ std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, co
   return journalFingerprint(0, setups, anchors, fmt::format("swarm rate={:.17g} fusion={}", rate, fusion_settings));
 }
 
+std::uint64_t settingsFingerprint(const std::string& fusion_settings) {
+  return journalFingerprint(0, {}, {}, fusion_settings);
+}
+
 void LinkLedger::count(const char* topic, bool out, std::size_t bytes) {
   std::lock_guard<std::mutex> lk(m_);
   auto& t = s_.topics[topic];

@@ -97,6 +97,10 @@ class LinkLedger {
 /// which the clock exchange measures (docs/clocks.md).
 std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
                                double rate, const std::string& fusion_settings);
+/// The fusion settings' part of it alone, which each agent logs (and
+/// `covor-agent --check` prints) next to the whole, so that robots whose
+/// fingerprints differ can tell whether their fusion settings do.
+std::uint64_t settingsFingerprint(const std::string& fusion_settings);
 
 /// What this robot's statuses announce.
 struct Announcement {
