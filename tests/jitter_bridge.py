@@ -4,14 +4,17 @@ interfaces (run it in a network namespace of its own) that holds each frame for
 a delay drawn uniformly from [MIN, MAX] ms, independently of the others, so
 that frames overtake each other. The kernel here has no netem; this does in
 user space what `tc qdisc ... netem delay` would, plus the reordering that
-independent delays bring. swarm_two_hosts runs a swarm through it.
+independent delays bring. With --loss P it also drops each frame with
+probability P, independently (netem's `loss P`). swarm_two_hosts runs a
+swarm through it.
 
 Frames pass unchanged except for the UDP checksum of IPv4 datagrams, which is
 zeroed ("none", RFC 768): a veth leaves it to be completed by offload, and a
 frame taken off one veth and put on another would arrive with a wrong one.
 
 SIGTERM or SIGINT ends it; it writes what it did to --stats as JSON: frames
-and bytes each way, frames that arrived out of order, the delays it drew.
+and bytes each way, frames that arrived out of order, frames dropped, the
+delays it drew.
 """
 import argparse
 import heapq
@@ -46,14 +49,19 @@ def main():
     ap.add_argument("if_a")
     ap.add_argument("if_b")
     ap.add_argument("--delay-ms", nargs=2, type=float, metavar=("MIN", "MAX"), required=True)
+    ap.add_argument("--loss", type=float, default=0.0, metavar="P", help="drop each frame with probability P")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--stats", required=True, help="where to write what it did (JSON), at the end")
     a = ap.parse_args()
     lo, hi = a.delay_ms
     if not 0 <= lo <= hi:
         ap.error("--delay-ms: expected 0 <= MIN <= MAX")
-    print("jitter bridge %s <-> %s: %.0f-%.0f ms each frame, seed %d" % (a.if_a, a.if_b, lo, hi, a.seed), flush=True)
+    if not 0 <= a.loss < 1:
+        ap.error("--loss: expected 0 <= P < 1")
+    print("jitter bridge %s <-> %s: %.0f-%.0f ms each frame, %.1f %% dropped, seed %d"
+          % (a.if_a, a.if_b, lo, hi, 100 * a.loss, a.seed), flush=True)
     rng = random.Random(a.seed)
+    loss_rng = random.Random(a.seed + 1)  # the delays drawn do not depend on the loss
     socks = []
     for name in (a.if_a, a.if_b):
         s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(ETH_P_ALL))
@@ -65,7 +73,7 @@ def main():
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     names = ["%s->%s" % (a.if_a, a.if_b), "%s->%s" % (a.if_b, a.if_a)]
-    stats = {n: {"frames": 0, "bytes": 0, "out_of_order": 0} for n in names}
+    stats = {n: {"frames": 0, "bytes": 0, "out_of_order": 0, "dropped": 0} for n in names}
     delays = []
     heap = []  # (due, arrival number, direction, frame)
     arrived = 0
@@ -85,6 +93,9 @@ def main():
                     break
                 if addr[2] == PACKET_OUTGOING:  # what this bridge (or the namespace) sent
                     continue
+                if a.loss > 0 and loss_rng.random() < a.loss:
+                    stats[names[d]]["dropped"] += 1
+                    continue
                 delay = rng.uniform(lo, hi) / 1000.0
                 delays.append(delay)
                 heapq.heappush(heap, (time.monotonic() + delay, arrived, d, zero_udp_checksum(frame)))
@@ -103,13 +114,14 @@ def main():
                 st["out_of_order"] += 1
             last_sent[d] = max(last_sent[d], n)
     delays.sort()
-    out = {"delay_ms": [lo, hi], "seed": a.seed, "directions": stats,
+    out = {"delay_ms": [lo, hi], "loss": a.loss, "seed": a.seed, "directions": stats,
            "delay_drawn_ms": {"n": len(delays),
                               "median": 1000 * delays[len(delays) // 2] if delays else None,
                               "max": 1000 * delays[-1] if delays else None}}
     with open(a.stats, "w") as f:
         json.dump(out, f, indent=1)
-    print("jitter bridge: " + "; ".join("%s %d frames, %d out of order" % (n, s["frames"], s["out_of_order"])
+    print("jitter bridge: " + "; ".join("%s %d frames, %d out of order, %d dropped"
+                                        % (n, s["frames"], s["out_of_order"], s["dropped"])
                                         for n, s in stats.items()), flush=True)
     return 0
 

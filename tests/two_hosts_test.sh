@@ -15,7 +15,8 @@
 # measured to within milliseconds, and nothing is lost or asked for twice. A
 # sixth puts a bridge between the hosts that holds every frame for a random
 # 20-200 ms (tests/jitter_bridge.py, netem in user space): most datagrams
-# arrive out of order, and the round trips vary by a factor of five.
+# arrive out of order, the round trips vary by a factor of five, and 5 % of
+# the frames are lost.
 # COVOR_TWO_HOSTS_RUNS="narrow jitter" runs only those.
 # Needs root (ip netns); otherwise it is skipped (exit 77).
 set -euo pipefail
@@ -180,7 +181,8 @@ fi
 if want jitter; then
   # The hosts' radios now lead to a third namespace, where the bridge holds
   # each frame for 20-200 ms: at rate 10 a host sends a frame every few ms,
-  # so most overtake or are overtaken.
+  # so most overtake or are overtaken. It also drops 5 % of them, so that
+  # DDS's retransmissions arrive out of order too.
   ip -n "$h1" link del radio0  # and its peer in h2
   ip netns add "$hm"
   for k in 1 2; do
@@ -191,7 +193,7 @@ if want jitter; then
     ip netns exec "$hm" sysctl -qw "net.ipv6.conf.vm$k-$$.disable_ipv6=1"
     ip -n "$hm" link set "vm$k-$$" promisc on; ip -n "$hm" link set "vm$k-$$" up
   done
-  ip netns exec "$hm" /usr/bin/python3 "$root/tests/jitter_bridge.py" "vm1-$$" "vm2-$$" --delay-ms 20 200 --seed 1 \
+  ip netns exec "$hm" /usr/bin/python3 "$root/tests/jitter_bridge.py" "vm1-$$" "vm2-$$" --delay-ms 20 200 --loss 0.05 --seed 1 \
     --stats "$out/jitter_bridge.json" > "$out/jitter_bridge.log" 2>&1 &
   bridge_pid=$!
   sleep 0.5
@@ -204,12 +206,13 @@ b = json.load(open(sys.argv[1]))
 ok = True
 for name, d in b["directions"].items():
     share = d["out_of_order"] / max(1, d["frames"])
-    good = d["frames"] > 200 and share > 0.2
-    print(("PASS" if good else "FAIL") + " jitter: %s: %d frames, %.0f %% of them out of order" % (name, d["frames"], 100 * share))
+    good = d["frames"] > 200 and share > 0.2 and d["dropped"] >= 3
+    print(("PASS" if good else "FAIL") + " jitter: %s: %d frames, %.0f %% of them out of order, %d dropped"
+          % (name, d["frames"], 100 * share, d["dropped"]))
     ok = ok and good
 sys.exit(0 if ok else 1)
 PY
-  done_runs+=("a radio of random delays that reorders most datagrams")
+  done_runs+=("a lossy radio of random delays that reorders most datagrams")
 fi
 joined=$(printf '%s, ' "${done_runs[@]}")
 echo "PASS two hosts: ${joined%, }"
