@@ -66,6 +66,11 @@ elif "--rogue" in args:
         pending = s["counters"]["pending"]
         check(pending >= 1000, "%s: %d far-future ranges wait in the buffer" % (f, pending))
     check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
+if "--rogue" not in args:  # a rogue's hellos may claim any id and set-up
+    su = r["setup"]
+    check(len(su["fingerprints"]) == 1 and len(su["versions"]) == 1 and su["peers_that_differ"] == 0,
+          "every agent runs %s with set-up %s, and none heard of a peer with another" %
+          (", ".join(su["versions"]), ", ".join(su["fingerprints"])))
 if "--loss" in args:
     # Loss is mended by DDS's retransmissions and the replicas' repairs; no
     # write may have been refused (their retry is not what this drill tests).

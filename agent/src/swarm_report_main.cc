@@ -9,6 +9,8 @@
 #include <fstream>
 #include <iostream>
 #include <limits>
+#include <set>
+#include <string>
 
 #include "covor/agent/replay.h"
 #include "covor/fusion/metrics.h"
@@ -170,6 +172,29 @@ int main(int argc, char** argv) {
       std::printf("clocks: %zu agent pairs measured, largest offset %+.2f ms (+- %.2f ms, swarm time), %d beyond "
                   "max_clock_offset_s\n",
                   pairs.size(), worst, worst_unc, beyond);
+    }
+
+    // What each agent runs and the set-up it fingerprints (the hellos,
+    // docs/messages.md, "Versions"), and the peers each heard of another.
+    {
+      std::set<std::string> versions, setups;
+      int mismatches = 0;
+      for (const auto& [k, st] : statuses) {
+        versions.insert(st.value("version", std::string("?")) + " (protocol " +
+                        std::to_string(st.value("swarm_protocol", 0)) + ")");
+        setups.insert(st.value("setup_fingerprint", std::string("?")));
+        for (const auto& [peer, p] : st.at("peers").items())
+          mismatches += !p.value("setup_matches", true) || !p.value("protocol_matches", true);
+      }
+      auto joined = [](const std::set<std::string>& items) {
+        std::string text;
+        for (const auto& v : items) text += (text.empty() ? "" : ", ") + v;
+        return text;
+      };
+      report["setup"] = {{"versions", versions}, {"fingerprints", setups}, {"peers_that_differ", mismatches}};
+      std::printf("set-up: CoVOR %s; swarm set-up fingerprint%s %s; %d peers heard of with another\n",
+                  joined(versions).c_str(), setups.size() == 1 ? "" : "s (they differ)", joined(setups).c_str(),
+                  mismatches);
     }
 
     // Loss and its remedies (docs/messages.md, "Loss"): repairs asked, keyframes
