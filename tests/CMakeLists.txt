@@ -88,7 +88,7 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
-         ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101)
+         ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)
 add_test(NAME swarm_kill_restart COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} kill --agents 3 --rate 20 --domain 102 --kill-restart 2:4)
 add_test(NAME swarm_late_join COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}

@@ -66,6 +66,29 @@ elif "--rogue" in args:
         pending = s["counters"]["pending"]
         check(pending >= 1000, "%s: %d far-future ranges wait in the buffer" % (f, pending))
     check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
+if "--census" in args:
+    # scripts/rtps-census sniffed the namespace's loopback: it must have seen
+    # what lo counted, every keyframe as DATA of its topic, and known the
+    # topic of every endpoint it saw.
+    import os
+    p = out + "/rtps_census.json"
+    if not os.path.exists(p):
+        print("SKIP census: swarm-sim had no network namespace of its own")
+    else:
+        c, bw = json.load(open(p)), r["bandwidth"]
+        rows = c["rows"]
+        # It runs a little longer than lo is counted, so it may also have seen
+        # the kernel repeat an IGMP report after the agents left.
+        extra = sum(x["bytes"] for x in rows if x["topic"] == "non-RTPS" and x["kind"] == "not UDP")
+        check(0 <= c["ip_bytes"] - bw["wire_bytes_lo"] <= extra,
+              "the census saw what lo counted: %d B in %d packets, lo %d B in %d (%d B of IGMP and the like)" %
+              (c["ip_bytes"], c["ip_packets"], bw["wire_bytes_lo"], bw["wire_packets"], extra))
+        kf_data = sum(x["count"] for x in rows if x["topic"] == "covor_keyframes" and x["kind"] == "DATA")
+        kfs = sum(a["keyframes"] for a in r["agents"])
+        check(kf_data >= kfs, "%d keyframe DATA submessages on the wire for %d keyframes" % (kf_data, kfs))
+        unknown = sum(x["bytes"] for x in rows if x["topic"] in ("user (unknown topic)", "other"))
+        check(unknown == 0, "the census knew every endpoint's topic (%d B not attributed, entities %s)"
+              % (unknown, c["unknown_entities"]))
 if "--rogue" not in args:  # a rogue's hellos may claim any id and set-up
     su = r["setup"]
     check(len(su["fingerprints"]) == 1 and len(su["versions"]) == 1 and su["peers_that_differ"] == 0,

@@ -238,10 +238,12 @@ int main(int argc, char** argv) {
     bw["keyframes"] = kfs_total;
     bw["payload_bytes"] = payload;
     bw["payload_bytes_per_keyframe"] = payload / kfs_total;
+    // Loopback counts every datagram once on transmit, as IP + UDP + RTPS:
+    // loopback_xmit counts the bytes after eth_type_trans has taken the
+    // 14-byte link header off (10 datagrams of 100 B count 1,280 B).
+    const double per_keyframe = wire_bytes >= 0 ? wire_bytes / kfs_total : payload / kfs_total;
     if (wire_bytes >= 0) {
-      // Loopback counts every datagram once on transmit: IP + UDP + RTPS, plus
-      // the 14-byte pseudo link header of lo, which we remove.
-      const double rtps = wire_bytes - 14.0 * wire_packets;
+      const double rtps = wire_bytes;
       bw["wire_bytes_lo"] = wire_bytes;
       bw["wire_packets"] = wire_packets;
       bw["wire_ip_bytes"] = rtps;
@@ -257,14 +259,13 @@ int main(int argc, char** argv) {
     const VisualSlamModel model;
     nlohmann::json curve = nlohmann::json::array();
     for (double n : {100.0, 250.0, 500.0, 1000.0, 1500.0, 2000.0}) {
-      const double covor = n * (wire_bytes >= 0 ? (wire_bytes - 14.0 * wire_packets) / kfs_total : payload / kfs_total);
+      const double covor = n * per_keyframe;
       curve.push_back({{"keyframes", n}, {"covor_bytes", covor}, {"ccm_slam_bytes", model.ccm(n)},
                        {"dslam_bytes", model.dslam(n)}});
     }
     bw["vs_visual_cslam"] = curve;
     std::printf("per keyframe: CoVOR %.0f B, CCM-SLAM model %.0f B, dSLAM model %.0f B\n",
-                wire_bytes >= 0 ? (wire_bytes - 14.0 * wire_packets) / kfs_total : payload / kfs_total,
-                model.ccm(1), model.dslam(1));
+                per_keyframe, model.ccm(1), model.dslam(1));
     report["bandwidth"] = bw;
     std::ofstream o(fs::path(out) / "report.json");
     o << report.dump(2) << '\n';
