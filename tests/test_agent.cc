@@ -329,6 +329,15 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(maxParticipants(wlan, ""), 20);
   EXPECT_EQ(maxParticipants(wlan, ", \"radio_kbit_s\": 16"), net::kNarrowRadioMaxParticipants);
   EXPECT_EQ(maxParticipants(wlan + ", \"max_participants\": 9", ", \"radio_kbit_s\": 16"), 9);
+  // DDS's timing: sparse for a narrow radio, or when asked (a large swarm).
+  auto sparse = [&](const std::string& more) {
+    return agent::parseAgentConfig(writeConfig("timing", "{\"agent_id\": 1, " + scen + more + "}")).sparse_dds_timing;
+  };
+  EXPECT_FALSE(sparse(""));
+  EXPECT_TRUE(sparse(", \"radio_kbit_s\": 16"));
+  EXPECT_TRUE(sparse(", \"dds_timing\": \"sparse\""));
+  EXPECT_FALSE(sparse(", \"radio_kbit_s\": 16, \"dds_timing\": \"lan\""));
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_timing\": \"fast\", " + scen + "}"), "/dds_timing");
   // The pose output: a ROS 2 topic name, a frame, a domain.
   auto poseError = [&](const std::string& body) {
     return errorPath("{\"agent_id\": 1, " + scen + ", \"pose_output\": {" + body + "}}");

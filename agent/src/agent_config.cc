@@ -70,7 +70,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "dds_timing", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -150,6 +150,12 @@ AgentConfig parseAgentConfig(const std::string& file) {
     throw ConfigError(root.pathOf("radio_kbit_s"),
                       fmt::format("{} kbit/s cannot carry a swarm: give the radio's rate (1 or more), or 0 for no "
                                   "budget", c.radio_kbit_s));
+  {
+    const std::string timing = root.string("dds_timing", c.radio_kbit_s > 0 ? "sparse" : "lan");
+    if (timing != "lan" && timing != "sparse")
+      throw ConfigError(root.pathOf("dds_timing"), "expected \"lan\" or \"sparse\", got \"" + timing + "\"");
+    c.sparse_dds_timing = timing == "sparse";
+  }
   if (c.radio_kbit_s > 0 && c.dds_network && !root.child("dds_network").has("max_participants"))
     c.dds_network->max_participants = net::kNarrowRadioMaxParticipants;
   c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);
@@ -361,6 +367,7 @@ std::string describe(const AgentConfig& c) {
                                           (c.dds_network->peers.size() == 1 ? " peer)" : " peers)"));
   else
     s += std::string("loopback only") + (c.dds_multicast ? " (multicast)" : "");
+  if (c.sparse_dds_timing) s += ", DDS's sparse timing";
   s += c.dds_security.enabled() ? ", DDS Security\n" : ", open swarm\n";
   if (c.use_scenario)
     s += "swarm: simulated scenario, " + std::to_string(c.scenario.agents) + " agents, seed " +

@@ -385,11 +385,10 @@ void AgentNode::Impl::openDds() {
   // Cyclone merges a comma-separated list of configurations, later ones
   // winning: a narrow radio's timing, then the user's fragment.
   std::string xml = base;
-  if (cfg.radio_kbit_s > 0) {
+  if (cfg.sparse_dds_timing) {
     xml += "," + net::narrowRadioConfig();
-    log->info("narrow radio ({} kbit/s): DDS heartbeats every 4 s, NACKs after 1 s, repeated acknowledgements "
-              "held 2 s",
-              cfg.radio_kbit_s);
+    log->info("DDS's sparse timing{}: heartbeats every 4 s, NACKs after 1 s, repeated acknowledgements held 2 s",
+              cfg.radio_kbit_s > 0 ? fmt::format(" for a narrow radio ({} kbit/s)", cfg.radio_kbit_s) : "");
   }
   if (!cfg.dds_config_extra.empty()) {
     xml += "," + cfg.dds_config_extra;

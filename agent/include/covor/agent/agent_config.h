@@ -43,6 +43,13 @@ struct AgentConfig {
   /// net::kRadioShare of it, the rest wait in order (net/radio_budget.h,
   /// docs/messages.md "Outages"); 0 = no budget.
   double radio_kbit_s = 0.0;
+  /// DDS's sparse timing (net::narrowRadioConfig: heartbeats every 4 s, NACKs
+  /// after 1 s, repeated acknowledgements held 2 s) instead of Cyclone's LAN
+  /// timing: for a narrow radio, and for a large swarm, where every reader's
+  /// acknowledgements to every writer outweigh the samples (docs/bandwidth.md).
+  /// "dds_timing": "lan" or "sparse"; by default sparse exactly when
+  /// radio_kbit_s is set.
+  bool sparse_dds_timing = false;
   /// A peer's swarm clock further than this from ours [swarm s] is warned of
   /// (status.json "clocks"; docs/clocks.md): 0.02 s is 0.2 m at 10 m/s.
   double max_clock_offset_s = 0.02;
