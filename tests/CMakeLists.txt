@@ -85,7 +85,8 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 123 Messages.EachSwarmMessageHasTheWireSizeDocumented, 124
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
 # swarm_two_hosts, 127 restore_window_test.sh, 128
-# SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network.
+# SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network,
+# 134 swarm_8_agents_sparse.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)
@@ -104,8 +105,11 @@ add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.
 # Every agent's DDS drops a fifth of the datagrams it sends (Cyclone's XmitLossiness).
 add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} lossy --agents 3 --rate 20 --domain 129 --loss 200)
+# A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go").
+add_test(NAME swarm_8_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} eight --agents 8 --rate 2 --domain 134 --dds-timing sparse --census)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
-                     swarm_secure_insider swarm_clock_offset swarm_lossy_network PROPERTIES
+                     swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_8_agents_sparse PROPERTIES
                      TIMEOUT 600 RUN_SERIAL TRUE)
 # Two robots on two "hosts" (network namespaces and a veth pair, as root):
 # dds_network with unicast peers and with multicast, nothing over loopback (126).

@@ -89,6 +89,11 @@ if "--census" in args:
         unknown = sum(x["bytes"] for x in rows if x["topic"] in ("user (unknown topic)", "other"))
         check(unknown == 0, "the census knew every endpoint's topic (%d B not attributed, entities %s)"
               % (unknown, c["unknown_entities"]))
+if "--dds-timing" in args:
+    want = args[args.index("--dds-timing") + 1]
+    for f in sorted(glob.glob(out + "/logs/agent_*.log")):
+        log = open(f).read()
+        check(("DDS's sparse timing" in log) == (want == "sparse"), "%s: DDS's %s timing" % (f, want))
 if "--rogue" not in args:  # a rogue's hellos may claim any id and set-up
     su = r["setup"]
     check(len(su["fingerprints"]) == 1 and len(su["versions"]) == 1 and su["peers_that_differ"] == 0,
