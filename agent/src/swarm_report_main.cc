@@ -2,6 +2,7 @@
 // of each replica, replica agreement, agreement with the offline replay on
 // the same seed, and the bandwidth report (with the CCM-SLAM / dSLAM model).
 #include <nlohmann/json.hpp>
+#include <spdlog/fmt/fmt.h>
 
 #include <cmath>
 #include <cstdio>
@@ -131,9 +132,13 @@ int main(int argc, char** argv) {
       j["ate_rel_diff"] = std::abs(own - off) / off;
       j["ate_every_replica_m"] = per_replica;
       ja.push_back(j);
-      std::printf("%5u %10zu %20.3f %23.3f %5.1f%%  ", a.id, truth[a.id].size(), own, off,
-                  100.0 * std::abs(own - off) / off);
-      for (double v : per_replica) std::printf(" %.3f", v);
+      // A replica that wrote no (or an incomplete) trajectory of this agent: "missing".
+      auto cell = [](double v, int width) {
+        return std::isfinite(v) ? fmt::format("{:{}.3f}", v, width) : fmt::format("{:>{}}", "missing", width);
+      };
+      std::printf("%5u %10zu %s %s %s  ", a.id, truth[a.id].size(), cell(own, 20).c_str(), cell(off, 23).c_str(),
+                  std::isfinite(own) ? fmt::format("{:5.1f}%", 100.0 * std::abs(own - off) / off).c_str() : "     -");
+      for (double v : per_replica) std::printf(" %s", cell(v, 0).c_str());
       std::printf("\n");
     }
     report["agents"] = ja;
@@ -226,47 +231,53 @@ int main(int argc, char** argv) {
       }
       kfs_total += st.at("published").at("keyframes").get<double>();
     }
-    nlohmann::json bw;
-    double payload = 0;
-    std::printf("\nbandwidth (sent, all agents)   samples    payload bytes   bytes/keyframe\n");
-    for (const auto& [name, v] : topics) {
-      payload += v.second;
-      bw["topics"][name] = {{"samples", v.first}, {"payload_bytes", v.second},
-                            {"payload_bytes_per_keyframe", v.second / kfs_total}};
-      std::printf("%-28s %10.0f %15.0f %16.1f\n", name.c_str(), v.first, v.second, v.second / kfs_total);
+    if (kfs_total <= 0) {
+      // Nothing to divide by: the agents published nothing (they failed to start, or ran no source).
+      std::printf("\nbandwidth: no agent published a keyframe (see the agents' logs)\n");
+      report["bandwidth"] = nullptr;
+    } else {
+      nlohmann::json bw;
+      double payload = 0;
+      std::printf("\nbandwidth (sent, all agents)   samples    payload bytes   bytes/keyframe\n");
+      for (const auto& [name, v] : topics) {
+        payload += v.second;
+        bw["topics"][name] = {{"samples", v.first}, {"payload_bytes", v.second},
+                              {"payload_bytes_per_keyframe", v.second / kfs_total}};
+        std::printf("%-28s %10.0f %15.0f %16.1f\n", name.c_str(), v.first, v.second, v.second / kfs_total);
+      }
+      bw["keyframes"] = kfs_total;
+      bw["payload_bytes"] = payload;
+      bw["payload_bytes_per_keyframe"] = payload / kfs_total;
+      // Loopback counts every datagram once on transmit, as IP + UDP + RTPS:
+      // loopback_xmit counts the bytes after eth_type_trans has taken the
+      // 14-byte link header off (10 datagrams of 100 B count 1,280 B).
+      const double per_keyframe = wire_bytes >= 0 ? wire_bytes / kfs_total : payload / kfs_total;
+      if (wire_bytes >= 0) {
+        const double rtps = wire_bytes;
+        bw["wire_bytes_lo"] = wire_bytes;
+        bw["wire_packets"] = wire_packets;
+        bw["wire_ip_bytes"] = rtps;
+        bw["wire_ip_bytes_per_keyframe"] = rtps / kfs_total;
+        bw["wire_rtps_bytes_per_keyframe"] = (rtps - 28.0 * wire_packets) / kfs_total;
+        bw["duration_s"] = duration;
+        if (duration > 0) bw["wire_ip_bytes_per_s"] = rtps / duration;
+        std::printf("wire (IP+UDP+RTPS incl. discovery and heartbeats): %.0f bytes in %.0f packets = %.1f bytes per "
+                    "keyframe (%.1f without IP/UDP headers)%s\n",
+                    rtps, wire_packets, rtps / kfs_total, (rtps - 28.0 * wire_packets) / kfs_total,
+                    duration > 0 ? (", " + std::to_string(static_cast<long>(rtps / duration)) + " B/s").c_str() : "");
+      }
+      const VisualSlamModel model;
+      nlohmann::json curve = nlohmann::json::array();
+      for (double n : {100.0, 250.0, 500.0, 1000.0, 1500.0, 2000.0}) {
+        const double covor = n * per_keyframe;
+        curve.push_back({{"keyframes", n}, {"covor_bytes", covor}, {"ccm_slam_bytes", model.ccm(n)},
+                         {"dslam_bytes", model.dslam(n)}});
+      }
+      bw["vs_visual_cslam"] = curve;
+      std::printf("per keyframe: CoVOR %.0f B, CCM-SLAM model %.0f B, dSLAM model %.0f B\n",
+                  per_keyframe, model.ccm(1), model.dslam(1));
+      report["bandwidth"] = bw;
     }
-    bw["keyframes"] = kfs_total;
-    bw["payload_bytes"] = payload;
-    bw["payload_bytes_per_keyframe"] = payload / kfs_total;
-    // Loopback counts every datagram once on transmit, as IP + UDP + RTPS:
-    // loopback_xmit counts the bytes after eth_type_trans has taken the
-    // 14-byte link header off (10 datagrams of 100 B count 1,280 B).
-    const double per_keyframe = wire_bytes >= 0 ? wire_bytes / kfs_total : payload / kfs_total;
-    if (wire_bytes >= 0) {
-      const double rtps = wire_bytes;
-      bw["wire_bytes_lo"] = wire_bytes;
-      bw["wire_packets"] = wire_packets;
-      bw["wire_ip_bytes"] = rtps;
-      bw["wire_ip_bytes_per_keyframe"] = rtps / kfs_total;
-      bw["wire_rtps_bytes_per_keyframe"] = (rtps - 28.0 * wire_packets) / kfs_total;
-      bw["duration_s"] = duration;
-      if (duration > 0) bw["wire_ip_bytes_per_s"] = rtps / duration;
-      std::printf("wire (IP+UDP+RTPS incl. discovery and heartbeats): %.0f bytes in %.0f packets = %.1f bytes per "
-                  "keyframe (%.1f without IP/UDP headers)%s\n",
-                  rtps, wire_packets, rtps / kfs_total, (rtps - 28.0 * wire_packets) / kfs_total,
-                  duration > 0 ? (", " + std::to_string(static_cast<long>(rtps / duration)) + " B/s").c_str() : "");
-    }
-    const VisualSlamModel model;
-    nlohmann::json curve = nlohmann::json::array();
-    for (double n : {100.0, 250.0, 500.0, 1000.0, 1500.0, 2000.0}) {
-      const double covor = n * per_keyframe;
-      curve.push_back({{"keyframes", n}, {"covor_bytes", covor}, {"ccm_slam_bytes", model.ccm(n)},
-                       {"dslam_bytes", model.dslam(n)}});
-    }
-    bw["vs_visual_cslam"] = curve;
-    std::printf("per keyframe: CoVOR %.0f B, CCM-SLAM model %.0f B, dSLAM model %.0f B\n",
-                per_keyframe, model.ccm(1), model.dslam(1));
-    report["bandwidth"] = bw;
     std::ofstream o(fs::path(out) / "report.json");
     o << report.dump(2) << '\n';
     std::printf("wrote %s/report.json\n", out.c_str());
