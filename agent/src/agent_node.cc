@@ -692,7 +692,13 @@ void AgentNode::Impl::fusionLoop() {
       last_delays = Clock::now();
       for (const auto& [peer, e] : link_ledger.snapshot().clocks) rep.linkDelay(peer, e.longest_round_trip_s);
     }
-    for (const auto& rq : rep.gaps(Clock::now())) repair_q.push(rq, 0ms);
+    // With DDS's sparse timing a lost sample waits up to a heartbeat and a
+    // NACK delay for DDS to send it again: the repairs wait twice that.
+    const auto repair_after = cfg.sparse_dds_timing
+                                  ? std::chrono::duration_cast<Clock::duration>(
+                                        std::chrono::duration<double>(2 * net::kSparseRecoveryS))
+                                  : Clock::duration(std::chrono::seconds(3));
+    for (const auto& rq : rep.gaps(Clock::now(), repair_after)) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.
     const bool own_done = odo_done.load() && rng_done.load() && fusion_q.size() == 0;
     if (own_done && !own_done_at) own_done_at = Clock::now();

@@ -55,6 +55,11 @@ std::string networkConfig(const NetworkConfig& n);
 /// every heartbeat before its retransmission can arrive, and each NACK sends
 /// it once more.
 std::string narrowRadioConfig();
+/// With narrowRadioConfig, the longest DDS waits before it sends a lost
+/// sample again [s, wall]: the writer's next heartbeat (4 s) and the
+/// reader's NACK delay (1 s). A repair asked sooner than that asks for what
+/// DDS is about to send anyway.
+constexpr double kSparseRecoveryS = 5.0;
 /// Why `n` cannot be used: the field ("interface", "peers", "peers/<i>",
 /// "max_participants") and the reason; nullopt when it can. An interface
 /// name of 1-15 characters of [A-Za-z0-9_.-], peers of [A-Za-z0-9_.:-] and
