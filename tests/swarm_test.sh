@@ -80,6 +80,7 @@ if "--census" in args:
         # It runs a little longer than lo is counted, so it may also have seen
         # the kernel repeat an IGMP report after the agents left.
         extra = sum(x["bytes"] for x in rows if x["topic"] == "non-RTPS" and x["kind"] == "not UDP")
+        check(c["frames_missed"] == 0, "the census missed no frame (%d)" % c["frames_missed"])
         check(0 <= c["ip_bytes"] - bw["wire_bytes_lo"] <= extra,
               "the census saw what lo counted: %d B in %d packets, lo %d B in %d (%d B of IGMP and the like)" %
               (c["ip_bytes"], c["ip_packets"], bw["wire_bytes_lo"], bw["wire_packets"], extra))
