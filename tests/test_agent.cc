@@ -974,6 +974,42 @@ TEST(Messages, TheSwarmProtocolPinsEachTopicsNameAndType) {
     EXPECT_STREQ(row[5].topic, "covor_hello") << "protocol " << p;
     EXPECT_EQ(row[5].type, protocols.begin()->second[5].type) << "protocol " << p << "'s hello differs";
   }
+  // The QoS that decides whether a reader matches a writer (the requested-
+  // offered policies), as every swarm endpoint is made with it (net::Qos).
+  struct PinnedQos {
+    dds_reliability_kind_t reliability;
+    dds_durability_kind_t durability;
+    dds_destination_order_kind_t destination_order;
+    dds_ownership_kind_t ownership;
+    dds_liveliness_kind_t liveliness;
+    dds_duration_t deadline;
+  };
+  const std::map<std::uint16_t, PinnedQos> qos_of = {
+      {1, {DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_DESTINATIONORDER_BY_SOURCE_TIMESTAMP,
+           DDS_OWNERSHIP_SHARED, DDS_LIVELINESS_AUTOMATIC, DDS_INFINITY}},
+  };
+  const auto q = qos_of.find(net::kSwarmProtocol);
+  ASSERT_NE(q, qos_of.end()) << "swarm protocol " << net::kSwarmProtocol << " is new: add its QoS row";
+  const net::Qos qos;
+  dds_reliability_kind_t rel{};
+  dds_durability_kind_t dur{};
+  dds_destination_order_kind_t order{};
+  dds_ownership_kind_t own = DDS_OWNERSHIP_SHARED;
+  dds_liveliness_kind_t live = DDS_LIVELINESS_AUTOMATIC;
+  dds_duration_t max_blocking = 0, lease = 0, deadline = DDS_INFINITY;
+  ASSERT_TRUE(dds_qget_reliability(qos.get(), &rel, &max_blocking));
+  ASSERT_TRUE(dds_qget_durability(qos.get(), &dur));
+  ASSERT_TRUE(dds_qget_destination_order(qos.get(), &order));
+  dds_qget_ownership(qos.get(), &own);  // unset: the default, shared
+  dds_qget_liveliness(qos.get(), &live, &lease);
+  dds_qget_deadline(qos.get(), &deadline);
+  const char* why = "the swarm's QoS changed what a reader matches: raise net::kSwarmProtocol and add its row";
+  EXPECT_EQ(rel, q->second.reliability) << why;
+  EXPECT_EQ(dur, q->second.durability) << why;
+  EXPECT_EQ(order, q->second.destination_order) << why;
+  EXPECT_EQ(own, q->second.ownership) << why;
+  EXPECT_EQ(live, q->second.liveliness) << why;
+  EXPECT_EQ(deadline, q->second.deadline) << why;
 }
 
 TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {
