@@ -49,9 +49,9 @@ int main(int argc, char** argv) {
   // A credentialed robot publishes in its own partition; its permissions do
   // not let it write in another's.
   const net::Qos qos = sec.enabled() ? net::Qos(net::agentPartition(as_agent)) : net::Qos();
-  net::Topic t_kf(pp, &covor_msg_KeyframeMsg_desc, "covor_keyframes");
-  net::Topic t_ir(pp, &covor_msg_InterRangeMsg_desc, "covor_inter_ranges");
-  net::Topic t_ar(pp, &covor_msg_AnchorRangeMsg_desc, "covor_anchor_ranges");
+  net::Topic t_kf(pp, &covor_msg_KeyframeMsg_desc, net::kKeyframeTopic);
+  net::Topic t_ir(pp, &covor_msg_InterRangeMsg_desc, net::kInterRangeTopic);
+  net::Topic t_ar(pp, &covor_msg_AnchorRangeMsg_desc, net::kAnchorRangeTopic);
   if (sec.enabled()) {
     const net::Qos other(net::agentPartition(as_agent == 1 ? 2 : 1));
     try {
@@ -61,7 +61,7 @@ int main(int argc, char** argv) {
       std::printf("a writer in another agent's partition was refused: %s\n", e.what());
     }
   }
-  net::Topic t_hl(pp, &covor_msg_HelloMsg_desc, "covor_hello");
+  net::Topic t_hl(pp, &covor_msg_HelloMsg_desc, net::kHelloTopic);
   net::Writer w_kf(pp, t_kf, qos), w_ir(pp, t_ir, qos), w_ar(pp, t_ar, qos), w_hl(pp, t_hl, qos);
   const auto t0 = std::chrono::steady_clock::now();
   std::uint64_t sent = 0, flooded = 0;

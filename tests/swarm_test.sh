@@ -95,7 +95,7 @@ if "--dds-timing" in args:
     for f in sorted(glob.glob(out + "/logs/agent_*.log")):
         log = open(f).read()
         check(("DDS's sparse timing" in log) == (want == "sparse"), "%s: DDS's %s timing" % (f, want))
-if "--rogue" not in args:  # a rogue's hellos may claim any id and set-up
+if "--rogue" not in args:  # a rogue (random hellos) is not what this checks
     su = r["setup"]
     check(len(su["fingerprints"]) == 1 and len(su["versions"]) == 1 and su["peers_that_differ"] == 0,
           "every agent runs %s with set-up %s, and none heard of a peer with another" %

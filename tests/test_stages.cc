@@ -610,7 +610,7 @@ TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   EXPECT_EQ(setup, swarmFingerprint(s3.setups, s3.anchors, 1.0, fusionSettings(other_robot)))
       << "but not what is the robot's own";
   TwoLinks w(133, 0, "", std::make_shared<spdlog::logger>("a1.net", ring), setup);
-  net::Topic t_hello(w.p2, &covor_msg_HelloMsg_desc, "covor_hello");
+  net::Topic t_hello(w.p2, &covor_msg_HelloMsg_desc, net::kHelloTopic);
   net::Writer other(w.p2, t_hello, net::Qos());
   const auto none = [](FusionItem) {};
   const auto errors = [&] {

@@ -621,6 +621,11 @@ void AgentNode::Impl::fusionLoop() {
   // recomputed at most every covariance_period_s (latestCovariance: about
   // 20 ms on KITTI-00).
   bool solved_since_pose = false;
+  // With DDS's sparse timing a lost sample waits up to a heartbeat and a NACK
+  // delay for DDS to send it again: the repairs wait twice that.
+  const auto repair_after = cfg.sparse_dds_timing ? std::chrono::duration_cast<Clock::duration>(
+                                                        std::chrono::duration<double>(2 * net::kSparseRecoveryS))
+                                                  : Clock::duration(std::chrono::seconds(3));
   std::optional<fusion::KeyframeId> last_pose_kf;
   std::optional<Clock::time_point> next_cov_at;  ///< when the covariance may be recomputed next
   auto poseOutput = [&](bool final_pose = false) {
@@ -692,12 +697,6 @@ void AgentNode::Impl::fusionLoop() {
       last_delays = Clock::now();
       for (const auto& [peer, e] : link_ledger.snapshot().clocks) rep.linkDelay(peer, e.longest_round_trip_s);
     }
-    // With DDS's sparse timing a lost sample waits up to a heartbeat and a
-    // NACK delay for DDS to send it again: the repairs wait twice that.
-    const auto repair_after = cfg.sparse_dds_timing
-                                  ? std::chrono::duration_cast<Clock::duration>(
-                                        std::chrono::duration<double>(2 * net::kSparseRecoveryS))
-                                  : Clock::duration(std::chrono::seconds(3));
     for (const auto& rq : rep.gaps(Clock::now(), repair_after)) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.
     const bool own_done = odo_done.load() && rng_done.load() && fusion_q.size() == 0;

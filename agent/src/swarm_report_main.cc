@@ -253,18 +253,19 @@ int main(int argc, char** argv) {
       // 14-byte link header off (10 datagrams of 100 B count 1,280 B).
       const double per_keyframe = wire_bytes >= 0 ? wire_bytes / kfs_total : payload / kfs_total;
       if (wire_bytes >= 0) {
-        const double rtps = wire_bytes;
+        const double rtps_per_keyframe = (wire_bytes - 28.0 * wire_packets) / kfs_total;
         bw["wire_bytes_lo"] = wire_bytes;
         bw["wire_packets"] = wire_packets;
-        bw["wire_ip_bytes"] = rtps;
-        bw["wire_ip_bytes_per_keyframe"] = rtps / kfs_total;
-        bw["wire_rtps_bytes_per_keyframe"] = (rtps - 28.0 * wire_packets) / kfs_total;
+        bw["wire_ip_bytes"] = wire_bytes;
+        bw["wire_ip_bytes_per_keyframe"] = per_keyframe;
+        bw["wire_rtps_bytes_per_keyframe"] = rtps_per_keyframe;
         bw["duration_s"] = duration;
-        if (duration > 0) bw["wire_ip_bytes_per_s"] = rtps / duration;
+        if (duration > 0) bw["wire_ip_bytes_per_s"] = wire_bytes / duration;
         std::printf("wire (IP+UDP+RTPS incl. discovery and heartbeats): %.0f bytes in %.0f packets = %.1f bytes per "
                     "keyframe (%.1f without IP/UDP headers)%s\n",
-                    rtps, wire_packets, rtps / kfs_total, (rtps - 28.0 * wire_packets) / kfs_total,
-                    duration > 0 ? (", " + std::to_string(static_cast<long>(rtps / duration)) + " B/s").c_str() : "");
+                    wire_bytes, wire_packets, per_keyframe, rtps_per_keyframe,
+                    duration > 0 ? (", " + std::to_string(static_cast<long>(wire_bytes / duration)) + " B/s").c_str()
+                                 : "");
       }
       const VisualSlamModel model;
       nlohmann::json curve = nlohmann::json::array();
