@@ -107,7 +107,7 @@ add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test
          ${PROJECT_BINARY_DIR} lossy --agents 3 --rate 20 --domain 129 --loss 200)
 # A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go").
 add_test(NAME swarm_8_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
-         ${PROJECT_BINARY_DIR} eight --agents 8 --rate 2 --domain 134 --dds-timing sparse --census)
+         ${PROJECT_BINARY_DIR} eight --agents 8 --rate 10 --domain 134 --dds-timing sparse --census)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
                      swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_8_agents_sparse PROPERTIES
                      TIMEOUT 600 RUN_SERIAL TRUE)

@@ -114,7 +114,9 @@ if "--kill-restart" in args:
     j = s["journal"]
     check(j["restored"] > 100 and j["damaged_bytes"] == 0 and j["records_lost"] == 0,
           "agent %d restored %d measurements from its journal (%d torn bytes dropped)" % (k, j["restored"], j["torn_bytes"]))
-# Clocks: every agent measured every peer's offset. On one host the truth is
+# Clocks: every agent measured every peer's offset, at least twice (a status
+# answers up to 8 peers, so even the 8-agent swarm measures each pair at every
+# status period; docs/clocks.md). On one host the truth is
 # 0, or with --clock-offset K:S agent K's clock is S * rate swarm seconds behind.
 rate = float(args[args.index("--rate") + 1]) if "--rate" in args else 10.0
 shifted, shift_s = None, 0.0
@@ -129,7 +131,8 @@ for f in sorted(glob.glob(out + "/agent_*/status.json")):
         if peer == me:
             continue
         p = c["peers"].get(str(peer))
-        check(p is not None and p["exchanges"] >= 1, "%s: agent %d's clock measured" % (f, peer))
+        check(p is not None and p["exchanges"] >= 2,
+              "%s: agent %d's clock measured %d times" % (f, peer, p["exchanges"] if p else 0))
         if p is None:
             continue
         truth = (-shift_s if peer == shifted else shift_s if me == shifted else 0.0) * 1e3

@@ -909,11 +909,22 @@ TEST(Messages, EachSwarmMessageHasTheWireSizeDocumented) {
   const covor_msg_InterRangeMsg ir{};
   const covor_msg_AnchorRangeMsg ar{};
   const covor_msg_StatusMsg st{};
+  // A status with every answer it can hold (its size is statusCdrBytes(n)).
+  std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
+  covor_msg_StatusMsg st_full{};
+  st_full.echoes._maximum = st_full.echoes._length = static_cast<std::uint32_t>(answers.size());
+  st_full.echoes._buffer = answers.data();
+  covor_msg_StatusMsg st_one = st_full;
+  st_one.echoes._length = 1;
   const covor_msg_RepairRequestMsg rp{};
   expectSize(serialised(&covor_msg_KeyframeMsg_desc, "wire_kf", &kf), net::kKeyframeCdrBytes, "KeyframeMsg");
   expectSize(serialised(&covor_msg_InterRangeMsg_desc, "wire_ir", &ir), net::kInterRangeCdrBytes, "InterRangeMsg");
   expectSize(serialised(&covor_msg_AnchorRangeMsg_desc, "wire_ar", &ar), net::kAnchorRangeCdrBytes, "AnchorRangeMsg");
-  expectSize(serialised(&covor_msg_StatusMsg_desc, "wire_st", &st), net::kStatusCdrBytes, "StatusMsg");
+  expectSize(serialised(&covor_msg_StatusMsg_desc, "wire_st", &st), net::statusCdrBytes(0), "StatusMsg");
+  expectSize(serialised(&covor_msg_StatusMsg_desc, "wire_st1", &st_one), net::statusCdrBytes(1),
+             "StatusMsg, 1 answer");
+  expectSize(serialised(&covor_msg_StatusMsg_desc, "wire_st8", &st_full), net::statusCdrBytes(answers.size()),
+             "StatusMsg, 8 answers");
   expectSize(serialised(&covor_msg_RepairRequestMsg_desc, "wire_rp", &rp), net::kRepairCdrBytes, "RepairRequestMsg");
   const covor_msg_HelloMsg hl = net::helloMsg(1, COVOR_VERSION);
   expectSize(serialised(&covor_msg_HelloMsg_desc, "wire_hl", &hl), net::kHelloCdrBytes, "HelloMsg");
@@ -942,6 +953,14 @@ TEST(Messages, TheSwarmProtocolPinsEachTopicsNameAndType) {
          {"covor_inter_ranges", 0x0945a716c9cd7505ull},
          {"covor_anchor_ranges", 0x70082d5bd2efccb7ull},
          {"covor_status", 0xf548b8c11e962643ull},
+         {"covor_repair", 0x8040031abba7f167ull},
+         {"covor_hello", 0xde36ec49c1749172ull}}}},
+      // 2: the status answers up to 8 peers (StatusEcho), on a new topic.
+      {2,
+       {{{"covor_keyframes", 0x839f150f908ca28cull},
+         {"covor_inter_ranges", 0x0945a716c9cd7505ull},
+         {"covor_anchor_ranges", 0x70082d5bd2efccb7ull},
+         {"covor_status2", 0xe7370619f46cc309ull},
          {"covor_repair", 0x8040031abba7f167ull},
          {"covor_hello", 0xde36ec49c1749172ull}}}},
   };
@@ -986,6 +1005,8 @@ TEST(Messages, TheSwarmProtocolPinsEachTopicsNameAndType) {
   };
   const std::map<std::uint16_t, PinnedQos> qos_of = {
       {1, {DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_DESTINATIONORDER_BY_SOURCE_TIMESTAMP,
+           DDS_OWNERSHIP_SHARED, DDS_LIVELINESS_AUTOMATIC, DDS_INFINITY}},
+      {2, {DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_DESTINATIONORDER_BY_SOURCE_TIMESTAMP,
            DDS_OWNERSHIP_SHARED, DDS_LIVELINESS_AUTOMATIC, DDS_INFINITY}},
   };
   const auto q = qos_of.find(net::kSwarmProtocol);

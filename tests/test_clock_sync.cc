@@ -1,12 +1,14 @@
 // The clock-offset exchange (net/clock_sync.h) against known offsets.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <random>
 
 #include "covor/net/clock_sync.h"
+#include "covor/net/messages.h"
 
 using covor::net::ClockExchange;
 using covor::net::ClockOffsetEstimator;
@@ -136,24 +138,84 @@ TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
 
 TEST(ClockSync, EachPeersLatestStatusIsAnsweredOnceInTurn) {
   EchoScheduler s;
-  EXPECT_FALSE(s.next());
+  EXPECT_TRUE(s.next(8).empty());
   s.received(3, 100, 110);
   s.received(2, 200, 210);
   s.received(3, 300, 310);  // replaces the waiting one: only the latest is answered
   s.received(7, 400, 410);
-  auto a = s.next(), b = s.next(), c = s.next();
-  ASSERT_TRUE(a && b && c);
-  EXPECT_EQ(a->peer, 2);
-  EXPECT_EQ(b->peer, 3);
-  EXPECT_EQ(b->t1_us, 300);
-  EXPECT_EQ(b->t2_us, 310);
-  EXPECT_EQ(c->peer, 7);
-  EXPECT_FALSE(s.next());
-  // In turn after the last answered (7): 2 before 3 again, wrapping round.
-  s.received(3, 500, 510);
+  const auto all = s.next(8);  // one status answers every peer waiting
+  ASSERT_EQ(all.size(), 3u);
+  EXPECT_EQ(all[0].peer, 2);
+  EXPECT_EQ(all[1].peer, 3);
+  EXPECT_EQ(all[1].t1_us, 300);
+  EXPECT_EQ(all[1].t2_us, 310);
+  EXPECT_EQ(all[2].peer, 7);
+  EXPECT_TRUE(s.next(8).empty());  // each once
+  // More waiting than a status holds: in turn after the last answered (7),
+  // wrapping round, so that none waits more than one status more.
+  for (const std::uint16_t p : std::initializer_list<std::uint16_t>{2, 3, 9, 11}) s.received(p, 500 + std::int64_t{p}, 510 + std::int64_t{p});
+  const auto first = s.next(2), second = s.next(2);
+  ASSERT_EQ(first.size(), 2u);
+  ASSERT_EQ(second.size(), 2u);
+  EXPECT_EQ(first[0].peer, 9);
+  EXPECT_EQ(first[1].peer, 11);
+  EXPECT_EQ(second[0].peer, 2);
+  EXPECT_EQ(second[1].peer, 3);
   s.received(2, 600, 610);
-  EXPECT_EQ(s.next()->peer, 2);
-  s.received(9, 700, 710);
-  EXPECT_EQ(s.next()->peer, 3);
-  EXPECT_EQ(s.next()->peer, 9);
+  s.received(5, 700, 710);
+  const auto third = s.next(1);
+  ASSERT_EQ(third.size(), 1u);
+  EXPECT_EQ(third[0].peer, 5);  // after 3
+  EXPECT_EQ(s.next(1)[0].peer, 2);
+}
+
+TEST(ClockSync, AStatusAnswerCarriesTheExchangeOverTheWireForm) {
+  // B answers A's status (stamped t1 = 1000 on A's clock, received at
+  // t2 = 5200 on B's) in its own, stamped t3 = 7300; A receives that at
+  // t4 = 3500 on its clock. B's clock is 4000 us ahead, each path 200 us.
+  const EchoScheduler::Echo e{1, 1000, 5200};
+  const auto a = covor::net::statusEcho(e, 7300);
+  ASSERT_TRUE(a);
+  EXPECT_EQ(a->agent, 1);
+  EXPECT_EQ(a->t_us, 1000);
+  EXPECT_EQ(a->hold_us, 2100u);
+  std::array<covor_msg_StatusEcho, covor::net::kMaxStatusEchoes> answers{};  // the rest answer agent 0
+  answers[0].agent = 4;  // another agent's answer first
+  answers[0].t_us = 1;
+  answers[1] = *a;
+  answers[2] = *a;
+  answers[2].t_us = 999;  // a second answer to agent 1: not used
+  covor_msg_StatusMsg m{};
+  m.agent = 2;
+  m.t_us = 7300;
+  m.echoes._maximum = 8;
+  m.echoes._length = 3;
+  m.echoes._buffer = answers.data();
+  const auto x = covor::net::exchangeFor(m, 1, 3500);
+  ASSERT_TRUE(x);
+  EXPECT_EQ(x->t1_us, 1000);
+  EXPECT_EQ(x->t2_us, 5200);
+  EXPECT_EQ(x->t3_us, 7300);
+  EXPECT_EQ(x->t4_us, 3500);
+  const auto est = ClockOffsetEstimator().process(*x);
+  ASSERT_TRUE(est);
+  EXPECT_NEAR(est->offset_s, 4000e-6, 1e-12);
+  EXPECT_NEAR(est->round_trip_s, 400e-6, 1e-12);
+  EXPECT_FALSE(covor::net::exchangeFor(m, 3, 3500));  // no answer to agent 3
+  m.echoes._length = 1;
+  EXPECT_FALSE(covor::net::exchangeFor(m, 1, 3500));  // only the first answer counts as sent
+  m.echoes._length = 0xffffffffu;                      // a length beyond the bound reads no further
+  EXPECT_TRUE(covor::net::exchangeFor(m, 1, 3500));
+  m.echoes._buffer = nullptr;
+  EXPECT_FALSE(covor::net::exchangeFor(m, 1, 3500));
+  // What cannot be said is not: our clock went back, or a hold beyond
+  // uint32 microseconds (4295 s).
+  EXPECT_FALSE(covor::net::statusEcho(e, 5199));
+  EXPECT_FALSE(covor::net::statusEcho(e, 5200 + 4'294'967'296));
+  EXPECT_TRUE(covor::net::statusEcho(e, 5200 + 4'294'967'295));
+  // A peer's stamp near the bottom of int64 does not wrap.
+  m.echoes._length = 2;
+  m.echoes._buffer = answers.data();
+  m.t_us = std::numeric_limits<std::int64_t>::min() + 5;
+  EXPECT_FALSE(covor::net::exchangeFor(m, 1, 3500));
 }

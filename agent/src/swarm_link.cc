@@ -192,8 +192,10 @@ void SwarmLink::heardHello(const covor_msg_HelloMsg& m) {
                   "(each agent logs what its fingerprint covers at start-up)",
                   m.agent, m.setup, setup_);
   } else if (protocol_warned_.insert(m.agent).second) {
-    log_->error("agent {}: runs CoVOR {}, which speaks swarm protocol {}; this agent runs {} (protocol {}). They "
-                "cannot exchange measurements: run the same CoVOR version on every robot",
+    log_->error("agent {}: runs CoVOR {}, which speaks swarm protocol {}; this agent runs {} (protocol {}). DDS "
+                "delivers none of the messages that differ between the two (the statuses, from protocol 1 to 2: "
+                "no repairs, completion or clock exchange), so their replicas may not agree: run the same CoVOR "
+                "version on every robot",
                 m.agent, h.version, h.protocol, COVOR_VERSION, net::kSwarmProtocol);
   }
 }
@@ -331,15 +333,18 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.anchor_ranges = pub_anchor_;
   s.done = a.done && backlog_.empty();  // not done while a refused (or unpaid) write waits
   s.complete = a.complete;
-  if (const auto e = echoes_.next()) {
-    s.echo_agent = static_cast<std::uint16_t>(e->peer);
-    s.echo_t_us = e->t1_us;
-    s.echo_rx_us = e->t2_us;
-  }
   s.t_us = net::toMicros(swarm_now_());
+  std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
+  std::uint32_t n = 0;
+  for (const auto& e : echoes_.next(answers.size()))
+    if (const auto answer = net::statusEcho(e, s.t_us)) answers[n++] = *answer;
+  s.echoes._maximum = static_cast<std::uint32_t>(answers.size());
+  s.echoes._length = n;
+  s.echoes._buffer = answers.data();
+  s.echoes._release = false;
   if (w_st_.write(&s)) {
     wrote("status");
-    ledger_.count("status", true, net::kStatusCdrBytes);
+    ledger_.count("status", true, net::statusCdrBytes(n));
   } else {
     refused("status", w_st_);  // the next one follows after status_period_s
   }
@@ -362,10 +367,11 @@ void SwarmLink::flushIfDue(const Announcement& a, Clock::time_point now) {
 
 void SwarmLink::clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us) {
   echoes_.received(m.agent, m.t_us, rx_us);
-  if (m.echo_agent != me_) return;
+  const auto x = net::exchangeFor(m, me_, rx_us);
+  if (!x) return;
   auto& est = clock_of_[m.agent];
   const std::size_t rejected_before = est.rejected();
-  const auto e = est.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx_us});
+  const auto e = est.process(*x);
   ledger_.clock(m.agent, e, est.rejected() - rejected_before);
   if (!e) return;
   if (e->beyond(cfg_.max_clock_offset_s) && clock_warned_.insert(m.agent).second)
@@ -384,11 +390,14 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
     Readers& r = *rd;
     // Statuses first, stamped just after they are taken: the stamp is then
     // never before their arrival, as the clock exchange needs.
-    const auto statuses = r.st.take<covor_msg_StatusMsg>();
+    // They are on loan (their answers are a sequence), returned at the end
+    // of this scope.
+    const auto statuses = r.st.loan<covor_msg_StatusMsg>();
     const std::int64_t rx_us = net::toMicros(swarm_now_());
-    for (const auto& m : statuses) {
+    for (const covor_msg_StatusMsg* sm : statuses.samples()) {
+      const covor_msg_StatusMsg& m = *sm;
       if (foreign(r, m) || m.agent == me_) continue;
-      ledger_.count("status", false, net::kStatusCdrBytes);
+      ledger_.count("status", false, net::statusCdrBytes(std::min<std::size_t>(m.echoes._length, net::kMaxStatusEchoes)));
       heard(m.agent, static_cast<bool>(m.done && m.complete));
       clockExchange(m, rx_us);
       sink({PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});

@@ -55,14 +55,16 @@ void EchoScheduler::received(std::uint16_t peer, std::int64_t t1_us, std::int64_
   waiting_[peer] = Echo{peer, t1_us, t2_us};
 }
 
-std::optional<EchoScheduler::Echo> EchoScheduler::next() {
-  if (waiting_.empty()) return std::nullopt;
-  auto it = waiting_.upper_bound(last_);
-  if (it == waiting_.end()) it = waiting_.begin();
-  const Echo e = it->second;
-  waiting_.erase(it);
-  last_ = e.peer;
-  return e;
+std::vector<EchoScheduler::Echo> EchoScheduler::next(std::size_t max) {
+  std::vector<Echo> out;
+  while (out.size() < max && !waiting_.empty()) {
+    auto it = waiting_.upper_bound(last_);
+    if (it == waiting_.end()) it = waiting_.begin();
+    out.push_back(it->second);
+    last_ = it->first;
+    waiting_.erase(it);
+  }
+  return out;
 }
 
 }  // namespace covor::net

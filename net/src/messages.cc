@@ -3,6 +3,7 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace covor::net {
 
@@ -126,6 +127,29 @@ fusion::KeyframeMeasurement quantise(const fusion::KeyframeMeasurement& m) {
 }
 fusion::InterRangeMeasurement quantise(const fusion::InterRangeMeasurement& m) { return fromMsg(toMsg(m)); }
 fusion::AnchorRangeMeasurement quantise(const fusion::AnchorRangeMeasurement& m) { return fromMsg(toMsg(m)); }
+
+std::optional<covor_msg_StatusEcho> statusEcho(const EchoScheduler::Echo& e, std::int64_t t3_us) {
+  // Stamps from the network may be anything: no overflow in the difference.
+  if (e.t2_us > t3_us || t3_us - e.t2_us > std::int64_t{std::numeric_limits<std::uint32_t>::max()}) return std::nullopt;
+  covor_msg_StatusEcho a{};
+  a.t_us = e.t1_us;
+  a.hold_us = static_cast<std::uint32_t>(t3_us - e.t2_us);
+  a.agent = e.peer;
+  return a;
+}
+
+std::optional<ClockExchange> exchangeFor(const covor_msg_StatusMsg& m, std::uint16_t me, std::int64_t t4_us) {
+  if (m.echoes._buffer == nullptr) return std::nullopt;
+  const std::size_t n = std::min<std::size_t>(m.echoes._length, kMaxStatusEchoes);
+  for (std::size_t i = 0; i < n; ++i) {
+    const covor_msg_StatusEcho& a = m.echoes._buffer[i];
+    if (a.agent != me) continue;
+    // t2 = t3 - hold, on the peer's clock; t3 from the network may be anything.
+    if (m.t_us < std::numeric_limits<std::int64_t>::min() + std::int64_t{a.hold_us}) return std::nullopt;
+    return ClockExchange{a.t_us, m.t_us - std::int64_t{a.hold_us}, m.t_us, t4_us};
+  }
+  return std::nullopt;
+}
 
 covor_msg_HelloMsg helloMsg(std::uint16_t agent, const std::string& version, std::uint64_t setup) {
   covor_msg_HelloMsg m{};

@@ -1,6 +1,7 @@
 // Fuzz target: the DDS boundary. Own measurements of any value go through
 // the wire conversion (toMsg, as published, and quantise, as inserted), and
 // raw message bytes from a peer through fromMsg; everything ends in a graph.
+#include <array>
 #include <cmath>
 #include <vector>
 
@@ -77,14 +78,26 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
       case 3: graph.addInterRange(net::fromMsg(rawMessage<covor_msg_InterRangeMsg>(in))); break;
       case 4: graph.addAnchorRange(net::fromMsg(rawMessage<covor_msg_AnchorRangeMsg>(in))); break;
       case 5: {  // a peer's status, any bytes: its clock exchange
-        const auto m = rawMessage<covor_msg_StatusMsg>(in);
+        // Any bytes in its fields and answers, any length (DDS bounds it at 8
+        // when it deserialises; exchangeFor must not rely on that).
+        auto m = rawMessage<covor_msg_StatusMsg>(in);
+        std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
+        for (auto& a : answers) a = rawMessage<covor_msg_StatusEcho>(in);
+        m.echoes._maximum = static_cast<std::uint32_t>(answers.size());
+        m.echoes._length = in.u8();
+        m.echoes._buffer = answers.data();
+        m.echoes._release = false;
         const std::int64_t rx = static_cast<std::int64_t>(op) * 1'000'000;
         echoes.received(m.agent, m.t_us, rx);
-        if (const auto e = clock.process({m.echo_t_us, m.echo_rx_us, m.t_us, rx})) {
-          FUZZ_CHECK(std::isfinite(e->offset_s) && e->round_trip_s >= 0.0 && e->uncertainty_s >= 0.0);
-          FUZZ_CHECK(e->round_trip_s <= 60.0);
-        }
-        if (const auto echo = echoes.next()) FUZZ_CHECK(echo->peer == m.agent);
+        if (const auto x = net::exchangeFor(m, 1, rx))
+          if (const auto e = clock.process(*x)) {
+            FUZZ_CHECK(std::isfinite(e->offset_s) && e->round_trip_s >= 0.0 && e->uncertainty_s >= 0.0);
+            FUZZ_CHECK(e->round_trip_s <= 60.0);
+          }
+        const auto due = echoes.next(net::kMaxStatusEchoes);
+        FUZZ_CHECK(due.size() == 1 && due[0].peer == m.agent);
+        if (const auto a = net::statusEcho(due[0], rx + static_cast<std::int64_t>(in.u32())))
+          FUZZ_CHECK(a->agent == m.agent && a->t_us == m.t_us);
         break;
       }
       default: {  // a peer's message with a valid frame but one field replaced

@@ -222,7 +222,7 @@ class SwarmLink {
   std::uint64_t waited_ = 0;
   bool backlog_warned_ = false;
   Clock::time_point last_status_, last_flush_;
-  // Clock offsets: each status answers one peer's, and the answers to ours
+  // Clock offsets: each status answers up to net::kMaxStatusEchoes peers', and the answers to ours
   // give each peer's offset (net/clock_sync.h).
   net::EchoScheduler echoes_;
   std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;

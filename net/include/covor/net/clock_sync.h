@@ -20,6 +20,7 @@
 #include <deque>
 #include <map>
 #include <optional>
+#include <vector>
 
 namespace covor::net {
 
@@ -69,9 +70,10 @@ class ClockOffsetEstimator {
   std::size_t accepted_ = 0, rejected_ = 0;
 };
 
-/// Which peer's status the next own status answers. Each peer's latest
-/// status is answered once; with several peers waiting, in turn by id after
-/// the one answered last, so that every peer gets its answers.
+/// Which peers' statuses the next own status answers. Each peer's latest
+/// status is answered once. A status answers up to `max` of those waiting,
+/// in turn by id after the one answered last, so that in a swarm larger than
+/// a status can answer every peer still gets its answers.
 class EchoScheduler {
  public:
   struct Echo {
@@ -81,8 +83,9 @@ class EchoScheduler {
   };
   /// A status from `peer` stamped t1 (its clock), received at t2 (ours).
   void received(std::uint16_t peer, std::int64_t t1_us, std::int64_t t2_us);
-  /// The echo for the next own status, if any is waiting; it is then spent.
-  std::optional<Echo> next();
+  /// The echoes for the next own status (at most `max`, in turn); they are
+  /// then spent.
+  std::vector<Echo> next(std::size_t max);
 
  private:
   std::map<std::uint16_t, Echo> waiting_;

@@ -198,6 +198,37 @@ class Reader {
   Reader(const Participant& p, const Topic& t, const Qos& q);
   dds_entity_t get() const { return r_.get(); }
   dds_entity_t condition() const { return cond_.get(); }
+  /// The samples taken by loan(): DDS's own memory, returned when this goes,
+  /// so that types with sequences need no copy and leak nothing. Valid
+  /// samples only.
+  template <typename T>
+  class Loan {
+   public:
+    Loan(dds_entity_t reader, std::size_t max) : reader_(reader), ptrs_(max, nullptr), infos_(max) {
+      const dds_return_t n = dds_take(reader, ptrs_.data(), infos_.data(), max, static_cast<uint32_t>(max));
+      n_ = n > 0 ? static_cast<std::size_t>(n) : 0;
+      for (std::size_t i = 0; i < n_; ++i)
+        if (infos_[i].valid_data) valid_.push_back(static_cast<const T*>(ptrs_[i]));
+    }
+    ~Loan() {
+      if (n_ > 0) dds_return_loan(reader_, ptrs_.data(), static_cast<int32_t>(n_));
+    }
+    Loan(const Loan&) = delete;
+    Loan& operator=(const Loan&) = delete;
+    const std::vector<const T*>& samples() const { return valid_; }
+
+   private:
+    dds_entity_t reader_;
+    std::vector<void*> ptrs_;
+    std::vector<dds_sample_info_t> infos_;
+    std::size_t n_ = 0;
+    std::vector<const T*> valid_;
+  };
+  /// Takes up to `max` samples on loan (any type, sequences included).
+  template <typename T>
+  Loan<T> loan(std::size_t max = 256) {
+    return Loan<T>(r_.get(), max);
+  }
   /// Takes up to `max` valid samples of a fixed-size type T.
   template <typename T>
   std::vector<T> take(std::size_t max = 256) {
