@@ -86,7 +86,7 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
 # swarm_two_hosts, 127 restore_window_test.sh, 128
 # SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network,
-# 134 swarm_8_agents_sparse.
+# 134 swarm_8_agents_sparse, 135 AgentNode.RunsTheBuiltInVoOnALiveGStreamerPipeline.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

@@ -1,8 +1,9 @@
-// covor-agent on a live camera: a stream of JPEG frames through a FIFO, read
-// by OpenCV's FFMPEG back-end as a live source (it blocks for each frame),
-// paced at 5 Hz. The test sets OPENCV_FFMPEG_CAPTURE_OPTIONS (unless it is
-// set already) so that FFMPEG does not buffer seconds of the stream while
-// probing it, as a user of a network or pipe stream would (docs/camera.md).
+// covor-agent on a live camera: a stream of frames through a FIFO, paced at
+// 5 Hz, read as a live source (it blocks for each frame): JPEG frames by
+// OpenCV's FFMPEG back-end, and raw grey frames by a GStreamer pipeline. The
+// FFMPEG test sets OPENCV_FFMPEG_CAPTURE_OPTIONS (unless it is set already)
+// so that FFMPEG does not buffer seconds of the stream while probing it, as a
+// user of a network or pipe stream would (docs/camera.md).
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -13,6 +14,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <thread>
 
 #include <fcntl.h>
@@ -66,40 +68,49 @@ bool writeAll(int fd, const std::vector<std::uint8_t>& b) {
   return true;
 }
 
-}  // namespace
+// A live camera's stream: what each frame is on the FIFO, and how the agent
+// reads it.
+struct LiveStream {
+  std::string name;
+  int domain_id = 0;
+  /// The camera's "device", given the FIFO's path.
+  std::function<std::string(const std::string& fifo)> device;
+  /// A frame as it goes into the FIFO, given the distorted image.
+  std::function<std::vector<std::uint8_t>(const cv::Mat& gray)> encode;
+  double latency_s = 0;  ///< from the write to when the back-end hands the frame out
+  int min_frames = 0;    ///< of the 51 written, at least these are read
+};
 
-TEST(AgentNode, RunsTheBuiltInVoOnALiveDistortedCamera) {
-  ::setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", "probesize;32|analyzeduration;0|fflags;nobuffer", 0);
+// Frames 0-50 of KITTI-06 through a barrel-distorting lens, written into a
+// FIFO at 5 Hz; halfway the stream ends for a second (a camera unplugged and
+// plugged in again) and the agent re-opens it. The VO's keyframes must be on
+// the mission clock and follow the ground truth.
+void runLiveCamera(const LiveStream& stream) {
   const auto kitti = vo::readKittiCalib(test::kitti06Dir() + "/calib.txt");
   const auto lens = test::distortedKittiCamera();  // barrel distortion, a narrower view
   const test::DistortedView view(kitti, lens, cv::Size(lens.width, lens.height));
-  std::vector<std::vector<std::uint8_t>> jpegs;
-  for (int i = 0; i <= 50; ++i) {
-    std::vector<std::uint8_t> buf;
-    cv::imencode(".jpg", view(test::kitti06Frame(i)), buf, {cv::IMWRITE_JPEG_QUALITY, 95});
-    jpegs.push_back(std::move(buf));
-  }
+  std::vector<std::vector<std::uint8_t>> frames;
+  for (int i = 0; i <= 50; ++i) frames.push_back(stream.encode(view(test::kitti06Frame(i))));
 
-  const auto dir = fs::temp_directory_path() / "covor_live_camera";
+  const auto dir = fs::temp_directory_path() / ("covor_live_camera_" + stream.name);
   fs::remove_all(dir);
   fs::create_directories(dir);
-  const std::string fifo = (dir / "camera.mjpeg").string();
+  const std::string fifo = (dir / "camera.stream").string();
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
   const double epoch = unixNow();
   const double period = 0.2;  // 5 frames/s
-  // The MJPEG parser hands out a frame when the next one starts: one period late.
-  const double latency = period;
+  const nlohmann::json camera = {{"device", stream.device(fifo)}, {"latency_s", stream.latency_s}};
   char text[2048];
   std::snprintf(text, sizeof text,
-                R"({"agent_id": 1, "domain_id": 114, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
+                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
   "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}]},
-  "odometry": {"source": "camera", "camera": {"device": "%s", "latency_s": %.3f},
+  "odometry": {"source": "camera", "camera": %s,
                "calibration": {"fx": %.9g, "fy": %.9g, "cx": %.9g, "cy": %.9g, "width": %d, "height": %d,
                                "distortion": [%.9g, %.9g, %.9g, %.9g, %.9g]}},
   "ranging": {"source": "none"}})",
-                (dir / "agent_1").string().c_str(), fifo.c_str(), latency, lens.pinhole.fx, lens.pinhole.fy,
-                lens.pinhole.cx, lens.pinhole.cy, lens.width, lens.height, lens.distortion.k1, lens.distortion.k2,
-                lens.distortion.p1, lens.distortion.p2, lens.distortion.k3);
+                stream.domain_id, (dir / "agent_1").string().c_str(), camera.dump().c_str(), lens.pinhole.fx,
+                lens.pinhole.fy, lens.pinhole.cx, lens.pinhole.cy, lens.width, lens.height, lens.distortion.k1,
+                lens.distortion.k2, lens.distortion.p1, lens.distortion.p2, lens.distortion.k3);
   const std::string cfg_path = (dir / "agent.json").string();
   std::ofstream(cfg_path) << text;
   auto cfg = agent::parseAgentConfig(cfg_path);
@@ -110,13 +121,11 @@ TEST(AgentNode, RunsTheBuiltInVoOnALiveDistortedCamera) {
   agent::AgentNode node(cfg, log);
   node.start();
 
-  // The camera: frame i written at mission time w[i]. Halfway it goes away
-  // for a second (the stream ends; as a camera unplugged and plugged in
-  // again) and the agent re-opens it.
+  // The camera: frame i written at mission time w[i].
   std::vector<double> w;
   int fd = -1;
   double at = unixNow() + 0.5;
-  for (std::size_t i = 0; i < jpegs.size(); ++i) {
+  for (std::size_t i = 0; i < frames.size(); ++i) {
     if (i == 0 || i == 25) {
       if (fd >= 0) {
         ::close(fd);
@@ -128,7 +137,7 @@ TEST(AgentNode, RunsTheBuiltInVoOnALiveDistortedCamera) {
     }
     std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, at - unixNow())));
     w.push_back(unixNow() - epoch);
-    ASSERT_TRUE(writeAll(fd, jpegs[i]));
+    ASSERT_TRUE(writeAll(fd, frames[i]));
     at += period;
   }
   std::this_thread::sleep_for(std::chrono::duration<double>(3 * period));
@@ -139,16 +148,17 @@ TEST(AgentNode, RunsTheBuiltInVoOnALiveDistortedCamera) {
   std::ifstream in(dir / "agent_1" / "status.json");
   const auto st = nlohmann::json::parse(in);
   const auto& cam = st.at("camera");
-  std::printf("camera status: %s\n", cam.dump().c_str());
+  std::printf("%s camera status: %s\n", stream.name.c_str(), cam.dump().c_str());
   EXPECT_EQ(cam.at("opens").get<int>(), 2);
-  EXPECT_EQ(cam.at("read_failures").get<int>(), 1);
-  // The last frame of each stream waits for a successor, and a re-opened
-  // stream may lose its first to probing.
-  EXPECT_GE(cam.at("frames").get<int>(), 46);
-  // Frame 24 never came (the first stream's last), so the VO may lose track
-  // across the gap; it re-initialises anchored at its last keyframe.
+  // The first stream's end, and the second's if it comes before the stop.
+  EXPECT_GE(cam.at("read_failures").get<int>(), 1);
+  EXPECT_LE(cam.at("read_failures").get<int>(), 2);
+  EXPECT_GE(cam.at("frames").get<int>(), stream.min_frames);
+  // Frame 24 may never come (the first stream's last), so the VO may lose
+  // track across the gap; it re-initialises anchored at its last keyframe.
   EXPECT_LE(cam.at("tracking_losses").get<int>(), 1);
   EXPECT_EQ(cam.at("rejected_size").get<int>(), 0);
+  EXPECT_EQ(cam.at("rejected_format").get<int>(), 0);
 
   // The published keyframes: on the mission clock, and the clip's motion.
   const auto kfs = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
@@ -174,15 +184,63 @@ TEST(AgentNode, RunsTheBuiltInVoOnALiveDistortedCamera) {
   const double ate = fusion::ateRmse(e, g, *al);
   std::nth_element(dts.begin(), dts.begin() + static_cast<std::ptrdiff_t>(dts.size() / 2), dts.end());
   const double median_dt = dts[dts.size() / 2];
-  std::printf("live camera: %zu keyframes, stamps within %.3f s (median %.3f s) of the frames' writes, "
+  std::printf("%s live camera: %zu keyframes, stamps within %.3f s (median %.3f s) of the frames' writes, "
               "ATE %.3f m (Sim(3)-aligned)\n",
-              kfs.size(), worst_dt, median_dt, ate);
+              stream.name.c_str(), kfs.size(), worst_dt, median_dt, ate);
   // Each keyframe stamped as its own frame. A stamp is taken at the read, so
   // a camera thread starved of CPU (a sanitizer build beside a loaded suite)
   // stamps a frame late by that delay: the median, not every stamp, is bound.
   EXPECT_LT(median_dt, period / 4);
   EXPECT_LT(worst_dt, 2 * period);
   EXPECT_LT(ate, 0.6);              // 1 % of the 60 m drive, across the re-initialisation
+}
+
+}  // namespace
+
+// JPEG frames through OpenCV's FFMPEG back-end, which blocks for each frame
+// as it does on a live stream.
+TEST(AgentNode, RunsTheBuiltInVoOnALiveDistortedCamera) {
+  ::setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", "probesize;32|analyzeduration;0|fflags;nobuffer", 0);
+  LiveStream s;
+  s.name = "mjpeg";
+  s.domain_id = 114;
+  s.device = [](const std::string& fifo) { return fifo; };
+  s.encode = [](const cv::Mat& gray) {
+    std::vector<std::uint8_t> buf;
+    cv::imencode(".jpg", gray, buf, {cv::IMWRITE_JPEG_QUALITY, 95});
+    return buf;
+  };
+  // The MJPEG parser hands out a frame when the next one starts: one period late.
+  s.latency_s = 0.2;
+  // The last frame of each stream waits for a successor, and a re-opened
+  // stream may lose its first to probing.
+  s.min_frames = 46;
+  runLiveCamera(s);
+}
+
+// Raw 8-bit grey frames through a GStreamer pipeline ending in appsink, as
+// docs/camera.md configures a camera that V4L2 alone does not serve
+// (there: v4l2src; here: the FIFO, parsed by rawvideoparse).
+TEST(AgentNode, RunsTheBuiltInVoOnALiveGStreamerPipeline) {
+  const auto lens = test::distortedKittiCamera();
+  LiveStream s;
+  s.name = "gstreamer";
+  s.domain_id = 135;
+  s.device = [&lens](const std::string& fifo) {
+    return "filesrc location=" + fifo + " ! rawvideoparse width=" + std::to_string(lens.width) +
+           " height=" + std::to_string(lens.height) + " format=gray8 framerate=5/1 ! appsink sync=false";
+  };
+  // GStreamer's raw GRAY8 layout: each row padded to a multiple of 4 bytes
+  // (1226 pixels, 1228 bytes), which OpenCV's back-end reads by its stride.
+  s.encode = [](const cv::Mat& gray) {
+    const std::size_t stride = (static_cast<std::size_t>(gray.cols) + 3) / 4 * 4;
+    std::vector<std::uint8_t> raw(stride * static_cast<std::size_t>(gray.rows), 0);
+    for (int r = 0; r < gray.rows; ++r) std::copy(gray.ptr(r), gray.ptr(r) + gray.cols, &raw[stride * static_cast<std::size_t>(r)]);
+    return raw;
+  };
+  s.latency_s = 0.0;  // a frame goes out as soon as its bytes are in
+  s.min_frames = 50;
+  runLiveCamera(s);
 }
 
 TEST(AgentNode, AMissingCameraIsRetriedAndStopsCleanly) {
