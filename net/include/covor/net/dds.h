@@ -229,7 +229,8 @@ class Reader {
   Loan<T> loan(std::size_t max = 256) {
     return Loan<T>(r_.get(), max);
   }
-  /// Takes up to `max` valid samples of a fixed-size type T.
+  /// Takes up to `max` valid samples of a fixed-size type T (no sequences or
+  /// strings, whose memory DDS would allocate and nothing free: use loan()).
   template <typename T>
   std::vector<T> take(std::size_t max = 256) {
     std::vector<T> buf(max);

@@ -28,7 +28,7 @@ constexpr std::size_t kHelloCdrBytes = 40;  // 2+2+24+4 pad+8
 
 /// The swarm protocol: one more whenever a message on the swarm's topics, or
 /// what it means, changes (HelloMsg itself never does). Robots that speak
-/// different protocols cannot exchange measurements.
+/// different protocols hear none of the messages that differ between them.
 /// 2: a status answers up to kMaxStatusEchoes peers (1: one), on its own
 /// topic name so that the two never match.
 constexpr std::uint16_t kSwarmProtocol = 2;
