@@ -36,6 +36,12 @@ pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_executable(covor-agent src/agent_main.cc)
 target_link_libraries(covor-agent PRIVATE covor::agent PkgConfig::SYSTEMD)
 covor_warnings(covor-agent)
+if(COVOR_SANITIZE)
+  # The tests' sanitizer suppressions (third-party libraries) in the daemon
+  # too, so that a swarm of sanitizer-built agents (scripts/swarm-sim with
+  # COVOR_BUILD_DIR) reports what the tests would.
+  target_sources(covor-agent PRIVATE ${PROJECT_SOURCE_DIR}/tests/lsan_suppressions.cc)
+endif()
 install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 add_executable(covor-swarm-report src/swarm_report_main.cc)
