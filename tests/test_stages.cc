@@ -540,7 +540,7 @@ TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
 
 TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) {
   // Cyclone refuses a sample larger than Internal/MaxSampleSize: at 80 B a
-  // keyframe (about 100 B) is refused, a range (25 B) and a status (48 B)
+  // keyframe (about 100 B) is refused, a range (25 B) and a status (48 B with its one answer)
   // are not. (A reliable KEEP_LAST writer never blocks for a slow reader:
   // Cyclone does not throttle such writers, so a refusal has other causes.)
   TwoLinks w(132, 0,
