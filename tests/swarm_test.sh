@@ -97,9 +97,10 @@ if "--dds-timing" in args:
         check(("DDS's sparse timing" in log) == (want == "sparse"), "%s: DDS's %s timing" % (f, want))
 if "--rogue" not in args:  # a rogue (random hellos) is not what this checks
     su = r["setup"]
-    check(len(su["fingerprints"]) == 1 and len(su["versions"]) == 1 and su["peers_that_differ"] == 0,
-          "every agent runs %s with set-up %s, and none heard of a peer with another" %
-          (", ".join(su["versions"]), ", ".join(su["fingerprints"])))
+    check(len(su["fingerprints"]) == 1 and len(su["versions"]) == 1 and su["peers_that_differ"] == 0
+          and su["parts_that_differ"] == [],
+          "every agent runs %s with set-up %s, and none heard of a peer with another (parts that differ: %s)" %
+          (", ".join(su["versions"]), ", ".join(su["fingerprints"]), ", ".join(su["parts_that_differ"]) or "none"))
 if "--loss" in args:
     # Loss is mended by DDS's retransmissions and the replicas' repairs; no
     # write may have been refused (their retry is not what this drill tests).

@@ -589,6 +589,34 @@ TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) 
   EXPECT_EQ(last1->inter_ranges, 1u);
 }
 
+TEST(SwarmLink, TheSetUpFingerprintsPartsSayWhichPartDiffers) {
+  const Scenario s3 = threeAgents();
+  const std::string fusion = fusionSettings(agentOne());
+  const SetupParts base = setupParts(s3.setups, s3.anchors, 1.0, fusion);
+  EXPECT_EQ(swarmFingerprint(base), swarmFingerprint(s3.setups, s3.anchors, 1.0, fusion));
+  EXPECT_TRUE(differingParts(base, base).empty());
+  auto looser = s3.anchors;
+  looser.at(0).cov_p *= 4.0;  // the anchor's position known to 2 cm instead of 1: the ranges weigh otherwise
+  auto moved_antenna = s3.setups;
+  moved_antenna.at(1).l_C_ant.y() += 0.1;
+  auto correlated = s3.setups;  // a prior with an off-diagonal term
+  correlated.at(0).info_prior(0, 4) = correlated.at(0).info_prior(4, 0) = 1.0;
+  AgentConfig wider;
+  wider.solver.window += 1;
+  const std::vector<std::pair<SetupParts, std::vector<std::string>>> cases = {
+      {setupParts(s3.setups, looser, 1.0, fusion), {"anchors"}},
+      {setupParts(moved_antenna, s3.anchors, 1.0, fusion), {"agents"}},
+      {setupParts(correlated, s3.anchors, 1.0, fusion), {"agents"}},
+      {setupParts(s3.setups, s3.anchors, 2.0, fusion), {"rate"}},
+      {setupParts(s3.setups, s3.anchors, 1.0, fusionSettings(wider)), {"fusion settings"}},
+      {setupParts(moved_antenna, looser, 2.0, fusion), {"agents", "anchors", "rate"}},
+  };
+  for (const auto& [parts, differ] : cases) {
+    EXPECT_EQ(differingParts(base, parts), differ);
+    EXPECT_NE(swarmFingerprint(parts), swarmFingerprint(base)) << "the whole differs with any part";
+  }
+}
+
 TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   // Agent 2 runs this CoVOR with the same swarm set-up. "Agent 3" first says
   // it has another set-up (its replica would not agree), then that it speaks

@@ -93,11 +93,14 @@ int main(int argc, char** argv) {
     if (cfg.use_scenario)
       std::cout << "swarm set-up fingerprint: from the scenario, at start-up (fusion settings "
                 << fmt::format("{:016x}", covor::agent::settingsFingerprint(fusion)) << ")\n";
-    else
-      std::cout << fmt::format("swarm set-up fingerprint {:016x} (fusion settings {:016x}): the same on every robot "
-                               "of the swarm, or their replicas will not agree\n",
-                               covor::agent::swarmFingerprint(cfg.agents, cfg.anchors, cfg.rate, fusion),
-                               covor::agent::settingsFingerprint(fusion));
+    else {
+      const auto parts = covor::agent::setupParts(cfg.agents, cfg.anchors, cfg.rate, fusion);
+      std::cout << fmt::format("swarm set-up fingerprint {:016x} (agents {:016x}, anchors {:016x}, rate {:g}, fusion "
+                               "settings {:016x}): the same on every robot of the swarm, or their replicas will not "
+                               "agree\n",
+                               covor::agent::swarmFingerprint(parts), parts.agents, parts.anchors, parts.rate,
+                               parts.fusion);
+    }
     return 0;
   }
   auto log = spdlog::stderr_color_mt("a" + std::to_string(cfg.agent_id));

@@ -67,6 +67,7 @@ struct AgentNode::Impl {
   /// thread); then the network thread's alone.
   std::unique_ptr<SwarmLink> swarm_link;
   std::uint64_t setup_fingerprint = 0;  ///< swarmFingerprint, which the hellos carry
+  SetupParts setup_parts;               ///< what it is made of
   std::unique_ptr<vo::FrameSource> frames;  ///< "images" and "video" odometry
   // "camera" odometry: the camera thread grabs, the VO takes the newest frame.
   std::unique_ptr<vo::LiveCamera> live_cam;
@@ -407,10 +408,12 @@ void AgentNode::Impl::openDds() {
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
   // What the hellos compare; its parts are logged so that two robots whose
   // fingerprints differ can be compared by their logs.
-  const std::string fusion = fusionSettings(cfg);
-  setup_fingerprint = swarmFingerprint(setups, anchors, cfg.rate, fusion);
-  log->info("swarm set-up fingerprint {:016x}: {} agents, {} anchors, rate {:g}, fusion settings {:016x}",
-            setup_fingerprint, setups.size(), anchors.size(), cfg.rate, settingsFingerprint(fusion));
+  setup_parts = setupParts(setups, anchors, cfg.rate, fusionSettings(cfg));
+  setup_fingerprint = swarmFingerprint(setup_parts);
+  log->info("swarm set-up fingerprint {:016x}: {} agents {:016x}, {} anchors {:016x}, rate {:g}, fusion settings "
+            "{:016x}",
+            setup_fingerprint, setups.size(), setup_parts.agents, anchors.size(), setup_parts.anchors, cfg.rate,
+            setup_parts.fusion);
   swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log,
                                            setup_fingerprint);
   if (cfg.pose_output.enabled) {
@@ -480,6 +483,10 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   j["version"] = COVOR_VERSION;
   j["swarm_protocol"] = net::kSwarmProtocol;
   j["setup_fingerprint"] = fmt::format("{:016x}", setup_fingerprint);
+  j["setup_parts"] = {{"agents", fmt::format("{:016x}", setup_parts.agents)},
+                      {"anchors", fmt::format("{:016x}", setup_parts.anchors)},
+                      {"rate", setup_parts.rate},
+                      {"fusion_settings", fmt::format("{:016x}", setup_parts.fusion)}};
   j["final"] = final;
   j["trajectories_period_s"] = trajectoryPeriod(g);
   if (final) j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"

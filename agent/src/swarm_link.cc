@@ -16,10 +16,42 @@ std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setu
 }
 }  // namespace
 
+SetupParts setupParts(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
+                      double rate, const std::string& fusion_settings) {
+  // The journal's fingerprint of each part (for no agent in particular),
+  // with what it leaves out: the priors' off-diagonal terms and the anchors'
+  // position uncertainty, which the fusion weighs the ranges with.
+  std::string priors, anchor_cov;
+  for (const auto& st : setups)
+    for (Eigen::Index i = 0; i < st.info_prior.size(); ++i) priors += fmt::format("{:.17g} ", st.info_prior(i));
+  for (const auto& a : anchors)
+    for (Eigen::Index i = 0; i < a.cov_p.size(); ++i) anchor_cov += fmt::format("{:.17g} ", a.cov_p(i));
+  SetupParts p;
+  p.agents = journalFingerprint(0, setups, {}, "swarm agents prior=" + priors);
+  p.anchors = journalFingerprint(0, {}, anchors, "swarm anchors cov=" + anchor_cov);
+  p.rate = rate;
+  p.fusion = settingsFingerprint(fusion_settings);
+  return p;
+}
+
+std::uint64_t swarmFingerprint(const SetupParts& p) {
+  return journalFingerprint(0, {}, {},
+                            fmt::format("swarm agents={:016x} anchors={:016x} rate={:.17g} fusion={:016x}", p.agents,
+                                        p.anchors, p.rate, p.fusion));
+}
+
 std::uint64_t swarmFingerprint(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
                                double rate, const std::string& fusion_settings) {
-  // The journal's fingerprint of the same set-up, for no agent in particular.
-  return journalFingerprint(0, setups, anchors, fmt::format("swarm rate={:.17g} fusion={}", rate, fusion_settings));
+  return swarmFingerprint(setupParts(setups, anchors, rate, fusion_settings));
+}
+
+std::vector<std::string> differingParts(const SetupParts& a, const SetupParts& b) {
+  std::vector<std::string> d;
+  if (a.agents != b.agents) d.emplace_back("agents");
+  if (a.anchors != b.anchors) d.emplace_back("anchors");
+  if (a.rate != b.rate) d.emplace_back("rate");
+  if (a.fusion != b.fusion) d.emplace_back("fusion settings");
+  return d;
 }
 
 std::uint64_t settingsFingerprint(const std::string& fusion_settings) {
@@ -189,7 +221,8 @@ void SwarmLink::heardHello(const covor_msg_HelloMsg& m) {
       log_->error("agent {}: its swarm set-up differs from this agent's (fingerprint {:016x}, this one {:016x}): "
                   "the agents' initial frames, lever arms or priors, the anchors, the rate, or the fusion's "
                   "settings. Their replicas will not agree: give every robot the same swarm configuration "
-                  "(each agent logs what its fingerprint covers at start-up)",
+                  "(each agent logs its fingerprint's parts at start-up, `covor-agent --check` prints them, and "
+                  "covor-swarm-report names the parts that differ)",
                   m.agent, m.setup, setup_);
   } else if (protocol_warned_.insert(m.agent).second) {
     log_->error("agent {}: runs CoVOR {}, which speaks swarm protocol {}; this agent runs {} (protocol {}). DDS "

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <iostream>
 #include <limits>
+#include <map>
 #include <set>
 #include <string>
 
@@ -183,11 +184,15 @@ int main(int argc, char** argv) {
     // docs/messages.md, "Versions"), and the peers each heard of another.
     {
       std::set<std::string> versions, setups;
+      // Each part of the set-up (status.json "setup_parts"): its values among the agents.
+      std::map<std::string, std::set<std::string>> parts;
       int mismatches = 0;
       for (const auto& [k, st] : statuses) {
         versions.insert(st.value("version", std::string("?")) + " (protocol " +
                         std::to_string(st.value("swarm_protocol", 0)) + ")");
         setups.insert(st.value("setup_fingerprint", std::string("?")));
+        if (st.contains("setup_parts") && st.at("setup_parts").is_object())
+          for (const auto& [part, v] : st.at("setup_parts").items()) parts[part].insert(v.dump());
         for (const auto& [peer, p] : st.at("peers").items())
           mismatches += !p.value("setup_matches", true) || !p.value("protocol_matches", true);
       }
@@ -196,9 +201,18 @@ int main(int argc, char** argv) {
         for (const auto& v : items) text += (text.empty() ? "" : ", ") + v;
         return text;
       };
-      report["setup"] = {{"versions", versions}, {"fingerprints", setups}, {"peers_that_differ", mismatches}};
-      std::printf("set-up: CoVOR %s; swarm set-up fingerprint%s %s; %d peers heard of with another\n",
-                  joined(versions).c_str(), setups.size() == 1 ? "" : "s (they differ)", joined(setups).c_str(),
+      std::set<std::string> differ;
+      for (const auto& [part, values] : parts)
+        if (values.size() > 1) differ.insert(part == "fusion_settings" ? "fusion settings" : part);
+      report["setup"] = {{"versions", versions},
+                         {"fingerprints", setups},
+                         {"parts_that_differ", differ},
+                         {"peers_that_differ", mismatches}};
+      const std::string how = setups.size() == 1 ? ""
+                              : differ.empty()    ? " (they differ)"
+                                                  : " (they differ in: " + joined(differ) + ")";
+      std::printf("set-up: CoVOR %s; swarm set-up fingerprint%s %s%s; %d peers heard of with another\n",
+                  joined(versions).c_str(), setups.size() == 1 ? "" : "s", joined(setups).c_str(), how.c_str(),
                   mismatches);
     }
 

@@ -89,6 +89,24 @@ class LinkLedger {
   Snapshot s_;
 };
 
+/// The parts of the swarm set-up's fingerprint, each hashed alone, so that
+/// robots whose fingerprints differ can tell which part does (status.json
+/// "setup_parts", `covor-agent --check`, covor-swarm-report). The hellos
+/// carry only the whole.
+struct SetupParts {
+  std::uint64_t agents = 0;   ///< every agent's id, initial frame, lever arm and prior
+  std::uint64_t anchors = 0;  ///< the anchors' ids, positions and position uncertainty
+  double rate = 0;            ///< swarm seconds per wall second
+  std::uint64_t fusion = 0;   ///< the fusion's settings (settingsFingerprint)
+};
+SetupParts setupParts(const std::vector<fusion::AgentSetup>& setups, const std::vector<fusion::Anchor>& anchors,
+                      double rate, const std::string& fusion_settings);
+/// The whole: a hash of the parts.
+std::uint64_t swarmFingerprint(const SetupParts& parts);
+/// The names of the parts in which `a` and `b` differ ("agents", "anchors",
+/// "rate", "fusion settings"), in that order.
+std::vector<std::string> differingParts(const SetupParts& a, const SetupParts& b);
+
 /// What every agent of a swarm must share, fingerprinted for the hellos:
 /// every agent's initial frame, lever arm and prior, the anchors, the rate
 /// and the fusion's settings (`fusion_settings`: fusionSettings(cfg), since
