@@ -1,5 +1,6 @@
 // A misbehaving peer for the fault tests: joins a swarm's DDS domain and
 // publishes garbage, NaN, conflicting and far-future samples for a while.
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -62,7 +63,9 @@ int main(int argc, char** argv) {
     }
   }
   net::Topic t_hl(pp, &covor_msg_HelloMsg_desc, net::kHelloTopic);
-  net::Writer w_kf(pp, t_kf, qos), w_ir(pp, t_ir, qos), w_ar(pp, t_ar, qos), w_hl(pp, t_hl, qos);
+  net::Topic t_st(pp, &covor_msg_StatusMsg_desc, net::kStatusTopic);
+  net::Writer w_kf(pp, t_kf, qos), w_ir(pp, t_ir, qos), w_ar(pp, t_ar, qos), w_hl(pp, t_hl, qos),
+      w_st(pp, t_st, qos);
   const auto t0 = std::chrono::steady_clock::now();
   std::uint64_t sent = 0, flooded = 0;
   constexpr int kFloodPerRound = 100;
@@ -159,8 +162,24 @@ int main(int argc, char** argv) {
     h.agent = static_cast<std::uint16_t>(900 + rng() % 100);
     h.protocol = static_cast<std::uint16_t>(rng());
     w_hl.write(&h);
-    for (auto* w : {&w_kf, &w_ir, &w_ar, &w_hl}) w->flush();
-    sent += 12 + kFloodPerRound;
+    // A status of an agent that is not in the swarm, answering the real
+    // agents' statuses with stamps of any value: neither answered nor taken
+    // as a clock exchange (counted as malformed).
+    std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
+    for (auto& e : answers) {
+      e.agent = static_cast<std::uint16_t>(1 + rng() % 3);
+      e.t_us = static_cast<std::int64_t>(rng()) * 1000;
+      e.hold_us = static_cast<std::uint32_t>(rng());
+    }
+    covor_msg_StatusMsg st{};
+    st.agent = static_cast<std::uint16_t>(900 + rng() % 100);
+    st.keyframes = static_cast<std::uint32_t>(rng());
+    st.t_us = static_cast<std::int64_t>(rng()) * 1000;
+    st.echoes._maximum = st.echoes._length = static_cast<std::uint32_t>(answers.size());
+    st.echoes._buffer = answers.data();
+    w_st.write(&st);
+    for (auto* w : {&w_kf, &w_ir, &w_ar, &w_hl, &w_st}) w->flush();
+    sent += 13 + kFloodPerRound;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   std::printf("rogue peer sent %llu bad samples, %llu of them far-future ranges\n",

@@ -65,6 +65,9 @@ elif "--rogue" in args:
         # Its far-future ranges wait (for keyframes that never come).
         pending = s["counters"]["pending"]
         check(pending >= 1000, "%s: %d far-future ranges wait in the buffer" % (f, pending))
+        # Its statuses of agents outside the swarm, answering the real ones:
+        # counted, and no clock of theirs taken.
+        check(s["malformed_messages"] > 10, "%s: %d malformed messages counted" % (f, s["malformed_messages"]))
     check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
 if "--census" in args:
     # scripts/rtps-census sniffed the namespace's loopback: it must have seen
@@ -128,6 +131,8 @@ n_agents = int(args[args.index("--agents") + 1]) if "--agents" in args else 4
 for f in sorted(glob.glob(out + "/agent_*/status.json")):
     me = int(f.split("agent_")[-1].split("/")[0])
     c = json.load(open(f))["clocks"]
+    strangers = sorted(set(c["peers"]) - {str(p) for p in range(1, n_agents + 1)})
+    check(not strangers, "%s: clocks of the swarm's agents only (others: %s)" % (f, ", ".join(strangers) or "none"))
     for peer in range(1, n_agents + 1):
         if peer == me:
             continue

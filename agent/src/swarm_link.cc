@@ -169,6 +169,7 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       last_status_(Clock::now() - std::chrono::hours(1)),
       last_flush_(Clock::now()),
       liveness_(peersOf(setups, cfg.agent_id), cfg.peer_silence_s, 0.0) {
+  for (const fusion::AgentId p : peersOf(setups, cfg.agent_id)) peers_.insert(p);
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).
@@ -431,6 +432,10 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
       const covor_msg_StatusMsg& m = *sm;
       if (foreign(r, m) || m.agent == me_) continue;
       ledger_.count("status", false, net::statusCdrBytes(std::min<std::size_t>(m.echoes._length, net::kMaxStatusEchoes)));
+      if (peers_.count(m.agent) == 0) {  // not of this swarm: no answer, no clock, no announcement
+        ledger_.countMalformed();
+        continue;
+      }
       heard(m.agent, static_cast<bool>(m.done && m.complete));
       clockExchange(m, rx_us);
       sink({PeerStatus{m.agent, m.keyframes, m.inter_ranges, m.anchor_ranges, m.done, m.complete}, false, m.agent});

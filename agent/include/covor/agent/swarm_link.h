@@ -38,7 +38,9 @@ class LinkLedger {
  public:
   struct Snapshot {
     std::map<std::string, net::TopicTraffic> topics;
-    std::uint64_t malformed = 0;  ///< messages that cannot describe a measurement
+    /// Messages that cannot describe a measurement, and statuses of an agent
+    /// that is not in the swarm's set-up (neither answered nor kept).
+    std::uint64_t malformed = 0;
     std::uint64_t foreign = 0;    ///< secure swarm: samples from a peer about another agent's id
     /// Each peer's clock against ours, from the status exchanges.
     std::map<fusion::AgentId, net::ClockEstimate> clocks;
@@ -247,6 +249,7 @@ class SwarmLink {
   std::set<fusion::AgentId> clock_warned_;
   Clock::time_point t0_ = Clock::now();
   net::PeerLiveness liveness_;
+  std::set<fusion::AgentId> peers_;  ///< the swarm's other agents (its set-up)
 };
 
 }  // namespace covor::agent
