@@ -65,9 +65,13 @@ elif "--rogue" in args:
         # Its far-future ranges wait (for keyframes that never come).
         pending = s["counters"]["pending"]
         check(pending >= 1000, "%s: %d far-future ranges wait in the buffer" % (f, pending))
-        # Its statuses of agents outside the swarm, answering the real ones:
-        # counted, and no clock of theirs taken.
+        # Its statuses of agents outside the swarm, answering the real ones
+        # with stamps of any value: counted as malformed (with the random
+        # keyframes), and never taken as a clock exchange, so none of those
+        # impossible exchanges is there to be rejected.
         check(s["malformed_messages"] > 10, "%s: %d malformed messages counted" % (f, s["malformed_messages"]))
+        check(s["clocks"]["rejected_exchanges"] == 0,
+              "%s: no stranger's answer taken as a clock exchange (%d rejected)" % (f, s["clocks"]["rejected_exchanges"]))
     check(rejected > 0, "bad samples rejected and counted (%d rejections, %d malformed)" % (rejected, malformed))
 if "--census" in args:
     # scripts/rtps-census sniffed the namespace's loopback: it must have seen
