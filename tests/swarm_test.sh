@@ -122,6 +122,14 @@ if "--kill-restart" in args:
     j = s["journal"]
     check(j["restored"] > 100 and j["damaged_bytes"] == 0 and j["records_lost"] == 0,
           "agent %d restored %d measurements from its journal (%d torn bytes dropped)" % (k, j["restored"], j["torn_bytes"]))
+# Every measurement has one value: a sample sent again (a restarted agent's
+# journal, a repair) must be the very same, or each peer rejects it as a
+# conflict and a replica that saw only the second copy would differ. A rogue
+# may forge conflicting samples, so its drills do not count.
+if "--rogue" not in args and "--rogue-as" not in args:
+    for f in sorted(glob.glob(out + "/agent_*/status.json")):
+        n = json.load(open(f))["counters"]["rejected"].get("conflicts with an earlier measurement of the same key", 0)
+        check(n == 0, "%s: no measurement arrived with two values (%d conflicts)" % (f, n))
 # Clocks: every agent measured every peer's offset, at least twice (a status
 # answers up to 8 peers, so even the 8-agent swarm measures each pair at every
 # status period; docs/clocks.md). On one host the truth is

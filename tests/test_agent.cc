@@ -12,6 +12,7 @@
 #include <array>
 #include <chrono>
 #include <cstdlib>
+#include <cstring>
 #include <map>
 #include <random>
 #include <thread>
@@ -113,6 +114,57 @@ TEST(Messages, KeyframeRoundTrip) {
   const auto q1 = net::quantise(m), q2 = net::quantise(q1);
   EXPECT_EQ((q1.info_odom - q2.info_odom).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_EQ(q1.S_L_Ck.translation(), q2.S_L_Ck.translation());
+}
+
+// A restarted agent publishes its journalled keyframes again from their
+// decoded form, so the wire form must be a fixed point: what a keyframe
+// decodes to must encode to the very message it came from. Rounding the
+// renormalised quaternion did not always do so (about 1 % of rotations, more
+// near the identity), and each such keyframe was a conflict at every peer
+// (the kill-restart drill counted 2 per peer).
+TEST(Messages, AKeyframeSentAgainFromItsDecodedFormIsTheSameMessage) {
+  const std::uint64_t seed = 11;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n(0.0, 1.0);
+  fusion::AgentSetup setup;
+  setup.id = 1;
+  fusion::SwarmGraph graph(fusion::GraphConfig{}, {setup}, {});
+  const int N = 30000;
+  int rounded_differently = 0;
+  for (int i = 0; i < N; ++i) {
+    // Random rotations, and the hard cases: near the identity (a VO's small
+    // steps; the largest component just below 1) and near float binade edges.
+    const double e = std::pow(10.0, -1.0 - 2.5 * std::abs(n(rng)));
+    Eigen::Quaterniond q(n(rng), n(rng), n(rng), n(rng));
+    if (i % 3 == 1) q = Eigen::Quaterniond(1.0, e * n(rng), e * n(rng), e * n(rng));
+    if (i % 3 == 2) q = Eigen::Quaterniond(0.5 + e * n(rng), 0.5 + e * n(rng), -0.5 + e * n(rng), 0.5 + e * n(rng));
+    fusion::KeyframeMeasurement m;
+    m.agent = 1;
+    m.id = static_cast<fusion::KeyframeId>(i);
+    m.t = 0.1 * i + 1e-5 * std::abs(n(rng));
+    m.S_L_Ck = fusion::Sim3d(q.normalized(), Eigen::Vector3d(40 * n(rng), n(rng), 40 * n(rng)), 0.2 * n(rng));
+    fusion::Mat7 cov = fusion::Mat7::Zero();
+    for (int k = 0; k < 7; ++k) cov(k, k) = std::pow(10.0, -2.0 - std::min(2.0 * std::abs(n(rng)), 4.0));
+    m.info_odom = cov.inverse();
+    const covor_msg_KeyframeMsg w1 = net::toMsg(m);
+    const auto once = net::fromMsg(w1);
+    ASSERT_TRUE(once.has_value());
+    const covor_msg_KeyframeMsg w2 = net::toMsg(*once);
+    ASSERT_EQ(std::memcmp(&w1, &w2, sizeof w1), 0) << "keyframe " << i << ": the decoded form is another message";
+    const auto twice = net::fromMsg(w2);
+    ASSERT_TRUE(twice.has_value());
+    ASSERT_EQ(once->S_L_Ck.quat().coeffs(), twice->S_L_Ck.quat().coeffs()) << i;
+    // Plain rounding of the decoded rotation would have sent other floats.
+    const auto& qd = once->S_L_Ck.quat();
+    rounded_differently += static_cast<float>(qd.x()) != w1.q[0] || static_cast<float>(qd.y()) != w1.q[1] ||
+                           static_cast<float>(qd.z()) != w1.q[2] || static_cast<float>(qd.w()) != w1.q[3];
+    // The graph takes it once, and the second copy as a duplicate.
+    ASSERT_TRUE(graph.addKeyframe(*once).ok()) << i;
+    ASSERT_EQ(graph.addKeyframe(*twice).status, fusion::AddResult::Status::kDuplicate) << i;
+  }
+  std::printf("%d of %d decoded rotations round to other floats than they came from\n", rounded_differently, N);
+  EXPECT_GT(rounded_differently, N / 200);  // the case this guards against is not rare
 }
 
 TEST(Messages, RangesRoundTripAndBadKeyframes) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <string>
 
 #include "covor/net/messages.h"
 
@@ -32,7 +33,27 @@ Replica::Replica(const AgentConfig& cfg, const std::vector<fusion::AgentSetup>& 
   solver_.setProgressCallback(beat_);
 }
 
+namespace {
+std::string describe(const JournalValue& v) {
+  if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&v))
+    return fmt::format("agent {}'s keyframe {} (t = {:.6f} s)", kf->agent, kf->id, kf->t);
+  if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&v))
+    return fmt::format("the range between agents {} and {} at t = {:.6f} s", ir->agent_a, ir->agent_b, ir->t);
+  const auto& ar = std::get<fusion::AnchorRangeMeasurement>(v);
+  return fmt::format("agent {}'s range to anchor {} at t = {:.6f} s", ar.agent, ar.anchor, ar.t);
+}
+
+bool powerOfTen(std::uint64_t n) {
+  while (n >= 10 && n % 10 == 0) n /= 10;
+  return n == 1;
+}
+}  // namespace
+
 void Replica::keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled) {
+  if (r.reason == fusion::Reject::kConflict && powerOfTen(++conflicts_))
+    log_->warn("{}, from agent {}, came again with another value: the first one is kept ({} such conflict{} so far; "
+               "a robot of another version or set-up, or one that forges samples)",
+               describe(v), from, conflicts_, conflicts_ == 1 ? "" : "s");
   if (journal_ && !journalled && r.ok() && r.status != fusion::AddResult::Status::kDuplicate)
     journal_->append({v, from});
 }

@@ -7,16 +7,65 @@
 
 namespace covor::net {
 
+namespace {
+// The rotation a message's float quaternion (x, y, z, w) stands for. A float
+// quaternion is unit to ~1e-7, so it is renormalised; one that is not close to
+// unit is no rotation (nullopt).
+std::optional<Eigen::Quaterniond> decodeRotation(const float* w) {
+  const Eigen::Quaterniond q(w[3], w[0], w[1], w[2]);
+  const double n = q.norm();
+  if (!std::isfinite(n) || std::abs(n - 1.0) >= 1e-4) return std::nullopt;
+  return q.normalized();
+}
+
+// Whether the float quaternion w decodes to exactly the rotation q, as fromMsg
+// gives it (in a Sim3d, which normalises once more).
+bool decodesTo(const float* w, const Eigen::Quaterniond& q) {
+  const auto back = decodeRotation(w);
+  return back && fusion::Sim3d(*back, Eigen::Vector3d::Zero(), 0.0).quat().coeffs() == q.coeffs();
+}
+
+// The float quaternion for a rotation, such that a decoded rotation encodes
+// to the message it came from. Rounding a renormalised quaternion to float
+// does not always give the floats it was decoded from (for about 1 % of
+// rotations a component is an ulp or more off), and a measurement sent again
+// from its decoded form (a restarted agent's journal) would then be another
+// value of the same key: a conflict at every peer. A decoded q is w / |w| for
+// floats w with |w| within about 2e-7 of 1, so the largest component's float
+// is within a few ulps of q's rounded one, and each candidate for it fixes
+// |w| and so the other three floats. The candidates are tried nearest first;
+// a rotation that no float quaternion decodes to (a fresh one) is rounded.
+void encodeRotation(const Eigen::Quaterniond& q, float* out) {
+  const double c[4] = {q.x(), q.y(), q.z(), q.w()};
+  for (int i = 0; i < 4; ++i) out[i] = static_cast<float>(c[i]);
+  if (!q.coeffs().allFinite()) return;
+  int big = 0;
+  for (int i = 1; i < 4; ++i)
+    if (std::abs(c[i]) > std::abs(c[big])) big = i;
+  if (!(std::abs(c[big]) >= 0.25)) return;  // no rotation: the graph rejects it
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  float lo = out[big], hi = out[big];
+  for (int k = 0; k <= 8; ++k) {  // 0, -1, +1, ..., -4, +4 ulps
+    float w_big = out[big];
+    if (k % 2 == 1) w_big = lo = std::nextafter(lo, -kInf);
+    if (k > 0 && k % 2 == 0) w_big = hi = std::nextafter(hi, kInf);
+    const double norm = static_cast<double>(w_big) / c[big];
+    float w[4];
+    for (int i = 0; i < 4; ++i) w[i] = i == big ? w_big : static_cast<float>(c[i] * norm);
+    if (decodesTo(w, q)) {
+      std::copy(w, w + 4, out);
+      return;
+    }
+  }
+}
+}  // namespace
+
 covor_msg_KeyframeMsg toMsg(const fusion::KeyframeMeasurement& m) {
   covor_msg_KeyframeMsg w{};
   w.agent = static_cast<std::uint16_t>(m.agent);
   w.id = m.id;
   w.t_us = toMicros(m.t);
-  const auto& q = m.S_L_Ck.quat();
-  w.q[0] = static_cast<float>(q.x());
-  w.q[1] = static_cast<float>(q.y());
-  w.q[2] = static_cast<float>(q.z());
-  w.q[3] = static_cast<float>(q.w());
+  encodeRotation(m.S_L_Ck.quat(), w.q);
   for (int i = 0; i < 3; ++i) w.p[i] = static_cast<float>(m.S_L_Ck.translation()(i));
   w.log_s = static_cast<float>(m.S_L_Ck.logScale());
   // Covariance = information^-1 as standard deviations and correlations.
@@ -40,17 +89,10 @@ std::optional<fusion::KeyframeMeasurement> fromMsg(const covor_msg_KeyframeMsg& 
   m.id = w.id;
   m.t = fromMicros(w.t_us);
   m.features = w.features;
-  const Eigen::Quaterniond q(w.q[3], w.q[0], w.q[1], w.q[2]);
-  // A float quaternion is unit to ~1e-7; renormalise what is close to unit
-  // and leave the rest for the graph to reject.
-  const double n = q.norm();
-  const Eigen::Quaterniond qn = std::abs(n - 1.0) < 1e-4 ? q.normalized() : q;
-  m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(w.p[0], w.p[1], w.p[2]), w.log_s);
-  m.S_L_Ck = fusion::Sim3d(qn, m.S_L_Ck.translation(), w.log_s);
-  if (!std::isfinite(n) || std::abs(n - 1.0) >= 1e-4) {
-    // Keep the bad rotation visible to the graph's validation.
-    m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond(NAN, NAN, NAN, NAN), m.S_L_Ck.translation(), w.log_s);
-  }
+  // A rotation that is not close to unit stays visible to the graph's validation.
+  const auto q = decodeRotation(w.q);
+  m.S_L_Ck = fusion::Sim3d(q ? *q : Eigen::Quaterniond(NAN, NAN, NAN, NAN), Eigen::Vector3d(w.p[0], w.p[1], w.p[2]),
+                           w.log_s);
   fusion::Mat7 cov = fusion::Mat7::Zero();
   for (int i = 0; i < 7; ++i) {
     if (!std::isfinite(w.sd[i]) || !(w.sd[i] > 0.0f)) return std::nullopt;

@@ -142,6 +142,7 @@ class Replica {
   std::map<fusion::AgentId, double> round_trip_s_;  ///< wall seconds
   Clock::time_point last_sync_;
   FusionTally tally_;
+  std::uint64_t conflicts_ = 0;  ///< measurements that came again with another value (logged 1, 10, 100, ... times)
 };
 
 }  // namespace covor::agent
