@@ -1,0 +1,113 @@
+#!/usr/bin/env bash
+# Runs inside a booted Debian container (scripts/check-deployment): drives the
+# installed covor-agent.service under the container's systemd, with a second
+# agent run by hand, and checks what a rover relies on. Prints PASS/FAIL lines;
+# exits 1 if anything failed.
+set -uo pipefail
+domain="${1:-178}"
+fail=0
+check() {  # check CONDITION-EXIT-CODE "what"
+  if [ "$1" -eq 0 ]; then echo "PASS $2"; else echo "FAIL $2"; fail=1; fi
+}
+prop() { systemctl show -p "$1" --value covor-agent; }
+share=/usr/local/share/covor
+etc=/usr/local/etc/covor
+state=/var/lib/covor
+
+mkcfg() {  # agent-id output-dir epoch
+  cat <<J
+{"agent_id": $1, "domain_id": $domain, "output_dir": "$2", "rate": 10, "epoch_unix": $3,
+ "scenario": {"gt": "$share/kitti00/00.txt", "times": "$share/kitti00/times.txt",
+              "agents": 2, "seed": 1, "uwb_rate_hz": 1},
+ "odometry": {"source": "simulated"}, "ranging": {"source": "simulated"}}
+J
+}
+
+# 1. A mission of two agents: agent 1 is the unit, agent 2 a process by hand.
+epoch=$(( $(date +%s) + 6 ))
+cp "$etc/agent.json" /root/agent.json.sample
+mkcfg 1 "$state" "$epoch" > "$etc/agent.json"
+mkdir -p /root/a2
+mkcfg 2 /root/a2 "$epoch" > /root/agent2.json
+systemctl daemon-reload
+systemctl reset-failed covor-agent 2>/dev/null
+systemctl start covor-agent
+check $? "systemctl start returns once the agent signalled READY (Type=$(prop Type))"
+user=$(prop User)
+[ "$(prop ActiveState)" = active ] && [ -n "$user" ] && [ "$user" != root ]
+check $? "the unit runs under its dynamic user ($user)"
+covor-agent --config /root/agent2.json > /root/a2.log 2>&1 &
+a2=$!
+sleep 12
+status=$(prop StatusText)
+[ -n "$status" ] && [ "$status" != starting ]
+check $? "the agent reports its state to systemd (STATUS=$status)"
+
+# 2. A crash: kill -9. systemd restarts it, and it starts from its journal.
+pid=$(prop MainPID)
+kill -9 "$pid"
+sleep 5
+[ "$(prop ActiveState)" = active ] && [ "$(prop MainPID)" != "$pid" ]
+check $? "after kill -9 of $pid systemd restarted it (now $(prop MainPID), restarts $(prop NRestarts))"
+wait "$a2"
+check $? "agent 2 (by hand) finished"
+for _ in $(seq 1 120); do
+  st=$(prop ActiveState)
+  { [ "$st" = inactive ] || [ "$st" = failed ]; } && break
+  sleep 1
+done
+[ "$(prop ActiveState)" = inactive ] && [ "$(prop Result)" = success ]
+check $? "the unit ended with the mission: $(prop ActiveState), result $(prop Result), exit $(prop ExecMainStatus)"
+restored=$(/usr/bin/python3 -c "import json; print(json.load(open('$state/status.json'))['journal']['restored'])")
+[ "$restored" -gt 100 ]
+check $? "the restarted agent restored $restored measurements from its journal"
+
+# 3. Both replicas end bit for bit at the same estimate, which is the offline
+#    replay's (to the wire's float quantisation).
+covor-replay --agents 2 --out /root/replay2 --no-plot --quiet > /dev/null 2>&1
+cmp=$(/usr/bin/python3 - "$state" /root/a2 /root/replay2/vo_inter_anchor <<'PY'
+import sys
+def load(p):
+    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
+unit, hand, replay = sys.argv[1:4]
+worst_rep = worst_off = 0.0
+for j in (1, 2):
+    a, b, c = (load("%s/agent_%d.tum" % (d, j)) for d in (unit, hand, replay))
+    assert set(a) == set(b) == set(c), "keyframe sets differ"
+    worst_rep = max(worst_rep, max(abs(x - y) for k in a for x, y in zip(a[k], b[k])))
+    worst_off = max(worst_off, max(abs(x - y) for k in a for x, y in zip(a[k], c[k])))
+print("%.6f %.6f" % (worst_rep, worst_off))
+PY
+)
+read -r rep off <<< "$cmp"
+/usr/bin/python3 -c "import sys; sys.exit(0 if float('$rep') == 0.0 else 1)"
+check $? "the unit's replica and agent 2's agree (largest difference $rep m)"
+/usr/bin/python3 -c "import sys; sys.exit(0 if float('$off') < 0.001 else 1)"
+check $? "and match the offline replay (largest difference $off m)"
+
+# 4. systemctl stop in mid-mission: SIGTERM, outputs flushed, exit 0, well
+#    within TimeoutStopSec.
+epoch=$(( $(date +%s) + 3 ))
+mkcfg 1 "$state" "$epoch" > "$etc/agent.json"
+systemctl start covor-agent
+sleep 10
+t0=$(date +%s%N)
+systemctl stop covor-agent
+ms=$(( ($(date +%s%N) - t0) / 1000000 ))
+[ "$(prop Result)" = success ] && [ "$(prop ExecMainStatus)" = 0 ] && [ "$ms" -lt 20000 ]
+check $? "systemctl stop took $ms ms, exit $(prop ExecMainStatus)"
+ls "$state"/journal.covor.epoch-* > /dev/null 2>&1
+check $? "the new epoch set the previous mission's journal aside"
+
+# 5. A configuration error: exit code 2, and no restart.
+echo '{"agent_id": 1, "rate": -3}' > "$etc/agent.json"
+systemctl start covor-agent 2> /dev/null
+sleep 5
+[ "$(prop ActiveState)" = failed ] && [ "$(prop ExecMainStatus)" = 2 ] && [ "$(prop NRestarts)" = 0 ]
+check $? "a bad configuration fails the unit with exit code 2 and no restart ($(prop ActiveState), restarts $(prop NRestarts))"
+journalctl -u covor-agent --no-pager | grep -q "config error"
+check $? "the journal says why: $(journalctl -u covor-agent --no-pager | grep -o 'config error.*' | tail -1)"
+
+systemctl reset-failed covor-agent
+cp /root/agent.json.sample "$etc/agent.json"
+exit $fail
