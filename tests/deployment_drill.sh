@@ -109,5 +109,60 @@ journalctl -u covor-agent --no-pager | grep -q "config error"
 check $? "the journal says why: $(journalctl -u covor-agent --no-pager | grep -o 'config error.*' | tail -1)"
 
 systemctl reset-failed covor-agent
+
+# 6. A secure swarm (docs/security.md): the key stays root's, mode 600, and
+#    reaches the dynamic user only as a systemd credential (LoadCredential).
+certs=$etc/certs
+rm -rf "$certs" /root/a2s
+/work/covor/scripts/swarm-certs "$certs" 1 2 > /dev/null 2>&1
+check $? "scripts/swarm-certs wrote the swarm's credentials"
+chmod 644 "$certs"/*.pem "$certs"/*.p7s
+[ "$(stat -c %a "$certs/agent_1.key")" = 600 ] && [ "$(stat -c %U "$certs/agent_1.key")" = root ]
+check $? "agent 1's key is root's, mode $(stat -c %a "$certs/agent_1.key")"
+security() {  # id key-path
+  printf '"dds_security": {"identity_ca": "%s/ca.pem", "identity_certificate": "%s/agent_%s.pem",
+   "private_key": "%s", "permissions_ca": "%s/ca.pem", "governance": "%s/governance.p7s",
+   "permissions": "%s/permissions_%s.p7s", "crl": "%s/crl.pem"},' \
+    "$certs" "$certs" "$1" "$2" "$certs" "$certs" "$certs" "$1" "$certs"
+}
+epoch=$(( $(date +%s) + 6 ))
+mkdir -p /root/a2s
+mkcfg 1 "$state" "$epoch" | sed "1a $(security 1 /run/credentials/covor-agent.service/agent.key | tr '\n' ' ')" > "$etc/agent.json"
+mkcfg 2 /root/a2s "$epoch" | sed "1a $(security 2 "$certs/agent_2.key" | tr '\n' ' ')" > /root/agent2s.json
+mkdir -p /run/systemd/system/covor-agent.service.d
+printf '[Service]\nLoadCredential=agent.key:%s/agent_1.key\n' "$certs" > /run/systemd/system/covor-agent.service.d/key.conf
+systemctl daemon-reload
+systemctl start covor-agent
+check $? "the secure unit started, its key handed over as a credential"
+covor-agent --config /root/agent2s.json > /root/a2s.log 2>&1 &
+a2=$!
+wait "$a2"
+check $? "agent 2 (secure, by hand) finished"
+for _ in $(seq 1 120); do
+  [ "$(prop ActiveState)" = inactive ] || [ "$(prop ActiveState)" = failed ] && break
+  sleep 1
+done
+[ "$(prop Result)" = success ]
+check $? "the secure unit ended with the mission (result $(prop Result))"
+cmp=$(/usr/bin/python3 - "$state" /root/a2s <<'PY'
+import json, sys
+def load(p):
+    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
+a, b = sys.argv[1:3]
+worst = 0.0
+for j in (1, 2):
+    x, y = load("%s/agent_%d.tum" % (a, j)), load("%s/agent_%d.tum" % (b, j))
+    assert set(x) == set(y)
+    worst = max(worst, max(abs(u - v) for k in x for u, v in zip(x[k], y[k])))
+s = json.load(open(a + "/status.json"))
+print("%.6f %d" % (worst, s["counters"]["keyframes"]))
+PY
+)
+read -r rep kfs <<< "$cmp"
+/usr/bin/python3 -c "import sys; sys.exit(0 if float('$rep') == 0.0 and $kfs > 1000 else 1)"
+check $? "the secure replicas agree ($kfs keyframes, largest difference $rep m)"
+rm -r /run/systemd/system/covor-agent.service.d
+systemctl daemon-reload
+
 cp /root/agent.json.sample "$etc/agent.json"
 exit $fail
