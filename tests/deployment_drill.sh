@@ -84,6 +84,12 @@ read -r rep off <<< "$cmp"
 check $? "the unit's replica and agent 2's agree (largest difference $rep m)"
 /usr/bin/python3 -c "import sys; sys.exit(0 if float('$off') < 0.001 else 1)"
 check $? "and match the offline replay (largest difference $off m)"
+conflicts=$(/usr/bin/python3 -c "
+import json
+print(sum(json.load(open(p))['counters']['rejected'].get('conflicts with an earlier measurement of the same key', 0)
+          for p in ('$state/status.json', '/root/a2/status.json')))")
+[ "$conflicts" = 0 ]
+check $? "no measurement the restarted agent sent again conflicted ($conflicts conflicts)"
 
 # 4. systemctl stop in mid-mission: SIGTERM, outputs flushed, exit 0, well
 #    within TimeoutStopSec.
