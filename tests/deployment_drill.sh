@@ -111,8 +111,9 @@ systemctl start covor-agent 2> /dev/null
 sleep 5
 [ "$(prop ActiveState)" = failed ] && [ "$(prop ExecMainStatus)" = 2 ] && [ "$(prop NRestarts)" = 0 ]
 check $? "a bad configuration fails the unit with exit code 2 and no restart ($(prop ActiveState), restarts $(prop NRestarts))"
-journalctl -u covor-agent --no-pager | grep -q "config error"
-check $? "the journal says why: $(journalctl -u covor-agent --no-pager | grep -o 'config error.*' | tail -1)"
+why=$(journalctl -u covor-agent --no-pager | grep -o 'config error.*' | tail -1)
+[ -n "$why" ]
+check $? "the journal says why: $why"
 
 systemctl reset-failed covor-agent
 
