@@ -126,6 +126,50 @@ TEST(Replica, HoldsEverythingOnlyOnceEveryPeerIsDoneAndWhatItAnnouncedIsHere) {
   EXPECT_TRUE(rep.peersComplete());
 }
 
+TEST(Replica, KeepsTheFirstValueOfAMeasurementThatComesAgainWithAnotherAndSaysSo) {
+  // A peer's keyframe and range arrive again with other values (a robot of
+  // another version or set-up, or a forger): the first values are kept, each
+  // conflict is counted, and the log names the measurement at the 1st, 10th,
+  // 100th, ... conflict.
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  auto ring = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(64);
+  Replica rep(cfg, s.setups, s.anchors, nullptr, std::make_shared<spdlog::logger>("a1.fusion", ring));
+  std::optional<fusion::KeyframeMeasurement> kf2;
+  std::optional<fusion::InterRangeMeasurement> r2;
+  for (const auto& e : s.events) {
+    const FusionItem it = item(e, 1);
+    rep.apply(it);
+    if (!kf2 && e.kind == Event::Kind::kKeyframe && e.kf.agent == 2 && e.kf.id == 5) kf2 = e.kf;
+    if (!r2 && e.kind == Event::Kind::kInterRange && e.range.agent == 2)
+      r2 = std::get<fusion::InterRangeMeasurement>(it.value);
+  }
+  ASSERT_TRUE(kf2 && r2);
+  const auto conflicts = [&] {
+    return rep.graph().counters().rejected[static_cast<std::size_t>(fusion::Reject::kConflict)];
+  };
+  ASSERT_EQ(conflicts(), 0u);
+  const Eigen::Vector3d first = rep.graph().estimate(2, 5)->translation();
+  fusion::KeyframeMeasurement moved = *kf2;
+  moved.S_L_Ck = fusion::Sim3d(kf2->S_L_Ck.quat(), kf2->S_L_Ck.translation() + Eigen::Vector3d(0.5, 0, 0),
+                               kf2->S_L_Ck.logScale());
+  rep.apply({moved, false, 2});
+  fusion::InterRangeMeasurement longer = *r2;
+  longer.Z_a_b += 0.7;
+  for (int i = 0; i < 9; ++i) rep.apply({longer, false, 2});
+  EXPECT_EQ(conflicts(), 10u);
+  EXPECT_EQ(rep.graph().estimate(2, 5)->translation(), first) << "the first value is kept";
+  const auto lines = ring->last_formatted();
+  std::vector<std::string> said;
+  for (const auto& l : lines)
+    if (l.find("came again with another value") != std::string::npos) said.push_back(l);
+  ASSERT_EQ(said.size(), 2u) << "the 1st and the 10th conflict";
+  EXPECT_NE(said[0].find("agent 2's keyframe 5"), std::string::npos) << said[0];
+  EXPECT_NE(said[0].find("1 such conflict so far"), std::string::npos) << said[0];
+  EXPECT_NE(said[1].find("the range between agents"), std::string::npos) << said[1];
+  EXPECT_NE(said[1].find("10 such conflicts so far"), std::string::npos) << said[1];
+}
+
 TEST(Replica, AsksAPeerAgainForAnnouncedKeyframesThatStayMissing) {
   const Scenario s = threeAgents();
   const AgentConfig cfg = agentOne();
