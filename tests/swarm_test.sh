@@ -16,12 +16,16 @@ def check(cond, what):
     print(("PASS " if cond else "FAIL ") + what)
     ok = ok and cond
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
-check(r["replica_max_disagreement_m"] < 0.01, "replicas agree within 1 cm (max %.2e m)" % r["replica_max_disagreement_m"])
+check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the trajectory file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
 for a in r["agents"]:
     if "--clock-offset" in args:  # not the offline replay's measurement times: only reported
         print("agent %d ATE %.3f m (the offline replay, clocks in step: %.3f m)" % (a["id"], a["ate_m"], a["ate_offline_m"]))
         continue
     check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m within 5%% of the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
+    # The same measurements in the same wire form: the offline replay's very
+    # estimate, keyframe by keyframe, whatever the network, losses and restarts.
+    check(a["offline_max_difference_m"] <= 1e-6, "agent %d: every keyframe where the offline replay has it (%.2e m)"
+          % (a["id"], a["offline_max_difference_m"]))
     check(a["ate_m"] < 6.0, "agent %d ATE %.3f m < 6 m" % (a["id"], a["ate_m"]))
 for f in sorted(glob.glob(out + "/agent_*/status.json")):
     s = json.load(open(f))

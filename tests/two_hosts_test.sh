@@ -99,9 +99,11 @@ def check(cond, what):
     print(("PASS " if cond else "FAIL ") + name + ": " + what)
     ok = ok and cond
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
-check(r["replica_max_disagreement_m"] < 0.01, "the replicas agree (max %.2e m)" % r["replica_max_disagreement_m"])
+check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
 for a in r["agents"]:
     check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m, the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
+    check(a["offline_max_difference_m"] <= 1e-6, "agent %d: every keyframe where the offline replay has it (%.2e m)"
+          % (a["id"], a["offline_max_difference_m"]))
 for k in (1, 2):
     s = json.load(open("%s/agent_%d/status.json" % (d, k)))
     inn = s["traffic"]["keyframes"]["samples_in"]

@@ -74,7 +74,7 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
   std::size_t next_report = 0;
   for (std::size_t i = 0; i < s.events.size(); ++i) {
     const Event& e = s.events[i];
-    feedEvent(graph, e, mode == Mode::kVoInterAnchor);
+    feedEvent(graph, e, mode == Mode::kVoInterAnchor, config.wire_form);
     if (e.kind == Event::Kind::kKeyframe) {
       const fusion::UpdateStats st = solver.update();
       if (auto S = graph.estimate(e.kf.agent, e.kf.id)) {

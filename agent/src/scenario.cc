@@ -1,5 +1,7 @@
 #include "covor/agent/scenario.h"
 
+#include "covor/net/messages.h"
+
 #include <algorithm>
 #include <cassert>
 #include <cmath>
@@ -190,14 +192,18 @@ Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config) {
   return s;
 }
 
-fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anchors) {
+fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anchors, bool wire_form) {
   switch (e.kind) {
-    case Event::Kind::kKeyframe: return graph.addKeyframe(e.kf);
-    case Event::Kind::kInterRange:
-      return graph.addInterRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
-    case Event::Kind::kAnchorRange:
+    case Event::Kind::kKeyframe: return graph.addKeyframe(wire_form ? net::quantise(e.kf) : e.kf);
+    case Event::Kind::kInterRange: {
+      const fusion::InterRangeMeasurement m{e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma};
+      return graph.addInterRange(wire_form ? net::quantise(m) : m);
+    }
+    case Event::Kind::kAnchorRange: {
       if (!anchors) break;
-      return graph.addAnchorRange({e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma});
+      const fusion::AnchorRangeMeasurement m{e.range.agent, e.range.peer, e.range.t, e.range.range, e.range.sigma};
+      return graph.addAnchorRange(wire_form ? net::quantise(m) : m);
+    }
   }
   return {};
 }

@@ -71,6 +71,7 @@ int main(int argc, char** argv) {
     // Offline replay on the same seed (the reference for the daemon's ATE).
     agent::ReplayConfig rc;
     rc.run_batch = false;
+    rc.wire_form = true;  // as the daemons insert the measurements
     const agent::ModeResult offline = agent::runMode(s, rc, agent::Mode::kVoInterAnchor, nullptr);
 
     fs::create_directories(fs::path(out) / "gt");
@@ -84,6 +85,7 @@ int main(int argc, char** argv) {
     report["agents_n"] = agents;
     nlohmann::json ja = nlohmann::json::array();
     double max_disagreement = 0;
+    double offline_max_diff = 0;  // of any own replica's keyframe from the offline replay's
     std::size_t missing = 0;
     std::map<int, std::map<fusion::AgentId, vo::Trajectory>> est;  // replica -> agent -> trajectory
     for (int k = 1; k <= agents; ++k)
@@ -127,6 +129,19 @@ int main(int argc, char** argv) {
             max_disagreement = std::max(
                 max_disagreement, (i1->second[n].S_W_C.translation() - i2->second[n].S_W_C.translation()).norm());
         }
+      // The own replica against the offline replay, keyframe by keyframe: the
+      // same measurements in the same wire form give the same estimate, to the
+      // trajectory file's 1 µm.
+      double off_diff = INFINITY;
+      if (auto it = est[static_cast<int>(a.id)].find(a.id);
+          it != est[static_cast<int>(a.id)].end() && it->second.size() == offline.incremental.at(a.id).size()) {
+        off_diff = 0.0;
+        for (std::size_t n = 0; n < it->second.size(); ++n)
+          off_diff = std::max(off_diff, (it->second[n].S_W_C.translation() -
+                                         offline.incremental.at(a.id)[n].S_W_C.translation()).norm());
+      }
+      offline_max_diff = std::max(offline_max_diff, off_diff);
+      j["offline_max_difference_m"] = off_diff;
       j["keyframes"] = truth[a.id].size();
       j["ate_m"] = own;
       j["ate_offline_m"] = off;
@@ -144,9 +159,11 @@ int main(int argc, char** argv) {
     }
     report["agents"] = ja;
     report["replica_max_disagreement_m"] = max_disagreement;
+    report["offline_max_difference_m"] = offline_max_diff;
     report["missing_outputs"] = missing;
-    std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing)\n",
-                max_disagreement, missing);
+    std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing); "
+                "from the offline replay %.6f m\n",
+                max_disagreement, missing, offline_max_diff);
 
     // Every agent's final status.json.
     std::map<int, nlohmann::json> statuses;

@@ -22,6 +22,9 @@ struct ReplayConfig {
   fusion::GraphConfig graph;
   fusion::SolverConfig solver;
   bool run_batch = true;  ///< also solve the full batch at the end (reference)
+  /// Feed the measurements in their wire form, as the daemons insert them
+  /// (net::quantise): the final estimate is then a swarm's bit for bit.
+  bool wire_form = false;
   /// Also compute the information bound of the final estimate (marginal
   /// covariance of every keyframe; a few seconds for KITTI-00).
   bool bound = false;

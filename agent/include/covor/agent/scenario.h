@@ -87,7 +87,9 @@ struct Scenario {
 Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config);
 
 /// Inserts one event into a graph (anchor ranges only when `anchors`).
-fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anchors = true);
+/// With `wire_form`, each measurement goes in as the daemons insert it: through
+/// the wire encoding (net::quantise), so that the result is theirs bit for bit.
+fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anchors = true, bool wire_form = false);
 
 /// Only the keyframe events of one agent, for the VO model.
 std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a);
