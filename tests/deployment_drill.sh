@@ -14,9 +14,9 @@ share=/usr/local/share/covor
 etc=/usr/local/etc/covor
 state=/var/lib/covor
 
-mkcfg() {  # agent-id output-dir epoch
+mkcfg() {  # agent-id output-dir epoch [rate]
   cat <<J
-{"agent_id": $1, "domain_id": $domain, "output_dir": "$2", "rate": 10, "epoch_unix": $3,
+{"agent_id": $1, "domain_id": $domain, "output_dir": "$2", "rate": ${4:-10}, "epoch_unix": $3,
  "scenario": {"gt": "$share/kitti00/00.txt", "times": "$share/kitti00/times.txt",
               "agents": 2, "seed": 1, "uwb_rate_hz": 1},
  "odometry": {"source": "simulated"}, "ranging": {"source": "simulated"}}
@@ -90,6 +90,59 @@ print(sum(json.load(open(p))['counters']['rejected'].get('conflicts with an earl
           for p in ('$state/status.json', '/root/a2/status.json')))")
 [ "$conflicts" = 0 ]
 check $? "no measurement the restarted agent sent again conflicted ($conflicts conflicts)"
+
+# 3b. A hung fusion thread: held with ptrace (the other threads run on), the
+#     agent stops feeding the watchdog, systemd kills it (WatchdogSec=10) and
+#     restarts it from its journal, and the mission still ends in agreement.
+epoch=$(( $(date +%s) + 4 ))
+rm -rf /root/a2w; mkdir -p /root/a2w
+mkcfg 1 "$state" "$epoch" 5 > "$etc/agent.json"
+mkcfg 2 /root/a2w "$epoch" 5 > /root/agent2w.json
+systemctl start covor-agent
+covor-agent --config /root/agent2w.json > /root/a2w.log 2>&1 &
+a2=$!
+sleep 8
+pid=$(prop MainPID)
+since=$(date '+%Y-%m-%d %H:%M:%S')
+/usr/bin/python3 - "$pid" <<'PY' &
+import ctypes, os, sys, time
+pid = sys.argv[1]
+libc = ctypes.CDLL(None, use_errno=True)
+libc.ptrace.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+tid = next(int(t) for t in os.listdir("/proc/%s/task" % pid)
+           if open("/proc/%s/task/%s/comm" % (pid, t)).read().strip() == "a1-fusion")
+libc.ptrace(0x4206, tid, None, None)  # PTRACE_SEIZE
+libc.ptrace(0x4207, tid, None, None)  # PTRACE_INTERRUPT: the fusion thread stops
+time.sleep(25)                        # systemd kills the process long before
+libc.ptrace(17, tid, None, None)      # PTRACE_DETACH (gone by then)
+PY
+holder=$!
+for _ in $(seq 1 30); do [ "$(prop MainPID)" != "$pid" ] && [ "$(prop MainPID)" != 0 ] && break; sleep 1; done
+wd=$(journalctl -u covor-agent --since "$since" --no-pager | grep -c "Watchdog timeout")
+[ "$wd" -ge 1 ]
+check $? "a fusion thread held for good: systemd's watchdog killed $pid and restarted it (now $(prop MainPID))"
+kill "$holder" 2>/dev/null; wait "$holder" 2>/dev/null
+wait "$a2"
+for _ in $(seq 1 120); do
+  st=$(prop ActiveState)
+  { [ "$st" = inactive ] || [ "$st" = failed ]; } && break
+  sleep 1
+done
+[ "$(prop Result)" = success ]
+check $? "after the watchdog restart the mission ended (result $(prop Result))"
+cmp=$(/usr/bin/python3 - "$state" /root/a2w <<'PY'
+import json, sys
+def load(p):
+    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
+a, b = sys.argv[1:3]
+worst = max(max(abs(u - v) for k, x in load("%s/agent_%d.tum" % (a, j)).items()
+                for u, v in zip(x, load("%s/agent_%d.tum" % (b, j))[k])) for j in (1, 2))
+print("%.6f %d" % (worst, json.load(open(a + "/status.json"))["journal"]["restored"]))
+PY
+)
+read -r rep restored <<< "$cmp"
+/usr/bin/python3 -c "import sys; sys.exit(0 if float('$rep') == 0.0 and $restored > 50 else 1)"
+check $? "it restored $restored measurements, and the replicas agree (largest difference $rep m)"
 
 # 4. systemctl stop in mid-mission: SIGTERM, outputs flushed, exit 0, well
 #    within TimeoutStopSec.
