@@ -14,6 +14,30 @@ share=/usr/local/share/covor
 etc=/usr/local/etc/covor
 state=/var/lib/covor
 
+await_end() {  # waits (up to 120 s) for the unit to leave the active state
+  for _ in $(seq 1 120); do
+    case "$(prop ActiveState)" in inactive|failed) return;; esac
+    sleep 1
+  done
+}
+difference() {  # DIR DIR: largest coordinate difference of agents 1 and 2's trajectories [m]
+  /usr/bin/python3 - "$1" "$2" <<'PY'
+import sys
+def load(p):
+    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
+worst = 0.0
+for j in (1, 2):
+    a, b = (load("%s/agent_%d.tum" % (d, j)) for d in sys.argv[1:3])
+    if set(a) != set(b):
+        worst = float("inf")  # not the same keyframes
+        continue
+    worst = max(worst, max(abs(x - y) for k in a for x, y in zip(a[k], b[k])))
+print("%.6f" % worst)
+PY
+}
+status() { /usr/bin/python3 -c "import json; s = json.load(open('$1/status.json')); print($2)"; }  # DIR EXPR(s)
+below() { /usr/bin/python3 -c "import sys; sys.exit(0 if float('$1') <= float('$2') else 1)"; }   # X LIMIT
+
 mkcfg() {  # agent-id output-dir epoch [rate]
   cat <<J
 {"agent_id": $1, "domain_id": $domain, "output_dir": "$2", "rate": ${4:-10}, "epoch_unix": $3,
@@ -51,43 +75,24 @@ sleep 5
 check $? "after kill -9 of $pid systemd restarted it (now $(prop MainPID), restarts $(prop NRestarts))"
 wait "$a2"
 check $? "agent 2 (by hand) finished"
-for _ in $(seq 1 120); do
-  st=$(prop ActiveState)
-  { [ "$st" = inactive ] || [ "$st" = failed ]; } && break
-  sleep 1
-done
+await_end
 [ "$(prop ActiveState)" = inactive ] && [ "$(prop Result)" = success ]
 check $? "the unit ended with the mission: $(prop ActiveState), result $(prop Result), exit $(prop ExecMainStatus)"
-restored=$(/usr/bin/python3 -c "import json; print(json.load(open('$state/status.json'))['journal']['restored'])")
+restored=$(status "$state" "s['journal']['restored']")
 [ "$restored" -gt 100 ]
 check $? "the restarted agent restored $restored measurements from its journal"
 
-# 3. Both replicas end bit for bit at the same estimate, which is the offline
+# 3. Both replicas end at the same estimate (to the files' last digit), the offline
 #    replay's (to the wire's float quantisation).
 covor-replay --agents 2 --out /root/replay2 --no-plot --quiet > /dev/null 2>&1
-cmp=$(/usr/bin/python3 - "$state" /root/a2 /root/replay2/vo_inter_anchor <<'PY'
-import sys
-def load(p):
-    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
-unit, hand, replay = sys.argv[1:4]
-worst_rep = worst_off = 0.0
-for j in (1, 2):
-    a, b, c = (load("%s/agent_%d.tum" % (d, j)) for d in (unit, hand, replay))
-    assert set(a) == set(b) == set(c), "keyframe sets differ"
-    worst_rep = max(worst_rep, max(abs(x - y) for k in a for x, y in zip(a[k], b[k])))
-    worst_off = max(worst_off, max(abs(x - y) for k in a for x, y in zip(a[k], c[k])))
-print("%.6f %.6f" % (worst_rep, worst_off))
-PY
-)
-read -r rep off <<< "$cmp"
-/usr/bin/python3 -c "import sys; sys.exit(0 if float('$rep') == 0.0 else 1)"
+rep=$(difference "$state" /root/a2)
+off=$(difference "$state" /root/replay2/vo_inter_anchor)
+below "$rep" 0
 check $? "the unit's replica and agent 2's agree (largest difference $rep m)"
-/usr/bin/python3 -c "import sys; sys.exit(0 if float('$off') < 0.001 else 1)"
+below "$off" 0.001
 check $? "and match the offline replay (largest difference $off m)"
-conflicts=$(/usr/bin/python3 -c "
-import json
-print(sum(json.load(open(p))['counters']['rejected'].get('conflicts with an earlier measurement of the same key', 0)
-          for p in ('$state/status.json', '/root/a2/status.json')))")
+conflict="s['counters']['rejected'].get('conflicts with an earlier measurement of the same key', 0)"
+conflicts=$(( $(status "$state" "$conflict") + $(status /root/a2 "$conflict") ))
 [ "$conflicts" = 0 ]
 check $? "no measurement the restarted agent sent again conflicted ($conflicts conflicts)"
 
@@ -123,25 +128,12 @@ wd=$(journalctl -u covor-agent --since "$since" --no-pager | grep -c "Watchdog t
 check $? "a fusion thread held for good: systemd's watchdog killed $pid and restarted it (now $(prop MainPID))"
 kill "$holder" 2>/dev/null; wait "$holder" 2>/dev/null
 wait "$a2"
-for _ in $(seq 1 120); do
-  st=$(prop ActiveState)
-  { [ "$st" = inactive ] || [ "$st" = failed ]; } && break
-  sleep 1
-done
+await_end
 [ "$(prop Result)" = success ]
 check $? "after the watchdog restart the mission ended (result $(prop Result))"
-cmp=$(/usr/bin/python3 - "$state" /root/a2w <<'PY'
-import json, sys
-def load(p):
-    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
-a, b = sys.argv[1:3]
-worst = max(max(abs(u - v) for k, x in load("%s/agent_%d.tum" % (a, j)).items()
-                for u, v in zip(x, load("%s/agent_%d.tum" % (b, j))[k])) for j in (1, 2))
-print("%.6f %d" % (worst, json.load(open(a + "/status.json"))["journal"]["restored"]))
-PY
-)
-read -r rep restored <<< "$cmp"
-/usr/bin/python3 -c "import sys; sys.exit(0 if float('$rep') == 0.0 and $restored > 50 else 1)"
+rep=$(difference "$state" /root/a2w)
+restored=$(status "$state" "s['journal']['restored']")
+below "$rep" 0 && [ "$restored" -gt 50 ]
 check $? "it restored $restored measurements, and the replicas agree (largest difference $rep m)"
 
 # 4. systemctl stop in mid-mission: SIGTERM, outputs flushed, exit 0, well
@@ -198,28 +190,12 @@ covor-agent --config /root/agent2s.json > /root/a2s.log 2>&1 &
 a2=$!
 wait "$a2"
 check $? "agent 2 (secure, by hand) finished"
-for _ in $(seq 1 120); do
-  [ "$(prop ActiveState)" = inactive ] || [ "$(prop ActiveState)" = failed ] && break
-  sleep 1
-done
+await_end
 [ "$(prop Result)" = success ]
 check $? "the secure unit ended with the mission (result $(prop Result))"
-cmp=$(/usr/bin/python3 - "$state" /root/a2s <<'PY'
-import json, sys
-def load(p):
-    return {l.split()[0]: [float(x) for x in l.split()[1:4]] for l in open(p) if l.strip() and not l.startswith("#")}
-a, b = sys.argv[1:3]
-worst = 0.0
-for j in (1, 2):
-    x, y = load("%s/agent_%d.tum" % (a, j)), load("%s/agent_%d.tum" % (b, j))
-    assert set(x) == set(y)
-    worst = max(worst, max(abs(u - v) for k in x for u, v in zip(x[k], y[k])))
-s = json.load(open(a + "/status.json"))
-print("%.6f %d" % (worst, s["counters"]["keyframes"]))
-PY
-)
-read -r rep kfs <<< "$cmp"
-/usr/bin/python3 -c "import sys; sys.exit(0 if float('$rep') == 0.0 and $kfs > 1000 else 1)"
+rep=$(difference "$state" /root/a2s)
+kfs=$(status "$state" "s['counters']['keyframes']")
+below "$rep" 0 && [ "$kfs" -gt 1000 ]
 check $? "the secure replicas agree ($kfs keyframes, largest difference $rep m)"
 rm -r /run/systemd/system/covor-agent.service.d
 systemctl daemon-reload
