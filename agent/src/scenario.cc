@@ -1,12 +1,12 @@
 #include "covor/agent/scenario.h"
 
-#include "covor/net/messages.h"
-
 #include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <random>
 #include <stdexcept>
+
+#include "covor/net/messages.h"
 
 namespace covor::agent {
 namespace {

@@ -116,30 +116,29 @@ int main(int argc, char** argv) {
         per_replica.push_back(it == est[k].end() ? std::numeric_limits<double>::quiet_NaN() : ateOf(it->second));
       }
       const double own = per_replica[a.id - 1];
+      // The largest position difference of two estimates of the same keyframes
+      // (infinite when they do not hold the same number).
+      auto difference = [](const vo::Trajectory& x, const vo::Trajectory& y) {
+        if (x.size() != y.size()) return static_cast<double>(INFINITY);
+        double d = 0.0;
+        for (std::size_t n = 0; n < x.size(); ++n)
+          d = std::max(d, (x[n].S_W_C.translation() - y[n].S_W_C.translation()).norm());
+        return d;
+      };
       // Replica agreement: every replica's estimate of this agent's keyframes.
       for (int k1 = 1; k1 <= agents; ++k1)
         for (int k2 = k1 + 1; k2 <= agents; ++k2) {
           auto i1 = est[k1].find(a.id), i2 = est[k2].find(a.id);
           if (i1 == est[k1].end() || i2 == est[k2].end()) continue;
-          if (i1->second.size() != i2->second.size()) {
-            max_disagreement = INFINITY;
-            continue;
-          }
-          for (std::size_t n = 0; n < i1->second.size(); ++n)
-            max_disagreement = std::max(
-                max_disagreement, (i1->second[n].S_W_C.translation() - i2->second[n].S_W_C.translation()).norm());
+          max_disagreement = std::max(max_disagreement, difference(i1->second, i2->second));
         }
       // The own replica against the offline replay, keyframe by keyframe: the
       // same measurements in the same wire form give the same estimate, to the
       // trajectory file's 1 µm.
-      double off_diff = INFINITY;
-      if (auto it = est[static_cast<int>(a.id)].find(a.id);
-          it != est[static_cast<int>(a.id)].end() && it->second.size() == offline.incremental.at(a.id).size()) {
-        off_diff = 0.0;
-        for (std::size_t n = 0; n < it->second.size(); ++n)
-          off_diff = std::max(off_diff, (it->second[n].S_W_C.translation() -
-                                         offline.incremental.at(a.id)[n].S_W_C.translation()).norm());
-      }
+      const auto& mine = est[static_cast<int>(a.id)];
+      const auto it_own = mine.find(a.id);
+      const double off_diff =
+          it_own == mine.end() ? static_cast<double>(INFINITY) : difference(it_own->second, offline.incremental.at(a.id));
       offline_max_diff = std::max(offline_max_diff, off_diff);
       j["offline_max_difference_m"] = off_diff;
       j["keyframes"] = truth[a.id].size();
