@@ -6,6 +6,7 @@ add_library(covor_agent
   src/replica.cc
   src/swarm_link.cc
   src/journal.cc
+  src/output_files.cc
   src/ceres_log.cc
   src/dds_log.cc
   src/watchdog.cc)

@@ -86,7 +86,8 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
 # swarm_two_hosts, 127 restore_window_test.sh, 128
 # SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network,
-# 134 swarm_8_agents_sparse, 135 AgentNode.RunsTheBuiltInVoOnALiveGStreamerPipeline.
+# 134 swarm_8_agents_sparse, 135 AgentNode.RunsTheBuiltInVoOnALiveGStreamerPipeline,
+# 136 full_disk_test.sh.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)
@@ -147,6 +148,8 @@ add_test(NAME agent_clean_shutdown COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sigterm_t
 set_tests_properties(agent_clean_shutdown PROPERTIES TIMEOUT 120)
 add_test(NAME agent_restore_window COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/restore_window_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_restore_window PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+add_test(NAME agent_full_disk COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/full_disk_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(agent_full_disk PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
 add_test(NAME agent_builtin_vo_restart COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vo_restart_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_builtin_vo_restart PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE
                      ENVIRONMENT "COVOR_SHARED_DATA=${COVOR_SHARED_DATA_DIR}")

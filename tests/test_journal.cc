@@ -15,6 +15,8 @@
 #include <random>
 
 #include "covor/agent/journal.h"
+#include "covor/agent/output_files.h"
+#include "covor/vo/trajectory_io.h"
 #include "covor/fusion/swarm_graph.h"
 
 namespace covor::agent {
@@ -367,39 +369,128 @@ TEST_F(JournalFile, ACutOffHeaderIsSetAsideAndANewJournalStarted) {
   EXPECT_THROW(JournalWriter(path_, 3, 99, 1.5e9, nullptr), JournalError);
 }
 
-TEST_F(JournalFile, AWriteFailureIsReportedAndCounted) {
-  // A full disk, as a file size limit: writes beyond it fail with EFBIG.
-  rlimit old{};
-  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
-  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
-  const auto es = sampleEntries(17, 60);
-  std::uint64_t written = 0, lost = 0;
-  std::string error;
-  {
-    JournalWriter w(path_, 3, 99, 1.5e9, nullptr);
-    rlimit lim = old;
-    lim.rlim_cur = 4096;
+// A full disk, simulated by a file size limit: writes beyond it fail (EFBIG,
+// after a partial write), as ENOSPC does. Raising the limit frees the disk.
+class FileSizeLimit {
+ public:
+  FileSizeLimit() : old_handler_(std::signal(SIGXFSZ, SIG_IGN)) { getrlimit(RLIMIT_FSIZE, &old_); }
+  ~FileSizeLimit() {
+    lift();
+    std::signal(SIGXFSZ, old_handler_);
+  }
+  void set(rlim_t bytes) {
+    rlimit lim = old_;
+    lim.rlim_cur = bytes;
     ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &lim), 0);
-    bool failed = false;
+  }
+  void lift() { setrlimit(RLIMIT_FSIZE, &old_); }
+
+ private:
+  rlimit old_{};
+  void (*old_handler_)(int);
+};
+
+TEST_F(JournalFile, AFullDiskHoldsTheRecordsAndWritesThemOnceItTakesThemAgain) {
+  const auto es = sampleEntries(17, 60);
+  FileSizeLimit disk;
+  JournalLimits lim;
+  lim.retry_period_s = 0.0;
+  JournalWriter w(path_, 3, 99, 1.5e9, nullptr, lim);
+  disk.set(4096);
+  bool failed = false;
+  for (std::size_t i = 0; i < 40; ++i) {
+    w.append(es[i]);
+    failed = !w.flush() || failed;
+  }
+  ASSERT_TRUE(failed);
+  EXPECT_NE(w.error().find("cannot write"), std::string::npos) << w.error();
+  EXPECT_FALSE(w.stopped());
+  EXPECT_EQ(w.writeFailures(), 1u);  // a failure that lasts counts once
+  EXPECT_EQ(w.recordsLost(), 0u);
+  EXPECT_GT(w.recordsPending(), 0u);
+  EXPECT_EQ(w.recordsWritten() + w.recordsPending(), 40u);
+  // Meanwhile the file is a clean journal of what was written: the partial
+  // record of the failed write was cut off.
+  {
+    const auto b = bytes();
+    EXPECT_EQ(b.size(), w.bytes());
+    const JournalDecode d = decodeJournal(b.data(), b.size());
+    EXPECT_EQ(d.entries.size(), w.recordsWritten());
+    EXPECT_FALSE(d.torn);
+    EXPECT_TRUE(d.damage.empty()) << d.damage;
+  }
+  disk.lift();  // space again
+  for (std::size_t i = 40; i < es.size(); ++i) w.append(es[i]);
+  ASSERT_TRUE(w.flush(true));
+  EXPECT_TRUE(w.error().empty()) << w.error();
+  EXPECT_EQ(w.recordsPending(), 0u);
+  EXPECT_EQ(w.recordsWritten(), es.size());
+  EXPECT_EQ(w.recordsLost(), 0u);
+  JournalLoad l;
+  JournalWriter again(path_, 3, 99, 1.5e9, &l);
+  ASSERT_EQ(l.entries.size(), es.size());
+  for (std::size_t i = 0; i < es.size(); ++i) expectSame(es[i], l.entries[i]);
+  EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u);
+}
+
+TEST_F(JournalFile, WhatExceedsThePendingLimitIsCountedAsLostAndTheRestKept) {
+  const auto es = sampleEntries(18, 60);
+  FileSizeLimit disk;
+  JournalLimits lim;
+  lim.retry_period_s = 0.0;
+  lim.max_pending_bytes = 3000;
+  std::uint64_t written = 0;
+  {
+    JournalWriter w(path_, 3, 99, 1.5e9, nullptr, lim);
+    disk.set(2048);
     for (const auto& e : es) {
       w.append(e);
-      failed = !w.flush() || failed;
+      w.flush();
     }
-    EXPECT_TRUE(failed);
+    EXPECT_GT(w.recordsLost(), 0u);
+    EXPECT_GT(w.recordsPending(), 0u);
+    EXPECT_EQ(w.recordsWritten() + w.recordsPending() + w.recordsLost(), es.size());
+    disk.lift();
+    ASSERT_TRUE(w.flush());
     written = w.recordsWritten();
-    lost = w.recordsLost();
-    error = w.error();
-    setrlimit(RLIMIT_FSIZE, &old);
+    EXPECT_EQ(written + w.recordsLost(), es.size());
   }
-  std::signal(SIGXFSZ, old_handler);
-  EXPECT_NE(error.find("cannot write"), std::string::npos) << error;
-  EXPECT_EQ(written + lost, es.size());
-  EXPECT_GT(lost, 0u);
-  // What reached the file is a valid journal of the records written (a torn tail at most).
+  // What is in the file is what was counted written: the records that were
+  // kept, in their order (a small range can still fit where a keyframe did not).
   JournalLoad l;
   JournalWriter w(path_, 3, 99, 1.5e9, &l);
-  EXPECT_EQ(l.entries.size(), written);
+  ASSERT_EQ(l.entries.size(), written);
+  const auto encoded = [](const JournalEntry& e) {
+    std::vector<std::uint8_t> b;
+    encodeEntry(b, e);
+    return b;
+  };
+  std::size_t next = 0;
+  for (const auto& got : l.entries) {
+    while (next < es.size() && encoded(es[next]) != encoded(got)) ++next;
+    ASSERT_LT(next, es.size()) << "a restored record that was not appended, or out of order";
+    ++next;
+  }
   EXPECT_EQ(l.damaged_bytes, 0u);
+}
+
+TEST_F(JournalFile, AFailingDiskIsTriedAgainOnlyAfterTheRetryPeriodOrOnASync) {
+  const auto es = sampleEntries(19, 30);
+  FileSizeLimit disk;
+  JournalLimits lim;
+  lim.retry_period_s = 3600.0;
+  JournalWriter w(path_, 3, 99, 1.5e9, nullptr, lim);
+  disk.set(w.bytes());  // not one more record fits
+  w.append(es[0]);
+  EXPECT_FALSE(w.flush());
+  disk.lift();
+  w.append(es[1]);
+  EXPECT_FALSE(w.flush());  // within the retry period: not tried
+  EXPECT_EQ(w.recordsWritten(), 0u);
+  EXPECT_EQ(w.recordsPending(), 2u);
+  EXPECT_TRUE(w.flush(true));  // a sync always tries
+  EXPECT_EQ(w.recordsWritten(), 2u);
+  EXPECT_TRUE(w.error().empty());
 }
 
 TEST_F(JournalFile, ASpecialFileIsRefused) {
@@ -456,6 +547,42 @@ TEST(JournalGraph, ReplayingTheJournalRebuildsTheSameGraph) {
   EXPECT_EQ(g2.numPending(), 1u);
   EXPECT_EQ(g2.factors().size(), g1.factors().size());
   EXPECT_EQ(g2.counters().inter_ranges, g1.counters().inter_ranges);
+}
+
+// ---- the output files (status.json, the trajectories) on a full disk ----
+TEST_F(JournalFile, AnOutputFileThatCannotBeWrittenKeepsItsPreviousVersionAndNoTemporary) {
+  const std::string path = (dir_ / "status.json").string();
+  ASSERT_FALSE(replaceFileWith(path, "{\"old\": true}\n").has_value());
+  FileSizeLimit disk;
+  disk.set(64);
+  const std::string big(4096, 'x');  // beyond the limit, and beyond the stream's buffer
+  const auto failed = replaceFileWith(path, big);
+  ASSERT_TRUE(failed.has_value());
+  EXPECT_NE(failed->find("cannot write"), std::string::npos) << *failed;
+  std::string small(40, 'y');  // fits in the stream's buffer: refused only when it is closed
+  small += std::string(40, 'z');
+  const auto failed_at_close = replaceFileWith(path, small);
+  EXPECT_TRUE(failed_at_close.has_value());
+  // A trajectory writer's failure is a failure too (it throws, replaceFile says why).
+  const auto traj_failed = replaceFile(path, [](const std::string& tmp) {
+    vo::Trajectory t(200);
+    vo::writeTum(tmp, t);
+  });
+  EXPECT_TRUE(traj_failed.has_value());
+  disk.lift();
+  std::ifstream in(path);
+  const std::string now{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  EXPECT_EQ(now, "{\"old\": true}\n");
+  EXPECT_FALSE(fs::exists(path + ".tmp"));
+
+  OutputHealth h;
+  EXPECT_EQ(h.process(std::nullopt), OutputHealth::Change::kNone);
+  EXPECT_EQ(h.process(failed), OutputHealth::Change::kFailing);
+  EXPECT_EQ(h.process(failed), OutputHealth::Change::kNone);  // logged once
+  EXPECT_EQ(h.failures(), 2u);
+  EXPECT_EQ(h.error(), *failed);
+  EXPECT_EQ(h.process(std::nullopt), OutputHealth::Change::kRecovered);
+  EXPECT_TRUE(h.error().empty());
 }
 
 }  // namespace

@@ -167,6 +167,12 @@ int main(int argc, char** argv) {
         sd_notifyf(0, "STATUS=%s", status.c_str());
     }
     node.wait();
+    if (!node.finalOutputsWritten()) {
+      log->error("the final outputs could not be written to {} (see above); the journal holds the measurements "
+                 "for the next start",
+                 cfg.output_dir);
+      return 1;
+    }
   } catch (const std::exception& e) {
     log->error("{}", e.what());
     return 1;

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "covor/agent/journal.h"
+#include "covor/agent/output_files.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/fusion/metrics.h"
@@ -96,6 +97,8 @@ struct AgentNode::Impl {
   JournalLoad journal_load;
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
+  OutputHealth output_health;         ///< fusion thread
+  std::atomic<bool> final_outputs_written{false};
   /// How a restart solved what the journal held (status.json journal.restore_*).
   Replica::Restored restored;
   std::optional<fusion::KeyframeMeasurement> resume_kf;  ///< own last journalled keyframe
@@ -350,7 +353,10 @@ void AgentNode::Impl::openJournal() {
   }
   const bool adopted = !(plan.epoch == epoch);
   epoch = plan.epoch;
-  journal = std::make_unique<JournalWriter>(path, cfg.agent_id, fp, epoch, &journal_load);
+  JournalLimits limits;
+  limits.retry_period_s = cfg.journal.retry_period_s;
+  limits.max_pending_bytes = static_cast<std::size_t>(cfg.journal.max_pending_mb * 1048576.0);
+  journal = std::make_unique<JournalWriter>(path, cfg.agent_id, fp, epoch, &journal_load, limits);
   if (adopted) log->info("journal: continuing the mission of epoch {:.3f} (no epoch given)", epoch);
   const auto& L = journal_load;
   journal_restored = L.entries.size();
@@ -467,15 +473,18 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   fusion::FusionSolver& solver = rep.solver();
   const FusionTally& tally = rep.tally();
   const LinkLedger::Snapshot traffic = link_ledger.snapshot();
-  fs::create_directories(cfg.output_dir);
+  // A full disk must not stop the fusion: a file that cannot be written keeps
+  // its previous version, and the next output period tries again.
+  std::optional<std::string> failure;
+  const auto note = [&failure](std::optional<std::string> e) {
+    if (e && !failure) failure = std::move(e);
+  };
   if (trajectories || final) {
     for (fusion::AgentId a : g.agentIds()) {
       vo::Trajectory t;
       for (const auto& [time, S] : g.trajectory(a)) t.push_back({time, S});
       const auto path = fs::path(cfg.output_dir) / ("agent_" + std::to_string(a) + ".tum");
-      const auto tmp = path.string() + ".tmp";
-      vo::writeTum(tmp, t);
-      fs::rename(tmp, path);  // readers never see a half-written file
+      note(replaceFile(path.string(), [&t](const std::string& tmp) { vo::writeTum(tmp, t); }));
     }
   }
   nlohmann::json j;
@@ -549,6 +558,9 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                     {"restore_arrivals", restored.arrivals},
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
+                    {"records_pending", journal->recordsPending()},
+                    {"write_failures", journal->writeFailures()},
+                    {"stopped", journal->stopped()},
                     {"error", journal->error()}};
   if (pose_out)
     j["pose_output"] = {{"topic", cfg.pose_output.topic},        {"dds_topic", pose_out->ddsTopic()},
@@ -611,12 +623,22 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
           j["latest_position_sigma_m"] = std::sqrt(fusion::positionCovariance(*S, *cov).trace());
     }
   }
-  const auto path = fs::path(cfg.output_dir) / "status.json";
-  {
-    std::ofstream f(path.string() + ".tmp");
-    f << j.dump(2) << '\n';
+  j["outputs"] = {{"write_failures", output_health.failures() + (failure ? 1 : 0)},
+                  {"error", failure ? *failure : std::string()}};
+  note(replaceFileWith((fs::path(cfg.output_dir) / "status.json").string(), j.dump(2) + "\n"));
+  switch (output_health.process(failure)) {
+    case OutputHealth::Change::kFailing:
+      log->error("outputs: {}; the fusion goes on, and every output period tries again", output_health.error());
+      break;
+    case OutputHealth::Change::kRecovered:
+      log->info("outputs: written again, after {} failed rounds", output_health.failures());
+      break;
+    case OutputHealth::Change::kNone:
+      break;
   }
-  fs::rename(path.string() + ".tmp", path);
+  if (final) final_outputs_written = !failure;
+  std::lock_guard<std::mutex> lk(status_mutex);
+  status["outputs"] = {{"write_failures", output_health.failures()}, {"error", output_health.error()}};
 }
 
 void AgentNode::Impl::fusionLoop() {
@@ -779,6 +801,8 @@ void AgentNode::start() {
   if (impl_->pose_out) impl_->pose_thread = run("pose", &Impl::poseLoop);
 }
 
+bool AgentNode::finalOutputsWritten() const { return impl_->final_outputs_written.load(); }
+
 void AgentNode::requestStop() {
   impl_->stop = true;
   impl_->fusion_q.close();
@@ -815,6 +839,11 @@ std::string AgentNode::statusLine() const {
                        net::kSwarmProtocol);
     else if (!h.setup_matches)
       s += fmt::format("; agent {} has another swarm set-up", a);
+  // A disk that refuses the journal or the outputs.
+  const auto& st = impl_->status;
+  if (st.contains("journal") && !st["journal"]["error"].get<std::string>().empty())
+    s += st["journal"]["stopped"].get<bool>() ? "; journal stopped (disk)" : "; journal disk failing";
+  if (st.contains("outputs") && !st["outputs"]["error"].get<std::string>().empty()) s += "; outputs disk failing";
   // And a peer out of reach (not one that finished and left).
   for (const auto& [a, l] : link.links)
     if (l.lost && !l.finished)

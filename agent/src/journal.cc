@@ -326,8 +326,8 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
 }
 
 JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint, double epoch,
-                             JournalLoad* loaded)
-    : path_(path) {
+                             JournalLoad* loaded, const JournalLimits& limits)
+    : path_(path), limits_(limits) {
   namespace fs = std::filesystem;
   JournalLoad load;
   std::error_code ec;
@@ -399,25 +399,41 @@ JournalWriter::~JournalWriter() {
 }
 
 void JournalWriter::append(const JournalEntry& e) {
-  if (!error_.empty()) {
+  if (stopped_) {
     ++lost_;
     return;
   }
+  const std::size_t before = buf_.size();
   encodeEntry(buf_, e);
+  if (!error_.empty() && buf_.size() > limits_.max_pending_bytes) {  // the disk has been failing for long
+    buf_.resize(before);
+    ++lost_;
+    return;
+  }
   ++buffered_records_;
 }
 
-bool JournalWriter::flush(bool sync) {
-  if (!error_.empty()) return false;
+void JournalWriter::stop(const std::string& why) {
+  error_ = why;
+  stopped_ = true;
+  lost_ += buffered_records_;
+  buf_.clear();
+  buffered_records_ = 0;
+}
+
+bool JournalWriter::writeBuffer() {
   std::size_t done = 0;
   while (done < buf_.size()) {
     const ssize_t w = ::write(fd_, buf_.data() + done, buf_.size() - done);
     if (w < 0 && errno == EINTR) continue;
     if (w <= 0) {
+      if (w == 0) errno = EIO;
+      if (error_.empty()) ++failures_;
       error_ = errnoText("cannot write", path_);
-      lost_ += buffered_records_;
-      buf_.clear();
-      buffered_records_ = 0;
+      // A part of a record at the end would be a torn tail under every record
+      // written after it, i.e. damage: cut it off, or write nothing more.
+      if (done > 0 && ::ftruncate(fd_, static_cast<off_t>(bytes_)) != 0)
+        stop(error_ + "; " + errnoText("cannot cut off the partial record of", path_));
       return false;
     }
     done += static_cast<std::size_t>(w);
@@ -426,8 +442,20 @@ bool JournalWriter::flush(bool sync) {
   written_ += buffered_records_;
   buf_.clear();
   buffered_records_ = 0;
+  error_.clear();
+  return true;
+}
+
+bool JournalWriter::flush(bool sync) {
+  if (stopped_) return false;
+  const auto now = std::chrono::steady_clock::now();
+  if (!error_.empty() && !sync && now - last_attempt_ < std::chrono::duration<double>(limits_.retry_period_s))
+    return false;
+  last_attempt_ = now;
+  if (!writeBuffer()) return false;
   if (sync && ::fdatasync(fd_) != 0) {
-    error_ = errnoText("cannot sync", path_);
+    ++failures_;
+    stop(errnoText("cannot sync", path_));
     return false;
   }
   return true;

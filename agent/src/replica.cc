@@ -82,11 +82,23 @@ bool Replica::apply(const FusionItem& item, bool journalled) {
 void Replica::flushJournal(bool force_sync, Clock::time_point now) {
   if (!journal_) return;
   const bool sync = force_sync || now - last_sync_ >= std::chrono::duration<double>(cfg_.journal.sync_period_s);
-  const bool was_ok = journal_->error().empty();
+  const bool was_ok = journal_->error().empty(), was_stopped = journal_->stopped();
   journal_->flush(sync);
   if (sync) last_sync_ = now;
-  if (was_ok && !journal_->error().empty())
-    log_->error("journal: {}; it stops here, the fusion goes on in memory", journal_->error());
+  if (journal_->stopped() && !was_stopped) {
+    log_->error("journal: {}; it stops here ({} measurements not journalled), the fusion goes on in memory",
+                journal_->error(), journal_->recordsLost());
+  } else if (was_ok && !journal_->error().empty()) {
+    log_->error("journal: {}; {} measurements held in memory (up to {:.0f} MB), trying again every {} s; the "
+                "fusion goes on",
+                journal_->error(), journal_->recordsPending(), cfg_.journal.max_pending_mb,
+                cfg_.journal.retry_period_s);
+  } else if (!was_ok && journal_->error().empty()) {
+    log_->info("journal: writing again ({} records written in all){}", journal_->recordsWritten(),
+               journal_->recordsLost() > 0
+                   ? fmt::format("; {} measurements lost while the disk failed", journal_->recordsLost())
+                   : std::string("; nothing lost"));
+  }
 }
 
 fusion::UpdateStats Replica::fuse(Clock::time_point now) {
@@ -223,7 +235,11 @@ std::string Replica::finish(bool stopped, bool complete) {
     log_->warn("stopped with {} keyframes (more than whole_graph_max_keyframes {}): no final solve, the live "
                "estimate is written{}",
                graph_.numActiveTotal(), cfg_.solver.whole_graph_max_keyframes,
-               journal_ ? "; the journal holds every measurement for the next start" : "");
+               !journal_                        ? ""
+               : journal_->recordsLost() == 0 && journal_->recordsPending() == 0
+                   ? "; the journal holds every measurement for the next start"
+                   : fmt::format("; the journal lacks {} measurements (its disk failed: {})",
+                                 journal_->recordsLost() + journal_->recordsPending(), journal_->error()));
     return "skipped";
   }
   const bool warm = cfg_.final_solve == "warm";

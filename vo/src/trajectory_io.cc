@@ -1,7 +1,9 @@
 #include "covor/vo/trajectory_io.h"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <functional>
 #include <iomanip>
@@ -132,7 +134,7 @@ Trajectory readAny(const std::string& path, const std::string& times_path) {
 
 void writeTum(const std::string& path, const Trajectory& traj) {
   std::ofstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot write");
+  if (!f) throw std::runtime_error(path + ": cannot write: " + std::strerror(errno));
   f << std::setprecision(9);
   for (const auto& p : traj) {
     const auto& q = p.S_W_C.quat();
@@ -141,12 +143,13 @@ void writeTum(const std::string& path, const Trajectory& traj) {
       << t.y() << ' ' << t.z() << std::setprecision(9) << ' ' << q.x() << ' ' << q.y() << ' '
       << q.z() << ' ' << q.w() << '\n';
   }
-  if (!f) throw std::runtime_error(path + ": write failed");
+  f.close();  // the last buffer goes out here: a full disk can refuse it too
+  if (f.fail()) throw std::runtime_error(path + ": write failed: " + std::strerror(errno));
 }
 
 void writeKitti(const std::string& path, const Trajectory& traj) {
   std::ofstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot write");
+  if (!f) throw std::runtime_error(path + ": cannot write: " + std::strerror(errno));
   f << std::scientific << std::setprecision(6);
   for (const auto& p : traj) {
     const Eigen::Matrix3d R = p.S_W_C.rotation();
@@ -154,7 +157,8 @@ void writeKitti(const std::string& path, const Trajectory& traj) {
     for (int r = 0; r < 3; ++r)
       f << R(r, 0) << ' ' << R(r, 1) << ' ' << R(r, 2) << ' ' << t(r) << (r == 2 ? '\n' : ' ');
   }
-  if (!f) throw std::runtime_error(path + ": write failed");
+  f.close();  // the last buffer goes out here: a full disk can refuse it too
+  if (f.fail()) throw std::runtime_error(path + ": write failed: " + std::strerror(errno));
 }
 
 fusion::Sim3d interpolate(const Trajectory& traj, double t) {

@@ -65,6 +65,8 @@ struct AgentConfig {
     bool enabled = true;
     std::string path;            ///< empty: <output_dir>/journal.covor (after --out)
     double sync_period_s = 1.0;  ///< fdatasync at most this often (written every fusion cycle)
+    double retry_period_s = 1.0; ///< after a failed write (a full disk), try again this often
+    double max_pending_mb = 16;  ///< held in memory while writes fail; beyond, counted as lost
   } journal;
   /// The fused pose for the robot's own consumers (docs/pose_output.md):
   /// geometry_msgs/msg/PoseWithCovarianceStamped in ROS 2's DDS mapping.

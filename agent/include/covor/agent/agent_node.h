@@ -33,6 +33,10 @@ class AgentNode {
   /// Blocks until the node finished (its data and its peers', or a stop).
   void wait();
   bool finished() const { return finished_.load(); }
+  /// After wait(): whether the final outputs (status.json, the trajectories)
+  /// were written. False when their disk refused them; the journal still
+  /// holds the measurements.
+  bool finalOutputsWritten() const;
   /// A one-line status for systemd.
   std::string statusLine() const;
   /// Time since the fusion thread last showed progress (a loop turn, an LM

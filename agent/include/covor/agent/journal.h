@@ -22,6 +22,7 @@
 // (readJournalHeader first).
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
@@ -99,8 +100,25 @@ struct JournalLoad {
   std::string damage;
 };
 
+/// How a journal rides out a failing disk (a full one, most often).
+struct JournalLimits {
+  /// After a failed write, a plain flush() tries again at most this often; a
+  /// flush(true) always tries.
+  double retry_period_s = 1.0;
+  /// What is held in memory while writes fail. Beyond it new records are not
+  /// kept, and are counted as lost.
+  std::size_t max_pending_bytes = std::size_t{16} << 20;
+};
+
 /// Appends entries; the buffer goes to the file with flush(), and to the
 /// disk with flush(true) (fdatasync). Not thread-safe: one owner thread.
+///
+/// A failed write (ENOSPC, EIO, a file size limit) cuts the file back to its
+/// last whole record and keeps the unwritten records in memory, up to
+/// `max_pending_bytes`; later flushes write them once the disk takes them
+/// again. A failed fdatasync, or a partial record that cannot be cut off,
+/// stops the journal for good: after a failed sync the kernel may have
+/// dropped the dirty pages, so what the file holds is no longer known.
 class JournalWriter {
  public:
   /// Opens `path` for appending (creating it, and its directory, with a header
@@ -108,29 +126,43 @@ class JournalWriter {
   /// when the file cannot be read or written, or when its header names another
   /// agent, swarm set-up or epoch.
   JournalWriter(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint, double epoch,
-                JournalLoad* loaded);
+                JournalLoad* loaded, const JournalLimits& limits = {});
   ~JournalWriter();
   JournalWriter(const JournalWriter&) = delete;
   JournalWriter& operator=(const JournalWriter&) = delete;
 
   void append(const JournalEntry& e);
-  /// Writes the buffer; false (and `error()` says why) when the write failed.
-  /// After a failure the journal stops (entries are counted as lost); the
-  /// daemon keeps running on its in-memory graph.
+  /// Writes the buffer; false (and `error()` says why) when it is not all
+  /// written, or when the journal has stopped. The daemon keeps running on its
+  /// in-memory graph either way.
   bool flush(bool sync = false);
   const std::string& path() const { return path_; }
   std::uint64_t recordsWritten() const { return written_; }
+  /// Records that will never reach the file (the pending limit, or a stop).
   std::uint64_t recordsLost() const { return lost_; }
+  /// Records held in memory because writes fail.
+  std::size_t recordsPending() const { return error_.empty() ? 0 : buffered_records_; }
+  /// The file's size: the header and the whole records written.
   std::uint64_t bytes() const { return bytes_; }
+  /// Why writing fails now; empty while the journal writes.
   const std::string& error() const { return error_; }
+  /// How often writes began to fail (a failure that lasts counts once).
+  std::uint64_t writeFailures() const { return failures_; }
+  bool stopped() const { return stopped_; }
 
  private:
+  bool writeBuffer();
+  void stop(const std::string& why);
+
   std::string path_;
+  JournalLimits limits_;
   int fd_ = -1;
   std::vector<std::uint8_t> buf_;
   std::size_t buffered_records_ = 0;
-  std::uint64_t written_ = 0, lost_ = 0, bytes_ = 0;
+  std::uint64_t written_ = 0, lost_ = 0, bytes_ = 0, failures_ = 0;
   std::string error_;
+  bool stopped_ = false;
+  std::chrono::steady_clock::time_point last_attempt_{};
 };
 
 }  // namespace covor::agent

@@ -1,0 +1,37 @@
+// The daemon's output files (status.json, agent_<k>.tum): each is replaced
+// whole, through a temporary file and a rename, so that a reader never sees a
+// half-written file. A write that fails (a full disk) leaves the previous
+// file in place and no temporary behind, and says why; it never throws, so
+// a full disk cannot stop the fusion thread. docs/journal.md, "A full disk".
+#pragma once
+
+#include <functional>
+#include <optional>
+#include <string>
+
+namespace covor::agent {
+
+/// Writes `path` anew: `write(tmp)` writes the content to the temporary file
+/// `tmp` and throws (any std::exception) when it cannot. Returns the reason
+/// when the file was not replaced; nullopt when it was.
+std::optional<std::string> replaceFile(const std::string& path, const std::function<void(const std::string& tmp)>& write);
+
+/// replaceFile() with a string as the content.
+std::optional<std::string> replaceFileWith(const std::string& path, const std::string& content);
+
+/// Whether the outputs were written, over a run: the first failure and the
+/// first success after failures are what gets logged.
+class OutputHealth {
+ public:
+  enum class Change { kNone, kFailing, kRecovered };
+  /// The result of one round of writes: the first failure's reason, or nullopt.
+  Change process(const std::optional<std::string>& failure);
+  const std::string& error() const { return error_; }  ///< why the last round failed (empty: written)
+  unsigned long long failures() const { return failures_; }  ///< rounds that failed
+
+ private:
+  std::string error_;
+  unsigned long long failures_ = 0;
+};
+
+}  // namespace covor::agent

@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# A full disk under a daemon neither stops it nor, once space comes back,
+# loses anything (docs/journal.md, "A full disk"). The output directory, with
+# the journal in it (a rover's /var/lib/covor), lives on a small tmpfs in a
+# mount namespace of its own. Run 1 fills it: the journal's writes fail and
+# it holds the records in memory; status.json and the trajectories keep
+# their last versions; the fusion goes on. A file is then deleted, both
+# write again, and run 1 ends (SIGTERM) with exit 0. Run 2 must restore every
+# measurement run 1 took, from a clean journal.
+set -euo pipefail
+root="$1"; build="$2"
+out="$build/full_disk_test"; rm -rf "$out"; mkdir -p "$out/disk"
+if ! unshare -m true 2>/dev/null; then
+  echo "SKIP: no mount namespace here (unshare -m needs CAP_SYS_ADMIN)"; exit 77
+fi
+scenario="\"scenario\": {\"gt\": \"$root/data/kitti00/00.txt\", \"times\": \"$root/data/kitti00/times.txt\", \"agents\": 1, \"seed\": 1, \"uwb_rate_hz\": 20}"
+cat > "$out/agent.json" <<JSON
+{"agent_id": 1, "domain_id": 136, "output_dir": "$out/disk/agent", "rate": 20, "linger_s": 0,
+ "output_period_s": 0.5, "journal": {"retry_period_s": 0.2}, $scenario}
+JSON
+export COVOR_TEST_OUT="$out" COVOR_AGENT="$build/agent/covor-agent"
+# Everything that needs the tmpfs runs in the namespace; it goes with it.
+unshare -m --propagation private bash -euo pipefail -c '
+out="$COVOR_TEST_OUT"; agent="$COVOR_AGENT"
+mount -t tmpfs -o size=1m tmpfs "$out/disk"
+# Leave about 96 KiB: the journal fills it within a few seconds of the mission.
+dd if=/dev/zero of="$out/disk/filler" bs=1k count=928 status=none 2>/dev/null || true
+df -k "$out/disk" | tail -1
+
+"$agent" --config "$out/agent.json" > "$out/run1.log" 2>&1 & pid=$!
+for _ in $(seq 300); do
+  grep -q "journal: cannot write" "$out/run1.log" && grep -q "\[error\] outputs:" "$out/run1.log" && break; sleep 0.05
+done
+grep -q "journal: cannot write" "$out/run1.log" && grep -q "\[error\] outputs:" "$out/run1.log" ||
+  { echo "FAIL: the disk never refused both the journal and the outputs"; kill -TERM $pid; wait $pid || true; cat "$out/run1.log"; exit 1; }
+sleep 2  # the mission goes on with the disk full
+kill -0 $pid || { echo "FAIL: the daemon died of the full disk"; tail -5 "$out/run1.log"; exit 1; }
+echo "run 1: the disk is full, the daemon runs on"
+rm "$out/disk/filler"
+for _ in $(seq 200); do
+  grep -q "journal: writing again" "$out/run1.log" && grep -q "outputs: written again" "$out/run1.log" && break; sleep 0.05
+done
+sleep 1
+kill -TERM $pid; rc=0; wait $pid || rc=$?
+[ $rc -eq 0 ] || { echo "FAIL: run 1 exited with $rc"; tail -5 "$out/run1.log"; exit 1; }
+cp "$out/disk/agent/status.json" "$out/status1.json"
+grep "journal:\|outputs:" "$out/run1.log" | sed "s/^/  run 1: /"
+
+"$agent" --config "$out/agent.json" > "$out/run2.log" 2>&1 & pid=$!
+for _ in $(seq 200); do grep -q "graph restored" "$out/run2.log" && break; sleep 0.05; done
+kill -TERM $pid; wait $pid
+grep "journal:" "$out/run2.log" | head -3 | sed "s/^/  run 2: /"
+'
+/usr/bin/python3 - "$out/status1.json" "$out/run1.log" "$out/run2.log" <<'PY' || { tail -5 "$out"/run*.log; exit 1; }
+import json, re, sys
+status = json.load(open(sys.argv[1]))
+j, o = status["journal"], status["outputs"]
+log1, log2 = open(sys.argv[2]).read(), open(sys.argv[3]).read()
+assert o["write_failures"] >= 1 and o["error"] == "", o
+assert "outputs: written again" in log1, "no recovery of the outputs logged"
+assert status["final"], "status.json is not the final one"
+assert j["write_failures"] >= 1, j
+assert j["records_lost"] == 0 and j["records_pending"] == 0 and j["error"] == "" and not j["stopped"], j
+assert "journal: writing again" in log1 and "nothing lost" in log1, "no recovery logged"
+m = re.search(r"journal: (\d+) measurements restored", log2)
+assert m, "run 2 restored nothing"
+restored = int(m.group(1))
+assert restored == j["records_written"], (restored, j["records_written"])
+assert "damaged" not in log2 and "cut-off" not in log2, "run 2 found a damaged journal"
+print("PASS: %d measurements journalled through a full disk (%d failure(s)), all %d restored; "
+      "%d rounds of outputs refused, then written" % (j["records_written"], j["write_failures"], restored,
+                                                    o["write_failures"]))
+PY
