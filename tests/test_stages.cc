@@ -19,6 +19,7 @@
 #include "covor/agent/replica.h"
 #include "covor/agent/scenario.h"
 #include "covor/agent/swarm_link.h"
+#include "covor/agent/thread_guard.h"
 #include "synthetic_drive.h"
 
 namespace covor::agent {
@@ -729,6 +730,19 @@ TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   const auto end = std::chrono::steady_clock::now() + 10s;
   while (std::chrono::steady_clock::now() < end && !l3.snapshot().hellos.count(1)) late.receive(0.05, none);
   EXPECT_EQ(l3.snapshot().hellos.count(1), 1u) << "a late joiner gets agent 1's hello";
+}
+
+TEST(ThreadGuard, AThreadThatThrowsReportsWhatAndTheCallerGoesOn) {
+  std::vector<std::string> failures;
+  const auto note = [&failures](const std::string& what) { failures.push_back(what); };
+  EXPECT_TRUE(runGuarded([] {}, note));
+  EXPECT_FALSE(runGuarded([] { throw std::runtime_error("disk on fire"); }, note));
+  EXPECT_FALSE(runGuarded([] { throw std::bad_alloc(); }, note));
+  EXPECT_FALSE(runGuarded([] { throw 42; }, note));
+  ASSERT_EQ(failures.size(), 3u);
+  EXPECT_EQ(failures[0], "disk on fire");
+  EXPECT_NE(failures[1].find("bad_alloc"), std::string::npos) << failures[1];
+  EXPECT_EQ(failures[2], "an exception that is not a std::exception");
 }
 
 }  // namespace

@@ -167,6 +167,10 @@ int main(int argc, char** argv) {
         sd_notifyf(0, "STATUS=%s", status.c_str());
     }
     node.wait();
+    if (const std::string failure = node.threadFailure(); !failure.empty()) {
+      log->error("stopped by a fault in thread {}; the journal holds the measurements for the next start", failure);
+      return 1;
+    }
     if (!node.finalOutputsWritten()) {
       log->error("the final outputs could not be written to {} (see above); the journal holds the measurements "
                  "for the next start",

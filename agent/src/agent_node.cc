@@ -15,6 +15,7 @@
 #include "covor/agent/output_files.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/swarm_link.h"
+#include "covor/agent/thread_guard.h"
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
@@ -98,6 +99,7 @@ struct AgentNode::Impl {
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
   OutputHealth output_health;         ///< fusion thread
+  std::string thread_failure;         ///< the first thread that ended by an exception (status_mutex)
   std::atomic<bool> final_outputs_written{false};
   /// How a restart solved what the journal held (status.json journal.restore_*).
   Replica::Restored restored;
@@ -790,7 +792,15 @@ void AgentNode::start() {
     name.resize(std::min<std::size_t>(name.size(), 15));
     return std::thread([this, loop, name] {
       pthread_setname_np(pthread_self(), name.c_str());
-      (impl_.get()->*loop)();
+      runGuarded([this, loop] { (impl_.get()->*loop)(); }, [this, &name](const std::string& what) {
+        impl_->log->critical("thread {} failed: {}; stopping", name, what);
+        {
+          std::lock_guard<std::mutex> lk(impl_->status_mutex);
+          if (impl_->thread_failure.empty()) impl_->thread_failure = name + ": " + what;
+        }
+        requestStop();
+        finished_ = true;  // the main loop then waits for the others to end
+      });
     });
   };
   impl_->fusion_thread = run("fusion", &Impl::fusionLoop);
@@ -802,6 +812,11 @@ void AgentNode::start() {
 }
 
 bool AgentNode::finalOutputsWritten() const { return impl_->final_outputs_written.load(); }
+
+std::string AgentNode::threadFailure() const {
+  std::lock_guard<std::mutex> lk(impl_->status_mutex);
+  return impl_->thread_failure;
+}
 
 void AgentNode::requestStop() {
   impl_->stop = true;

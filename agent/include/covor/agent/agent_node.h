@@ -37,6 +37,9 @@ class AgentNode {
   /// were written. False when their disk refused them; the journal still
   /// holds the measurements.
   bool finalOutputsWritten() const;
+  /// After wait(): the thread that ended by an exception, and what it threw
+  /// (empty: none did). The node then stopped in order (thread_guard.h).
+  std::string threadFailure() const;
   /// A one-line status for systemd.
   std::string statusLine() const;
   /// Time since the fusion thread last showed progress (a loop turn, an LM
