@@ -8,10 +8,10 @@
 
 namespace covor::agent {
 namespace {
-std::vector<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setups, fusion::AgentId me) {
-  std::vector<fusion::AgentId> p;
+std::set<fusion::AgentId> peersOf(const std::vector<fusion::AgentSetup>& setups, fusion::AgentId me) {
+  std::set<fusion::AgentId> p;
   for (const auto& s : setups)
-    if (s.id != me) p.push_back(s.id);
+    if (s.id != me) p.insert(s.id);
   return p;
 }
 }  // namespace
@@ -168,8 +168,8 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       setup_(setup),
       last_status_(Clock::now() - std::chrono::hours(1)),
       last_flush_(Clock::now()),
-      liveness_(peersOf(setups, cfg.agent_id), cfg.peer_silence_s, 0.0) {
-  for (const fusion::AgentId p : peersOf(setups, cfg.agent_id)) peers_.insert(p);
+      peers_(peersOf(setups, cfg.agent_id)),
+      liveness_(std::vector<fusion::AgentId>(peers_.begin(), peers_.end()), cfg.peer_silence_s, 0.0) {
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).

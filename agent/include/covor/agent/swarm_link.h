@@ -248,8 +248,8 @@ class SwarmLink {
   std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;
   std::set<fusion::AgentId> clock_warned_;
   Clock::time_point t0_ = Clock::now();
+  std::set<fusion::AgentId> peers_;  ///< the swarm's other agents (its set-up); before liveness_
   net::PeerLiveness liveness_;
-  std::set<fusion::AgentId> peers_;  ///< the swarm's other agents (its set-up)
 };
 
 }  // namespace covor::agent
