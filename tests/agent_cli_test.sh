@@ -58,4 +58,17 @@ else
 fi
 expect 0 "swarm set-up fingerprint: from the scenario" --config "$out/ok.json" --check
 [ ! -e "$out/run" ] || { echo "FAIL: a refused command line started the agent"; fails=$((fails + 1)); }
+# A journal that is refused stays refused: exit 2, as for a configuration
+# error (the unit does not restart it), with the reason and the remedy.
+mkdir -p "$out/refused"
+echo '{"agent_id": 2, "domain_id": 117, "output_dir": "'"$out"'/refused", "linger_s": 0,
+      "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/agent2.json"
+printf 'not a journal at all, but long enough to hold a header' > "$out/refused/journal.covor"
+expect 2 "not a CoVOR journal.*move it away" --config "$out/agent2.json"
+rm "$out/refused/journal.covor"; mkdir "$out/refused/journal.covor"
+expect 2 "not a regular file" --config "$out/agent2.json"
+rmdir "$out/refused/journal.covor"
+sed 's/"agent_id": 2/"agent_id": 1/' "$out/agent2.json" > "$out/agent1.json"
+timeout 60 "$agent" --config "$out/agent1.json" --rate 1000 > /dev/null 2>&1 || true  # agent 1's journal
+expect 2 "belongs to agent 1; move it away" --config "$out/agent2.json"
 [ "$fails" -eq 0 ] || exit 1

@@ -21,6 +21,7 @@
 #include "covor/agent/agent_node.h"
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/dds_log.h"
+#include "covor/agent/journal.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/watchdog.h"
 #include "covor/config/json_config.h"
@@ -177,6 +178,11 @@ int main(int argc, char** argv) {
                  cfg.output_dir);
       return 1;
     }
+  } catch (const covor::agent::JournalError& e) {
+    log->error("{}", e.what());
+    // A journal that is refused stays refused: like a configuration error,
+    // restarting does not mend it (the unit's RestartPreventExitStatus=2).
+    return e.kind() == covor::agent::JournalError::Kind::kRefused ? 2 : 1;
   } catch (const std::exception& e) {
     log->error("{}", e.what());
     return 1;

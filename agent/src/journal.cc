@@ -308,14 +308,15 @@ std::optional<JournalHeader> readJournalHeader(const std::string& path) {
   namespace fs = std::filesystem;
   std::error_code ec;
   if (!fs::exists(path, ec)) return std::nullopt;
-  if (!fs::is_regular_file(path, ec)) throw JournalError("journal " + path + ": not a regular file");
+  if (!fs::is_regular_file(path, ec)) throw JournalError("journal " + path + ": not a regular file", JournalError::Kind::kRefused);
   const auto b = readPrefix(path, kJournalHeaderBytes + 1);
   if (b.empty()) return std::nullopt;
   const JournalDecode d = decodeJournal(b.data(), std::min(b.size(), kJournalHeaderBytes));
   // A cut-off header is no journal yet: the writer sets it aside and starts one.
   if (d.header != JournalDecode::Header::kOk && cutOffHeader(b)) return std::nullopt;
   if (d.header != JournalDecode::Header::kOk)
-    throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal");
+    throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal",
+                         JournalError::Kind::kRefused);
   return JournalHeader{d.agent, d.fingerprint, d.epoch};
 }
 
@@ -335,7 +336,7 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
   if (p.has_parent_path()) fs::create_directories(p.parent_path(), ec);
   if (ec) throw JournalError("journal: cannot create the directory of " + path + ": " + ec.message());
   if (fs::exists(p, ec)) {
-    if (!fs::is_regular_file(p, ec)) throw JournalError("journal " + path + ": not a regular file");
+    if (!fs::is_regular_file(p, ec)) throw JournalError("journal " + path + ": not a regular file", JournalError::Kind::kRefused);
     std::ifstream in(path, std::ios::binary);
     if (!in) throw JournalError(errnoText("journal: cannot read", path));
     const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
@@ -353,13 +354,15 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
       fs::resize_file(p, 0, ec);
       if (ec) throw JournalError("journal: cannot truncate " + path + ": " + ec.message());
     } else if (d.header != H::kOk) {
-      throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal");
+      throw JournalError("journal " + path + ": " + headerProblem(d.header) + "; move it away to start a new journal",
+                         JournalError::Kind::kRefused);
     } else if (d.agent != agent || d.fingerprint != fingerprint || !(d.epoch == epoch)) {
       throw JournalError("journal " + path + " belongs to " +
                          (d.agent != agent         ? "agent " + std::to_string(d.agent)
                           : d.fingerprint != fingerprint ? std::string("another swarm set-up (agents, anchors or scenario)")
                                                          : std::string("another mission (epoch)")) +
-                         "; move it away to start a new journal, or point \"journal/path\" elsewhere");
+                         "; move it away to start a new journal, or point \"journal/path\" elsewhere",
+                         JournalError::Kind::kRefused);
     } else {
       load.entries = std::move(d.entries);
       const std::uint64_t rest = bytes.size() - d.good_bytes;

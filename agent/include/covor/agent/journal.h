@@ -42,10 +42,17 @@ struct JournalEntry {
   fusion::AgentId from = 0;  ///< the agent that published it (for completeness counts)
 };
 
-/// The journal's file cannot be used (I/O, or it belongs to another swarm set-up).
+/// The journal's file cannot be used: I/O (which a retry may mend), or a
+/// refusal (a file that is not a journal, or one of another swarm set-up or a
+/// newer version: only moving it away mends that).
 class JournalError : public std::runtime_error {
  public:
-  using std::runtime_error::runtime_error;
+  enum class Kind { kIo, kRefused };
+  explicit JournalError(const std::string& what, Kind kind = Kind::kIo) : std::runtime_error(what), kind_(kind) {}
+  Kind kind() const { return kind_; }
+
+ private:
+  Kind kind_;
 };
 
 /// 64-bit FNV-1a of everything that determines a swarm's measurements as one
