@@ -58,6 +58,11 @@ else
 fi
 expect 0 "swarm set-up fingerprint: from the scenario" --config "$out/ok.json" --check
 [ ! -e "$out/run" ] || { echo "FAIL: a refused command line started the agent"; fails=$((fails + 1)); }
+# An output directory that cannot take files for good is a set-up error (exit
+# 2); a full disk is not (tests/full_disk_test.sh).
+touch "$out/in_the_way"
+expect 2 "/output_dir (or --out): cannot create $out/in_the_way/run" --config "$out/ok.json" --out "$out/in_the_way/run"
+expect 2 "/output_dir (or --out): cannot create /sys/covor-test: Operation not permitted" --config "$out/ok.json" --out /sys/covor-test
 # A journal that is refused stays refused: exit 2, as for a configuration
 # error (the unit does not restart it), with the reason and the remedy.
 mkdir -p "$out/refused"

@@ -178,6 +178,9 @@ int main(int argc, char** argv) {
                  cfg.output_dir);
       return 1;
     }
+  } catch (const covor::config::ConfigError& e) {
+    log->error("config error: {}", e.what());  // found when the node starts, e.g. a read-only output_dir
+    return 2;
   } catch (const covor::agent::JournalError& e) {
     log->error("{}", e.what());
     // A journal that is refused stays refused: like a configuration error,

@@ -16,6 +16,7 @@
 #include "covor/agent/replica.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/thread_guard.h"
+#include "covor/config/json_config.h"
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
@@ -783,6 +784,13 @@ AgentNode::~AgentNode() {
 }
 
 void AgentNode::start() {
+  // A directory that cannot take the daemon's files for good (read-only, no
+  // permission) is a set-up error, which no restart mends.
+  const AgentConfig& cfg = impl_->cfg;
+  if (const auto why = unwritableDir(cfg.output_dir)) throw config::ConfigError("/output_dir (or --out)", *why);
+  if (cfg.journal.enabled && !cfg.journal.path.empty())
+    if (const auto why = unwritableDir(std::filesystem::path(cfg.journal.path).parent_path().string()))
+      throw config::ConfigError("/journal/path", *why);
   impl_->setUp();
   impl_->openJournal();  // a journal of another set-up, or an unusable file, throws here
   impl_->openDds();  // a refused configuration or credentials throw here, before any thread runs

@@ -1,5 +1,8 @@
 #include "covor/agent/output_files.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <cerrno>
 #include <cstring>
 #include <exception>
@@ -45,6 +48,28 @@ std::optional<std::string> replaceFileWith(const std::string& path, const std::s
     f.close();
     if (f.fail()) throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(errno));
   });
+}
+
+std::optional<std::string> unwritableDir(const std::string& dir) {
+  namespace fs = std::filesystem;
+  const auto permanent = [](int e) { return e == EROFS || e == EACCES || e == EPERM || e == ENOTDIR || e == EEXIST; };
+  if (dir.empty()) return unwritableDir(".");
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) {
+    if (permanent(ec.value())) return "cannot create " + dir + ": " + ec.message();
+    return std::nullopt;
+  }
+  const std::string probe = (fs::path(dir) / ".covor-write-probe").string();
+  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+  if (fd < 0) {
+    const int e = errno;
+    if (permanent(e)) return "cannot write in " + dir + ": " + std::strerror(e);
+    return std::nullopt;
+  }
+  ::close(fd);
+  ::unlink(probe.c_str());
+  return std::nullopt;
 }
 
 OutputHealth::Change OutputHealth::process(const std::optional<std::string>& failure) {

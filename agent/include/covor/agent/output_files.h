@@ -19,6 +19,12 @@ std::optional<std::string> replaceFile(const std::string& path, const std::funct
 /// replaceFile() with a string as the content.
 std::optional<std::string> replaceFileWith(const std::string& path, const std::string& content);
 
+/// Why `dir` (created if need be) cannot take the daemon's files, when no
+/// restart would mend it: a read-only file system, no permission, a file in
+/// the way. nullopt when a file can be created there, and also when the
+/// failure may pass (a full disk: the daemon rides that out).
+std::optional<std::string> unwritableDir(const std::string& dir);
+
 /// Whether the outputs were written, over a run: the first failure and the
 /// first success after failures are what gets logged.
 class OutputHealth {
