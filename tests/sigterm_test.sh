@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# covor-agent stops cleanly on SIGTERM and SIGINT: exit 0, outputs flushed.
+# covor-agent stops cleanly on SIGTERM, SIGINT and SIGHUP: exit 0, outputs
+# flushed; and a log pipe whose reader is gone does not kill it.
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/sigterm_test"; rm -rf "$out"; mkdir -p "$out"
@@ -14,7 +15,7 @@ run_and_stop() {
   wait "$pid" || rc=$?
   [ "$rc" -eq 0 ] || { echo "FAIL: exit $rc after SIG$sig ($name)"; cat "$out/$name.log"; exit 1; }
 }
-for sig in TERM INT; do
+for sig in TERM INT HUP; do
   cat > "$out/agent.json" <<JSON
 {"agent_id": 1, "domain_id": 107, "output_dir": "$out/$sig", "rate": 1, "output_period_s": 0.5,
  "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 4, "seed": 1}}
@@ -25,6 +26,20 @@ JSON
   [ -s "$out/$sig/agent_1.tum" ] || { echo "FAIL: no trajectory after SIG$sig"; exit 1; }
   echo "PASS SIG$sig: exit 0, outputs flushed"
 done
+
+# A log pipe whose reader has gone (`covor-agent | head -2`): the agent runs on
+# to its end, exit 0, with its outputs (SIGPIPE killed it before: exit 141).
+cat > "$out/agent.json" <<JSON
+{"agent_id": 1, "domain_id": 107, "output_dir": "$out/pipe", "rate": 100, "linger_s": 0,
+ "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 1, "seed": 1}}
+JSON
+set +o pipefail
+{ "$build/agent/covor-agent" --config "$out/agent.json" 2>&1; echo $? > "$out/pipe.rc"; } | head -2 > /dev/null
+set -o pipefail
+for _ in $(seq 600); do [ -s "$out/pipe.rc" ] && break; sleep 0.1; done
+[ "$(cat "$out/pipe.rc" 2>/dev/null)" = 0 ] || { echo "FAIL: exit '$(cat "$out/pipe.rc" 2>/dev/null)' with its log pipe closed"; exit 1; }
+grep -q '"final": true' "$out/pipe/status.json" || { echo "FAIL: no final status with the log pipe closed"; exit 1; }
+echo "PASS log pipe closed: the agent ran to its end, exit 0, outputs written"
 
 # A long mission (here: a graph beyond a small whole_graph_max_keyframes) stops
 # within the service's stop timeout: no final whole-graph solve, the live

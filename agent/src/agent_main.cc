@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -115,10 +116,16 @@ int main(int argc, char** argv) {
   if (!std::getenv("OPENCV_LOG_LEVEL")) cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
 
   // Signals are taken synchronously by this thread (no async handlers).
+  // SIGHUP (the terminal or ssh session went away) stops in order, as SIGTERM
+  // does; under nohup it stays ignored. A log pipe whose reader is gone
+  // (`covor-agent | head`, a killed tee) must not kill the agent: with SIGPIPE
+  // ignored, the write fails and the agent goes on.
+  std::signal(SIGPIPE, SIG_IGN);
   sigset_t set;
   sigemptyset(&set);
   sigaddset(&set, SIGINT);
   sigaddset(&set, SIGTERM);
+  sigaddset(&set, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
 
   // After the node (declared later, destroyed first): Cyclone stops before exit.
@@ -145,7 +152,7 @@ int main(int argc, char** argv) {
     const timespec tick{0, 200'000'000};
     while (!node.finished()) {
       const int sig = sigtimedwait(&set, nullptr, &tick);
-      if (sig == SIGINT || sig == SIGTERM) {
+      if (sig == SIGINT || sig == SIGTERM || sig == SIGHUP) {
         log->info("signal {}: stopping", sig);
         sd_notify(0, "STOPPING=1");
         node.requestStop();
