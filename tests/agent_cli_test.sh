@@ -63,6 +63,15 @@ expect 0 "swarm set-up fingerprint: from the scenario" --config "$out/ok.json" -
 touch "$out/in_the_way"
 expect 2 "/output_dir (or --out): cannot create $out/in_the_way/run" --config "$out/ok.json" --out "$out/in_the_way/run"
 expect 2 "/output_dir (or --out): cannot create /sys/covor-test: Operation not permitted" --config "$out/ok.json" --out /sys/covor-test
+# A second agent on an output directory in use is refused (exit 1: it may
+# start once the first has ended), naming the first; the first runs on.
+echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/busy", "rate": 1,
+      "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/busy.json"
+"$agent" --config "$out/busy.json" > "$out/busy.log" 2>&1 & busy=$!
+for _ in $(seq 100); do grep -q "running on DDS domain" "$out/busy.log" && break; sleep 0.1; done
+expect 1 "busy/.covor-agent.lock is held by another covor-agent (pid $busy)" --config "$out/busy.json"
+kill -0 "$busy" 2>/dev/null || { echo "FAIL: the first agent did not run on"; fails=$((fails + 1)); }
+kill -TERM "$busy"; wait "$busy" || { echo "FAIL: the first agent's exit"; fails=$((fails + 1)); }
 # A journal that is refused stays refused: exit 2, as for a configuration
 # error (the unit does not restart it), with the reason and the remedy.
 mkdir -p "$out/refused"

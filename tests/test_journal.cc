@@ -585,5 +585,23 @@ TEST_F(JournalFile, AnOutputFileThatCannotBeWrittenKeepsItsPreviousVersionAndNoT
   EXPECT_TRUE(h.error().empty());
 }
 
+TEST_F(JournalFile, OneAgentPerOutputDirectory) {
+  fs::create_directories(dir_);
+  const std::string lock = (dir_ / ".covor-agent.lock").string();
+  {
+    InstanceLock first(lock);
+    try {
+      InstanceLock second(lock);
+      ADD_FAILURE() << "a second lock on the same file was granted";
+    } catch (const std::runtime_error& e) {
+      const std::string why = e.what();
+      EXPECT_NE(why.find("held by another covor-agent (pid " + std::to_string(::getpid()) + ")"), std::string::npos)
+          << why;
+    }
+  }
+  InstanceLock again(lock);  // released with its holder
+  EXPECT_THROW(InstanceLock((dir_ / "no" / "such" / "dir.lock").string()), std::runtime_error);
+}
+
 }  // namespace
 }  // namespace covor::agent

@@ -258,11 +258,13 @@ TEST(AgentNode, AMissingCameraIsRetriedAndStopsCleanly) {
   auto log = std::make_shared<spdlog::logger>(
       "a1", std::make_shared<spdlog::sinks::basic_file_sink_mt>((dir / "agent.log").string(), true));
   log->flush_on(spdlog::level::info);
-  agent::AgentNode node(cfg, log);
-  node.start();
-  std::this_thread::sleep_for(std::chrono::milliseconds(1800));
-  node.requestStop();
-  node.wait();
+  {
+    agent::AgentNode node(cfg, log);  // ended before the restart: one agent per output directory
+    node.start();
+    std::this_thread::sleep_for(std::chrono::milliseconds(1800));
+    node.requestStop();
+    node.wait();
+  }
   std::ifstream in(dir / "agent_1" / "status.json");
   const auto cam = nlohmann::json::parse(in).at("camera");
   std::printf("camera status: %s\n", cam.dump().c_str());

@@ -43,6 +43,9 @@ double unixNow() {
 struct AgentNode::Impl {
   AgentConfig cfg;
   std::shared_ptr<spdlog::logger> log;
+  /// The output directory's and the journal's (declared first: released last,
+  /// after the journal and the outputs are closed).
+  std::vector<std::unique_ptr<InstanceLock>> locks;
   double epoch = 0.0;
 
   std::vector<fusion::AgentSetup> setups;
@@ -791,6 +794,11 @@ void AgentNode::start() {
   if (cfg.journal.enabled && !cfg.journal.path.empty())
     if (const auto why = unwritableDir(std::filesystem::path(cfg.journal.path).parent_path().string()))
       throw config::ConfigError("/journal/path", *why);
+  // One agent per output directory and journal.
+  impl_->locks.push_back(std::make_unique<InstanceLock>(
+      (std::filesystem::path(cfg.output_dir) / ".covor-agent.lock").string()));
+  if (cfg.journal.enabled && !cfg.journal.path.empty())
+    impl_->locks.push_back(std::make_unique<InstanceLock>(cfg.journal.path + ".lock"));
   impl_->setUp();
   impl_->openJournal();  // a journal of another set-up, or an unusable file, throws here
   impl_->openDds();  // a refused configuration or credentials throw here, before any thread runs

@@ -1,6 +1,7 @@
 #include "covor/agent/output_files.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -70,6 +71,33 @@ std::optional<std::string> unwritableDir(const std::string& dir) {
   ::close(fd);
   ::unlink(probe.c_str());
   return std::nullopt;
+}
+
+InstanceLock::InstanceLock(const std::string& path) {
+  fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw std::runtime_error("cannot open the lock " + path + ": " + std::strerror(errno));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int e = errno;
+    char held_by[32] = {0};
+    const ssize_t n = ::pread(fd_, held_by, sizeof held_by - 1, 0);
+    ::close(fd_);
+    fd_ = -1;
+    std::string who = n > 0 ? std::string(held_by, static_cast<std::size_t>(n)) : std::string();
+    while (!who.empty() && (who.back() == '\n' || who.back() == ' ')) who.pop_back();
+    if (e == EWOULDBLOCK)
+      throw std::runtime_error(path + " is held by another covor-agent" + (who.empty() ? "" : " (pid " + who + ")") +
+                               ": one agent per output directory and journal");
+    throw std::runtime_error("cannot lock " + path + ": " + std::strerror(e));
+  }
+  const std::string pid = std::to_string(::getpid()) + "\n";
+  if (::ftruncate(fd_, 0) == 0) {
+    const ssize_t w = ::pwrite(fd_, pid.data(), pid.size(), 0);
+    (void)w;  // only for the message of a refused second agent
+  }
+}
+
+InstanceLock::~InstanceLock() {
+  if (fd_ >= 0) ::close(fd_);  // releases the lock
 }
 
 OutputHealth::Change OutputHealth::process(const std::optional<std::string>& failure) {

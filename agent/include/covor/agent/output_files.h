@@ -25,6 +25,24 @@ std::optional<std::string> replaceFileWith(const std::string& path, const std::s
 /// failure may pass (a full disk: the daemon rides that out).
 std::optional<std::string> unwritableDir(const std::string& dir);
 
+/// An exclusive lock on the file `path` (created if need be), held while the
+/// object lives. The kernel releases it when the process ends, by kill -9
+/// too, so it never goes stale. Two agents on one output directory or one
+/// journal would interleave their records and overwrite each other's files
+/// (a service and a copy started by hand, say): the second one is refused.
+class InstanceLock {
+ public:
+  /// Throws std::runtime_error, naming the process that holds it, when it is
+  /// held; and when the file cannot be opened.
+  explicit InstanceLock(const std::string& path);
+  ~InstanceLock();
+  InstanceLock(const InstanceLock&) = delete;
+  InstanceLock& operator=(const InstanceLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
 /// Whether the outputs were written, over a run: the first failure and the
 /// first success after failures are what gets logged.
 class OutputHealth {
