@@ -2,10 +2,12 @@
 # A full disk under a daemon neither stops it nor, once space comes back,
 # loses anything (docs/journal.md, "A full disk"). The output directory, with
 # the journal in it (a rover's /var/lib/covor), lives on a small tmpfs in a
-# mount namespace of its own. Run 1 fills it: the journal's writes fail and
-# it holds the records in memory; status.json and the trajectories keep
-# their last versions; the fusion goes on. A file is then deleted, both
-# write again, and run 1 ends (SIGTERM) with exit 0. Run 2 must restore every
+# mount namespace of its own. Run 1 starts on the full disk: the journal
+# holds its header and records in memory, the outputs are refused, the fusion
+# goes on. A file is deleted, and both write. Then the disk fills up in
+# mid-mission: the journal cuts a partial record back and holds what follows,
+# status.json and the trajectories keep their last versions. A file is
+# deleted again, both write again, and run 1 ends (SIGTERM) with exit 0. Run 2 must restore every
 # measurement run 1 took, from a clean journal.
 set -euo pipefail
 root="$1"; build="$2"
@@ -23,23 +25,35 @@ export COVOR_TEST_OUT="$out" COVOR_AGENT="$build/agent/covor-agent"
 unshare -m --propagation private bash -euo pipefail -c '
 out="$COVOR_TEST_OUT"; agent="$COVOR_AGENT"
 mount -t tmpfs -o size=1m tmpfs "$out/disk"
-# Leave about 96 KiB: the journal fills it within a few seconds of the mission.
-dd if=/dev/zero of="$out/disk/filler" bs=1k count=928 status=none 2>/dev/null || true
+mkdir -p "$out/disk/agent"  # as a unit'"'"'s StateDirectory would be
+count() { grep -c "$1" "$out/run1.log" || true; }
+waitfor() {  # waitfor PATTERN N: until the log holds N lines that match
+  for _ in $(seq 300); do [ "$(count "$1")" -ge "$2" ] && return 0; sleep 0.05; done
+  echo "FAIL: not $2 lines of \"$1\" in the log"; cat "$out/run1.log"; kill -TERM $pid || true; exit 1
+}
+# Phase 1: the disk is full when the agent starts.
+dd if=/dev/zero of="$out/disk/filler" bs=1k count=2048 status=none 2>/dev/null || true
 df -k "$out/disk" | tail -1
-
 "$agent" --config "$out/agent.json" > "$out/run1.log" 2>&1 & pid=$!
-for _ in $(seq 300); do
-  grep -q "journal: cannot write" "$out/run1.log" && grep -q "\[error\] outputs:" "$out/run1.log" && break; sleep 0.05
-done
-grep -q "journal: cannot write" "$out/run1.log" && grep -q "\[error\] outputs:" "$out/run1.log" ||
-  { echo "FAIL: the disk never refused both the journal and the outputs"; kill -TERM $pid; wait $pid || true; cat "$out/run1.log"; exit 1; }
+waitfor "its header and records are held in memory" 1
+waitfor "\[error\] outputs:" 1
+sleep 1
+kill -0 $pid || { echo "FAIL: the daemon died of the full disk"; tail -5 "$out/run1.log"; exit 1; }
+echo "run 1: started on a full disk, runs on"
+rm "$out/disk/filler"
+waitfor "journal: writing again" 1
+waitfor "outputs: written again" 1
+# Phase 2: the disk fills up in mid-mission (about 64 KiB left).
+avail=$(df -k --output=avail "$out/disk" | tail -1 | tr -d " ")
+dd if=/dev/zero of="$out/disk/filler" bs=1k count=$((avail - 64)) status=none 2>/dev/null || true
+waitfor "journal: cannot write" 2
+waitfor "\[error\] outputs:" 2
 sleep 2  # the mission goes on with the disk full
 kill -0 $pid || { echo "FAIL: the daemon died of the full disk"; tail -5 "$out/run1.log"; exit 1; }
-echo "run 1: the disk is full, the daemon runs on"
+echo "run 1: the disk filled up again, the daemon runs on"
 rm "$out/disk/filler"
-for _ in $(seq 200); do
-  grep -q "journal: writing again" "$out/run1.log" && grep -q "outputs: written again" "$out/run1.log" && break; sleep 0.05
-done
+waitfor "journal: writing again" 2
+waitfor "outputs: written again" 2
 sleep 1
 kill -TERM $pid; rc=0; wait $pid || rc=$?
 [ $rc -eq 0 ] || { echo "FAIL: run 1 exited with $rc"; tail -5 "$out/run1.log"; exit 1; }
@@ -56,10 +70,10 @@ import json, re, sys
 status = json.load(open(sys.argv[1]))
 j, o = status["journal"], status["outputs"]
 log1, log2 = open(sys.argv[2]).read(), open(sys.argv[3]).read()
-assert o["write_failures"] >= 1 and o["error"] == "", o
+assert o["write_failures"] >= 2 and o["error"] == "", o
 assert "outputs: written again" in log1, "no recovery of the outputs logged"
 assert status["final"], "status.json is not the final one"
-assert j["write_failures"] >= 1, j
+assert j["write_failures"] >= 2, j
 assert j["records_lost"] == 0 and j["records_pending"] == 0 and j["error"] == "" and not j["stopped"], j
 assert "journal: writing again" in log1 and "nothing lost" in log1, "no recovery logged"
 m = re.search(r"journal: (\d+) measurements restored", log2)

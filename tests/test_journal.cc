@@ -433,6 +433,32 @@ TEST_F(JournalFile, AFullDiskHoldsTheRecordsAndWritesThemOnceItTakesThemAgain) {
   EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u);
 }
 
+TEST_F(JournalFile, ANewJournalOnAFullDiskStartsAndWritesItsHeaderLater) {
+  const auto es = sampleEntries(20, 10);
+  FileSizeLimit disk;
+  JournalLimits lim;
+  lim.retry_period_s = 0.0;
+  disk.set(10);  // not even the header fits
+  {
+    JournalLoad l;
+    JournalWriter w(path_, 3, 99, 1.5e9, &l, lim);  // does not throw
+    EXPECT_TRUE(l.created);
+    EXPECT_NE(w.error().find("cannot write"), std::string::npos) << w.error();
+    EXPECT_FALSE(w.stopped());
+    EXPECT_EQ(fs::file_size(path_), 0u);  // the partial header was cut off
+    for (const auto& e : es) w.append(e);
+    EXPECT_FALSE(w.flush());
+    disk.lift();
+    ASSERT_TRUE(w.flush());
+    EXPECT_EQ(w.recordsWritten(), es.size());
+  }
+  JournalLoad l;
+  JournalWriter w(path_, 3, 99, 1.5e9, &l);
+  EXPECT_FALSE(l.created);
+  ASSERT_EQ(l.entries.size(), es.size());
+  for (std::size_t i = 0; i < es.size(); ++i) expectSame(es[i], l.entries[i]);
+}
+
 TEST_F(JournalFile, WhatExceedsThePendingLimitIsCountedAsLostAndTheRestKept) {
   const auto es = sampleEntries(18, 60);
   FileSizeLimit disk;

@@ -368,6 +368,10 @@ void AgentNode::Impl::openJournal() {
   journal_restored = L.entries.size();
   if (L.created) {
     log->info("journal: new, {}", path);
+    if (!journal->error().empty())
+      log->error("journal: {}; its header and records are held in memory until the disk takes them, trying again "
+                 "every {} s; the fusion goes on",
+                 journal->error(), cfg.journal.retry_period_s);
   } else {
     log->info("journal: {} measurements restored from {}", L.entries.size(), path);
   }
@@ -637,7 +641,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
       log->error("outputs: {}; the fusion goes on, and every output period tries again", output_health.error());
       break;
     case OutputHealth::Change::kRecovered:
-      log->info("outputs: written again, after {} failed rounds", output_health.failures());
+      log->info("outputs: written again ({} failed rounds in all)", output_health.failures());
       break;
     case OutputHealth::Change::kNone:
       break;

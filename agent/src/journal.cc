@@ -385,12 +385,14 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
   }
   fd_ = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
   if (fd_ < 0) throw JournalError(errnoText("journal: cannot open", path));
-  if (load.created) {
-    encodeHeader(buf_, agent, fingerprint, epoch);
-    if (!flush(true)) throw JournalError("journal: " + error_);
-  }
   struct stat st {};
   if (::fstat(fd_, &st) == 0) bytes_ = static_cast<std::uint64_t>(st.st_size);
+  if (load.created) {
+    // On a full disk the header waits in memory with the first records, and
+    // the agent starts all the same; a failed sync stops the journal (throw).
+    encodeHeader(buf_, agent, fingerprint, epoch);
+    if (!flush(true) && stopped_) throw JournalError("journal: " + error_);
+  }
   if (loaded) *loaded = std::move(load);
 }
 
