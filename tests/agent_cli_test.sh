@@ -70,6 +70,7 @@ echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/busy", "rate": 1
 "$agent" --config "$out/busy.json" > "$out/busy.log" 2>&1 & busy=$!
 for _ in $(seq 100); do grep -q "running on DDS domain" "$out/busy.log" && break; sleep 0.1; done
 expect 1 "busy/.covor-agent.lock is held by another covor-agent (pid $busy)" --config "$out/busy.json"
+expect 0 "outputs: $out/busy is in use by covor-agent pid $busy" --config "$out/busy.json" --check
 kill -0 "$busy" 2>/dev/null || { echo "FAIL: the first agent did not run on"; fails=$((fails + 1)); }
 kill -TERM "$busy"; wait "$busy" || { echo "FAIL: the first agent's exit"; fails=$((fails + 1)); }
 # A journal that is refused stays refused: exit 2, as for a configuration
@@ -85,4 +86,11 @@ rmdir "$out/refused/journal.covor"
 sed 's/"agent_id": 2/"agent_id": 1/' "$out/agent2.json" > "$out/agent1.json"
 timeout 60 "$agent" --config "$out/agent1.json" --rate 1000 > /dev/null 2>&1 || true  # agent 1's journal
 expect 2 "belongs to agent 1; move it away" --config "$out/agent2.json"
+# --check says what a start would meet on the disk, and changes nothing.
+expect 2 "belongs to agent 1: a start is refused (exit 2)" --config "$out/agent2.json" --check
+expect 0 "measurements of the mission of epoch .*; a start continues it" --config "$out/agent1.json" --check
+expect 0 "the epoch given is another: a start sets it aside" --config "$out/agent1.json" --check --epoch 1000
+expect 0 "journal .*/fresh/journal.covor: none yet; a start begins a new one" --config "$out/agent1.json" --check --out "$out/fresh"
+[ ! -e "$out/fresh" ] || { echo "FAIL: --check created the output directory"; fails=$((fails + 1)); }
+expect 2 "outputs: $out/in_the_way is not a directory: a start fails (exit 2)" --config "$out/ok.json" --check --out "$out/in_the_way/run"
 [ "$fails" -eq 0 ] || exit 1

@@ -611,6 +611,41 @@ TEST_F(JournalFile, AnOutputFileThatCannotBeWrittenKeepsItsPreviousVersionAndNoT
   EXPECT_TRUE(h.error().empty());
 }
 
+TEST_F(JournalFile, APreviewSaysWhatAStartWouldDoAndChangesNothing) {
+  using O = JournalPreview::Outcome;
+  EXPECT_EQ(previewJournal(path_, 3, 99, 0).outcome, O::kNew);
+  EXPECT_FALSE(fs::exists(path_));
+  const auto es = sampleEntries(21, 12);
+  {
+    JournalWriter w(path_, 3, 99, 1.5e9, nullptr);
+    for (const auto& e : es) w.append(e);
+  }
+  const auto before = bytes();
+  const JournalPreview same = previewJournal(path_, 3, 99, 0);
+  EXPECT_EQ(same.outcome, O::kContinue);
+  EXPECT_NE(same.text.find(std::to_string(es.size()) +
+                           " measurements of the mission of epoch 1500000000.000; a start continues it"),
+            std::string::npos)
+      << same.text;
+  EXPECT_EQ(previewJournal(path_, 3, 99, 1.5e9).outcome, O::kContinue);
+  EXPECT_EQ(previewJournal(path_, 3, 99, 1.6e9).outcome, O::kNewMission);
+  const JournalPreview other_agent = previewJournal(path_, 4, 99, 0);
+  EXPECT_EQ(other_agent.outcome, O::kRefused);
+  EXPECT_NE(other_agent.text.find("belongs to agent 3"), std::string::npos) << other_agent.text;
+  EXPECT_EQ(previewJournal(path_, 3, 98, 0).outcome, O::kRefused);
+  fs::resize_file(path_, before.size() - 3);  // a torn tail: still continued, and said
+  const JournalPreview torn = previewJournal(path_, 3, 99, 0);
+  EXPECT_EQ(torn.outcome, O::kContinue);
+  EXPECT_NE(torn.text.find(std::to_string(es.size() - 1) + " measurements"), std::string::npos) << torn.text;
+  EXPECT_NE(torn.text.find("a cut-off last record"), std::string::npos) << torn.text;
+  EXPECT_EQ(fs::file_size(path_), before.size() - 3);  // nothing changed
+  {
+    std::ofstream f(path_, std::ios::binary | std::ios::trunc);
+    f << "this is not a journal, and it is long enough for a header";
+  }
+  EXPECT_EQ(previewJournal(path_, 3, 99, 0).outcome, O::kRefused);
+}
+
 TEST_F(JournalFile, OneAgentPerOutputDirectory) {
   fs::create_directories(dir_);
   const std::string lock = (dir_ / ".covor-agent.lock").string();
@@ -625,7 +660,13 @@ TEST_F(JournalFile, OneAgentPerOutputDirectory) {
           << why;
     }
   }
+  EXPECT_FALSE(lockHolder(lock).has_value());  // nobody holds it now
   InstanceLock again(lock);  // released with its holder
+  EXPECT_EQ(lockHolder(lock).value_or(""), std::to_string(::getpid()));
+  EXPECT_FALSE(lockHolder((dir_ / "none.lock").string()).has_value());
+  EXPECT_FALSE(unwritableDirProbe((dir_ / "not" / "yet").string()).has_value());
+  EXPECT_FALSE(fs::exists(dir_ / "not"));  // the probe creates nothing
+  EXPECT_TRUE(unwritableDirProbe((dir_ / ".covor-agent.lock" / "sub").string()).has_value());  // a file in the way
   EXPECT_THROW(InstanceLock((dir_ / "no" / "such" / "dir.lock").string()), std::runtime_error);
 }
 

@@ -358,6 +358,23 @@ std::string fusionSettings(const AgentConfig& c) {
   return config::Json{{"graph", config::toJson(c.graph)}, {"solver", config::toJson(c.solver)}}.dump();
 }
 
+std::string journalPath(const AgentConfig& c) {
+  return c.journal.path.empty() ? (std::filesystem::path(c.output_dir) / "journal.covor").string() : c.journal.path;
+}
+
+std::string journalDataTag(const AgentConfig& c) {
+  std::string tag = "odometry=" + c.odometry_source + " " + c.trajectory_path + c.images_kitti + c.video_path +
+                    (c.images_stereo ? " stereo" : "") + " ranging=" + c.ranging_source + " " + c.csv_path;
+  if (c.use_scenario) {
+    tag += " scenario=" + c.gt_path + "|" + c.times_path + "|" + std::to_string(c.scenario.agents) + "|" +
+           std::to_string(c.scenario.seed) + "|" + std::to_string(c.scenario.uwb.rate_hz) + "|" +
+           (c.scenario.monocular ? "mono" : "stereo") + "|" + c.scenario.vo_trajectory;
+    if (const auto off = c.scenario.clock_offset_s.find(c.agent_id); off != c.scenario.clock_offset_s.end())
+      tag += fmt::format("|clock{:+.9g}", off->second);
+  }
+  return tag;
+}
+
 std::string describe(const AgentConfig& c) {
   std::string s = "agent " + std::to_string(c.agent_id) + " on DDS domain " + std::to_string(c.domain_id) + ", ";
   if (!c.dds_config.empty())

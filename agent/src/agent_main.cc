@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <iostream>
 #include <optional>
 #include <thread>
@@ -23,9 +24,12 @@
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/dds_log.h"
 #include "covor/agent/journal.h"
+#include "covor/agent/output_files.h"
+#include "covor/agent/scenario.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/watchdog.h"
 #include "covor/config/json_config.h"
+#include "covor/vo/trajectory_io.h"
 
 namespace {
 // A positive finite number, or nullopt (the caller names the option).
@@ -35,6 +39,45 @@ std::optional<double> positiveNumber(const char* text) {
   const double v = std::strtod(text, &end);
   if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v) || v <= 0) return std::nullopt;
   return v;
+}
+}  // namespace
+
+namespace {
+// What a start would meet on this robot's disk (--check): the output
+// directory, another agent holding it, and the journal. 2 when the start
+// would be refused for good, as for a configuration error.
+int preflight(const covor::agent::AgentConfig& cfg) {
+  namespace agent = covor::agent;
+  int rc = 0;
+  if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
+    std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";
+    rc = 2;
+  } else if (const auto holder = agent::lockHolder((std::filesystem::path(cfg.output_dir) / ".covor-agent.lock").string())) {
+    std::cout << "outputs: " << cfg.output_dir << " is in use by covor-agent pid " << *holder
+              << ": a start is refused while it runs (exit 1)\n";
+  } else {
+    std::cout << "outputs: " << cfg.output_dir << ": this user can write there\n";
+  }
+  if (!cfg.journal.enabled) {
+    std::cout << "journal: off (a restart starts from what its peers and sources send again)\n";
+    return rc;
+  }
+  std::vector<covor::fusion::AgentSetup> setups = cfg.agents;
+  std::vector<covor::fusion::Anchor> anchors = cfg.anchors;
+  if (cfg.use_scenario) {
+    try {
+      const agent::Scenario sc = agent::buildScenario(covor::vo::readAny(cfg.gt_path, cfg.times_path), cfg.scenario);
+      setups = sc.setups;
+      anchors = sc.anchors;
+    } catch (const std::exception& e) {
+      std::cout << "journal: not checked: the scenario cannot be built (" << e.what() << ")\n";
+      return 2;
+    }
+  }
+  const auto fp = agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg));
+  const agent::JournalPreview p = agent::previewJournal(agent::journalPath(cfg), cfg.agent_id, fp, cfg.epoch_unix);
+  std::cout << p.text << "\n";
+  return p.outcome == agent::JournalPreview::Outcome::kRefused ? 2 : rc;
 }
 }  // namespace
 
@@ -103,7 +146,7 @@ int main(int argc, char** argv) {
                                covor::agent::swarmFingerprint(parts), parts.agents, parts.anchors, parts.rate,
                                parts.fusion);
     }
-    return 0;
+    return preflight(cfg);
   }
   auto log = spdlog::stderr_color_mt("a" + std::to_string(cfg.agent_id));
   log->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");

@@ -333,21 +333,8 @@ void AgentNode::Impl::rangingLoop() {
 void AgentNode::Impl::openJournal() {
   if (!cfg.journal.enabled) return;
   // What determines the measurements: a journal of another set-up is refused.
-  // A live camera's device name is not part of it (USB cameras re-enumerate:
-  // /dev/video0 after one boot is /dev/video2 after the next).
-  std::string tag = "odometry=" + cfg.odometry_source + " " + cfg.trajectory_path + cfg.images_kitti +
-                    cfg.video_path + (cfg.images_stereo ? " stereo" : "") + " ranging=" + cfg.ranging_source + " " + cfg.csv_path;
-  if (cfg.use_scenario) {
-    tag += " scenario=" + cfg.gt_path + "|" + cfg.times_path + "|" + std::to_string(cfg.scenario.agents) + "|" +
-           std::to_string(cfg.scenario.seed) + "|" + std::to_string(cfg.scenario.uwb.rate_hz) + "|" +
-           (cfg.scenario.monocular ? "mono" : "stereo") + "|" + cfg.scenario.vo_trajectory;
-    if (const auto off = cfg.scenario.clock_offset_s.find(cfg.agent_id); off != cfg.scenario.clock_offset_s.end())
-      tag += fmt::format("|clock{:+.9g}", off->second);
-  }
-  const std::string path = cfg.journal.path.empty()
-                               ? (std::filesystem::path(cfg.output_dir) / "journal.covor").string()
-                               : cfg.journal.path;
-  const std::uint64_t fp = journalFingerprint(cfg.agent_id, setups, anchors, tag);
+  const std::string path = journalPath(cfg);
+  const std::uint64_t fp = journalFingerprint(cfg.agent_id, setups, anchors, journalDataTag(cfg));
   const auto header = readJournalHeader(path);
   const MissionPlan plan = planMission(header, cfg.epoch_unix, epoch);
   if (plan.set_aside && header->agent == cfg.agent_id && header->fingerprint == fp) {

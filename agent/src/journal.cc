@@ -8,6 +8,7 @@
 #include <array>
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -324,6 +325,38 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
   if (explicit_epoch > 0) return {explicit_epoch, existing && !(existing->epoch == explicit_epoch)};
   if (existing) return {existing->epoch, false};
   return {start_time, false};
+}
+
+JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint,
+                              double explicit_epoch) {
+  using O = JournalPreview::Outcome;
+  std::optional<JournalHeader> h;
+  try {
+    h = readJournalHeader(path);
+  } catch (const JournalError& e) {
+    return {e.kind() == JournalError::Kind::kRefused ? O::kRefused : O::kNew,
+            std::string(e.what()) + (e.kind() == JournalError::Kind::kRefused ? ": a start is refused (exit 2)" : "")};
+  }
+  if (!h) return {O::kNew, "journal " + path + ": none yet; a start begins a new one"};
+  if (h->agent != agent)
+    return {O::kRefused, "journal " + path + " belongs to agent " + std::to_string(h->agent) +
+                             ": a start is refused (exit 2); move it away, or point \"journal/path\" elsewhere"};
+  if (h->fingerprint != fingerprint)
+    return {O::kRefused, "journal " + path +
+                             " belongs to another swarm set-up (agents, anchors, sources or scenario): a start is "
+                             "refused (exit 2); move it away, or point \"journal/path\" elsewhere"};
+  std::ifstream in(path, std::ios::binary);
+  const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const JournalDecode d = decodeJournal(bytes.data(), bytes.size());
+  char epoch[32];
+  std::snprintf(epoch, sizeof epoch, "%.3f", h->epoch);
+  std::string holds = "journal " + path + ": " + std::to_string(d.entries.size()) +
+                      " measurements of the mission of epoch " + epoch;
+  if (d.torn) holds += ", a cut-off last record (dropped at the start)";
+  if (!d.damage.empty()) holds += ", damage after byte " + std::to_string(d.good_bytes) + " (" + d.damage + ")";
+  if (planMission(h, explicit_epoch, 0.0).set_aside)
+    return {O::kNewMission, holds + "; the epoch given is another: a start sets it aside and begins a new mission"};
+  return {O::kContinue, holds + "; a start continues it"};
 }
 
 JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint, double epoch,

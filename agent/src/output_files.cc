@@ -96,6 +96,32 @@ InstanceLock::InstanceLock(const std::string& path) {
   }
 }
 
+std::optional<std::string> unwritableDirProbe(const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::path p = fs::absolute(dir.empty() ? fs::path(".") : fs::path(dir), ec);
+  if (ec) return std::nullopt;
+  while (!fs::exists(p, ec) && p.has_parent_path() && p != p.parent_path()) p = p.parent_path();
+  if (!fs::is_directory(p, ec)) return p.string() + " is not a directory";
+  if (::access(p.c_str(), W_OK | X_OK) != 0) return "cannot write in " + p.string() + ": " + std::strerror(errno);
+  return std::nullopt;
+}
+
+std::optional<std::string> lockHolder(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return std::nullopt;
+  std::optional<std::string> who;
+  if (::flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK) {
+    char buf[32] = {0};
+    const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
+    std::string pid = n > 0 ? std::string(buf, static_cast<std::size_t>(n)) : std::string("?");
+    while (!pid.empty() && (pid.back() == '\n' || pid.back() == ' ')) pid.pop_back();
+    who = pid;
+  }
+  ::close(fd);  // releases a shared lock taken here
+  return who;
+}
+
 InstanceLock::~InstanceLock() {
   if (fd_ >= 0) ::close(fd_);  // releases the lock
 }

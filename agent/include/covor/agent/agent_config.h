@@ -113,6 +113,13 @@ std::string fusionSettings(const AgentConfig& c);
 
 /// What a configuration sets up, in a few lines (covor-agent --check).
 std::string describe(const AgentConfig& c);
+/// Where the journal is (journal/path, or <output_dir>/journal.covor).
+std::string journalPath(const AgentConfig& c);
+/// What determines an agent's measurements beyond the swarm's set-up (its
+/// sources, the scenario): part of the journal's fingerprint. A live camera's
+/// device name is not (USB cameras re-enumerate: /dev/video0 after one boot
+/// is /dev/video2 after the next).
+std::string journalDataTag(const AgentConfig& c);
 
 /// The simulated VO's noise from a "vo" object (keys sigma_rot [3], sigma_trans_frac,
 /// sigma_log_scale, sigma_log_scale_stereo; see docs/vo_model.md); absent keys keep `base`.

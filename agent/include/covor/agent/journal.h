@@ -99,6 +99,16 @@ struct MissionPlan {
 };
 MissionPlan planMission(const std::optional<JournalHeader>& existing, double explicit_epoch, double start_time);
 
+/// What a start would do with the journal at `path` (covor-agent --check):
+/// it reads the file and changes nothing.
+struct JournalPreview {
+  enum class Outcome { kNew, kContinue, kNewMission, kRefused };
+  Outcome outcome = Outcome::kNew;
+  std::string text;  ///< one line for the operator: what the file holds and what a start does
+};
+JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint,
+                              double explicit_epoch);
+
 struct JournalLoad {
   std::vector<JournalEntry> entries;
   bool created = false;            ///< there was no journal: a new one was started

@@ -43,6 +43,16 @@ class InstanceLock {
   int fd_ = -1;
 };
 
+/// As unwritableDir(), without creating anything (covor-agent --check): the
+/// nearest existing ancestor of `dir` must be a directory this user may write
+/// in, on a file system mounted read-write.
+std::optional<std::string> unwritableDirProbe(const std::string& dir);
+
+/// The pid written in the lock file `path` when another process holds the
+/// lock; nullopt when nobody does (or there is no such file). Takes no lock
+/// and creates nothing.
+std::optional<std::string> lockHolder(const std::string& path);
+
 /// Whether the outputs were written, over a run: the first failure and the
 /// first success after failures are what gets logged.
 class OutputHealth {
