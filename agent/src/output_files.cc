@@ -73,17 +73,25 @@ std::optional<std::string> unwritableDir(const std::string& dir) {
   return std::nullopt;
 }
 
+namespace {
+// The pid that a lock's holder wrote into it (empty when there is none).
+std::string pidIn(int fd) {
+  char buf[32] = {0};
+  const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
+  std::string pid = n > 0 ? std::string(buf, static_cast<std::size_t>(n)) : std::string();
+  while (!pid.empty() && (pid.back() == '\n' || pid.back() == ' ')) pid.pop_back();
+  return pid;
+}
+}  // namespace
+
 InstanceLock::InstanceLock(const std::string& path) {
   fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd_ < 0) throw std::runtime_error("cannot open the lock " + path + ": " + std::strerror(errno));
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
     const int e = errno;
-    char held_by[32] = {0};
-    const ssize_t n = ::pread(fd_, held_by, sizeof held_by - 1, 0);
+    const std::string who = pidIn(fd_);
     ::close(fd_);
     fd_ = -1;
-    std::string who = n > 0 ? std::string(held_by, static_cast<std::size_t>(n)) : std::string();
-    while (!who.empty() && (who.back() == '\n' || who.back() == ' ')) who.pop_back();
     if (e == EWOULDBLOCK)
       throw std::runtime_error(path + " is held by another covor-agent" + (who.empty() ? "" : " (pid " + who + ")") +
                                ": one agent per output directory and journal");
@@ -112,11 +120,8 @@ std::optional<std::string> lockHolder(const std::string& path) {
   if (fd < 0) return std::nullopt;
   std::optional<std::string> who;
   if (::flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK) {
-    char buf[32] = {0};
-    const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
-    std::string pid = n > 0 ? std::string(buf, static_cast<std::size_t>(n)) : std::string("?");
-    while (!pid.empty() && (pid.back() == '\n' || pid.back() == ' ')) pid.pop_back();
-    who = pid;
+    const std::string pid = pidIn(fd);
+    who = pid.empty() ? "?" : pid;
   }
   ::close(fd);  // releases a shared lock taken here
   return who;
