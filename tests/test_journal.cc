@@ -218,6 +218,16 @@ class JournalFile : public ::testing::Test {
     std::ifstream in(path_, std::ios::binary);
     return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
   }
+  // Opens the journal again, as a restart does, and expects exactly `es` in
+  // their order, with nothing torn or damaged.
+  void expectJournalHolds(const std::vector<JournalEntry>& es) const {
+    JournalLoad l;
+    JournalWriter w(path_, 3, 99, 1.5e9, &l);
+    EXPECT_FALSE(l.created);
+    ASSERT_EQ(l.entries.size(), es.size());
+    for (std::size_t i = 0; i < es.size(); ++i) expectSame(es[i], l.entries[i]);
+    EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u);
+  }
   fs::path dir_;
   std::string path_;
 };
@@ -240,11 +250,7 @@ TEST_F(JournalFile, RestartRestoresEverythingAndAppends) {
     ASSERT_EQ(l.entries.size(), 20u);
     for (std::size_t i = 20; i < es.size(); ++i) w.append(es[i]);
   }  // the destructor flushes
-  JournalLoad l;
-  JournalWriter w(path_, 3, 99, 1.5e9, &l);
-  ASSERT_EQ(l.entries.size(), es.size());
-  for (std::size_t i = 0; i < es.size(); ++i) expectSame(es[i], l.entries[i]);
-  EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u);
+  expectJournalHolds(es);
 }
 
 TEST_F(JournalFile, ATornTailIsDroppedAndTheJournalGoesOn) {
@@ -390,11 +396,18 @@ class FileSizeLimit {
   void (*old_handler_)(int);
 };
 
+// A failing disk tried again at every flush (the tests need no waiting).
+JournalLimits retryingAtOnce(std::size_t max_pending_bytes = JournalLimits{}.max_pending_bytes) {
+  JournalLimits lim;
+  lim.retry_period_s = 0.0;
+  lim.max_pending_bytes = max_pending_bytes;
+  return lim;
+}
+
 TEST_F(JournalFile, AFullDiskHoldsTheRecordsAndWritesThemOnceItTakesThemAgain) {
   const auto es = sampleEntries(17, 60);
   FileSizeLimit disk;
-  JournalLimits lim;
-  lim.retry_period_s = 0.0;
+  const JournalLimits lim = retryingAtOnce();
   JournalWriter w(path_, 3, 99, 1.5e9, nullptr, lim);
   disk.set(4096);
   bool failed = false;
@@ -426,18 +439,13 @@ TEST_F(JournalFile, AFullDiskHoldsTheRecordsAndWritesThemOnceItTakesThemAgain) {
   EXPECT_EQ(w.recordsPending(), 0u);
   EXPECT_EQ(w.recordsWritten(), es.size());
   EXPECT_EQ(w.recordsLost(), 0u);
-  JournalLoad l;
-  JournalWriter again(path_, 3, 99, 1.5e9, &l);
-  ASSERT_EQ(l.entries.size(), es.size());
-  for (std::size_t i = 0; i < es.size(); ++i) expectSame(es[i], l.entries[i]);
-  EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u);
+  expectJournalHolds(es);
 }
 
 TEST_F(JournalFile, ANewJournalOnAFullDiskStartsAndWritesItsHeaderLater) {
   const auto es = sampleEntries(20, 10);
   FileSizeLimit disk;
-  JournalLimits lim;
-  lim.retry_period_s = 0.0;
+  const JournalLimits lim = retryingAtOnce();
   disk.set(10);  // not even the header fits
   {
     JournalLoad l;
@@ -452,19 +460,13 @@ TEST_F(JournalFile, ANewJournalOnAFullDiskStartsAndWritesItsHeaderLater) {
     ASSERT_TRUE(w.flush());
     EXPECT_EQ(w.recordsWritten(), es.size());
   }
-  JournalLoad l;
-  JournalWriter w(path_, 3, 99, 1.5e9, &l);
-  EXPECT_FALSE(l.created);
-  ASSERT_EQ(l.entries.size(), es.size());
-  for (std::size_t i = 0; i < es.size(); ++i) expectSame(es[i], l.entries[i]);
+  expectJournalHolds(es);
 }
 
 TEST_F(JournalFile, WhatExceedsThePendingLimitIsCountedAsLostAndTheRestKept) {
   const auto es = sampleEntries(18, 60);
   FileSizeLimit disk;
-  JournalLimits lim;
-  lim.retry_period_s = 0.0;
-  lim.max_pending_bytes = 3000;
+  const JournalLimits lim = retryingAtOnce(3000);
   std::uint64_t written = 0;
   {
     JournalWriter w(path_, 3, 99, 1.5e9, nullptr, lim);
