@@ -66,6 +66,15 @@ sleep 12
 status=$(prop StatusText)
 [ -n "$status" ] && [ "$status" != starting ]
 check $? "the agent reports its state to systemd (STATUS=$status)"
+# One agent per state directory: a second one by hand is refused, naming the
+# unit's pid, and covor-agent --check says who holds it.
+pid=$(prop MainPID)
+second=$(covor-agent --config "$etc/agent.json" 2>&1); rc=$?
+[ "$rc" -eq 1 ] && grep -q "held by another covor-agent (pid $pid)" <<< "$second"
+check $? "a second agent on the unit's directory is refused (exit $rc), naming the unit's pid $pid"
+preview=$(covor-agent --config "$etc/agent.json" --check 2>&1)
+grep -q "in use by covor-agent pid $pid" <<< "$preview"
+check $? "covor-agent --check says so: $(grep '^outputs:' <<< "$preview")"
 
 # 2. A crash: kill -9. systemd restarts it, and it starts from its journal.
 pid=$(prop MainPID)
