@@ -74,7 +74,7 @@ second=$(covor-agent --config "$etc/agent.json" 2>&1); rc=$?
 check $? "a second agent on the unit's directory is refused (exit $rc), naming the unit's pid $pid"
 preview=$(covor-agent --config "$etc/agent.json" --check 2>&1)
 grep -q "in use by covor-agent pid $pid" <<< "$preview"
-check $? "covor-agent --check says so: $(grep '^outputs:' <<< "$preview")"
+check $? "covor-agent --check says so: $(grep 'in use by' <<< "$preview")"
 
 # 2. A crash: kill -9. systemd restarts it, and it starts from its journal.
 pid=$(prop MainPID)
