@@ -8,7 +8,8 @@
 # mid-mission: the journal cuts a partial record back and holds what follows,
 # status.json and the trajectories keep their last versions. A file is
 # deleted again, both write again, and run 1 ends (SIGTERM) with exit 0. Run 2 must restore every
-# measurement run 1 took, from a clean journal.
+# measurement run 1 took, from a clean journal. Run 3 ends on a full disk:
+# exit 1, and the last status.json is still whole.
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/full_disk_test"; rm -rf "$out"; mkdir -p "$out/disk"
@@ -64,6 +65,19 @@ grep "journal:\|outputs:" "$out/run1.log" | sed "s/^/  run 1: /"
 for _ in $(seq 200); do grep -q "graph restored" "$out/run2.log" && break; sleep 0.05; done
 kill -TERM $pid; wait $pid
 grep "journal:" "$out/run2.log" | head -3 | sed "s/^/  run 2: /"
+
+# Run 3 ends with the disk full: its final outputs cannot be written, so it
+# says so and exits with 1 (a unit then restarts it), and its status.json is
+# the last whole one, not a cut-off file.
+dd if=/dev/zero of="$out/disk/filler" bs=1k count=2048 status=none 2>/dev/null || true
+"$agent" --config "$out/agent.json" > "$out/run3.log" 2>&1 & pid=$!
+for _ in $(seq 200); do grep -q "graph restored" "$out/run3.log" && break; sleep 0.05; done
+kill -TERM $pid; rc=0; wait $pid || rc=$?
+[ $rc -eq 1 ] && grep -q "the final outputs could not be written" "$out/run3.log" ||
+  { echo "FAIL: run 3 on a full disk exited with $rc"; tail -5 "$out/run3.log"; exit 1; }
+/usr/bin/python3 -c "import json, sys; json.load(open(sys.argv[1]))" "$out/disk/agent/status.json" ||
+  { echo "FAIL: status.json was cut off"; exit 1; }
+echo "run 3: ended on a full disk with exit 1, its last status.json whole"
 '
 /usr/bin/python3 - "$out/status1.json" "$out/run1.log" "$out/run2.log" <<'PY' || { tail -5 "$out"/run*.log; exit 1; }
 import json, re, sys
