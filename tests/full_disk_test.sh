@@ -22,6 +22,26 @@ cat > "$out/agent.json" <<JSON
  "output_period_s": 0.5, "journal": {"retry_period_s": 0.2}, $scenario}
 JSON
 export COVOR_TEST_OUT="$out" COVOR_AGENT="$build/agent/covor-agent"
+# What systemd would see of run 1: its STATUS= lines (as sigterm_test.sh does).
+/usr/bin/python3 - "$out/notify.sock" > "$out/notify.txt" <<'PY' &
+import socket, sys, time
+s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+s.bind(sys.argv[1])
+s.settimeout(0.5)
+end = time.time() + 60
+while time.time() < end:
+    try:
+        msg = s.recv(4096).decode()
+    except socket.timeout:
+        continue
+    for line in msg.splitlines():
+        if line.startswith("STATUS="):
+            print(line, flush=True)
+    if "STOPPING=1" in msg:
+        break
+PY
+listener=$!
+for _ in $(seq 50); do [ -S "$out/notify.sock" ] && break; sleep 0.1; done
 # Everything that needs the tmpfs runs in the namespace; it goes with it.
 unshare -m --propagation private bash -euo pipefail -c '
 out="$COVOR_TEST_OUT"; agent="$COVOR_AGENT"
@@ -35,7 +55,7 @@ waitfor() {  # waitfor PATTERN N: until the log holds N lines that match
 # Phase 1: the disk is full when the agent starts.
 dd if=/dev/zero of="$out/disk/filler" bs=1k count=2048 status=none 2>/dev/null || true
 df -k "$out/disk" | tail -1
-"$agent" --config "$out/agent.json" > "$out/run1.log" 2>&1 & pid=$!
+NOTIFY_SOCKET="$out/notify.sock" "$agent" --config "$out/agent.json" > "$out/run1.log" 2>&1 & pid=$!
 waitfor "its header and records are held in memory" 1
 waitfor "\[error\] outputs:" 1
 sleep 1
@@ -79,6 +99,10 @@ kill -TERM $pid; rc=0; wait $pid || rc=$?
   { echo "FAIL: status.json was cut off"; exit 1; }
 echo "run 3: ended on a full disk with exit 1, its last status.json whole"
 '
+wait $listener || true
+grep -q "; journal disk failing" "$out/notify.txt" && grep -q "; outputs disk failing" "$out/notify.txt" ||
+  { echo "FAIL: the STATUS= line never named the failing disk"; sort -u "$out/notify.txt" | head; exit 1; }
+echo "STATUS= said: $(grep -m1 "disk failing" "$out/notify.txt")"
 /usr/bin/python3 - "$out/status1.json" "$out/run1.log" "$out/run2.log" <<'PY' || { tail -5 "$out"/run*.log; exit 1; }
 import json, re, sys
 status = json.load(open(sys.argv[1]))
