@@ -23,23 +23,7 @@ cat > "$out/agent.json" <<JSON
 JSON
 export COVOR_TEST_OUT="$out" COVOR_AGENT="$build/agent/covor-agent"
 # What systemd would see of run 1: its STATUS= lines (as sigterm_test.sh does).
-/usr/bin/python3 - "$out/notify.sock" > "$out/notify.txt" <<'PY' &
-import socket, sys, time
-s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-s.bind(sys.argv[1])
-s.settimeout(0.5)
-end = time.time() + 60
-while time.time() < end:
-    try:
-        msg = s.recv(4096).decode()
-    except socket.timeout:
-        continue
-    for line in msg.splitlines():
-        if line.startswith("STATUS="):
-            print(line, flush=True)
-    if "STOPPING=1" in msg:
-        break
-PY
+/usr/bin/python3 "$root/tests/notify_listen.py" "$out/notify.sock" 60 > "$out/notify.txt" &
 listener=$!
 for _ in $(seq 50); do [ -S "$out/notify.sock" ] && break; sleep 0.1; done
 # Everything that needs the tmpfs runs in the namespace; it goes with it.

@@ -81,22 +81,7 @@ cat > "$out/agent.json" <<JSON
  "scenario": {"gt": "$root/data/kitti00/00.txt", "times": "$root/data/kitti00/times.txt", "agents": 4, "seed": 1}}
 JSON
 sock="$out/notify.sock"; rm -f "$sock"
-/usr/bin/python3 - "$sock" > "$out/notify.txt" <<'PY' &
-import socket, sys, time
-s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-s.bind(sys.argv[1])
-s.settimeout(0.5)
-end = time.time() + 12
-while time.time() < end:
-    try:
-        msg = s.recv(4096).decode()
-    except socket.timeout:
-        continue
-    for line in msg.splitlines():
-        print(line, flush=True)
-    if "STOPPING=1" in msg:
-        break
-PY
+/usr/bin/python3 "$root/tests/notify_listen.py" "$sock" 12 > "$out/notify.txt" &
 listener=$!
 for _ in $(seq 50); do [ -S "$sock" ] && break; sleep 0.1; done
 NOTIFY_SOCKET="$sock" WATCHDOG_USEC=2000000 "$build/agent/covor-agent" --config "$out/agent.json" > "$out/notify.log" 2>&1 &
