@@ -362,6 +362,10 @@ std::string journalPath(const AgentConfig& c) {
   return c.journal.path.empty() ? (std::filesystem::path(c.output_dir) / "journal.covor").string() : c.journal.path;
 }
 
+std::string outputLockPath(const AgentConfig& c) {
+  return (std::filesystem::path(c.output_dir) / ".covor-agent.lock").string();
+}
+
 std::string journalDataTag(const AgentConfig& c) {
   std::string tag = "odometry=" + c.odometry_source + " " + c.trajectory_path + c.images_kitti + c.video_path +
                     (c.images_stereo ? " stereo" : "") + " ranging=" + c.ranging_source + " " + c.csv_path;

@@ -13,7 +13,6 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
-#include <filesystem>
 #include <iostream>
 #include <optional>
 #include <thread>
@@ -40,9 +39,7 @@ std::optional<double> positiveNumber(const char* text) {
   if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v) || v <= 0) return std::nullopt;
   return v;
 }
-}  // namespace
 
-namespace {
 // What a start would meet on this robot's disk (--check): the output
 // directory, another agent holding it, and the journal. 2 when the start
 // would be refused for good, as for a configuration error.
@@ -52,7 +49,7 @@ int preflight(const covor::agent::AgentConfig& cfg) {
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
     std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";
     rc = 2;
-  } else if (const auto holder = agent::lockHolder((std::filesystem::path(cfg.output_dir) / ".covor-agent.lock").string())) {
+  } else if (const auto holder = agent::lockHolder(agent::outputLockPath(cfg))) {
     std::cout << "outputs: " << cfg.output_dir << " is in use by covor-agent pid " << *holder
               << ": a start is refused while it runs (exit 1)\n";
   } else {

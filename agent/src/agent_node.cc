@@ -781,15 +781,14 @@ void AgentNode::start() {
   // A directory that cannot take the daemon's files for good (read-only, no
   // permission) is a set-up error, which no restart mends.
   const AgentConfig& cfg = impl_->cfg;
+  // One agent per output directory and journal.
   if (const auto why = unwritableDir(cfg.output_dir)) throw config::ConfigError("/output_dir (or --out)", *why);
-  if (cfg.journal.enabled && !cfg.journal.path.empty())
+  impl_->locks.push_back(std::make_unique<InstanceLock>(outputLockPath(cfg)));
+  if (cfg.journal.enabled && !cfg.journal.path.empty()) {  // a journal outside the output directory
     if (const auto why = unwritableDir(std::filesystem::path(cfg.journal.path).parent_path().string()))
       throw config::ConfigError("/journal/path", *why);
-  // One agent per output directory and journal.
-  impl_->locks.push_back(std::make_unique<InstanceLock>(
-      (std::filesystem::path(cfg.output_dir) / ".covor-agent.lock").string()));
-  if (cfg.journal.enabled && !cfg.journal.path.empty())
     impl_->locks.push_back(std::make_unique<InstanceLock>(cfg.journal.path + ".lock"));
+  }
   impl_->setUp();
   impl_->openJournal();  // a journal of another set-up, or an unusable file, throws here
   impl_->openDds();  // a refused configuration or credentials throw here, before any thread runs

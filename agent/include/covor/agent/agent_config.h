@@ -115,6 +115,8 @@ std::string fusionSettings(const AgentConfig& c);
 std::string describe(const AgentConfig& c);
 /// Where the journal is (journal/path, or <output_dir>/journal.covor).
 std::string journalPath(const AgentConfig& c);
+/// The lock that one agent at a time holds on its output directory.
+std::string outputLockPath(const AgentConfig& c);
 /// What determines an agent's measurements beyond the swarm's set-up (its
 /// sources, the scenario): part of the journal's fingerprint. A live camera's
 /// device name is not (USB cameras re-enumerate: /dev/video0 after one boot
