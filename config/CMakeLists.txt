@@ -14,6 +14,6 @@ set(COVOR_AGENT_CONFIG ${CMAKE_CURRENT_SOURCE_DIR}/swarm_sim_agent.json)
 configure_file(covor-agent.service.in ${CMAKE_CURRENT_BINARY_DIR}/test/covor-agent.service @ONLY)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/covor-agent.service DESTINATION lib/systemd/system)
 install(FILES rover.json DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/covor RENAME agent.json)
-install(FILES rover.json swarm_sim_agent.json replay.json uwb_model_lias_mid.json
+install(FILES rover.json rover_vio.json swarm_sim_agent.json replay.json uwb_model_lias_mid.json
         DESTINATION ${CMAKE_INSTALL_DATADIR}/covor/config)
 install(FILES ${PROJECT_SOURCE_DIR}/README.md DESTINATION ${CMAKE_INSTALL_DATADIR}/covor)

@@ -89,7 +89,9 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 134 swarm_8_agents_sparse, 135 AgentNode.RunsTheBuiltInVoOnALiveGStreamerPipeline,
 # 136 full_disk_test.sh, 137 AgentNode.ReadsALiveUwbDeviceOnASerialPort, 138
 # device_probe_test.sh (its configurations; the probe opens no DDS), 139
-# sync_failure_test.sh.
+# sync_failure_test.sh, 180 RosPoseInput.TakesWhatReliableAndBestEffortPublishersSend,
+# 181 (and 182, its pose output) AgentNode.FusesAnotherVosOdometryFromARos2Topic,
+# 183 DeviceProbe.ReadsAnOdometryTopicAndNamesStampsOnAnotherClock.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)
@@ -182,3 +184,6 @@ add_test(NAME agent_device_probe COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/device_prob
 set_tests_properties(agent_device_probe PROPERTIES TIMEOUT 90)
 add_test(NAME agent_pose_echo COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/pose_echo_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_pose_echo PROPERTIES TIMEOUT 90)
+
+covor_test(test_external_odometry test_external_odometry.cc)
+target_link_libraries(test_external_odometry PRIVATE covor::agent)

@@ -43,6 +43,8 @@ expect 0 "is valid" --config "$root/config/rover.json" --check
 expect 0 "network wlan0 (1 peer)" --config "$root/config/rover.json" --check
 expect 0 "pose output /covor/agent_1/pose on domain 0" --config "$root/config/rover.json" --check
 expect 2 "--rate 10: a live camera runs in real time; the rate must be 1" --config "$root/config/rover.json" --check --rate 10
+expect 0 "odometry: ros2 /vio/odometry (nav_msgs/msg/Odometry, domain 0)" --config "$root/config/rover_vio.json" --check
+expect 2 "--rate 10: a live odometry topic runs in real time; the rate must be 1" --config "$root/config/rover_vio.json" --check --rate 10
 expect 0 "swarm: simulated scenario, 4 agents" --config "$out/ok.json" --check
 expect 2 "--rate wants a positive number" --config "$out/ok.json" --check --rate -3
 # The swarm set-up fingerprint that --check prints is what the hellos compare:

@@ -342,6 +342,36 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   // A distortion that folds the image over (no usable undistorted view).
   EXPECT_EQ(cameraError(sized + ", \"distortion\": [-90, 0, 0, 0]"), "/odometry/calibration/distortion");
   EXPECT_EQ(cameraError(sized + ", \"distortion\": [-0.28, 0.08, 0, 0, 0]"), "(no error)");
+  // Another VO's poses on a ROS 2 topic (docs/external_odometry.md).
+  auto ros2Error = [&](const std::string& body, const std::string& top = "") {
+    return errorPath("{\"agent_id\": 1, " + top + scen + ", \"odometry\": {\"source\": \"ros2\"" +
+                     (body.empty() ? "" : ", \"ros2\": {" + body + "}") + "}}");
+  };
+  const std::string topic = "\"topic\": \"/vins_estimator/odometry\"";
+  EXPECT_EQ(ros2Error(""), "/odometry/ros2");
+  EXPECT_EQ(ros2Error("\"type\": \"nav_msgs/msg/Odometry\""), "/odometry/ros2/topic");
+  EXPECT_EQ(ros2Error("\"topic\": \"vins/odometry\""), "/odometry/ros2/topic");  // not absolute
+  EXPECT_EQ(ros2Error("\"topic\": \"/vins/2odom\""), "/odometry/ros2/topic");
+  EXPECT_EQ(ros2Error(topic, "\"rate\": 2, "), "/rate");
+  EXPECT_EQ(ros2Error(topic + ", \"type\": \"nav_msgs/msg/Path\""), "/odometry/ros2/type");
+  EXPECT_EQ(ros2Error(topic + ", \"domain_id\": 233"), "/odometry/ros2/domain_id");
+  EXPECT_EQ(ros2Error(topic + ", \"dds_config\": \"<CycloneDDS/>\""), "/odometry/ros2/dds_config");  // swarm's domain
+  EXPECT_EQ(ros2Error(topic + ", \"camera_in_child\": \"rep103\""), "/odometry/ros2/camera_in_child");
+  EXPECT_EQ(ros2Error(topic + ", \"camera_in_child\": {\"t\": [0, 0, 0], \"q_xyzw\": [0, 0, 0, 2]}"),
+            "/odometry/ros2/camera_in_child/q_xyzw");
+  EXPECT_EQ(ros2Error(topic + ", \"camera_in_child\": {\"t\": [0, 0, 0], \"q_xyzw\": [0, 0, 0, 1], \"scale\": 2}"),
+            "/odometry/ros2/camera_in_child/scale");
+  EXPECT_EQ(ros2Error(topic + ", \"stamp\": \"now\""), "/odometry/ros2/stamp");
+  EXPECT_EQ(ros2Error(topic + ", \"latency_s\": 0.02"), "/odometry/ros2/latency_s");  // only with arrival stamps
+  EXPECT_EQ(ros2Error(topic + ", \"stamp\": \"arrival\", \"latency_s\": 2"), "/odometry/ros2/latency_s");
+  EXPECT_EQ(ros2Error(topic + ", \"max_gap_s\": 0"), "/odometry/ros2/max_gap_s");
+  EXPECT_EQ(ros2Error(topic + ", \"keyframes\": {\"min_distance\": 0.1, \"min_motion\": 0.5}"),
+            "/odometry/ros2/keyframes/min_motion");
+  EXPECT_EQ(ros2Error(topic + ", \"keyframes\": {\"every\": 3}"), "/odometry/ros2/keyframes/every");
+  EXPECT_EQ(ros2Error(topic + ", \"noise\": {\"sigma_rot\": 0}"), "/odometry/ros2/noise/sigma_rot");
+  EXPECT_EQ(ros2Error(topic + ", \"colour\": 1"), "/odometry/ros2/colour");
+  EXPECT_EQ(ros2Error(topic + ", \"camera_in_child\": \"optical\", \"stamp\": \"arrival\", \"latency_s\": 0.03"),
+            "(no error)");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"video\", \"video\": \"/nope.avi\", "
                       "\"calibration\": {" + cal + "}}}"),
             "/odometry/video");

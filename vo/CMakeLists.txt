@@ -2,6 +2,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video cal
 add_library(covor_vo
   src/trajectory_io.cc
   src/simulated_vo.cc
+  src/external_odometry.cc
   src/frame_source.cc
   src/undistorter.cc
   src/live_camera.cc

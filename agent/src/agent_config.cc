@@ -7,6 +7,7 @@
 
 #include "covor/config/json_config.h"
 #include "covor/net/pose_output.h"
+#include "covor/net/ros_odometry.h"
 
 namespace covor::agent {
 
@@ -62,6 +63,77 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
                                 "the lens model folds over inside the image: no usable undistorted view");
   }
   return c;
+}
+
+// "odometry": {"source": "ros2", "ros2": {...}} (docs/external_odometry.md).
+// The swarm's domain and security are parsed already.
+void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
+  n.allowOnly({"topic", "type", "domain_id", "dds_config", "camera_in_child", "stamp", "latency_s",
+               "max_stamp_offset_s", "max_gap_s", "max_speed", "keyframes", "noise"});
+  auto& r = c.ros2;
+  if (!n.has("topic")) throw ConfigError(n.pathOf("topic"), "required key is missing");
+  r.topic = n.string("topic");
+  if (net::rosTopicToDds(r.topic).empty())
+    throw ConfigError(n.pathOf("topic"), "'" + r.topic +
+                                             "' is not an absolute ROS 2 topic name (/name/name...: letters, digits "
+                                             "and '_', no token starting with a digit)");
+  r.type = n.string("type", r.type);
+  if (!net::rosPoseTypeFromName(r.type))
+    throw ConfigError(n.pathOf("type"), "expected \"nav_msgs/msg/Odometry\", \"geometry_msgs/msg/PoseStamped\" or "
+                                        "\"geometry_msgs/msg/PoseWithCovarianceStamped\", got \"" + r.type + "\"");
+  r.domain_id = static_cast<std::uint32_t>(n.integer("domain_id", static_cast<int>(c.domain_id), 0, 232));
+  r.dds_config = n.string("dds_config", "");
+  if (!r.dds_config.empty() && r.domain_id == c.domain_id)
+    throw ConfigError(n.pathOf("dds_config"), "on the swarm's domain (" + std::to_string(c.domain_id) +
+                                                  ") the swarm's DDS configuration holds; give another domain_id");
+  if (c.dds_security.enabled() && r.domain_id == c.domain_id)
+    throw ConfigError(n.pathOf("domain_id"), "must differ from the secure swarm's domain_id (" +
+                                                 std::to_string(c.domain_id) + "): the odometry input is not secured");
+  auto& e = r.odometry;
+  if (n.has("camera_in_child")) {
+    const auto& v = n.json().at("camera_in_child");
+    if (v.is_string() && v.get<std::string>() == "optical")
+      e.S_B_C = vo::opticalInRep103Body();
+    else if (v.is_string() && v.get<std::string>() == "identity")
+      e.S_B_C = fusion::Sim3d();
+    else if (v.is_object())
+      e.S_B_C = parsePose(n.child("camera_in_child"));
+    else
+      throw ConfigError(n.pathOf("camera_in_child"),
+                        "expected \"optical\" (a REP 103 child frame), \"identity\" or {\"t\": [...], \"q_xyzw\": "
+                        "[...]}");
+    if (std::abs(e.S_B_C.logScale()) > 0)
+      throw ConfigError(n.pathOf("camera_in_child") + "/scale", "the camera's pose in the child frame has no scale");
+  }
+  const std::string stamp = n.string("stamp", "header");
+  if (stamp != "header" && stamp != "arrival")
+    throw ConfigError(n.pathOf("stamp"), "expected \"header\" (the message's stamp) or \"arrival\"");
+  r.stamp_on_arrival = stamp == "arrival";
+  r.latency_s = n.number("latency_s", 0.0, 0.0, 1.0);
+  if (n.has("latency_s") && !r.stamp_on_arrival)
+    throw ConfigError(n.pathOf("latency_s"), "only with \"stamp\": \"arrival\" (a header's stamp is the pose's own)");
+  e.max_stamp_offset_s = n.number("max_stamp_offset_s", 1.0, 0.0, 1e6);
+  e.max_gap_s = n.number("max_gap_s", e.max_gap_s, 0.01, 3600);
+  e.max_speed = n.number("max_speed", e.max_speed, 0.0, 1e6);
+  {
+    const Node k = n.child("keyframes");
+    k.allowOnly({"min_distance", "min_rotation_deg", "max_interval_s", "min_motion"});
+    e.keyframes.min_distance = k.number("min_distance", e.keyframes.min_distance, 1e-6, 1e6);
+    e.keyframes.min_rotation_deg = k.number("min_rotation_deg", e.keyframes.min_rotation_deg, 0.01, 180);
+    e.keyframes.max_interval = k.number("max_interval_s", e.keyframes.max_interval, 0.01, 3600);
+    e.keyframes.min_motion = k.number("min_motion", e.keyframes.min_motion, 0.0, 1e6);
+    if (e.keyframes.min_motion > e.keyframes.min_distance)
+      throw ConfigError(k.pathOf("min_motion"), "must not exceed min_distance");
+  }
+  {
+    const Node v = n.child("noise");
+    v.allowOnly({"sigma_trans_frac", "sigma_rot", "sigma_log_scale", "relink_sigma_log_scale"});
+    e.sigma_trans_frac = v.number("sigma_trans_frac", e.sigma_trans_frac, 1e-6, 10);
+    e.sigma_rot = v.number("sigma_rot", e.sigma_rot, 1e-7, 1);
+    // A monocular VO's scale drifts; a stereo VO or a VIO is metric.
+    e.sigma_log_scale = v.number("sigma_log_scale", monocular ? 0.03 : 0.003, 1e-7, 1);
+    e.relink_sigma_log_scale = v.number("relink_sigma_log_scale", monocular ? 0.7 : 0.05, 1e-7, 10);
+  }
 }
 
 }  // namespace
@@ -196,6 +268,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   if (c.final_solve != "warm" && c.final_solve != "canonical")
     throw ConfigError(root.pathOf("final_solve"), "expected \"warm\" or \"canonical\"");
 
+  bool own_monocular = true;  // this agent's, from the swarm or the scenario
   if (root.has("scenario") == root.has("swarm"))
     throw ConfigError(root.pathOf(""), "exactly one of \"scenario\" (simulation) or \"swarm\" (explicit) is required");
   if (root.has("scenario")) {
@@ -210,6 +283,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
     c.scenario.agents = s.integer("agents", 4, 1, 64);
     c.scenario.seed = static_cast<std::uint64_t>(s.integer("seed", 1, 0, 2147483647));
     c.scenario.monocular = s.boolean("monocular", true);
+    own_monocular = c.scenario.monocular;
     c.scenario.uwb.rate_hz = s.number("uwb_rate_hz", 1.0, 0.01, 100);
     if (s.boolean("anchor", true)) c.scenario.anchors = {defaultAnchor()};
     c.scenario.vo_trajectory = s.string("vo_trajectory", "");
@@ -240,6 +314,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
       }
       const bool mono = a.boolean("monocular", true);
       st.info_prior = fusion::makeInformation(0.01, 1e-3, mono ? 2.0 : 0.01);
+      if (st.id == c.agent_id) own_monocular = mono;
       c.agents.push_back(st);
     }
     if (s.has("anchors")) {
@@ -264,7 +339,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
 
   {
     const Node o = root.child("odometry");
-    o.allowOnly({"source", "trajectory", "kitti", "stereo", "video", "camera", "calibration"});
+    o.allowOnly({"source", "trajectory", "kitti", "stereo", "video", "camera", "calibration", "ros2"});
     c.odometry_source = o.string("source", "simulated");
     if (c.odometry_source == "simulated") {
       if (!c.use_scenario) throw ConfigError(o.pathOf("source"), "\"simulated\" odometry needs a \"scenario\"");
@@ -299,9 +374,14 @@ AgentConfig parseAgentConfig(const std::string& file) {
         throw ConfigError(cam.pathOf("width"), "differs from calibration/width");
       if (c.camera.height > 0 && c.camera.height != c.calibration.height)
         throw ConfigError(cam.pathOf("height"), "differs from calibration/height");
+    } else if (c.odometry_source == "ros2") {
+      if (c.rate != 1.0)
+        throw ConfigError(root.pathOf("rate"), "a live odometry topic runs in real time: rate must be 1");
+      if (!o.has("ros2")) throw ConfigError(o.pathOf("ros2"), "required: {\"topic\": ...}");
+      parseRos2Odometry(o.child("ros2"), c, own_monocular);
     } else {
-      throw ConfigError(o.pathOf("source"), "expected \"simulated\", \"trajectory\", \"images\", \"video\" or "
-                                            "\"camera\", got \"" + c.odometry_source + "\"");
+      throw ConfigError(o.pathOf("source"), "expected \"simulated\", \"trajectory\", \"images\", \"video\", "
+                                            "\"camera\" or \"ros2\", got \"" + c.odometry_source + "\"");
     }
   }
   {
@@ -361,6 +441,15 @@ std::string fusionSettings(const AgentConfig& c) {
   return config::Json{{"graph", config::toJson(c.graph)}, {"solver", config::toJson(c.solver)}}.dump();
 }
 
+std::string ddsXml(const AgentConfig& c) {
+  std::string xml = !c.dds_config.empty() ? c.dds_config
+                    : c.dds_network       ? net::networkConfig(*c.dds_network)
+                                          : net::loopbackConfig(c.dds_participants, c.dds_multicast);
+  if (c.sparse_dds_timing) xml += "," + net::narrowRadioConfig();
+  if (!c.dds_config_extra.empty()) xml += "," + c.dds_config_extra;
+  return xml;
+}
+
 std::string journalPath(const AgentConfig& c) {
   return c.journal.path.empty() ? (std::filesystem::path(c.output_dir) / "journal.covor").string() : c.journal.path;
 }
@@ -405,6 +494,9 @@ std::string describe(const AgentConfig& c) {
   if (c.odometry_source == "video") s += " " + c.video_path;
   if (c.odometry_source == "images") s += " " + c.images_kitti;
   if (c.odometry_source == "trajectory") s += " " + c.trajectory_path;
+  if (c.odometry_source == "ros2")
+    s += " " + c.ros2.topic + " (" + c.ros2.type + ", domain " + std::to_string(c.ros2.domain_id) +
+         (c.ros2.stamp_on_arrival ? ", stamped on arrival" : "") + ")";
   s += "; ranging: " + c.ranging_source;
   if (c.ranging_source == "serial")
     s += " " + c.serial.device + " (" + c.serial.protocol + ", " + std::to_string(c.serial.baud) + " baud" +

@@ -115,8 +115,9 @@ int main(int argc, char** argv) {
                    "           agent catches up from it)\n"
                    "  --rate   swarm time per wall time (overrides the config)\n"
                    "  --check  validate the configuration, say what it sets up, and exit (0: valid, 2: not)\n"
-                   "  --probe  --check, then read the live UWB device and camera for SECONDS and say what\n"
-                   "           they give (1: one of them gave nothing); not while an agent holds them\n";
+                   "  --probe  --check, then read the live UWB device, camera or odometry topic for SECONDS\n"
+                   "           each and say what they give (1: one of them gave nothing); not while an agent\n"
+                   "           holds them\n";
       return 0;
     } else {
       std::fprintf(stderr, "covor-agent: unknown or incomplete option '%s' (see --help)\n", a.c_str());
@@ -136,9 +137,12 @@ int main(int argc, char** argv) {
   }
   if (epoch > 0) cfg.epoch_unix = epoch;
   if (rate > 0) cfg.rate = rate;
-  if (cfg.rate != 1.0 && (cfg.odometry_source == "camera" || cfg.ranging_source == "serial")) {
+  if (cfg.rate != 1.0 &&
+      (cfg.odometry_source == "camera" || cfg.odometry_source == "ros2" || cfg.ranging_source == "serial")) {
     std::fprintf(stderr, "covor-agent: --rate %g: a live %s runs in real time; the rate must be 1\n", cfg.rate,
-                 cfg.odometry_source == "camera" ? "camera" : "UWB device");
+                 cfg.odometry_source == "camera"   ? "camera"
+                 : cfg.odometry_source == "ros2" ? "odometry topic"
+                                                 : "UWB device");
     return 2;
   }
   if (!out.empty()) cfg.output_dir = out;
@@ -166,13 +170,14 @@ int main(int argc, char** argv) {
         return 1;
       }
       bool any = false;
-      for (const auto& r : {covor::agent::probeUwb(cfg, probe), covor::agent::probeCamera(cfg, probe)}) {
+      for (const auto& r : {covor::agent::probeUwb(cfg, probe), covor::agent::probeCamera(cfg, probe),
+                            covor::agent::probeOdometry(cfg, probe)}) {
         if (!r.probed) continue;
         any = true;
         std::cout << r.text;
         if (!r.delivered) rc = std::max(rc, 1);
       }
-      if (!any) std::cout << "probe: no live device configured (a serial UWB device or a camera)\n";
+      if (!any) std::cout << "probe: no live device configured (a serial UWB device, a camera or an odometry topic)\n";
     }
     return rc;
   }

@@ -1,6 +1,7 @@
 #include "covor/agent/agent_node.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -21,8 +22,10 @@
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
 #include "covor/net/pose_output.h"
+#include "covor/net/ros_odometry.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
+#include "covor/vo/external_odometry.h"
 #include "covor/vo/frame_source.h"
 #include "covor/vo/live_camera.h"
 #include "covor/vo/mono_vo.h"
@@ -84,6 +87,19 @@ struct AgentNode::Impl {
   ranging::SourceStats uwb_stats;  ///< guarded by uwb_mutex (a copy of the ranging thread's)
   std::atomic<int> vo_losses{0};
   bool builtInVo() const { return frames || live_cam; }
+  // "ros2" odometry: another VO's poses on a ROS 2 topic (docs/external_odometry.md).
+  std::unique_ptr<net::RosPoseInput> ros_odo;  ///< opened by start(); then the odometry thread's
+  struct RosOdoStats {
+    vo::ExternalOdometryStats ext;
+    std::uint64_t messages = 0;
+    std::uint32_t publishers = 0;
+    std::uint64_t lost = 0;
+    std::optional<double> last_pose_t;  ///< swarm time when the last pose was taken
+  };
+  mutable std::mutex odo_mutex;
+  RosOdoStats odo_stats;  ///< guarded by odo_mutex (a copy of the odometry thread's)
+  /// The live pose is published by the odometry thread at every frame or pose.
+  bool livePose() const { return builtInVo() || ros_odo != nullptr; }
   // Fused pose of the agent's own latest keyframe, for the VO's map update.
   std::mutex fused_mutex;
   std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused_own;  ///< (id, S_G_Ck)
@@ -129,6 +145,7 @@ struct AgentNode::Impl {
   void openJournal();
   void openDds();
   void odometryLoop();
+  void externalOdometryLoop();
   void cameraLoop();
   void rangingLoop();
   void netLoop();
@@ -221,7 +238,110 @@ void AgentNode::Impl::cameraLoop() {
   }
 }
 
+void AgentNode::Impl::externalOdometryLoop() {
+  vo::ExternalOdometry ext(cfg.agent_id, cfg.ros2.odometry);
+  std::map<fusion::KeyframeId, fusion::Sim3d> own_poses = std::move(restored_own_poses);  // S_L_Ck as published
+  if (resume_kf) {
+    ext.resumeAfter(*resume_kf, resume_spacing);
+    log->info("odometry resumes after keyframe {} (t = {:.2f} s)", resume_kf->id, resume_kf->t);
+  }
+  fusion::Sim3d S_G_L;
+  for (const auto& s : setups)
+    if (s.id == cfg.agent_id) S_G_L = s.S_G_L;
+  std::uint64_t messages = 0;
+  std::optional<double> last_pose_t;
+  std::uint32_t publishers = 0;
+  const double started = swarmNow();
+  bool warned_no_publisher = false, warned_silent = false;
+  // Rejections are logged at the first of each reason, then at most every 10 s with a count.
+  std::array<std::uint64_t, static_cast<int>(vo::PoseReject::kCount)> logged{};
+  double next_reject_log = -1e300;
+  while (!stop.load()) {
+    const auto poses = ros_odo->take(0.1);
+    const double now = swarmNow();
+    for (const auto& m : poses) {
+      ++messages;
+      vo::PoseReading r;
+      r.t_received = now;
+      r.t = cfg.ros2.stamp_on_arrival ? now - cfg.ros2.latency_s : (m.stamp_s - epoch) * cfg.rate;
+      r.p_O_B = m.p;
+      r.q_O_B_xyzw = m.q_xyzw;
+      r.frame_id = m.frame_id;
+      r.child_frame_id = m.child_frame_id;
+      const auto out = ext.process(r);
+      if (out.rejected) {
+        const int k = static_cast<int>(*out.rejected);
+        const auto& rejected = ext.stats().rejected;
+        if (logged[static_cast<std::size_t>(k)] == 0 || now >= next_reject_log) {
+          log->warn("odometry: pose rejected ({}): stamp {:.3f} s{}, frames '{}' -> '{}'; {} rejected so far",
+                    vo::toString(*out.rejected), r.t,
+                    std::isfinite(r.t) ? fmt::format(" ({:+.3f} s from its arrival)", r.t - now) : std::string(),
+                    r.frame_id, r.child_frame_id, ext.stats().rejectedTotal());
+          next_reject_log = now + 10.0;
+          logged = rejected;
+        }
+        continue;
+      }
+      last_pose_t = now;
+      if (warned_silent) {
+        log->info("odometry: poses again on {}", cfg.ros2.topic);
+        warned_silent = false;
+      }
+      if (out.relinked)
+        log->warn("odometry: {} on {}; a new segment, re-linked to keyframe {}", out.relink_reason, cfg.ros2.topic,
+                  out.keyframe ? out.keyframe->id - 1 : 0);
+      if (out.keyframe) {
+        own_poses[out.keyframe->id] = out.keyframe->S_L_Ck;
+        fusion_q.push({*out.keyframe, true, cfg.agent_id});
+        net_q.push(*out.keyframe);
+      }
+      // The live pose, continued from the fused estimate of the last keyframe
+      // that the fusion has solved (the local map update).
+      std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused;
+      std::optional<fusion::Mat7> cov;
+      {
+        std::lock_guard<std::mutex> lk(fused_mutex);
+        fused = fused_own;
+        cov = own_cov;
+      }
+      fusion::Sim3d S_G_C = S_G_L * out.S_L_C;
+      if (fused && own_poses.count(fused->first))
+        S_G_C = fused->second * own_poses.at(fused->first).inverse() * out.S_L_C;
+      {
+        std::lock_guard<std::mutex> lk(fused_mutex);
+        live_S_G_C = S_G_C;
+      }
+      if (pose_out && cov && fused) pose_q.pushLatest({epoch + r.t, S_G_C, fusion::poseCovariance(S_G_C, *cov)});
+    }
+    const std::uint32_t pubs = ros_odo->publishers();
+    if (pubs != publishers)
+      log->info("odometry: {} publisher{} of {} on {}", pubs, pubs == 1 ? "" : "s", cfg.ros2.type, cfg.ros2.topic);
+    publishers = pubs;
+    if (pubs == 0 && !warned_no_publisher && now - started > 5.0) {
+      log->warn("odometry: no publisher of {} on {} (DDS topic {}, domain {}) after 5 s", cfg.ros2.type,
+                cfg.ros2.topic, ros_odo->ddsTopic(), cfg.ros2.domain_id);
+      warned_no_publisher = true;
+    }
+    const double silent_after = std::max(2.0, cfg.ros2.odometry.max_gap_s);
+    if (last_pose_t && !warned_silent && now - *last_pose_t > silent_after) {
+      log->warn("odometry: no pose on {} for {:.1f} s", cfg.ros2.topic, now - *last_pose_t);
+      warned_silent = true;
+    }
+    std::lock_guard<std::mutex> lk(odo_mutex);
+    odo_stats.ext = ext.stats();
+    odo_stats.messages = messages;
+    odo_stats.publishers = publishers;
+    odo_stats.lost = ros_odo->lost();
+    odo_stats.last_pose_t = last_pose_t;
+  }
+  odo_done = true;
+}
+
 void AgentNode::Impl::odometryLoop() {
+  if (ros_odo) {
+    externalOdometryLoop();
+    return;
+  }
   if (builtInVo()) {
     // The built-in VO: on an image folder or a video, paced by the frame
     // times; on a live camera, on frames stamped by the mission clock.
@@ -391,21 +511,14 @@ void AgentNode::Impl::openJournal() {
 }
 
 void AgentNode::Impl::openDds() {
-  const std::string base = !cfg.dds_config.empty() ? cfg.dds_config
-                           : cfg.dds_network       ? net::networkConfig(*cfg.dds_network)
-                                                   : net::loopbackConfig(cfg.dds_participants, cfg.dds_multicast);
   // Cyclone merges a comma-separated list of configurations, later ones
   // winning: a narrow radio's timing, then the user's fragment.
-  std::string xml = base;
+  const std::string xml = ddsXml(cfg);
   if (cfg.sparse_dds_timing) {
-    xml += "," + net::narrowRadioConfig();
     log->info("DDS's sparse timing{}: heartbeats every 4 s, NACKs after 1 s, repeated acknowledgements held 2 s",
               cfg.radio_kbit_s > 0 ? fmt::format(" for a narrow radio ({} kbit/s)", cfg.radio_kbit_s) : "");
   }
-  if (!cfg.dds_config_extra.empty()) {
-    xml += "," + cfg.dds_config_extra;
-    log->info("DDS configuration extended by dds_config_extra");
-  }
+  if (!cfg.dds_config_extra.empty()) log->info("DDS configuration extended by dds_config_extra");
   if (cfg.dds_network)
     log->info("DDS on {} ({})", cfg.dds_network->interface,
               cfg.dds_network->multicast
@@ -433,6 +546,14 @@ void AgentNode::Impl::openDds() {
                                                  cfg.pose_output.topic, cfg.pose_output.frame_id);
     log->info("pose output: {} (DDS topic {}, domain {}, frame '{}')", cfg.pose_output.topic, pose_out->ddsTopic(),
               cfg.pose_output.domain_id, cfg.pose_output.frame_id);
+  }
+  if (cfg.odometry_source == "ros2") {
+    ros_odo = std::make_unique<net::RosPoseInput>(cfg.ros2.domain_id, cfg.ros2.dds_config.empty() ? xml : cfg.ros2.dds_config,
+                                                  cfg.ros2.topic, *net::rosPoseTypeFromName(cfg.ros2.type));
+    log->info("odometry: {} on {} (DDS topic {}, domain {}), stamped {}", cfg.ros2.type, cfg.ros2.topic,
+              ros_odo->ddsTopic(), cfg.ros2.domain_id,
+              cfg.ros2.stamp_on_arrival ? fmt::format("on arrival less {:g} s", cfg.ros2.latency_s)
+                                        : std::string("by the header"));
   }
 }
 
@@ -584,6 +705,26 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   } else if (frames) {
     j["vo"] = {{"tracking_losses", vo_losses.load()}};
   }
+  if (ros_odo) {
+    std::lock_guard<std::mutex> lk(odo_mutex);
+    const auto& os = odo_stats;
+    nlohmann::json rj;
+    for (int k = 0; k < static_cast<int>(vo::PoseReject::kCount); ++k)
+      rj[vo::toString(static_cast<vo::PoseReject>(k))] = os.ext.rejected[static_cast<std::size_t>(k)];
+    j["odometry"] = {{"source", "ros2"},
+                     {"topic", cfg.ros2.topic},
+                     {"type", cfg.ros2.type},
+                     {"dds_topic", ros_odo->ddsTopic()},
+                     {"domain_id", cfg.ros2.domain_id},
+                     {"publishers", os.publishers},
+                     {"messages", os.messages},
+                     {"poses", os.ext.poses},
+                     {"keyframes", os.ext.keyframes},
+                     {"relinks", os.ext.relinks},
+                     {"rejected", rj},
+                     {"lost", os.lost},
+                     {"last_pose_age_s", os.last_pose_t ? nlohmann::json(swarmNow() - *os.last_pose_t) : nlohmann::json()}};
+  }
   if (range_source) {
     std::lock_guard<std::mutex> lk(uwb_mutex);
     const auto& us = uwb_stats;
@@ -716,7 +857,7 @@ void AgentNode::Impl::fusionLoop() {
       std::lock_guard<std::mutex> lk(fused_mutex);
       cov = own_cov;
     }
-    if (!cov || (builtInVo() && !final_pose)) return;
+    if (!cov || (livePose() && !final_pose)) return;
     const auto S = graph.estimate(cfg.agent_id, *last);
     const double t = graph.node(fusion::makeNodeId(cfg.agent_id, *last))->meas.t;
     pose_q.pushLatest({epoch + t, *S, fusion::poseCovariance(*S, *cov)});
@@ -748,7 +889,7 @@ void AgentNode::Impl::fusionLoop() {
     }
     if (new_keyframe) fuse();
     rep.flushJournal(false);
-    if (builtInVo()) {
+    if (livePose()) {
       if (auto last = graph.latest(cfg.agent_id)) {
         std::lock_guard<std::mutex> lk(fused_mutex);
         fused_own = std::make_pair(*last, *graph.estimate(cfg.agent_id, *last));
@@ -905,6 +1046,14 @@ std::string AgentNode::statusLine() const {
   if (st.contains("outputs") && !st["outputs"]["error"].get<std::string>().empty()) s += "; outputs disk failing";
   // A sensor that is not there.
   if (st.contains("camera") && !st["camera"]["connected"].get<bool>()) s += "; camera not connected";
+  if (st.contains("odometry")) {
+    const auto& o = st["odometry"];
+    if (o["publishers"].get<std::uint32_t>() == 0)
+      s += "; no odometry publisher";
+    else if (o["last_pose_age_s"].is_null() ||
+             o["last_pose_age_s"].get<double>() > std::max(2.0, impl_->cfg.ros2.odometry.max_gap_s))
+      s += "; no odometry poses";
+  }
   if (st.contains("uwb") && st["uwb"].contains("connected") && !st["uwb"]["connected"].get<bool>())
     s += "; UWB device not connected";
   // And a peer out of reach (not one that finished and left).

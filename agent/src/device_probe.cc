@@ -10,7 +10,9 @@
 
 #include <spdlog/fmt/fmt.h>
 
+#include "covor/net/ros_odometry.h"
 #include "covor/ranging/serial_source.h"
+#include "covor/vo/external_odometry.h"
 #include "covor/vo/live_camera.h"
 
 namespace covor::agent {
@@ -139,6 +141,93 @@ ProbeReport probeCamera(const AgentConfig& cfg, double seconds) {
                                    {"stamped before an earlier frame", st.rejected_time},
                                    {"failed reads", st.read_failures}});
   if (!rej.empty()) r.text += "camera:   rejected: " + rej + "\n";
+  return r;
+}
+
+ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
+  ProbeReport r;
+  if (cfg.odometry_source != "ros2") return r;
+  r.probed = true;
+  const auto& rc = cfg.ros2;
+  std::unique_ptr<net::RosPoseInput> in;
+  try {
+    in = std::make_unique<net::RosPoseInput>(rc.domain_id, rc.dds_config.empty() ? ddsXml(cfg) : rc.dds_config,
+                                             rc.topic, *net::rosPoseTypeFromName(rc.type));
+  } catch (const std::exception& e) {
+    r.text = fmt::format("odometry: {}: cannot read the topic: {}\n", rc.topic, e.what());
+    return r;
+  }
+  // Stamps are judged against the host clock: swarm time with epoch 0 is
+  // the time since 1970, as the agent's with its epoch.
+  vo::ExternalOdometry ext(cfg.agent_id, rc.odometry);
+  std::set<std::pair<std::string, std::string>> frames;
+  std::vector<double> offsets;  // stamp minus arrival [s]
+  std::size_t messages = 0;
+  std::uint32_t publishers = 0;
+  double first = 0, last = 0, path = 0;
+  std::optional<fusion::Sim3d> prev;
+  const double t0 = steadyNow();
+  while (steadyNow() - t0 < seconds) {
+    for (const auto& m : in->take(0.1)) {
+      const double now = unixNow();
+      vo::PoseReading p;
+      p.t_received = now;
+      p.t = rc.stamp_on_arrival ? now - rc.latency_s : m.stamp_s;
+      p.p_O_B = m.p;
+      p.q_O_B_xyzw = m.q_xyzw;
+      p.frame_id = m.frame_id;
+      p.child_frame_id = m.child_frame_id;
+      if (messages++ == 0) first = now;
+      last = now;
+      frames.insert({m.frame_id, m.child_frame_id});
+      if (std::isfinite(m.stamp_s)) offsets.push_back(m.stamp_s - now);
+      const auto out = ext.process(p);
+      if (out.rejected) continue;
+      if (prev) path += (prev->inverse() * out.S_L_C).translation().norm();
+      prev = out.S_L_C;
+    }
+    publishers = std::max(publishers, in->publishers());
+  }
+  const double took = steadyNow() - t0;
+  const auto& st = ext.stats();
+  r.delivered = st.poses > 0;
+  const std::string name = fmt::format("odometry: {} on {} (DDS topic {}, domain {})", rc.type, rc.topic,
+                                       in->ddsTopic(), rc.domain_id);
+  if (publishers == 0) {
+    r.text = fmt::format("{}: no publisher in {:.1f} s. Is the VO running, on this domain (ROS_DOMAIN_ID {}), "
+                         "publishing this type on this topic (ros2 topic info {})?\n",
+                         name, took, rc.domain_id, rc.topic);
+    return r;
+  }
+  r.text = fmt::format("{}: {} publisher{}; {} messages in {:.1f} s", name, publishers, publishers == 1 ? "" : "s",
+                       messages, took);
+  if (messages > 1 && last > first)
+    r.text += fmt::format(" ({:.1f} a second)", static_cast<double>(messages - 1) / (last - first));
+  r.text += "\n";
+  for (const auto& [f, c] : frames)
+    r.text += fmt::format("odometry:   frames '{}' -> '{}'\n", f, c);
+  if (!offsets.empty()) {
+    std::sort(offsets.begin(), offsets.end());
+    r.text += fmt::format("odometry:   stamps {:+.3f} to {:+.3f} s from their arrival (median {:+.3f} s){}\n",
+                          offsets.front(), offsets.back(), offsets[offsets.size() / 2],
+                          rc.stamp_on_arrival ? "; stamped on arrival, as configured" : "");
+  }
+  r.text += fmt::format("odometry:   {} poses taken, {} keyframes, {:.1f} units of path{}\n", st.poses, st.keyframes,
+                        path, st.relinks ? fmt::format(", {} new segments (gaps or jumps)", st.relinks) : "");
+  const auto n = [&](vo::PoseReject k) { return st.rejected[static_cast<std::size_t>(k)]; };
+  const std::string rej = counts({{"non-finite", n(vo::PoseReject::kNonFinite)},
+                                   {"not a unit quaternion", n(vo::PoseReject::kBadQuaternion)},
+                                   {"out of order", n(vo::PoseReject::kOutOfOrder)},
+                                   {"of another frame", n(vo::PoseReject::kOtherFrame)},
+                                   {"stamped off the host clock", n(vo::PoseReject::kOffClock)}});
+  if (!rej.empty()) r.text += "odometry:   rejected: " + rej + "\n";
+  if (n(vo::PoseReject::kOffClock) > 0 && !rc.stamp_on_arrival)
+    r.text += fmt::format("odometry:   note: the stamps are not on this host's clock (more than {:g} s off): a "
+                          "simulated time (use_sim_time), or another host's unsynchronised clock. Synchronise the "
+                          "clocks, or set \"stamp\": \"arrival\"\n",
+                          rc.odometry.max_stamp_offset_s);
+  if (frames.size() > 1)
+    r.text += "odometry:   note: more than one pair of frames on the topic: only the first one's poses are used\n";
   return r;
 }
 

@@ -85,6 +85,15 @@ Qos::Qos() : q_(dds_create_qos()) {
 
 Qos::Qos(const std::string& partition) : Qos() { dds_qset_partition1(q_, partition.c_str()); }
 
+std::unique_ptr<Qos> Qos::streamReader(int depth) {
+  auto q = std::make_unique<Qos>();
+  dds_qset_reliability(q->q_, DDS_RELIABILITY_BEST_EFFORT, 0);
+  dds_qset_durability(q->q_, DDS_DURABILITY_VOLATILE);
+  dds_qset_history(q->q_, DDS_HISTORY_KEEP_LAST, depth);
+  dds_qset_destination_order(q->q_, DDS_DESTINATIONORDER_BY_RECEPTION_TIMESTAMP);
+  return q;
+}
+
 Qos::~Qos() { dds_delete_qos(q_); }
 
 Participant::Participant(std::uint32_t domain_id, const std::string& xml_config, const SecurityFiles& security)

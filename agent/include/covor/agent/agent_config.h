@@ -12,6 +12,7 @@
 #include "covor/net/dds.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/camera.h"
+#include "covor/vo/external_odometry.h"
 
 namespace covor::agent {
 
@@ -89,13 +90,23 @@ struct AgentConfig {
   std::vector<fusion::AgentSetup> agents;  ///< explicit swarm
   std::vector<fusion::Anchor> anchors;
 
-  std::string odometry_source = "simulated";  ///< simulated | trajectory | images | video | camera
+  std::string odometry_source = "simulated";  ///< simulated | trajectory | images | video | camera | ros2
   std::string trajectory_path;                ///< for "trajectory": KITTI/TUM VO poses of this agent
   std::string images_kitti;                   ///< for "images": a KITTI odometry folder (built-in VO)
   bool images_stereo = false;
   std::string video_path;                     ///< for "video": a video file (built-in VO)
   vo::LiveCameraConfig camera;                ///< for "camera": the device (built-in VO)
   vo::CameraCalibration calibration;          ///< for "video" and "camera"
+  /// For "ros2": another VO or VIO's poses on a ROS 2 topic (docs/external_odometry.md).
+  struct Ros2Odometry {
+    std::string topic;                          ///< absolute ROS 2 name
+    std::string type = "nav_msgs/msg/Odometry";  ///< or geometry_msgs/msg/PoseStamped, ...PoseWithCovarianceStamped
+    std::uint32_t domain_id = 0;                ///< default: the swarm's domain_id
+    std::string dds_config;                     ///< its participant's (another domain only)
+    bool stamp_on_arrival = false;              ///< "stamp": "arrival" instead of "header"
+    double latency_s = 0.0;                     ///< with "arrival": subtracted from the arrival time
+    vo::ExternalOdometryConfig odometry;        ///< keyframes, noise, segments
+  } ros2;
   std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
   std::string csv_path;
   ranging::SerialSourceConfig serial;
@@ -113,6 +124,10 @@ std::string fusionSettings(const AgentConfig& c);
 
 /// What a configuration sets up, in a few lines (covor-agent --check).
 std::string describe(const AgentConfig& c);
+/// The swarm participant's Cyclone configuration: dds_config, or dds_network,
+/// or the loopback default; then DDS's sparse timing if it is on, then
+/// dds_config_extra (Cyclone merges the comma-separated list, later ones winning).
+std::string ddsXml(const AgentConfig& c);
 /// Where the journal is (journal/path, or <output_dir>/journal.covor).
 std::string journalPath(const AgentConfig& c);
 /// The lock that one agent at a time holds on its output directory.

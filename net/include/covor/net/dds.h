@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <stdexcept>
@@ -116,6 +117,10 @@ class Qos {
   /// The same, in one DDS partition (a secure swarm gives each agent its own,
   /// so that its permissions can say where it may publish).
   explicit Qos(const std::string& partition);
+  /// A reader of another program's stream (a ROS 2 topic): best effort,
+  /// volatile, the last `depth` samples kept. It matches reliable and
+  /// best-effort writers alike, as ROS 2's sensor-data profile does.
+  static std::unique_ptr<Qos> streamReader(int depth);
   ~Qos();
   Qos(const Qos&) = delete;
   Qos& operator=(const Qos&) = delete;

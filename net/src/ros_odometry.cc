@@ -1,0 +1,128 @@
+#include "covor/net/ros_odometry.h"
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "covor/net/pose_output.h"
+
+namespace covor::net {
+
+std::optional<RosPoseType> rosPoseTypeFromName(const std::string& name) {
+  for (RosPoseType t : {RosPoseType::kOdometry, RosPoseType::kPoseStamped, RosPoseType::kPoseWithCovarianceStamped}) {
+    std::string full = rosPoseTypeName(t);
+    if (name == full) return t;
+    const auto msg = full.find("/msg/");
+    if (name == full.substr(0, msg) + "/" + full.substr(msg + 5)) return t;
+  }
+  return std::nullopt;
+}
+
+const char* rosPoseTypeName(RosPoseType type) {
+  switch (type) {
+    case RosPoseType::kOdometry: return "nav_msgs/msg/Odometry";
+    case RosPoseType::kPoseStamped: return "geometry_msgs/msg/PoseStamped";
+    case RosPoseType::kPoseWithCovarianceStamped: return "geometry_msgs/msg/PoseWithCovarianceStamped";
+  }
+  return "?";
+}
+
+namespace {
+
+void fromHeader(const std_msgs_msg_dds__Header_& h, RosPose& out) {
+  // builtin_interfaces/Time: nanosec in [0, 1e9).
+  out.stamp_s = h.stamp.nanosec < 1000000000u ? static_cast<double>(h.stamp.sec) + 1e-9 * h.stamp.nanosec
+                                              : std::numeric_limits<double>::quiet_NaN();
+  out.frame_id = h.frame_id ? h.frame_id : "";
+}
+
+void fromPose(const geometry_msgs_msg_dds__Pose_& p, RosPose& out) {
+  out.p = Eigen::Vector3d(p.position.x, p.position.y, p.position.z);
+  out.q_xyzw = Eigen::Vector4d(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w);
+}
+
+std::string ddsTopicOrThrow(const std::string& ros_topic) {
+  const std::string t = rosTopicToDds(ros_topic);
+  if (t.empty()) throw std::invalid_argument("not an absolute ROS 2 topic name: '" + ros_topic + "'");
+  return t;
+}
+
+const dds_topic_descriptor_t* descriptor(RosPoseType type) {
+  switch (type) {
+    case RosPoseType::kOdometry: return &nav_msgs_msg_dds__Odometry__desc;
+    case RosPoseType::kPoseStamped: return &geometry_msgs_msg_dds__PoseStamped__desc;
+    case RosPoseType::kPoseWithCovarianceStamped: return &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc;
+  }
+  return nullptr;
+}
+
+template <typename Msg>
+void takeAll(Reader& r, std::vector<RosPose>& out) {
+  for (;;) {
+    auto loan = r.loan<Msg>(64);
+    for (const Msg* m : loan.samples()) out.push_back(fromRos(*m));
+    if (loan.samples().size() < 64) return;
+  }
+}
+
+}  // namespace
+
+RosPose fromRos(const nav_msgs_msg_dds__Odometry_& m) {
+  RosPose out;
+  fromHeader(m.header, out);
+  fromPose(m.pose.pose, out);
+  out.child_frame_id = m.child_frame_id ? m.child_frame_id : "";
+  return out;
+}
+
+RosPose fromRos(const geometry_msgs_msg_dds__PoseStamped_& m) {
+  RosPose out;
+  fromHeader(m.header, out);
+  fromPose(m.pose, out);
+  return out;
+}
+
+RosPose fromRos(const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m) {
+  RosPose out;
+  fromHeader(m.header, out);
+  fromPose(m.pose.pose, out);
+  return out;
+}
+
+RosPoseInput::RosPoseInput(std::uint32_t domain_id, const std::string& xml_config, const std::string& ros_topic,
+                           RosPoseType type)
+    : type_(type),
+      pp_(domain_id, xml_config),
+      topic_(pp_, descriptor(type), ddsTopicOrThrow(ros_topic)),
+      qos_(Qos::streamReader(100)),
+      reader_(pp_, topic_, *qos_),
+      ws_(pp_) {
+  ws_.attach(reader_);
+}
+
+std::vector<RosPose> RosPoseInput::take(double timeout_s) {
+  std::vector<RosPose> out;
+  ws_.wait(timeout_s);
+  switch (type_) {
+    case RosPoseType::kOdometry: takeAll<nav_msgs_msg_dds__Odometry_>(reader_, out); break;
+    case RosPoseType::kPoseStamped: takeAll<geometry_msgs_msg_dds__PoseStamped_>(reader_, out); break;
+    case RosPoseType::kPoseWithCovarianceStamped:
+      takeAll<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>(reader_, out);
+      break;
+  }
+  return out;
+}
+
+std::uint32_t RosPoseInput::publishers() const {
+  dds_subscription_matched_status_t st{};
+  if (dds_get_subscription_matched_status(reader_.get(), &st) < 0) return 0;
+  return st.current_count;
+}
+
+std::uint64_t RosPoseInput::lost() const {
+  dds_sample_lost_status_t st{};
+  if (dds_get_sample_lost_status(reader_.get(), &st) < 0) return 0;
+  return st.total_count;
+}
+
+}  // namespace covor::net

@@ -1,0 +1,608 @@
+// Another VO or VIO's poses as covor-agent's odometry: the pure keyframing
+// stage (vo::ExternalOdometry) against a known trajectory, its rejections,
+// segments and resume; and the ROS 2 topic input (net::RosPoseInput) over
+// DDS (domain 180); covor-agent on such a topic (domains 181 and 182) and
+// its probe (183).
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/fmt/fmt.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <random>
+#include <thread>
+
+#include "covor/agent/agent_config.h"
+#include "covor/agent/agent_node.h"
+#include "covor/agent/device_probe.h"
+#include "covor/net/dds.h"
+#include "covor/net/ros_odometry.h"
+#include "covor/vo/external_odometry.h"
+#include "file_logger.h"
+#include "synthetic_drive.h"
+
+using namespace covor;
+using fusion::Sim3d;
+
+namespace {
+
+constexpr int kDomain = 180;
+
+// The VIO's world frame O: z up, 30 degrees off G's heading, elsewhere.
+Sim3d bodyStartInO() {
+  return Sim3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.52, Eigen::Vector3d::UnitZ())), Eigen::Vector3d(3, -2, 0.5),
+               0.0);
+}
+
+// The pose readings of a REP 103 body (base_link) whose camera follows
+// `drive` (camera poses in G), in O, scaled by `scale` about O's origin.
+std::vector<vo::PoseReading> readingsOf(const vo::Trajectory& drive, double scale, double t0 = 0.0) {
+  const Sim3d S_B_C = vo::opticalInRep103Body();
+  const Sim3d S_O_G = bodyStartInO() * S_B_C * drive.front().S_W_C.inverse();
+  std::vector<vo::PoseReading> out;
+  for (const auto& p : drive) {
+    const Sim3d S_O_B = S_O_G * p.S_W_C * S_B_C.inverse();
+    vo::PoseReading r;
+    r.t = t0 + p.t;
+    r.t_received = r.t + 0.01;
+    r.p_O_B = scale * S_O_B.translation();
+    const Eigen::Quaterniond q = S_O_B.quat();
+    r.q_O_B_xyzw = Eigen::Vector4d(q.x(), q.y(), q.z(), q.w());
+    r.frame_id = "odom";
+    r.child_frame_id = "base_link";
+    out.push_back(r);
+  }
+  return out;
+}
+
+vo::ExternalOdometryConfig opticalConfig() {
+  vo::ExternalOdometryConfig c;
+  c.S_B_C = vo::opticalInRep103Body();
+  c.max_stamp_offset_s = 1.0;
+  return c;
+}
+
+double translationSigma(const fusion::Mat7& info) { return 1.0 / std::sqrt(info(0, 0)); }
+
+}  // namespace
+
+TEST(ExternalOdometry, TheOpticalRotationTakesARep103BodyToTheCamerasAxes) {
+  const Sim3d S_B_C = vo::opticalInRep103Body();
+  // The camera's forward z is the body's forward x, its right x the body's
+  // -y (y is left), its down y the body's -z (z is up).
+  EXPECT_LT((S_B_C * Eigen::Vector3d(0, 0, 1) - Eigen::Vector3d(1, 0, 0)).norm(), 1e-12);
+  EXPECT_LT((S_B_C * Eigen::Vector3d(1, 0, 0) - Eigen::Vector3d(0, -1, 0)).norm(), 1e-12);
+  EXPECT_LT((S_B_C * Eigen::Vector3d(0, 1, 0) - Eigen::Vector3d(0, 0, -1)).norm(), 1e-12);
+  const Eigen::Quaterniond q = S_B_C.quat();
+  const double sign = q.w() < 0 ? -1.0 : 1.0;  // docs: (x, y, z, w) = (-0.5, 0.5, -0.5, 0.5)
+  EXPECT_NEAR(sign * q.x(), -0.5, 1e-12);
+  EXPECT_NEAR(sign * q.y(), 0.5, 1e-12);
+  EXPECT_NEAR(sign * q.z(), -0.5, 1e-12);
+  EXPECT_NEAR(sign * q.w(), 0.5, 1e-12);
+}
+
+TEST(ExternalOdometry, KeyframesAreTheCamerasPosesInItsStartFrameAtTheVosScale) {
+  const vo::Trajectory drive = test::syntheticDrive(400);  // 200 m at 5 m/s, 10 Hz
+  const double scale = 0.5;
+  const auto readings = readingsOf(drive, scale);
+  vo::ExternalOdometry ext(3, opticalConfig());
+  std::vector<fusion::KeyframeMeasurement> kfs;
+  std::vector<std::size_t> at;
+  for (std::size_t i = 0; i < readings.size(); ++i) {
+    const auto out = ext.process(readings[i]);
+    ASSERT_FALSE(out.rejected) << i;
+    EXPECT_FALSE(out.relinked);
+    // Every pose, keyframe or not, is the camera in L.
+    const Sim3d truth = drive.front().S_W_C.inverse() * drive[i].S_W_C;
+    EXPECT_LT((out.S_L_C.translation() - scale * truth.translation()).norm(), 1e-9) << i;
+    EXPECT_LT(out.S_L_C.quat().angularDistance(truth.quat()), 1e-9) << i;
+    if (out.keyframe) {
+      kfs.push_back(*out.keyframe);
+      at.push_back(i);
+    }
+  }
+  // The policy's keyframes, in VO units: every 2.5 units = 5 m at 5 m/s, i.e. each second.
+  ASSERT_GE(kfs.size(), 38u);
+  EXPECT_EQ(at.front(), 0u);
+  for (std::size_t k = 0; k < kfs.size(); ++k) {
+    EXPECT_EQ(kfs[k].agent, 3u);
+    EXPECT_EQ(kfs[k].id, k);
+    EXPECT_DOUBLE_EQ(kfs[k].t, readings[at[k]].t);
+    if (k == 0) continue;
+    EXPECT_TRUE(vo::isKeyframe(vo::KeyframePolicy{}, kfs[k - 1].S_L_Ck, kfs[k - 1].t, kfs[k].S_L_Ck, kfs[k].t));
+    const double step = (kfs[k - 1].S_L_Ck.inverse() * kfs[k].S_L_Ck).translation().norm();
+    EXPECT_NEAR(translationSigma(kfs[k].info_odom), 0.03 * step, 1e-9);
+    EXPECT_NEAR(1.0 / std::sqrt(kfs[k].info_odom(3, 3)), 1e-3, 1e-12);
+    EXPECT_NEAR(1.0 / std::sqrt(kfs[k].info_odom(6, 6)), 0.03, 1e-12);
+  }
+  EXPECT_EQ(ext.stats().poses, readings.size());
+  EXPECT_EQ(ext.stats().keyframes, kfs.size());
+  EXPECT_EQ(ext.stats().rejectedTotal(), 0u);
+}
+
+TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
+  const vo::Trajectory drive = test::syntheticDrive(200);
+  const auto readings = readingsOf(drive, 1.0);
+  vo::ExternalOdometry clean(1, opticalConfig()), fed(1, opticalConfig());
+  const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  std::array<std::uint64_t, static_cast<int>(vo::PoseReject::kCount)> expected{};
+  auto bad = [&](vo::PoseReading r, vo::PoseReject why) {
+    const auto out = fed.process(r);
+    ASSERT_TRUE(out.rejected);
+    EXPECT_EQ(*out.rejected, why) << vo::toString(why);
+    EXPECT_FALSE(out.keyframe);
+    ++expected[static_cast<std::size_t>(why)];
+  };
+  for (std::size_t i = 0; i < readings.size(); ++i) {
+    const auto a = clean.process(readings[i]);
+    const auto b = fed.process(readings[i]);
+    ASSERT_FALSE(b.rejected) << i;
+    ASSERT_EQ(a.keyframe.has_value(), b.keyframe.has_value()) << i;
+    if (a.keyframe) {
+      EXPECT_EQ(a.keyframe->id, b.keyframe->id);
+      EXPECT_EQ(a.keyframe->S_L_Ck.translation(), b.keyframe->S_L_Ck.translation());
+      EXPECT_EQ(a.keyframe->info_odom, b.keyframe->info_odom);
+    }
+    if (i % 20 != 5) continue;
+    vo::PoseReading r = readings[i];
+    r.t += 0.05;  // between this pose and the next
+    r.t_received = r.t;
+    auto v = r;
+    v.p_O_B.y() = nan;
+    bad(v, vo::PoseReject::kNonFinite);
+    v = r;
+    v.t = inf;
+    bad(v, vo::PoseReject::kNonFinite);
+    v = r;
+    v.t_received = nan;
+    bad(v, vo::PoseReject::kNonFinite);
+    v = r;
+    v.q_O_B_xyzw = Eigen::Vector4d::Zero();
+    bad(v, vo::PoseReject::kBadQuaternion);
+    v = r;
+    v.q_O_B_xyzw *= 1.5;
+    bad(v, vo::PoseReject::kBadQuaternion);
+    bad(readings[i], vo::PoseReject::kOutOfOrder);  // the same again
+    v = readings[i - 1];
+    bad(v, vo::PoseReject::kOutOfOrder);
+    v = r;
+    v.child_frame_id = "imu_link";
+    bad(v, vo::PoseReject::kOtherFrame);
+    v = r;
+    v.frame_id = "map";
+    bad(v, vo::PoseReject::kOtherFrame);
+    v = r;
+    v.t_received = r.t + 3.0;  // a simulated clock, or another host's
+    bad(v, vo::PoseReject::kOffClock);
+  }
+  EXPECT_EQ(fed.stats().rejected, expected);
+  EXPECT_EQ(fed.stats().rejectedTotal(), 100u);
+  EXPECT_EQ(fed.stats().poses, clean.stats().poses);
+  EXPECT_EQ(fed.stats().keyframes, clean.stats().keyframes);
+  // A quaternion a little off unit norm (rounded on the way) is normalised, not rejected.
+  vo::PoseReading r = readings.back();
+  r.t += 0.1;
+  r.t_received = r.t;
+  r.q_O_B_xyzw *= 1.004;
+  EXPECT_FALSE(fed.process(r).rejected);
+}
+
+TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe) {
+  const vo::Trajectory drive = test::syntheticDrive(400);
+  vo::Trajectory first(drive.begin(), drive.begin() + 150), second(drive.begin() + 180, drive.end());
+  // The VO is silent for 3 s, then starts again from its own origin at the
+  // camera's new pose, with another scale.
+  auto readings = readingsOf(first, 0.5);
+  const auto again = readingsOf(second, 0.8, 0.0);  // second's own start is O's origin again
+  readings.insert(readings.end(), again.begin(), again.end());
+  vo::ExternalOdometry ext(1, opticalConfig());
+  std::optional<fusion::KeyframeMeasurement> before, relink, after;
+  int relinks = 0;
+  for (const auto& r : readings) {
+    const auto out = ext.process(r);
+    ASSERT_FALSE(out.rejected);
+    if (out.relinked) {
+      ++relinks;
+      EXPECT_NE(out.relink_reason.find("gap"), std::string::npos) << out.relink_reason;
+      ASSERT_TRUE(out.keyframe) << "the re-link is a keyframe";
+      relink = out.keyframe;
+      // Anchored where the last keyframe was, at identity.
+      EXPECT_LT((out.S_L_C.translation() - before->S_L_Ck.translation()).norm(), 1e-12);
+      continue;
+    }
+    if (out.keyframe && !relink) before = out.keyframe;
+    if (out.keyframe && relink && !after) after = out.keyframe;
+  }
+  EXPECT_EQ(relinks, 1);
+  EXPECT_EQ(ext.stats().relinks, 1u);
+  ASSERT_TRUE(before && relink && after);
+  EXPECT_EQ(relink->id, before->id + 1);
+  EXPECT_EQ(after->id, relink->id + 1);
+  // The re-link says little: the camera moved about 3.3 s x 5 m/s = 8 VO units.
+  const double spacing = 2.5;  // the last keyframe spacing [VO units], the policy's min_distance
+  EXPECT_GE(translationSigma(relink->info_odom), 2.0 * spacing * 3.0);
+  EXPECT_NEAR(1.0 / std::sqrt(relink->info_odom(3, 3)), 0.05, 1e-12);
+  EXPECT_NEAR(1.0 / std::sqrt(relink->info_odom(6, 6)), 0.7, 1e-12);
+  // After it, the relative motions are the new segment's own, at its scale.
+  const Sim3d rel = relink->S_L_Ck.inverse() * after->S_L_Ck;
+  const std::size_t j = static_cast<std::size_t>(std::lround((after->t - 18.0) * 10.0));
+  const Sim3d truth = drive[180].S_W_C.inverse() * drive[180 + j].S_W_C;
+  EXPECT_LT((rel.translation() - 0.8 * truth.translation()).norm(), 1e-9);
+
+  // A jump without a gap re-links only when max_speed says it is one.
+  auto jumpy = readingsOf(first, 1.0);
+  for (std::size_t i = 100; i < jumpy.size(); ++i) jumpy[i].p_O_B += Eigen::Vector3d(40, 0, 0);
+  for (double max_speed : {0.0, 50.0}) {
+    auto cfg = opticalConfig();
+    cfg.max_speed = max_speed;
+    vo::ExternalOdometry e(1, cfg);
+    for (const auto& r : jumpy) e.process(r);
+    EXPECT_EQ(e.stats().relinks, max_speed > 0 ? 1u : 0u) << max_speed;
+  }
+}
+
+TEST(ExternalOdometry, ARestartResumesAfterTheJournalsLastKeyframe) {
+  const vo::Trajectory drive = test::syntheticDrive(100);
+  const auto readings = readingsOf(drive, 1.0, 30.0);  // stamps 30-40 s
+  fusion::KeyframeMeasurement last;
+  last.agent = 1;
+  last.id = 41;
+  last.t = 30.25;
+  last.S_L_Ck = Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(1, 2, 3), 0.0);
+  vo::ExternalOdometry ext(1, opticalConfig());
+  ext.resumeAfter(last, 2.0);
+  std::vector<fusion::KeyframeMeasurement> kfs;
+  for (const auto& r : readings) {
+    const auto out = ext.process(r);
+    EXPECT_EQ(out.rejected.has_value(), r.t <= 30.25) << r.t;
+    EXPECT_FALSE(out.relinked) << "a resume is not a VO restart";
+    if (out.keyframe) kfs.push_back(*out.keyframe);
+  }
+  ASSERT_GE(kfs.size(), 5u);
+  EXPECT_EQ(kfs[0].id, 42u);
+  EXPECT_DOUBLE_EQ(kfs[0].t, 30.3);
+  EXPECT_EQ(kfs[0].S_L_Ck.translation(), last.S_L_Ck.translation());
+  EXPECT_GE(translationSigma(kfs[0].info_odom), 4.0);  // 2 spacings of 2 at least
+  EXPECT_EQ(kfs[1].id, 43u);
+  EXPECT_EQ(ext.stats().rejected[static_cast<int>(vo::PoseReject::kOutOfOrder)], 3u);  // 30.0, 30.1, 30.2
+  EXPECT_EQ(ext.stats().relinks, 0u);
+}
+
+TEST(RosPoseInput, ConvertsRos2MessagesAsTheyAre) {
+  nav_msgs_msg_dds__Odometry_ m{};
+  m.header.stamp.sec = 1765000000;
+  m.header.stamp.nanosec = 250000000;
+  char odom[] = "odom", base[] = "base_link";
+  m.header.frame_id = odom;
+  m.child_frame_id = base;
+  m.pose.pose.position = {1.5, -2.0, 0.25};
+  m.pose.pose.orientation = {0.0, 0.0, 0.6, 0.8};
+  auto p = net::fromRos(m);
+  EXPECT_DOUBLE_EQ(p.stamp_s, 1765000000.25);
+  EXPECT_EQ(p.frame_id, "odom");
+  EXPECT_EQ(p.child_frame_id, "base_link");
+  EXPECT_EQ(p.p, Eigen::Vector3d(1.5, -2.0, 0.25));
+  EXPECT_EQ(p.q_xyzw, Eigen::Vector4d(0.0, 0.0, 0.6, 0.8));
+  m.header.stamp.nanosec = 1000000000;  // not a builtin_interfaces/Time
+  EXPECT_TRUE(std::isnan(net::fromRos(m).stamp_s));
+  m.header.frame_id = nullptr;  // as an empty string
+  m.child_frame_id = nullptr;
+  p = net::fromRos(m);
+  EXPECT_EQ(p.frame_id, "");
+  EXPECT_EQ(p.child_frame_id, "");
+  EXPECT_EQ(net::rosPoseTypeFromName("nav_msgs/Odometry"), net::RosPoseType::kOdometry);
+  EXPECT_EQ(net::rosPoseTypeFromName("geometry_msgs/msg/PoseStamped"), net::RosPoseType::kPoseStamped);
+  EXPECT_EQ(net::rosPoseTypeFromName("geometry_msgs/PoseWithCovarianceStamped"),
+            net::RosPoseType::kPoseWithCovarianceStamped);
+  EXPECT_FALSE(net::rosPoseTypeFromName("nav_msgs/msg/Path"));
+}
+
+TEST(RosPoseInput, TakesWhatReliableAndBestEffortPublishersSend) {
+  std::printf("DDS domain %d\n", kDomain);
+  const std::string xml = net::loopbackConfig(20, false);
+  net::RosPoseInput in(kDomain, xml, "/vio/odometry", net::RosPoseType::kOdometry);
+  EXPECT_EQ(in.ddsTopic(), "rt/vio/odometry");
+  net::Participant pp(kDomain, xml);
+  net::Topic topic(pp, &nav_msgs_msg_dds__Odometry__desc, "rt/vio/odometry");
+  // rclcpp's default publisher (reliable, volatile, keep last 10) and the
+  // sensor-data profile (best effort).
+  std::vector<dds_entity_t> writers;
+  for (auto rel : {DDS_RELIABILITY_RELIABLE, DDS_RELIABILITY_BEST_EFFORT}) {
+    dds_qos_t* q = dds_create_qos();
+    dds_qset_reliability(q, rel, DDS_MSECS(100));
+    dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+    dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 10);
+    writers.push_back(dds_create_writer(pp.get(), topic.get(), q, nullptr));
+    dds_delete_qos(q);
+    ASSERT_GT(writers.back(), 0);
+  }
+  for (int i = 0; i < 100 && in.publishers() < 2; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_EQ(in.publishers(), 2u) << "the reader matches both";
+  // Discovery settles on both sides: wait until a writer sees the reader too.
+  for (dds_entity_t w : writers)
+    for (int i = 0; i < 100; ++i) {
+      dds_publication_matched_status_t st{};
+      dds_get_publication_matched_status(w, &st);
+      if (st.current_count > 0) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  char odom[] = "odom", base[] = "base_link";
+  for (int i = 0; i < 20; ++i) {
+    nav_msgs_msg_dds__Odometry_ m{};
+    m.header.stamp.sec = 100 + i;
+    m.header.stamp.nanosec = 5;
+    m.header.frame_id = odom;
+    m.child_frame_id = base;
+    m.pose.pose.position = {static_cast<double>(i), 0.5, -0.5};
+    m.pose.pose.orientation = {0, 0, 0, 1};
+    ASSERT_EQ(dds_write(writers[static_cast<std::size_t>(i % 2)], &m), DDS_RETCODE_OK);
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::vector<net::RosPose> got;
+  for (int i = 0; i < 50 && got.size() < 20; ++i) {
+    const auto more = in.take(0.1);
+    got.insert(got.end(), more.begin(), more.end());
+  }
+  ASSERT_EQ(got.size(), 20u);
+  for (int i = 0; i < 20; ++i) {
+    const auto& p = got[static_cast<std::size_t>(i)];
+    EXPECT_DOUBLE_EQ(p.stamp_s, 100 + i + 5e-9);
+    EXPECT_EQ(p.p.x(), i);
+    EXPECT_EQ(p.frame_id, "odom");
+    EXPECT_EQ(p.child_frame_id, "base_link");
+  }
+  EXPECT_TRUE(in.take(0.05).empty());
+  for (dds_entity_t w : writers) dds_delete(w);
+  // A topic name that is not ROS 2's.
+  EXPECT_THROW(net::RosPoseInput(kDomain, xml, "vio/odometry", net::RosPoseType::kOdometry), std::invalid_argument);
+}
+
+namespace {
+
+constexpr int kAgentDomain = 181;
+
+double unixNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// The robot's camera at mission time t [s], in G: a gentle S-curve at 4 m/s,
+// heading along the path.
+Sim3d cameraInG(double t) {
+  const Eigen::Vector3d p(8.0 * std::sin(0.1 * t), 0.0, 4.0 * t);
+  // Turning right (towards x) is a rotation about the down axis y.
+  const double heading = std::atan2(0.8 * std::cos(0.1 * t), 4.0);  // dx/dt over dz/dt
+  return Sim3d(Eigen::Quaterniond(Eigen::AngleAxisd(heading, Eigen::Vector3d::UnitY())), p, 0.0);
+}
+
+// A VIO's nav_msgs/msg/Odometry publisher, with rclcpp's default QoS
+// (reliable, volatile, keep last 10).
+class OdometryPublisher {
+ public:
+  explicit OdometryPublisher(int domain, const std::string& dds_topic = "rt/vio/odometry")
+      : pp_(static_cast<std::uint32_t>(domain), net::loopbackConfig(20, false)),
+        topic_(pp_, &nav_msgs_msg_dds__Odometry__desc, dds_topic) {
+    dds_qos_t* q = dds_create_qos();
+    dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
+    dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+    dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 10);
+    w_ = dds_create_writer(pp_.get(), topic_.get(), q, nullptr);
+    dds_delete_qos(q);
+  }
+  ~OdometryPublisher() {
+    if (w_ > 0) dds_delete(w_);
+  }
+  bool ok() const { return w_ > 0; }
+  /// The body at `stamp` [s since 1970]; false when DDS refused the write.
+  bool publish(double stamp, const Eigen::Vector3d& p, const Eigen::Quaterniond& q, std::string frame = "odom",
+               std::string child = "base_link") {
+    nav_msgs_msg_dds__Odometry_ m{};
+    const double sec = std::floor(stamp);
+    m.header.stamp.sec = static_cast<std::int32_t>(sec);
+    m.header.stamp.nanosec = static_cast<std::uint32_t>(std::min(999999999.0, std::round((stamp - sec) * 1e9)));
+    m.header.frame_id = frame.data();
+    m.child_frame_id = child.data();
+    m.pose.pose.position = {p.x(), p.y(), p.z()};
+    m.pose.pose.orientation = {q.x(), q.y(), q.z(), q.w()};
+    return dds_write(w_, &m) == DDS_RETCODE_OK;
+  }
+
+ private:
+  net::Participant pp_;
+  net::Topic topic_;
+  dds_entity_t w_ = 0;
+};
+
+}  // namespace
+
+// covor-agent fuses another VIO's nav_msgs/msg/Odometry from a ROS 2 topic:
+// a monocular VO at 0.5 of the true scale in a REP 103 odometry frame,
+// 20 poses a second, that restarts in mid-mission (3 s silent, then a new
+// origin and another scale), with a few bad messages; ranges to two anchors
+// from a CSV log. The fused trajectory must be metric across the restart.
+TEST(AgentNode, FusesAnotherVosOdometryFromARos2Topic) {
+  std::printf("DDS domain %d\n", kAgentDomain);
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / "covor_ros2_odometry";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const double mission_s = 24.0, restart_at = 12.0, silent_s = 3.0;
+  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
+  {
+    std::ofstream csv(dir / "ranges.csv");
+    std::mt19937 rng(181);
+    std::printf("seed 181\n");
+    std::normal_distribution<double> noise(0.0, 0.05);
+    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
+      const double t = 0.1 * i;
+      for (int a = 0; a < 2; ++a)
+        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t + 0.05 * a, 7 + a,
+                           (anchors[a] - cameraInG(t + 0.05 * a).translation()).norm() + noise(rng));
+    }
+  }
+  char text[2048];
+  std::snprintf(text, sizeof text,
+                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5, "status_period_s": 0.5,
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, %.17g, 0, %.17g]}, "monocular": true}],
+            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}, {"id": 8, "p_G": [%g, %g, %g]}]},
+  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical",
+               "keyframes": {"min_distance": 1.0}}},
+  "ranging": {"source": "csv", "csv": "%s"},
+  "pose_output": {"domain_id": %d}})",
+                kAgentDomain, (dir / "agent_1").string().c_str(), cameraInG(0).quat().y(), cameraInG(0).quat().w(),
+                anchors[0].x(), anchors[0].y(), anchors[0].z(),
+                anchors[1].x(), anchors[1].y(), anchors[1].z(), (dir / "ranges.csv").string().c_str(),
+                kAgentDomain + 1);
+  std::ofstream(dir / "agent.json") << text;
+  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  const double epoch = unixNow() + 1.0;
+  cfg.epoch_unix = epoch;
+  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  agent::AgentNode node(cfg, log);
+  node.start();
+
+  OdometryPublisher vio(kAgentDomain);
+  ASSERT_TRUE(vio.ok());
+  const Sim3d S_B_C = vo::opticalInRep103Body();
+  const double scales[2] = {0.5, 0.35};
+  // Each segment's odometry frame O: the body's start in it.
+  const Sim3d S_O_B0[2] = {bodyStartInO(), Sim3d()};
+  const double seg_start[2] = {0.0, restart_at + silent_s};
+  bool said_no_poses = false;
+  int sent = 0;
+  for (int i = 0; i <= static_cast<int>(mission_s * 20); ++i) {
+    const double t = 0.05 * i;
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    if (t > restart_at && t < restart_at + silent_s) {
+      said_no_poses = said_no_poses || node.statusLine().find("no odometry poses") != std::string::npos;
+      continue;
+    }
+    const int s = t < restart_at + 0.01 ? 0 : 1;
+    // The body in this segment's O, at its scale about O's origin.
+    const Sim3d S_G_B = cameraInG(t) * S_B_C.inverse();
+    const Sim3d S_O_G = S_O_B0[s] * (cameraInG(seg_start[s]) * S_B_C.inverse()).inverse();
+    const Sim3d S_O_B = S_O_G * S_G_B;
+    const double stamp = epoch + t;
+    const Eigen::Vector3d p = scales[s] * S_O_B.translation();
+    ASSERT_TRUE(vio.publish(stamp, p, S_O_B.quat()));
+    ++sent;
+    if (i == 100) {  // the same pose again, one with NaN, one of another frame
+      ASSERT_TRUE(vio.publish(stamp, p, S_O_B.quat()));
+      ASSERT_TRUE(vio.publish(stamp + 0.01, Eigen::Vector3d(std::numeric_limits<double>::quiet_NaN(), 0, 0),
+                              S_O_B.quat()));
+      ASSERT_TRUE(vio.publish(stamp + 0.01, p, S_O_B.quat(), "odom", "imu"));
+    }
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  const std::string line = node.statusLine();
+  node.requestStop();
+  node.wait();
+
+  std::ifstream in(dir / "agent_1" / "status.json");
+  const auto st = nlohmann::json::parse(in);
+  const auto& o = st.at("odometry");
+  std::printf("odometry status: %s\nSTATUS: %s\n", o.dump().c_str(), line.c_str());
+  EXPECT_TRUE(said_no_poses) << "the STATUS line never said the poses stopped";
+  EXPECT_EQ(line.find("odometry"), std::string::npos) << line;
+  EXPECT_EQ(o.at("dds_topic"), "rt/vio/odometry");
+  // Poses sent before the reader matched (discovery) may be missing.
+  EXPECT_LE(o.at("messages").get<int>(), sent + 3);
+  EXPECT_GE(o.at("messages").get<int>(), sent - 20);
+  EXPECT_EQ(o.at("rejected").at("out_of_order").get<int>(), 1);
+  EXPECT_EQ(o.at("rejected").at("non_finite").get<int>(), 1);
+  EXPECT_EQ(o.at("rejected").at("other_frame").get<int>(), 1);
+  EXPECT_EQ(o.at("rejected").at("off_clock").get<int>(), 0);
+  EXPECT_EQ(o.at("relinks").get<int>(), 1);
+  EXPECT_GT(st.at("pose_output").at("published").get<int>(), 100) << "the live pose at the odometry's rate";
+  const auto& c = st.at("counters");
+  EXPECT_TRUE(c.at("rejected").empty()) << c.dump();
+
+  const auto est = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
+  ASSERT_EQ(est.size(), o.at("keyframes").get<std::size_t>());
+  ASSERT_GE(est.size(), 30u);  // a keyframe per VO unit: 0.5 s, then 0.7 s after the restart
+  double se = 0, se_after = 0, se_vo = 0;
+  int n_after = 0;
+  for (const auto& p : est) {
+    const Eigen::Vector3d truth = cameraInG(p.t).translation();
+    const double e2 = (p.S_W_C.translation() - truth).squaredNorm();
+    se += e2;
+    if (p.t > restart_at) {
+      se_after += e2;
+      ++n_after;
+    }
+    se_vo += ((scales[0] - 1.0) * truth).squaredNorm();
+  }
+  const double ate = std::sqrt(se / static_cast<double>(est.size()));
+  const double ate_after = std::sqrt(se_after / std::max(1, n_after));
+  const double ate_vo = std::sqrt(se_vo / static_cast<double>(est.size()));
+  std::printf("%zu keyframes: fused ATE %.3f m (%.3f m after the restart), the VO's first scale alone %.1f m\n",
+              est.size(), ate, ate_after, ate_vo);
+  EXPECT_LT(ate, 0.5);
+  EXPECT_LT(ate_after, 0.5);
+  // The orientation too: the camera's axes, not the body's.
+  const auto& last = est.back();
+  EXPECT_LT(last.S_W_C.quat().angularDistance(cameraInG(last.t).quat()), 0.05);
+}
+
+// covor-agent --check --probe on an odometry topic: what it gives, and poses
+// stamped on another clock (a VO on use_sim_time) named as such (domain 183).
+TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
+  constexpr int kProbeDomain = 183;
+  std::printf("DDS domain %d\n", kProbeDomain);
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / "covor_ros2_probe";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  auto configWith = [&](const std::string& ros2) {
+    std::ofstream(dir / "agent.json")
+        << R"({"agent_id": 1, "domain_id": )" << kProbeDomain << R"(, "output_dir": ")" << (dir / "out").string()
+        << R"(", "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}}]},
+        "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical")"
+        << ros2 << "}}, \"ranging\": {\"source\": \"none\"}}";
+    return agent::parseAgentConfig((dir / "agent.json").string());
+  };
+  // Nobody publishes.
+  {
+    const auto r = agent::probeOdometry(configWith(""), 1.0);
+    std::printf("%s", r.text.c_str());
+    EXPECT_TRUE(r.probed);
+    EXPECT_FALSE(r.delivered);
+    EXPECT_NE(r.text.find("no publisher in"), std::string::npos) << r.text;
+  }
+  for (const std::string stamp : {"header", "arrival"}) {
+    const auto cfg = configWith(stamp == "arrival" ? R"(, "stamp": "arrival")" : "");
+    OdometryPublisher vio(kProbeDomain);
+    ASSERT_TRUE(vio.ok());
+    std::atomic<bool> done{false};
+    std::thread pub([&] {
+      // 20 poses a second at 2 m/s, stamped 5 s behind the host clock.
+      for (int i = 0; !done.load(); ++i) {
+        const double t = 0.05 * i;
+        vio.publish(unixNow() - 5.0, Eigen::Vector3d(2.0 * t, 0, 0), Eigen::Quaterniond::Identity());
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      }
+    });
+    const auto r = agent::probeOdometry(cfg, 3.0);
+    done = true;
+    pub.join();
+    std::printf("%s", r.text.c_str());
+    EXPECT_TRUE(r.probed);
+    EXPECT_NE(r.text.find("1 publisher;"), std::string::npos) << r.text;
+    EXPECT_NE(r.text.find("frames 'odom' -> 'base_link'"), std::string::npos) << r.text;
+    EXPECT_NE(r.text.find("from their arrival (median -5.0"), std::string::npos) << r.text;
+    if (stamp == "header") {
+      EXPECT_FALSE(r.delivered) << "every pose is off the clock";
+      EXPECT_NE(r.text.find("stamped off the host clock"), std::string::npos) << r.text;
+      EXPECT_NE(r.text.find("set \"stamp\": \"arrival\""), std::string::npos) << r.text;
+    } else {
+      EXPECT_TRUE(r.delivered);
+      EXPECT_EQ(r.text.find("rejected"), std::string::npos) << r.text;
+      // About 2.5 s of poses at 2 m/s: 5 units of path, a keyframe every 2.5 or every second.
+      EXPECT_NE(r.text.find(" keyframes, "), std::string::npos) << r.text;
+    }
+  }
+}

@@ -1,0 +1,141 @@
+// Keyframes from another VO or VIO's pose stream (a ROS 2 odometry topic:
+// ORB-SLAM3, VINS-Fusion, OpenVINS, RTAB-Map, ...), pure: the agent's odometry
+// thread hands it each pose its transport took, and it gives the keyframe
+// measurements that the built-in VO would (docs/external_odometry.md).
+//
+// Frames: O is the external odometry's frame (its `frame_id`), B the frame it
+// tracks (`child_frame_id`), C the camera frame that CoVOR's keyframes are
+// of (x right, y down, z forward; docs/notation.md), and L this agent's local
+// frame: C at its first keyframe. S_B_C is fixed (configuration); for a
+// REP 103 body frame (x forward, y left, z up) it is the optical rotation.
+//
+// Segments: a silence longer than `max_gap_s`, or a step faster than
+// `max_speed`, means that the external odometry lost track or restarted, and
+// its new poses need not continue its old frame (nor, for a monocular VO, its
+// scale). The first pose after either starts a new segment anchored at the
+// last keyframe, and its keyframe's relative motion is a weak re-link
+// (identity with relink_* covariance), as the built-in VO does after a
+// tracking loss. A restarted daemon resumes after its last journalled
+// keyframe the same way (resumeAfter).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+
+#include "covor/fusion/sim3.h"
+#include "covor/fusion/types.h"
+#include "covor/vo/simulated_vo.h"
+
+namespace covor::vo {
+
+/// One pose of the external odometry, as its transport gave it.
+struct PoseReading {
+  double t = 0.0;           ///< swarm time [s] of the pose (its stamp)
+  double t_received = 0.0;  ///< swarm time [s] when it was taken from the transport
+  Eigen::Vector3d p_O_B = Eigen::Vector3d::Zero();     ///< B's origin in O
+  Eigen::Vector4d q_O_B_xyzw = Eigen::Vector4d(0, 0, 0, 1);  ///< as received, not normalised
+  std::string frame_id;        ///< O's name ("" if the message has none)
+  std::string child_frame_id;  ///< B's name ("" if the message has none)
+};
+
+struct ExternalOdometryConfig {
+  /// Keyframe thresholds, in the external odometry's units (metres for a
+  /// VIO; a monocular VO's own units otherwise).
+  KeyframePolicy keyframes;
+  /// The camera in the child frame (rotation and offset; the scale is 1).
+  fusion::Sim3d S_B_C;
+  /// Relative-motion noise per keyframe: translation as a fraction of the
+  /// step (at least of keyframes.min_motion), rotation [rad], log scale.
+  double sigma_trans_frac = 0.03;
+  double sigma_rot = 1e-3;
+  double sigma_log_scale = 0.03;
+  /// A longer silence [s] starts a new segment.
+  double max_gap_s = 1.0;
+  /// A step faster than this [units/s] starts a new segment (0: never).
+  double max_speed = 0.0;
+  /// A pose stamped further than this [s] from when it was received is
+  /// rejected: its stamps are on another clock (a simulated time, another
+  /// host's unsynchronised clock). 0: not checked.
+  double max_stamp_offset_s = 0.0;
+  /// A quaternion whose norm is further than this from 1 is rejected; others
+  /// are normalised.
+  double quaternion_tolerance = 0.01;
+  /// The re-link's covariance: translation in keyframe spacings (at least the
+  /// distance that the last spacing's speed covers over the gap), rotation
+  /// [rad] and log scale.
+  double relink_sigma_spacings = 2.0;
+  double relink_sigma_rot = 0.05;
+  double relink_sigma_log_scale = 0.7;
+};
+
+/// Why a pose was not used.
+enum class PoseReject : int {
+  kNonFinite = 0,  ///< NaN or infinity in the time, position or orientation
+  kBadQuaternion,  ///< its norm is not 1 (within quaternion_tolerance)
+  kOutOfOrder,     ///< not later than the last pose taken (duplicates too)
+  kOtherFrame,     ///< frame_id or child_frame_id differs from the first pose's
+  kOffClock,       ///< stamped further than max_stamp_offset_s from its arrival
+  kCount
+};
+const char* toString(PoseReject r);
+
+struct ExternalOdometryOutput {
+  std::optional<PoseReject> rejected;
+  /// A new keyframe of this agent (the first pose, a re-link, or the policy).
+  std::optional<fusion::KeyframeMeasurement> keyframe;
+  /// This pose started a new segment; `relink_reason` says why.
+  bool relinked = false;
+  std::string relink_reason;
+  fusion::Sim3d S_L_C;  ///< the camera in L at this pose (when not rejected)
+};
+
+struct ExternalOdometryStats {
+  std::uint64_t poses = 0;      ///< taken
+  std::uint64_t keyframes = 0;
+  std::uint64_t relinks = 0;    ///< new segments after a gap or a jump (not the resume)
+  std::array<std::uint64_t, static_cast<int>(PoseReject::kCount)> rejected{};
+  std::uint64_t rejectedTotal() const {
+    std::uint64_t n = 0;
+    for (auto r : rejected) n += r;
+    return n;
+  }
+};
+
+class ExternalOdometry {
+ public:
+  ExternalOdometry(fusion::AgentId agent, ExternalOdometryConfig config);
+  ExternalOdometryOutput process(const PoseReading& r);
+  /// Continues an earlier run (a restarted daemon): keyframe ids go on after
+  /// `last`, poses up to its time are out of order, and the first pose after
+  /// it is a re-link anchored at it, with `spacing` [L units] as the last
+  /// keyframe spacing.
+  void resumeAfter(const fusion::KeyframeMeasurement& last, double spacing);
+  const ExternalOdometryStats& stats() const { return stats_; }
+
+ private:
+  fusion::Sim3d startSegment(const fusion::Sim3d& S_O_C, double t, ExternalOdometryOutput& out);
+  fusion::KeyframeMeasurement keyframeAt(double t, const fusion::Sim3d& S_L_C, const fusion::Mat7& info);
+
+  fusion::AgentId agent_;
+  ExternalOdometryConfig cfg_;
+  ExternalOdometryStats stats_;
+  std::optional<std::string> frame_id_, child_frame_id_;
+  fusion::KeyframeId next_id_ = 0;
+  bool started_ = false;   ///< a segment is running
+  bool resumed_ = false;   ///< resumeAfter: the next pose re-links to last_kf_
+  double t_last_ = -1e300;  ///< the last pose taken
+  fusion::Sim3d S_O_C_last_;  ///< and its pose in O
+  fusion::Sim3d S_L_O_;    ///< the current segment's frame in L
+  std::optional<std::pair<double, fusion::Sim3d>> last_kf_;  ///< (t, S_L_Ck)
+  double spacing_ = 0.0;       ///< [L units] the last keyframe spacing
+  double kf_interval_ = 1.0;   ///< [s] and its interval
+};
+
+/// S_B_C for a child frame by REP 103 (x forward, y left, z up) with the
+/// camera at its origin looking forward: the optical rotation, quaternion
+/// (x, y, z, w) = (-0.5, 0.5, -0.5, 0.5).
+fusion::Sim3d opticalInRep103Body();
+
+}  // namespace covor::vo

@@ -1,0 +1,138 @@
+#include "covor/vo/external_odometry.h"
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+
+namespace covor::vo {
+
+const char* toString(PoseReject r) {
+  switch (r) {
+    case PoseReject::kNonFinite: return "non_finite";
+    case PoseReject::kBadQuaternion: return "bad_quaternion";
+    case PoseReject::kOutOfOrder: return "out_of_order";
+    case PoseReject::kOtherFrame: return "other_frame";
+    case PoseReject::kOffClock: return "off_clock";
+    case PoseReject::kCount: break;
+  }
+  return "?";
+}
+
+fusion::Sim3d opticalInRep103Body() {
+  Eigen::Matrix3d R;
+  R << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  return fusion::Sim3d(Eigen::Quaterniond(R), Eigen::Vector3d::Zero(), 0.0);
+}
+
+ExternalOdometry::ExternalOdometry(fusion::AgentId agent, ExternalOdometryConfig config)
+    : agent_(agent), cfg_(std::move(config)) {
+  assert(cfg_.sigma_trans_frac > 0 && cfg_.sigma_rot > 0 && cfg_.sigma_log_scale > 0);
+  assert(cfg_.relink_sigma_spacings > 0 && cfg_.relink_sigma_rot > 0 && cfg_.relink_sigma_log_scale > 0);
+}
+
+void ExternalOdometry::resumeAfter(const fusion::KeyframeMeasurement& last, double spacing) {
+  next_id_ = last.id + 1;
+  last_kf_ = {last.t, last.S_L_Ck};
+  t_last_ = last.t;
+  spacing_ = spacing;
+  resumed_ = true;
+  started_ = false;
+}
+
+fusion::KeyframeMeasurement ExternalOdometry::keyframeAt(double t, const fusion::Sim3d& S_L_C,
+                                                         const fusion::Mat7& info) {
+  fusion::KeyframeMeasurement k;
+  k.agent = agent_;
+  k.id = next_id_++;
+  k.t = t;
+  k.S_L_Ck = S_L_C;
+  k.info_odom = info;
+  if (last_kf_) {
+    spacing_ = (last_kf_->second.inverse() * S_L_C).translation().norm();
+    if (t > last_kf_->first) kf_interval_ = t - last_kf_->first;
+  }
+  last_kf_ = {t, S_L_C};
+  ++stats_.keyframes;
+  return k;
+}
+
+fusion::Sim3d ExternalOdometry::startSegment(const fusion::Sim3d& S_O_C, double t, ExternalOdometryOutput& out) {
+  if (!last_kf_) {  // the very first pose: L is the camera here
+    S_L_O_ = S_O_C.inverse();
+    started_ = true;
+    out.keyframe = keyframeAt(t, fusion::Sim3d(), fusion::Mat7::Identity());
+    return fusion::Sim3d();
+  }
+  // Anchored at the last keyframe: the camera moved meanwhile by an unknown
+  // amount, about the last keyframes' speed over the gap.
+  const fusion::Sim3d S_L_C = last_kf_->second;
+  S_L_O_ = S_L_C * S_O_C.inverse();
+  started_ = true;
+  const double gap = std::max(0.0, t - last_kf_->first);
+  const double spacing = std::max(spacing_, cfg_.keyframes.min_motion);
+  const double travel = spacing * gap / std::max(kf_interval_, 1e-3);
+  const double sigma_t = cfg_.relink_sigma_spacings * std::max(spacing, travel);
+  out.keyframe = keyframeAt(t, S_L_C, fusion::makeInformation(sigma_t, cfg_.relink_sigma_rot,
+                                                              cfg_.relink_sigma_log_scale));
+  return S_L_C;
+}
+
+ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
+  ExternalOdometryOutput out;
+  auto reject = [&](PoseReject why) {
+    ++stats_.rejected[static_cast<int>(why)];
+    out.rejected = why;
+    return out;
+  };
+  if (!std::isfinite(r.t) || !std::isfinite(r.t_received) || !r.p_O_B.allFinite() || !r.q_O_B_xyzw.allFinite()) return reject(PoseReject::kNonFinite);
+  const double qn = r.q_O_B_xyzw.norm();
+  if (!(std::abs(qn - 1.0) <= cfg_.quaternion_tolerance)) return reject(PoseReject::kBadQuaternion);
+  if (cfg_.max_stamp_offset_s > 0 && !(std::abs(r.t - r.t_received) <= cfg_.max_stamp_offset_s))
+    return reject(PoseReject::kOffClock);
+  if (!(r.t > t_last_)) return reject(PoseReject::kOutOfOrder);
+  if (!frame_id_) {
+    frame_id_ = r.frame_id;
+    child_frame_id_ = r.child_frame_id;
+  } else if (r.frame_id != *frame_id_ || r.child_frame_id != *child_frame_id_) {
+    return reject(PoseReject::kOtherFrame);
+  }
+  const Eigen::Vector4d qv = r.q_O_B_xyzw / qn;
+  const Eigen::Quaterniond q_O_B(qv[3], qv[0], qv[1], qv[2]);
+  const fusion::Sim3d S_O_C = fusion::Sim3d(q_O_B, r.p_O_B, 0.0) * cfg_.S_B_C;
+  ++stats_.poses;
+
+  std::string why;
+  if (resumed_) {
+    why = "resume";
+  } else if (started_) {
+    const double dt = r.t - t_last_;
+    if (dt > cfg_.max_gap_s) {
+      why = "a gap of " + std::to_string(dt) + " s";
+    } else if (cfg_.max_speed > 0) {
+      const double step = (S_O_C_last_.inverse() * S_O_C).translation().norm();
+      if (step > cfg_.max_speed * dt) why = "a step of " + std::to_string(step) + " in " + std::to_string(dt) + " s";
+    }
+  }
+  t_last_ = r.t;
+  S_O_C_last_ = S_O_C;
+  if (!started_ || !why.empty()) {
+    if (!why.empty() && !resumed_) {
+      out.relinked = true;
+      out.relink_reason = why;
+      ++stats_.relinks;
+    }
+    resumed_ = false;
+    out.S_L_C = startSegment(S_O_C, r.t, out);
+    return out;
+  }
+  out.S_L_C = S_L_O_ * S_O_C;
+  assert(last_kf_);
+  if (isKeyframe(cfg_.keyframes, last_kf_->second, last_kf_->first, out.S_L_C, r.t)) {
+    const double step = (last_kf_->second.inverse() * out.S_L_C).translation().norm();
+    const double sigma_t = cfg_.sigma_trans_frac * std::max(step, cfg_.keyframes.min_motion);
+    out.keyframe = keyframeAt(r.t, out.S_L_C, fusion::makeInformation(sigma_t, cfg_.sigma_rot, cfg_.sigma_log_scale));
+  }
+  return out;
+}
+
+}  // namespace covor::vo
