@@ -91,7 +91,9 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # device_probe_test.sh (its configurations; the probe opens no DDS), 139
 # sync_failure_test.sh, 180 RosPoseInput.TakesWhatReliableAndBestEffortPublishersSend,
 # 181 (and 182, its pose output) AgentNode.FusesAnotherVosOdometryFromARos2Topic,
-# 183 DeviceProbe.ReadsAnOdometryTopicAndNamesStampsOnAnotherClock.
+# 183 DeviceProbe.ReadsAnOdometryTopicAndNamesStampsOnAnotherClock, 184
+# RosPoseInput.ReadsTheBytesThatRos2Writes, 185
+# AgentNode.ARestartResumesTheOdometryTopicAfterTheJournal.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

@@ -2,7 +2,9 @@
 // stage (vo::ExternalOdometry) against a known trajectory, its rejections,
 // segments and resume; and the ROS 2 topic input (net::RosPoseInput) over
 // DDS (domain 180); covor-agent on such a topic (domains 181 and 182) and
-// its probe (183).
+// its probe (183); the bytes ROS 2 writes (184); a restart (185).
+#include <dds/dds.h>
+#include <dds/ddsi/ddsi_serdata.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <spdlog/fmt/fmt.h>
@@ -295,6 +297,26 @@ TEST(RosPoseInput, ConvertsRos2MessagesAsTheyAre) {
   p = net::fromRos(m);
   EXPECT_EQ(p.frame_id, "");
   EXPECT_EQ(p.child_frame_id, "");
+  geometry_msgs_msg_dds__PoseStamped_ ps{};
+  ps.header.stamp.sec = -2;  // before 1970: a time all the same
+  ps.header.stamp.nanosec = 500000000;
+  ps.header.frame_id = odom;
+  ps.pose.position = {3.0, 2.0, 1.0};
+  ps.pose.orientation = {1.0, 0.0, 0.0, 0.0};
+  p = net::fromRos(ps);
+  EXPECT_DOUBLE_EQ(p.stamp_s, -1.5);
+  EXPECT_EQ(p.frame_id, "odom");
+  EXPECT_EQ(p.child_frame_id, "") << "a PoseStamped names no child frame";
+  EXPECT_EQ(p.p, Eigen::Vector3d(3.0, 2.0, 1.0));
+  EXPECT_EQ(p.q_xyzw, Eigen::Vector4d(1.0, 0.0, 0.0, 0.0));
+  geometry_msgs_msg_dds__PoseWithCovarianceStamped_ pc{};
+  pc.header.frame_id = base;
+  pc.pose.pose.position = {-1.0, 0.0, 4.0};
+  pc.pose.pose.orientation = {0.0, 1.0, 0.0, 0.0};
+  p = net::fromRos(pc);
+  EXPECT_EQ(p.frame_id, "base_link");
+  EXPECT_EQ(p.p, Eigen::Vector3d(-1.0, 0.0, 4.0));
+  EXPECT_EQ(p.q_xyzw, Eigen::Vector4d(0.0, 1.0, 0.0, 0.0));
   EXPECT_EQ(net::rosPoseTypeFromName("nav_msgs/Odometry"), net::RosPoseType::kOdometry);
   EXPECT_EQ(net::rosPoseTypeFromName("geometry_msgs/msg/PoseStamped"), net::RosPoseType::kPoseStamped);
   EXPECT_EQ(net::rosPoseTypeFromName("geometry_msgs/PoseWithCovarianceStamped"),
@@ -360,6 +382,88 @@ TEST(RosPoseInput, TakesWhatReliableAndBestEffortPublishersSend) {
   for (dds_entity_t w : writers) dds_delete(w);
   // A topic name that is not ROS 2's.
   EXPECT_THROW(net::RosPoseInput(kDomain, xml, "vio/odometry", net::RosPoseType::kOdometry), std::invalid_argument);
+}
+
+TEST(RosPoseInput, ReadsTheBytesThatRos2Writes) {
+  // rmw_cyclonedds writes ROS 2 messages as plain CDR (encapsulation CDR_LE,
+  // XCDR1: each primitive aligned to its size from the start of the body).
+  // A nav_msgs/msg/Odometry built that way by hand is written as raw bytes
+  // (dds_writecdr) and read by the input (domain 184).
+  constexpr int kWireDomain = 184;
+  std::printf("DDS domain %d\n", kWireDomain);
+  const std::string xml = net::loopbackConfig(20, false);
+  net::Participant pp(kWireDomain, xml);
+  net::Topic topic(pp, &nav_msgs_msg_dds__Odometry__desc, "rt/vio/wire");
+  const net::Qos qos;
+  net::Writer w(pp, topic, qos);
+  net::Reader own(pp, topic, qos);
+  // The topic's serialiser, from a sample written the ordinary way.
+  {
+    nav_msgs_msg_dds__Odometry_ m{};
+    char empty[] = "";
+    m.header.frame_id = empty;
+    m.child_frame_id = empty;
+    ASSERT_TRUE(w.write(&m));
+  }
+  struct ddsi_serdata* taken = nullptr;
+  dds_sample_info_t info;
+  for (int i = 0; i < 200 && dds_takecdr(own.get(), &taken, 1, &info, DDS_ANY_STATE) <= 0; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_NE(taken, nullptr);
+
+  std::vector<unsigned char> b = {0x00, 0x01, 0x00, 0x00};  // CDR_LE, options 0
+  auto put = [&](const void* p, std::size_t size) {
+    while ((b.size() - 4) % size) b.push_back(0);
+    const auto* c = static_cast<const unsigned char*>(p);
+    b.insert(b.end(), c, c + size);  // this host is little-endian (x86-64)
+  };
+  auto putString = [&](const std::string& str) {
+    const auto len = static_cast<std::uint32_t>(str.size() + 1);
+    put(&len, 4);
+    b.insert(b.end(), str.c_str(), str.c_str() + len);
+  };
+  const std::int32_t sec = 1765000123;
+  const std::uint32_t nsec = 456000000u;
+  put(&sec, 4);
+  put(&nsec, 4);
+  putString("odom");
+  putString("base_link");
+  const double pose[7] = {1.25, -2.5, 0.75, 0.0, 0.0, 0.6, 0.8};
+  for (double v : pose) put(&v, 8);
+  for (int i = 0; i < 36; ++i) {
+    const double v = i % 7 == 0 ? 0.01 : 0.0;
+    put(&v, 8);
+  }
+  for (int i = 0; i < 6 + 36; ++i) {  // the twist and its covariance
+    const double v = 0.5 * i;
+    put(&v, 8);
+  }
+  while (b.size() % 4) b.push_back(0);
+  ddsrt_iovec_t iov;
+  iov.iov_base = b.data();
+  iov.iov_len = b.size();
+  struct ddsi_serdata* raw = ddsi_serdata_from_ser_iov(taken->type, SDK_DATA, 1, &iov, b.size());
+  ddsi_serdata_unref(taken);
+  ASSERT_NE(raw, nullptr) << "Cyclone refused the bytes";
+
+  net::RosPoseInput in(kWireDomain, xml, "/vio/wire", net::RosPoseType::kOdometry);
+  for (int i = 0; i < 100 && in.publishers() < 1; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  for (int i = 0; i < 100; ++i) {
+    dds_publication_matched_status_t st{};
+    dds_get_publication_matched_status(w.get(), &st);
+    if (st.current_count > 1) break;  // the test's own reader and the input
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_EQ(dds_writecdr(w.get(), raw), DDS_RETCODE_OK);
+  std::vector<net::RosPose> got;
+  for (int i = 0; i < 50 && got.empty(); ++i) got = in.take(0.1);
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_DOUBLE_EQ(got[0].stamp_s, 1765000123.456);
+  EXPECT_EQ(got[0].frame_id, "odom");
+  EXPECT_EQ(got[0].child_frame_id, "base_link");
+  EXPECT_EQ(got[0].p, Eigen::Vector3d(1.25, -2.5, 0.75));
+  EXPECT_EQ(got[0].q_xyzw, Eigen::Vector4d(0.0, 0.0, 0.6, 0.8));
+  std::printf("%zu bytes of CDR read back\n", b.size());
 }
 
 namespace {
@@ -605,4 +709,105 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
       EXPECT_NE(r.text.find(" keyframes, "), std::string::npos) << r.text;
     }
   }
+}
+
+// A restarted covor-agent (a crash, Restart=on-failure) while the VIO goes on
+// publishing: it restores its journal and resumes the topic after its last
+// journalled keyframe, with ids that go on and a re-link from there (domain 185).
+TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
+  constexpr int kRestartDomain = 185;
+  std::printf("DDS domain %d\n", kRestartDomain);
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / "covor_ros2_restart";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const double mission_s = 18.0, stop_at = 8.0, start_again = 9.0;
+  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
+  {
+    std::ofstream csv(dir / "ranges.csv");
+    std::mt19937 rng(185);
+    std::printf("seed 185\n");
+    std::normal_distribution<double> noise(0.0, 0.05);
+    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i)
+      for (int a = 0; a < 2; ++a) {
+        const double t = 0.1 * i + 0.05 * a;
+        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t, 7 + a,
+                           (anchors[a] - cameraInG(t).translation()).norm() + noise(rng));
+      }
+  }
+  char text[2048];
+  std::snprintf(text, sizeof text,
+                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, %.17g, 0, %.17g]}, "monocular": true}],
+            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}, {"id": 8, "p_G": [%g, %g, %g]}]},
+  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical",
+               "keyframes": {"min_distance": 1.0}}},
+  "ranging": {"source": "csv", "csv": "%s"}})",
+                kRestartDomain, (dir / "agent_1").string().c_str(), cameraInG(0).quat().y(), cameraInG(0).quat().w(),
+                anchors[0].x(), anchors[0].y(), anchors[0].z(), anchors[1].x(), anchors[1].y(), anchors[1].z(),
+                (dir / "ranges.csv").string().c_str());
+  std::ofstream(dir / "agent.json") << text;
+  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  const double epoch = unixNow() + 1.0;
+  cfg.epoch_unix = epoch;
+  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+
+  OdometryPublisher vio(kRestartDomain);
+  ASSERT_TRUE(vio.ok());
+  const Sim3d S_B_C = vo::opticalInRep103Body();
+  const Sim3d S_O_G = bodyStartInO() * (cameraInG(0) * S_B_C.inverse()).inverse();
+  const double scale = 0.5;
+  auto node = std::make_unique<agent::AgentNode>(cfg, log);
+  node->start();
+  std::size_t first_run_keyframes = 0;
+  bool restarted = false;
+  for (int i = 0; i <= static_cast<int>(mission_s * 20); ++i) {
+    const double t = 0.05 * i;
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    if (!restarted && node && t >= stop_at) {  // stopped, as by SIGTERM; the VIO goes on
+      node->requestStop();
+      node->wait();
+      node.reset();
+      first_run_keyframes = vo::readTum((dir / "agent_1" / "agent_1.tum").string()).size();
+    }
+    if (!node && t >= start_again) {
+      node = std::make_unique<agent::AgentNode>(cfg, log);
+      node->start();
+      restarted = true;
+    }
+    const Sim3d S_O_B = S_O_G * cameraInG(t) * S_B_C.inverse();
+    ASSERT_TRUE(vio.publish(epoch + t, scale * S_O_B.translation(), S_O_B.quat()));
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  node->requestStop();
+  node->wait();
+
+  std::ifstream in(dir / "agent_1" / "status.json");
+  const auto st = nlohmann::json::parse(in);
+  const auto& o = st.at("odometry");
+  std::printf("journal: %s\nodometry: %s\n", st.at("journal").dump().c_str(), o.dump().c_str());
+  EXPECT_GE(st.at("journal").at("restored").get<std::size_t>(), first_run_keyframes);
+  EXPECT_EQ(o.at("relinks").get<int>(), 0) << "a resume is not the VO's restart";
+  EXPECT_LE(o.at("rejected").at("out_of_order").get<int>(), 2) << "poses the journal already holds";
+  const auto est = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
+  EXPECT_EQ(est.size(), first_run_keyframes + o.at("keyframes").get<std::size_t>())
+      << "the second run's keyframes go on after the first's";
+  ASSERT_GE(first_run_keyframes, 10u);
+  double se = 0, se_after = 0;
+  int n_after = 0;
+  for (const auto& p : est) {
+    const double e2 = (p.S_W_C.translation() - cameraInG(p.t).translation()).squaredNorm();
+    se += e2;
+    if (p.t > stop_at) {
+      se_after += e2;
+      ++n_after;
+    }
+  }
+  const double ate = std::sqrt(se / static_cast<double>(est.size()));
+  const double ate_after = std::sqrt(se_after / std::max(1, n_after));
+  std::printf("%zu keyframes (%zu before the restart): fused ATE %.3f m, %.3f m after the restart\n", est.size(),
+              first_run_keyframes, ate, ate_after);
+  ASSERT_GE(n_after, 10);
+  EXPECT_LT(ate, 0.5);
+  EXPECT_LT(ate_after, 0.5);
 }
