@@ -164,6 +164,9 @@ TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
     v.t_received = nan;
     bad(v, vo::PoseReject::kNonFinite);
     v = r;
+    v.p_O_B.z() = -2e7;
+    bad(v, vo::PoseReject::kImpossible);
+    v = r;
     v.q_O_B_xyzw = Eigen::Vector4d::Zero();
     bad(v, vo::PoseReject::kBadQuaternion);
     v = r;
@@ -183,7 +186,7 @@ TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
     bad(v, vo::PoseReject::kOffClock);
   }
   EXPECT_EQ(fed.stats().rejected, expected);
-  EXPECT_EQ(fed.stats().rejectedTotal(), 100u);
+  EXPECT_EQ(fed.stats().rejectedTotal(), 110u);
   EXPECT_EQ(fed.stats().poses, clean.stats().poses);
   EXPECT_EQ(fed.stats().keyframes, clean.stats().keyframes);
   // A quaternion a little off unit norm (rounded on the way) is normalised, not rejected.

@@ -107,12 +107,21 @@ TEST(Fuzz, WireSamples) {
   fuzzCorpus(covor::fuzz::wireSamples, seeds, 2000);
 }
 
+TEST(Fuzz, ExternalOdometryPoses) {
+  std::mt19937_64 rng(kSeed + 2);
+  std::printf("seed %llu\n", static_cast<unsigned long long>(kSeed + 2));
+  std::vector<Bytes> seeds;
+  for (int i = 0; i < 40; ++i) seeds.push_back(randomBytes(rng, 100 + rng() % 4000));
+  fuzzCorpus(covor::fuzz::externalOdometry, seeds, 20000);
+}
+
 TEST(Fuzz, AgentConfigFiles) {
   const std::string src = covor::test::sourceDir();
   const std::vector<Bytes> seeds = {
       "", "{}", "[]", "null", "{\"agent_id\": 1e400}",
       readFile(src + "/config/swarm_sim_agent.json"),
       readFile(src + "/config/rover.json"),
+      readFile(src + "/config/rover_vio.json"),
   };
   fuzzCorpus(covor::fuzz::agentConfig, seeds, 3000);
 }

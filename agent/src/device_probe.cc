@@ -216,6 +216,7 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
                         path, st.relinks ? fmt::format(", {} new segments (gaps or jumps)", st.relinks) : "");
   const auto n = [&](vo::PoseReject k) { return st.rejected[static_cast<std::size_t>(k)]; };
   const std::string rej = counts({{"non-finite", n(vo::PoseReject::kNonFinite)},
+                                   {"impossibly far", n(vo::PoseReject::kImpossible)},
                                    {"not a unit quaternion", n(vo::PoseReject::kBadQuaternion)},
                                    {"out of order", n(vo::PoseReject::kOutOfOrder)},
                                    {"of another frame", n(vo::PoseReject::kOtherFrame)},

@@ -9,6 +9,7 @@ namespace covor::vo {
 const char* toString(PoseReject r) {
   switch (r) {
     case PoseReject::kNonFinite: return "non_finite";
+    case PoseReject::kImpossible: return "impossible";
     case PoseReject::kBadQuaternion: return "bad_quaternion";
     case PoseReject::kOutOfOrder: return "out_of_order";
     case PoseReject::kOtherFrame: return "other_frame";
@@ -69,7 +70,7 @@ fusion::Sim3d ExternalOdometry::startSegment(const fusion::Sim3d& S_O_C, double 
   S_L_O_ = S_L_C * S_O_C.inverse();
   started_ = true;
   const double gap = std::max(0.0, t - last_kf_->first);
-  const double spacing = std::max(spacing_, cfg_.keyframes.min_motion);
+  const double spacing = std::max({spacing_, cfg_.keyframes.min_motion, 0.01 * cfg_.keyframes.min_distance});
   const double travel = spacing * gap / std::max(kf_interval_, 1e-3);
   const double sigma_t = cfg_.relink_sigma_spacings * std::max(spacing, travel);
   out.keyframe = keyframeAt(t, S_L_C, fusion::makeInformation(sigma_t, cfg_.relink_sigma_rot,
@@ -85,6 +86,7 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
     return out;
   };
   if (!std::isfinite(r.t) || !std::isfinite(r.t_received) || !r.p_O_B.allFinite() || !r.q_O_B_xyzw.allFinite()) return reject(PoseReject::kNonFinite);
+  if (!(r.p_O_B.norm() <= kMaxPosition)) return reject(PoseReject::kImpossible);
   const double qn = r.q_O_B_xyzw.norm();
   if (!(std::abs(qn - 1.0) <= cfg_.quaternion_tolerance)) return reject(PoseReject::kBadQuaternion);
   if (cfg_.max_stamp_offset_s > 0 && !(std::abs(r.t - r.t_received) <= cfg_.max_stamp_offset_s))
@@ -129,7 +131,8 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   assert(last_kf_);
   if (isKeyframe(cfg_.keyframes, last_kf_->second, last_kf_->first, out.S_L_C, r.t)) {
     const double step = (last_kf_->second.inverse() * out.S_L_C).translation().norm();
-    const double sigma_t = cfg_.sigma_trans_frac * std::max(step, cfg_.keyframes.min_motion);
+    const double sigma_t =
+        cfg_.sigma_trans_frac * std::max({step, cfg_.keyframes.min_motion, 0.01 * cfg_.keyframes.min_distance});
     out.keyframe = keyframeAt(r.t, out.S_L_C, fusion::makeInformation(sigma_t, cfg_.sigma_rot, cfg_.sigma_log_scale));
   }
   return out;

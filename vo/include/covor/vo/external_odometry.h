@@ -47,7 +47,8 @@ struct ExternalOdometryConfig {
   /// The camera in the child frame (rotation and offset; the scale is 1).
   fusion::Sim3d S_B_C;
   /// Relative-motion noise per keyframe: translation as a fraction of the
-  /// step (at least of keyframes.min_motion), rotation [rad], log scale.
+  /// step (at least of keyframes.min_motion, and of 1 % of
+  /// keyframes.min_distance), rotation [rad], log scale.
   double sigma_trans_frac = 0.03;
   double sigma_rot = 1e-3;
   double sigma_log_scale = 0.03;
@@ -70,9 +71,13 @@ struct ExternalOdometryConfig {
   double relink_sigma_log_scale = 0.7;
 };
 
+/// Positions beyond this [units] are not a VO's (10,000 km in metres).
+constexpr double kMaxPosition = 1e7;
+
 /// Why a pose was not used.
 enum class PoseReject : int {
   kNonFinite = 0,  ///< NaN or infinity in the time, position or orientation
+  kImpossible,     ///< a position further than kMaxPosition from the origin
   kBadQuaternion,  ///< its norm is not 1 (within quaternion_tolerance)
   kOutOfOrder,     ///< not later than the last pose taken (duplicates too)
   kOtherFrame,     ///< frame_id or child_frame_id differs from the first pose's

@@ -1,0 +1,93 @@
+// Fuzz target: another VO's poses (ROS 2 messages of any value) through the
+// conversion (net::fromRos) into the keyframing stage (vo::ExternalOdometry),
+// under fuzzed settings and with a resume now and then.
+#include <cmath>
+#include <optional>
+#include <string>
+
+#include "covor/net/ros_odometry.h"
+#include "covor/vo/external_odometry.h"
+#include "fuzz_input.h"
+#include "fuzz_targets.h"
+
+namespace covor::fuzz {
+
+void externalOdometry(const std::uint8_t* data, std::size_t size) {
+  FuzzInput in(data, size);
+  vo::ExternalOdometryConfig cfg;
+  if (in.u8() & 1) cfg.S_B_C = vo::opticalInRep103Body();
+  cfg.max_gap_s = 0.01 + 5.0 * in.unit();
+  cfg.max_speed = (in.u8() & 1) ? 50.0 * in.unit() : 0.0;
+  cfg.max_stamp_offset_s = (in.u8() & 1) ? 2.0 * in.unit() : 0.0;
+  cfg.keyframes.min_distance = 1e-3 + 5.0 * in.unit();
+  cfg.keyframes.min_motion = cfg.keyframes.min_distance * in.unit();
+  vo::ExternalOdometry ext(static_cast<fusion::AgentId>(1 + in.u8() % 4), cfg);
+  fusion::KeyframeId next = 0;
+  if (in.u8() % 8 == 0) {  // a restart after journalled keyframe `last`
+    fusion::KeyframeMeasurement last;
+    last.id = in.u32() % 100000;
+    last.t = in.pick(10.0 * in.unit());
+    last.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(in.unit(), 0, in.unit()), 0.0);
+    if (std::isfinite(last.t)) {
+      ext.resumeAfter(last, 1.0 + in.unit());
+      next = last.id + 1;
+    }
+  }
+  static const char* kFrames[] = {"odom", "base_link", "", "map", "imu"};
+  double t = 0.0;
+  Eigen::Vector3d p = Eigen::Vector3d::Zero();
+  std::uint64_t fed = 0;
+  std::optional<double> last_kf_t;
+  while (!in.done()) {
+    nav_msgs_msg_dds__Odometry_ m{};
+    t += 0.05 * in.unit();
+    const double stamp = in.pick(t);
+    const std::uint8_t how = in.u8();
+    if (how < 200) {  // a plausible stamp
+      m.header.stamp.sec = static_cast<std::int32_t>(std::floor(std::isfinite(stamp) ? std::fmod(stamp, 1e9) : 0.0));
+      m.header.stamp.nanosec = static_cast<std::uint32_t>(
+          std::isfinite(stamp) ? std::fmod(std::abs(stamp - std::floor(stamp)), 1.0) * 1e9 : 0.0);
+    } else {  // raw fields, nanosec beyond 1e9 included
+      m.header.stamp.sec = static_cast<std::int32_t>(in.u32());
+      m.header.stamp.nanosec = in.u32();
+    }
+    std::string frame = kFrames[in.u8() % 5], child = kFrames[in.u8() % 5];
+    m.header.frame_id = frame.data();
+    m.child_frame_id = (in.u8() % 16) ? child.data() : nullptr;
+    p += Eigen::Vector3d(in.unit() - 0.3, 0.1 * (in.unit() - 0.5), in.unit());
+    m.pose.pose.position = {in.pick(p.x()), in.pick(p.y()), in.pick(p.z())};
+    m.pose.pose.orientation = {in.pick(0.1 * in.unit()), in.pick(0.0), in.pick(0.0), in.pick(1.0)};
+    const net::RosPose r = net::fromRos(m);
+    vo::PoseReading reading;
+    reading.t = r.stamp_s;
+    reading.t_received = in.pick(r.stamp_s + 0.01);
+    reading.p_O_B = r.p;
+    reading.q_O_B_xyzw = r.q_xyzw;
+    reading.frame_id = r.frame_id;
+    reading.child_frame_id = r.child_frame_id;
+    const auto out = ext.process(reading);
+    ++fed;
+    if (out.rejected) {
+      FUZZ_CHECK(!out.keyframe);
+      continue;
+    }
+    FUZZ_CHECK(out.S_L_C.translation().allFinite());
+    FUZZ_CHECK(std::isfinite(out.S_L_C.logScale()));
+    FUZZ_CHECK(std::abs(out.S_L_C.quat().norm() - 1.0) < 1e-6);
+    if (out.keyframe) {
+      const auto& k = *out.keyframe;
+      FUZZ_CHECK(k.id == next);
+      ++next;
+      FUZZ_CHECK(!last_kf_t || k.t > *last_kf_t);
+      last_kf_t = k.t;
+      FUZZ_CHECK(k.info_odom.allFinite());
+      for (int i = 0; i < 7; ++i) FUZZ_CHECK(k.info_odom(i, i) > 0);
+      FUZZ_CHECK((k.info_odom - k.info_odom.transpose()).norm() == 0.0);
+    }
+  }
+  const auto& st = ext.stats();
+  FUZZ_CHECK(st.poses + st.rejectedTotal() == fed);
+  FUZZ_CHECK(st.keyframes <= st.poses);
+}
+
+}  // namespace covor::fuzz
