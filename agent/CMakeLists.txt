@@ -54,3 +54,8 @@ add_executable(covor-pose-echo src/pose_echo_main.cc)
 target_link_libraries(covor-pose-echo PRIVATE covor::net)
 covor_warnings(covor-pose-echo)
 install(TARGETS covor-pose-echo RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+add_executable(covor-odom-publish src/odom_publish_main.cc)
+target_link_libraries(covor-odom-publish PRIVATE covor::net covor::vo)
+covor_warnings(covor-odom-publish)
+install(TARGETS covor-odom-publish RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
