@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstdio>
 
 namespace covor::vo {
 
@@ -85,7 +86,8 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
     out.rejected = why;
     return out;
   };
-  if (!std::isfinite(r.t) || !std::isfinite(r.t_received) || !r.p_O_B.allFinite() || !r.q_O_B_xyzw.allFinite()) return reject(PoseReject::kNonFinite);
+  if (!std::isfinite(r.t) || !std::isfinite(r.t_received) || !r.p_O_B.allFinite() || !r.q_O_B_xyzw.allFinite())
+    return reject(PoseReject::kNonFinite);
   if (!(r.p_O_B.norm() <= kMaxPosition)) return reject(PoseReject::kImpossible);
   const double qn = r.q_O_B_xyzw.norm();
   if (!(std::abs(qn - 1.0) <= cfg_.quaternion_tolerance)) return reject(PoseReject::kBadQuaternion);
@@ -108,12 +110,14 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
     why = "resume";
   } else if (started_) {
     const double dt = r.t - t_last_;
+    char text[96] = "";
     if (dt > cfg_.max_gap_s) {
-      why = "a gap of " + std::to_string(dt) + " s";
+      std::snprintf(text, sizeof text, "a gap of %.2f s", dt);
     } else if (cfg_.max_speed > 0) {
       const double step = (S_O_C_last_.inverse() * S_O_C).translation().norm();
-      if (step > cfg_.max_speed * dt) why = "a step of " + std::to_string(step) + " in " + std::to_string(dt) + " s";
+      if (step > cfg_.max_speed * dt) std::snprintf(text, sizeof text, "a step of %.3g units in %.3f s", step, dt);
     }
+    why = text;
   }
   t_last_ = r.t;
   S_O_C_last_ = S_O_C;
