@@ -1,6 +1,6 @@
 # net: RAII over the Cyclone DDS C API, message conversions.
 add_library(covor_net src/clock_sync.cc src/dds.cc src/messages.cc src/peer_liveness.cc src/pose_output.cc
-  src/ros_odometry.cc
+  src/ros_odometry.cc src/tf_output.cc
   src/radio_budget.cc)
 add_library(covor::net ALIAS covor_net)
 target_include_directories(covor_net PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

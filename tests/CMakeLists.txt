@@ -93,7 +93,8 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 181 (and 182, its pose output) AgentNode.FusesAnotherVosOdometryFromARos2Topic,
 # 183 DeviceProbe.ReadsAnOdometryTopicAndNamesStampsOnAnotherClock, 184
 # RosPoseInput.ReadsTheBytesThatRos2Writes, 185
-# AgentNode.ARestartResumesTheOdometryTopicAfterTheJournal, 186 odom_topic_test.sh.
+# AgentNode.ARestartResumesTheOdometryTopicAfterTheJournal, 186 odom_topic_test.sh, 187
+# and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

@@ -372,6 +372,21 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(ros2Error(topic + ", \"colour\": 1"), "/odometry/ros2/colour");
   EXPECT_EQ(ros2Error(topic + ", \"camera_in_child\": \"optical\", \"stamp\": \"arrival\", \"latency_s\": 0.03"),
             "(no error)");
+  // The transform on /tf: from a metric "ros2" odometry only.
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"tf_output\": {}}"), "/tf_output");  // simulated odometry
+  EXPECT_EQ(ros2Error(topic, "\"tf_output\": {}, "), "/tf_output");  // the scenario's agents are monocular
+  const std::string metric = "\"swarm\": {\"agents\": [{\"id\": 1, \"S_G_L\": {\"t\": [0, 0, 0], \"q_xyzw\": [0, 0, 0, 1]}, "
+                             "\"monocular\": false}]}";
+  auto tfError = [&](const std::string& tf) {
+    return errorPath("{\"agent_id\": 1, " + metric + ", \"odometry\": {\"source\": \"ros2\", \"ros2\": {" + topic +
+                     "}}, \"ranging\": {\"source\": \"none\"}, \"tf_output\": {" + tf + "}}");
+  };
+  EXPECT_EQ(tfError(""), "(no error)");
+  EXPECT_EQ(tfError("\"parent_frame\": \"\""), "/tf_output/parent_frame");
+  EXPECT_EQ(tfError("\"period_s\": 0"), "/tf_output/period_s");
+  EXPECT_EQ(tfError("\"dds_config\": \"<CycloneDDS/>\""), "/tf_output/dds_config");  // the swarm's domain
+  EXPECT_EQ(tfError("\"domain_id\": 3, \"dds_config\": \"<CycloneDDS/>\""), "(no error)");
+  EXPECT_EQ(tfError("\"frame\": \"odom\""), "/tf_output/frame");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"video\", \"video\": \"/nope.avi\", "
                       "\"calibration\": {" + cal + "}}}"),
             "/odometry/video");

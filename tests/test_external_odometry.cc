@@ -2,7 +2,8 @@
 // stage (vo::ExternalOdometry) against a known trajectory, its rejections,
 // segments and resume; and the ROS 2 topic input (net::RosPoseInput) over
 // DDS (domain 180); covor-agent on such a topic (domains 181 and 182) and
-// its probe (183); the bytes ROS 2 writes (184); a restart (185).
+// its probe (183); the bytes ROS 2 writes (184); a restart (185); the
+// transform on /tf (187, 188).
 #include <dds/dds.h>
 #include <dds/ddsi/ddsi_serdata.h>
 #include <gtest/gtest.h>
@@ -813,4 +814,132 @@ TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
   ASSERT_GE(n_after, 10);
   EXPECT_LT(ate, 0.5);
   EXPECT_LT(ate_after, 0.5);
+}
+
+// A metric VIO whose heading drifts: the agent publishes the transform from
+// the VIO's frame into G on /tf (map -> odom), so that the VIO's own pose
+// composed with the last transform is where the robot is (domains 187, 188).
+TEST(AgentNode, PublishesTheTransformThatCorrectsAMetricVio) {
+  constexpr int kSwarmDomain = 187, kTfDomain = 188;
+  std::printf("DDS domains %d, %d\n", kSwarmDomain, kTfDomain);
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / "covor_ros2_tf";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const double mission_s = 24.0, drift_rad_s = 0.002;  // 2.75 degrees of heading over the mission
+  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
+  {
+    std::ofstream csv(dir / "ranges.csv");
+    std::mt19937 rng(187);
+    std::printf("seed 187\n");
+    std::normal_distribution<double> noise(0.0, 0.05);
+    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i)
+      for (int a = 0; a < 2; ++a) {
+        const double t = 0.1 * i + 0.05 * a;
+        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t, 7 + a,
+                           (anchors[a] - cameraInG(t).translation()).norm() + noise(rng));
+      }
+  }
+  char text[2048];
+  std::snprintf(text, sizeof text,
+                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, %.17g, 0, %.17g]}, "monocular": false}],
+            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}, {"id": 8, "p_G": [%g, %g, %g]}]},
+  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical",
+               "noise": {"sigma_rot": 0.003}}},
+  "ranging": {"source": "csv", "csv": "%s"},
+  "tf_output": {"domain_id": %d, "period_s": 0.1}})",
+                kSwarmDomain, (dir / "agent_1").string().c_str(), cameraInG(0).quat().y(), cameraInG(0).quat().w(),
+                anchors[0].x(), anchors[0].y(), anchors[0].z(), anchors[1].x(), anchors[1].y(), anchors[1].z(),
+                (dir / "ranges.csv").string().c_str(), kTfDomain);
+  std::ofstream(dir / "agent.json") << text;
+  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  const double epoch = unixNow() + 1.0;
+  cfg.epoch_unix = epoch;
+  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  agent::AgentNode node(cfg, log);
+  node.start();
+
+  // What a ROS 2 node listening to /tf gets.
+  net::Participant tf_pp(kTfDomain, net::loopbackConfig(20, false));
+  net::Topic tf_topic(tf_pp, &tf2_msgs_msg_dds__TFMessage__desc, "rt/tf");
+  dds_qos_t* q = dds_create_qos();
+  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
+  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 100);
+  net::Entity tf_reader(dds_create_reader(tf_pp.get(), tf_topic.get(), q, nullptr));
+  dds_delete_qos(q);
+  ASSERT_GT(tf_reader.get(), 0);
+  struct Tf {
+    double stamp;
+    std::string parent, child;
+    Sim3d S;
+  };
+  std::vector<Tf> tfs;
+  auto takeTfs = [&] {
+    void* samples[32] = {nullptr};
+    dds_sample_info_t infos[32];
+    const dds_return_t n = dds_take(tf_reader.get(), samples, infos, 32, 32);
+    for (dds_return_t k = 0; k < n; ++k) {
+      if (!infos[k].valid_data) continue;
+      const auto* m = static_cast<const tf2_msgs_msg_dds__TFMessage_*>(samples[k]);
+      for (std::uint32_t i = 0; i < m->transforms._length; ++i) {
+        const auto& ts = m->transforms._buffer[i];
+        const auto& r = ts.transform.rotation;
+        tfs.push_back({ts.header.stamp.sec + 1e-9 * ts.header.stamp.nanosec, ts.header.frame_id, ts.child_frame_id,
+                       Sim3d(Eigen::Quaterniond(r.w, r.x, r.y, r.z),
+                             Eigen::Vector3d(ts.transform.translation.x, ts.transform.translation.y,
+                                             ts.transform.translation.z),
+                             0.0)});
+      }
+    }
+    if (n > 0) dds_return_loan(tf_reader.get(), samples, n);
+  };
+
+  OdometryPublisher vio(kSwarmDomain);
+  ASSERT_TRUE(vio.ok());
+  const Sim3d S_B_C = vo::opticalInRep103Body();
+  const Sim3d S_O_G = bodyStartInO() * (cameraInG(0) * S_B_C.inverse()).inverse();
+  // The VIO's heading drifts about O's z axis through the start.
+  auto vioBody = [&](double t) {
+    const Sim3d S_O_B = S_O_G * cameraInG(t) * S_B_C.inverse();
+    const Eigen::Vector3d c = bodyStartInO().translation();
+    const Eigen::Quaterniond d(Eigen::AngleAxisd(drift_rad_s * t, Eigen::Vector3d::UnitZ()));
+    return Sim3d(d, c - (d * c), 0.0) * S_O_B;
+  };
+  double last_t = 0;
+  for (int i = 0; i <= static_cast<int>(mission_s * 20); ++i) {
+    const double t = 0.05 * i;
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    const Sim3d S_O_B = vioBody(t);
+    ASSERT_TRUE(vio.publish(epoch + t, S_O_B.translation(), S_O_B.quat()));
+    last_t = t;
+    takeTfs();
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  takeTfs();
+  node.requestStop();
+  node.wait();
+
+  std::ifstream in(dir / "agent_1" / "status.json");
+  const auto st = nlohmann::json::parse(in);
+  std::printf("tf_output: %s\n", st.at("tf_output").dump().c_str());
+  ASSERT_GE(tfs.size(), 100u) << "about 10 a second";
+  EXPECT_EQ(st.at("tf_output").at("published").get<std::size_t>(), tfs.size());
+  EXPECT_EQ(tfs.back().parent, "covor_g");
+  EXPECT_EQ(tfs.back().child, "odom") << "the odometry messages' frame_id";
+  for (std::size_t k = 1; k < tfs.size(); ++k) EXPECT_GT(tfs[k].stamp, tfs[k - 1].stamp);
+  // Where the navigation stack puts the robot: the last transform times the
+  // VIO's own pose, against the truth; and the VIO alone from its start.
+  const Sim3d S_O_C = vioBody(last_t) * S_B_C;
+  const Eigen::Vector3d truth = cameraInG(last_t).translation();
+  const double err_tf = ((tfs.back().S * S_O_C).translation() - truth).norm();
+  const double err_vio = ((S_O_G.inverse() * S_O_C).translation() - truth).norm();
+  const double err_rot = (tfs.back().S * S_O_C).quat().angularDistance(cameraInG(last_t).quat());
+  std::printf("%zu transforms; at %.1f s the VIO with the transform is %.3f m and %.2f deg off, the VIO alone %.2f m\n",
+              tfs.size(), last_t, err_tf, err_rot * 180 / M_PI, err_vio);
+  EXPECT_GT(err_vio, 2.0) << "the drift the transform must correct";
+  // 0.353 m and 0.65 degrees here; the live pose is continued from the last
+  // keyframe the fusion solved, so a slow machine adds a little.
+  EXPECT_LT(err_tf, 0.8);
+  EXPECT_LT(err_rot, 0.02);
 }

@@ -142,7 +142,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "dds_timing", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "dds_timing", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "tf_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -385,6 +385,32 @@ AgentConfig parseAgentConfig(const std::string& file) {
     }
   }
   {
+    const Node tn = root.child("tf_output");
+    tn.allowOnly({"enabled", "domain_id", "parent_frame", "child_frame", "period_s", "dds_config"});
+    auto& to = c.tf_output;
+    to.enabled = tn.boolean("enabled", root.has("tf_output"));  // a section enables it
+    const std::uint32_t default_domain = c.pose_output.enabled ? c.pose_output.domain_id : c.domain_id;
+    to.domain_id = static_cast<std::uint32_t>(tn.integer("domain_id", static_cast<int>(default_domain), 0, 232));
+    to.parent_frame = tn.string("parent_frame", to.parent_frame);
+    if (to.parent_frame.empty()) throw ConfigError(tn.pathOf("parent_frame"), "must not be empty");
+    to.child_frame = tn.string("child_frame", "");
+    if (tn.has("child_frame") && to.child_frame.empty()) throw ConfigError(tn.pathOf("child_frame"), "must not be empty");
+    to.period_s = tn.number("period_s", to.period_s, 0.001, 3600);
+    to.dds_config = tn.string("dds_config", "");
+    if (!to.dds_config.empty() && to.domain_id == c.domain_id)
+      throw ConfigError(tn.pathOf("dds_config"), "on the swarm's domain (" + std::to_string(c.domain_id) +
+                                                     ") the swarm's DDS configuration holds; give another domain_id");
+    if (to.enabled && c.odometry_source != "ros2")
+      throw ConfigError(root.pathOf("tf_output"), "needs \"odometry\": {\"source\": \"ros2\"}: the transform is from that "
+                                       "odometry's frame");
+    if (to.enabled && own_monocular)
+      throw ConfigError(root.pathOf("tf_output"), "needs a metric odometry (\"monocular\": false for this agent): a monocular "
+                                       "VO's frame has a scale that a transform cannot carry");
+    if (to.enabled && c.dds_security.enabled() && to.domain_id == c.domain_id)
+      throw ConfigError(tn.pathOf("domain_id"), "must differ from the secure swarm's domain_id (" +
+                                                    std::to_string(c.domain_id) + "): the transform is not secured");
+  }
+  {
     const Node r = root.child("ranging");
     r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s"});
     c.ranging_source = r.string("source", "simulated");
@@ -506,6 +532,10 @@ std::string describe(const AgentConfig& c) {
        (c.journal.enabled ? journalPath(c) : std::string("off"));
   if (c.pose_output.enabled)
     s += ", pose output " + c.pose_output.topic + " on domain " + std::to_string(c.pose_output.domain_id);
+  if (c.tf_output.enabled)
+    s += ", transform " + c.tf_output.parent_frame + " -> " +
+         (c.tf_output.child_frame.empty() ? std::string("(the odometry's frame)") : c.tf_output.child_frame) +
+         " on /tf, domain " + std::to_string(c.tf_output.domain_id);
   return s + "\n";
 }
 

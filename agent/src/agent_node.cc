@@ -23,6 +23,7 @@
 #include "covor/net/dds.h"
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
+#include "covor/net/tf_output.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/external_odometry.h"
@@ -98,6 +99,10 @@ struct AgentNode::Impl {
   };
   mutable std::mutex odo_mutex;
   RosOdoStats odo_stats;  ///< guarded by odo_mutex (a copy of the odometry thread's)
+  /// The odometry frame's transform into G on /tf: opened by start(), then
+  /// the odometry thread's, which publishes it.
+  std::unique_ptr<net::TfOutput> tf_out;
+  std::atomic<std::uint64_t> tf_published{0}, tf_failures{0};
   /// The live pose is published by the odometry thread at every frame or pose.
   bool livePose() const { return builtInVo() || ros_odo != nullptr; }
   // Fused pose of the agent's own latest keyframe, for the VO's map update.
@@ -255,7 +260,7 @@ void AgentNode::Impl::externalOdometryLoop() {
   bool warned_no_publisher = false, warned_silent = false;
   // Rejections are logged at the first of each reason, then at most every 10 s with a count.
   std::array<std::uint64_t, static_cast<int>(vo::PoseReject::kCount)> logged{};
-  double next_reject_log = -1e300;
+  double next_reject_log = -1e300, next_tf_t = -1e300;
   while (!stop.load()) {
     const auto poses = ros_odo->take(0.1);
     const double now = swarmNow();
@@ -312,6 +317,20 @@ void AgentNode::Impl::externalOdometryLoop() {
         live_S_G_C = S_G_C;
       }
       if (pose_out && cov && fused) pose_q.pushLatest({epoch + r.t, S_G_C, fusion::poseCovariance(S_G_C, *cov)});
+      // map -> odom: the odometry frame in G, from the same fused keyframe.
+      const auto S_L_O = ext.segmentFrame();
+      if (tf_out && fused && own_poses.count(fused->first) && S_L_O && r.t >= next_tf_t) {
+        next_tf_t = r.t + cfg.tf_output.period_s;
+        net::TfSample tf;
+        tf.stamp_s = epoch + r.t;
+        tf.parent = cfg.tf_output.parent_frame;
+        tf.child = cfg.tf_output.child_frame.empty() ? m.frame_id : cfg.tf_output.child_frame;
+        tf.S_parent_child = fused->second * own_poses.at(fused->first).inverse() * *S_L_O;
+        if (tf_out->publish(tf))
+          ++tf_published;
+        else
+          ++tf_failures;
+      }
     }
     const std::uint32_t pubs = ros_odo->publishers();
     if (pubs != publishers)
@@ -547,6 +566,13 @@ void AgentNode::Impl::openDds() {
     log->info("pose output: {} (DDS topic {}, domain {}, frame '{}')", cfg.pose_output.topic, pose_out->ddsTopic(),
               cfg.pose_output.domain_id, cfg.pose_output.frame_id);
   }
+  if (cfg.tf_output.enabled) {
+    tf_out = std::make_unique<net::TfOutput>(cfg.tf_output.domain_id,
+                                             cfg.tf_output.dds_config.empty() ? xml : cfg.tf_output.dds_config);
+    log->info("transform output: {} -> {} on /tf (DDS topic rt/tf, domain {})", cfg.tf_output.parent_frame,
+              cfg.tf_output.child_frame.empty() ? std::string("the odometry's frame") : cfg.tf_output.child_frame,
+              cfg.tf_output.domain_id);
+  }
   if (cfg.odometry_source == "ros2") {
     ros_odo = std::make_unique<net::RosPoseInput>(cfg.ros2.domain_id, cfg.ros2.dds_config.empty() ? xml : cfg.ros2.dds_config,
                                                   cfg.ros2.topic, *net::rosPoseTypeFromName(cfg.ros2.type));
@@ -705,6 +731,12 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   } else if (frames) {
     j["vo"] = {{"tracking_losses", vo_losses.load()}};
   }
+  if (tf_out)
+    j["tf_output"] = {{"parent_frame", cfg.tf_output.parent_frame},
+                      {"child_frame", cfg.tf_output.child_frame},
+                      {"domain_id", cfg.tf_output.domain_id},
+                      {"published", tf_published.load()},
+                      {"failures", tf_failures.load()}};
   if (ros_odo) {
     std::lock_guard<std::mutex> lk(odo_mutex);
     const auto& os = odo_stats;

@@ -83,6 +83,19 @@ struct AgentConfig {
     std::string dds_config;
   } pose_output;
 
+  /// The odometry frame's transform into G on ROS 2's /tf, as map -> odom
+  /// (docs/external_odometry.md, "The transform"): with "ros2" odometry of a
+  /// metric VO or VIO only (a monocular VO's frame has a scale that a
+  /// transform cannot carry).
+  struct TfOutput {
+    bool enabled = false;
+    std::uint32_t domain_id = 0;           ///< default: pose_output's when it is on, else the swarm's
+    std::string parent_frame = "covor_g";  ///< header.frame_id
+    std::string child_frame;               ///< default: the odometry messages' frame_id
+    double period_s = 0.05;                ///< at most this often
+    std::string dds_config;                ///< its participant's (another domain only)
+  } tf_output;
+
   // Swarm description: from the scenario (simulation), or explicit (rover).
   bool use_scenario = true;
   std::string gt_path, times_path;

@@ -118,6 +118,13 @@ class ExternalOdometry {
   /// keyframe spacing.
   void resumeAfter(const fusion::KeyframeMeasurement& last, double spacing);
   const ExternalOdometryStats& stats() const { return stats_; }
+  /// The current segment's odometry frame O in L (S_L_C = S_L_O * S_O_B * S_B_C),
+  /// once a pose was taken since the start or the resume.
+  std::optional<fusion::Sim3d> segmentFrame() const {
+    return started_ ? std::optional<fusion::Sim3d>(S_L_O_) : std::nullopt;
+  }
+  /// The odometry's frame names (of the first pose taken).
+  const std::optional<std::string>& frameId() const { return frame_id_; }
 
  private:
   fusion::Sim3d startSegment(const fusion::Sim3d& S_O_C, double t, ExternalOdometryOutput& out);

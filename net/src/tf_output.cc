@@ -1,0 +1,58 @@
+#include "covor/net/tf_output.h"
+
+#include <cmath>
+
+namespace covor::net {
+
+namespace {
+dds_entity_t tfWriter(const Participant& pp, const Topic& t) {
+  dds_qos_t* q = dds_create_qos();
+  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
+  dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 100);
+  const dds_entity_t w = dds_create_writer(pp.get(), t.get(), q, nullptr);
+  dds_delete_qos(q);
+  if (w < 0) throw DdsError("cannot create writer for rt/tf", w);
+  return w;
+}
+}  // namespace
+
+void toRosTransform(const TfSample& s, geometry_msgs_msg_dds__TransformStamped_& msg) {
+  double sec = std::floor(s.stamp_s);
+  double nsec = std::round((s.stamp_s - sec) * 1e9);
+  if (nsec >= 1e9) {
+    sec += 1.0;
+    nsec -= 1e9;
+  }
+  msg.header.stamp.sec = static_cast<std::int32_t>(sec);
+  msg.header.stamp.nanosec = static_cast<std::uint32_t>(nsec);
+  msg.header.frame_id = const_cast<char*>(s.parent.c_str());  // not written through
+  msg.child_frame_id = const_cast<char*>(s.child.c_str());
+  const Eigen::Vector3d t = s.S_parent_child.translation();
+  const Eigen::Quaterniond q = s.S_parent_child.quat();
+  msg.transform.translation = {t.x(), t.y(), t.z()};
+  msg.transform.rotation = {q.x(), q.y(), q.z(), q.w()};
+}
+
+TfOutput::TfOutput(std::uint32_t domain_id, const std::string& xml_config)
+    : pp_(domain_id, xml_config),
+      topic_(pp_, &tf2_msgs_msg_dds__TFMessage__desc, "rt/tf"),
+      writer_(tfWriter(pp_, topic_)) {}
+
+bool TfOutput::publish(const TfSample& s) {
+  geometry_msgs_msg_dds__TransformStamped_ ts{};
+  toRosTransform(s, ts);
+  tf2_msgs_msg_dds__TFMessage_ msg{};
+  msg.transforms._maximum = msg.transforms._length = 1;
+  msg.transforms._buffer = &ts;
+  msg.transforms._release = false;
+  if (dds_write(writer_.get(), &msg) != DDS_RETCODE_OK) {
+    ++failures_;
+    return false;
+  }
+  dds_write_flush(writer_.get());
+  ++published_;
+  return true;
+}
+
+}  // namespace covor::net
