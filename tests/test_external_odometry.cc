@@ -525,6 +525,50 @@ class OdometryPublisher {
   dds_entity_t w_ = 0;
 };
 
+// One robot on the S-curve, its odometry from "/vio/odometry" (a REP 103
+// body, "camera_in_child": "optical"), ranging to two anchors from a CSV log
+// of `mission_s` (noise 0.05 m, seeded `seed`, printed).
+struct OneRobot {
+  std::filesystem::path dir;
+  agent::AgentConfig cfg;
+  std::shared_ptr<spdlog::logger> log;
+};
+OneRobot oneRobot(const std::string& name, int domain, unsigned seed, double mission_s, bool monocular,
+                  const std::string& ros2_extra, const std::string& root_extra) {
+  namespace fs = std::filesystem;
+  OneRobot r;
+  r.dir = fs::temp_directory_path() / name;
+  fs::remove_all(r.dir);
+  fs::create_directories(r.dir);
+  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
+  {
+    std::ofstream csv(r.dir / "ranges.csv");
+    std::mt19937 rng(seed);
+    std::printf("seed %u\n", seed);
+    std::normal_distribution<double> noise(0.0, 0.05);
+    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i)
+      for (int a = 0; a < 2; ++a) {
+        const double t = 0.1 * i + 0.05 * a;
+        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t, 7 + a,
+                           (anchors[a] - cameraInG(t).translation()).norm() + noise(rng));
+      }
+  }
+  const Eigen::Quaterniond q0 = cameraInG(0).quat();
+  std::ofstream(r.dir / "agent.json") << fmt::format(
+      R"({{"agent_id": 1, "domain_id": {}, "output_dir": "{}", "rate": 1.0, "output_period_s": 0.5, {}
+  "swarm": {{"agents": [{{"id": 1, "S_G_L": {{"t": [0, 0, 0], "q_xyzw": [0, {:.17g}, 0, {:.17g}]}}, "monocular": {}}}],
+            "anchors": [{{"id": 7, "p_G": [{}, {}, {}]}}, {{"id": 8, "p_G": [{}, {}, {}]}}]}},
+  "odometry": {{"source": "ros2", "ros2": {{"topic": "/vio/odometry", "camera_in_child": "optical"{}}}}},
+  "ranging": {{"source": "csv", "csv": "{}"}}}})",
+      domain, (r.dir / "agent_1").string(), root_extra.empty() ? "" : root_extra + ",", q0.y(), q0.w(),
+      monocular ? "true" : "false", anchors[0].x(), anchors[0].y(), anchors[0].z(), anchors[1].x(), anchors[1].y(),
+      anchors[1].z(), ros2_extra.empty() ? "" : ", " + ros2_extra, (r.dir / "ranges.csv").string());
+  r.cfg = agent::parseAgentConfig((r.dir / "agent.json").string());
+  r.cfg.epoch_unix = unixNow() + 1.0;
+  r.log = test::fileLogger("a1", (r.dir / "agent.log").string());
+  return r;
+}
+
 }  // namespace
 
 // covor-agent fuses another VIO's nav_msgs/msg/Odometry from a ROS 2 topic:
@@ -534,42 +578,12 @@ class OdometryPublisher {
 // from a CSV log. The fused trajectory must be metric across the restart.
 TEST(AgentNode, FusesAnotherVosOdometryFromARos2Topic) {
   std::printf("DDS domain %d\n", kAgentDomain);
-  namespace fs = std::filesystem;
-  const auto dir = fs::temp_directory_path() / "covor_ros2_odometry";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
   const double mission_s = 24.0, restart_at = 12.0, silent_s = 3.0;
-  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
-  {
-    std::ofstream csv(dir / "ranges.csv");
-    std::mt19937 rng(181);
-    std::printf("seed 181\n");
-    std::normal_distribution<double> noise(0.0, 0.05);
-    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
-      const double t = 0.1 * i;
-      for (int a = 0; a < 2; ++a)
-        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t + 0.05 * a, 7 + a,
-                           (anchors[a] - cameraInG(t + 0.05 * a).translation()).norm() + noise(rng));
-    }
-  }
-  char text[2048];
-  std::snprintf(text, sizeof text,
-                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5, "status_period_s": 0.5,
-  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, %.17g, 0, %.17g]}, "monocular": true}],
-            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}, {"id": 8, "p_G": [%g, %g, %g]}]},
-  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical",
-               "keyframes": {"min_distance": 1.0}}},
-  "ranging": {"source": "csv", "csv": "%s"},
-  "pose_output": {"domain_id": %d}})",
-                kAgentDomain, (dir / "agent_1").string().c_str(), cameraInG(0).quat().y(), cameraInG(0).quat().w(),
-                anchors[0].x(), anchors[0].y(), anchors[0].z(),
-                anchors[1].x(), anchors[1].y(), anchors[1].z(), (dir / "ranges.csv").string().c_str(),
-                kAgentDomain + 1);
-  std::ofstream(dir / "agent.json") << text;
-  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
-  const double epoch = unixNow() + 1.0;
-  cfg.epoch_unix = epoch;
-  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  auto [dir, cfg, log] = oneRobot("covor_ros2_odometry", kAgentDomain, 181, mission_s, true,
+                                  R"("keyframes": {"min_distance": 1.0})",
+                                  fmt::format(R"("status_period_s": 0.5, "pose_output": {{"domain_id": {}}})",
+                                              kAgentDomain + 1));
+  const double epoch = cfg.epoch_unix;
   agent::AgentNode node(cfg, log);
   node.start();
 
@@ -721,40 +735,10 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
 TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
   constexpr int kRestartDomain = 185;
   std::printf("DDS domain %d\n", kRestartDomain);
-  namespace fs = std::filesystem;
-  const auto dir = fs::temp_directory_path() / "covor_ros2_restart";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
   const double mission_s = 18.0, stop_at = 8.0, start_again = 9.0;
-  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
-  {
-    std::ofstream csv(dir / "ranges.csv");
-    std::mt19937 rng(185);
-    std::printf("seed 185\n");
-    std::normal_distribution<double> noise(0.0, 0.05);
-    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i)
-      for (int a = 0; a < 2; ++a) {
-        const double t = 0.1 * i + 0.05 * a;
-        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t, 7 + a,
-                           (anchors[a] - cameraInG(t).translation()).norm() + noise(rng));
-      }
-  }
-  char text[2048];
-  std::snprintf(text, sizeof text,
-                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
-  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, %.17g, 0, %.17g]}, "monocular": true}],
-            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}, {"id": 8, "p_G": [%g, %g, %g]}]},
-  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical",
-               "keyframes": {"min_distance": 1.0}}},
-  "ranging": {"source": "csv", "csv": "%s"}})",
-                kRestartDomain, (dir / "agent_1").string().c_str(), cameraInG(0).quat().y(), cameraInG(0).quat().w(),
-                anchors[0].x(), anchors[0].y(), anchors[0].z(), anchors[1].x(), anchors[1].y(), anchors[1].z(),
-                (dir / "ranges.csv").string().c_str());
-  std::ofstream(dir / "agent.json") << text;
-  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
-  const double epoch = unixNow() + 1.0;
-  cfg.epoch_unix = epoch;
-  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  auto [dir, cfg, log] = oneRobot("covor_ros2_restart", kRestartDomain, 185, mission_s, true,
+                                  R"("keyframes": {"min_distance": 1.0})", "");
+  const double epoch = cfg.epoch_unix;
 
   OdometryPublisher vio(kRestartDomain);
   ASSERT_TRUE(vio.ok());
@@ -822,41 +806,11 @@ TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
 TEST(AgentNode, PublishesTheTransformThatCorrectsAMetricVio) {
   constexpr int kSwarmDomain = 187, kTfDomain = 188;
   std::printf("DDS domains %d, %d\n", kSwarmDomain, kTfDomain);
-  namespace fs = std::filesystem;
-  const auto dir = fs::temp_directory_path() / "covor_ros2_tf";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
   const double mission_s = 24.0, drift_rad_s = 0.002;  // 2.75 degrees of heading over the mission
-  const Eigen::Vector3d anchors[2] = {{-20.0, -10.0, 50.0}, {25.0, -5.0, 80.0}};
-  {
-    std::ofstream csv(dir / "ranges.csv");
-    std::mt19937 rng(187);
-    std::printf("seed 187\n");
-    std::normal_distribution<double> noise(0.0, 0.05);
-    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i)
-      for (int a = 0; a < 2; ++a) {
-        const double t = 0.1 * i + 0.05 * a;
-        csv << fmt::format("{:.3f},1,anchor,{},{:.4f},0.1\n", t, 7 + a,
-                           (anchors[a] - cameraInG(t).translation()).norm() + noise(rng));
-      }
-  }
-  char text[2048];
-  std::snprintf(text, sizeof text,
-                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
-  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, %.17g, 0, %.17g]}, "monocular": false}],
-            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}, {"id": 8, "p_G": [%g, %g, %g]}]},
-  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical",
-               "noise": {"sigma_rot": 0.003}}},
-  "ranging": {"source": "csv", "csv": "%s"},
-  "tf_output": {"domain_id": %d, "period_s": 0.1}})",
-                kSwarmDomain, (dir / "agent_1").string().c_str(), cameraInG(0).quat().y(), cameraInG(0).quat().w(),
-                anchors[0].x(), anchors[0].y(), anchors[0].z(), anchors[1].x(), anchors[1].y(), anchors[1].z(),
-                (dir / "ranges.csv").string().c_str(), kTfDomain);
-  std::ofstream(dir / "agent.json") << text;
-  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
-  const double epoch = unixNow() + 1.0;
-  cfg.epoch_unix = epoch;
-  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  auto [dir, cfg, log] = oneRobot("covor_ros2_tf", kSwarmDomain, 187, mission_s, false,
+                                  R"("noise": {"sigma_rot": 0.003})",
+                                  fmt::format(R"("tf_output": {{"domain_id": {}, "period_s": 0.1}})", kTfDomain));
+  const double epoch = cfg.epoch_unix;
   agent::AgentNode node(cfg, log);
   node.start();
 
