@@ -51,11 +51,11 @@ target_link_libraries(covor-swarm-report PRIVATE covor::agent)
 covor_warnings(covor-swarm-report)
 
 add_executable(covor-pose-echo src/pose_echo_main.cc)
-target_link_libraries(covor-pose-echo PRIVATE covor::net)
+target_link_libraries(covor-pose-echo PRIVATE covor::net covor::config)
 covor_warnings(covor-pose-echo)
 install(TARGETS covor-pose-echo RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 add_executable(covor-odom-publish src/odom_publish_main.cc)
-target_link_libraries(covor-odom-publish PRIVATE covor::net covor::vo)
+target_link_libraries(covor-odom-publish PRIVATE covor::net covor::vo covor::config)
 covor_warnings(covor-odom-publish)
 install(TARGETS covor-odom-publish RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -24,6 +24,7 @@
 #include "covor/agent/agent_node.h"
 #include "covor/agent/device_probe.h"
 #include "covor/net/dds.h"
+#include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
 #include "covor/vo/external_odometry.h"
 #include "file_logger.h"
@@ -509,9 +510,7 @@ class OdometryPublisher {
   bool publish(double stamp, const Eigen::Vector3d& p, const Eigen::Quaterniond& q, std::string frame = "odom",
                std::string child = "base_link") {
     nav_msgs_msg_dds__Odometry_ m{};
-    const double sec = std::floor(stamp);
-    m.header.stamp.sec = static_cast<std::int32_t>(sec);
-    m.header.stamp.nanosec = static_cast<std::uint32_t>(std::min(999999999.0, std::round((stamp - sec) * 1e9)));
+    m.header.stamp = net::toRosTime(stamp);
     m.header.frame_id = frame.data();
     m.child_frame_id = child.data();
     m.pose.pose.position = {p.x(), p.y(), p.z()};

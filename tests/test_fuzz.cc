@@ -99,20 +99,21 @@ TEST(Fuzz, SwarmGraphSamplesAndUpdates) {
   fuzzCorpus(covor::fuzz::swarmGraph, seeds, 300);
 }
 
-TEST(Fuzz, WireSamples) {
-  std::mt19937_64 rng(kSeed + 1);
-  std::printf("seed %llu\n", static_cast<unsigned long long>(kSeed + 1));
+namespace {
+// 40 random byte strings of 100 to 100 + max_extra bytes, seeded `seed` (printed).
+std::vector<Bytes> randomSeeds(std::uint64_t seed, std::size_t max_extra) {
+  std::mt19937_64 rng(seed);
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
   std::vector<Bytes> seeds;
-  for (int i = 0; i < 40; ++i) seeds.push_back(randomBytes(rng, 100 + rng() % 3000));
-  fuzzCorpus(covor::fuzz::wireSamples, seeds, 2000);
+  for (int i = 0; i < 40; ++i) seeds.push_back(randomBytes(rng, 100 + rng() % max_extra));
+  return seeds;
 }
+}  // namespace
+
+TEST(Fuzz, WireSamples) { fuzzCorpus(covor::fuzz::wireSamples, randomSeeds(kSeed + 1, 3000), 2000); }
 
 TEST(Fuzz, ExternalOdometryPoses) {
-  std::mt19937_64 rng(kSeed + 2);
-  std::printf("seed %llu\n", static_cast<unsigned long long>(kSeed + 2));
-  std::vector<Bytes> seeds;
-  for (int i = 0; i < 40; ++i) seeds.push_back(randomBytes(rng, 100 + rng() % 4000));
-  fuzzCorpus(covor::fuzz::externalOdometry, seeds, 20000);
+  fuzzCorpus(covor::fuzz::externalOdometry, randomSeeds(kSeed + 2, 4000), 20000);
 }
 
 TEST(Fuzz, AgentConfigFiles) {

@@ -31,14 +31,13 @@
 #include "covor/agent/watchdog.h"
 #include "covor/config/json_config.h"
 #include "covor/vo/trajectory_io.h"
+#include "covor/config/cli.h"
 
 namespace {
 // A positive finite number, or nullopt (the caller names the option).
 std::optional<double> positiveNumber(const char* text) {
-  char* end = nullptr;
-  errno = 0;
-  const double v = std::strtod(text, &end);
-  if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v) || v <= 0) return std::nullopt;
+  const auto v = covor::config::parseNumber(text);
+  if (!v || *v <= 0) return std::nullopt;
   return v;
 }
 

@@ -4,7 +4,6 @@
 // and tested without ROS 2 or a camera.
 #include <dds/dds.h>
 
-#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -14,6 +13,7 @@
 #include <string>
 #include <thread>
 
+#include "covor/config/cli.h"
 #include "covor/net/dds.h"
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
@@ -21,13 +21,7 @@
 #include "covor/vo/trajectory_io.h"
 
 namespace {
-std::optional<double> number(const char* text) {
-  char* end = nullptr;
-  errno = 0;
-  const double v = std::strtod(text, &end);
-  if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v)) return std::nullopt;
-  return v;
-}
+using covor::config::parseNumber;
 
 int usage(const std::string& why) {
   std::fprintf(stderr, "covor-odom-publish: %s (see --help)\n", why.c_str());
@@ -38,16 +32,6 @@ double unixNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-void setStamp(double stamp, builtin_interfaces_msg_dds__Time_& t) {
-  double sec = std::floor(stamp);
-  double nsec = std::round((stamp - sec) * 1e9);
-  if (nsec >= 1e9) {
-    sec += 1;
-    nsec -= 1e9;
-  }
-  t.sec = static_cast<std::int32_t>(sec);
-  t.nanosec = static_cast<std::uint32_t>(nsec);
-}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -98,7 +82,7 @@ int main(int argc, char** argv) {
     } else if (a == "--child") {
       child = v;
     } else if (a == "--domain" || a == "--epoch" || a == "--scale" || a == "--wait") {
-      const auto x = number(v);
+      const auto x = parseNumber(v);
       if (!x || *x < 0 || (a == "--domain" && (*x > 232 || *x != std::floor(*x))) || (a == "--scale" && *x <= 0))
         return usage(a + " wants " + (a == "--domain" ? "an integer in [0, 232]" : "a positive number") + ", not '" +
                      v + "'");
@@ -155,7 +139,7 @@ int main(int argc, char** argv) {
       dds_return_t w = 0;
       if (odometry) {
         nav_msgs_msg_dds__Odometry_ m{};
-        setStamp(stamp, m.header.stamp);
+        m.header.stamp = covor::net::toRosTime(stamp);
         m.header.frame_id = frame.data();
         m.child_frame_id = child.data();
         m.pose.pose.position = {pos.x(), pos.y(), pos.z()};
@@ -163,7 +147,7 @@ int main(int argc, char** argv) {
         w = dds_write(writer.get(), &m);
       } else {
         geometry_msgs_msg_dds__PoseStamped_ m{};
-        setStamp(stamp, m.header.stamp);
+        m.header.stamp = covor::net::toRosTime(stamp);
         m.header.frame_id = frame.data();
         m.pose.position = {pos.x(), pos.y(), pos.z()};
         m.pose.orientation = {qb.x(), qb.y(), qb.z(), qb.w()};

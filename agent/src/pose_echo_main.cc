@@ -3,7 +3,6 @@
 // without ROS 2.
 #include <dds/dds.h>
 
-#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -13,17 +12,12 @@
 #include <string>
 #include <thread>
 
+#include "covor/config/cli.h"
 #include "covor/net/dds.h"
 #include "covor/net/pose_output.h"
 
 namespace {
-std::optional<double> number(const char* text) {
-  char* end = nullptr;
-  errno = 0;
-  const double v = std::strtod(text, &end);
-  if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v)) return std::nullopt;
-  return v;
-}
+using covor::config::parseNumber;
 
 int usage(const char* why) {
   if (why) std::fprintf(stderr, "covor-pose-echo: %s (see --help)\n", why);
@@ -54,7 +48,7 @@ int main(int argc, char** argv) {
     }
     if (!has_value) return usage(("unknown or incomplete option '" + a + "'").c_str());
     if (a == "--domain" || a == "--count" || a == "--timeout") {
-      const auto v = number(argv[++i]);
+      const auto v = parseNumber(argv[++i]);
       const double hi = a == "--domain" ? 232 : 1e9;
       if (!v || *v < 0 || *v > hi || (a != "--timeout" && *v != std::floor(*v)))
         return usage((a + " wants a number in [0, " + std::to_string(static_cast<long>(hi)) + "], not '" + argv[i] + "'").c_str());

@@ -23,15 +23,21 @@ std::string rosTopicToDds(const std::string& t) {
   return "rt" + t;
 }
 
-void toRosPose(const PoseSample& s, const std::string& frame_id, geometry_msgs_msg_dds__PoseWithCovarianceStamped_& msg) {
-  double sec = std::floor(s.stamp_s);
-  double nsec = std::round((s.stamp_s - sec) * 1e9);
+builtin_interfaces_msg_dds__Time_ toRosTime(double stamp_s) {
+  double sec = std::floor(stamp_s);
+  double nsec = std::round((stamp_s - sec) * 1e9);
   if (nsec >= 1e9) {
     sec += 1.0;
     nsec -= 1e9;
   }
-  msg.header.stamp.sec = static_cast<std::int32_t>(sec);
-  msg.header.stamp.nanosec = static_cast<std::uint32_t>(nsec);
+  builtin_interfaces_msg_dds__Time_ t{};
+  t.sec = static_cast<std::int32_t>(sec);
+  t.nanosec = static_cast<std::uint32_t>(nsec);
+  return t;
+}
+
+void toRosPose(const PoseSample& s, const std::string& frame_id, geometry_msgs_msg_dds__PoseWithCovarianceStamped_& msg) {
+  msg.header.stamp = toRosTime(s.stamp_s);
   msg.header.frame_id = const_cast<char*>(frame_id.c_str());  // not written through
   const Eigen::Vector3d p = s.S_G_C.translation();
   const Eigen::Quaterniond q = s.S_G_C.quat();

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "covor/net/pose_output.h"
+
 namespace covor::net {
 
 namespace {
@@ -18,14 +20,7 @@ dds_entity_t tfWriter(const Participant& pp, const Topic& t) {
 }  // namespace
 
 void toRosTransform(const TfSample& s, geometry_msgs_msg_dds__TransformStamped_& msg) {
-  double sec = std::floor(s.stamp_s);
-  double nsec = std::round((s.stamp_s - sec) * 1e9);
-  if (nsec >= 1e9) {
-    sec += 1.0;
-    nsec -= 1e9;
-  }
-  msg.header.stamp.sec = static_cast<std::int32_t>(sec);
-  msg.header.stamp.nanosec = static_cast<std::uint32_t>(nsec);
+  msg.header.stamp = toRosTime(s.stamp_s);
   msg.header.frame_id = const_cast<char*>(s.parent.c_str());  // not written through
   msg.child_frame_id = const_cast<char*>(s.child.c_str());
   const Eigen::Vector3d t = s.S_parent_child.translation();

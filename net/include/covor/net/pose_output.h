@@ -26,6 +26,10 @@ struct PoseSample {
 /// trailing '/'.
 std::string rosTopicToDds(const std::string& ros_topic);
 
+/// A wall time [s since 1970] as builtin_interfaces/msg/Time (nanosec in
+/// [0, 1e9), rounded to the nanosecond).
+builtin_interfaces_msg_dds__Time_ toRosTime(double stamp_s);
+
 /// Fills `msg` from `s`; msg.header.frame_id points into `frame_id`, which
 /// must outlive the message. The covariance is symmetrised.
 void toRosPose(const PoseSample& s, const std::string& frame_id, geometry_msgs_msg_dds__PoseWithCovarianceStamped_& msg);

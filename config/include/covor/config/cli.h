@@ -1,0 +1,22 @@
+// Command-line values of the tools (covor-agent, covor-pose-echo,
+// covor-odom-publish): each tool names the option in its own message.
+#pragma once
+
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <optional>
+
+namespace covor::config {
+
+/// The whole of `text` as a finite number, or nullopt ("2x", "", "nan",
+/// "1e400").
+inline std::optional<double> parseNumber(const char* text) {
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(text, &end);
+  if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v)) return std::nullopt;
+  return v;
+}
+
+}  // namespace covor::config
