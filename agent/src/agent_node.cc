@@ -105,6 +105,28 @@ struct AgentNode::Impl {
   std::atomic<std::uint64_t> tf_published{0}, tf_failures{0};
   /// The live pose is published by the odometry thread at every frame or pose.
   bool livePose() const { return builtInVo() || ros_odo != nullptr; }
+  /// This agent's S_G_L.
+  fusion::Sim3d ownS_G_L() const {
+    for (const auto& s : setups)
+      if (s.id == cfg.agent_id) return s.S_G_L;
+    return fusion::Sim3d();
+  }
+  /// The fusion's estimate of the own latest keyframe (id, S_G_Ck), once it has one.
+  std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fusedOwn() {
+    std::lock_guard<std::mutex> lk(fused_mutex);
+    return fused_own;
+  }
+  /// The odometry thread's live pose at swarm time t: kept for the status,
+  /// and published with the latest fused keyframe's covariance once there is one.
+  void liveOwnPose(double t, const fusion::Sim3d& S_G_C, bool fused) {
+    std::optional<fusion::Mat7> cov;
+    {
+      std::lock_guard<std::mutex> lk(fused_mutex);
+      live_S_G_C = S_G_C;
+      cov = own_cov;
+    }
+    if (pose_out && cov && fused) pose_q.pushLatest({epoch + t, S_G_C, fusion::poseCovariance(S_G_C, *cov)});
+  }
   // Fused pose of the agent's own latest keyframe, for the VO's map update.
   std::mutex fused_mutex;
   std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused_own;  ///< (id, S_G_Ck)
@@ -250,9 +272,7 @@ void AgentNode::Impl::externalOdometryLoop() {
     ext.resumeAfter(*resume_kf, resume_spacing);
     log->info("odometry resumes after keyframe {} (t = {:.2f} s)", resume_kf->id, resume_kf->t);
   }
-  fusion::Sim3d S_G_L;
-  for (const auto& s : setups)
-    if (s.id == cfg.agent_id) S_G_L = s.S_G_L;
+  const fusion::Sim3d S_G_L = ownS_G_L();
   std::uint64_t messages = 0;
   std::optional<double> last_pose_t;
   std::uint32_t publishers = 0;
@@ -302,21 +322,11 @@ void AgentNode::Impl::externalOdometryLoop() {
       }
       // The live pose, continued from the fused estimate of the last keyframe
       // that the fusion has solved (the local map update).
-      std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused;
-      std::optional<fusion::Mat7> cov;
-      {
-        std::lock_guard<std::mutex> lk(fused_mutex);
-        fused = fused_own;
-        cov = own_cov;
-      }
+      const auto fused = fusedOwn();
       fusion::Sim3d S_G_C = S_G_L * out.S_L_C;
       if (fused && own_poses.count(fused->first))
         S_G_C = fused->second * own_poses.at(fused->first).inverse() * out.S_L_C;
-      {
-        std::lock_guard<std::mutex> lk(fused_mutex);
-        live_S_G_C = S_G_C;
-      }
-      if (pose_out && cov && fused) pose_q.pushLatest({epoch + r.t, S_G_C, fusion::poseCovariance(S_G_C, *cov)});
+      liveOwnPose(r.t, S_G_C, fused.has_value());
       // map -> odom: the odometry frame in G, from the same fused keyframe.
       const auto S_L_O = ext.segmentFrame();
       if (tf_out && fused && own_poses.count(fused->first) && S_L_O && r.t >= next_tf_t) {
@@ -380,9 +390,7 @@ void AgentNode::Impl::odometryLoop() {
       vo_.resumeAfter(*resume_kf, resume_spacing);
       log->info("VO resumes after keyframe {} (t = {:.2f} s)", resume_kf->id, resume_kf->t);
     }
-    fusion::Sim3d S_G_L;
-    for (const auto& s : setups)
-      if (s.id == cfg.agent_id) S_G_L = s.S_G_L;
+    const fusion::Sim3d S_G_L = ownS_G_L();
     std::optional<double> t0;
     while (!stop.load()) {
       auto f = nextFrame();
@@ -406,24 +414,13 @@ void AgentNode::Impl::odometryLoop() {
       }
       // Local map update from the fusion: correct the VO's frame so that its
       // live pose continues from the fused keyframe pose.
-      std::optional<std::pair<fusion::KeyframeId, fusion::Sim3d>> fused;
-      {
-        std::lock_guard<std::mutex> lk(fused_mutex);
-        fused = fused_own;
-      }
+      const auto fused = fusedOwn();
       if (fused && own_poses.count(fused->first)) {
         const fusion::Sim3d S_L_Ck_fused = S_G_L.inverse() * fused->second;
         vo_.applyCorrection(S_L_Ck_fused * own_poses.at(fused->first).inverse());
       }
-      const fusion::Sim3d S_G_C = S_G_L * out.S_F_C;
-      std::optional<fusion::Mat7> cov;
-      {
-        std::lock_guard<std::mutex> lk(fused_mutex);
-        live_S_G_C = S_G_C;
-        cov = own_cov;
-      }
       // The live pose at every frame, with the covariance of the latest fused keyframe.
-      if (pose_out && cov && fused) pose_q.pushLatest({epoch + f->t, S_G_C, fusion::poseCovariance(S_G_C, *cov)});
+      liveOwnPose(f->t, S_G_L * out.S_F_C, fused.has_value());
     }
     odo_done = true;
     return;
