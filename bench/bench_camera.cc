@@ -1,10 +1,14 @@
 // What a real camera costs the VO thread per frame: undistortion (one remap),
 // and the whole LiveCamera step (grey conversion, undistortion, stamping) on
-// a device that hands out BGR frames from memory.
+// a device that hands out BGR frames from memory. And what another VO's pose
+// costs the odometry thread (vo::ExternalOdometry, docs/external_odometry.md).
 #include <benchmark/benchmark.h>
+
+#include <cmath>
 
 #include <opencv2/core.hpp>
 
+#include "covor/vo/external_odometry.h"
 #include "covor/vo/live_camera.h"
 #include "covor/vo/undistorter.h"
 
@@ -60,5 +64,30 @@ void BM_LiveCameraGrab(benchmark::State& state) {
 BENCHMARK(BM_LiveCameraGrab)->Args({1226, 370})->Args({1280, 720})->Unit(benchmark::kMillisecond);
 
 }  // namespace
+
+// One pose of a VIO at 200 Hz (a keyframe every 2.5 m at 5 m/s, i.e. one
+// pose in 100 becomes one), through the checks, the frame change and the
+// keyframe policy.
+void BM_ExternalOdometryPose(benchmark::State& state) {
+  vo::ExternalOdometryConfig cfg;
+  cfg.S_B_C = vo::opticalInRep103Body();
+  cfg.max_stamp_offset_s = 1.0;
+  cfg.max_speed = 20.0;
+  vo::ExternalOdometry ext(1, cfg);
+  vo::PoseReading r;
+  r.frame_id = "odom";
+  r.child_frame_id = "base_link";
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const double t = 0.005 * static_cast<double>(i++);
+    r.t = r.t_received = t;
+    const double yaw = 0.02 * t;
+    r.p_O_B = Eigen::Vector3d(5.0 * t, 0.1 * std::sin(t), 0.0);
+    r.q_O_B_xyzw = Eigen::Vector4d(0, 0, std::sin(yaw / 2), std::cos(yaw / 2));
+    benchmark::DoNotOptimize(ext.process(r));
+  }
+  state.counters["keyframes"] = static_cast<double>(ext.stats().keyframes);
+}
+BENCHMARK(BM_ExternalOdometryPose)->Unit(benchmark::kMicrosecond);
 
 BENCHMARK_MAIN();
