@@ -322,6 +322,9 @@ TEST(RosPoseInput, ConvertsRos2MessagesAsTheyAre) {
   EXPECT_EQ(p.frame_id, "base_link");
   EXPECT_EQ(p.p, Eigen::Vector3d(-1.0, 0.0, 4.0));
   EXPECT_EQ(p.q_xyzw, Eigen::Vector4d(0.0, 1.0, 0.0, 0.0));
+  EXPECT_EQ(net::rosTypeFromDds("geometry_msgs::msg::dds_::PoseStamped_"), "geometry_msgs/msg/PoseStamped");
+  EXPECT_EQ(net::rosTypeFromDds("covor_msg::KeyframeMsg"), "covor_msg::KeyframeMsg");
+  EXPECT_EQ(net::rosTypeFromDds("a::msg::dds_::_"), "a::msg::dds_::_");
   EXPECT_EQ(net::rosPoseTypeFromName("nav_msgs/Odometry"), net::RosPoseType::kOdometry);
   EXPECT_EQ(net::rosPoseTypeFromName("geometry_msgs/msg/PoseStamped"), net::RosPoseType::kPoseStamped);
   EXPECT_EQ(net::rosPoseTypeFromName("geometry_msgs/PoseWithCovarianceStamped"),
@@ -693,6 +696,17 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
     EXPECT_TRUE(r.probed);
     EXPECT_FALSE(r.delivered);
     EXPECT_NE(r.text.find("no publisher in"), std::string::npos) << r.text;
+  }
+  // A VO that publishes another type on the topic: DDS never matches it, and the probe says what it is.
+  {
+    net::Participant other(kProbeDomain, net::loopbackConfig(20, false));
+    net::Topic topic(other, &geometry_msgs_msg_dds__PoseStamped__desc, "rt/vio/odometry");
+    net::Entity w(dds_create_writer(other.get(), topic.get(), nullptr, nullptr));
+    ASSERT_GT(w.get(), 0);
+    const auto r = agent::probeOdometry(configWith(""), 1.5);
+    std::printf("%s", r.text.c_str());
+    EXPECT_FALSE(r.delivered);
+    EXPECT_NE(r.text.find("but one of geometry_msgs/msg/PoseStamped on the topic"), std::string::npos) << r.text;
   }
   for (const std::string stamp : {"header", "arrival"}) {
     const auto cfg = configWith(stamp == "arrival" ? R"(, "stamp": "arrival")" : "");

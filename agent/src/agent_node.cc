@@ -347,8 +347,13 @@ void AgentNode::Impl::externalOdometryLoop() {
       log->info("odometry: {} publisher{} of {} on {}", pubs, pubs == 1 ? "" : "s", cfg.ros2.type, cfg.ros2.topic);
     publishers = pubs;
     if (pubs == 0 && !warned_no_publisher && now - started > 5.0) {
-      log->warn("odometry: no publisher of {} on {} (DDS topic {}, domain {}) after 5 s", cfg.ros2.type,
-                cfg.ros2.topic, ros_odo->ddsTopic(), cfg.ros2.domain_id);
+      std::string others;
+      for (const auto& t : ros_odo->publishedTypes())
+        if (t != net::rosPoseTypeName(ros_odo->type())) others += (others.empty() ? "" : ", ") + t;
+      log->warn("odometry: no publisher of {} on {} (DDS topic {}, domain {}) after 5 s{}", cfg.ros2.type,
+                cfg.ros2.topic, ros_odo->ddsTopic(), cfg.ros2.domain_id,
+                others.empty() ? std::string()
+                               : "; it has a publisher of " + others + ": set odometry/ros2/type to that");
       warned_no_publisher = true;
     }
     const double silent_after = std::max(2.0, cfg.ros2.odometry.max_gap_s);

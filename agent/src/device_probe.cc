@@ -194,9 +194,18 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
   const std::string name = fmt::format("odometry: {} on {} (DDS topic {}, domain {})", rc.type, rc.topic,
                                        in->ddsTopic(), rc.domain_id);
   if (publishers == 0) {
-    r.text = fmt::format("{}: no publisher in {:.1f} s. Is the VO running, on this domain (ROS_DOMAIN_ID {}), "
-                         "publishing this type on this topic (ros2 topic info {})?\n",
-                         name, took, rc.domain_id, rc.topic);
+    std::string others;
+    for (const auto& t : in->publishedTypes())
+      if (t != net::rosPoseTypeName(in->type())) others += (others.empty() ? "" : ", ") + t;
+    if (!others.empty())
+      r.text = fmt::format("{}: no publisher of this type in {:.1f} s, but one of {} on the topic: set "
+                           "odometry/ros2/type to that (nav_msgs/msg/Odometry, geometry_msgs/msg/PoseStamped or "
+                           "geometry_msgs/msg/PoseWithCovarianceStamped)\n",
+                           name, took, others);
+    else
+      r.text = fmt::format("{}: no publisher in {:.1f} s. Is the VO running, on this domain (ROS_DOMAIN_ID {}), "
+                           "publishing this type on this topic (ros2 topic info {})?\n",
+                           name, took, rc.domain_id, rc.topic);
     return r;
   }
   r.text = fmt::format("{}: {} publisher{}; {} messages in {:.1f} s", name, publishers, publishers == 1 ? "" : "s",

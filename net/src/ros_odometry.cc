@@ -27,6 +27,13 @@ const char* rosPoseTypeName(RosPoseType type) {
   return "?";
 }
 
+std::string rosTypeFromDds(const std::string& t) {
+  const std::string mid = "::msg::dds_::";
+  const auto at = t.find(mid);
+  if (at == std::string::npos || t.size() < at + mid.size() + 2 || t.back() != '_') return t;
+  return t.substr(0, at) + "/msg/" + t.substr(at + mid.size(), t.size() - at - mid.size() - 1);
+}
+
 namespace {
 
 void fromHeader(const std_msgs_msg_dds__Header_& h, RosPose& out) {
@@ -96,8 +103,28 @@ RosPoseInput::RosPoseInput(std::uint32_t domain_id, const std::string& xml_confi
       topic_(pp_, descriptor(type), ddsTopicOrThrow(ros_topic)),
       qos_(Qos::streamReader(100)),
       reader_(pp_, topic_, *qos_),
-      ws_(pp_) {
+      ws_(pp_),
+      publications_(dds_create_reader(pp_.get(), DDS_BUILTIN_TOPIC_DCPSPUBLICATION, nullptr, nullptr)) {
   ws_.attach(reader_);
+}
+
+std::set<std::string> RosPoseInput::publishedTypes() {
+  if (publications_.get() <= 0) return published_types_;
+  for (;;) {
+    void* samples[16] = {nullptr};
+    dds_sample_info_t infos[16];
+    const dds_return_t n = dds_take(publications_.get(), samples, infos, 16, 16);
+    if (n <= 0) break;
+    for (dds_return_t i = 0; i < n; ++i) {
+      if (!infos[i].valid_data) continue;
+      const auto* e = static_cast<const dds_builtintopic_endpoint_t*>(samples[i]);
+      if (e->topic_name && e->type_name && topic_.name() == e->topic_name)
+        published_types_.insert(rosTypeFromDds(e->type_name));
+    }
+    dds_return_loan(publications_.get(), samples, n);
+    if (n < 16) break;
+  }
+  return published_types_;
 }
 
 std::vector<RosPose> RosPoseInput::take(double timeout_s) {

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,10 @@ enum class RosPoseType { kOdometry, kPoseStamped, kPoseWithCovarianceStamped };
 std::optional<RosPoseType> rosPoseTypeFromName(const std::string& name);
 /// The ROS 2 name, e.g. "nav_msgs/msg/Odometry".
 const char* rosPoseTypeName(RosPoseType type);
+/// A DDS type name in ROS 2's mapping as ROS 2 writes it:
+/// "geometry_msgs::msg::dds_::PoseStamped_" -> "geometry_msgs/msg/PoseStamped"
+/// (other names as they are).
+std::string rosTypeFromDds(const std::string& dds_type);
 
 /// A pose as the message carried it (not checked: ExternalOdometry does).
 struct RosPose {
@@ -51,6 +56,10 @@ class RosPoseInput {
   std::uint32_t publishers() const;
   /// Samples DDS said were lost on the way (the reader's sample-lost status).
   std::uint64_t lost() const;
+  /// The types (ROS 2 names) of every publisher on the topic discovered so
+  /// far, its own type or not: a VO that publishes another type on the topic
+  /// never matches, and this names what it publishes.
+  std::set<std::string> publishedTypes();
   const std::string& ddsTopic() const { return topic_.name(); }
   RosPoseType type() const { return type_; }
 
@@ -61,6 +70,8 @@ class RosPoseInput {
   std::unique_ptr<Qos> qos_;
   Reader reader_;
   WaitSet ws_;
+  Entity publications_;  ///< DDS's built-in DCPSPublication reader
+  std::set<std::string> published_types_;
 };
 
 }  // namespace covor::net
