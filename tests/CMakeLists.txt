@@ -94,7 +94,7 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 183 DeviceProbe.ReadsAnOdometryTopicAndNamesStampsOnAnotherClock, 184
 # RosPoseInput.ReadsTheBytesThatRos2Writes, 185
 # AgentNode.ARestartResumesTheOdometryTopicAfterTheJournal, 186 odom_topic_test.sh, 187
-# and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio.
+# and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio, 189 real_vo_topic_test.sh.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)
@@ -189,6 +189,8 @@ add_test(NAME agent_pose_echo COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/pose_echo_test
 set_tests_properties(agent_pose_echo PROPERTIES TIMEOUT 90)
 add_test(NAME agent_odometry_topic COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/odom_topic_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_odometry_topic PROPERTIES TIMEOUT 120)
+add_test(NAME agent_real_vo_topic COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/real_vo_topic_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(agent_real_vo_topic PROPERTIES TIMEOUT 120)
 
 covor_test(test_external_odometry test_external_odometry.cc)
 target_link_libraries(test_external_odometry PRIVATE covor::agent)

@@ -153,6 +153,10 @@ int main(int argc, char** argv) {
         m.pose.orientation = {qb.x(), qb.y(), qb.z(), qb.w()};
         w = dds_write(writer.get(), &m);
       }
+      // Out at once, as a ROS 2 publisher sends it: CoVOR's loopback
+      // configuration batches writes (WriteBatch), which would hold a small
+      // pose back for up to a heartbeat.
+      dds_write_flush(writer.get());
       if (w != DDS_RETCODE_OK) {
         std::fprintf(stderr, "covor-odom-publish: write refused: %s\n", dds_strretcode(w));
         rc = 1;
