@@ -17,8 +17,9 @@ inline vo::Trajectory syntheticDrive(std::size_t n = 900) {
     const double ti = 0.1 * static_cast<double>(i);
     const double th = v * ti / r;
     const Eigen::Vector3d p(r * (1.0 - std::cos(th)), 0.5 * std::sin(0.3 * ti), r * std::sin(th));
-    // Heading along the tangent: rotate about the down axis (-y is up).
-    const Eigen::Quaterniond q(Eigen::AngleAxisd(th, Eigen::Vector3d(0, -1, 0)));
+    // Heading along the tangent (sin th, 0, cos th): turning right, towards
+    // x, is a rotation about the down axis y.
+    const Eigen::Quaterniond q(Eigen::AngleAxisd(th, Eigen::Vector3d::UnitY()));
     t.push_back({ti, fusion::Sim3d(q, p, 0.0)});
   }
   return t;

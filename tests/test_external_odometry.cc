@@ -127,6 +127,27 @@ TEST(ExternalOdometry, KeyframesAreTheCamerasPosesInItsStartFrameAtTheVosScale) 
   EXPECT_EQ(ext.stats().poses, readings.size());
   EXPECT_EQ(ext.stats().keyframes, kfs.size());
   EXPECT_EQ(ext.stats().rejectedTotal(), 0u);
+
+  // The camera goes forward along its z; the body taken as the camera would
+  // go along x, and the check says so.
+  for (bool optical : {true, false}) {
+    auto cfg = opticalConfig();
+    if (!optical) cfg.S_B_C = Sim3d();
+    vo::ExternalOdometry e(3, cfg);
+    vo::MotionAxes axes;
+    std::optional<Sim3d> prev;
+    for (const auto& r : readings) {
+      const auto out = e.process(r);
+      if (prev) axes.add(*prev, out.S_L_C);
+      prev = out.S_L_C;
+    }
+    std::printf("camera_in_child %s: motion shares x %.2f y %.2f z %.2f over %.1f units\n",
+                optical ? "optical" : "identity", axes.shares().x(), axes.shares().y(), axes.shares().z(), axes.path());
+    EXPECT_GT(axes.path(), 99.0);
+    EXPECT_EQ(axes.forward(25.0), optical);
+    EXPECT_EQ(axes.suspicious(25.0), !optical);
+    EXPECT_FALSE(axes.suspicious(1e6)) << "not before the path";
+  }
 }
 
 TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
@@ -681,12 +702,12 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
   const auto dir = fs::temp_directory_path() / "covor_ros2_probe";
   fs::remove_all(dir);
   fs::create_directories(dir);
-  auto configWith = [&](const std::string& ros2) {
+  auto configWith = [&](const std::string& ros2, const std::string& camera = "optical") {
     std::ofstream(dir / "agent.json")
         << R"({"agent_id": 1, "domain_id": )" << kProbeDomain << R"(, "output_dir": ")" << (dir / "out").string()
         << R"(", "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}}]},
-        "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": "optical")"
-        << ros2 << "}}, \"ranging\": {\"source\": \"none\"}}";
+        "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "camera_in_child": ")"
+        << camera << "\"" << ros2 << "}}, \"ranging\": {\"source\": \"none\"}}";
     return agent::parseAgentConfig((dir / "agent.json").string());
   };
   // Nobody publishes.
@@ -708,8 +729,10 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
     EXPECT_FALSE(r.delivered);
     EXPECT_NE(r.text.find("but one of geometry_msgs/msg/PoseStamped on the topic"), std::string::npos) << r.text;
   }
-  for (const std::string stamp : {"header", "arrival"}) {
-    const auto cfg = configWith(stamp == "arrival" ? R"(, "stamp": "arrival")" : "");
+  // Stamps 5 s off; the same stamped on arrival; and a REP 103 body taken as the camera.
+  for (const std::string stamp : {"header", "arrival", "identity"}) {
+    const auto cfg = configWith(stamp == "header" ? "" : R"(, "stamp": "arrival")",
+                                stamp == "identity" ? "identity" : "optical");
     OdometryPublisher vio(kProbeDomain);
     ASSERT_TRUE(vio.ok());
     std::atomic<bool> done{false};
@@ -731,13 +754,21 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
     EXPECT_NE(r.text.find("from their arrival (median -5.0"), std::string::npos) << r.text;
     if (stamp == "header") {
       EXPECT_FALSE(r.delivered) << "every pose is off the clock";
+      EXPECT_EQ(r.text.find("motion along its own axes"), std::string::npos) << "no pose taken, no motion";
       EXPECT_NE(r.text.find("stamped off the host clock"), std::string::npos) << r.text;
       EXPECT_NE(r.text.find("set \"stamp\": \"arrival\""), std::string::npos) << r.text;
+    } else if (stamp == "identity") {
+      EXPECT_TRUE(r.delivered);
+      EXPECT_NE(r.text.find("x 100 %, y 0 %, z 0 %"), std::string::npos) << r.text;
+      EXPECT_NE(r.text.find("the camera does not move forward along its z axis"), std::string::npos) << r.text;
     } else {
       EXPECT_TRUE(r.delivered);
       EXPECT_EQ(r.text.find("rejected"), std::string::npos) << r.text;
       // About 2.5 s of poses at 2 m/s: 5 units of path, a keyframe every 2.5 or every second.
       EXPECT_NE(r.text.find(" keyframes, "), std::string::npos) << r.text;
+      // The body moves along its x (REP 103 forward), the optical camera along z.
+      EXPECT_NE(r.text.find("x 0 %, y 0 %, z 100 %"), std::string::npos) << r.text;
+      EXPECT_EQ(r.text.find("does not move forward"), std::string::npos) << r.text;
     }
   }
 }

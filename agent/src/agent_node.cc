@@ -281,6 +281,10 @@ void AgentNode::Impl::externalOdometryLoop() {
   // Rejections are logged at the first of each reason, then at most every 10 s with a count.
   std::array<std::uint64_t, static_cast<int>(vo::PoseReject::kCount)> logged{};
   double next_reject_log = -1e300, next_tf_t = -1e300;
+  // camera_in_child checked by the motion: once, after 10 keyframe distances.
+  vo::MotionAxes axes;
+  std::optional<fusion::Sim3d> prev_S_L_C;
+  bool axes_checked = false;
   while (!stop.load()) {
     const auto poses = ros_odo->take(0.1);
     const double now = swarmNow();
@@ -308,6 +312,20 @@ void AgentNode::Impl::externalOdometryLoop() {
         continue;
       }
       last_pose_t = now;
+      if (!axes_checked) {
+        if (prev_S_L_C && !out.relinked) axes.add(*prev_S_L_C, out.S_L_C);
+        prev_S_L_C = out.S_L_C;
+        const double min_path = 10.0 * cfg.ros2.odometry.keyframes.min_distance;
+        if (axes.path() >= min_path) {
+          axes_checked = true;
+          const Eigen::Vector3d sh = 100.0 * axes.shares();
+          if (axes.suspicious(min_path))
+            log->warn("odometry: the camera moved {:.1f} units along its own axes x {:.0f} %, y {:.0f} %, z {:.0f} %, "
+                      "not forward along z: if the robot drove forward, odometry/ros2/camera_in_child is not the "
+                      "camera's pose in the child frame (\"optical\" for a REP 103 body)",
+                      axes.path(), sh.x(), sh.y(), sh.z());
+        }
+      }
       if (warned_silent) {
         log->info("odometry: poses again on {}", cfg.ros2.topic);
         warned_silent = false;

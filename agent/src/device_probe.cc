@@ -166,6 +166,7 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
   std::uint32_t publishers = 0;
   double first = 0, last = 0, path = 0;
   std::optional<fusion::Sim3d> prev;
+  vo::MotionAxes axes;
   const double t0 = steadyNow();
   while (steadyNow() - t0 < seconds) {
     for (const auto& m : in->take(0.1)) {
@@ -183,7 +184,10 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
       if (std::isfinite(m.stamp_s)) offsets.push_back(m.stamp_s - now);
       const auto out = ext.process(p);
       if (out.rejected) continue;
-      if (prev) path += (prev->inverse() * out.S_L_C).translation().norm();
+      if (prev) {
+        path += (prev->inverse() * out.S_L_C).translation().norm();
+        axes.add(*prev, out.S_L_C);
+      }
       prev = out.S_L_C;
     }
     publishers = std::max(publishers, in->publishers());
@@ -236,6 +240,15 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
                           "simulated time (use_sim_time), or another host's unsynchronised clock. Synchronise the "
                           "clocks, or set \"stamp\": \"arrival\"\n",
                           rc.odometry.max_stamp_offset_s);
+  if (axes.path() > 0) {
+    const Eigen::Vector3d sh = 100.0 * axes.shares();
+    r.text += fmt::format("odometry:   the camera's motion along its own axes: x {:.0f} %, y {:.0f} %, z {:.0f} % "
+                          "(forward is +z)\n",
+                          sh.x(), sh.y(), sh.z());
+    if (axes.suspicious(rc.odometry.keyframes.min_motion))
+      r.text += "odometry:   note: the camera does not move forward along its z axis. If the robot drove forward, "
+                "camera_in_child is not the camera's pose in the child frame (\"optical\" for a REP 103 body)\n";
+  }
   if (frames.size() > 1)
     r.text += "odometry:   note: more than one pair of frames on the topic: only the first one's poses are used\n";
   return r;

@@ -145,6 +145,34 @@ class ExternalOdometry {
   double kf_interval_ = 1.0;   ///< [s] and its interval
 };
 
+/// Which way the camera moves, in its own axes: a check of camera_in_child.
+/// A ground robot's camera moves forward, along its +z; a camera frame that
+/// moves along x or y, or backwards, means that the configured camera pose
+/// in the child frame is not the real one (a REP 103 body taken as the
+/// camera: it moves along x).
+class MotionAxes {
+ public:
+  /// The step between two consecutive poses taken (in L).
+  void add(const fusion::Sim3d& S_L_Cprev, const fusion::Sim3d& S_L_Ccur) {
+    const Eigen::Vector3d d = (S_L_Cprev.inverse() * S_L_Ccur).translation();
+    if (!d.allFinite()) return;
+    sum_ += d;
+    abs_ += d.cwiseAbs();
+  }
+  /// The path so far [units].
+  double path() const { return abs_.sum(); }
+  /// Each axis's share of the path (x, y, z), 0 before any motion.
+  Eigen::Vector3d shares() const { return abs_.sum() > 0 ? Eigen::Vector3d(abs_ / abs_.sum()) : Eigen::Vector3d::Zero(); }
+  /// True when the camera has moved for `min_path` and most of it (more than
+  /// half) went forward along +z.
+  bool forward(double min_path) const { return path() >= min_path && sum_.z() > 0.5 * path(); }
+  /// True when it has moved for `min_path` and does not go forward.
+  bool suspicious(double min_path) const { return path() >= min_path && !forward(min_path); }
+
+ private:
+  Eigen::Vector3d sum_ = Eigen::Vector3d::Zero(), abs_ = Eigen::Vector3d::Zero();
+};
+
 /// S_B_C for a child frame by REP 103 (x forward, y left, z up) with the
 /// camera at its origin looking forward: the optical rotation, quaternion
 /// (x, y, z, w) = (-0.5, 0.5, -0.5, 0.5).
