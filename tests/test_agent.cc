@@ -382,6 +382,16 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
                      "}}, \"ranging\": {\"source\": \"none\"}, \"tf_output\": {" + tf + "}}");
   };
   EXPECT_EQ(tfError(""), "(no error)");
+  {  // A metric VIO's resets are looked for by default (50 m/s), a monocular VO's not.
+    const std::string metric_cfg = writeConfig("metric", "{\"agent_id\": 1, " + metric + ", \"odometry\": {\"source\": "
+                                               "\"ros2\", \"ros2\": {" + topic + "}}, \"ranging\": {\"source\": \"none\"}}");
+    EXPECT_EQ(agent::parseAgentConfig(metric_cfg).ros2.odometry.max_speed, 50.0);
+    EXPECT_EQ(agent::parseAgentConfig(metric_cfg).ros2.odometry.sigma_log_scale, 0.003);
+    const std::string mono_cfg = writeConfig("mono", "{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": "
+                                             "\"ros2\", \"ros2\": {" + topic + "}}}");
+    EXPECT_EQ(agent::parseAgentConfig(mono_cfg).ros2.odometry.max_speed, 0.0);
+    EXPECT_EQ(agent::parseAgentConfig(mono_cfg).ros2.odometry.sigma_log_scale, 0.03);
+  }
   EXPECT_EQ(tfError("\"parent_frame\": \"\""), "/tf_output/parent_frame");
   EXPECT_EQ(tfError("\"period_s\": 0"), "/tf_output/period_s");
   EXPECT_EQ(tfError("\"dds_config\": \"<CycloneDDS/>\""), "/tf_output/dds_config");  // the swarm's domain

@@ -114,7 +114,9 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
     throw ConfigError(n.pathOf("latency_s"), "only with \"stamp\": \"arrival\" (a header's stamp is the pose's own)");
   e.max_stamp_offset_s = n.number("max_stamp_offset_s", 1.0, 0.0, 1e6);
   e.max_gap_s = n.number("max_gap_s", e.max_gap_s, 0.01, 3600);
-  e.max_speed = n.number("max_speed", e.max_speed, 0.0, 1e6);
+  // A metric VO's units are metres: a step faster than 50 m/s (180 km/h) is a
+  // reset. A monocular VO's units are unknown, so it is not checked by default.
+  e.max_speed = n.number("max_speed", monocular ? 0.0 : 50.0, 0.0, 1e6);
   {
     const Node k = n.child("keyframes");
     k.allowOnly({"min_distance", "min_rotation_deg", "max_interval_s", "min_motion"});
