@@ -299,6 +299,63 @@ TEST(ExternalOdometry, ARestartResumesAfterTheJournalsLastKeyframe) {
   EXPECT_EQ(kfs[1].id, 43u);
   EXPECT_EQ(ext.stats().rejected[static_cast<int>(vo::PoseReject::kOutOfOrder)], 3u);  // 30.0, 30.1, 30.2
   EXPECT_EQ(ext.stats().relinks, 0u);
+  EXPECT_EQ(ext.stats().resume_continued, false) << "no segment kept: re-linked";
+}
+
+TEST(ExternalOdometry, ARestartContinuesTheSegmentWhenTheVoWentOnInItsFrame) {
+  const vo::Trajectory drive = test::syntheticDrive(300);
+  const auto readings = readingsOf(drive, 0.5);
+  // One run throughout, for reference.
+  vo::ExternalOdometry whole(1, opticalConfig());
+  std::vector<Sim3d> S_L_C;
+  for (const auto& r : readings) S_L_C.push_back(whole.process(r).S_L_C);
+  // A first run to 10 s; the daemon is down for 2 s while the VO goes on.
+  vo::ExternalOdometry first(1, opticalConfig());
+  std::optional<fusion::KeyframeMeasurement> last;
+  double spacing = 0;
+  for (std::size_t i = 0; i <= 100; ++i)
+    if (const auto out = first.process(readings[i]); out.keyframe) {
+      if (last) spacing = (last->S_L_Ck.inverse() * out.keyframe->S_L_Ck).translation().norm();
+      last = out.keyframe;
+    }
+  ASSERT_TRUE(last && first.segmentState());
+  const vo::SegmentState kept = *first.segmentState();
+  EXPECT_EQ(kept.frame_id, "odom");
+  EXPECT_EQ(kept.child_frame_id, "base_link");
+  vo::ExternalOdometry again(1, opticalConfig());
+  again.resumeAfter(*last, spacing, kept);
+  std::optional<fusion::KeyframeMeasurement> next;
+  for (std::size_t i = 120; i < readings.size(); ++i) {
+    const auto out = again.process(readings[i]);
+    ASSERT_FALSE(out.rejected);
+    EXPECT_FALSE(out.relinked);
+    // The same poses in L as the uninterrupted run.
+    EXPECT_LT((out.S_L_C.translation() - S_L_C[i].translation()).norm(), 1e-9) << i;
+    if (out.keyframe && !next) next = out.keyframe;
+  }
+  EXPECT_EQ(again.stats().resume_continued, true);
+  EXPECT_EQ(again.stats().relinks, 0u);
+  ASSERT_TRUE(next);
+  EXPECT_EQ(next->id, last->id + 1);
+  const double step = (last->S_L_Ck.inverse() * next->S_L_Ck).translation().norm();
+  EXPECT_NEAR(translationSigma(next->info_odom), 0.03 * step, 1e-9) << "an exact relative motion, not a re-link";
+
+  // A VO that restarted meanwhile (a new origin) does not continue the kept frame.
+  const vo::Trajectory later(drive.begin() + 120, drive.end());
+  auto restarted = readingsOf(later, 0.5);
+  vo::ExternalOdometry third(1, opticalConfig());
+  third.resumeAfter(*last, spacing, kept);
+  const auto out = third.process(restarted.front());
+  EXPECT_EQ(third.stats().resume_continued, false);
+  ASSERT_TRUE(out.keyframe);
+  EXPECT_GE(translationSigma(out.keyframe->info_odom), 2.0 * spacing) << "the weak re-link";
+  // Nor does one of other frames.
+  vo::ExternalOdometry fourth(1, opticalConfig());
+  vo::SegmentState other = kept;
+  other.child_frame_id = "imu";
+  fourth.resumeAfter(*last, spacing, other);
+  fourth.process(readings[120]);
+  EXPECT_EQ(fourth.stats().resume_continued, false);
 }
 
 TEST(RosPoseInput, ConvertsRos2MessagesAsTheyAre) {
@@ -820,6 +877,7 @@ TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
   std::printf("journal: %s\nodometry: %s\n", st.at("journal").dump().c_str(), o.dump().c_str());
   EXPECT_GE(st.at("journal").at("restored").get<std::size_t>(), first_run_keyframes);
   EXPECT_EQ(o.at("relinks").get<int>(), 0) << "a resume is not the VO's restart";
+  EXPECT_EQ(o.at("resume"), "continued") << "the VO went on in its frame";
   EXPECT_LE(o.at("rejected").at("out_of_order").get<int>(), 2) << "poses the journal already holds";
   const auto est = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
   EXPECT_EQ(est.size(), first_run_keyframes + o.at("keyframes").get<std::size_t>())

@@ -265,13 +265,67 @@ void AgentNode::Impl::cameraLoop() {
   }
 }
 
+namespace {
+// The odometry's current segment, kept beside the journal so that a restart
+// can continue it when the VO went on running (docs/external_odometry.md).
+std::string segmentPath(const AgentConfig& c) {
+  return (std::filesystem::path(c.output_dir) / "odometry_segment.json").string();
+}
+
+std::optional<vo::SegmentState> readSegment(const std::string& path, double epoch, std::string& why) {
+  std::ifstream in(path);
+  if (!in) {
+    why = "none kept";
+    return std::nullopt;
+  }
+  try {
+    const auto j = nlohmann::json::parse(in);
+    if (std::abs(j.at("epoch_unix").get<double>() - epoch) > 1e-3) {
+      why = "of another mission";
+      return std::nullopt;
+    }
+    const auto t = j.at("S_L_O").at("t").get<std::vector<double>>();
+    const auto q = j.at("S_L_O").at("q_xyzw").get<std::vector<double>>();
+    const double log_s = j.at("S_L_O").at("log_s").get<double>();
+    if (t.size() != 3 || q.size() != 4) throw std::runtime_error("S_L_O: expected t [3] and q_xyzw [4]");
+    const Eigen::Quaterniond qq(q[3], q[0], q[1], q[2]);
+    const Eigen::Vector3d tt(t[0], t[1], t[2]);
+    if (!tt.allFinite() || !std::isfinite(log_s) || !(std::abs(qq.norm() - 1.0) < 1e-6))
+      throw std::runtime_error("S_L_O: not a finite pose");
+    return vo::SegmentState{j.at("frame_id").get<std::string>(), j.at("child_frame_id").get<std::string>(),
+                            fusion::Sim3d(qq, tt, log_s)};
+  } catch (const std::exception& e) {
+    why = std::string("unreadable: ") + e.what();
+    return std::nullopt;
+  }
+}
+
+std::string segmentJson(const vo::SegmentState& s, double epoch) {
+  const Eigen::Quaterniond q = s.S_L_O.quat();
+  const Eigen::Vector3d t = s.S_L_O.translation();
+  nlohmann::json j = {{"epoch_unix", epoch},
+                      {"frame_id", s.frame_id},
+                      {"child_frame_id", s.child_frame_id},
+                      {"S_L_O", {{"t", {t.x(), t.y(), t.z()}}, {"q_xyzw", {q.x(), q.y(), q.z(), q.w()}},
+                                 {"log_s", s.S_L_O.logScale()}}}};
+  return j.dump() + "\n";
+}
+}  // namespace
+
 void AgentNode::Impl::externalOdometryLoop() {
   vo::ExternalOdometry ext(cfg.agent_id, cfg.ros2.odometry);
   std::map<fusion::KeyframeId, fusion::Sim3d> own_poses = std::move(restored_own_poses);  // S_L_Ck as published
   if (resume_kf) {
-    ext.resumeAfter(*resume_kf, resume_spacing);
-    log->info("odometry resumes after keyframe {} (t = {:.2f} s)", resume_kf->id, resume_kf->t);
+    std::string why;
+    auto state = readSegment(segmentPath(cfg), epoch, why);
+    ext.resumeAfter(*resume_kf, resume_spacing, state);
+    log->info("odometry resumes after keyframe {} (t = {:.2f} s){}", resume_kf->id, resume_kf->t,
+              state ? fmt::format(", its segment of '{}' -> '{}' kept", state->frame_id, state->child_frame_id)
+                    : "; its segment " + why + ": the first pose re-links");
   }
+  std::uint64_t segments_written = 0;
+  bool warned_segment_write = false;
+  bool said_resume = false;
   const fusion::Sim3d S_G_L = ownS_G_L();
   std::uint64_t messages = 0;
   std::optional<double> last_pose_t;
@@ -312,6 +366,22 @@ void AgentNode::Impl::externalOdometryLoop() {
         continue;
       }
       last_pose_t = now;
+      if (ext.stats().segments != segments_written) {
+        segments_written = ext.stats().segments;
+        if (const auto st = ext.segmentState()) {
+          const auto err = replaceFileWith(segmentPath(cfg), segmentJson(*st, epoch));
+          if (err && !warned_segment_write) log->warn("odometry: cannot keep its segment: {}", *err);
+          warned_segment_write = warned_segment_write || err.has_value();
+        }
+      }
+      if (!said_resume && ext.stats().resume_continued) {
+        said_resume = true;
+        if (*ext.stats().resume_continued)
+          log->info("odometry: the VO went on in its frame: continued after keyframe {}", resume_kf->id);
+        else
+          log->info("odometry: the VO's frame did not continue (or none was kept): re-linked to keyframe {}",
+                    resume_kf->id);
+      }
       if (!axes_checked) {
         if (prev_S_L_C && !out.relinked) axes.add(*prev_S_L_C, out.S_L_C);
         prev_S_L_C = out.S_L_C;
@@ -773,6 +843,9 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                      {"poses", os.ext.poses},
                      {"keyframes", os.ext.keyframes},
                      {"relinks", os.ext.relinks},
+                     {"resume", !os.ext.resume_continued   ? nlohmann::json()
+                                : *os.ext.resume_continued ? nlohmann::json("continued")
+                                                           : nlohmann::json("re-linked")},
                      {"rejected", rj},
                      {"lost", os.lost},
                      {"last_pose_age_s", os.last_pose_t ? nlohmann::json(swarmNow() - *os.last_pose_t) : nlohmann::json()}};

@@ -29,7 +29,13 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
     last.t = in.pick(10.0 * in.unit());
     last.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(in.unit(), 0, in.unit()), 0.0);
     if (std::isfinite(last.t)) {
-      ext.resumeAfter(last, 1.0 + in.unit());
+      std::optional<vo::SegmentState> kept;
+      if (in.u8() & 1)  // the earlier run's segment, of any value
+        kept = vo::SegmentState{"odom", "base_link",
+                                fusion::Sim3d(Eigen::Quaterniond(in.unit(), in.unit(), 0.0, in.unit() + 1e-3),
+                                              Eigen::Vector3d(in.pick(0.0), in.pick(1.0), in.pick(2.0)),
+                                              in.pick(0.0))};
+      ext.resumeAfter(last, 1.0 + in.unit(), kept);
       next = last.id + 1;
     }
   }

@@ -32,13 +32,15 @@ ExternalOdometry::ExternalOdometry(fusion::AgentId agent, ExternalOdometryConfig
   assert(cfg_.relink_sigma_spacings > 0 && cfg_.relink_sigma_rot > 0 && cfg_.relink_sigma_log_scale > 0);
 }
 
-void ExternalOdometry::resumeAfter(const fusion::KeyframeMeasurement& last, double spacing) {
+void ExternalOdometry::resumeAfter(const fusion::KeyframeMeasurement& last, double spacing,
+                                   std::optional<SegmentState> state) {
   next_id_ = last.id + 1;
   last_kf_ = {last.t, last.S_L_Ck};
   t_last_ = last.t;
   spacing_ = spacing;
   resumed_ = true;
   started_ = false;
+  resume_state_ = std::move(state);
 }
 
 fusion::KeyframeMeasurement ExternalOdometry::keyframeAt(double t, const fusion::Sim3d& S_L_C,
@@ -106,9 +108,29 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   ++stats_.poses;
 
   std::string why;
+  bool continued = false;
+  if (resumed_ && resume_state_ && r.frame_id == resume_state_->frame_id &&
+      r.child_frame_id == resume_state_->child_frame_id) {
+    // The VO may have gone on in its frame while the daemon was down.
+    const fusion::Sim3d S_L_C = resume_state_->S_L_O * S_O_C;
+    const fusion::Sim3d rel = last_kf_->second.inverse() * S_L_C;
+    const double gap = std::max(0.0, r.t - last_kf_->first);
+    const double spacing = std::max({spacing_, cfg_.keyframes.min_motion, 0.01 * cfg_.keyframes.min_distance});
+    const double reach = 3.0 * std::max(spacing, spacing * gap / std::max(kf_interval_, 1e-3));
+    const double angle = 2.0 * std::acos(std::min(1.0, std::abs(rel.quat().w())));
+    if (rel.translation().norm() <= reach && angle <= 0.3) {  // continued: on to the keyframe policy
+      S_L_O_ = resume_state_->S_L_O;
+      started_ = true;
+      resumed_ = false;
+      stats_.resume_continued = true;
+      ++stats_.segments;
+      continued = true;
+    }
+  }
   if (resumed_) {
     why = "resume";
-  } else if (started_) {
+    stats_.resume_continued = false;
+  } else if (started_ && !continued) {
     const double dt = r.t - t_last_;
     char text[96] = "";
     if (dt > cfg_.max_gap_s) {
@@ -128,6 +150,7 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
       ++stats_.relinks;
     }
     resumed_ = false;
+    ++stats_.segments;
     out.S_L_C = startSegment(S_O_C, r.t, out);
     return out;
   }

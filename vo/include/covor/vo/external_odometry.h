@@ -96,10 +96,21 @@ struct ExternalOdometryOutput {
   fusion::Sim3d S_L_C;  ///< the camera in L at this pose (when not rejected)
 };
 
+/// A segment's frame, which a restarted daemon needs to continue it when the
+/// VO went on running meanwhile (docs/external_odometry.md, "A restart").
+struct SegmentState {
+  std::string frame_id, child_frame_id;
+  fusion::Sim3d S_L_O;  ///< the odometry's frame O in L
+};
+
 struct ExternalOdometryStats {
   std::uint64_t poses = 0;      ///< taken
   std::uint64_t keyframes = 0;
   std::uint64_t relinks = 0;    ///< new segments after a gap or a jump (not the resume)
+  std::uint64_t segments = 0;   ///< segments started or continued (the first, re-links, the resume)
+  /// After resumeAfter: whether the first pose continued the earlier segment
+  /// (the VO went on in the same frame) rather than re-linking weakly.
+  std::optional<bool> resume_continued;
   std::array<std::uint64_t, static_cast<int>(PoseReject::kCount)> rejected{};
   std::uint64_t rejectedTotal() const {
     std::uint64_t n = 0;
@@ -113,10 +124,15 @@ class ExternalOdometry {
   ExternalOdometry(fusion::AgentId agent, ExternalOdometryConfig config);
   ExternalOdometryOutput process(const PoseReading& r);
   /// Continues an earlier run (a restarted daemon): keyframe ids go on after
-  /// `last`, poses up to its time are out of order, and the first pose after
-  /// it is a re-link anchored at it, with `spacing` [L units] as the last
-  /// keyframe spacing.
-  void resumeAfter(const fusion::KeyframeMeasurement& last, double spacing);
+  /// `last`, and poses up to its time are out of order. With the earlier
+  /// run's segment (`state`), a first pose of the same frames that puts the
+  /// camera where it can have got to since `last` (within three times the
+  /// larger of the last keyframe spacing `spacing` [L units] and what that
+  /// spacing's speed covers in the time since, and 0.3 rad) continues the
+  /// segment: the VO went on in its frame, and its relative motions stay
+  /// exact. Otherwise the first pose is a re-link anchored at `last`.
+  void resumeAfter(const fusion::KeyframeMeasurement& last, double spacing,
+                   std::optional<SegmentState> state = std::nullopt);
   const ExternalOdometryStats& stats() const { return stats_; }
   /// The current segment's odometry frame O in L (S_L_C = S_L_O * S_O_B * S_B_C),
   /// once a pose was taken since the start or the resume.
@@ -125,6 +141,11 @@ class ExternalOdometry {
   }
   /// The odometry's frame names (of the first pose taken).
   const std::optional<std::string>& frameId() const { return frame_id_; }
+  /// The current segment, for a restart (segmentFrame() with the frame names).
+  std::optional<SegmentState> segmentState() const {
+    if (!started_ || !frame_id_) return std::nullopt;
+    return SegmentState{*frame_id_, *child_frame_id_, S_L_O_};
+  }
 
  private:
   fusion::Sim3d startSegment(const fusion::Sim3d& S_O_C, double t, ExternalOdometryOutput& out);
@@ -136,7 +157,8 @@ class ExternalOdometry {
   std::optional<std::string> frame_id_, child_frame_id_;
   fusion::KeyframeId next_id_ = 0;
   bool started_ = false;   ///< a segment is running
-  bool resumed_ = false;   ///< resumeAfter: the next pose re-links to last_kf_
+  bool resumed_ = false;   ///< resumeAfter: the next pose continues or re-links to last_kf_
+  std::optional<SegmentState> resume_state_;  ///< the earlier run's segment
   double t_last_ = -1e300;  ///< the last pose taken
   fusion::Sim3d S_O_C_last_;  ///< and its pose in O
   fusion::Sim3d S_L_O_;    ///< the current segment's frame in L
