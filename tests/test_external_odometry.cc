@@ -420,13 +420,8 @@ TEST(RosPoseInput, TakesWhatReliableAndBestEffortPublishersSend) {
   // rclcpp's default publisher (reliable, volatile, keep last 10) and the
   // sensor-data profile (best effort).
   std::vector<dds_entity_t> writers;
-  for (auto rel : {DDS_RELIABILITY_RELIABLE, DDS_RELIABILITY_BEST_EFFORT}) {
-    dds_qos_t* q = dds_create_qos();
-    dds_qset_reliability(q, rel, DDS_MSECS(100));
-    dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
-    dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 10);
-    writers.push_back(dds_create_writer(pp.get(), topic.get(), q, nullptr));
-    dds_delete_qos(q);
+  for (bool reliable : {true, false}) {
+    writers.push_back(dds_create_writer(pp.get(), topic.get(), net::Qos::ros(10, reliable)->get(), nullptr));
     ASSERT_GT(writers.back(), 0);
   }
   for (int i = 0; i < 100 && in.publishers() < 2; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
@@ -575,14 +570,8 @@ class OdometryPublisher {
  public:
   explicit OdometryPublisher(int domain, const std::string& dds_topic = "rt/vio/odometry")
       : pp_(static_cast<std::uint32_t>(domain), net::loopbackConfig(20, false)),
-        topic_(pp_, &nav_msgs_msg_dds__Odometry__desc, dds_topic) {
-    dds_qos_t* q = dds_create_qos();
-    dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
-    dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
-    dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 10);
-    w_ = dds_create_writer(pp_.get(), topic_.get(), q, nullptr);
-    dds_delete_qos(q);
-  }
+        topic_(pp_, &nav_msgs_msg_dds__Odometry__desc, dds_topic),
+        w_(dds_create_writer(pp_.get(), topic_.get(), net::Qos::ros(10)->get(), nullptr)) {}
   ~OdometryPublisher() {
     if (w_ > 0) dds_delete(w_);
   }
@@ -919,11 +908,7 @@ TEST(AgentNode, PublishesTheTransformThatCorrectsAMetricVio) {
   // What a ROS 2 node listening to /tf gets.
   net::Participant tf_pp(kTfDomain, net::loopbackConfig(20, false));
   net::Topic tf_topic(tf_pp, &tf2_msgs_msg_dds__TFMessage__desc, "rt/tf");
-  dds_qos_t* q = dds_create_qos();
-  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
-  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 100);
-  net::Entity tf_reader(dds_create_reader(tf_pp.get(), tf_topic.get(), q, nullptr));
-  dds_delete_qos(q);
+  net::Entity tf_reader(dds_create_reader(tf_pp.get(), tf_topic.get(), net::Qos::ros(100)->get(), nullptr));
   ASSERT_GT(tf_reader.get(), 0);
   struct Tf {
     double stamp;

@@ -29,9 +29,9 @@
 #include "covor/agent/scenario.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/watchdog.h"
+#include "covor/config/cli.h"
 #include "covor/config/json_config.h"
 #include "covor/vo/trajectory_io.h"
-#include "covor/config/cli.h"
 
 namespace {
 // A positive finite number, or nullopt (the caller names the option).

@@ -411,19 +411,19 @@ void AgentNode::Impl::externalOdometryLoop() {
       // The live pose, continued from the fused estimate of the last keyframe
       // that the fusion has solved (the local map update).
       const auto fused = fusedOwn();
-      fusion::Sim3d S_G_C = S_G_L * out.S_L_C;
-      if (fused && own_poses.count(fused->first))
-        S_G_C = fused->second * own_poses.at(fused->first).inverse() * out.S_L_C;
-      liveOwnPose(r.t, S_G_C, fused.has_value());
-      // map -> odom: the odometry frame in G, from the same fused keyframe.
+      // L into G as the fusion puts the keyframe it solved last (S_G_L before it has).
+      const bool corrected = fused && own_poses.count(fused->first);
+      const fusion::Sim3d S_G_Lf = corrected ? fused->second * own_poses.at(fused->first).inverse() : S_G_L;
+      liveOwnPose(r.t, S_G_Lf * out.S_L_C, fused.has_value());
+      // map -> odom: the odometry frame in G, by the same correction.
       const auto S_L_O = ext.segmentFrame();
-      if (tf_out && fused && own_poses.count(fused->first) && S_L_O && r.t >= next_tf_t) {
+      if (tf_out && corrected && S_L_O && r.t >= next_tf_t) {
         next_tf_t = r.t + cfg.tf_output.period_s;
         net::TfSample tf;
         tf.stamp_s = epoch + r.t;
         tf.parent = cfg.tf_output.parent_frame;
         tf.child = cfg.tf_output.child_frame.empty() ? m.frame_id : cfg.tf_output.child_frame;
-        tf.S_parent_child = fused->second * own_poses.at(fused->first).inverse() * *S_L_O;
+        tf.S_parent_child = S_G_Lf * *S_L_O;
         if (tf_out->publish(tf))
           ++tf_published;
         else

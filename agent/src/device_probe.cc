@@ -245,7 +245,7 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
     r.text += fmt::format("odometry:   the camera's motion along its own axes: x {:.0f} %, y {:.0f} %, z {:.0f} % "
                           "(forward is +z)\n",
                           sh.x(), sh.y(), sh.z());
-    if (axes.suspicious(rc.odometry.keyframes.min_motion))
+    if (axes.suspicious(rc.odometry.keyframes.min_distance))  // at least a keyframe spacing of motion
       r.text += "odometry:   note: the camera does not move forward along its z axis. If the robot drove forward, "
                 "camera_in_child is not the camera's pose in the child frame (\"optical\" for a REP 103 body)\n";
   }

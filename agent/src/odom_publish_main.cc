@@ -114,12 +114,8 @@ int main(int argc, char** argv) {
     const bool odometry = *kind == covor::net::RosPoseType::kOdometry;
     covor::net::Topic t(pp, odometry ? &nav_msgs_msg_dds__Odometry__desc : &geometry_msgs_msg_dds__PoseStamped__desc,
                         dds_topic);
-    dds_qos_t* q = dds_create_qos();  // rclcpp's default publisher
-    dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
-    dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
-    dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 10);
-    covor::net::Entity writer(dds_create_writer(pp.get(), t.get(), q, nullptr));
-    dds_delete_qos(q);
+    // rclcpp's default publisher.
+    covor::net::Entity writer(dds_create_writer(pp.get(), t.get(), covor::net::Qos::ros(10)->get(), nullptr));
     if (writer.get() < 0) throw covor::net::DdsError("cannot create writer for " + dds_topic, writer.get());
     for (double waited = 0; waited < wait_s; waited += 0.05) {
       dds_publication_matched_status_t st{};
@@ -136,21 +132,17 @@ int main(int argc, char** argv) {
       const covor::fusion::Sim3d S_O_B = p.S_W_C * S_C_B;
       const Eigen::Vector3d pos = scale * S_O_B.translation();
       const Eigen::Quaterniond qb = S_O_B.quat();
+      const std_msgs_msg_dds__Header_ header{covor::net::toRosTime(stamp), frame.data()};
+      const geometry_msgs_msg_dds__Pose_ pose{{pos.x(), pos.y(), pos.z()}, {qb.x(), qb.y(), qb.z(), qb.w()}};
       dds_return_t w = 0;
       if (odometry) {
         nav_msgs_msg_dds__Odometry_ m{};
-        m.header.stamp = covor::net::toRosTime(stamp);
-        m.header.frame_id = frame.data();
+        m.header = header;
         m.child_frame_id = child.data();
-        m.pose.pose.position = {pos.x(), pos.y(), pos.z()};
-        m.pose.pose.orientation = {qb.x(), qb.y(), qb.z(), qb.w()};
+        m.pose.pose = pose;
         w = dds_write(writer.get(), &m);
       } else {
-        geometry_msgs_msg_dds__PoseStamped_ m{};
-        m.header.stamp = covor::net::toRosTime(stamp);
-        m.header.frame_id = frame.data();
-        m.pose.position = {pos.x(), pos.y(), pos.z()};
-        m.pose.orientation = {qb.x(), qb.y(), qb.z(), qb.w()};
+        const geometry_msgs_msg_dds__PoseStamped_ m{header, pose};
         w = dds_write(writer.get(), &m);
       }
       // Out at once, as a ROS 2 publisher sends it: CoVOR's loopback

@@ -85,9 +85,9 @@ Qos::Qos() : q_(dds_create_qos()) {
 
 Qos::Qos(const std::string& partition) : Qos() { dds_qset_partition1(q_, partition.c_str()); }
 
-std::unique_ptr<Qos> Qos::streamReader(int depth) {
+std::unique_ptr<Qos> Qos::ros(int depth, bool reliable) {
   auto q = std::make_unique<Qos>();
-  dds_qset_reliability(q->q_, DDS_RELIABILITY_BEST_EFFORT, 0);
+  dds_qset_reliability(q->q_, reliable ? DDS_RELIABILITY_RELIABLE : DDS_RELIABILITY_BEST_EFFORT, DDS_MSECS(100));
   dds_qset_durability(q->q_, DDS_DURABILITY_VOLATILE);
   dds_qset_history(q->q_, DDS_HISTORY_KEEP_LAST, depth);
   dds_qset_destination_order(q->q_, DDS_DESTINATIONORDER_BY_RECEPTION_TIMESTAMP);

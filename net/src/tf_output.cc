@@ -8,12 +8,7 @@ namespace covor::net {
 
 namespace {
 dds_entity_t tfWriter(const Participant& pp, const Topic& t) {
-  dds_qos_t* q = dds_create_qos();
-  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
-  dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
-  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 100);
-  const dds_entity_t w = dds_create_writer(pp.get(), t.get(), q, nullptr);
-  dds_delete_qos(q);
+  const dds_entity_t w = dds_create_writer(pp.get(), t.get(), Qos::ros(100)->get(), nullptr);
   if (w < 0) throw DdsError("cannot create writer for rt/tf", w);
   return w;
 }

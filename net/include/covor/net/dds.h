@@ -117,10 +117,13 @@ class Qos {
   /// The same, in one DDS partition (a secure swarm gives each agent its own,
   /// so that its permissions can say where it may publish).
   explicit Qos(const std::string& partition);
-  /// A reader of another program's stream (a ROS 2 topic): best effort,
-  /// volatile, the last `depth` samples kept. It matches reliable and
-  /// best-effort writers alike, as ROS 2's sensor-data profile does.
-  static std::unique_ptr<Qos> streamReader(int depth);
+  /// ROS 2's default profile: reliable, volatile, the last `depth` samples
+  /// kept (rclcpp's publishers and subscriptions, tf2_ros's broadcaster);
+  /// with `reliable` false, its sensor-data profile (best effort).
+  static std::unique_ptr<Qos> ros(int depth, bool reliable = true);
+  /// A reader of another program's stream (a ROS 2 topic): the sensor-data
+  /// profile, which matches reliable and best-effort writers alike.
+  static std::unique_ptr<Qos> streamReader(int depth) { return ros(depth, false); }
   ~Qos();
   Qos(const Qos&) = delete;
   Qos& operator=(const Qos&) = delete;

@@ -16,7 +16,8 @@
 // last keyframe, and its keyframe's relative motion is a weak re-link
 // (identity with relink_* covariance), as the built-in VO does after a
 // tracking loss. A restarted daemon resumes after its last journalled
-// keyframe the same way (resumeAfter).
+// keyframe (resumeAfter): it continues the earlier run's segment when the VO
+// went on in that frame, and re-links the same way otherwise.
 #pragma once
 
 #include <array>
@@ -139,8 +140,6 @@ class ExternalOdometry {
   std::optional<fusion::Sim3d> segmentFrame() const {
     return started_ ? std::optional<fusion::Sim3d>(S_L_O_) : std::nullopt;
   }
-  /// The odometry's frame names (of the first pose taken).
-  const std::optional<std::string>& frameId() const { return frame_id_; }
   /// The current segment, for a restart (segmentFrame() with the frame names).
   std::optional<SegmentState> segmentState() const {
     if (!started_ || !frame_id_) return std::nullopt;
