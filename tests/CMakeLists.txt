@@ -118,7 +118,7 @@ add_test(NAME swarm_8_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_te
          ${PROJECT_BINARY_DIR} eight --agents 8 --rate 10 --domain 134 --dds-timing sparse --census)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
                      swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_8_agents_sparse PROPERTIES
-                     TIMEOUT 600 RUN_SERIAL TRUE)
+                     TIMEOUT 600)
 # Two robots on two "hosts" (network namespaces and a veth pair, as root):
 # dds_network with unicast peers and with multicast, nothing over loopback (126).
 add_test(NAME swarm_two_hosts COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/two_hosts_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})

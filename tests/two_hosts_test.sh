@@ -17,32 +17,35 @@
 # 20-200 ms (tests/jitter_bridge.py, netem in user space): most datagrams
 # arrive out of order, the round trips vary by a factor of five, and 5 % of
 # the frames are lost.
+# Each run has hosts of its own, so the six run at the same time; a run's
+# verdict is its exit status, and every run's output is printed in order.
 # COVOR_TWO_HOSTS_RUNS="narrow jitter" runs only those.
 # Needs root (ip netns); otherwise it is skipped (exit 77).
 set -euo pipefail
 root="$1"; build="$2"
 if [ "$(id -u)" -ne 0 ] || ! command -v ip >/dev/null; then echo "SKIP: needs root and ip(8)"; exit 77; fi
 out="$build/two_hosts_test"; rm -rf "$out"; mkdir -p "$out"
-h1="covor-h1-$$"; h2="covor-h2-$$"
-hm="covor-hm-$$"; bridge_pid=""
+hosts=()
 cleanup() {
-  [ -n "$bridge_pid" ] && kill "$bridge_pid" 2>/dev/null || true
-  for h in "$h1" "$h2" "$hm"; do ip netns del "$h" 2>/dev/null || true; done
+  for h in "${hosts[@]}"; do ip netns del "$h" 2>/dev/null || true; done
 }
 trap cleanup EXIT
-ip netns add "$h1"; ip netns add "$h2"
-ip link add "vh1-$$" type veth peer name "vh2-$$"
-ip link set "vh1-$$" netns "$h1"; ip link set "vh2-$$" netns "$h2"
-ip -n "$h1" link set "vh1-$$" name radio0; ip -n "$h2" link set "vh2-$$" name radio0
-ip -n "$h1" addr add 10.213.47.1/24 dev radio0; ip -n "$h2" addr add 10.213.47.2/24 dev radio0
-for h in "$h1" "$h2"; do ip -n "$h" link set radio0 up; ip -n "$h" link set lo up; done
-# Multicast on the "radio" needs a route for it.
-for h in "$h1" "$h2"; do ip -n "$h" route add 224.0.0.0/4 dev radio0; done
+# pair N HOST1 HOST2: two hosts whose radio0 interfaces (10.213.47.1 and .2)
+# are the ends of one veth pair; multicast on the "radio" needs a route for it.
+pair() {
+  local n="$1" a="$2" b="$3"
+  ip netns add "$a"; hosts+=("$a"); ip netns add "$b"; hosts+=("$b")
+  ip link add "v${n}a-$$" type veth peer name "v${n}b-$$"
+  ip link set "v${n}a-$$" netns "$a"; ip link set "v${n}b-$$" netns "$b"
+  ip -n "$a" link set "v${n}a-$$" name radio0; ip -n "$b" link set "v${n}b-$$" name radio0
+  ip -n "$a" addr add 10.213.47.1/24 dev radio0; ip -n "$b" addr add 10.213.47.2/24 dev radio0
+  for h in "$a" "$b"; do ip -n "$h" link set radio0 up; ip -n "$h" link set lo up; ip -n "$h" route add 224.0.0.0/4 dev radio0; done
+}
 gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
 radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
 lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
 
-run() {  # $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s, $8 = the radio's least delay each way, ms]
+run() {  # in the run's subshell, with its hosts in h1 and h2; $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s, $8 = the radio's least delay each way, ms]
   local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" radio="${7:-0}" delay="${8:-0}" epoch pids=() k h rc=0
   mkdir -p "$dir"
   for k in 1 2; do
@@ -160,31 +163,42 @@ PY
 runs="${COVOR_TWO_HOSTS_RUNS:-unicast multicast outage narrow budget jitter}"
 want() { [[ " $runs " == *" $1 "* ]]; }
 uni1='{"interface": "radio0", "peers": ["10.213.47.2"]}' uni2='{"interface": "radio0", "peers": ["10.213.47.1"]}'
-done_runs=()
-want unicast && run unicast "$uni1" "$uni2" && done_runs+=("unicast discovery over a non-loopback interface")
-want multicast && run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}' &&
-  done_runs+=("multicast discovery")
-# The radio down for 15 s of a 24 s mission, from 7 s on (longer than
-# peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
-want outage && run outage "$uni1" "$uni2" 10 "7 15" && done_runs+=("a radio outage")
 # 64 kbit/s each way with an 8 kB queue; the mission at rate 10 needs about 48.
 narrow="tbf rate 64kbit burst 1600 limit 8000"
-if ip netns exec "$h1" tc qdisc replace dev radio0 root $narrow 2>/dev/null; then
-  ip netns exec "$h1" tc qdisc del dev radio0 root
-  want narrow && run narrow "$uni1" "$uni2" 10 "" "$narrow" && done_runs+=("a narrow radio")
-  # 32 kbit/s: unpaced, the mission at rate 4 fills it (about 29 kbit/s
-  # each way with DDS's traffic, CoVOR's own samples about 18 of it); paced
-  # to 16, the own samples wait up to a few seconds and the queue drains.
-  want budget && run budget "$uni1" "$uni2" 4 "" "tbf rate 32kbit burst 1600 limit 8000" 32 &&
-    done_runs+=("a radio narrower than the mission")
-else
-  echo "SKIP narrow, budget: this kernel has no tbf queueing discipline"
+# 32 kbit/s: unpaced, the mission at rate 4 fills it (about 29 kbit/s each way
+# with DDS's traffic, CoVOR's own samples about 18 of it); paced to 16, the own
+# samples wait up to a few seconds and the queue drains.
+budget="tbf rate 32kbit burst 1600 limit 8000"
+names=() labels=() pids=()
+start() {  # $1 = name, $2 = what it shows, $3... = the command, run in a subshell with the run's hosts
+  local name="$1" label="$2"; shift 2
+  local n=$(( ${#names[@]} + 1 ))
+  h1="covor-$name-1-$$"; h2="covor-$name-2-$$"
+  pair "$n" "$h1" "$h2"
+  ( "$@" ) > "$out/$name.log" 2>&1 &
+  names+=("$name"); labels+=("$label"); pids+=($!)
+}
+want unicast && start unicast "unicast discovery over a non-loopback interface" run unicast "$uni1" "$uni2"
+want multicast && start multicast "multicast discovery" \
+  run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}'
+# The radio down for 15 s of a 24 s mission, from 7 s on (longer than
+# peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
+want outage && start outage "a radio outage" run outage "$uni1" "$uni2" 10 "7 15"
+if want narrow || want budget; then
+  probe="covor-tbf-$$"; ip netns add "$probe"; hosts+=("$probe")
+  if ip -n "$probe" link add tbf0 type veth peer name tbf1 && ip netns exec "$probe" tc qdisc replace dev tbf0 root $narrow 2>/dev/null; then
+    want narrow && start narrow "a narrow radio" run narrow "$uni1" "$uni2" 10 "" "$narrow"
+    want budget && start budget "a radio narrower than the mission" run budget "$uni1" "$uni2" 4 "" "$budget" 32
+  else
+    echo "SKIP narrow, budget: this kernel has no tbf queueing discipline"
+  fi
 fi
-if want jitter; then
-  # The hosts' radios now lead to a third namespace, where the bridge holds
-  # each frame for 20-200 ms: at rate 10 a host sends a frame every few ms,
-  # so most overtake or are overtaken. It also drops 5 % of them, so that
-  # DDS's retransmissions arrive out of order too.
+# jitter: the hosts' radios lead to a third namespace, where the bridge holds
+# each frame for 20-200 ms: at rate 10 a host sends a frame every few ms, so
+# most overtake or are overtaken. It also drops 5 % of them, so that DDS's
+# retransmissions arrive out of order too.
+jitter() {  # in its subshell, so the trap's variables are not local
+  hm="covor-jitter-m-$$"; local k h
   ip -n "$h1" link del radio0  # and its peer in h2
   ip netns add "$hm"
   for k in 1 2; do
@@ -198,11 +212,12 @@ if want jitter; then
   ip netns exec "$hm" /usr/bin/python3 "$root/tests/jitter_bridge.py" "vm1-$$" "vm2-$$" --delay-ms 20 200 --loss 0.05 --seed 1 \
     --stats "$out/jitter_bridge.json" > "$out/jitter_bridge.log" 2>&1 &
   bridge_pid=$!
+  trap 'kill "$bridge_pid" 2>/dev/null || true; ip netns del "$hm" 2>/dev/null || true' EXIT
   sleep 0.5
   run jitter "$uni1" "$uni2" 10 "" "" 0 20
-  kill "$bridge_pid"; wait "$bridge_pid" || true; bridge_pid=""
+  kill "$bridge_pid"; wait "$bridge_pid" || true
   cat "$out/jitter_bridge.log"
-  /usr/bin/python3 - "$out/jitter_bridge.json" <<'PY' || exit 1
+  /usr/bin/python3 - "$out/jitter_bridge.json" <<'PY'
 import json, sys
 b = json.load(open(sys.argv[1]))
 ok = True
@@ -214,7 +229,15 @@ for name, d in b["directions"].items():
     ok = ok and good
 sys.exit(0 if ok else 1)
 PY
-  done_runs+=("a lossy radio of random delays that reorders most datagrams")
-fi
-joined=$(printf '%s, ' "${done_runs[@]}")
+}
+hosts+=("covor-jitter-m-$$")
+want jitter && start jitter "a lossy radio of random delays that reorders most datagrams" jitter
+passed=() failed=0
+for i in "${!names[@]}"; do
+  rc=0; wait "${pids[$i]}" || rc=$?
+  echo "=== ${names[$i]} (exit $rc)"; cat "$out/${names[$i]}.log"
+  if [ "$rc" -eq 0 ]; then passed+=("${labels[$i]}"); else failed=1; fi
+done
+[ "$failed" -eq 0 ] || { echo "FAIL two hosts: a run failed (above)"; exit 1; }
+joined=$(printf '%s, ' "${passed[@]}")
 echo "PASS two hosts: ${joined%, }"
