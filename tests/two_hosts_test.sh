@@ -178,17 +178,20 @@ start() {  # $1 = name, $2 = what it shows, $3... = the command, run in a subshe
   ( "$@" ) > "$out/$name.log" 2>&1 &
   names+=("$name"); labels+=("$label"); pids+=($!)
 }
-want unicast && start unicast "unicast discovery over a non-loopback interface" run unicast "$uni1" "$uni2"
-want multicast && start multicast "multicast discovery" \
-  run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}'
+# (if, not &&: set -e does not act on the left of an && list)
+if want unicast; then start unicast "unicast discovery over a non-loopback interface" run unicast "$uni1" "$uni2"; fi
+if want multicast; then
+  start multicast "multicast discovery" \
+    run multicast '{"interface": "radio0", "multicast": true}' '{"interface": "radio0", "multicast": true}'
+fi
 # The radio down for 15 s of a 24 s mission, from 7 s on (longer than
 # peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
-want outage && start outage "a radio outage" run outage "$uni1" "$uni2" 10 "7 15"
+if want outage; then start outage "a radio outage" run outage "$uni1" "$uni2" 10 "7 15"; fi
 if want narrow || want budget; then
   probe="covor-tbf-$$"; ip netns add "$probe"; hosts+=("$probe")
   if ip -n "$probe" link add tbf0 type veth peer name tbf1 && ip netns exec "$probe" tc qdisc replace dev tbf0 root $narrow 2>/dev/null; then
-    want narrow && start narrow "a narrow radio" run narrow "$uni1" "$uni2" 10 "" "$narrow"
-    want budget && start budget "a radio narrower than the mission" run budget "$uni1" "$uni2" 4 "" "$budget" 32
+    if want narrow; then start narrow "a narrow radio" run narrow "$uni1" "$uni2" 10 "" "$narrow"; fi
+    if want budget; then start budget "a radio narrower than the mission" run budget "$uni1" "$uni2" 4 "" "$budget" 32; fi
   else
     echo "SKIP narrow, budget: this kernel has no tbf queueing discipline"
   fi
@@ -231,7 +234,7 @@ sys.exit(0 if ok else 1)
 PY
 }
 hosts+=("covor-jitter-m-$$")
-want jitter && start jitter "a lossy radio of random delays that reorders most datagrams" jitter
+if want jitter; then start jitter "a lossy radio of random delays that reorders most datagrams" jitter; fi
 passed=() failed=0
 for i in "${!names[@]}"; do
   rc=0; wait "${pids[$i]}" || rc=$?
