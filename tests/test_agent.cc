@@ -391,7 +391,12 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
                                              "\"ros2\", \"ros2\": {" + topic + "}}}");
     EXPECT_EQ(agent::parseAgentConfig(mono_cfg).ros2.odometry.max_speed, 0.0);
     EXPECT_EQ(agent::parseAgentConfig(mono_cfg).ros2.odometry.sigma_log_scale, 0.03);
+    // Its jumps and turns are, in the VO's own units: keyframe spacings, degrees per second.
+    EXPECT_EQ(agent::parseAgentConfig(mono_cfg).ros2.odometry.max_step_spacings, 10.0);
+    EXPECT_NEAR(agent::parseAgentConfig(mono_cfg).ros2.odometry.max_turn_rate, 4.0 * M_PI, 1e-12);
   }
+  EXPECT_EQ(ros2Error(topic + ", \"max_step_spacings\": -1"), "/odometry/ros2/max_step_spacings");
+  EXPECT_EQ(ros2Error(topic + ", \"max_turn_rate_deg_s\": \"fast\""), "/odometry/ros2/max_turn_rate_deg_s");
   EXPECT_EQ(tfError("\"parent_frame\": \"\""), "/tf_output/parent_frame");
   EXPECT_EQ(tfError("\"period_s\": 0"), "/tf_output/period_s");
   EXPECT_EQ(tfError("\"dds_config\": \"<CycloneDDS/>\""), "/tf_output/dds_config");  // the swarm's domain

@@ -68,6 +68,9 @@ vo::ExternalOdometryConfig opticalConfig() {
   vo::ExternalOdometryConfig c;
   c.S_B_C = vo::opticalInRep103Body();
   c.max_stamp_offset_s = 1.0;
+  // The agent's defaults: the drives below turn and stop, and none is a jump.
+  c.max_step_spacings = 10.0;
+  c.max_turn_rate = 4.0 * M_PI;
   return c;
 }
 
@@ -262,15 +265,52 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
   const Sim3d truth = drive[180].S_W_C.inverse() * drive[180 + j].S_W_C;
   EXPECT_LT((rel.translation() - 0.8 * truth.translation()).norm(), 1e-9);
 
-  // A jump without a gap re-links only when max_speed says it is one.
+  // A jump without a gap, 40 units in 0.1 s (16 keyframe spacings of 2.5):
+  // max_speed (50 units/s) sees it, and so does max_step_spacings (10), which
+  // needs no units and so watches a monocular VO too.
   auto jumpy = readingsOf(first, 1.0);
   for (std::size_t i = 100; i < jumpy.size(); ++i) jumpy[i].p_O_B += Eigen::Vector3d(40, 0, 0);
-  for (double max_speed : {0.0, 50.0}) {
+  struct Case { double max_speed, max_step_spacings; };
+  for (const Case c : {Case{0, 0}, Case{50, 0}, Case{0, 10}, Case{0, 20}}) {
     auto cfg = opticalConfig();
-    cfg.max_speed = max_speed;
+    cfg.max_speed = c.max_speed;
+    cfg.max_step_spacings = c.max_step_spacings;
     vo::ExternalOdometry e(1, cfg);
-    for (const auto& r : jumpy) e.process(r);
-    EXPECT_EQ(e.stats().relinks, max_speed > 0 ? 1u : 0u) << max_speed;
+    std::string reason;
+    for (const auto& r : jumpy) {
+      const auto out = e.process(r);
+      if (out.relinked) reason = out.relink_reason;
+    }
+    const bool seen = c.max_speed > 0 || c.max_step_spacings == 10;
+    EXPECT_EQ(e.stats().relinks, seen ? 1u : 0u) << c.max_speed << " " << c.max_step_spacings;
+    if (c.max_step_spacings == 10) {
+      // The jump and the drive's own 0.5 units.
+      EXPECT_EQ(reason, "a step of 40.5 units (16 keyframe spacings) in 0.100 s");
+    }
+  }
+  // A VO that starts again where it is, with its heading reset: 90 degrees in
+  // 0.1 s. Faster than max_turn_rate (720 deg/s, 72 degrees in 0.1 s).
+  auto turned = readingsOf(first, 1.0);
+  const Eigen::Quaterniond yaw(Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()));
+  for (std::size_t i = 100; i < turned.size(); ++i) {
+    const Eigen::Vector4d& v = turned[i].q_O_B_xyzw;
+    const Eigen::Quaterniond q = yaw * Eigen::Quaterniond(v[3], v[0], v[1], v[2]);
+    turned[i].q_O_B_xyzw = Eigen::Vector4d(q.x(), q.y(), q.z(), q.w());
+  }
+  for (const double rate : {0.0, 4.0 * M_PI, 6.0 * M_PI}) {
+    auto cfg = opticalConfig();
+    cfg.max_turn_rate = rate;
+    vo::ExternalOdometry e(1, cfg);
+    std::string reason;
+    for (const auto& r : turned) {
+      const auto out = e.process(r);
+      if (out.relinked) reason = out.relink_reason;
+    }
+    EXPECT_EQ(e.stats().relinks, rate == 4.0 * M_PI ? 1u : 0u) << rate;
+    if (rate == 4.0 * M_PI) {
+      ASSERT_EQ(reason.substr(0, 10), "a turn of ") << reason;
+      EXPECT_NEAR(std::stod(reason.substr(10)), 90.0, 2.0) << reason;  // and the drive's own turn
+    }
   }
 }
 

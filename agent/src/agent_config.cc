@@ -69,7 +69,8 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
 // The swarm's domain and security are parsed already.
 void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
   n.allowOnly({"topic", "type", "domain_id", "dds_config", "camera_in_child", "stamp", "latency_s",
-               "max_stamp_offset_s", "max_gap_s", "max_speed", "keyframes", "noise"});
+               "max_stamp_offset_s", "max_gap_s", "max_speed", "max_step_spacings", "max_turn_rate_deg_s", "keyframes",
+               "noise"});
   auto& r = c.ros2;
   if (!n.has("topic")) throw ConfigError(n.pathOf("topic"), "required key is missing");
   r.topic = n.string("topic");
@@ -117,6 +118,10 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
   // A metric VO's units are metres: a step faster than 50 m/s (180 km/h) is a
   // reset. A monocular VO's units are unknown, so it is not checked by default.
   e.max_speed = n.number("max_speed", monocular ? 0.0 : 50.0, 0.0, 1e6);
+  // Unit-free, so for every VO: a step of 10 keyframe spacings between two
+  // poses, or a turn faster than 720 deg/s (two turns a second).
+  e.max_step_spacings = n.number("max_step_spacings", 10.0, 0.0, 1e6);
+  e.max_turn_rate = n.number("max_turn_rate_deg_s", 720.0, 0.0, 1e6) * M_PI / 180.0;
   {
     const Node k = n.child("keyframes");
     k.allowOnly({"min_distance", "min_rotation_deg", "max_interval_s", "min_motion"});

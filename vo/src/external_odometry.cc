@@ -133,11 +133,19 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   } else if (started_ && !continued) {
     const double dt = r.t - t_last_;
     char text[96] = "";
+    const fusion::Sim3d rel = S_O_C_last_.inverse() * S_O_C;
+    const double step = rel.translation().norm();
+    const double spacing = std::max(spacing_, cfg_.keyframes.min_distance) * std::max(1.0, dt / kf_interval_);
+    const double turn = 2.0 * std::acos(std::min(1.0, std::abs(rel.quat().w())));
     if (dt > cfg_.max_gap_s) {
       std::snprintf(text, sizeof text, "a gap of %.2f s", dt);
-    } else if (cfg_.max_speed > 0) {
-      const double step = (S_O_C_last_.inverse() * S_O_C).translation().norm();
-      if (step > cfg_.max_speed * dt) std::snprintf(text, sizeof text, "a step of %.3g units in %.3f s", step, dt);
+    } else if (cfg_.max_speed > 0 && step > cfg_.max_speed * dt) {
+      std::snprintf(text, sizeof text, "a step of %.3g units in %.3f s", step, dt);
+    } else if (cfg_.max_step_spacings > 0 && step > cfg_.max_step_spacings * spacing) {
+      std::snprintf(text, sizeof text, "a step of %.3g units (%.0f keyframe spacings) in %.3f s", step,
+                    step / spacing, dt);
+    } else if (cfg_.max_turn_rate > 0 && turn > cfg_.max_turn_rate * dt) {
+      std::snprintf(text, sizeof text, "a turn of %.1f deg in %.3f s", turn * 180.0 / M_PI, dt);
     }
     why = text;
   }

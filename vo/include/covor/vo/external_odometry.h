@@ -9,8 +9,10 @@
 // frame: C at its first keyframe. S_B_C is fixed (configuration); for a
 // REP 103 body frame (x forward, y left, z up) it is the optical rotation.
 //
-// Segments: a silence longer than `max_gap_s`, or a step faster than
-// `max_speed`, means that the external odometry lost track or restarted, and
+// Segments: a silence longer than `max_gap_s`, a step faster than
+// `max_speed`, a step longer than `max_step_spacings` keyframe spacings or a
+// turn faster than `max_turn_rate` means that the external odometry lost
+// track or restarted, and
 // its new poses need not continue its old frame (nor, for a monocular VO, its
 // scale). The first pose after either starts a new segment anchored at the
 // last keyframe, and its keyframe's relative motion is a weak re-link
@@ -57,6 +59,16 @@ struct ExternalOdometryConfig {
   double max_gap_s = 1.0;
   /// A step faster than this [units/s] starts a new segment (0: never).
   double max_speed = 0.0;
+  /// A step between two consecutive poses longer than this many keyframe
+  /// spacings starts a new segment (0: never). The spacing is the last
+  /// keyframe spacing, at least keyframes.min_distance, times the time since
+  /// the last pose in keyframe intervals when that is more than one. It is in
+  /// the VO's own units, so it also watches a monocular VO, whose speed in
+  /// units per second is unknown.
+  double max_step_spacings = 0.0;
+  /// A step that turns the camera faster than this [rad/s] starts a new
+  /// segment (0: never); unit-free as well.
+  double max_turn_rate = 0.0;
   /// A pose stamped further than this [s] from when it was received is
   /// rejected: its stamps are on another clock (a simulated time, another
   /// host's unsynchronised clock). 0: not checked.
