@@ -240,6 +240,7 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
     if (out.relinked) {
       ++relinks;
       EXPECT_NE(out.relink_reason.find("gap"), std::string::npos) << out.relink_reason;
+      EXPECT_EQ(out.relink, vo::Relink::kGap);
       ASSERT_TRUE(out.keyframe) << "the re-link is a keyframe";
       relink = out.keyframe;
       // Anchored where the last keyframe was, at identity.
@@ -283,6 +284,9 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
     }
     const bool seen = c.max_speed > 0 || c.max_step_spacings == 10;
     EXPECT_EQ(e.stats().relinks, seen ? 1u : 0u) << c.max_speed << " " << c.max_step_spacings;
+    const auto by = [&](vo::Relink k) { return e.stats().relinks_by[static_cast<std::size_t>(k)]; };
+    EXPECT_EQ(by(vo::Relink::kSpeed), c.max_speed > 0 ? 1u : 0u);  // looked at first
+    EXPECT_EQ(by(vo::Relink::kStep), c.max_speed == 0 && seen ? 1u : 0u);
     if (c.max_step_spacings == 10) {
       // The jump and the drive's own 0.5 units.
       EXPECT_EQ(reason, "a step of 40.5 units (16 keyframe spacings) in 0.100 s");
@@ -307,6 +311,7 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
       if (out.relinked) reason = out.relink_reason;
     }
     EXPECT_EQ(e.stats().relinks, rate == 4.0 * M_PI ? 1u : 0u) << rate;
+    EXPECT_EQ(e.stats().relinks_by[static_cast<std::size_t>(vo::Relink::kTurn)], e.stats().relinks);
     if (rate == 4.0 * M_PI) {
       ASSERT_EQ(reason.substr(0, 10), "a turn of ") << reason;
       EXPECT_NEAR(std::stod(reason.substr(10)), 90.0, 2.0) << reason;  // and the drive's own turn
@@ -748,6 +753,7 @@ TEST(AgentNode, FusesAnotherVosOdometryFromARos2Topic) {
   EXPECT_EQ(o.at("rejected").at("other_frame").get<int>(), 1);
   EXPECT_EQ(o.at("rejected").at("off_clock").get<int>(), 0);
   EXPECT_EQ(o.at("relinks").get<int>(), 1);
+  EXPECT_EQ(o.at("relink_causes"), nlohmann::json({{"gap", 1}, {"speed", 0}, {"step", 0}, {"turn", 0}}));
   EXPECT_GT(st.at("pose_output").at("published").get<int>(), 100) << "the live pose at the odometry's rate";
   const auto& c = st.at("counters");
   EXPECT_TRUE(c.at("rejected").empty()) << c.dump();

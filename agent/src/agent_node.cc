@@ -833,6 +833,9 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
     nlohmann::json rj;
     for (int k = 0; k < static_cast<int>(vo::PoseReject::kCount); ++k)
       rj[vo::toString(static_cast<vo::PoseReject>(k))] = os.ext.rejected[static_cast<std::size_t>(k)];
+    nlohmann::json causes = nlohmann::json::object();
+    for (int k = 0; k < static_cast<int>(vo::Relink::kCount); ++k)
+      causes[vo::toString(static_cast<vo::Relink>(k))] = os.ext.relinks_by[static_cast<std::size_t>(k)];
     j["odometry"] = {{"source", "ros2"},
                      {"topic", cfg.ros2.topic},
                      {"type", cfg.ros2.type},
@@ -843,6 +846,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                      {"poses", os.ext.poses},
                      {"keyframes", os.ext.keyframes},
                      {"relinks", os.ext.relinks},
+                     {"relink_causes", causes},
                      {"resume", !os.ext.resume_continued   ? nlohmann::json()
                                 : *os.ext.resume_continued ? nlohmann::json("continued")
                                                            : nlohmann::json("re-linked")},

@@ -38,6 +38,15 @@ std::string counts(std::initializer_list<std::pair<const char*, std::uint64_t>> 
   return s;
 }
 
+// "2 gaps, 1 step": why the odometry started new segments.
+std::string relinkCauses(const vo::ExternalOdometryStats& st) {
+  const auto n = [&](vo::Relink k) { return st.relinks_by[static_cast<std::size_t>(k)]; };
+  return counts({{"gaps", n(vo::Relink::kGap)},
+                 {"too fast", n(vo::Relink::kSpeed)},
+                 {"jumps", n(vo::Relink::kStep)},
+                 {"turns", n(vo::Relink::kTurn)}});
+}
+
 }  // namespace
 
 ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
@@ -226,7 +235,7 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
                           rc.stamp_on_arrival ? "; stamped on arrival, as configured" : "");
   }
   r.text += fmt::format("odometry:   {} poses taken, {} keyframes, {:.1f} units of path{}\n", st.poses, st.keyframes,
-                        path, st.relinks ? fmt::format(", {} new segments (gaps or jumps)", st.relinks) : "");
+                        path, st.relinks ? fmt::format(", {} new segments ({})", st.relinks, relinkCauses(st)) : "");
   const auto n = [&](vo::PoseReject k) { return st.rejected[static_cast<std::size_t>(k)]; };
   const std::string rej = counts({{"non-finite", n(vo::PoseReject::kNonFinite)},
                                    {"impossibly far", n(vo::PoseReject::kImpossible)},

@@ -20,6 +20,17 @@ const char* toString(PoseReject r) {
   return "?";
 }
 
+const char* toString(Relink r) {
+  switch (r) {
+    case Relink::kGap: return "gap";
+    case Relink::kSpeed: return "speed";
+    case Relink::kStep: return "step";
+    case Relink::kTurn: return "turn";
+    case Relink::kCount: break;
+  }
+  return "?";
+}
+
 fusion::Sim3d opticalInRep103Body() {
   Eigen::Matrix3d R;
   R << 0, 0, 1, -1, 0, 0, 0, -1, 0;
@@ -108,6 +119,7 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   ++stats_.poses;
 
   std::string why;
+  std::optional<Relink> cause;
   bool continued = false;
   if (resumed_ && resume_state_ && r.frame_id == resume_state_->frame_id &&
       r.child_frame_id == resume_state_->child_frame_id) {
@@ -138,13 +150,17 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
     const double spacing = std::max(spacing_, cfg_.keyframes.min_distance) * std::max(1.0, dt / kf_interval_);
     const double turn = 2.0 * std::acos(std::min(1.0, std::abs(rel.quat().w())));
     if (dt > cfg_.max_gap_s) {
+      cause = Relink::kGap;
       std::snprintf(text, sizeof text, "a gap of %.2f s", dt);
     } else if (cfg_.max_speed > 0 && step > cfg_.max_speed * dt) {
+      cause = Relink::kSpeed;
       std::snprintf(text, sizeof text, "a step of %.3g units in %.3f s", step, dt);
     } else if (cfg_.max_step_spacings > 0 && step > cfg_.max_step_spacings * spacing) {
+      cause = Relink::kStep;
       std::snprintf(text, sizeof text, "a step of %.3g units (%.0f keyframe spacings) in %.3f s", step,
                     step / spacing, dt);
     } else if (cfg_.max_turn_rate > 0 && turn > cfg_.max_turn_rate * dt) {
+      cause = Relink::kTurn;
       std::snprintf(text, sizeof text, "a turn of %.1f deg in %.3f s", turn * 180.0 / M_PI, dt);
     }
     why = text;
@@ -152,10 +168,12 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   t_last_ = r.t;
   S_O_C_last_ = S_O_C;
   if (!started_ || !why.empty()) {
-    if (!why.empty() && !resumed_) {
+    if (cause && !resumed_) {
       out.relinked = true;
+      out.relink = cause;
       out.relink_reason = why;
       ++stats_.relinks;
+      ++stats_.relinks_by[static_cast<std::size_t>(*cause)];
     }
     resumed_ = false;
     ++stats_.segments;

@@ -99,12 +99,23 @@ enum class PoseReject : int {
 };
 const char* toString(PoseReject r);
 
+/// Why a new segment started (the VO lost track or restarted).
+enum class Relink : int {
+  kGap = 0,  ///< a silence longer than max_gap_s
+  kSpeed,    ///< a step faster than max_speed
+  kStep,     ///< a step longer than max_step_spacings keyframe spacings
+  kTurn,     ///< a turn faster than max_turn_rate
+  kCount
+};
+const char* toString(Relink r);
+
 struct ExternalOdometryOutput {
   std::optional<PoseReject> rejected;
   /// A new keyframe of this agent (the first pose, a re-link, or the policy).
   std::optional<fusion::KeyframeMeasurement> keyframe;
-  /// This pose started a new segment; `relink_reason` says why.
+  /// This pose started a new segment; `relink` says why, `relink_reason` in words.
   bool relinked = false;
+  std::optional<Relink> relink;
   std::string relink_reason;
   fusion::Sim3d S_L_C;  ///< the camera in L at this pose (when not rejected)
 };
@@ -120,6 +131,7 @@ struct ExternalOdometryStats {
   std::uint64_t poses = 0;      ///< taken
   std::uint64_t keyframes = 0;
   std::uint64_t relinks = 0;    ///< new segments after a gap or a jump (not the resume)
+  std::array<std::uint64_t, static_cast<int>(Relink::kCount)> relinks_by{};  ///< and why
   std::uint64_t segments = 0;   ///< segments started or continued (the first, re-links, the resume)
   /// After resumeAfter: whether the first pose continued the earlier segment
   /// (the VO went on in the same frame) rather than re-linking weakly.
