@@ -3,7 +3,11 @@
 # two processes, covor-agent ("odometry": {"source": "ros2"}) and
 # covor-odom-publish playing a monocular VO's trajectory at half scale as a
 # REP 103 body (nav_msgs/msg/Odometry), on DDS domain 186 over loopback; ranges
-# to two anchors from a CSV log (docs/external_odometry.md).
+# to two anchors from a CSV log (docs/external_odometry.md). As root, a second
+# covor-odom-publish runs as another robot's VO on the same topic and domain,
+# with the same frame names, on a host of its own (a UTS namespace: hostname
+# covor-robot2): its poses must all be rejected (other_host), and the fusion
+# be as without it.
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/odom_topic_test"; rm -rf "$out"; mkdir -p "$out"
@@ -46,24 +50,44 @@ epoch=$(/usr/bin/python3 -c 'import time; print(f"{time.time() + 3:.3f}")')
 "$build/agent/covor-agent" --config "$out/agent.json" --epoch "$epoch" > "$out/agent.log" 2>&1 &
 pid=$!
 trap 'kill -TERM $pid 2>/dev/null || true' EXIT
-rc=0
+rc=0 other=0 other_pid=""
+if [ "$(id -u)" -eq 0 ] && unshare --uts true 2>/dev/null; then
+  # Robot 2's VO: the same path at another scale, on another host.
+  unshare --uts /bin/sh -c 'hostname covor-robot2 && exec "$@"' sh \
+    "$build/agent/covor-odom-publish" --loopback --domain 186 --trajectory "$out/camera.tum" --scale 0.8 --rep103 \
+    --epoch "$epoch" --wait 20 > "$out/publish_robot2.txt" 2>&1 &
+  other_pid=$!; other=321
+else
+  echo "SKIP the second robot's VO: needs root for a UTS namespace"
+fi
 "$build/agent/covor-odom-publish" --loopback --domain 186 --trajectory "$out/camera.tum" --scale 0.5 --rep103 \
   --epoch "$epoch" --wait 20 > "$out/publish.txt" 2>&1 || rc=$?
+if [ -n "$other_pid" ]; then
+  wait "$other_pid" || { echo "FAIL: robot 2's covor-odom-publish"; cat "$out/publish_robot2.txt"; exit 1; }
+fi
 sleep 1
 kill -TERM "$pid"; wait "$pid" || { echo "FAIL: covor-agent's exit"; tail -20 "$out/agent.log"; exit 1; }
 trap - EXIT
 [ "$rc" -eq 0 ] || { echo "FAIL: covor-odom-publish exit $rc"; cat "$out/publish.txt"; exit 1; }
 cat "$out/publish.txt"
-grep -q "odometry: 1 publisher of nav_msgs/msg/Odometry on /vio/odometry" "$out/agent.log" ||
+grep -qE "odometry: [12] publishers? of nav_msgs/msg/Odometry on /vio/odometry" "$out/agent.log" ||
   { echo "FAIL: the agent never saw the publisher"; tail -30 "$out/agent.log"; exit 1; }
-/usr/bin/python3 - "$out" <<'PY' || { echo "FAIL: the fused trajectory"; tail -30 "$out/agent.log"; exit 1; }
+if [ -n "$other_pid" ]; then
+  grep "a publisher on host" "$out/agent.log"
+  grep -q "a publisher on host 'covor-robot2' .*its poses are rejected" "$out/agent.log" ||
+    { echo "FAIL: the agent did not name the other robot's VO"; tail -30 "$out/agent.log"; exit 1; }
+fi
+/usr/bin/python3 - "$out" "$other" <<'PY' || { echo "FAIL: the fused trajectory"; tail -30 "$out/agent.log"; exit 1; }
 import json, math, sys
-out = sys.argv[1]
+out, other = sys.argv[1], int(sys.argv[2])
 st = json.load(open(f"{out}/agent/status.json"))
 o = st["odometry"]
 print("odometry status:", json.dumps(o))
-assert o["messages"] == 321, o["messages"]  # the publisher waited for the agent: every pose arrived
-assert o["poses"] == 321 and sum(o["rejected"].values()) == 0 and o["relinks"] == 0, o
+assert o["messages"] == 321 + other, o["messages"]  # the publishers waited for the agent: every pose arrived
+assert o["poses"] == 321 and o["relinks"] == 0, o
+assert o["rejected"]["other_host"] == other and sum(o["rejected"].values()) == other, o["rejected"]
+if other:
+    print(f"robot 2's VO on the same topic: its {other} poses rejected (other_host)")
 est = [[float(v) for v in l.split()] for l in open(f"{out}/agent/agent_1.tum")]
 assert len(est) == o["keyframes"] and len(est) >= 25, (len(est), o["keyframes"])
 se = sum(math.dist(e[1:4], (8.0 * math.sin(0.1 * e[0]), 0.0, 4.0 * e[0])) ** 2 for e in est)

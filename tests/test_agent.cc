@@ -396,6 +396,8 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
     EXPECT_NEAR(agent::parseAgentConfig(mono_cfg).ros2.odometry.max_turn_rate, 4.0 * M_PI, 1e-12);
   }
   EXPECT_EQ(ros2Error(topic + ", \"max_step_spacings\": -1"), "/odometry/ros2/max_step_spacings");
+  EXPECT_EQ(ros2Error(topic + ", \"publisher_host\": \"\""), "/odometry/ros2/publisher_host");
+  EXPECT_EQ(ros2Error(topic + ", \"publisher_host\": 3"), "/odometry/ros2/publisher_host");
   EXPECT_EQ(ros2Error(topic + ", \"max_turn_rate_deg_s\": \"fast\""), "/odometry/ros2/max_turn_rate_deg_s");
   EXPECT_EQ(tfError("\"parent_frame\": \"\""), "/tf_output/parent_frame");
   EXPECT_EQ(tfError("\"period_s\": 0"), "/tf_output/period_s");

@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <spdlog/fmt/fmt.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <chrono>
@@ -155,7 +156,8 @@ TEST(ExternalOdometry, KeyframesAreTheCamerasPosesInItsStartFrameAtTheVosScale) 
 
 TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
   const vo::Trajectory drive = test::syntheticDrive(200);
-  const auto readings = readingsOf(drive, 1.0);
+  auto readings = readingsOf(drive, 1.0);
+  for (auto& r : readings) r.source = 7;  // one publisher
   vo::ExternalOdometry clean(1, opticalConfig()), fed(1, opticalConfig());
   const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
   std::array<std::uint64_t, static_cast<int>(vo::PoseReject::kCount)> expected{};
@@ -210,9 +212,15 @@ TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
     v = r;
     v.t_received = r.t + 3.0;  // a simulated clock, or another host's
     bad(v, vo::PoseReject::kOffClock);
+    v = r;
+    v.other_host = true;  // another robot's VO on the domain
+    bad(v, vo::PoseReject::kOtherHost);
+    v = r;
+    v.source = 8;  // a second publisher on the topic
+    bad(v, vo::PoseReject::kOtherSource);
   }
   EXPECT_EQ(fed.stats().rejected, expected);
-  EXPECT_EQ(fed.stats().rejectedTotal(), 110u);
+  EXPECT_EQ(fed.stats().rejectedTotal(), 130u);
   EXPECT_EQ(fed.stats().poses, clean.stats().poses);
   EXPECT_EQ(fed.stats().keyframes, clean.stats().keyframes);
   // A quaternion a little off unit norm (rounded on the way) is normalised, not rejected.
@@ -221,6 +229,57 @@ TEST(ExternalOdometry, RejectsAndCountsWhatItCannotUseAndIsUnmovedByIt) {
   r.t_received = r.t;
   r.q_O_B_xyzw *= 1.004;
   EXPECT_FALSE(fed.process(r).rejected);
+}
+
+TEST(ExternalOdometry, TakesOnePublisherOfATopicThatTwoShare) {
+  // Two robots' VOs on one topic, with the same frame names: robot 1's
+  // (publisher 1) and robot 2's (publisher 2, another path), 50 ms apart.
+  const vo::Trajectory drive = test::syntheticDrive(300);
+  auto mine = readingsOf(drive, 1.0);
+  for (auto& r : mine) r.source = 1;
+  std::vector<vo::PoseReading> theirs;  // 5 s further along the path
+  for (std::size_t i = 0; i < mine.size(); ++i) {
+    theirs.push_back(mine[(i + 50) % mine.size()]);
+    theirs.back().source = 2;
+    theirs.back().t = mine[i].t + 0.05;
+    theirs.back().t_received = mine[i].t_received + 0.05;
+  }
+  vo::ExternalOdometry alone(1, opticalConfig()), shared(1, opticalConfig());
+  std::size_t keyframes = 0;
+  for (std::size_t i = 0; i < 200; ++i) {  // robot 1's VO stops at 20 s
+    const auto a = alone.process(mine[i]);
+    const auto b = shared.process(mine[i]);
+    ASSERT_FALSE(b.rejected) << i;
+    ASSERT_EQ(a.keyframe.has_value(), b.keyframe.has_value()) << i;
+    if (b.keyframe) {
+      ++keyframes;
+      EXPECT_EQ(a.keyframe->S_L_Ck.translation(), b.keyframe->S_L_Ck.translation());
+    }
+    const auto c = shared.process(theirs[i]);
+    ASSERT_TRUE(c.rejected) << i;
+    EXPECT_EQ(*c.rejected, vo::PoseReject::kOtherSource);
+  }
+  EXPECT_EQ(shared.stats().rejected[static_cast<std::size_t>(vo::PoseReject::kOtherSource)], 200u);
+  EXPECT_EQ(shared.stats().keyframes, keyframes);
+  // Robot 1's VO is silent: after max_gap_s (1 s) the other publisher is
+  // taken, as a VO that restarted would be, with a re-link (the ranges
+  // would then show whose it is).
+  std::size_t rejected_after = 0, taken_after = 0;
+  for (std::size_t i = 200; i < 300; ++i) {
+    const auto c = shared.process(theirs[i]);
+    if (c.rejected) {
+      ++rejected_after;
+      EXPECT_LE(theirs[i].t, mine[199].t + 1.0) << i;
+    } else {
+      ++taken_after;
+      if (taken_after == 1) {
+        EXPECT_TRUE(c.relinked);
+        EXPECT_EQ(c.relink, vo::Relink::kGap);
+      }
+    }
+  }
+  EXPECT_EQ(rejected_after, 9u);  // 20.05 ... 20.85 s, within 1 s of the last taken (19.9 s)
+  EXPECT_EQ(taken_after, 91u);
 }
 
 TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe) {
@@ -497,12 +556,21 @@ TEST(RosPoseInput, TakesWhatReliableAndBestEffortPublishersSend) {
     got.insert(got.end(), more.begin(), more.end());
   }
   ASSERT_EQ(got.size(), 20u);
+  char host[256] = "";
+  ASSERT_EQ(gethostname(host, sizeof host - 1), 0);
   for (int i = 0; i < 20; ++i) {
     const auto& p = got[static_cast<std::size_t>(i)];
     EXPECT_DOUBLE_EQ(p.stamp_s, 100 + i + 5e-9);
     EXPECT_EQ(p.p.x(), i);
     EXPECT_EQ(p.frame_id, "odom");
     EXPECT_EQ(p.child_frame_id, "base_link");
+    // Each pose names its writer, and where that runs.
+    EXPECT_NE(p.publisher, 0u);
+    EXPECT_EQ(p.publisher == got[0].publisher, i % 2 == 0) << i;
+    const auto where = in.hostOf(p.publisher);
+    ASSERT_TRUE(where) << i;
+    EXPECT_EQ(where->host, host);
+    EXPECT_EQ(where->pid, std::to_string(getpid()));
   }
   EXPECT_TRUE(in.take(0.05).empty());
   for (dds_entity_t w : writers) dds_delete(w);
@@ -844,6 +912,11 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
     EXPECT_NE(r.text.find("1 publisher;"), std::string::npos) << r.text;
     EXPECT_NE(r.text.find("frames 'odom' -> 'base_link'"), std::string::npos) << r.text;
     EXPECT_NE(r.text.find("from their arrival (median -5.0"), std::string::npos) << r.text;
+    {  // who published, and where it runs (this process, here)
+      char host[256] = "";
+      ASSERT_EQ(gethostname(host, sizeof host - 1), 0);
+      EXPECT_NE(r.text.find(fmt::format("poses from host '{}' (pid {}, ", host, getpid())), std::string::npos) << r.text;
+    }
     if (stamp == "header") {
       EXPECT_FALSE(r.delivered) << "every pose is off the clock";
       EXPECT_EQ(r.text.find("motion along its own axes"), std::string::npos) << "no pose taken, no motion";

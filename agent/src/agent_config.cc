@@ -2,6 +2,8 @@
 
 #include <spdlog/fmt/fmt.h>
 
+#include <unistd.h>
+
 #include <cmath>
 #include <filesystem>
 
@@ -68,7 +70,7 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
 // "odometry": {"source": "ros2", "ros2": {...}} (docs/external_odometry.md).
 // The swarm's domain and security are parsed already.
 void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
-  n.allowOnly({"topic", "type", "domain_id", "dds_config", "camera_in_child", "stamp", "latency_s",
+  n.allowOnly({"topic", "type", "domain_id", "dds_config", "publisher_host", "camera_in_child", "stamp", "latency_s",
                "max_stamp_offset_s", "max_gap_s", "max_speed", "max_step_spacings", "max_turn_rate_deg_s", "keyframes",
                "noise"});
   auto& r = c.ros2;
@@ -90,6 +92,9 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
   if (c.dds_security.enabled() && r.domain_id == c.domain_id)
     throw ConfigError(n.pathOf("domain_id"), "must differ from the secure swarm's domain_id (" +
                                                  std::to_string(c.domain_id) + "): the odometry input is not secured");
+  r.publisher_host = n.string("publisher_host", r.publisher_host);
+  if (r.publisher_host.empty())
+    throw ConfigError(n.pathOf("publisher_host"), "expected \"this\" (this host), \"any\" or a host name");
   auto& e = r.odometry;
   if (n.has("camera_in_child")) {
     const auto& v = n.json().at("camera_in_child");
@@ -472,6 +477,28 @@ vo::SimulatedVoConfig parseVoNoise(const config::Node& v, vo::SimulatedVoConfig 
 
 std::string fusionSettings(const AgentConfig& c) {
   return config::Json{{"graph", config::toJson(c.graph)}, {"solver", config::toJson(c.solver)}}.dump();
+}
+
+std::string requiredPublisherHost(const AgentConfig::Ros2Odometry& rc) {
+  if (rc.publisher_host == "any") return "";
+  if (rc.publisher_host != "this") return rc.publisher_host;
+  char name[256] = "";
+  if (gethostname(name, sizeof name - 1) != 0) return "";  // unknown: nothing to compare with
+  return name;
+}
+
+vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
+                            const std::optional<net::PublisherHost>& host, const std::string& required) {
+  vo::PoseReading r;
+  r.t = t;
+  r.t_received = t_received;
+  r.p_O_B = m.p;
+  r.q_O_B_xyzw = m.q_xyzw;
+  r.frame_id = m.frame_id;
+  r.child_frame_id = m.child_frame_id;
+  r.source = m.publisher;
+  r.other_host = !required.empty() && host && !host->host.empty() && host->host != required;
+  return r;
 }
 
 std::string ddsXml(const AgentConfig& c) {

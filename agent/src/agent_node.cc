@@ -10,6 +10,7 @@
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <pthread.h>
+#include <set>
 #include <thread>
 
 #include "covor/agent/journal.h"
@@ -339,18 +340,31 @@ void AgentNode::Impl::externalOdometryLoop() {
   vo::MotionAxes axes;
   std::optional<fusion::Sim3d> prev_S_L_C;
   bool axes_checked = false;
+  // Where each publisher runs, said once for each (another robot's VO on a
+  // shared domain is rejected: publisher_host).
+  const std::string required_host = requiredPublisherHost(cfg.ros2);
+  std::set<std::uint64_t> told_publishers;
   while (!stop.load()) {
     const auto poses = ros_odo->take(0.1);
     const double now = swarmNow();
     for (const auto& m : poses) {
       ++messages;
-      vo::PoseReading r;
-      r.t_received = now;
-      r.t = cfg.ros2.stamp_on_arrival ? now - cfg.ros2.latency_s : (m.stamp_s - epoch) * cfg.rate;
-      r.p_O_B = m.p;
-      r.q_O_B_xyzw = m.q_xyzw;
-      r.frame_id = m.frame_id;
-      r.child_frame_id = m.child_frame_id;
+      const auto host = ros_odo->hostOf(m.publisher);
+      const auto r = ros2Reading(m, cfg.ros2.stamp_on_arrival ? now - cfg.ros2.latency_s : (m.stamp_s - epoch) * cfg.rate,
+                                 now, host, required_host);
+      if (host && told_publishers.insert(m.publisher).second) {
+        const std::string where =
+            host->host.empty() ? std::string("a publisher that does not say where it runs (not Cyclone DDS)")
+                               : fmt::format("a publisher on host '{}' (pid {}, {})", host->host, host->pid,
+                                             host->process);
+        if (r.other_host)
+          log->warn("odometry: {} on {}: its poses are rejected, publisher_host is '{}'. Another robot's VO on this "
+                    "domain? Give each robot its own topic or domain; a VO on another computer of this robot needs "
+                    "odometry/ros2/publisher_host set to its host (or \"any\")",
+                    where, cfg.ros2.topic, required_host);
+        else
+          log->info("odometry: {} on {}", where, cfg.ros2.topic);
+      }
       const auto out = ext.process(r);
       if (out.rejected) {
         const int k = static_cast<int>(*out.rejected);

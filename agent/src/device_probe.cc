@@ -176,17 +176,24 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
   double first = 0, last = 0, path = 0;
   std::optional<fusion::Sim3d> prev;
   vo::MotionAxes axes;
+  // Who sent poses, and where it runs.
+  struct Sender {
+    net::PublisherHost host;
+    std::size_t poses = 0;
+    bool other_host = false;
+  };
+  std::map<std::uint64_t, Sender> senders;
+  const std::string required_host = requiredPublisherHost(rc);
   const double t0 = steadyNow();
   while (steadyNow() - t0 < seconds) {
     for (const auto& m : in->take(0.1)) {
       const double now = unixNow();
-      vo::PoseReading p;
-      p.t_received = now;
-      p.t = rc.stamp_on_arrival ? now - rc.latency_s : m.stamp_s;
-      p.p_O_B = m.p;
-      p.q_O_B_xyzw = m.q_xyzw;
-      p.frame_id = m.frame_id;
-      p.child_frame_id = m.child_frame_id;
+      const auto host = in->hostOf(m.publisher);
+      const auto p = ros2Reading(m, rc.stamp_on_arrival ? now - rc.latency_s : m.stamp_s, now, host, required_host);
+      auto& sender = senders[m.publisher];
+      if (host) sender.host = *host;
+      ++sender.poses;
+      sender.other_host = sender.other_host || p.other_host;
       if (messages++ == 0) first = now;
       last = now;
       frames.insert({m.frame_id, m.child_frame_id});
@@ -226,6 +233,17 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
   if (messages > 1 && last > first)
     r.text += fmt::format(" ({:.1f} a second)", static_cast<double>(messages - 1) / (last - first));
   r.text += "\n";
+  for (const auto& [handle, sender] : senders) {
+    const auto& h = sender.host;
+    r.text += fmt::format("odometry:   {} poses from {}{}\n", sender.poses,
+                          h.host.empty() ? std::string("a publisher that does not say where it runs (not Cyclone DDS)")
+                                         : fmt::format("host '{}' (pid {}, {})", h.host, h.pid, h.process),
+                          sender.other_host ? fmt::format(": rejected, publisher_host is '{}' (another robot's VO? "
+                                                          "a VO on another computer of this robot needs "
+                                                          "odometry/ros2/publisher_host)",
+                                                          required_host)
+                                            : "");
+  }
   for (const auto& [f, c] : frames)
     r.text += fmt::format("odometry:   frames '{}' -> '{}'\n", f, c);
   if (!offsets.empty()) {
@@ -242,7 +260,9 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
                                    {"not a unit quaternion", n(vo::PoseReject::kBadQuaternion)},
                                    {"out of order", n(vo::PoseReject::kOutOfOrder)},
                                    {"of another frame", n(vo::PoseReject::kOtherFrame)},
-                                   {"stamped off the host clock", n(vo::PoseReject::kOffClock)}});
+                                   {"stamped off the host clock", n(vo::PoseReject::kOffClock)},
+                                   {"from another host", n(vo::PoseReject::kOtherHost)},
+                                   {"from a second publisher", n(vo::PoseReject::kOtherSource)}});
   if (!rej.empty()) r.text += "odometry:   rejected: " + rej + "\n";
   if (n(vo::PoseReject::kOffClock) > 0 && !rc.stamp_on_arrival)
     r.text += fmt::format("odometry:   note: the stamps are not on this host's clock (more than {:g} s off): a "

@@ -67,9 +67,22 @@ template <typename Msg>
 void takeAll(Reader& r, std::vector<RosPose>& out) {
   for (;;) {
     auto loan = r.loan<Msg>(64);
-    for (const Msg* m : loan.samples()) out.push_back(fromRos(*m));
+    for (std::size_t i = 0; i < loan.samples().size(); ++i) {
+      out.push_back(fromRos(*loan.samples()[i]));
+      out.back().publisher = loan.infos()[i].publication_handle;
+    }
     if (loan.samples().size() < 64) return;
   }
+}
+
+std::string guidKey(const dds_guid_t& g) { return std::string(reinterpret_cast<const char*>(g.v), sizeof g.v); }
+
+std::string property(const dds_qos_t* qos, const char* name) {
+  char* v = nullptr;
+  if (!qos || !dds_qget_prop(qos, name, &v) || !v) return "";
+  std::string s = v;
+  dds_free(v);
+  return s;
 }
 
 }  // namespace
@@ -104,7 +117,8 @@ RosPoseInput::RosPoseInput(std::uint32_t domain_id, const std::string& xml_confi
       qos_(Qos::streamReader(100)),
       reader_(pp_, topic_, *qos_),
       ws_(pp_),
-      publications_(dds_create_reader(pp_.get(), DDS_BUILTIN_TOPIC_DCPSPUBLICATION, nullptr, nullptr)) {
+      publications_(dds_create_reader(pp_.get(), DDS_BUILTIN_TOPIC_DCPSPUBLICATION, nullptr, nullptr)),
+      participants_(dds_create_reader(pp_.get(), DDS_BUILTIN_TOPIC_DCPSPARTICIPANT, nullptr, nullptr)) {
   ws_.attach(reader_);
 }
 
@@ -125,6 +139,35 @@ std::set<std::string> RosPoseInput::publishedTypes() {
     if (n < 16) break;
   }
   return published_types_;
+}
+
+std::optional<PublisherHost> RosPoseInput::hostOf(std::uint64_t publisher) {
+  if (const auto it = hosts_.find(publisher); it != hosts_.end()) return it->second;
+  dds_builtintopic_endpoint_t* e = dds_get_matched_publication_data(reader_.get(), publisher);
+  if (!e) return std::nullopt;
+  const std::string participant = guidKey(e->participant_key);
+  dds_builtintopic_free_endpoint(e);
+  auto found = participant_hosts_.find(participant);
+  if (found == participant_hosts_.end() && participants_.get() > 0) {
+    for (;;) {  // what DDS discovered since
+      void* samples[16] = {nullptr};
+      dds_sample_info_t infos[16];
+      const dds_return_t n = dds_take(participants_.get(), samples, infos, 16, 16);
+      if (n <= 0) break;
+      for (dds_return_t i = 0; i < n; ++i) {
+        if (!infos[i].valid_data) continue;
+        const auto* p = static_cast<const dds_builtintopic_participant_t*>(samples[i]);
+        participant_hosts_[guidKey(p->key)] = {property(p->qos, "__Hostname"), property(p->qos, "__Pid"),
+                                               property(p->qos, "__ProcessName")};
+      }
+      dds_return_loan(participants_.get(), samples, n);
+      if (n < 16) break;
+    }
+    found = participant_hosts_.find(participant);
+  }
+  if (found == participant_hosts_.end()) return std::nullopt;
+  hosts_[publisher] = found->second;
+  return found->second;
 }
 
 std::vector<RosPose> RosPoseInput::take(double timeout_s) {

@@ -15,6 +15,8 @@ const char* toString(PoseReject r) {
     case PoseReject::kOutOfOrder: return "out_of_order";
     case PoseReject::kOtherFrame: return "other_frame";
     case PoseReject::kOffClock: return "off_clock";
+    case PoseReject::kOtherHost: return "other_host";
+    case PoseReject::kOtherSource: return "other_publisher";
     case PoseReject::kCount: break;
   }
   return "?";
@@ -49,6 +51,7 @@ void ExternalOdometry::resumeAfter(const fusion::KeyframeMeasurement& last, doub
   last_kf_ = {last.t, last.S_L_Ck};
   t_last_ = last.t;
   spacing_ = spacing;
+  source_.reset();
   resumed_ = true;
   started_ = false;
   resume_state_ = std::move(state);
@@ -106,6 +109,11 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   if (!(std::abs(qn - 1.0) <= cfg_.quaternion_tolerance)) return reject(PoseReject::kBadQuaternion);
   if (cfg_.max_stamp_offset_s > 0 && !(std::abs(r.t - r.t_received) <= cfg_.max_stamp_offset_s))
     return reject(PoseReject::kOffClock);
+  if (r.other_host) return reject(PoseReject::kOtherHost);
+  // Another publisher while the one taken goes on; after its silence, a new
+  // one is taken (and the gap re-links).
+  if (r.source != 0 && source_ && *source_ != 0 && r.source != *source_ && !(r.t - t_last_ > cfg_.max_gap_s))
+    return reject(PoseReject::kOtherSource);
   if (!(r.t > t_last_)) return reject(PoseReject::kOutOfOrder);
   if (!frame_id_) {
     frame_id_ = r.frame_id;
@@ -117,6 +125,7 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   const Eigen::Quaterniond q_O_B(qv[3], qv[0], qv[1], qv[2]);
   const fusion::Sim3d S_O_C = fusion::Sim3d(q_O_B, r.p_O_B, 0.0) * cfg_.S_B_C;
   ++stats_.poses;
+  source_ = r.source;
 
   std::string why;
   std::optional<Relink> cause;

@@ -10,6 +10,7 @@
 #include "covor/config/json_config.h"
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
+#include "covor/net/ros_odometry.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/camera.h"
 #include "covor/vo/external_odometry.h"
@@ -118,6 +119,10 @@ struct AgentConfig {
     std::string dds_config;                     ///< its participant's (another domain only)
     bool stamp_on_arrival = false;              ///< "stamp": "arrival" instead of "header"
     double latency_s = 0.0;                     ///< with "arrival": subtracted from the arrival time
+    /// Where its publisher must run: "this" (this host), "any", or a host
+    /// name (a VO on another computer of the robot). Others' poses are
+    /// rejected (other_host): another robot's VO on a shared domain.
+    std::string publisher_host = "this";
     vo::ExternalOdometryConfig odometry;        ///< keyframes, noise, segments
   } ros2;
   std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
@@ -141,6 +146,15 @@ std::string describe(const AgentConfig& c);
 /// or the loopback default; then DDS's sparse timing if it is on, then
 /// dds_config_extra (Cyclone merges the comma-separated list, later ones winning).
 std::string ddsXml(const AgentConfig& c);
+/// The host that a "ros2" odometry's publisher must run on (publisher_host:
+/// "this" is this host's name), or "" for any.
+std::string requiredPublisherHost(const AgentConfig::Ros2Odometry& rc);
+/// A pose of the "ros2" odometry as ExternalOdometry takes it: stamped `t`
+/// and taken at `t_received` on the caller's clock, from its publisher, which
+/// runs on `host` (nullopt: not known yet) and must run on `required` ("":
+/// any; a publisher that does not say where it runs is taken).
+vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
+                            const std::optional<net::PublisherHost>& host, const std::string& required);
 /// Where the journal is (journal/path, or <output_dir>/journal.covor).
 std::string journalPath(const AgentConfig& c);
 /// The lock that one agent at a time holds on its output directory.

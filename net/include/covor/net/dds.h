@@ -216,7 +216,10 @@ class Reader {
       const dds_return_t n = dds_take(reader, ptrs_.data(), infos_.data(), max, static_cast<uint32_t>(max));
       n_ = n > 0 ? static_cast<std::size_t>(n) : 0;
       for (std::size_t i = 0; i < n_; ++i)
-        if (infos_[i].valid_data) valid_.push_back(static_cast<const T*>(ptrs_[i]));
+        if (infos_[i].valid_data) {
+          valid_.push_back(static_cast<const T*>(ptrs_[i]));
+          valid_infos_.push_back(infos_[i]);
+        }
     }
     ~Loan() {
       if (n_ > 0) dds_return_loan(reader_, ptrs_.data(), static_cast<int32_t>(n_));
@@ -224,6 +227,8 @@ class Reader {
     Loan(const Loan&) = delete;
     Loan& operator=(const Loan&) = delete;
     const std::vector<const T*>& samples() const { return valid_; }
+    /// Their sample infos, in the same order.
+    const std::vector<dds_sample_info_t>& infos() const { return valid_infos_; }
 
    private:
     dds_entity_t reader_;
@@ -231,6 +236,7 @@ class Reader {
     std::vector<dds_sample_info_t> infos_;
     std::size_t n_ = 0;
     std::vector<const T*> valid_;
+    std::vector<dds_sample_info_t> valid_infos_;
   };
   /// Takes up to `max` samples on loan (any type, sequences included).
   template <typename T>

@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <optional>
 #include <set>
@@ -36,6 +37,14 @@ struct RosPose {
   Eigen::Vector3d p = Eigen::Vector3d::Zero();
   Eigen::Vector4d q_xyzw = Eigen::Vector4d(0, 0, 0, 1);
   std::string frame_id, child_frame_id;  ///< child_frame_id: Odometry only
+  std::uint64_t publisher = 0;  ///< the writer that sent it (a DDS instance handle; 0: unknown)
+};
+
+/// Where a publisher runs, as Cyclone DDS announces its participants
+/// (the __Hostname, __Pid and __ProcessName properties); empty for another
+/// DDS, which does not.
+struct PublisherHost {
+  std::string host, pid, process;
 };
 
 RosPose fromRos(const nav_msgs_msg_dds__Odometry_& m);
@@ -60,6 +69,9 @@ class RosPoseInput {
   /// far, its own type or not: a VO that publishes another type on the topic
   /// never matches, and this names what it publishes.
   std::set<std::string> publishedTypes();
+  /// Where the publisher of a pose runs (RosPose::publisher); nullopt while
+  /// DDS has not yet told (its participant not seen yet).
+  std::optional<PublisherHost> hostOf(std::uint64_t publisher);
   const std::string& ddsTopic() const { return topic_.name(); }
   RosPoseType type() const { return type_; }
 
@@ -71,7 +83,10 @@ class RosPoseInput {
   Reader reader_;
   WaitSet ws_;
   Entity publications_;  ///< DDS's built-in DCPSPublication reader
+  Entity participants_;  ///< and DCPSParticipant reader
   std::set<std::string> published_types_;
+  std::map<std::uint64_t, PublisherHost> hosts_;  ///< by publisher
+  std::map<std::string, PublisherHost> participant_hosts_;  ///< by participant GUID (16 bytes)
 };
 
 }  // namespace covor::net

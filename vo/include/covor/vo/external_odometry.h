@@ -41,6 +41,13 @@ struct PoseReading {
   Eigen::Vector4d q_O_B_xyzw = Eigen::Vector4d(0, 0, 0, 1);  ///< as received, not normalised
   std::string frame_id;        ///< O's name ("" if the message has none)
   std::string child_frame_id;  ///< B's name ("" if the message has none)
+  /// The publisher that sent it (0: unknown). While the one taken goes on
+  /// (within max_gap_s), another's poses are rejected: two VOs on one topic,
+  /// e.g. another robot's.
+  std::uint64_t source = 0;
+  /// The transport found its publisher on a host that the configuration
+  /// excludes (another robot's VO on a shared DDS domain).
+  bool other_host = false;
 };
 
 struct ExternalOdometryConfig {
@@ -95,6 +102,8 @@ enum class PoseReject : int {
   kOutOfOrder,     ///< not later than the last pose taken (duplicates too)
   kOtherFrame,     ///< frame_id or child_frame_id differs from the first pose's
   kOffClock,       ///< stamped further than max_stamp_offset_s from its arrival
+  kOtherHost,      ///< its publisher runs on a host that the configuration excludes
+  kOtherSource,    ///< another publisher than the one taken, while that one goes on
   kCount
 };
 const char* toString(PoseReject r);
@@ -183,6 +192,7 @@ class ExternalOdometry {
   bool resumed_ = false;   ///< resumeAfter: the next pose continues or re-links to last_kf_
   std::optional<SegmentState> resume_state_;  ///< the earlier run's segment
   double t_last_ = -1e300;  ///< the last pose taken
+  std::optional<std::uint64_t> source_;  ///< and its publisher (when known)
   fusion::Sim3d S_O_C_last_;  ///< and its pose in O
   fusion::Sim3d S_L_O_;    ///< the current segment's frame in L
   std::optional<std::pair<double, fusion::Sim3d>> last_kf_;  ///< (t, S_L_Ck)
