@@ -19,6 +19,8 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
   cfg.max_gap_s = 0.01 + 5.0 * in.unit();
   cfg.max_speed = (in.u8() & 1) ? 50.0 * in.unit() : 0.0;
   cfg.max_stamp_offset_s = (in.u8() & 1) ? 2.0 * in.unit() : 0.0;
+  cfg.max_step_spacings = (in.u8() & 1) ? 20.0 * in.unit() : 0.0;
+  cfg.max_turn_rate = (in.u8() & 1) ? 20.0 * in.unit() : 0.0;
   cfg.keyframes.min_distance = 1e-3 + 5.0 * in.unit();
   cfg.keyframes.min_motion = cfg.keyframes.min_distance * in.unit();
   vo::ExternalOdometry ext(static_cast<fusion::AgentId>(1 + in.u8() % 4), cfg);
@@ -71,7 +73,11 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
     reading.q_O_B_xyzw = r.q_xyzw;
     reading.frame_id = r.frame_id;
     reading.child_frame_id = r.child_frame_id;
+    const std::uint8_t who = in.u8();  // mostly one publisher; now and then another, or another host's
+    reading.source = who < 200 ? 1u : who < 240 ? 2u : who < 250 ? 0u : std::uint64_t{in.u32()};
+    reading.other_host = who == 255;
     const auto out = ext.process(reading);
+    FUZZ_CHECK(!reading.other_host || out.rejected);
     ++fed;
     if (out.rejected) {
       FUZZ_CHECK(!out.keyframe);
