@@ -359,8 +359,9 @@ void AgentNode::Impl::externalOdometryLoop() {
                                              host->process);
         if (r.other_host)
           log->warn("odometry: {} on {}: its poses are rejected, publisher_host is '{}'. Another robot's VO on this "
-                    "domain? Give each robot its own topic or domain; a VO on another computer of this robot needs "
-                    "odometry/ros2/publisher_host set to its host (or \"any\")",
+                    "domain? Give each robot its own topic or domain; a VO on another computer of this robot (or in "
+                    "a container with a host name of its own) needs odometry/ros2/publisher_host set to that "
+                    "host (or \"any\")",
                     where, cfg.ros2.topic, required_host);
         else
           log->info("odometry: {} on {}", where, cfg.ros2.topic);
