@@ -449,6 +449,8 @@ void AgentNode::Impl::externalOdometryLoop() {
     if (pubs != publishers)
       log->info("odometry: {} publisher{} of {} on {}", pubs, pubs == 1 ? "" : "s", cfg.ros2.type, cfg.ros2.topic);
     publishers = pubs;
+    // A VO that never appeared (one that left is said above, and by STATUS=).
+    if (pubs > 0) warned_no_publisher = true;
     if (pubs == 0 && !warned_no_publisher && now - started > 5.0) {
       std::string others;
       for (const auto& t : ros_odo->publishedTypes())
