@@ -19,7 +19,11 @@ cat > "$out/agent.json" <<JSON
 JSON
 "$build/agent/covor-pose-echo" --loopback --domain 109 --timeout 60 > "$out/poses.txt" 2> "$out/echo.err" &
 echo_pid=$!
-timeout 120 "$build/agent/covor-agent" --config "$out/agent.json"
+# The mission starts 2 s after the agent does, so that the echo has found the
+# pose output before the first frame (discovery can take most of a second:
+# a pose written before it is one the echo never sees).
+epoch=$(awk "BEGIN {printf \"%.3f\", $(date +%s.%N) + 2.0}")
+timeout 120 "$build/agent/covor-agent" --config "$out/agent.json" --epoch "$epoch"
 sleep 1
 kill "$echo_pid" 2>/dev/null || true
 wait "$echo_pid" 2>/dev/null || true
