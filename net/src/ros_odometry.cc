@@ -75,6 +75,22 @@ void takeAll(Reader& r, std::vector<RosPose>& out) {
   }
 }
 
+// Takes every sample that a built-in topic's reader holds, calling f on each valid one.
+template <typename T, typename F>
+void takeBuiltin(dds_entity_t reader, F&& f) {
+  if (reader <= 0) return;
+  for (;;) {
+    void* samples[16] = {nullptr};
+    dds_sample_info_t infos[16];
+    const dds_return_t n = dds_take(reader, samples, infos, 16, 16);
+    if (n <= 0) return;
+    for (dds_return_t i = 0; i < n; ++i)
+      if (infos[i].valid_data) f(*static_cast<const T*>(samples[i]));
+    dds_return_loan(reader, samples, n);
+    if (n < 16) return;
+  }
+}
+
 std::string guidKey(const dds_guid_t& g) { return std::string(reinterpret_cast<const char*>(g.v), sizeof g.v); }
 
 std::string property(const dds_qos_t* qos, const char* name) {
@@ -123,21 +139,10 @@ RosPoseInput::RosPoseInput(std::uint32_t domain_id, const std::string& xml_confi
 }
 
 std::set<std::string> RosPoseInput::publishedTypes() {
-  if (publications_.get() <= 0) return published_types_;
-  for (;;) {
-    void* samples[16] = {nullptr};
-    dds_sample_info_t infos[16];
-    const dds_return_t n = dds_take(publications_.get(), samples, infos, 16, 16);
-    if (n <= 0) break;
-    for (dds_return_t i = 0; i < n; ++i) {
-      if (!infos[i].valid_data) continue;
-      const auto* e = static_cast<const dds_builtintopic_endpoint_t*>(samples[i]);
-      if (e->topic_name && e->type_name && topic_.name() == e->topic_name)
-        published_types_.insert(rosTypeFromDds(e->type_name));
-    }
-    dds_return_loan(publications_.get(), samples, n);
-    if (n < 16) break;
-  }
+  takeBuiltin<dds_builtintopic_endpoint_t>(publications_.get(), [&](const dds_builtintopic_endpoint_t& e) {
+    if (e.topic_name && e.type_name && topic_.name() == e.topic_name)
+      published_types_.insert(rosTypeFromDds(e.type_name));
+  });
   return published_types_;
 }
 
@@ -148,21 +153,11 @@ std::optional<PublisherHost> RosPoseInput::hostOf(std::uint64_t publisher) {
   const std::string participant = guidKey(e->participant_key);
   dds_builtintopic_free_endpoint(e);
   auto found = participant_hosts_.find(participant);
-  if (found == participant_hosts_.end() && participants_.get() > 0) {
-    for (;;) {  // what DDS discovered since
-      void* samples[16] = {nullptr};
-      dds_sample_info_t infos[16];
-      const dds_return_t n = dds_take(participants_.get(), samples, infos, 16, 16);
-      if (n <= 0) break;
-      for (dds_return_t i = 0; i < n; ++i) {
-        if (!infos[i].valid_data) continue;
-        const auto* p = static_cast<const dds_builtintopic_participant_t*>(samples[i]);
-        participant_hosts_[guidKey(p->key)] = {property(p->qos, "__Hostname"), property(p->qos, "__Pid"),
-                                               property(p->qos, "__ProcessName")};
-      }
-      dds_return_loan(participants_.get(), samples, n);
-      if (n < 16) break;
-    }
+  if (found == participant_hosts_.end()) {  // what DDS discovered since
+    takeBuiltin<dds_builtintopic_participant_t>(participants_.get(), [&](const dds_builtintopic_participant_t& p) {
+      participant_hosts_[guidKey(p.key)] = {property(p.qos, "__Hostname"), property(p.qos, "__Pid"),
+                                            property(p.qos, "__ProcessName")};
+    });
     found = participant_hosts_.find(participant);
   }
   if (found == participant_hosts_.end()) return std::nullopt;
