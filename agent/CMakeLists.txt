@@ -38,12 +38,6 @@ pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_executable(covor-agent src/agent_main.cc)
 target_link_libraries(covor-agent PRIVATE covor::agent PkgConfig::SYSTEMD)
 covor_warnings(covor-agent)
-if(COVOR_SANITIZE)
-  # The tests' sanitizer suppressions (third-party libraries) in the daemon
-  # too, so that a swarm of sanitizer-built agents (scripts/swarm-sim with
-  # COVOR_BUILD_DIR) reports what the tests would.
-  target_sources(covor-agent PRIVATE ${PROJECT_SOURCE_DIR}/tests/lsan_suppressions.cc)
-endif()
 install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 add_executable(covor-swarm-report src/swarm_report_main.cc)
@@ -58,4 +52,14 @@ install(TARGETS covor-pose-echo RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 add_executable(covor-odom-publish src/odom_publish_main.cc)
 target_link_libraries(covor-odom-publish PRIVATE covor::net covor::vo covor::config)
 covor_warnings(covor-odom-publish)
+if(COVOR_SANITIZE)
+  # The tests' sanitizer suppressions (third-party libraries: Cyclone DDS's
+  # races that TSan cannot see through) in the daemon and the DDS tools that
+  # the tests run too, so that a swarm of sanitizer-built agents
+  # (scripts/swarm-sim with COVOR_BUILD_DIR) and the two-process tests report
+  # what the in-process tests would.
+  foreach(t covor-agent covor-pose-echo covor-odom-publish)
+    target_sources(${t} PRIVATE ${PROJECT_SOURCE_DIR}/tests/lsan_suppressions.cc)
+  endforeach()
+endif()
 install(TARGETS covor-odom-publish RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
