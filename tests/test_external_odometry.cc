@@ -104,7 +104,7 @@ TEST(ExternalOdometry, KeyframesAreTheCamerasPosesInItsStartFrameAtTheVosScale) 
   for (std::size_t i = 0; i < readings.size(); ++i) {
     const auto out = ext.process(readings[i]);
     ASSERT_FALSE(out.rejected) << i;
-    EXPECT_FALSE(out.relinked);
+    EXPECT_FALSE(out.relink);
     // Every pose, keyframe or not, is the camera in L.
     const Sim3d truth = drive.front().S_W_C.inverse() * drive[i].S_W_C;
     EXPECT_LT((out.S_L_C.translation() - scale * truth.translation()).norm(), 1e-9) << i;
@@ -273,7 +273,7 @@ TEST(ExternalOdometry, TakesOnePublisherOfATopicThatTwoShare) {
     } else {
       ++taken_after;
       if (taken_after == 1) {
-        EXPECT_TRUE(c.relinked);
+        EXPECT_TRUE(c.relink);
         EXPECT_EQ(c.relink, vo::Relink::kGap);
       }
     }
@@ -296,7 +296,7 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
   for (const auto& r : readings) {
     const auto out = ext.process(r);
     ASSERT_FALSE(out.rejected);
-    if (out.relinked) {
+    if (out.relink) {
       ++relinks;
       EXPECT_NE(out.relink_reason.find("gap"), std::string::npos) << out.relink_reason;
       EXPECT_EQ(out.relink, vo::Relink::kGap);
@@ -339,7 +339,7 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
     std::string reason;
     for (const auto& r : jumpy) {
       const auto out = e.process(r);
-      if (out.relinked) reason = out.relink_reason;
+      if (out.relink) reason = out.relink_reason;
     }
     const bool seen = c.max_speed > 0 || c.max_step_spacings == 10;
     EXPECT_EQ(e.stats().relinks, seen ? 1u : 0u) << c.max_speed << " " << c.max_step_spacings;
@@ -367,7 +367,7 @@ TEST(ExternalOdometry, AVoThatRestartsStartsANewSegmentReLinkedToTheLastKeyframe
     std::string reason;
     for (const auto& r : turned) {
       const auto out = e.process(r);
-      if (out.relinked) reason = out.relink_reason;
+      if (out.relink) reason = out.relink_reason;
     }
     EXPECT_EQ(e.stats().relinks, rate == 4.0 * M_PI ? 1u : 0u) << rate;
     EXPECT_EQ(e.stats().relinks_by[static_cast<std::size_t>(vo::Relink::kTurn)], e.stats().relinks);
@@ -392,7 +392,7 @@ TEST(ExternalOdometry, ARestartResumesAfterTheJournalsLastKeyframe) {
   for (const auto& r : readings) {
     const auto out = ext.process(r);
     EXPECT_EQ(out.rejected.has_value(), r.t <= 30.25) << r.t;
-    EXPECT_FALSE(out.relinked) << "a resume is not a VO restart";
+    EXPECT_FALSE(out.relink) << "a resume is not a VO restart";
     if (out.keyframe) kfs.push_back(*out.keyframe);
   }
   ASSERT_GE(kfs.size(), 5u);
@@ -432,7 +432,7 @@ TEST(ExternalOdometry, ARestartContinuesTheSegmentWhenTheVoWentOnInItsFrame) {
   for (std::size_t i = 120; i < readings.size(); ++i) {
     const auto out = again.process(readings[i]);
     ASSERT_FALSE(out.rejected);
-    EXPECT_FALSE(out.relinked);
+    EXPECT_FALSE(out.relink);
     // The same poses in L as the uninterrupted run.
     EXPECT_LT((out.S_L_C.translation() - S_L_C[i].translation()).norm(), 1e-9) << i;
     if (out.keyframe && !next) next = out.keyframe;

@@ -398,7 +398,7 @@ void AgentNode::Impl::externalOdometryLoop() {
                     resume_kf->id);
       }
       if (!axes_checked) {
-        if (prev_S_L_C && !out.relinked) axes.add(*prev_S_L_C, out.S_L_C);
+        if (prev_S_L_C && !out.relink) axes.add(*prev_S_L_C, out.S_L_C);
         prev_S_L_C = out.S_L_C;
         const double min_path = 10.0 * cfg.ros2.odometry.keyframes.min_distance;
         if (axes.path() >= min_path) {
@@ -415,7 +415,7 @@ void AgentNode::Impl::externalOdometryLoop() {
         log->info("odometry: poses again on {}", cfg.ros2.topic);
         warned_silent = false;
       }
-      if (out.relinked)
+      if (out.relink)
         log->warn("odometry: {} on {}; a new segment, re-linked to keyframe {}", out.relink_reason, cfg.ros2.topic,
                   out.keyframe ? out.keyframe->id - 1 : 0);
       if (out.keyframe) {

@@ -138,8 +138,7 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
     const double gap = std::max(0.0, r.t - last_kf_->first);
     const double spacing = std::max({spacing_, cfg_.keyframes.min_motion, 0.01 * cfg_.keyframes.min_distance});
     const double reach = 3.0 * std::max(spacing, spacing * gap / std::max(kf_interval_, 1e-3));
-    const double angle = 2.0 * std::acos(std::min(1.0, std::abs(rel.quat().w())));
-    if (rel.translation().norm() <= reach && angle <= 0.3) {  // continued: on to the keyframe policy
+    if (rel.translation().norm() <= reach && rotationAngle(rel) <= 0.3) {  // continued: on to the keyframe policy
       S_L_O_ = resume_state_->S_L_O;
       started_ = true;
       resumed_ = false;
@@ -157,7 +156,7 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
     const fusion::Sim3d rel = S_O_C_last_.inverse() * S_O_C;
     const double step = rel.translation().norm();
     const double spacing = std::max(spacing_, cfg_.keyframes.min_distance) * std::max(1.0, dt / kf_interval_);
-    const double turn = 2.0 * std::acos(std::min(1.0, std::abs(rel.quat().w())));
+    const double turn = rotationAngle(rel);
     if (dt > cfg_.max_gap_s) {
       cause = Relink::kGap;
       std::snprintf(text, sizeof text, "a gap of %.2f s", dt);
@@ -178,7 +177,6 @@ ExternalOdometryOutput ExternalOdometry::process(const PoseReading& r) {
   S_O_C_last_ = S_O_C;
   if (!started_ || !why.empty()) {
     if (cause && !resumed_) {
-      out.relinked = true;
       out.relink = cause;
       out.relink_reason = why;
       ++stats_.relinks;

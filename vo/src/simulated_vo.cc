@@ -5,11 +5,13 @@
 
 namespace covor::vo {
 
+double rotationAngle(const fusion::Sim3d& S) { return 2.0 * std::acos(std::min(1.0, std::abs(S.quat().w()))); }
+
 bool isKeyframe(const KeyframePolicy& policy, const fusion::Sim3d& T_last_kf, double t_last_kf,
                 const fusion::Sim3d& T_cur, double t_cur) {
   const fusion::Sim3d rel = T_last_kf.inverse() * T_cur;
   const double d = rel.translation().norm();
-  const double angle = 2.0 * std::acos(std::min(1.0, std::abs(rel.quat().w())));
+  const double angle = rotationAngle(rel);
   if (d >= policy.min_distance) return true;
   if (angle >= policy.min_rotation_deg * M_PI / 180.0) return true;
   return t_cur - t_last_kf >= policy.max_interval && d >= policy.min_motion;

@@ -122,8 +122,7 @@ struct ExternalOdometryOutput {
   std::optional<PoseReject> rejected;
   /// A new keyframe of this agent (the first pose, a re-link, or the policy).
   std::optional<fusion::KeyframeMeasurement> keyframe;
-  /// This pose started a new segment; `relink` says why, `relink_reason` in words.
-  bool relinked = false;
+  /// Set when this pose started a new segment: why (`relink_reason` in words).
   std::optional<Relink> relink;
   std::string relink_reason;
   fusion::Sim3d S_L_C;  ///< the camera in L at this pose (when not rejected)

@@ -35,6 +35,9 @@ struct KeyframePolicy {
   double min_motion = 0.05;       ///< [m] no keyframe on a standing camera
 };
 
+/// The rotation angle of S [rad, 0 to pi].
+double rotationAngle(const fusion::Sim3d& S);
+
 /// Decides whether the current frame becomes a keyframe (pure).
 bool isKeyframe(const KeyframePolicy& policy, const fusion::Sim3d& T_last_kf,
                 double t_last_kf, const fusion::Sim3d& T_cur, double t_cur);
