@@ -406,6 +406,31 @@ TEST(ExternalOdometry, ARestartResumesAfterTheJournalsLastKeyframe) {
   EXPECT_EQ(ext.stats().resume_continued, false) << "no segment kept: re-linked";
 }
 
+TEST(ExternalOdometry, AReLinkAfterAGapOfAnyLengthKeepsPositiveInformation) {
+  // A journal whose last keyframe is from long ago, or stamped absurdly
+  // early: the re-link keyframe's translation is as weak as a million
+  // spacings at the most, never free (information 0, which the graph refuses
+  // as not positive definite). Found by libFuzzer (tests/fuzz).
+  const vo::Trajectory drive = test::syntheticDrive(20);
+  for (const double t_last : {29.0, 30.0 - 86400.0, -1e300}) {
+    fusion::KeyframeMeasurement last;
+    last.agent = 1;
+    last.id = 7;
+    last.t = t_last;
+    vo::ExternalOdometry ext(1, opticalConfig());
+    ext.resumeAfter(last, 2.0);
+    std::optional<fusion::KeyframeMeasurement> first;
+    for (const auto& r : readingsOf(drive, 1.0, 30.0))
+      if (auto out = ext.process(r); out.keyframe && !first) first = out.keyframe;
+    ASSERT_TRUE(first) << t_last;
+    const double sigma = translationSigma(first->info_odom);
+    EXPECT_TRUE(std::isfinite(sigma)) << t_last;
+    EXPECT_GE(sigma, 4.0) << t_last;
+    EXPECT_LE(sigma, 2.0 * 2.0 * 1e6 * (1 + 1e-9)) << t_last;  // 2 sigmas of a million spacings of 2
+    EXPECT_GT(first->info_odom.diagonal().minCoeff(), 0.0) << t_last;
+  }
+}
+
 TEST(ExternalOdometry, ARestartContinuesTheSegmentWhenTheVoWentOnInItsFrame) {
   const vo::Trajectory drive = test::syntheticDrive(300);
   const auto readings = readingsOf(drive, 0.5);
@@ -576,6 +601,103 @@ TEST(RosPoseInput, TakesWhatReliableAndBestEffortPublishersSend) {
   for (dds_entity_t w : writers) dds_delete(w);
   // A topic name that is not ROS 2's.
   EXPECT_THROW(net::RosPoseInput(kDomain, xml, "vio/odometry", net::RosPoseType::kOdometry), std::invalid_argument);
+}
+
+TEST(RosPoseInput, ReadsWhereAPublisherRunsAsEachDdsSaysIt) {
+  // The participant properties that Cyclone DDS, RTI Connext and Fast DDS
+  // (with its statistics module, as in ROS 2) announce; only Cyclone's can be
+  // produced here, so the others are given as a participant carries them.
+  using Props = std::map<std::string, std::string>;
+  const auto cyclone =
+      net::publisherHostFrom(Props{{"__Hostname", "rover1"}, {"__Pid", "812"}, {"__ProcessName", "vio_node"}});
+  EXPECT_EQ(cyclone.host, "rover1");
+  EXPECT_EQ(cyclone.pid, "812");
+  EXPECT_EQ(cyclone.process, "vio_node");
+  EXPECT_EQ(cyclone.dds, "Cyclone DDS");
+  EXPECT_EQ(cyclone.describe(), "host 'rover1' (pid 812, vio_node; Cyclone DDS)");
+  const auto rti = net::publisherHostFrom(Props{{"dds.sys_info.hostname", "rover2"},
+                                                {"dds.sys_info.process_id", "4242"},
+                                                {"dds.sys_info.executable_filepath", "/opt/ros/lib/orb/orb_node"},
+                                                {"dds.sys_info.username", "ros"}});
+  EXPECT_EQ(rti.host, "rover2");
+  EXPECT_EQ(rti.pid, "4242");
+  EXPECT_EQ(rti.process, "orb_node");
+  EXPECT_EQ(rti.dds, "RTI Connext");
+  // Fast DDS 2: "<host>:<domain>"; Fast DDS 3: the machine id.
+  const auto fast2 = net::publisherHostFrom(
+      Props{{"fastdds.physical_data.host", "rover3:7"}, {"fastdds.physical_data.process", "99"}});
+  EXPECT_EQ(fast2.host, "rover3");
+  EXPECT_EQ(fast2.pid, "99");
+  EXPECT_TRUE(fast2.machine_id.empty());
+  EXPECT_EQ(fast2.describe(), "host 'rover3' (pid 99; Fast DDS)");
+  const auto fast3 = net::publisherHostFrom(Props{{"fastdds.physical_data.host", "0123456789ABCDEF0123456789abcdef"}});
+  EXPECT_TRUE(fast3.host.empty());
+  EXPECT_EQ(fast3.machine_id, "0123456789abcdef0123456789abcdef");
+  EXPECT_TRUE(fast3.known());
+  // A colon that is not a domain's stays part of the name.
+  EXPECT_EQ(net::publisherHostFrom(Props{{"fastdds.physical_data.host", "fe80::1:x"}}).host, "fe80::1:x");
+  // Nothing said, or empty values: not known.
+  for (const Props& p : {Props{}, Props{{"__Hostname", ""}}, Props{{"fastdds.physical_data.user", "ros"}}}) {
+    const auto none = net::publisherHostFrom(p);
+    EXPECT_FALSE(none.known());
+    EXPECT_NE(none.describe().find("does not say where it runs"), std::string::npos);
+  }
+
+  // Compared with the host required: names without regard to case, a machine
+  // id with a machine id, and nothing else.
+  const net::RequiredHost here{"Rover3", "0123456789abcdef0123456789abcdef"};
+  EXPECT_EQ(net::runsOn(fast2, here), true);
+  EXPECT_EQ(net::runsOn(fast3, here), true);
+  EXPECT_EQ(net::runsOn(rti, here), false);
+  EXPECT_EQ(net::runsOn(cyclone, here), false);
+  EXPECT_EQ(net::runsOn(fast3, net::RequiredHost{"rover3", ""}), std::nullopt);
+  EXPECT_EQ(net::runsOn(fast3, net::RequiredHost{"", "ffffffffffffffffffffffffffffffff"}), false);
+  EXPECT_EQ(net::runsOn(net::PublisherHost{}, here), std::nullopt);
+  EXPECT_EQ(net::runsOn(rti, net::RequiredHost{}), std::nullopt);
+
+  // publisher_host: "this" is this host's name and machine id; a value of 32
+  // hex digits a machine id, any other a host name; "any" nothing.
+  const auto dir = std::filesystem::temp_directory_path() / fmt::format("covor-machine-id-{}", getpid());
+  std::filesystem::create_directories(dir);
+  { std::ofstream(dir / "machine-id") << "00112233445566778899aabbccddeeff\n"; }
+  { std::ofstream(dir / "bad") << "not a machine id\n"; }
+  agent::AgentConfig::Ros2Odometry rc;
+  char name[256] = "";
+  ASSERT_EQ(gethostname(name, sizeof name - 1), 0);
+  rc.publisher_host = "this";
+  auto req = agent::requiredPublisherHost(rc, (dir / "machine-id").string());
+  EXPECT_EQ(req.name, name);
+  EXPECT_EQ(req.machine_id, "00112233445566778899aabbccddeeff");
+  req = agent::requiredPublisherHost(rc, (dir / "bad").string());
+  EXPECT_EQ(req.name, name);
+  EXPECT_TRUE(req.machine_id.empty());
+  EXPECT_TRUE(agent::requiredPublisherHost(rc, (dir / "missing").string()).machine_id.empty());
+  rc.publisher_host = "any";
+  EXPECT_TRUE(agent::requiredPublisherHost(rc).any());
+  rc.publisher_host = "vio-computer";
+  req = agent::requiredPublisherHost(rc);
+  EXPECT_EQ(req.name, "vio-computer");
+  EXPECT_TRUE(req.machine_id.empty());
+  rc.publisher_host = "00112233445566778899AABBCCDDEEFF";
+  req = agent::requiredPublisherHost(rc);
+  EXPECT_TRUE(req.name.empty());
+  EXPECT_EQ(req.machine_id, "00112233445566778899AABBCCDDEEFF");
+  EXPECT_EQ(net::runsOn(fast3, req), false);
+  std::filesystem::remove_all(dir);
+
+  // What the fusion is given: rejected only when the host is known to differ.
+  net::RosPose m;
+  m.publisher = 7;
+  const auto reading = [&](const std::optional<net::PublisherHost>& h, const net::RequiredHost& r) {
+    return agent::ros2Reading(m, 1.0, 1.0, h, r);
+  };
+  EXPECT_FALSE(reading(fast2, here).other_host);
+  EXPECT_TRUE(reading(rti, here).other_host);
+  EXPECT_FALSE(reading(rti, net::RequiredHost{}).other_host);           // "any"
+  EXPECT_FALSE(reading(std::nullopt, here).other_host);                 // not discovered yet
+  EXPECT_FALSE(reading(net::PublisherHost{}, here).other_host);         // says nothing
+  EXPECT_FALSE(reading(fast3, net::RequiredHost{"rover3", ""}).other_host);  // nothing to compare
+  EXPECT_EQ(reading(rti, here).source, 7u);
 }
 
 TEST(RosPoseInput, ReadsTheBytesThatRos2Writes) {

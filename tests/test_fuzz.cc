@@ -41,7 +41,7 @@ Bytes mutate(Bytes b, std::mt19937_64& rng) {
     const std::size_t at = b.empty() ? 0 : rng() % (b.size() + 1);
     switch (rng() % 6) {
       case 0:
-        if (at < b.size()) b[at] = static_cast<char>(b[at] ^ (1u << (rng() % 8)));
+        if (at < b.size()) b[at] = static_cast<char>(static_cast<unsigned char>(b[at]) ^ (1u << (rng() % 8)));
         break;
       case 1: b.insert(at, 1, static_cast<char>(rng() % 256)); break;
       case 2: b.erase(at, rng() % 16); break;
@@ -113,7 +113,11 @@ std::vector<Bytes> randomSeeds(std::uint64_t seed, std::size_t max_extra) {
 TEST(Fuzz, WireSamples) { fuzzCorpus(covor::fuzz::wireSamples, randomSeeds(kSeed + 1, 3000), 2000); }
 
 TEST(Fuzz, ExternalOdometryPoses) {
-  fuzzCorpus(covor::fuzz::externalOdometry, randomSeeds(kSeed + 2, 4000), 20000);
+  auto seeds = randomSeeds(kSeed + 2, 4000);
+  // libFuzzer's find: a restart after a keyframe stamped -1e300 s gave the
+  // re-link keyframe no translation information.
+  seeds.push_back(Bytes(31, '\xf0') + '\xf8');
+  fuzzCorpus(covor::fuzz::externalOdometry, seeds, 20000);
 }
 
 TEST(Fuzz, AgentConfigFiles) {

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 
 #include "covor/config/json_config.h"
 #include "covor/net/pose_output.h"
@@ -94,7 +95,7 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
                                                  std::to_string(c.domain_id) + "): the odometry input is not secured");
   r.publisher_host = n.string("publisher_host", r.publisher_host);
   if (r.publisher_host.empty())
-    throw ConfigError(n.pathOf("publisher_host"), "expected \"this\" (this host), \"any\" or a host name");
+    throw ConfigError(n.pathOf("publisher_host"), "expected \"this\" (this host), \"any\", a host name or a machine id");
   auto& e = r.odometry;
   if (n.has("camera_in_child")) {
     const auto& v = n.json().at("camera_in_child");
@@ -479,16 +480,23 @@ std::string fusionSettings(const AgentConfig& c) {
   return config::Json{{"graph", config::toJson(c.graph)}, {"solver", config::toJson(c.solver)}}.dump();
 }
 
-std::string requiredPublisherHost(const AgentConfig::Ros2Odometry& rc) {
-  if (rc.publisher_host == "any") return "";
-  if (rc.publisher_host != "this") return rc.publisher_host;
+net::RequiredHost requiredPublisherHost(const AgentConfig::Ros2Odometry& rc, const std::string& machine_id_file) {
+  net::RequiredHost r;
+  if (rc.publisher_host == "any") return r;
+  if (rc.publisher_host != "this") {
+    (net::isMachineId(rc.publisher_host) ? r.machine_id : r.name) = rc.publisher_host;
+    return r;
+  }
   char name[256] = "";
-  if (gethostname(name, sizeof name - 1) != 0) return "";  // unknown: nothing to compare with
-  return name;
+  if (gethostname(name, sizeof name - 1) == 0) r.name = name;  // unknown: nothing to compare with
+  std::ifstream in(machine_id_file);
+  std::string id;
+  if (in >> id && net::isMachineId(id)) r.machine_id = id;
+  return r;
 }
 
 vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
-                            const std::optional<net::PublisherHost>& host, const std::string& required) {
+                            const std::optional<net::PublisherHost>& host, const net::RequiredHost& required) {
   vo::PoseReading r;
   r.t = t;
   r.t_received = t_received;
@@ -497,7 +505,7 @@ vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
   r.frame_id = m.frame_id;
   r.child_frame_id = m.child_frame_id;
   r.source = m.publisher;
-  r.other_host = !required.empty() && host && !host->host.empty() && host->host != required;
+  r.other_host = host && net::runsOn(*host, required) == false;
   return r;
 }
 

@@ -342,7 +342,7 @@ void AgentNode::Impl::externalOdometryLoop() {
   bool axes_checked = false;
   // Where each publisher runs, said once for each (another robot's VO on a
   // shared domain is rejected: publisher_host).
-  const std::string required_host = requiredPublisherHost(cfg.ros2);
+  const net::RequiredHost required_host = requiredPublisherHost(cfg.ros2);
   std::set<std::uint64_t> told_publishers;
   while (!stop.load()) {
     const auto poses = ros_odo->take(0.1);
@@ -353,18 +353,18 @@ void AgentNode::Impl::externalOdometryLoop() {
       const auto r = ros2Reading(m, cfg.ros2.stamp_on_arrival ? now - cfg.ros2.latency_s : (m.stamp_s - epoch) * cfg.rate,
                                  now, host, required_host);
       if (host && told_publishers.insert(m.publisher).second) {
-        const std::string where =
-            host->host.empty() ? std::string("a publisher that does not say where it runs (not Cyclone DDS)")
-                               : fmt::format("a publisher on host '{}' (pid {}, {})", host->host, host->pid,
-                                             host->process);
+        const std::string where = host->known() ? "a publisher on " + host->describe() : host->describe();
         if (r.other_host)
-          log->warn("odometry: {} on {}: its poses are rejected, publisher_host is '{}'. Another robot's VO on this "
-                    "domain? Give each robot its own topic or domain; a VO on another computer of this robot (or in "
-                    "a container with a host name of its own) needs odometry/ros2/publisher_host set to that "
+          log->warn("odometry: {} on {}: its poses are rejected, publisher_host is '{}' ({}). Another robot's VO on "
+                    "this domain? Give each robot its own topic or domain; a VO on another computer of this robot (or "
+                    "in a container with a host name of its own) needs odometry/ros2/publisher_host set to that "
                     "host (or \"any\")",
-                    where, cfg.ros2.topic, required_host);
+                    where, cfg.ros2.topic, cfg.ros2.publisher_host, required_host.describe());
         else
-          log->info("odometry: {} on {}", where, cfg.ros2.topic);
+          log->info("odometry: {} on {}{}", where, cfg.ros2.topic,
+                    host->known() && !required_host.any() && !net::runsOn(*host, required_host)
+                        ? fmt::format(": taken, since it cannot be compared with {}", required_host.describe())
+                        : std::string());
       }
       const auto out = ext.process(r);
       if (out.rejected) {

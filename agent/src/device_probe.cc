@@ -183,7 +183,7 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
     bool other_host = false;
   };
   std::map<std::uint64_t, Sender> senders;
-  const std::string required_host = requiredPublisherHost(rc);
+  const net::RequiredHost required_host = requiredPublisherHost(rc);
   const double t0 = steadyNow();
   while (steadyNow() - t0 < seconds) {
     for (const auto& m : in->take(0.1)) {
@@ -235,13 +235,11 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
   r.text += "\n";
   for (const auto& [handle, sender] : senders) {
     const auto& h = sender.host;
-    r.text += fmt::format("odometry:   {} poses from {}{}\n", sender.poses,
-                          h.host.empty() ? std::string("a publisher that does not say where it runs (not Cyclone DDS)")
-                                         : fmt::format("host '{}' (pid {}, {})", h.host, h.pid, h.process),
-                          sender.other_host ? fmt::format(": rejected, publisher_host is '{}' (another robot's VO? "
+    r.text += fmt::format("odometry:   {} poses from {}{}\n", sender.poses, h.describe(),
+                          sender.other_host ? fmt::format(": rejected, publisher_host is '{}' ({}; another robot's VO? "
                                                           "a VO on another computer of this robot needs "
                                                           "odometry/ros2/publisher_host)",
-                                                          required_host)
+                                                          rc.publisher_host, required_host.describe())
                                             : "");
   }
   for (const auto& [f, c] : frames)

@@ -1,5 +1,7 @@
 #include "covor/net/ros_odometry.h"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -146,6 +148,82 @@ std::set<std::string> RosPoseInput::publishedTypes() {
   return published_types_;
 }
 
+namespace {
+
+// The participant properties that say where it runs (PublisherHost).
+constexpr const char* kHostProperties[] = {
+    "__Hostname", "__Pid", "__ProcessName",                                                  // Cyclone DDS
+    "dds.sys_info.hostname", "dds.sys_info.process_id", "dds.sys_info.executable_filepath",  // RTI Connext
+    "fastdds.physical_data.host", "fastdds.physical_data.process",                           // Fast DDS
+};
+
+std::string lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+}  // namespace
+
+bool isMachineId(const std::string& s) {
+  return s.size() == 32 &&
+         std::all_of(s.begin(), s.end(), [](char c) { return std::isxdigit(static_cast<unsigned char>(c)) != 0; });
+}
+
+PublisherHost publisherHostFrom(const std::map<std::string, std::string>& properties) {
+  const auto get = [&](const char* name) {
+    const auto it = properties.find(name);
+    return it == properties.end() ? std::string() : it->second;
+  };
+  PublisherHost h;
+  if (const std::string host = get("__Hostname"); !host.empty()) {
+    h = {host, get("__Pid"), get("__ProcessName"), "", "Cyclone DDS"};
+  } else if (const std::string rti = get("dds.sys_info.hostname"); !rti.empty()) {
+    std::string path = get("dds.sys_info.executable_filepath");
+    if (const auto slash = path.find_last_of("/\\"); slash != std::string::npos) path = path.substr(slash + 1);
+    h = {rti, get("dds.sys_info.process_id"), path, "", "RTI Connext"};
+  } else if (std::string fast = get("fastdds.physical_data.host"); !fast.empty()) {
+    // Fast DDS 2: "<host name>:<domain>"; Fast DDS 3: the machine id where
+    // the host has one, else the same.
+    if (isMachineId(fast)) {
+      h.machine_id = lower(fast);
+    } else {
+      const auto colon = fast.find_last_of(':');
+      if (colon != std::string::npos && colon + 1 < fast.size() &&
+          std::all_of(fast.begin() + static_cast<std::ptrdiff_t>(colon) + 1, fast.end(),
+                      [](char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; }))
+        fast.resize(colon);
+      h.host = fast;
+    }
+    h.pid = get("fastdds.physical_data.process");
+    h.dds = "Fast DDS";
+  }
+  return h;
+}
+
+std::string PublisherHost::describe() const {
+  if (!known()) return "a publisher that does not say where it runs (a DDS other than Cyclone DDS, RTI Connext or "
+                       "Fast DDS with its statistics module)";
+  std::string s = !host.empty() ? "host '" + host + "'" : "machine id " + machine_id;
+  std::string detail;
+  if (!pid.empty()) detail = "pid " + pid;
+  if (!process.empty()) detail += (detail.empty() ? "" : ", ") + process;
+  detail += (detail.empty() ? "" : "; ") + dds;
+  return s + " (" + detail + ")";
+}
+
+std::string RequiredHost::describe() const {
+  if (any()) return "any host";
+  if (machine_id.empty()) return "'" + name + "'";
+  if (name.empty()) return "machine id " + machine_id;
+  return "'" + name + "' (machine id " + machine_id + ")";
+}
+
+std::optional<bool> runsOn(const PublisherHost& h, const RequiredHost& r) {
+  if (!h.host.empty() && !r.name.empty()) return lower(h.host) == lower(r.name);
+  if (!h.machine_id.empty() && !r.machine_id.empty()) return lower(h.machine_id) == lower(r.machine_id);
+  return std::nullopt;
+}
+
 std::optional<PublisherHost> RosPoseInput::hostOf(std::uint64_t publisher) {
   if (const auto it = hosts_.find(publisher); it != hosts_.end()) return it->second;
   dds_builtintopic_endpoint_t* e = dds_get_matched_publication_data(reader_.get(), publisher);
@@ -155,8 +233,10 @@ std::optional<PublisherHost> RosPoseInput::hostOf(std::uint64_t publisher) {
   auto found = participant_hosts_.find(participant);
   if (found == participant_hosts_.end()) {  // what DDS discovered since
     takeBuiltin<dds_builtintopic_participant_t>(participants_.get(), [&](const dds_builtintopic_participant_t& p) {
-      participant_hosts_[guidKey(p.key)] = {property(p.qos, "__Hostname"), property(p.qos, "__Pid"),
-                                            property(p.qos, "__ProcessName")};
+      std::map<std::string, std::string> props;
+      for (const char* name : kHostProperties)
+        if (std::string v = property(p.qos, name); !v.empty()) props.emplace(name, std::move(v));
+      participant_hosts_[guidKey(p.key)] = publisherHostFrom(props);
     });
     found = participant_hosts_.find(participant);
   }

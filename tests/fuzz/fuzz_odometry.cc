@@ -2,6 +2,7 @@
 // conversion (net::fromRos) into the keyframing stage (vo::ExternalOdometry),
 // under fuzzed settings and with a resume now and then.
 #include <cmath>
+#include <map>
 #include <optional>
 #include <string>
 
@@ -23,6 +24,24 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
   cfg.max_turn_rate = (in.u8() & 1) ? 20.0 * in.unit() : 0.0;
   cfg.keyframes.min_distance = 1e-3 + 5.0 * in.unit();
   cfg.keyframes.min_motion = cfg.keyframes.min_distance * in.unit();
+  if (in.u8() % 4 == 0) {  // where a publisher runs, as any DDS may say it (net::publisherHostFrom)
+    static constexpr const char* kNames[] = {"__Hostname", "__Pid", "__ProcessName", "dds.sys_info.hostname",
+                                             "dds.sys_info.executable_filepath", "fastdds.physical_data.host",
+                                             "fastdds.physical_data.process", "other"};
+    std::map<std::string, std::string> props;
+    for (int k = in.u8() % 5; k > 0; --k) {
+      std::string value;
+      for (int c = in.u8() % 40; c > 0; --c) value += static_cast<char>(in.u8());
+      props[kNames[in.u8() % 8]] = value;
+    }
+    const net::PublisherHost h = net::publisherHostFrom(props);
+    FUZZ_CHECK(h.known() == (!h.host.empty() || !h.machine_id.empty()));
+    FUZZ_CHECK(!h.known() || !h.dds.empty());
+    FUZZ_CHECK(h.machine_id.empty() || net::isMachineId(h.machine_id));
+    FUZZ_CHECK(!h.describe().empty());
+    FUZZ_CHECK(!net::runsOn(h, net::RequiredHost{}).has_value());
+    if (h.known()) FUZZ_CHECK(net::runsOn(h, net::RequiredHost{h.host, h.machine_id}) == true);
+  }
   vo::ExternalOdometry ext(static_cast<fusion::AgentId>(1 + in.u8() % 4), cfg);
   fusion::KeyframeId next = 0;
   if (in.u8() % 8 == 0) {  // a restart after journalled keyframe `last`

@@ -88,7 +88,10 @@ fusion::Sim3d ExternalOdometry::startSegment(const fusion::Sim3d& S_O_C, double 
   started_ = true;
   const double gap = std::max(0.0, t - last_kf_->first);
   const double spacing = std::max({spacing_, cfg_.keyframes.min_motion, 0.01 * cfg_.keyframes.min_distance});
-  const double travel = spacing * gap / std::max(kf_interval_, 1e-3);
+  // At most a million spacings: after a gap of any length (a journal's last
+  // keyframe from long ago) the information stays positive (found by
+  // tests/fuzz: a gap of 1e300 s gave 0).
+  const double travel = spacing * std::min(gap / std::max(kf_interval_, 1e-3), 1e6);
   const double sigma_t = cfg_.relink_sigma_spacings * std::max(spacing, travel);
   out.keyframe = keyframeAt(t, S_L_C, fusion::makeInformation(sigma_t, cfg_.relink_sigma_rot,
                                                               cfg_.relink_sigma_log_scale));

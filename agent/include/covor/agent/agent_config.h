@@ -120,8 +120,8 @@ struct AgentConfig {
     bool stamp_on_arrival = false;              ///< "stamp": "arrival" instead of "header"
     double latency_s = 0.0;                     ///< with "arrival": subtracted from the arrival time
     /// Where its publisher must run: "this" (this host), "any", or a host
-    /// name (a VO on another computer of the robot). Others' poses are
-    /// rejected (other_host): another robot's VO on a shared domain.
+    /// name or machine id (a VO on another computer of the robot). Others'
+    /// poses are rejected (other_host): another robot's VO on a shared domain.
     std::string publisher_host = "this";
     vo::ExternalOdometryConfig odometry;        ///< keyframes, noise, segments
   } ros2;
@@ -147,14 +147,18 @@ std::string describe(const AgentConfig& c);
 /// dds_config_extra (Cyclone merges the comma-separated list, later ones winning).
 std::string ddsXml(const AgentConfig& c);
 /// The host that a "ros2" odometry's publisher must run on (publisher_host:
-/// "this" is this host's name), or "" for any.
-std::string requiredPublisherHost(const AgentConfig::Ros2Odometry& rc);
+/// "this" is this host's name and machine id, from /etc/machine-id; a value of
+/// 32 hex digits is a machine id, any other a host name; "any": none).
+/// `machine_id_file` is where this host's machine id is read from.
+net::RequiredHost requiredPublisherHost(const AgentConfig::Ros2Odometry& rc,
+                                        const std::string& machine_id_file = "/etc/machine-id");
 /// A pose of the "ros2" odometry as ExternalOdometry takes it: stamped `t`
 /// and taken at `t_received` on the caller's clock, from its publisher, which
-/// runs on `host` (nullopt: not known yet) and must run on `required` ("":
-/// any; a publisher that does not say where it runs is taken).
+/// runs on `host` (nullopt: not known yet) and must run on `required` (a
+/// publisher that does not say where it runs, or says only what cannot be
+/// compared with `required`, is taken).
 vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
-                            const std::optional<net::PublisherHost>& host, const std::string& required);
+                            const std::optional<net::PublisherHost>& host, const net::RequiredHost& required);
 /// Where the journal is (journal/path, or <output_dir>/journal.covor).
 std::string journalPath(const AgentConfig& c);
 /// The lock that one agent at a time holds on its output directory.

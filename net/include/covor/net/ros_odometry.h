@@ -40,12 +40,42 @@ struct RosPose {
   std::uint64_t publisher = 0;  ///< the writer that sent it (a DDS instance handle; 0: unknown)
 };
 
-/// Where a publisher runs, as Cyclone DDS announces its participants
-/// (the __Hostname, __Pid and __ProcessName properties); empty for another
-/// DDS, which does not.
+/// Where a publisher runs, as its DDS announces its participant in discovery
+/// (the participant's properties):
+/// - Cyclone DDS: __Hostname, __Pid, __ProcessName;
+/// - RTI Connext: dds.sys_info.hostname, dds.sys_info.process_id,
+///   dds.sys_info.executable_filepath;
+/// - Fast DDS built with its statistics module (its default, and ROS 2's):
+///   fastdds.physical_data.host ("name:domain" in Fast DDS 2, the machine id
+///   where it has one in Fast DDS 3), fastdds.physical_data.process.
+/// All empty for a DDS that says none of these.
 struct PublisherHost {
   std::string host, pid, process;
+  std::string machine_id;  ///< a machine id (32 hex digits, as /etc/machine-id) in place of a host name
+  std::string dds;         ///< who said so: "Cyclone DDS", "RTI Connext" or "Fast DDS"; empty: nobody
+  bool known() const { return !host.empty() || !machine_id.empty(); }
+  /// "host 'rover2' (pid 812, vio_node; Fast DDS)", or what it lacks.
+  std::string describe() const;
 };
+
+/// What a participant's properties (name -> value) say of where it runs.
+PublisherHost publisherHostFrom(const std::map<std::string, std::string>& properties);
+
+/// The host that publishers must run on: a host name, a machine id, or both
+/// (this host's). Both empty: any host.
+struct RequiredHost {
+  std::string name, machine_id;
+  bool any() const { return name.empty() && machine_id.empty(); }
+  std::string describe() const;
+};
+
+/// Whether `h` runs on `r`: host names compare without regard to case, and a
+/// machine id with a machine id. nullopt when they have nothing to compare
+/// (the publisher says nothing, or only what `r` lacks).
+std::optional<bool> runsOn(const PublisherHost& h, const RequiredHost& r);
+
+/// True for 32 hexadecimal digits (systemd's machine id).
+bool isMachineId(const std::string& s);
 
 RosPose fromRos(const nav_msgs_msg_dds__Odometry_& m);
 RosPose fromRos(const geometry_msgs_msg_dds__PoseStamped_& m);

@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# The odometry input tells where a VO runs on each DDS that ROS 2 runs on, not
+# Cyclone DDS alone (docs/external_odometry.md, "Several robots on one
+# domain"). Only Cyclone DDS is installed here, so tests/foreign_dds_publisher.py
+# speaks RTPS as a Fast DDS or RTI Connext participant would: its vendor id,
+# the discovery properties that name its host, a nav_msgs/msg/Odometry writer,
+# 60 poses. `covor-agent --probe` reads the topic (DDS domain 190, loopback)
+# and must name each publisher's host and DDS, and take or reject its poses by
+# publisher_host ("this").
+set -euo pipefail
+root="$1"; build="$2"
+out="$build/foreign_dds_test"; rm -rf "$out"; mkdir -p "$out"
+domain=190
+echo "DDS domain $domain"
+cat > "$out/agent.json" <<JSON
+{"agent_id": 1, "domain_id": $domain, "output_dir": "$out/agent", "dds_participants": 50,
+ "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}],
+           "anchors": [{"id": 7, "p_G": [0, 0, 50]}]},
+ "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "keyframes": {"min_distance": 0.5}}},
+ "ranging": {"source": "none"}}
+JSON
+this_host=$(hostname)
+machine_id=$(head -c 32 /etc/machine-id 2>/dev/null || true)
+fails=0
+# name, vendor, what the probe must say of the publisher, taken (1) or rejected (0), properties...
+run() {
+  local name="$1" vendor="$2" says="$3" taken="$4"; shift 4
+  local props=()
+  for p in "$@"; do props+=(--property "$p"); done
+  "$build/agent/covor-agent" --config "$out/agent.json" --probe 6 > "$out/probe_$name.txt" 2>&1 &
+  local probe=$!
+  /usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry \
+    --vendor "$vendor" --count 60 --rate 20 --wait 1.5 "${props[@]}" > "$out/publish_$name.txt" 2>&1 || true
+  wait $probe || true
+  local line
+  line=$(grep -F "poses from $says" "$out/probe_$name.txt" || true)
+  if [ -z "$line" ]; then
+    echo "FAIL $name: the probe does not say 'poses from $says'"; sed 's/^/  /' "$out/probe_$name.txt"
+    fails=$((fails + 1)); return
+  fi
+  local n; n=$(echo "$line" | awk '{print $2}')
+  if [ "$taken" = 1 ] && echo "$line" | grep -q ': rejected'; then
+    echo "FAIL $name: rejected: $line"; fails=$((fails + 1)); return
+  fi
+  if [ "$taken" = 0 ] && ! echo "$line" | grep -q ': rejected, publisher_host is'; then
+    echo "FAIL $name: taken: $line"; fails=$((fails + 1)); return
+  fi
+  if [ "$n" -lt 40 ]; then
+    echo "FAIL $name: only $n of 60 poses arrived: $line"; fails=$((fails + 1)); return
+  fi
+  # What the keyframing stage took: all of them, or none.
+  local took; took=$(sed -n 's/^odometry: *\([0-9]*\) poses taken.*/\1/p' "$out/probe_$name.txt")
+  if { [ "$taken" = 1 ] && [ "${took:-0}" -ne "$n" ]; } || { [ "$taken" = 0 ] && [ "${took:-0}" -ne 0 ]; }; then
+    echo "FAIL $name: ${took:-no} poses taken of $n: $line"; fails=$((fails + 1)); return
+  fi
+  echo "PASS $name: $(echo "$line" | sed 's/^odometry: *//'); $took taken"
+}
+run fastdds2_other_host fastdds "host 'covor-robot3' (pid 4242; Fast DDS): rejected" 0 \
+  fastdds.physical_data.host=covor-robot3:0 fastdds.physical_data.process=4242 fastdds.physical_data.user=ros
+run fastdds2_this_host fastdds "host '$this_host' (pid 4243; Fast DDS)" 1 \
+  "fastdds.physical_data.host=$this_host:0" fastdds.physical_data.process=4243
+run connext_other_host connext "host 'covor-robot4' (pid 77, orb_node; RTI Connext): rejected" 0 \
+  dds.sys_info.hostname=covor-robot4 dds.sys_info.process_id=77 dds.sys_info.executable_filepath=/opt/vo/bin/orb_node
+run connext_this_host connext "host '${this_host^^}' (pid 78, orb_node; RTI Connext)" 1 \
+  "dds.sys_info.hostname=${this_host^^}" dds.sys_info.process_id=78 dds.sys_info.executable_filepath=/opt/vo/bin/orb_node
+if [ ${#machine_id} -eq 32 ]; then
+  run fastdds3_this_machine fastdds "machine id $machine_id (pid 79; Fast DDS)" 1 \
+    "fastdds.physical_data.host=$machine_id" fastdds.physical_data.process=79
+  run fastdds3_other_machine fastdds "machine id 0123456789abcdef0123456789abcdef (pid 80; Fast DDS): rejected" 0 \
+    fastdds.physical_data.host=0123456789abcdef0123456789abcdef fastdds.physical_data.process=80
+else
+  echo "(no /etc/machine-id here: the Fast DDS 3 runs are left out)"
+fi
+run silent other "a publisher that does not say where it runs" 1
+[ "$fails" -eq 0 ] || { echo "$fails failed"; exit 1; }
+echo "all passed"
