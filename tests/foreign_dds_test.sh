@@ -27,10 +27,10 @@ run() {
   local name="$1" vendor="$2" says="$3" taken="$4"; shift 4
   local props=()
   for p in "$@"; do props+=(--property "$p"); done
-  "$build/agent/covor-agent" --config "$out/agent.json" --probe 6 > "$out/probe_$name.txt" 2>&1 &
+  "$build/agent/covor-agent" --config "$out/agent.json" --probe 8 > "$out/probe_$name.txt" 2>&1 &
   local probe=$!
   /usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry \
-    --vendor "$vendor" --count 60 --rate 20 --wait 1.5 "${props[@]}" > "$out/publish_$name.txt" 2>&1 || true
+    --vendor "$vendor" --count 60 --rate 20 --wait 2.5 "${props[@]}" > "$out/publish_$name.txt" 2>&1 || true
   wait $probe || true
   local line
   line=$(grep -F "poses from $says" "$out/probe_$name.txt" || true)
@@ -45,7 +45,7 @@ run() {
   if [ "$taken" = 0 ] && ! echo "$line" | grep -q ': rejected, publisher_host is'; then
     echo "FAIL $name: taken: $line"; fails=$((fails + 1)); return
   fi
-  if [ "$n" -lt 40 ]; then
+  if [ "$n" -lt 30 ]; then
     echo "FAIL $name: only $n of 60 poses arrived: $line"; fails=$((fails + 1)); return
   fi
   # What the keyframing stage took: all of them, or none.

@@ -564,7 +564,8 @@ std::string describe(const AgentConfig& c) {
   if (c.odometry_source == "trajectory") s += " " + c.trajectory_path;
   if (c.odometry_source == "ros2")
     s += " " + c.ros2.topic + " (" + c.ros2.type + ", domain " + std::to_string(c.ros2.domain_id) +
-         (c.ros2.stamp_on_arrival ? ", stamped on arrival" : "") + ")";
+         (c.ros2.stamp_on_arrival ? ", stamped on arrival" : "") + ") from a publisher on " +
+         (c.ros2.publisher_host == "this" ? "this host, " : "") + requiredPublisherHost(c.ros2).describe();
   s += "; ranging: " + c.ranging_source;
   if (c.ranging_source == "serial")
     s += " " + c.serial.device + " (" + c.serial.protocol + ", " + std::to_string(c.serial.baud) + " baud" +
