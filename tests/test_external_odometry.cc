@@ -634,6 +634,10 @@ TEST(RosPoseInput, ReadsWhereAPublisherRunsAsEachDdsSaysIt) {
   EXPECT_TRUE(fast3.host.empty());
   EXPECT_EQ(fast3.machine_id, "0123456789abcdef0123456789abcdef");
   EXPECT_TRUE(fast3.known());
+  // What goes to the log is printable and bounded.
+  const auto forged = net::publisherHostFrom(Props{{"__Hostname", "evil\nhost\x1b[31m" + std::string(300, 'x')}});
+  EXPECT_EQ(forged.host.size(), 255u);
+  EXPECT_EQ(forged.host.substr(0, 14), "evil?host?[31m");
   // A colon that is not a domain's stays part of the name.
   EXPECT_EQ(net::publisherHostFrom(Props{{"fastdds.physical_data.host", "fe80::1:x"}}).host, "fe80::1:x");
   // Nothing said, or empty values: not known.

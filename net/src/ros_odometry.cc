@@ -170,9 +170,15 @@ bool isMachineId(const std::string& s) {
 }
 
 PublisherHost publisherHostFrom(const std::map<std::string, std::string>& properties) {
+  // What another participant says goes to logs and the probe: printable
+  // ASCII only, at most 255 characters.
   const auto get = [&](const char* name) {
     const auto it = properties.find(name);
-    return it == properties.end() ? std::string() : it->second;
+    if (it == properties.end()) return std::string();
+    std::string v = it->second.substr(0, 255);
+    for (char& c : v)
+      if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) > 0x7e) c = '?';
+    return v;
   };
   PublisherHost h;
   if (const std::string host = get("__Hostname"); !host.empty()) {

@@ -1,6 +1,7 @@
 // Fuzz target: another VO's poses (ROS 2 messages of any value) through the
 // conversion (net::fromRos) into the keyframing stage (vo::ExternalOdometry),
 // under fuzzed settings and with a resume now and then.
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <optional>
@@ -39,6 +40,8 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
     FUZZ_CHECK(!h.known() || !h.dds.empty());
     FUZZ_CHECK(h.machine_id.empty() || net::isMachineId(h.machine_id));
     FUZZ_CHECK(!h.describe().empty());
+    for (const std::string* v : {&h.host, &h.pid, &h.process, &h.machine_id})
+      FUZZ_CHECK(v->size() <= 255 && std::all_of(v->begin(), v->end(), [](char c) { return c >= 0x20 && c <= 0x7e; }));
     FUZZ_CHECK(!net::runsOn(h, net::RequiredHost{}).has_value());
     if (h.known()) FUZZ_CHECK(net::runsOn(h, net::RequiredHost{h.host, h.machine_id}) == true);
   }

@@ -58,7 +58,8 @@ struct PublisherHost {
   std::string describe() const;
 };
 
-/// What a participant's properties (name -> value) say of where it runs.
+/// What a participant's properties (name -> value) say of where it runs;
+/// their values cut to 255 characters, anything but printable ASCII as '?'.
 PublisherHost publisherHostFrom(const std::map<std::string, std::string>& properties);
 
 /// The host that publishers must run on: a host name, a machine id, or both
