@@ -12,6 +12,7 @@
 #include <array>
 #include <chrono>
 #include <cstdlib>
+#include <cstdio>
 #include <cstring>
 #include <map>
 #include <random>
@@ -1175,7 +1176,13 @@ TEST(AgentNode, EachAgentMeasuresItsPeersClockOffset) {
   // systemd's STATUS= line (systemctl status) names the peer.
   const std::string line = nodes[0]->statusLine();
   std::printf("agent 1's status line: %s\n", line.c_str());
-  EXPECT_NE(line.find("agent 2's clock off by -0.25"), std::string::npos) << line;
+  // The measured offset as it says it (to the millisecond): within the
+  // measurement's few milliseconds of the truth (-0.249 s under load).
+  const auto at = line.find("agent 2's clock off by ");
+  ASSERT_NE(at, std::string::npos) << line;
+  double said = 0;
+  ASSERT_EQ(std::sscanf(line.c_str() + at + 23, "%lf s", &said), 1) << line;
+  EXPECT_NEAR(said, -shift, 0.005) << line;
   for (auto& n : nodes) n->requestStop();
   for (auto& n : nodes) n->wait();
   for (int k = 1; k <= 2; ++k) {
