@@ -19,7 +19,7 @@ cat > "$out/agent.json" <<JSON
  "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "keyframes": {"min_distance": 0.5}}},
  "ranging": {"source": "none"}}
 JSON
-this_host=$(hostname)
+this_host=$(cat /proc/sys/kernel/hostname)
 machine_id=$(head -c 32 /etc/machine-id 2>/dev/null || true)
 fails=0
 # name, vendor, what the probe must say of the publisher, taken (1) or rejected (0), properties...
