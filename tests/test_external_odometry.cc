@@ -638,6 +638,10 @@ TEST(RosPoseInput, ReadsWhereAPublisherRunsAsEachDdsSaysIt) {
   const auto forged = net::publisherHostFrom(Props{{"__Hostname", "evil\nhost\x1b[31m" + std::string(300, 'x')}});
   EXPECT_EQ(forged.host.size(), 255u);
   EXPECT_EQ(forged.host.substr(0, 14), "evil?host?[31m");
+  EXPECT_EQ(net::publisherHostFrom(Props{{"dds.sys_info.hostname", "r"},
+                                         {"dds.sys_info.executable_filepath", "/" + std::string(300, 'd') + "/vo"}})
+                .process,
+            "vo");  // the file name, however long its path
   // A colon that is not a domain's stays part of the name.
   EXPECT_EQ(net::publisherHostFrom(Props{{"fastdds.physical_data.host", "fe80::1:x"}}).host, "fe80::1:x");
   // Nothing said, or empty values: not known.

@@ -172,21 +172,24 @@ bool isMachineId(const std::string& s) {
 PublisherHost publisherHostFrom(const std::map<std::string, std::string>& properties) {
   // What another participant says goes to logs and the probe: printable
   // ASCII only, at most 255 characters.
-  const auto get = [&](const char* name) {
-    const auto it = properties.find(name);
-    if (it == properties.end()) return std::string();
-    std::string v = it->second.substr(0, 255);
+  const auto clean = [](std::string v) {
+    v.resize(std::min<std::size_t>(v.size(), 255));
     for (char& c : v)
       if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) > 0x7e) c = '?';
     return v;
   };
+  const auto raw = [&](const char* name) {
+    const auto it = properties.find(name);
+    return it == properties.end() ? std::string() : it->second;
+  };
+  const auto get = [&](const char* name) { return clean(raw(name)); };
   PublisherHost h;
   if (const std::string host = get("__Hostname"); !host.empty()) {
     h = {host, get("__Pid"), get("__ProcessName"), "", "Cyclone DDS"};
   } else if (const std::string rti = get("dds.sys_info.hostname"); !rti.empty()) {
-    std::string path = get("dds.sys_info.executable_filepath");
+    std::string path = raw("dds.sys_info.executable_filepath");  // its file name, however long the path
     if (const auto slash = path.find_last_of("/\\"); slash != std::string::npos) path = path.substr(slash + 1);
-    h = {rti, get("dds.sys_info.process_id"), path, "", "RTI Connext"};
+    h = {rti, get("dds.sys_info.process_id"), clean(path), "", "RTI Connext"};
   } else if (std::string fast = get("fastdds.physical_data.host"); !fast.empty()) {
     // Fast DDS 2: "<host name>:<domain>"; Fast DDS 3: the machine id where
     // the host has one, else the same.

@@ -45,7 +45,7 @@ struct RosPose {
 /// - Cyclone DDS: __Hostname, __Pid, __ProcessName;
 /// - RTI Connext: dds.sys_info.hostname, dds.sys_info.process_id,
 ///   dds.sys_info.executable_filepath;
-/// - Fast DDS built with its statistics module (its default, and ROS 2's):
+/// - Fast DDS built with its statistics module (on by default in recent versions):
 ///   fastdds.physical_data.host ("name:domain" in Fast DDS 2, the machine id
 ///   where it has one in Fast DDS 3), fastdds.physical_data.process.
 /// All empty for a DDS that says none of these.
