@@ -94,7 +94,9 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 183 DeviceProbe.ReadsAnOdometryTopicAndNamesStampsOnAnotherClock, 184
 # RosPoseInput.ReadsTheBytesThatRos2Writes, 185
 # AgentNode.ARestartResumesTheOdometryTopicAfterTheJournal, 186 odom_topic_test.sh, 187
-# and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio, 189 real_vo_topic_test.sh.
+# and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio, 189 real_vo_topic_test.sh,
+# 190 foreign_dds_test.sh, 191
+# RosPoseInput.MatchesByTypeNameAndRefusesAnotherDataRepresentation.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

@@ -18,6 +18,7 @@ It sends its announcements to every participant port of the domain on
 every 0.5 s, so that discovery need not be instant.
 """
 import argparse
+import hashlib
 import os
 import socket
 import struct
@@ -37,7 +38,8 @@ PID_SENTINEL, PID_PARTICIPANT_LEASE_DURATION, PID_TOPIC_NAME, PID_TYPE_NAME = 0x
 PID_DOMAIN_ID, PID_PROTOCOL_VERSION, PID_VENDORID, PID_RELIABILITY = 0x000F, 0x0015, 0x0016, 0x001A
 PID_DURABILITY, PID_DEFAULT_UNICAST_LOCATOR, PID_METATRAFFIC_UNICAST_LOCATOR = 0x001D, 0x0031, 0x0032
 PID_UNICAST_LOCATOR, PID_PARTICIPANT_GUID, PID_BUILTIN_ENDPOINT_SET = 0x002F, 0x0050, 0x0058
-PID_PROPERTY_LIST, PID_ENDPOINT_GUID = 0x0059, 0x005A
+PID_PROPERTY_LIST, PID_ENDPOINT_GUID, PID_DATA_REPRESENTATION, PID_TYPE_INFORMATION = 0x0059, 0x005A, 0x0073, 0x0075
+XCDR1, XCDR2 = 0, 2  # DataRepresentationId (DDS-XTypes 1.3, 7.6.3.1.1)
 
 
 def pad4(b):
@@ -62,6 +64,39 @@ def param_list(params):
     return b"\x00\x03\x00\x00" + b"".join(params) + struct.pack("<HH", PID_SENTINEL, 0)  # PL_CDR_LE
 
 
+# XTypes 1.3 TypeInformation (7.6.3.2.2, Annex B), little-endian XCDR2 as the
+# PID_TYPE_INFORMATION of an endpoint carries it: a mutable struct of two
+# appendable TypeIdentifierWithDependencies, each with a DHEADER. A type
+# identifier is an equivalence kind (0xF1 minimal, 0xF2 complete) and a 14-byte
+# hash. For the type ids Cyclone's idlc gives nav_msgs/msg/Odometry this gives
+# its bytes exactly.
+def type_identifier_with_size(tid, size):
+    body = tid + b"\x00" + struct.pack("<I", size)  # 15 bytes, padded to the uint32
+    return struct.pack("<I", len(body)) + body
+
+
+def type_identifier_with_dependencies(tid, size, deps):
+    seq = struct.pack("<I", len(deps)) + b"".join(type_identifier_with_size(t, s) for t, s in deps)
+    body = type_identifier_with_size(tid, size) + struct.pack("<i", len(deps)) + struct.pack("<I", len(seq)) + seq
+    return struct.pack("<I", len(body)) + body
+
+
+def type_information(minimal, complete):
+    def member(member_id, value):  # EMHEADER with LC 4: the length follows
+        return struct.pack("<II", 0x40000000 | member_id, len(value)) + value
+    body = member(0x1001, type_identifier_with_dependencies(*minimal)) + \
+        member(0x1002, type_identifier_with_dependencies(*complete))
+    return struct.pack("<I", len(body)) + body
+
+
+def foreign_type_information(type_name):
+    """Type ids of a type of that name as another DDS derives them from type
+    objects of its own: ids that this Cyclone does not know and cannot look
+    up, since the participant offers no TypeLookup service."""
+    h = hashlib.sha256(type_name.encode()).digest()
+    return type_information((b"\xf1" + h[:14], 180, []), (b"\xf2" + h[14:28], 420, []))
+
+
 def data_submessage(reader, writer, seq, payload):
     body = struct.pack("<HH", 0, 16) + struct.pack(">II", reader, writer) + struct.pack("<iI", 0, seq) + payload
     return struct.pack("<BBH", DATA, 0x05, len(body)) + body  # E (little endian) and D (data)
@@ -79,13 +114,16 @@ def info_ts():
 
 
 class Cdr:
-    """Plain CDR (XCDR1), little endian, aligned from the start of the body."""
+    """CDR, little endian, aligned from the start of the body: plain CDR
+    (XCDR1), or with xcdr2 XCDR2, whose 8-byte values align to 4 and whose
+    appendable structs open with a DHEADER (their length in bytes)."""
 
-    def __init__(self):
+    def __init__(self, xcdr2=False):
         self.b = bytearray()
+        self.xcdr2 = xcdr2
 
     def align(self, n):
-        self.b += b"\0" * (-len(self.b) % n)
+        self.b += b"\0" * (-len(self.b) % (min(n, 4) if self.xcdr2 else n))
 
     def put(self, fmt, *v):
         self.align(struct.calcsize("<" + fmt[-1]))  # the size of one element
@@ -96,18 +134,43 @@ class Cdr:
         self.put("I", len(raw))
         self.b += raw
 
+    def struct(self, members):
+        """An (appendable, in XCDR2) struct whose members `members()` writes."""
+        if not self.xcdr2:
+            members()
+            return
+        self.put("I", 0)
+        at = len(self.b)
+        members()
+        struct.pack_into("<I", self.b, at - 4, len(self.b) - at)
 
-def odometry(stamp, frame, child, p, q_xyzw):
-    c = Cdr()
-    c.put("iI", int(stamp), int(round((stamp % 1.0) * 1e9)) % 1000000000)
-    c.string(frame)
-    c.string(child)
-    c.put("3d", *p)
-    c.put("4d", *q_xyzw)
-    c.put("36d", *([0.0] * 36))
-    c.put("6d", *([0.0] * 6))
-    c.put("36d", *([0.0] * 36))
-    return b"\x00\x01\x00\x00" + bytes(c.b)  # CDR_LE
+
+def odometry(stamp, frame, child, p, q_xyzw, xcdr2=False):
+    """nav_msgs/msg/Odometry: in XCDR1 (CDR_LE), or as a DDS whose ROS 2 types
+    are appendable writes it in XCDR2 (D_CDR2_LE: each struct delimited)."""
+    c = Cdr(xcdr2)
+    zeros = [0.0] * 36
+
+    def header():
+        c.struct(lambda: c.put("iI", int(stamp), int(round((stamp % 1.0) * 1e9)) % 1000000000))
+        c.string(frame)
+
+    def pose():
+        c.struct(lambda: c.put("3d", *p))
+        c.struct(lambda: c.put("4d", *q_xyzw))
+
+    def twist():
+        c.struct(lambda: c.put("3d", 0.0, 0.0, 0.0))
+        c.struct(lambda: c.put("3d", 0.0, 0.0, 0.0))
+
+    def body():
+        c.struct(header)
+        c.string(child)
+        c.struct(lambda: (c.struct(pose), c.put("36d", *zeros)))
+        c.struct(lambda: (c.struct(twist), c.put("36d", *zeros)))
+
+    c.struct(body)
+    return (b"\x00\x09\x00\x00" if xcdr2 else b"\x00\x01\x00\x00") + bytes(c.b)
 
 
 def main():
@@ -120,6 +183,10 @@ def main():
     ap.add_argument("--rate", type=float, default=20.0)
     ap.add_argument("--speed", type=float, default=1.0, help="forward along the optical axis [units/s]")
     ap.add_argument("--wait", type=float, default=2.0, help="seconds of announcements before the first pose")
+    ap.add_argument("--type-information", action="store_true",
+                    help="announce the writer with XTypes type ids of its own (as Fast DDS 3 does)")
+    ap.add_argument("--data-representation", choices=["xcdr1", "xcdr2"],
+                    help="announce the writer's data representation (default: none, which means XCDR1)")
     ap.add_argument("--max-index", type=int, default=50, help="Cyclone's MaxAutoParticipantIndex")
     a = ap.parse_args()
     props = []
@@ -158,7 +225,10 @@ def main():
         param(PID_UNICAST_LOCATOR, locator(port)),
         param(PID_PROTOCOL_VERSION, b"\x02\x03"),
         param(PID_VENDORID, vendor),
-    ])
+    ] + ([param(PID_TYPE_INFORMATION, foreign_type_information("nav_msgs::msg::dds_::Odometry_"))]
+         if a.type_information else []) +
+        ([param(PID_DATA_REPRESENTATION, struct.pack("<Ih", 1, XCDR2 if a.data_representation == "xcdr2" else XCDR1))]
+         if a.data_representation else []))
     base = 7400 + 250 * a.domain
     discovery_ports = [base + 10 + 2 * i for i in range(a.max_index + 1)]
     data_ports = [base + 11 + 2 * i for i in range(a.max_index + 1)]
@@ -191,7 +261,8 @@ def main():
         t = time.time()
         d = a.speed * i / a.rate
         msg = header + info_ts() + data_submessage(0, USER_WRITER, i + 1,
-                                                   odometry(t, "odom", "camera", (0.0, 0.0, d), (0, 0, 0, 1)))
+                                                   odometry(t, "odom", "camera", (0.0, 0.0, d), (0, 0, 0, 1),
+                                                            a.data_representation == "xcdr2"))
         for p in data_ports:
             try:
                 sock.sendto(msg, ("127.0.0.1", p))

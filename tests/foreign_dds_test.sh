@@ -6,7 +6,11 @@
 # the discovery properties that name its host, a nav_msgs/msg/Odometry writer,
 # 60 poses. `covor-agent --probe` reads the topic (DDS domain 190, loopback)
 # and must name each publisher's host and DDS, and take or reject its poses by
-# publisher_host ("this").
+# publisher_host ("this"). Two more publishers look as another DDS's ROS 2
+# writer can: one with XTypes type ids of its own (Fast DDS 3 derives other ids
+# for ROS 2's types than Cyclone's idlc), whose poses must be taken, and one
+# that writes XCDR2, which DDS must refuse and the probe and the daemon must say
+# why (docs/external_odometry.md, "DDS interoperability").
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/foreign_dds_test"; rm -rf "$out"; mkdir -p "$out"
@@ -26,7 +30,9 @@ fails=0
 run() {
   local name="$1" vendor="$2" says="$3" taken="$4"; shift 4
   local props=()
-  for p in "$@"; do props+=(--property "$p"); done
+  for p in "$@"; do
+    case "$p" in --*) props+=("$p") ;; *) props+=(--property "$p") ;; esac  # a publisher option, or a property
+  done
   "$build/agent/covor-agent" --config "$out/agent.json" --probe 8 > "$out/probe_$name.txt" 2>&1 &
   local probe=$!
   /usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry \
@@ -72,5 +78,39 @@ else
   echo "(no /etc/machine-id here: the Fast DDS 3 runs are left out)"
 fi
 run silent other "a publisher that does not say where it runs" 1
+run fastdds3_type_information fastdds "host '$this_host' (pid 81; Fast DDS)" 1 --type-information \
+  "fastdds.physical_data.host=$this_host:0" fastdds.physical_data.process=81
+
+# XCDR2: refused by DDS, and said so by the probe, the daemon's log and its status.json.
+refused="DDS refused a publisher of this type on the topic for its data representation: it writes XCDR2"
+"$build/agent/covor-agent" --config "$out/agent.json" --probe 6 > "$out/probe_xcdr2.txt" 2>&1 &
+probe=$!
+/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry --vendor fastdds \
+  --count 40 --rate 20 --wait 2.5 --data-representation xcdr2 > "$out/publish_xcdr2.txt" 2>&1 || true
+wait $probe || true
+if grep -qF "$refused" "$out/probe_xcdr2.txt" && grep -q "^odometry: .*no publisher matched" "$out/probe_xcdr2.txt"; then
+  echo "PASS xcdr2 (probe): $(grep -o 'no publisher matched.*representation' "$out/probe_xcdr2.txt")"
+else
+  echo "FAIL xcdr2 (probe): it does not say '$refused'"; sed 's/^/  /' "$out/probe_xcdr2.txt"; fails=$((fails + 1))
+fi
+"$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_xcdr2.txt" 2>&1 &
+daemon=$!
+/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry --vendor fastdds \
+  --count 40 --rate 20 --wait 2.5 --data-representation xcdr2 > /dev/null 2>&1 || true
+sleep 2.5  # the status is written every output_period_s (2 s)
+kill -TERM $daemon; wait $daemon || true
+verdict=$(/usr/bin/python3 - "$out/agent/status.json" <<'PY'
+import json, sys
+o = json.load(open(sys.argv[1]))["odometry"]
+ok = o["refused_publishers"] >= 1 and o["publishers"] == 0 and o["poses"] == 0
+print(("ok" if ok else "bad") + f" refused_publishers {o['refused_publishers']}, publishers {o['publishers']}, poses {o['poses']}")
+PY
+)
+if grep -q "odometry: DDS refused a publisher of nav_msgs/msg/Odometry .* for its data representation" \
+     "$out/daemon_xcdr2.txt" && [ "${verdict%% *}" = ok ]; then
+  echo "PASS xcdr2 (daemon): logged; status.json ${verdict#ok }"
+else
+  echo "FAIL xcdr2 (daemon): $verdict"; sed 's/^/  /' "$out/daemon_xcdr2.txt"; fails=$((fails + 1))
+fi
 [ "$fails" -eq 0 ] || { echo "$fails failed"; exit 1; }
 echo "all passed"

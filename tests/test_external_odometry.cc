@@ -25,6 +25,7 @@
 #include "covor/agent/agent_node.h"
 #include "covor/agent/device_probe.h"
 #include "covor/net/dds.h"
+#include "covor/net/messages.h"
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
 #include "covor/vo/external_odometry.h"
@@ -706,6 +707,48 @@ TEST(RosPoseInput, ReadsWhereAPublisherRunsAsEachDdsSaysIt) {
   EXPECT_FALSE(reading(net::PublisherHost{}, here).other_host);         // says nothing
   EXPECT_FALSE(reading(fast3, net::RequiredHost{"rover3", ""}).other_host);  // nothing to compare
   EXPECT_EQ(reading(rti, here).source, 7u);
+}
+
+TEST(RosPoseInput, MatchesByTypeNameAndRefusesAnotherDataRepresentation) {
+  // ROS 2's types carry no XTypes type information, as in rmw_cyclonedds:
+  // a writer of another DDS then matches by the type's name (with type
+  // information, Cyclone would first have to resolve and assign that DDS's
+  // own type ids; tests/foreign_dds_test.sh). CoVOR's own messages keep theirs.
+  EXPECT_EQ(nav_msgs_msg_dds__Odometry__desc.m_flagset & DDS_TOPIC_XTYPES_METADATA, 0u);
+  EXPECT_EQ(geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc.m_flagset & DDS_TOPIC_XTYPES_METADATA, 0u);
+  EXPECT_EQ(tf2_msgs_msg_dds__TFMessage__desc.m_flagset & DDS_TOPIC_XTYPES_METADATA, 0u);
+  EXPECT_NE(covor_msg_KeyframeMsg_desc.m_flagset & DDS_TOPIC_XTYPES_METADATA, 0u);
+  // A writer of XCDR2 is refused, and named for it; one of XCDR1, what ROS 2
+  // writes, matches. Domain 191.
+  constexpr int kDomain191 = 191;
+  std::printf("DDS domain %d\n", kDomain191);
+  const std::string xml = net::loopbackConfig(20, false);
+  net::RosPoseInput in(kDomain191, xml, "/vio/odometry", net::RosPoseType::kOdometry);
+  EXPECT_FALSE(in.refused().any());
+  net::Participant pp(kDomain191, xml);
+  net::Topic topic(pp, &nav_msgs_msg_dds__Odometry__desc, "rt/vio/odometry");
+  auto xcdr2 = net::Qos::ros(10);
+  dds_qos_t* q = dds_create_qos();
+  ASSERT_GE(dds_copy_qos(q, xcdr2->get()), 0);
+  const dds_data_representation_id_t v2 = DDS_DATA_REPRESENTATION_XCDR2;
+  dds_qset_data_representation(q, 1, &v2);
+  const dds_entity_t w2 = dds_create_writer(pp.get(), topic.get(), q, nullptr);
+  dds_delete_qos(q);
+  ASSERT_GT(w2, 0);
+  for (int i = 0; i < 100 && !in.refused().any(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  const auto refused = in.refused();
+  ASSERT_TRUE(refused.any()) << "DDS refuses the XCDR2 writer";
+  EXPECT_EQ(refused.policy, DDS_DATA_REPRESENTATION_QOS_POLICY_ID);
+  EXPECT_NE(refused.describe().find("it writes XCDR2"), std::string::npos) << refused.describe();
+  EXPECT_EQ(in.publishers(), 0u);
+  const dds_entity_t w1 = dds_create_writer(pp.get(), topic.get(), net::Qos::ros(10)->get(), nullptr);
+  ASSERT_GT(w1, 0);
+  for (int i = 0; i < 100 && in.publishers() < 1; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  EXPECT_EQ(in.publishers(), 1u) << "the XCDR1 writer matches";
+  // Every policy has a name a user can act on.
+  const net::RefusedPublisher exclusive{1, DDS_OWNERSHIP_QOS_POLICY_ID}, unknown{1, 999};
+  EXPECT_NE(exclusive.describe().find("ownership"), std::string::npos);
+  EXPECT_NE(unknown.describe().find("policy 999"), std::string::npos);
 }
 
 TEST(RosPoseInput, ReadsTheBytesThatRos2Writes) {

@@ -168,6 +168,12 @@ int main(int argc, char** argv) {
         std::cout << "probe: not run: covor-agent pid " << *holder << " is reading the devices\n";
         return 1;
       }
+      // Cyclone's own messages (e.g. a writer's samples it cannot
+      // deserialize, one line each) as "aN.dds", repeats held back.
+      auto dds_sink = std::make_shared<spdlog::sinks::stderr_color_sink_mt>();
+      auto dds_logger = std::make_shared<spdlog::logger>("a" + std::to_string(cfg.agent_id) + ".dds", dds_sink);
+      dds_logger->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
+      const covor::agent::DdsLogRoute dds_log(dds_logger);
       bool any = false;
       for (const auto& r : {covor::agent::probeUwb(cfg, probe), covor::agent::probeCamera(cfg, probe),
                             covor::agent::probeOdometry(cfg, probe)}) {

@@ -95,6 +95,7 @@ struct AgentNode::Impl {
     vo::ExternalOdometryStats ext;
     std::uint64_t messages = 0;
     std::uint32_t publishers = 0;
+    std::uint32_t refused_publishers = 0;  ///< matches DDS refused for a QoS (net::RefusedPublisher)
     std::uint64_t lost = 0;
     std::optional<double> last_pose_t;  ///< swarm time when the last pose was taken
   };
@@ -333,6 +334,7 @@ void AgentNode::Impl::externalOdometryLoop() {
   std::uint32_t publishers = 0;
   const double started = swarmNow();
   bool warned_no_publisher = false, warned_silent = false;
+  std::uint32_t refused_publishers = 0;  // matches DDS refused, as last logged
   // Rejections are logged at the first of each reason, then at most every 10 s with a count.
   std::array<std::uint64_t, static_cast<int>(vo::PoseReject::kCount)> logged{};
   double next_reject_log = -1e300, next_tf_t = -1e300;
@@ -451,6 +453,15 @@ void AgentNode::Impl::externalOdometryLoop() {
     publishers = pubs;
     // A VO that never appeared (one that left is said above, and by STATUS=).
     if (pubs > 0) warned_no_publisher = true;
+    // A publisher of this type that DDS refused (a QoS this reader cannot
+    // take) never delivers: said when it first happens, whenever that is.
+    if (const auto refused = ros_odo->refused(); refused.times > refused_publishers) {
+      if (refused_publishers == 0)
+        log->warn("odometry: DDS refused a publisher of {} on {} (DDS topic {}, domain {}) for {}", cfg.ros2.type,
+                  cfg.ros2.topic, ros_odo->ddsTopic(), cfg.ros2.domain_id, refused.describe());
+      refused_publishers = refused.times;
+      warned_no_publisher = true;
+    }
     if (pubs == 0 && !warned_no_publisher && now - started > 5.0) {
       std::string others;
       for (const auto& t : ros_odo->publishedTypes())
@@ -470,6 +481,7 @@ void AgentNode::Impl::externalOdometryLoop() {
     odo_stats.ext = ext.stats();
     odo_stats.messages = messages;
     odo_stats.publishers = publishers;
+    odo_stats.refused_publishers = refused_publishers;
     odo_stats.lost = ros_odo->lost();
     odo_stats.last_pose_t = last_pose_t;
   }
@@ -859,6 +871,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                      {"dds_topic", ros_odo->ddsTopic()},
                      {"domain_id", cfg.ros2.domain_id},
                      {"publishers", os.publishers},
+                     {"refused_publishers", os.refused_publishers},
                      {"messages", os.messages},
                      {"poses", os.ext.poses},
                      {"keyframes", os.ext.keyframes},
@@ -1195,7 +1208,8 @@ std::string AgentNode::statusLine() const {
   if (st.contains("odometry")) {
     const auto& o = st["odometry"];
     if (o["publishers"].get<std::uint32_t>() == 0)
-      s += "; no odometry publisher";
+      s += o["refused_publishers"].get<std::uint32_t>() > 0 ? "; odometry publisher refused (its QoS)"
+                                                            : "; no odometry publisher";
     else if (o["last_pose_age_s"].is_null() ||
              o["last_pose_age_s"].get<double>() > std::max(2.0, impl_->cfg.ros2.odometry.max_gap_s))
       s += "; no odometry poses";

@@ -217,7 +217,11 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
     std::string others;
     for (const auto& t : in->publishedTypes())
       if (t != net::rosPoseTypeName(in->type())) others += (others.empty() ? "" : ", ") + t;
-    if (!others.empty())
+    if (const auto refused = in->refused(); refused.any())
+      r.text = fmt::format("{}: no publisher matched in {:.1f} s: DDS refused a publisher of this type on the topic "
+                           "for {}\n",
+                           name, took, refused.describe());
+    else if (!others.empty())
       r.text = fmt::format("{}: no publisher of this type in {:.1f} s, but one of {} on the topic: set "
                            "odometry/ros2/type to that (nav_msgs/msg/Odometry, geometry_msgs/msg/PoseStamped or "
                            "geometry_msgs/msg/PoseWithCovarianceStamped)\n",

@@ -273,6 +273,32 @@ std::uint32_t RosPoseInput::publishers() const {
   return st.current_count;
 }
 
+RefusedPublisher RosPoseInput::refused() const {
+  dds_requested_incompatible_qos_status_t st{};
+  if (dds_get_requested_incompatible_qos_status(reader_.get(), &st) < 0) return {};
+  return {st.total_count, static_cast<int>(st.last_policy_id)};
+}
+
+std::string RefusedPublisher::describe() const {
+  switch (policy) {
+    case DDS_DATA_REPRESENTATION_QOS_POLICY_ID:
+      return "its data representation: it writes XCDR2, and ROS 2 and covor-agent read XCDR1 (plain CDR). ROS 2 "
+             "nodes write XCDR1 on every DDS; a program of its own has to set it (in Fast DDS, "
+             "DataRepresentationQosPolicy XCDR_DATA_REPRESENTATION)";
+    case DDS_TYPE_CONSISTENCY_ENFORCEMENT_QOS_POLICY_ID:
+      return "its type: its XTypes type information does not fit this one";
+    case DDS_RELIABILITY_QOS_POLICY_ID: return "its reliability";
+    case DDS_DURABILITY_QOS_POLICY_ID: return "its durability";
+    case DDS_PRESENTATION_QOS_POLICY_ID: return "its presentation";
+    case DDS_DEADLINE_QOS_POLICY_ID: return "its deadline";
+    case DDS_LATENCYBUDGET_QOS_POLICY_ID: return "its latency budget";
+    case DDS_OWNERSHIP_QOS_POLICY_ID: return "its ownership (exclusive; ROS 2 uses shared)";
+    case DDS_LIVELINESS_QOS_POLICY_ID: return "its liveliness";
+    case DDS_DESTINATIONORDER_QOS_POLICY_ID: return "its destination order";
+    default: return "an incompatible QoS (policy " + std::to_string(policy) + ")";
+  }
+}
+
 std::uint64_t RosPoseInput::lost() const {
   dds_sample_lost_status_t st{};
   if (dds_get_sample_lost_status(reader_.get(), &st) < 0) return 0;

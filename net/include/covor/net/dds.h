@@ -119,7 +119,8 @@ class Qos {
   explicit Qos(const std::string& partition);
   /// ROS 2's default profile: reliable, volatile, the last `depth` samples
   /// kept (rclcpp's publishers and subscriptions, tf2_ros's broadcaster);
-  /// with `reliable` false, its sensor-data profile (best effort).
+  /// with `reliable` false, its sensor-data profile (best effort). Data
+  /// representation XCDR1 only, as ROS 2 writes it.
   static std::unique_ptr<Qos> ros(int depth, bool reliable = true);
   /// A reader of another program's stream (a ROS 2 topic): the sensor-data
   /// profile, which matches reliable and best-effort writers alike.

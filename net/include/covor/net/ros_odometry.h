@@ -78,6 +78,17 @@ std::optional<bool> runsOn(const PublisherHost& h, const RequiredHost& r);
 /// True for 32 hexadecimal digits (systemd's machine id).
 bool isMachineId(const std::string& s);
 
+/// What DDS refused a publisher for: a reader's requested-incompatible-QoS
+/// status, with the policy that did not match last (a DDS_*_QOS_POLICY_ID).
+struct RefusedPublisher {
+  std::uint32_t times = 0;  ///< matches refused so far
+  int policy = 0;           ///< of the last one
+  bool any() const { return times > 0; }
+  /// Why, for a user: the policy, and for a data representation what ROS 2
+  /// and covor-agent read (XCDR1).
+  std::string describe() const;
+};
+
 RosPose fromRos(const nav_msgs_msg_dds__Odometry_& m);
 RosPose fromRos(const geometry_msgs_msg_dds__PoseStamped_& m);
 RosPose fromRos(const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m);
@@ -100,6 +111,10 @@ class RosPoseInput {
   /// far, its own type or not: a VO that publishes another type on the topic
   /// never matches, and this names what it publishes.
   std::set<std::string> publishedTypes();
+  /// Publishers of the topic and type that DDS refused to match for a QoS
+  /// that this reader cannot take (e.g. a data representation other than
+  /// XCDR1): they never deliver, whatever they publish.
+  RefusedPublisher refused() const;
   /// Where the publisher of a pose runs (RosPose::publisher); nullopt while
   /// DDS has not yet told (its participant not seen yet).
   std::optional<PublisherHost> hostOf(std::uint64_t publisher);
