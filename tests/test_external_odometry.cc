@@ -745,6 +745,18 @@ TEST(RosPoseInput, MatchesByTypeNameAndRefusesAnotherDataRepresentation) {
   ASSERT_GT(w1, 0);
   for (int i = 0; i < 100 && in.publishers() < 1; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   EXPECT_EQ(in.publishers(), 1u) << "the XCDR1 writer matches";
+  // The pose output writes XCDR1 too: a reader that takes only that, as
+  // rmw_fastrtps's do, matches it.
+  net::PoseOutput out(kDomain191, xml, "/covor/agent_1/pose", "map");
+  net::Topic pose_topic(pp, &geometry_msgs_msg_dds__PoseWithCovarianceStamped__desc, "rt/covor/agent_1/pose");
+  const dds_entity_t rd = dds_create_reader(pp.get(), pose_topic.get(), net::Qos::ros(10)->get(), nullptr);
+  ASSERT_GT(rd, 0);
+  dds_subscription_matched_status_t ms{};
+  for (int i = 0; i < 100 && ms.current_count < 1; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    dds_get_subscription_matched_status(rd, &ms);
+  }
+  EXPECT_EQ(ms.current_count, 1u) << "an XCDR1-only reader matches the pose output";
   // Every policy has a name a user can act on.
   const net::RefusedPublisher exclusive{1, DDS_OWNERSHIP_QOS_POLICY_ID}, unknown{1, 999};
   EXPECT_NE(exclusive.describe().find("ownership"), std::string::npos);

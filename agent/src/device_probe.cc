@@ -246,6 +246,9 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
                                                           rc.publisher_host, required_host.describe())
                                             : "");
   }
+  if (const auto refused = in->refused(); refused.any())
+    r.text += fmt::format("odometry:   and DDS refused a publisher of this type on the topic for {}\n",
+                          refused.describe());
   for (const auto& [f, c] : frames)
     r.text += fmt::format("odometry:   frames '{}' -> '{}'\n", f, c);
   if (!offsets.empty()) {
