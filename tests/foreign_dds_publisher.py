@@ -187,6 +187,8 @@ def main():
                     help="announce the writer with XTypes type ids of its own (as Fast DDS 3 does)")
     ap.add_argument("--data-representation", choices=["xcdr1", "xcdr2"],
                     help="announce the writer's data representation (default: none, which means XCDR1)")
+    ap.add_argument("--malformed", action="store_true",
+                    help="write payloads that cannot be deserialized (a string longer than the sample)")
     ap.add_argument("--max-index", type=int, default=50, help="Cyclone's MaxAutoParticipantIndex")
     a = ap.parse_args()
     props = []
@@ -260,9 +262,10 @@ def main():
     for i in range(a.count):
         t = time.time()
         d = a.speed * i / a.rate
-        msg = header + info_ts() + data_submessage(0, USER_WRITER, i + 1,
-                                                   odometry(t, "odom", "camera", (0.0, 0.0, d), (0, 0, 0, 1),
-                                                            a.data_representation == "xcdr2"))
+        payload = odometry(t, "odom", "camera", (0.0, 0.0, d), (0, 0, 0, 1), a.data_representation == "xcdr2")
+        if a.malformed:  # the stamp, then a frame_id that claims 2 GB
+            payload = payload[:12] + struct.pack("<I", 0x7FFFFFF0) + b"odom"
+        msg = header + info_ts() + data_submessage(0, USER_WRITER, i + 1, payload)
         for p in data_ports:
             try:
                 sock.sendto(msg, ("127.0.0.1", p))

@@ -10,7 +10,8 @@
 # writer can: one with XTypes type ids of its own (Fast DDS 3 derives other ids
 # for ROS 2's types than Cyclone's idlc), whose poses must be taken, and one
 # that writes XCDR2, which DDS must refuse and the probe and the daemon must say
-# why (docs/external_odometry.md, "DDS interoperability").
+# why (docs/external_odometry.md, "DDS interoperability"). A last one writes
+# payloads that cannot be deserialized, which the daemon must count.
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/foreign_dds_test"; rm -rf "$out"; mkdir -p "$out"
@@ -111,6 +112,28 @@ if grep -q "odometry: DDS refused a publisher of nav_msgs/msg/Odometry .* for it
   echo "PASS xcdr2 (daemon): logged; status.json ${verdict#ok }"
 else
   echo "FAIL xcdr2 (daemon): $verdict"; sed 's/^/  /' "$out/daemon_xcdr2.txt"; fails=$((fails + 1))
+fi
+# Payloads that cannot be deserialized: Cyclone drops each and logs it; the
+# daemon counts them by topic in status.json (dds_undeserialized).
+rm -rf "$out/agent"
+"$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_malformed.txt" 2>&1 &
+daemon=$!
+/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry --vendor fastdds \
+  --count 40 --rate 20 --wait 2.5 --malformed > /dev/null 2>&1 || true
+sleep 2.5
+kill -TERM $daemon; wait $daemon || true
+verdict=$(/usr/bin/python3 - "$out/agent/status.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+n = j["dds_undeserialized"].get("rt/vio/odometry", 0)
+ok = n >= 30 and j["odometry"]["poses"] == 0
+print(("ok" if ok else "bad") + f" dds_undeserialized rt/vio/odometry {n} of 40 sent, poses {j['odometry']['poses']}")
+PY
+)
+if [ "${verdict%% *}" = ok ] && [ "$(grep -c 'deserialization rt/vio/odometry' "$out/daemon_malformed.txt")" -le 3 ]; then
+  echo "PASS malformed (daemon): status.json ${verdict#ok }; logged once, with a count of the rest"
+else
+  echo "FAIL malformed (daemon): $verdict"; sed 's/^/  /' "$out/daemon_malformed.txt"; fails=$((fails + 1))
 fi
 [ "$fails" -eq 0 ] || { echo "$fails failed"; exit 1; }
 echo "all passed"

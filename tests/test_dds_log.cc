@@ -67,3 +67,35 @@ TEST(RepeatFilter, OneOfAKindPerWindowAndTheRestCounted) {
   EXPECT_TRUE(f.process("y", 13.0).pass);
   EXPECT_TRUE(f.process(a, 13.1).pass);
 }
+
+TEST(DdsDrops, CountsTheSamplesCycloneCouldNotDeserializeByTopic) {
+  // Cyclone's line for a sample it received and could not deserialize (as it
+  // logged one for each delimited-XCDR2 sample of a foreign writer).
+  const std::string line =
+      "recvUC: data(application, vendor 1.15): 10f4b5a:4b5a:c07a0001:103 #1: deserialization "
+      "rt/vio/odometry/nav_msgs::msg::dds_::Odometry_ failed (for reasons unknown)";
+  EXPECT_EQ(covor::agent::DdsDrops::undeserializedTopic(line), "rt/vio/odometry");
+  EXPECT_EQ(covor::agent::DdsDrops::undeserializedTopic("deserialization covor_keyframes/covor::msg::KeyframeMsg failed"),
+            "covor_keyframes");
+  EXPECT_EQ(covor::agent::DdsDrops::undeserializedTopic("deserialization plain failed"), "plain");
+  EXPECT_FALSE(covor::agent::DdsDrops::undeserializedTopic("deserialization failed"));
+  EXPECT_FALSE(covor::agent::DdsDrops::undeserializedTopic("ddsi_udp_conn_write to udp/10.0.0.2:7413 failed"));
+  EXPECT_FALSE(covor::agent::DdsDrops::undeserializedTopic(""));
+  covor::agent::DdsDrops drops;
+  for (int i = 0; i < 3; ++i) drops.add("rt/vio/odometry");
+  for (std::size_t i = 0; i < covor::agent::DdsDrops::kMaxTopics + 10; ++i) drops.add("t" + std::to_string(i));
+  const auto c = drops.counts();
+  EXPECT_EQ(c.at("rt/vio/odometry"), 3u);
+  EXPECT_EQ(c.size(), covor::agent::DdsDrops::kMaxTopics + 1) << "bounded, the rest counted together";
+  EXPECT_EQ(c.at("(other topics)"), 11u);
+  // The route counts them as it logs them (repeats held back from the log,
+  // not from the count).
+  std::ostringstream out;
+  auto log = std::make_shared<spdlog::logger>("a1.dds", std::make_shared<spdlog::sinks::ostream_sink_mt>(out));
+  auto counted = std::make_shared<covor::agent::DdsDrops>();
+  {
+    covor::agent::DdsLogRoute route(log, 10.0, counted);
+    for (int i = 0; i < 5; ++i) route.route(DDS_LC_WARNING, line.c_str(), line.size());
+  }
+  EXPECT_EQ(counted->counts().at("rt/vio/odometry"), 5u);
+}

@@ -215,10 +215,14 @@ int main(int argc, char** argv) {
   } const dds_shutdown;
   // Cyclone's own messages (e.g. the security plugins' reasons) as "aN.dds"
   // (destroyed before the shutdown above).
+  // The samples Cyclone could not deserialize, counted from those messages.
+  const auto dds_drops = std::make_shared<covor::agent::DdsDrops>();
   const covor::agent::DdsLogRoute dds_log(
-      std::make_shared<spdlog::logger>(log->name() + ".dds", log->sinks().begin(), log->sinks().end()));
+      std::make_shared<spdlog::logger>(log->name() + ".dds", log->sinks().begin(), log->sinks().end()), 10.0,
+      dds_drops);
   try {
     covor::agent::AgentNode node(cfg, log);
+    node.countDdsDrops(dds_drops);
     node.start();
     sd_notify(0, "READY=1");
     log->info("agent {} running on DDS domain {} (rate {}), outputs in {}", cfg.agent_id, cfg.domain_id,

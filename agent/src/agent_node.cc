@@ -48,6 +48,7 @@ double unixNow() {
 struct AgentNode::Impl {
   AgentConfig cfg;
   std::shared_ptr<spdlog::logger> log;
+  std::shared_ptr<const DdsDrops> dds_drops;  ///< set before start(); may be null
   /// The output directory's and the journal's (declared first: released last,
   /// after the journal and the outputs are closed).
   std::vector<std::unique_ptr<InstanceLock>> locks;
@@ -925,6 +926,10 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                   {"waiting_repairs", r.waiting_repairs}, {"oldest_wait_s", r.oldest_wait_s},
                   {"longest_wait_s", r.longest_wait_s}, {"waited", r.waited}};
     j["malformed_messages"] = traffic.malformed;
+    nlohmann::json dj = nlohmann::json::object();
+    if (dds_drops)
+      for (const auto& [topic, n] : dds_drops->counts()) dj[topic] = n;
+    j["dds_undeserialized"] = dj;
     j["foreign_id_samples"] = traffic.foreign;
     nlohmann::json cj = nlohmann::json::object();
     for (const auto& [a, e] : traffic.clocks)
@@ -1114,6 +1119,8 @@ AgentNode::~AgentNode() {
   requestStop();
   wait();
 }
+
+void AgentNode::countDdsDrops(std::shared_ptr<const DdsDrops> drops) { impl_->dds_drops = std::move(drops); }
 
 void AgentNode::start() {
   // A directory that cannot take the daemon's files for good (read-only, no

@@ -58,6 +58,32 @@ std::map<std::string, std::uint64_t> RepeatFilter::summary() {
   return s;
 }
 
+std::optional<std::string> DdsDrops::undeserializedTopic(const std::string& text) {
+  static constexpr const char* kLead = "deserialization ";
+  const auto at = text.find(kLead);
+  if (at == std::string::npos) return std::nullopt;
+  const auto from = at + std::char_traits<char>::length(kLead);
+  const auto end = text.find(" failed", from);
+  if (end == std::string::npos || end == from) return std::nullopt;
+  // "<topic>/<type>": type names hold "::", never '/'.
+  const std::string both = text.substr(from, end - from);
+  const auto slash = both.find_last_of('/');
+  return slash == std::string::npos || slash == 0 ? both : both.substr(0, slash);
+}
+
+void DdsDrops::add(const std::string& topic) {
+  std::lock_guard<std::mutex> lk(m_);
+  if (counts_.count(topic) || counts_.size() < kMaxTopics)
+    ++counts_[topic];
+  else
+    ++counts_["(other topics)"];
+}
+
+std::map<std::string, std::uint64_t> DdsDrops::counts() const {
+  std::lock_guard<std::mutex> lk(m_);
+  return counts_;
+}
+
 std::string DdsLogRoute::text(const char* message, std::size_t size) {
   if (!message) return {};
   std::string s(message, size);
@@ -75,6 +101,8 @@ spdlog::level::level_enum DdsLogRoute::level(std::uint32_t priority) {
 
 void DdsLogRoute::route(std::uint32_t priority, const char* message, std::size_t size) {
   const std::string t = text(message, size);
+  if (drops_)
+    if (const auto topic = DdsDrops::undeserializedTopic(t)) drops_->add(*topic);
   const auto lvl = level(priority);
   std::lock_guard<std::mutex> lk(m_);
   const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
@@ -86,8 +114,9 @@ void DdsLogRoute::route(std::uint32_t priority, const char* message, std::size_t
     log_->log(lvl, "{}", t);
 }
 
-DdsLogRoute::DdsLogRoute(std::shared_ptr<spdlog::logger> log, double repeat_window_s)
-    : log_(std::move(log)), filter_(repeat_window_s) {
+DdsLogRoute::DdsLogRoute(std::shared_ptr<spdlog::logger> log, double repeat_window_s,
+                         std::shared_ptr<DdsDrops> drops)
+    : log_(std::move(log)), drops_(std::move(drops)), filter_(repeat_window_s) {
   dds_set_log_sink(&sink, this);
 }
 

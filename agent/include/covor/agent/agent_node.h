@@ -12,6 +12,7 @@
 
 #include "covor/agent/agent_config.h"
 #include "covor/agent/bounded_queue.h"
+#include "covor/agent/dds_log.h"
 #include "covor/agent/pipeline.h"
 
 namespace covor::agent {
@@ -40,6 +41,10 @@ class AgentNode {
   /// After wait(): the thread that ended by an exception, and what it threw
   /// (empty: none did). The node then stopped in order (thread_guard.h).
   std::string threadFailure() const;
+  /// Before start(): where the samples that DDS could not deserialize are
+  /// counted (DdsLogRoute, which main() owns); status.json then gives them
+  /// by topic, as `dds_undeserialized`.
+  void countDdsDrops(std::shared_ptr<const DdsDrops> drops);
   /// A one-line status for systemd.
   std::string statusLine() const;
   /// Time since the fusion thread last showed progress (a loop turn, an LM

@@ -11,6 +11,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 
 namespace covor::agent {
@@ -48,13 +49,37 @@ class RepeatFilter {
   std::map<std::string, Kind> kinds_;
 };
 
+/// Samples that Cyclone received from a matched writer and could not
+/// deserialize (a corrupt payload, or a writer of another layout under the
+/// same type name): DDS drops them and says so only in its log, one line per
+/// sample. Counted here by DDS topic, from those lines, so that status.json
+/// counts them as the agent's other rejections. Thread-safe; at most
+/// kMaxTopics topics, the rest counted under "(other topics)".
+class DdsDrops {
+ public:
+  static constexpr std::size_t kMaxTopics = 64;
+  /// The DDS topic of a Cyclone message that says a sample could not be
+  /// deserialized ("... deserialization rt/vio/odometry/nav_msgs::msg::dds_::
+  /// Odometry_ failed ..."), or nullopt for any other message (pure; tested).
+  static std::optional<std::string> undeserializedTopic(const std::string& text);
+  void add(const std::string& topic);
+  std::map<std::string, std::uint64_t> counts() const;
+
+ private:
+  mutable std::mutex m_;
+  std::map<std::string, std::uint64_t> counts_;
+};
+
 /// Cyclone's log sink is process-wide: main() owns one DdsLogRoute for the life
 /// of the process (libraries and tests do not create one). The destructor
 /// restores Cyclone's default sink; it returns only when no DDS thread uses
 /// the route any more, and logs what was held back.
 class DdsLogRoute {
  public:
-  explicit DdsLogRoute(std::shared_ptr<spdlog::logger> log, double repeat_window_s = 10.0);
+  /// With `drops`, the samples Cyclone could not deserialize are counted
+  /// there too.
+  explicit DdsLogRoute(std::shared_ptr<spdlog::logger> log, double repeat_window_s = 10.0,
+                       std::shared_ptr<DdsDrops> drops = nullptr);
   ~DdsLogRoute();
   DdsLogRoute(const DdsLogRoute&) = delete;
   DdsLogRoute& operator=(const DdsLogRoute&) = delete;
@@ -70,6 +95,7 @@ class DdsLogRoute {
 
  private:
   std::shared_ptr<spdlog::logger> log_;
+  std::shared_ptr<DdsDrops> drops_;
   std::mutex m_;
   RepeatFilter filter_;
   std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
