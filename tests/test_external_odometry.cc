@@ -727,9 +727,8 @@ TEST(RosPoseInput, MatchesByTypeNameAndRefusesAnotherDataRepresentation) {
   EXPECT_FALSE(in.refused().any());
   net::Participant pp(kDomain191, xml);
   net::Topic topic(pp, &nav_msgs_msg_dds__Odometry__desc, "rt/vio/odometry");
-  auto xcdr2 = net::Qos::ros(10);
   dds_qos_t* q = dds_create_qos();
-  ASSERT_GE(dds_copy_qos(q, xcdr2->get()), 0);
+  ASSERT_GE(dds_copy_qos(q, net::Qos::ros(10)->get()), 0);  // ROS 2's profile, in XCDR2
   const dds_data_representation_id_t v2 = DDS_DATA_REPRESENTATION_XCDR2;
   dds_qset_data_representation(q, 1, &v2);
   const dds_entity_t w2 = dds_create_writer(pp.get(), topic.get(), q, nullptr);

@@ -79,6 +79,16 @@ int preflight(const covor::agent::AgentConfig& cfg) {
 }
 }  // namespace
 
+namespace {
+// The agent's loggers: stderr (journald under systemd), with its name. Not
+// registered with spdlog, so that nothing reaches them by name.
+std::shared_ptr<spdlog::logger> stderrLogger(const std::string& name) {
+  auto log = std::make_shared<spdlog::logger>(name, std::make_shared<spdlog::sinks::stderr_color_sink_mt>());
+  log->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
+  return log;
+}
+}  // namespace
+
 int main(int argc, char** argv) {
   std::string config_path;
   bool check = false;
@@ -170,10 +180,7 @@ int main(int argc, char** argv) {
       }
       // Cyclone's own messages (e.g. a writer's samples it cannot
       // deserialize, one line each) as "aN.dds", repeats held back.
-      auto dds_sink = std::make_shared<spdlog::sinks::stderr_color_sink_mt>();
-      auto dds_logger = std::make_shared<spdlog::logger>("a" + std::to_string(cfg.agent_id) + ".dds", dds_sink);
-      dds_logger->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
-      const covor::agent::DdsLogRoute dds_log(dds_logger);
+      const covor::agent::DdsLogRoute dds_log(stderrLogger("a" + std::to_string(cfg.agent_id) + ".dds"));
       bool any = false;
       for (const auto& r : {covor::agent::probeUwb(cfg, probe), covor::agent::probeCamera(cfg, probe),
                             covor::agent::probeOdometry(cfg, probe)}) {
@@ -186,8 +193,7 @@ int main(int argc, char** argv) {
     }
     return rc;
   }
-  auto log = spdlog::stderr_color_mt("a" + std::to_string(cfg.agent_id));
-  log->set_pattern("[%H:%M:%S.%e] [%n] [%l] %v");
+  auto log = stderrLogger("a" + std::to_string(cfg.agent_id));
   const covor::agent::CeresLogRoute ceres_log(
       std::make_shared<spdlog::logger>(log->name() + ".ceres", log->sinks().begin(), log->sinks().end()));
 
@@ -214,8 +220,8 @@ int main(int argc, char** argv) {
     ~DdsShutdown() { covor::net::shutdownDds(); }
   } const dds_shutdown;
   // Cyclone's own messages (e.g. the security plugins' reasons) as "aN.dds"
-  // (destroyed before the shutdown above).
-  // The samples Cyclone could not deserialize, counted from those messages.
+  // (destroyed before the shutdown above), and the samples it could not
+  // deserialize counted from them.
   const auto dds_drops = std::make_shared<covor::agent::DdsDrops>();
   const covor::agent::DdsLogRoute dds_log(
       std::make_shared<spdlog::logger>(log->name() + ".dds", log->sinks().begin(), log->sinks().end()), 10.0,

@@ -92,8 +92,8 @@ std::unique_ptr<Qos> Qos::ros(int depth, bool reliable) {
   dds_qset_history(q->q_, DDS_HISTORY_KEEP_LAST, depth);
   dds_qset_destination_order(q->q_, DDS_DESTINATIONORDER_BY_RECEPTION_TIMESTAMP);
   // Plain CDR (XCDR1) only: what every ROS 2 middleware writes. A reader that
-  // took XCDR2 too would match a writer of ROS 2's types as appendable (Fast
-  // DDS 3 outside ROS 2) whose every sample Cyclone then cannot deserialize;
+  // took XCDR2 too would match a program that writes ROS 2's types as
+  // appendable in XCDR2, whose every sample Cyclone then cannot deserialize;
   // refused, that writer shows as an incompatible data representation.
   const dds_data_representation_id_t xcdr1 = DDS_DATA_REPRESENTATION_XCDR1;
   dds_qset_data_representation(q->q_, 1, &xcdr1);
