@@ -197,7 +197,7 @@ set_tests_properties(agent_odometry_topic PROPERTIES TIMEOUT 120)
 # A VO on Fast DDS or RTI Connext, spoken in RTPS by hand: the probe names its
 # host and DDS, and takes or rejects its poses by publisher_host (190).
 add_test(NAME agent_foreign_dds COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/foreign_dds_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
-set_tests_properties(agent_foreign_dds PROPERTIES TIMEOUT 180)
+set_tests_properties(agent_foreign_dds PROPERTIES TIMEOUT 240)
 add_test(NAME agent_real_vo_topic COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/real_vo_topic_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_real_vo_topic PROPERTIES TIMEOUT 120)
 

@@ -31,11 +31,13 @@ VENDORS = {"fastdds": b"\x01\x0f", "connext": b"\x01\x01", "other": b"\x01\x42"}
 DATA, HEARTBEAT, INFO_TS = 0x15, 0x07, 0x09
 SPDP_WRITER, SPDP_READER = 0x000100C2, 0x000100C7
 SEDP_PUB_WRITER, SEDP_PUB_READER = 0x000003C2, 0x000003C7
-USER_WRITER = 0x00000103  # a user writer without a key
+USER_WRITER, USER_KEYED_WRITER = 0x00000103, 0x00000102  # user writers without and with a key
+ODOMETRY = "nav_msgs::msg::dds_::Odometry_"
 
 # Parameter ids (9.6.2.2).
 PID_SENTINEL, PID_PARTICIPANT_LEASE_DURATION, PID_TOPIC_NAME, PID_TYPE_NAME = 0x0001, 0x0002, 0x0005, 0x0007
 PID_DOMAIN_ID, PID_PROTOCOL_VERSION, PID_VENDORID, PID_RELIABILITY = 0x000F, 0x0015, 0x0016, 0x001A
+PID_DESTINATION_ORDER = 0x0025
 PID_DURABILITY, PID_DEFAULT_UNICAST_LOCATOR, PID_METATRAFFIC_UNICAST_LOCATOR = 0x001D, 0x0031, 0x0032
 PID_UNICAST_LOCATOR, PID_PARTICIPANT_GUID, PID_BUILTIN_ENDPOINT_SET = 0x002F, 0x0050, 0x0058
 PID_PROPERTY_LIST, PID_ENDPOINT_GUID, PID_DATA_REPRESENTATION, PID_TYPE_INFORMATION = 0x0059, 0x005A, 0x0073, 0x0075
@@ -188,9 +190,22 @@ def main():
     ap.add_argument("--data-representation", choices=["xcdr1", "xcdr2"],
                     help="announce the writer's data representation (default: none, which means XCDR1)")
     ap.add_argument("--malformed", action="store_true",
-                    help="write payloads that cannot be deserialized (a string longer than the sample)")
+                    help="write payloads that cannot be deserialized (a string longer than the sample; "
+                    "for another type than Odometry, 8 bytes)")
+    ap.add_argument("--type-name", default=ODOMETRY,
+                    help="the DDS type name; another type than Odometry needs --malformed, e.g. "
+                    "covor::msg::KeyframeMsg on the topic covor_keyframes")
+    ap.add_argument("--keyed", action="store_true", help="announce a writer of a keyed type")
+    ap.add_argument("--reliable", action="store_true", help="announce a reliable writer (default: best effort)")
+    ap.add_argument("--transient-local", action="store_true",
+                    help="announce a transient-local writer (default: volatile)")
+    ap.add_argument("--by-source-timestamp", action="store_true",
+                    help="announce destination order by source timestamp (default: by reception)")
     ap.add_argument("--max-index", type=int, default=50, help="Cyclone's MaxAutoParticipantIndex")
     a = ap.parse_args()
+    if a.type_name != ODOMETRY and not a.malformed:
+        ap.error("--type-name: only Odometry payloads are written; another type needs --malformed")
+    writer = USER_KEYED_WRITER if a.keyed else USER_WRITER
     props = []
     for kv in a.property:
         name, sep, value = kv.partition("=")
@@ -218,16 +233,17 @@ def main():
               b"".join(cdr_string(n) + cdr_string(v) for n, v in props)),
     ])
     sedp = param_list([
-        param(PID_ENDPOINT_GUID, prefix + struct.pack(">I", USER_WRITER)),
+        param(PID_ENDPOINT_GUID, prefix + struct.pack(">I", writer)),
         param(PID_PARTICIPANT_GUID, prefix + struct.pack(">I", 0x000001C1)),
         param(PID_TOPIC_NAME, cdr_string(a.topic)),
-        param(PID_TYPE_NAME, cdr_string("nav_msgs::msg::dds_::Odometry_")),
-        param(PID_RELIABILITY, struct.pack("<IiI", 1, 0, 0)),  # best effort
-        param(PID_DURABILITY, struct.pack("<I", 0)),  # volatile
+        param(PID_TYPE_NAME, cdr_string(a.type_name)),
+        param(PID_RELIABILITY, struct.pack("<IiI", 2 if a.reliable else 1, 0, 100000000)),  # reliable or best effort
+        param(PID_DURABILITY, struct.pack("<I", 1 if a.transient_local else 0)),  # transient local or volatile
+        param(PID_DESTINATION_ORDER, struct.pack("<I", 1 if a.by_source_timestamp else 0)),
         param(PID_UNICAST_LOCATOR, locator(port)),
         param(PID_PROTOCOL_VERSION, b"\x02\x03"),
         param(PID_VENDORID, vendor),
-    ] + ([param(PID_TYPE_INFORMATION, foreign_type_information("nav_msgs::msg::dds_::Odometry_"))]
+    ] + ([param(PID_TYPE_INFORMATION, foreign_type_information(a.type_name))]
          if a.type_information else []) +
         ([param(PID_DATA_REPRESENTATION, struct.pack("<Ih", 1, XCDR2 if a.data_representation == "xcdr2" else XCDR1))]
          if a.data_representation else []))
@@ -263,9 +279,13 @@ def main():
         t = time.time()
         d = a.speed * i / a.rate
         payload = odometry(t, "odom", "camera", (0.0, 0.0, d), (0, 0, 0, 1), a.data_representation == "xcdr2")
-        if a.malformed:  # the stamp, then a frame_id that claims 2 GB
+        if a.malformed and a.type_name == ODOMETRY:  # the stamp, then a frame_id that claims 2 GB
             payload = payload[:12] + struct.pack("<I", 0x7FFFFFF0) + b"odom"
-        msg = header + info_ts() + data_submessage(0, USER_WRITER, i + 1, payload)
+        elif a.malformed:  # plain CDR, and a sample that ends after 8 bytes (e.g. a uint16 and a uint32 key)
+            payload = b"\x00\x01\x00\x00" + struct.pack("<HHI", 9, 0, i + 1)
+        msg = header + info_ts() + data_submessage(0, writer, i + 1, payload)
+        if a.reliable:  # the writer's history: what a reliable reader waits for before it delivers
+            msg += heartbeat(0, writer, 1, i + 1, i + 1)
         for p in data_ports:
             try:
                 sock.sendto(msg, ("127.0.0.1", p))
@@ -275,7 +295,8 @@ def main():
             announce()
             next_announce += 0.5
         time.sleep(1.0 / a.rate)
-    print(f"{a.count} poses sent as a {a.vendor} participant with {len(props)} properties", flush=True)
+    what = "poses" if a.type_name == ODOMETRY else f"samples of {a.type_name}"
+    print(f"{a.count} {what} sent as a {a.vendor} participant with {len(props)} properties", flush=True)
     return 0
 
 

@@ -10,8 +10,11 @@
 # writer can: one with XTypes type ids of its own (Fast DDS 3 derives other ids
 # for ROS 2's types than Cyclone's idlc), whose poses must be taken, and one
 # that writes XCDR2, which DDS must refuse and the probe and the daemon must say
-# why (docs/external_odometry.md, "DDS interoperability"). A last one writes
-# payloads that cannot be deserialized, which the daemon must count.
+# why (docs/external_odometry.md, "DDS interoperability"). The last two write
+# payloads that cannot be deserialized, which the daemon must count: on the
+# odometry topic, and on the swarm's keyframe topic (as a peer of the open
+# swarm, reliable and transient-local), where they must leave the graph as it
+# was.
 set -euo pipefail
 root="$1"; build="$2"
 out="$build/foreign_dds_test"; rm -rf "$out"; mkdir -p "$out"
@@ -134,6 +137,32 @@ if [ "${verdict%% *}" = ok ] && [ "$(grep -c 'deserialization rt/vio/odometry' "
   echo "PASS malformed (daemon): status.json ${verdict#ok }; logged once, with a count of the rest"
 else
   echo "FAIL malformed (daemon): $verdict"; sed 's/^/  /' "$out/daemon_malformed.txt"; fails=$((fails + 1))
+fi
+# The same on a swarm topic: keyframes of agent 9 that end after their keys.
+rm -rf "$out/agent"
+"$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_malformed_swarm.txt" 2>&1 &
+daemon=$!
+/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic covor_keyframes --vendor fastdds \
+  --type-name covor::msg::KeyframeMsg --keyed --reliable --transient-local --by-source-timestamp \
+  --count 40 --rate 20 --wait 2.5 --malformed > /dev/null 2>&1 || true
+sleep 2.5
+kill -TERM $daemon; wait $daemon || true
+verdict=$(/usr/bin/python3 - "$out/agent/status.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+n = j["dds_undeserialized"].get("covor_keyframes", 0)
+c = j["counters"]
+ok = n >= 30 and c["keyframes"] == 0 and not c["rejected"] and j["malformed_messages"] == 0 \
+    and j["foreign_id_samples"] == 0
+print(("ok" if ok else "bad") + f" dds_undeserialized covor_keyframes {n} of 40 sent; graph keyframes "
+      f"{c['keyframes']}, rejected {c['rejected']}, malformed_messages {j['malformed_messages']}")
+PY
+)
+if [ "${verdict%% *}" = ok ] && [ "$(grep -c 'deserialization covor_keyframes' "$out/daemon_malformed_swarm.txt")" -le 3 ]; then
+  echo "PASS malformed swarm keyframes (daemon): status.json ${verdict#ok }"
+else
+  echo "FAIL malformed swarm keyframes (daemon): $verdict"; sed 's/^/  /' "$out/daemon_malformed_swarm.txt"
+  fails=$((fails + 1))
 fi
 [ "$fails" -eq 0 ] || { echo "$fails failed"; exit 1; }
 echo "all passed"
