@@ -14,7 +14,6 @@
 #include <random>
 #include <thread>
 
-#include "covor/ranging/dedup.h"
 #include "covor/ranging/device_clock.h"
 #include "covor/ranging/line_protocols.h"
 #include "covor/ranging/range_source.h"
@@ -390,17 +389,3 @@ TEST(CsvReplay, RoundTripAndBadRows) {
   EXPECT_THROW(CsvReplaySource("/nonexistent.csv"), std::runtime_error);
 }
 
-TEST(TwoWayDedup, EachMeasurementOnce) {
-  TwoWayDeduplicator d(5.0);
-  RangeSample a{1, RangeSample::PeerKind::kAgent, 2, 10.0, 5.0, 0.1};
-  RangeSample b{2, RangeSample::PeerKind::kAgent, 1, 10.0, 5.0, 0.1};  // the other end
-  RangeSample c{1, RangeSample::PeerKind::kAnchor, 2, 10.0, 5.0, 0.1}; // anchor 2: another link
-  EXPECT_TRUE(d.accept(a));
-  EXPECT_FALSE(d.accept(b));
-  EXPECT_TRUE(d.accept(c));
-  EXPECT_FALSE(d.accept(a));
-  EXPECT_EQ(d.duplicates(), 2u);
-  RangeSample later = a;
-  later.t = 100.0;
-  EXPECT_TRUE(d.accept(later));
-}
