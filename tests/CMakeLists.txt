@@ -114,8 +114,9 @@ add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.
          ${PROJECT_BINARY_DIR} clock --agents 3 --rate 20 --domain 125 --clock-offset 3:0.01)
 # Every agent's DDS drops a fifth of the datagrams it sends (Cyclone's XmitLossiness).
 # Statuses every 0.5 s: a clock exchange needs a status each way, and at 2 s a
-# pair had only about 10 tries in the 20 s mission, of which a third fail at
-# this loss; one pair once completed only one, and the test wants two.
+# pair has only 7-9 tries in the mission. Answered once (0.2.7), a pair once
+# completed only one, and the test wants two; answered again until a newer
+# status arrives (0.2.8), 4-7 (docs/clocks.md, "Loss").
 add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} lossy --agents 3 --rate 20 --domain 129 --loss 200 --status-period 0.5)
 # A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go").

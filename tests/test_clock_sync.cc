@@ -1,6 +1,7 @@
 // The clock-offset exchange (net/clock_sync.h) against known offsets.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -136,8 +137,8 @@ TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
   EXPECT_FALSE(e.beyond(0.02));  // could be 10 ms
 }
 
-TEST(ClockSync, EachPeersLatestStatusIsAnsweredOnceInTurn) {
-  EchoScheduler s;
+TEST(ClockSync, EachPeersLatestStatusIsAnsweredInTurn) {
+  EchoScheduler s(1);  // each status answered once: the turns alone
   EXPECT_TRUE(s.next(8).empty());
   s.received(3, 100, 110);
   s.received(2, 200, 210);
@@ -167,6 +168,80 @@ TEST(ClockSync, EachPeersLatestStatusIsAnsweredOnceInTurn) {
   ASSERT_EQ(third.size(), 1u);
   EXPECT_EQ(third[0].peer, 5);  // after 3
   EXPECT_EQ(s.next(1)[0].peer, 2);
+}
+
+TEST(ClockSync, AStatusIsAnsweredAgainUntilANewerOneArrivesAtMostThreeTimes) {
+  EchoScheduler s;  // kAnswersPerStatus
+  ASSERT_EQ(covor::net::kAnswersPerStatus, 3u);
+  s.received(2, 100, 110);
+  for (int i = 0; i < 3; ++i) {
+    const auto a = s.next(8);
+    ASSERT_EQ(a.size(), 1u) << i;
+    EXPECT_EQ(a[0].t1_us, 100);
+    EXPECT_EQ(a[0].t2_us, 110);  // the same exchange's stamps: the hold grows with t3
+  }
+  EXPECT_TRUE(s.next(8).empty());  // spent after three
+  s.received(2, 200, 210);
+  ASSERT_EQ(s.next(8).at(0).t1_us, 200);
+  s.received(2, 300, 310);  // a newer one replaces it, and is answered three times afresh
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(s.next(8).at(0).t1_us, 300) << i;
+  EXPECT_TRUE(s.next(8).empty());
+  // In turn among several, each at most once a status.
+  for (const std::uint16_t p : std::initializer_list<std::uint16_t>{4, 5, 6}) s.received(p, p, p);
+  const auto a = s.next(2), b = s.next(2);
+  ASSERT_EQ(a.size(), 2u);
+  ASSERT_EQ(b.size(), 2u);
+  EXPECT_EQ(a[0].peer, 4);
+  EXPECT_EQ(a[1].peer, 5);
+  EXPECT_EQ(b[0].peer, 6);
+  EXPECT_EQ(b[1].peer, 4);
+}
+
+// Two agents send their statuses every period, half a period apart, and the
+// network loses a fifth of them. No repair: the worst case, where DDS
+// supersedes a lost status with the next before it can send it again. With
+// each status answered once, an exchange needs both of two statuses; answered
+// again until a newer one arrives, it needs the answer and one of the last
+// three of the other's. Every exchange must still hold the true offset.
+TEST(ClockSync, AnswersGivenAgainCompleteMoreExchangesOnALossyLink) {
+  const unsigned seed = 11;
+  std::printf("seed %u\n", seed);
+  const std::int64_t period = 2'000'000, offset = 5'000;  // B's clock 5 ms ahead
+  std::size_t completed[2] = {0, 0}, longest_gap[2] = {0, 0};
+  for (const std::size_t answers : {std::size_t{1}, covor::net::kAnswersPerStatus}) {
+    std::mt19937 rng(seed);
+    std::bernoulli_distribution lost(0.2);
+    std::uniform_int_distribution<std::int64_t> delay(300, 20'000);
+    EchoScheduler at_b(answers);
+    ClockOffsetEstimator at_a;
+    const std::size_t k = answers == 1 ? 0 : 1;
+    std::size_t gap = 0;
+    for (std::int64_t i = 0; i < 500; ++i) {
+      const std::int64_t t1 = i * period;  // A's status, on A's clock
+      if (!lost(rng)) at_b.received(1, t1, t1 + delay(rng) + offset);
+      const std::int64_t t3 = t1 + period / 2 + offset;  // B's status, on B's clock
+      const auto answer = at_b.next(8);
+      const bool arrives = !lost(rng);
+      if (!answer.empty() && arrives) {
+        const ClockExchange x{answer[0].t1_us, answer[0].t2_us, t3, t3 - offset + delay(rng)};
+        const auto e = at_a.process(x);
+        ASSERT_TRUE(e);
+        EXPECT_LE(std::abs(e->offset_s - 1e-6 * offset), e->uncertainty_s + 1e-9) << i;
+        ++completed[k];
+        gap = 0;
+      } else {
+        longest_gap[k] = std::max(longest_gap[k], ++gap);
+      }
+    }
+    EXPECT_EQ(at_a.rejected(), 0u);
+  }
+  std::printf("of 500 periods at 20 %% loss: answered once %zu exchanges (longest gap %zu periods), "
+              "answered up to %zu times %zu (longest gap %zu)\n",
+              completed[0], longest_gap[0], covor::net::kAnswersPerStatus, completed[1], longest_gap[1]);
+  // (1 - p)^2 = 0.64 of the periods against (1 - p)(1 - p^3) = 0.79.
+  EXPECT_NEAR(static_cast<double>(completed[0]) / 500.0, 0.64, 0.06);
+  EXPECT_NEAR(static_cast<double>(completed[1]) / 500.0, 0.79, 0.05);
+  EXPECT_LT(longest_gap[1], longest_gap[0]);
 }
 
 TEST(ClockSync, AStatusAnswerCarriesTheExchangeOverTheWireForm) {

@@ -1,6 +1,7 @@
 #include "covor/net/clock_sync.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 
 namespace covor::net {
@@ -51,18 +52,26 @@ std::optional<ClockEstimate> ClockOffsetEstimator::estimate() const {
   return e;
 }
 
+EchoScheduler::EchoScheduler(std::size_t answers_per_status) : answers_(answers_per_status) {
+  assert(answers_ >= 1);
+}
+
 void EchoScheduler::received(std::uint16_t peer, std::int64_t t1_us, std::int64_t t2_us) {
-  waiting_[peer] = Echo{peer, t1_us, t2_us};
+  waiting_[peer] = Waiting{Echo{peer, t1_us, t2_us}, 0};
 }
 
 std::vector<EchoScheduler::Echo> EchoScheduler::next(std::size_t max) {
   std::vector<Echo> out;
-  while (out.size() < max && !waiting_.empty()) {
-    auto it = waiting_.upper_bound(last_);
+  const std::size_t n = std::min(max, waiting_.size());
+  auto it = waiting_.upper_bound(last_);
+  while (out.size() < n) {
     if (it == waiting_.end()) it = waiting_.begin();
-    out.push_back(it->second);
+    out.push_back(it->second.echo);
     last_ = it->first;
-    waiting_.erase(it);
+    if (++it->second.answered >= answers_)
+      it = waiting_.erase(it);
+    else
+      ++it;
   }
   return out;
 }

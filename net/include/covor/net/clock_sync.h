@@ -70,10 +70,19 @@ class ClockOffsetEstimator {
   std::size_t accepted_ = 0, rejected_ = 0;
 };
 
+/// How many own statuses answer one status of a peer, at most: until a newer
+/// status of that peer arrives, each own status answers the latest again.
+inline constexpr std::size_t kAnswersPerStatus = 3;
+
 /// Which peers' statuses the next own status answers. Each peer's latest
-/// status is answered once. A status answers up to `max` of those waiting,
-/// in turn by id after the one answered last, so that in a swarm larger than
-/// a status can answer every peer still gets its answers.
+/// status is answered in up to `answers_per_status` own statuses, until a
+/// newer one of that peer arrives. So an answer that the network lost (or
+/// that DDS superseded with the next status before it could repair it) is
+/// given again, with a longer hold, and the peer completes an exchange with
+/// the next own status that reaches it; its round trip is still only the
+/// two path delays. A status answers up to `max` of those waiting, in turn
+/// by id after the one answered last, so that in a swarm larger than a
+/// status can answer every peer still gets its answers.
 class EchoScheduler {
  public:
   struct Echo {
@@ -81,14 +90,20 @@ class EchoScheduler {
     std::int64_t t1_us = 0;  ///< the peer's stamp
     std::int64_t t2_us = 0;  ///< when we received it
   };
+  explicit EchoScheduler(std::size_t answers_per_status = kAnswersPerStatus);
   /// A status from `peer` stamped t1 (its clock), received at t2 (ours).
   void received(std::uint16_t peer, std::int64_t t1_us, std::int64_t t2_us);
-  /// The echoes for the next own status (at most `max`, in turn); they are
-  /// then spent.
+  /// The echoes for the next own status (at most `max`, in turn, each peer
+  /// at most once); a status answered `answers_per_status` times is spent.
   std::vector<Echo> next(std::size_t max);
 
  private:
-  std::map<std::uint16_t, Echo> waiting_;
+  struct Waiting {
+    Echo echo;
+    std::size_t answered = 0;
+  };
+  std::size_t answers_;
+  std::map<std::uint16_t, Waiting> waiting_;
   std::uint16_t last_ = 0;
 };
 
