@@ -96,7 +96,8 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # AgentNode.ARestartResumesTheOdometryTopicAfterTheJournal, 186 odom_topic_test.sh, 187
 # and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio, 189 real_vo_topic_test.sh,
 # 190 foreign_dds_test.sh, 191
-# RosPoseInput.MatchesByTypeNameAndRefusesAnotherDataRepresentation.
+# RosPoseInput.MatchesByTypeNameAndRefusesAnotherDataRepresentation, 192
+# SwarmLink.WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

@@ -9,6 +9,10 @@
 #include <spdlog/sinks/null_sink.h>
 #include <spdlog/sinks/ringbuffer_sink.h>
 
+#include <dds/dds.h>
+#include <dlfcn.h>
+
+#include <atomic>
 #include <cstdio>
 #include <cstring>
 #include <deque>
@@ -21,6 +25,35 @@
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/thread_guard.h"
 #include "synthetic_drive.h"
+
+// A write that DDS refuses for a while, then takes again: this test binary
+// interposes Cyclone's dds_write (the executable's definition wins over
+// libddsc's, for the covor libraries linked into it), and while
+// g_refuse_topic names a writer's topic it returns what Cyclone returns when
+// it is out of resources. Nothing else in Cyclone refuses a KEEP_LAST
+// writer and then takes it again.
+namespace {
+std::atomic<const char*> g_refuse_topic{nullptr};
+std::atomic<unsigned> g_refused_writes{0};
+}  // namespace
+
+extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
+  using Write = dds_return_t (*)(dds_entity_t, const void*);
+  static const Write real = [] {
+    Write f = nullptr;
+    void* sym = dlsym(RTLD_NEXT, "dds_write");
+    std::memcpy(&f, &sym, sizeof f);  // POSIX: a function's address from dlsym
+    return f;
+  }();
+  if (const char* refuse = g_refuse_topic.load()) {
+    char name[128] = {0};
+    if (dds_get_name(dds_get_topic(writer), name, sizeof name) > 0 && std::strcmp(name, refuse) == 0) {
+      ++g_refused_writes;
+      return DDS_RETCODE_OUT_OF_RESOURCES;
+    }
+  }
+  return real ? real(writer, data) : DDS_RETCODE_ERROR;
+}
 
 namespace covor::agent {
 namespace {
@@ -632,6 +665,74 @@ TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) 
   EXPECT_FALSE(last1->done) << "agent 1 is not done while a refused write waits";
   EXPECT_EQ(last1->keyframes, 0u) << "the status announces what went out only";
   EXPECT_EQ(last1->inter_ranges, 1u);
+}
+
+TEST(SwarmLink, WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone) {
+  // DDS refuses agent 1's keyframe writes for a while (the dds_write shim
+  // above), then takes them again. The keyframes and the range behind them
+  // must go out, once each and in order, the status must announce them and
+  // say done, and the log must say when the writes went out again.
+  auto ring = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(64);
+  TwoLinks w(192, 0, "", std::make_shared<spdlog::logger>("a1", ring));
+  const Scenario& s = w.s;
+  std::vector<fusion::KeyframeMeasurement> kfs;
+  std::vector<fusion::InterRangeMeasurement> ranges;
+  for (const auto& e : s.events) {
+    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 1 && kfs.size() < 2) kfs.push_back(e.kf);
+    if (e.kind == Event::Kind::kInterRange && e.range.agent == 1 && ranges.size() < 2)
+      ranges.push_back(std::get<fusion::InterRangeMeasurement>(item(e, 1).value));
+  }
+  ASSERT_EQ(kfs.size(), 2u);
+  ASSERT_EQ(ranges.size(), 2u);
+  std::vector<fusion::KeyframeId> kf_ids_in;
+  std::size_t ranges_in = 0;
+  std::optional<PeerStatus> last1;
+  const auto sink2 = [&](FusionItem it) {
+    if (const auto* k = std::get_if<fusion::KeyframeMeasurement>(&it.value)) kf_ids_in.push_back(k->id);
+    if (std::holds_alternative<fusion::InterRangeMeasurement>(it.value)) ++ranges_in;
+    if (const auto* st = std::get_if<PeerStatus>(&it.value)) last1 = *st;
+  };
+  const auto sink1 = [&](FusionItem) {};
+  g_refused_writes = 0;
+  g_refuse_topic = net::kKeyframeTopic;
+  w.a1.publish(ranges[0]);  // goes out
+  w.a1.publish(kfs[0]);     // refused
+  w.a1.publish(ranges[1]);  // waits behind it
+  w.a1.publish(kfs[1]);     // and so does this
+  ASSERT_TRUE(w.pump(sink1, sink2, [&] { return last1 && ranges_in >= 1; }, 20s)) << "nothing arrived";
+  w.pump(sink1, sink2, [] { return false; }, 1s);
+  const unsigned refused = g_refused_writes.load();
+  auto l = w.l1.snapshot();
+  EXPECT_GT(refused, 10u) << "tried again at each flush";
+  EXPECT_EQ(l.radio.waiting, 3u);
+  EXPECT_TRUE(kf_ids_in.empty());
+  EXPECT_EQ(ranges_in, 1u);
+  ASSERT_TRUE(last1);
+  EXPECT_FALSE(last1->done);
+  g_refuse_topic = nullptr;  // DDS takes them again
+  const bool all = w.pump(sink1, sink2, [&] {
+    return kf_ids_in.size() >= 2 && ranges_in >= 2 && last1 && last1->done && last1->keyframes == 2;
+  }, 20s);
+  w.pump(sink1, sink2, [] { return false; }, 1s);  // and nothing more comes
+  l = w.l1.snapshot();
+  std::printf("%u keyframe writes refused, then %zu keyframes and %zu ranges arrived; waiting %zu\n", refused,
+              kf_ids_in.size(), ranges_in, l.radio.waiting);
+  ASSERT_TRUE(all) << kf_ids_in.size() << " keyframes, " << ranges_in << " ranges";
+  EXPECT_EQ(kf_ids_in, (std::vector<fusion::KeyframeId>{kfs[0].id, kfs[1].id})) << "once each, in order";
+  EXPECT_EQ(ranges_in, 2u);
+  EXPECT_EQ(l.radio.waiting, 0u);
+  EXPECT_EQ(l.published_keyframes, 2u);
+  EXPECT_EQ(l.published_inter, 2u);
+  EXPECT_EQ(l.topics["keyframes"].samples_out, 2u);
+  EXPECT_EQ(l.topics["keyframes"].write_failures, refused);
+  EXPECT_EQ(last1->inter_ranges, 2u);
+  bool said_refused = false, said_again = false;
+  for (const auto& line : ring->last_formatted()) {
+    said_refused |= line.find("DDS refused a write on covor_keyframes") != std::string::npos;
+    said_again |= line.find("writes on covor_keyframes go out again, after") != std::string::npos;
+  }
+  EXPECT_TRUE(said_refused) << "the refusal is logged";
+  EXPECT_TRUE(said_again) << "and so is its end";
 }
 
 TEST(SwarmLink, TheSetUpFingerprintsPartsSayWhichPartDiffers) {
