@@ -3,6 +3,9 @@
 // raw message bytes from a peer through fromMsg; everything ends in a graph.
 #include <array>
 #include <cmath>
+#include <map>
+#include <set>
+#include <utility>
 #include <vector>
 
 #include "covor/fusion/swarm_graph.h"
@@ -38,6 +41,8 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
   fusion::SwarmGraph graph({}, setups, {anchor});
   net::ClockOffsetEstimator clock;
   net::EchoScheduler echoes;
+  std::map<std::uint16_t, std::pair<std::int64_t, std::int64_t>> latest;  // each peer's latest status: t1, t2
+  std::map<std::uint16_t, std::size_t> answered;                          // how often it was answered
   for (int op = 0; op < 200 && !in.done(); ++op) {
     switch (in.u8() % 7) {
       case 0: {  // own keyframe, any values
@@ -94,10 +99,23 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
             FUZZ_CHECK(std::isfinite(e->offset_s) && e->round_trip_s >= 0.0 && e->uncertainty_s >= 0.0);
             FUZZ_CHECK(e->round_trip_s <= 60.0);
           }
+        latest[m.agent] = {m.t_us, rx};
+        answered[m.agent] = 0;
+        // Each peer's latest status, each peer at most once a status, each
+        // status at most kAnswersPerStatus times; the one just heard is
+        // answered unless the status is full.
         const auto due = echoes.next(net::kMaxStatusEchoes);
-        FUZZ_CHECK(due.size() == 1 && due[0].peer == m.agent);
-        if (const auto a = net::statusEcho(due[0], rx + static_cast<std::int64_t>(in.u32())))
-          FUZZ_CHECK(a->agent == m.agent && a->t_us == m.t_us);
+        FUZZ_CHECK(due.size() <= net::kMaxStatusEchoes);
+        std::set<std::uint16_t> peers;
+        for (const auto& e : due) {
+          FUZZ_CHECK(peers.insert(e.peer).second);
+          const auto it = latest.find(e.peer);
+          FUZZ_CHECK(it != latest.end() && it->second == std::make_pair(e.t1_us, e.t2_us));
+          FUZZ_CHECK(++answered[e.peer] <= net::kAnswersPerStatus);
+          if (const auto a = net::statusEcho(e, rx + static_cast<std::int64_t>(in.u32())))
+            FUZZ_CHECK(a->agent == e.peer && a->t_us == e.t1_us);
+        }
+        FUZZ_CHECK(due.size() == net::kMaxStatusEchoes || peers.count(m.agent) == 1);
         break;
       }
       default: {  // a peer's message with a valid frame but one field replaced
