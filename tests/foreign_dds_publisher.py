@@ -13,6 +13,11 @@ covor-agent) receives from such a VO, as the DDSI-RTPS 2.3 specification
   foreign_dds_publisher.py --domain D --topic rt/vio/odometry --vendor fastdds \
       --property fastdds.physical_data.host=rover3:0 --count 60 --rate 20
 
+With --type-name and --malformed it writes samples of another type that
+cannot be deserialized, e.g. on a topic of CoVOR's own swarm (--keyed
+--reliable --transient-local --by-source-timestamp, the QoS its readers ask
+for).
+
 It sends its announcements to every participant port of the domain on
 127.0.0.1 (Cyclone's unicast discovery with ParticipantIndex auto), again
 every 0.5 s, so that discovery need not be instant.
@@ -237,7 +242,7 @@ def main():
         param(PID_PARTICIPANT_GUID, prefix + struct.pack(">I", 0x000001C1)),
         param(PID_TOPIC_NAME, cdr_string(a.topic)),
         param(PID_TYPE_NAME, cdr_string(a.type_name)),
-        param(PID_RELIABILITY, struct.pack("<IiI", 2 if a.reliable else 1, 0, 100000000)),  # reliable or best effort
+        param(PID_RELIABILITY, struct.pack("<IiI", 2 if a.reliable else 1, 0, 0)),  # reliable or best effort
         param(PID_DURABILITY, struct.pack("<I", 1 if a.transient_local else 0)),  # transient local or volatile
         param(PID_DESTINATION_ORDER, struct.pack("<I", 1 if a.by_source_timestamp else 0)),
         param(PID_UNICAST_LOCATOR, locator(port)),
