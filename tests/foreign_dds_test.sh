@@ -97,12 +97,20 @@ if grep -qF "$refused" "$out/probe_xcdr2.txt" && grep -q "^odometry: .*no publis
 else
   echo "FAIL xcdr2 (probe): it does not say '$refused'"; sed 's/^/  /' "$out/probe_xcdr2.txt"; fails=$((fails + 1))
 fi
-"$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_xcdr2.txt" 2>&1 &
-daemon=$!
-/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry --vendor fastdds \
-  --count 40 --rate 20 --wait 2.5 --data-representation xcdr2 > /dev/null 2>&1 || true
-sleep 2.5  # the status is written every output_period_s (2 s)
-kill -TERM $daemon; wait $daemon || true
+# daemon_with NAME PUBLISHER-OPTIONS...: the daemon, on a fresh output
+# directory, while the publisher sends 40 samples; stopped once it has written
+# its status (every output_period_s, 2 s). Its log: $out/daemon_NAME.txt.
+daemon_with() {
+  local name="$1"; shift
+  rm -rf "$out/agent"
+  "$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_$name.txt" 2>&1 &
+  local daemon=$!
+  /usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --vendor fastdds \
+    --count 40 --rate 20 --wait 2.5 "$@" > /dev/null 2>&1 || true
+  sleep 2.5
+  kill -TERM $daemon; wait $daemon || true
+}
+daemon_with xcdr2 --topic rt/vio/odometry --data-representation xcdr2
 verdict=$(/usr/bin/python3 - "$out/agent/status.json" <<'PY'
 import json, sys
 o = json.load(open(sys.argv[1]))["odometry"]
@@ -118,13 +126,7 @@ else
 fi
 # Payloads that cannot be deserialized: Cyclone drops each and logs it; the
 # daemon counts them by topic in status.json (dds_undeserialized).
-rm -rf "$out/agent"
-"$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_malformed.txt" 2>&1 &
-daemon=$!
-/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic rt/vio/odometry --vendor fastdds \
-  --count 40 --rate 20 --wait 2.5 --malformed > /dev/null 2>&1 || true
-sleep 2.5
-kill -TERM $daemon; wait $daemon || true
+daemon_with malformed --topic rt/vio/odometry --malformed
 verdict=$(/usr/bin/python3 - "$out/agent/status.json" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1]))
@@ -139,14 +141,8 @@ else
   echo "FAIL malformed (daemon): $verdict"; sed 's/^/  /' "$out/daemon_malformed.txt"; fails=$((fails + 1))
 fi
 # The same on a swarm topic: keyframes of agent 9 that end after their keys.
-rm -rf "$out/agent"
-"$build/agent/covor-agent" --config "$out/agent.json" > "$out/daemon_malformed_swarm.txt" 2>&1 &
-daemon=$!
-/usr/bin/python3 "$root/tests/foreign_dds_publisher.py" --domain $domain --topic covor_keyframes --vendor fastdds \
-  --type-name covor::msg::KeyframeMsg --keyed --reliable --transient-local --by-source-timestamp \
-  --count 40 --rate 20 --wait 2.5 --malformed > /dev/null 2>&1 || true
-sleep 2.5
-kill -TERM $daemon; wait $daemon || true
+daemon_with malformed_swarm --topic covor_keyframes --type-name covor::msg::KeyframeMsg --keyed --reliable \
+  --transient-local --by-source-timestamp --malformed
 verdict=$(/usr/bin/python3 - "$out/agent/status.json" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1]))

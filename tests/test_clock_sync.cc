@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <limits>
 #include <random>
+#include <vector>
 
 #include "covor/net/clock_sync.h"
 #include "covor/net/messages.h"
@@ -186,15 +187,13 @@ TEST(ClockSync, AStatusIsAnsweredAgainUntilANewerOneArrivesAtMostThreeTimes) {
   s.received(2, 300, 310);  // a newer one replaces it, and is answered three times afresh
   for (int i = 0; i < 3; ++i) EXPECT_EQ(s.next(8).at(0).t1_us, 300) << i;
   EXPECT_TRUE(s.next(8).empty());
-  // In turn among several, each at most once a status.
+  // In turn among several, each at most once a status: two statuses of two
+  // answers go round three peers, the first of them answered again.
   for (const std::uint16_t p : std::initializer_list<std::uint16_t>{4, 5, 6}) s.received(p, p, p);
-  const auto a = s.next(2), b = s.next(2);
-  ASSERT_EQ(a.size(), 2u);
-  ASSERT_EQ(b.size(), 2u);
-  EXPECT_EQ(a[0].peer, 4);
-  EXPECT_EQ(a[1].peer, 5);
-  EXPECT_EQ(b[0].peer, 6);
-  EXPECT_EQ(b[1].peer, 4);
+  std::vector<std::uint16_t> order;
+  for (int i = 0; i < 2; ++i)
+    for (const auto& e : s.next(2)) order.push_back(e.peer);
+  EXPECT_EQ(order, (std::vector<std::uint16_t>{4, 5, 6, 4}));
 }
 
 // Two agents send their statuses every period, half a period apart, and the
