@@ -35,6 +35,20 @@
 namespace {
 std::atomic<const char*> g_refuse_topic{nullptr};
 std::atomic<unsigned> g_refused_writes{0};
+
+/// Refuses the writes on `topic` while it lives, so that a test that ends
+/// early (a failed ASSERT) leaves the other tests' writes alone.
+class RefuseWrites {
+ public:
+  explicit RefuseWrites(const char* topic) {
+    g_refused_writes = 0;
+    g_refuse_topic = topic;
+  }
+  ~RefuseWrites() { end(); }
+  RefuseWrites(const RefuseWrites&) = delete;
+  RefuseWrites& operator=(const RefuseWrites&) = delete;
+  void end() { g_refuse_topic = nullptr; }
+};
 }  // namespace
 
 extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
@@ -616,6 +630,18 @@ TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
   EXPECT_EQ(l1.snapshot().radio.waiting_repairs, 0u);
 }
 
+/// Agent 1's first `n_kf` keyframes and `n_ranges` inter-agent ranges of the
+/// scenario (the ranges as the link publishes them).
+void agentOnesFirst(const Scenario& s, std::size_t n_kf, std::size_t n_ranges,
+                    std::vector<fusion::KeyframeMeasurement>& kfs,
+                    std::vector<fusion::InterRangeMeasurement>& ranges) {
+  for (const auto& e : s.events) {
+    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 1 && kfs.size() < n_kf) kfs.push_back(e.kf);
+    if (e.kind == Event::Kind::kInterRange && e.range.agent == 1 && ranges.size() < n_ranges)
+      ranges.push_back(std::get<fusion::InterRangeMeasurement>(item(e, 1).value));
+  }
+}
+
 TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) {
   // Cyclone refuses a sample larger than Internal/MaxSampleSize: at 80 B a
   // keyframe (about 100 B) is refused, a range (25 B) and a status (48 B with its one answer)
@@ -627,15 +653,12 @@ TEST(SwarmLink, AWriteThatDdsRefusesIsCountedTriedAgainAndHoldsBackWhatFollows) 
   const Scenario& s = w.s;
   SwarmLink& a1 = w.a1;
   LinkLedger& l1 = w.l1;
-  std::optional<fusion::KeyframeMeasurement> kf;
+  std::vector<fusion::KeyframeMeasurement> kfs;
   std::vector<fusion::InterRangeMeasurement> ranges;
-  for (const auto& e : s.events) {
-    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 1 && !kf) kf = e.kf;
-    if (e.kind == Event::Kind::kInterRange && e.range.agent == 1 && ranges.size() < 2)
-      ranges.push_back(std::get<fusion::InterRangeMeasurement>(item(e, 1).value));
-  }
-  ASSERT_TRUE(kf);
+  agentOnesFirst(s, 1, 2, kfs, ranges);
+  ASSERT_EQ(kfs.size(), 1u);
   ASSERT_EQ(ranges.size(), 2u);
+  const fusion::KeyframeMeasurement* kf = &kfs[0];
   std::size_t ranges_in = 0, kf_in = 0;
   std::optional<PeerStatus> last1;
   const auto sink2 = [&](FusionItem it) {
@@ -677,11 +700,7 @@ TEST(SwarmLink, WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone
   const Scenario& s = w.s;
   std::vector<fusion::KeyframeMeasurement> kfs;
   std::vector<fusion::InterRangeMeasurement> ranges;
-  for (const auto& e : s.events) {
-    if (e.kind == Event::Kind::kKeyframe && e.kf.agent == 1 && kfs.size() < 2) kfs.push_back(e.kf);
-    if (e.kind == Event::Kind::kInterRange && e.range.agent == 1 && ranges.size() < 2)
-      ranges.push_back(std::get<fusion::InterRangeMeasurement>(item(e, 1).value));
-  }
+  agentOnesFirst(s, 2, 2, kfs, ranges);
   ASSERT_EQ(kfs.size(), 2u);
   ASSERT_EQ(ranges.size(), 2u);
   std::vector<fusion::KeyframeId> kf_ids_in;
@@ -693,8 +712,7 @@ TEST(SwarmLink, WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone
     if (const auto* st = std::get_if<PeerStatus>(&it.value)) last1 = *st;
   };
   const auto sink1 = [&](FusionItem) {};
-  g_refused_writes = 0;
-  g_refuse_topic = net::kKeyframeTopic;
+  RefuseWrites refusing(net::kKeyframeTopic);
   w.a1.publish(ranges[0]);  // goes out
   w.a1.publish(kfs[0]);     // refused
   w.a1.publish(ranges[1]);  // waits behind it
@@ -709,7 +727,7 @@ TEST(SwarmLink, WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone
   EXPECT_EQ(ranges_in, 1u);
   ASSERT_TRUE(last1);
   EXPECT_FALSE(last1->done);
-  g_refuse_topic = nullptr;  // DDS takes them again
+  refusing.end();  // DDS takes them again
   const bool all = w.pump(sink1, sink2, [&] {
     return kf_ids_in.size() >= 2 && ranges_in >= 2 && last1 && last1->done && last1->keyframes == 2;
   }, 20s);
