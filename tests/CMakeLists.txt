@@ -117,7 +117,8 @@ add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.
 # Statuses every 0.5 s: a clock exchange needs a status each way, and at 2 s a
 # pair has only 7-9 tries in the mission. Answered once (0.2.7), a pair once
 # completed only one, and the test wants two; answered again until a newer
-# status arrives (0.2.8), 4-7 (docs/clocks.md, "Loss").
+# status arrives (0.2.8), 4-7, of which 2-7 own statuses (exchanges counts
+# those since 0.2.9; docs/clocks.md, "Loss").
 add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} lossy --agents 3 --rate 20 --domain 129 --loss 200 --status-period 0.5)
 # A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go").

@@ -128,6 +128,37 @@ TEST(ClockSync, TheLongestRecentRoundTripIsHowLongTheLinkHoldsASample) {
   EXPECT_NEAR(e->longest_round_trip_s, 0.004, 1e-12) << "aged out: the queue has drained";
 }
 
+// A status that the peer answers again (EchoScheduler) gives exchanges that
+// share their outbound leg. They count as one, and take one place in the
+// window, so that the window holds independent outbound legs.
+TEST(ClockSync, AnswersGivenAgainToOneStatusAreOneExchangeAndKeepItsBestRoundTrip) {
+  ClockOffsetEstimator est(ClockSyncConfig{3, 60.0});
+  // Our status at t = 0 takes 1 ms there; the peer (its clock 10 ms ahead)
+  // answers it three times, 2 s apart, the answers 19, 3 and 29 ms back.
+  est.process(exchange(0, 10'000, 1'000, 500'000, 19'000));
+  est.process(exchange(0, 10'000, 1'000, 2'500'000, 3'000));
+  auto e = est.process(exchange(0, 10'000, 1'000, 4'500'000, 29'000));
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->exchanges, 1u);
+  EXPECT_EQ(e->answers, 3u);
+  EXPECT_NEAR(e->round_trip_s, 0.004, 1e-12) << "the best of the three answers";
+  EXPECT_NEAR(e->offset_s, 0.010 - 0.001, 1e-12);  // (there - back) / 2 off the truth
+  EXPECT_NEAR(e->longest_round_trip_s, 0.030, 1e-12) << "the longest of them";
+  // Two more statuses, each answered once with a 20 ms round trip: the window
+  // of 3 holds three statuses, though five answers arrived.
+  est.process(exchange(2'000'000, 10'000, 10'000, 500'000, 10'000));
+  e = est.process(exchange(4'000'000, 10'000, 10'000, 500'000, 10'000));
+  EXPECT_EQ(e->exchanges, 3u);
+  EXPECT_EQ(e->answers, 5u);
+  EXPECT_NEAR(e->round_trip_s, 0.004, 1e-12) << "the first status is still in the window";
+  // A fourth status pushes the first out, with both its best and its longest.
+  e = est.process(exchange(6'000'000, 10'000, 10'000, 500'000, 10'000));
+  EXPECT_EQ(e->exchanges, 4u);
+  EXPECT_NEAR(e->round_trip_s, 0.020, 1e-12);
+  EXPECT_NEAR(e->longest_round_trip_s, 0.020, 1e-12);
+  EXPECT_NEAR(e->offset_s, 0.010, 1e-12);
+}
+
 TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
   covor::net::ClockEstimate e;
   e.offset_s = -0.05;
@@ -206,7 +237,7 @@ TEST(ClockSync, AnswersGivenAgainCompleteMoreExchangesOnALossyLink) {
   const unsigned seed = 11;
   std::printf("seed %u\n", seed);
   const std::int64_t period = 2'000'000, offset = 5'000;  // B's clock 5 ms ahead
-  std::size_t completed[2] = {0, 0}, longest_gap[2] = {0, 0};
+  std::size_t completed[2] = {0, 0}, longest_gap[2] = {0, 0}, statuses[2] = {0, 0};
   for (const std::size_t answers : {std::size_t{1}, covor::net::kAnswersPerStatus}) {
     std::mt19937 rng(seed);
     std::bernoulli_distribution lost(0.2);
@@ -227,16 +258,22 @@ TEST(ClockSync, AnswersGivenAgainCompleteMoreExchangesOnALossyLink) {
         ASSERT_TRUE(e);
         EXPECT_LE(std::abs(e->offset_s - 1e-6 * offset), e->uncertainty_s + 1e-9) << i;
         ++completed[k];
+        EXPECT_EQ(e->answers, completed[k]);
+        EXPECT_LE(e->exchanges, e->answers);
         gap = 0;
       } else {
         longest_gap[k] = std::max(longest_gap[k], ++gap);
       }
     }
     EXPECT_EQ(at_a.rejected(), 0u);
+    statuses[k] = at_a.estimate()->exchanges;
   }
   std::printf("of 500 periods at 20 %% loss: answered once %zu exchanges (longest gap %zu periods), "
-              "answered up to %zu times %zu (longest gap %zu)\n",
-              completed[0], longest_gap[0], covor::net::kAnswersPerStatus, completed[1], longest_gap[1]);
+              "answered up to %zu times %zu (longest gap %zu), of %zu and %zu own statuses\n",
+              completed[0], longest_gap[0], covor::net::kAnswersPerStatus, completed[1], longest_gap[1],
+              statuses[0], statuses[1]);
+  EXPECT_EQ(statuses[0], completed[0]) << "answered once, every answer is a status of its own";
+  EXPECT_LT(statuses[1], completed[1]);
   // (1 - p)^2 = 0.64 of the periods against (1 - p)(1 - p^3) = 0.79.
   EXPECT_NEAR(static_cast<double>(completed[0]) / 500.0, 0.64, 0.06);
   EXPECT_NEAR(static_cast<double>(completed[1]) / 500.0, 0.79, 0.05);

@@ -177,7 +177,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.dds_multicast = root.boolean("dds_multicast", c.dds_multicast);
   if (root.has("dds_network")) {
     const Node nn = root.child("dds_network");
-    nn.allowOnly({"interface", "peers", "multicast", "max_participants"});
+    nn.allowOnly({"interface", "peers", "multicast", "max_participants", "announce_period_s"});
     if (root.has("dds_config"))
       throw ConfigError(nn.path(), "give either dds_network or dds_config (a whole Cyclone configuration), not both");
     if (root.has("dds_multicast") || root.has("dds_participants"))
@@ -187,6 +187,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     n.interface = nn.string("interface");
     n.multicast = nn.boolean("multicast", false);
     n.max_participants = nn.integer("max_participants", n.max_participants, 2, 120);
+    if (nn.has("announce_period_s"))
+      n.announce_period_s = nn.number("announce_period_s", 1.0, net::kMaxAnnouncePeriodS);
     if (nn.has("peers")) {
       const auto& arr = nn.json().at("peers");
       if (!arr.is_array()) throw ConfigError(nn.pathOf("peers"), "expected an array of addresses");
@@ -510,9 +512,19 @@ vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
 }
 
 std::string ddsXml(const AgentConfig& c) {
-  std::string xml = !c.dds_config.empty() ? c.dds_config
-                    : c.dds_network       ? net::networkConfig(*c.dds_network)
-                                          : net::loopbackConfig(c.dds_participants, c.dds_multicast);
+  // A narrow radio announces at Cyclone's 30 s whatever the discovery, unless
+  // dds_network says otherwise.
+  const double announce = c.radio_kbit_s > 0 ? net::kUnicastAnnouncePeriodS : 0.0;
+  std::string xml;
+  if (!c.dds_config.empty()) {
+    xml = c.dds_config;
+  } else if (c.dds_network) {
+    net::NetworkConfig n = *c.dds_network;
+    if (n.announce_period_s == 0.0) n.announce_period_s = announce;
+    xml = net::networkConfig(n);
+  } else {
+    xml = net::loopbackConfig(c.dds_participants, c.dds_multicast, announce);
+  }
   if (c.sparse_dds_timing) xml += "," + net::narrowRadioConfig();
   if (!c.dds_config_extra.empty()) xml += "," + c.dds_config_extra;
   return xml;

@@ -938,6 +938,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                                {"round_trip_ms", e.round_trip_s * 1e3},
                                {"longest_round_trip_ms", e.longest_round_trip_s * 1e3},
                                {"exchanges", e.exchanges},
+                               {"answers", e.answers},
                                {"beyond_limit", e.beyond(cfg.max_clock_offset_s)}};
     j["clocks"] = {{"max_offset_ms", cfg.max_clock_offset_s * 1e3}, {"peers", cj},
                    {"rejected_exchanges", traffic.clock_rejected}};

@@ -29,7 +29,19 @@ std::optional<ClockEstimate> ClockOffsetEstimator::process(const ClockExchange& 
     return estimate();
   }
   const double offset = 0.5 * static_cast<double>((x.t2_us - x.t1_us) + (x.t3_us - x.t4_us)) * 1e-6;
-  recent_.push_back({offset, rtt});
+  ++answers_;
+  const auto same = std::find_if(recent_.begin(), recent_.end(),
+                                 [&](const Sample& s) { return s.t1_us == x.t1_us; });
+  if (same != recent_.end()) {
+    // The status answered again: the same outbound leg, another way back.
+    if (rtt < same->round_trip_s) {
+      same->offset_s = offset;
+      same->round_trip_s = rtt;
+    }
+    same->longest_round_trip_s = std::max(same->longest_round_trip_s, rtt);
+    return estimate();
+  }
+  recent_.push_back({x.t1_us, offset, rtt, rtt});
   while (recent_.size() > std::max<std::size_t>(cfg_.window, 1)) recent_.pop_front();
   ++accepted_;
   return estimate();
@@ -42,12 +54,13 @@ std::optional<ClockEstimate> ClockOffsetEstimator::estimate() const {
   ClockEstimate e;
   for (const Sample& s : recent_) {
     if (s.round_trip_s <= best->round_trip_s) best = &s;
-    e.longest_round_trip_s = std::max(e.longest_round_trip_s, s.round_trip_s);
+    e.longest_round_trip_s = std::max(e.longest_round_trip_s, s.longest_round_trip_s);
   }
   e.offset_s = best->offset_s;
   e.round_trip_s = best->round_trip_s;
   e.uncertainty_s = 0.5 * best->round_trip_s;
   e.exchanges = accepted_;
+  e.answers = answers_;
   e.rejected = rejected_;
   return e;
 }

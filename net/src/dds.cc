@@ -2,6 +2,7 @@
 
 #include <cassert>
 #include <cctype>
+#include <cmath>
 #include <cstring>
 #include <string>
 #include <utility>
@@ -14,15 +15,22 @@ bool allOf(const std::string& s, const char* extra) {
     if (!std::isalnum(static_cast<unsigned char>(c)) && std::strchr(extra, c) == nullptr) return false;
   return true;
 }
-// What every configuration shares after <Discovery>'s peers: writes are
-// batched per network-thread iteration (dds_write_flush), and
-// acknowledgements are delayed a little so that they coalesce.
-const char* kTiming =
-    "<SPDPInterval>30 s</SPDPInterval><LeaseDuration>60 s</LeaseDuration></Discovery>"
-    "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
-    "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
-    "</Domain></CycloneDDS>";
+// What every configuration shares after <Discovery>'s peers: the announce
+// period, writes batched per network-thread iteration (dds_write_flush),
+// and acknowledgements delayed a little so that they coalesce.
+std::string timing(double announce_period_s) {
+  return "<SPDPInterval>" + std::to_string(std::lround(announce_period_s * 1000.0)) +
+         " ms</SPDPInterval><LeaseDuration>60 s</LeaseDuration></Discovery>"
+         "<Internal><WriteBatch>true</WriteBatch><HeartbeatInterval min=\"200 ms\" minsched=\"200 ms\" "
+         "max=\"5 s\">1 s</HeartbeatInterval><AckDelay>100 ms</AckDelay></Internal>"
+         "</Domain></CycloneDDS>";
+}
 }  // namespace
+
+double announcePeriod(const NetworkConfig& n) {
+  if (n.announce_period_s > 0.0) return n.announce_period_s;
+  return n.multicast ? kMulticastAnnouncePeriodS : kUnicastAnnouncePeriodS;
+}
 
 std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n) {
   if (n.interface.empty() || n.interface.size() > 15 || !allOf(n.interface, "_.-"))
@@ -38,6 +46,9 @@ std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n) {
     return NetworkConfigError{"peers", "no peers: list the other robots' addresses, or set multicast"};
   if (n.max_participants < 2 || n.max_participants > 120)
     return NetworkConfigError{"max_participants", "expected 2 to 120"};
+  if (!(n.announce_period_s == 0.0 || (n.announce_period_s >= 1.0 && n.announce_period_s <= kMaxAnnouncePeriodS)))
+    return NetworkConfigError{"announce_period_s", "expected 1 to 30 s (at most half the DDS lease of 60 s), or 0 "
+                                                   "for the default"};
   return std::nullopt;
 }
 
@@ -54,7 +65,7 @@ std::string networkConfig(const NetworkConfig& n) {
   if (!n.multicast)
     x += "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>" + std::to_string(n.max_participants) +
          "</MaxAutoParticipantIndex>";
-  return x + kTiming;
+  return x + timing(announcePeriod(n));
 }
 
 std::string narrowRadioConfig() {
@@ -62,7 +73,7 @@ std::string narrowRadioConfig() {
          "</HeartbeatInterval><AckDelay>2 s</AckDelay><NackDelay>1 s</NackDelay></Internal></Domain></CycloneDDS>";
 }
 
-std::string loopbackConfig(int max_participants, bool multicast) {
+std::string loopbackConfig(int max_participants, bool multicast, double announce_period_s) {
   // Unicast discovery sends each SPDP announcement to every possible
   // participant port, so the index limit is kept to what the swarm needs.
   NetworkConfig n;
@@ -70,6 +81,7 @@ std::string loopbackConfig(int max_participants, bool multicast) {
   n.multicast = multicast;
   if (!multicast) n.peers = {"127.0.0.1"};
   n.max_participants = max_participants;
+  n.announce_period_s = announce_period_s;
   return networkConfig(n);
 }
 

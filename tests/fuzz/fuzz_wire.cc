@@ -98,6 +98,10 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
           if (const auto e = clock.process(*x)) {
             FUZZ_CHECK(std::isfinite(e->offset_s) && e->round_trip_s >= 0.0 && e->uncertainty_s >= 0.0);
             FUZZ_CHECK(e->round_trip_s <= 60.0);
+            // A status answered again counts once, and its longest answer
+            // is at least its best.
+            FUZZ_CHECK(e->exchanges >= 1 && e->exchanges <= e->answers);
+            FUZZ_CHECK(e->longest_round_trip_s >= e->round_trip_s);
           }
         latest[m.agent] = {m.t_us, rx};
         answered[m.agent] = 0;

@@ -40,14 +40,18 @@ struct ClockEstimate {
   /// The longest round trip of the recent exchanges: how long the link holds
   /// a sample now (a congested radio's queue), for the repairs' patience.
   double longest_round_trip_s = 0.0;
-  std::size_t exchanges = 0;   ///< accepted so far
+  /// Own statuses answered so far: the independent exchanges. The answers
+  /// that a peer gives one status again (EchoScheduler) share its outbound
+  /// leg, so they count once here.
+  std::size_t exchanges = 0;
+  std::size_t answers = 0;     ///< answers accepted so far, those given again included
   std::size_t rejected = 0;    ///< exchanges that cannot be (negative round trip, beyond max_round_trip_s)
   /// The offset is certainly beyond the limit: |offset| - uncertainty > limit.
   bool beyond(double limit_s) const;
 };
 
 struct ClockSyncConfig {
-  std::size_t window = 8;          ///< the estimate is the best of the last `window` exchanges
+  std::size_t window = 8;          ///< the estimate is the best of the last `window` own statuses answered
   double max_round_trip_s = 60.0;  ///< longer ones tell nothing useful (a peer's held-back status)
 };
 
@@ -56,18 +60,25 @@ class ClockOffsetEstimator {
  public:
   explicit ClockOffsetEstimator(ClockSyncConfig config = {}) : cfg_(config) {}
   /// Takes one exchange; the estimate after it, or nullopt when it is
-  /// impossible (counted in rejected) and nothing was accepted before.
+  /// impossible (counted in rejected) and nothing was accepted before. An
+  /// answer to an own status already in the window (the same t1, given
+  /// again) does not take a place of its own: that status keeps the
+  /// smaller of the two round trips for the offset, and the longer for
+  /// longest_round_trip_s. The window therefore holds `window` independent
+  /// outbound legs however often the peer answered.
   std::optional<ClockEstimate> process(const ClockExchange& x);
   std::optional<ClockEstimate> estimate() const;
   std::size_t rejected() const { return rejected_; }
 
  private:
   struct Sample {
-    double offset_s, round_trip_s;
+    std::int64_t t1_us;  ///< the own status answered
+    double offset_s, round_trip_s;  ///< of its answer with the smallest round trip
+    double longest_round_trip_s;    ///< of all its answers
   };
   ClockSyncConfig cfg_;
   std::deque<Sample> recent_;
-  std::size_t accepted_ = 0, rejected_ = 0;
+  std::size_t accepted_ = 0, answers_ = 0, rejected_ = 0;
 };
 
 /// How many own statuses answer one status of a peer, at most: until a newer

@@ -29,8 +29,9 @@ class DdsError : public std::runtime_error {
 /// Loopback-only configuration, up to `max_participants` participants on the
 /// host. Unicast by default; with `multicast` (a loopback that has multicast
 /// enabled, e.g. in the swarm simulation's own network namespace) discovery
-/// and data go once to all readers instead of once per peer.
-std::string loopbackConfig(int max_participants = 50, bool multicast = false);
+/// and data go once to all readers instead of once per peer. The announce
+/// period as NetworkConfig's (0: the default of the discovery).
+std::string loopbackConfig(int max_participants = 50, bool multicast = false, double announce_period_s = 0.0);
 
 /// A robot's network: the interface the swarm's radio is on, and either the
 /// peers' addresses (unicast discovery) or multicast on that interface.
@@ -39,7 +40,24 @@ struct NetworkConfig {
   std::vector<std::string> peers;  ///< addresses or host names ("10.0.0.2", "rover3.local")
   bool multicast = false;
   int max_participants = 20;  ///< MaxAutoParticipantIndex (unicast discovery): per host
+  /// How often the participant announces itself (SPDP) [s]; 0 for the
+  /// default of its discovery, announcePeriod().
+  double announce_period_s = 0.0;
 };
+/// How often a participant announces itself with multicast discovery [s]:
+/// one datagram each time. Cyclone's default is 30 s, and a robot whose first
+/// announcements a lossy radio dropped was then found 30-60 s late (at 40 %
+/// loss, after the peers had given up on it: docs/messages.md, "Discovery").
+constexpr double kMulticastAnnouncePeriodS = 5.0;
+/// With unicast discovery each announcement goes to max_participants + 1
+/// ports of every peer address, so it stays at Cyclone's 30 s; so it does on
+/// a narrow radio (radio_kbit_s) whatever the discovery.
+constexpr double kUnicastAnnouncePeriodS = 30.0;
+/// The longest announce period that can be set: half the DDS lease (60 s),
+/// so that a participant is announced at least twice within its lease.
+constexpr double kMaxAnnouncePeriodS = 30.0;
+/// `n.announce_period_s`, or the default of its discovery.
+double announcePeriod(const NetworkConfig& n);
 /// max_participants on a narrow radio unless given: each SPDP announcement
 /// goes to max_participants + 1 ports of every peer (about 300 B each), every
 /// 30 s and a few times at the start.
@@ -62,9 +80,11 @@ std::string narrowRadioConfig();
 /// DDS is about to send anyway.
 constexpr double kSparseRecoveryS = 5.0;
 /// Why `n` cannot be used: the field ("interface", "peers", "peers/<i>",
-/// "max_participants") and the reason; nullopt when it can. An interface
+/// "max_participants", "announce_period_s") and the reason; nullopt when it
+/// can. An interface
 /// name of 1-15 characters of [A-Za-z0-9_.-], peers of [A-Za-z0-9_.:-] and
-/// [] (nothing XML would read as markup), at least one peer unless multicast.
+/// [] (nothing XML would read as markup), at least one peer unless multicast,
+/// an announce period of 0 (the default) or 1 s to kMaxAnnouncePeriodS.
 struct NetworkConfigError {
   std::string field, reason;
 };
