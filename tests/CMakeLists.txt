@@ -189,6 +189,8 @@ target_link_libraries(test_live_camera PRIVATE covor::agent)
 
 covor_test(test_dds_log test_dds_log.cc)
 target_link_libraries(test_dds_log PRIVATE covor::agent)
+add_test(NAME swarm_report_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_report_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(swarm_report_outputs PROPERTIES TIMEOUT 120)
 add_test(NAME agent_command_line COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/agent_cli_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_command_line PROPERTIES TIMEOUT 60)
 add_test(NAME agent_device_probe COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/device_probe_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})

@@ -16,6 +16,7 @@ def check(cond, what):
     print(("PASS " if cond else "FAIL ") + what)
     ok = ok and cond
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
+check(not r["incomplete_outputs"], "every replica holds every keyframe of every agent (%s)" % r["incomplete_outputs"])
 check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the trajectory file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
 for a in r["agents"]:
     if "--clock-offset" in args:  # not the offline replay's measurement times: only reported

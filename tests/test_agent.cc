@@ -451,9 +451,8 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(maxParticipants(wlan, ""), 20);
   EXPECT_EQ(maxParticipants(wlan, ", \"radio_kbit_s\": 16"), net::kNarrowRadioMaxParticipants);
   EXPECT_EQ(maxParticipants(wlan + ", \"max_participants\": 9", ", \"radio_kbit_s\": 16"), 9);
-  // How often a robot announces itself: every 5 s with multicast (one
-  // datagram), Cyclone's 30 s with unicast (one per participant port of every
-  // peer) and on a narrow radio, unless told.
+  // How often a robot announces itself: every 5 s, and at Cyclone's 30 s on
+  // a narrow radio, unless told.
   EXPECT_EQ(netError(wlan + ", \"announce_period_s\": 0.5"), "/dds_network/announce_period_s");
   EXPECT_EQ(netError(wlan + ", \"announce_period_s\": 31"), "/dds_network/announce_period_s");
   auto spdp = [&](const std::string& more) {
@@ -464,12 +463,13 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   };
   const std::string mcast = ", \"dds_network\": {\"interface\": \"wlan0\", \"multicast\": true";
   EXPECT_EQ(spdp(mcast + "}"), "5000 ms");
-  EXPECT_EQ(spdp(", \"dds_network\": {" + wlan + "}"), "30000 ms");
+  EXPECT_EQ(spdp(", \"dds_network\": {" + wlan + "}"), "5000 ms");
+  EXPECT_EQ(spdp(", \"dds_network\": {" + wlan + "}, \"radio_kbit_s\": 16"), "30000 ms");
   EXPECT_EQ(spdp(mcast + "}, \"radio_kbit_s\": 16"), "30000 ms");
   EXPECT_EQ(spdp(mcast + ", \"announce_period_s\": 2}, \"radio_kbit_s\": 16"), "2000 ms");
   EXPECT_EQ(spdp(", \"dds_network\": {" + wlan + ", \"announce_period_s\": 10}"), "10000 ms");
   EXPECT_EQ(spdp(", \"dds_multicast\": true"), "5000 ms");  // the loopback default
-  EXPECT_EQ(spdp(""), "30000 ms");
+  EXPECT_EQ(spdp(""), "5000 ms");
   EXPECT_EQ(spdp(", \"dds_multicast\": true, \"radio_kbit_s\": 16"), "30000 ms");
   // DDS's timing: sparse for a narrow radio, or when asked (a large swarm).
   auto sparse = [&](const std::string& more) {
@@ -717,7 +717,7 @@ TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
   EXPECT_NE(xml.find("<NetworkInterface name=\"lo\"/>"), std::string::npos);
   EXPECT_NE(xml.find("<Peer address=\"127.0.0.1\"/>"), std::string::npos);
   EXPECT_NE(xml.find("<MaxAutoParticipantIndex>10</MaxAutoParticipantIndex>"), std::string::npos);
-  EXPECT_NE(xml.find("<SPDPInterval>30000 ms</SPDPInterval>"), std::string::npos) << "unicast: Cyclone's 30 s";
+  EXPECT_NE(xml.find("<SPDPInterval>5000 ms</SPDPInterval>"), std::string::npos);
   expectASampleExchanged(120, xml);
   expectASampleExchanged(131, xml + "," + net::narrowRadioConfig());
   // Multicast on an interface: no peer list, no participant index.
@@ -730,7 +730,7 @@ TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
   EXPECT_NE(mc.find("<AllowMulticast>true</AllowMulticast>"), std::string::npos);
   EXPECT_EQ(mc.find("<Peers>"), std::string::npos);
   EXPECT_EQ(mc.find("ParticipantIndex"), std::string::npos);
-  EXPECT_NE(mc.find("<SPDPInterval>5000 ms</SPDPInterval>"), std::string::npos) << "multicast: every 5 s";
+  EXPECT_NE(mc.find("<SPDPInterval>5000 ms</SPDPInterval>"), std::string::npos);
   // An announce period that the DDS lease (60 s) cannot hold twice, or
   // below a second, is refused.
   for (const double bad : {0.5, 30.5, -1.0, std::nan("")}) {

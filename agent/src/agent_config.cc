@@ -511,19 +511,22 @@ vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
   return r;
 }
 
+double announcePeriod(const AgentConfig& c) {
+  if (!c.dds_config.empty()) return 0.0;
+  if (c.dds_network && c.dds_network->announce_period_s > 0.0) return c.dds_network->announce_period_s;
+  return c.radio_kbit_s > 0 ? net::kNarrowRadioAnnouncePeriodS : net::kAnnouncePeriodS;
+}
+
 std::string ddsXml(const AgentConfig& c) {
-  // A narrow radio announces at Cyclone's 30 s whatever the discovery, unless
-  // dds_network says otherwise.
-  const double announce = c.radio_kbit_s > 0 ? net::kUnicastAnnouncePeriodS : 0.0;
   std::string xml;
   if (!c.dds_config.empty()) {
     xml = c.dds_config;
   } else if (c.dds_network) {
     net::NetworkConfig n = *c.dds_network;
-    if (n.announce_period_s == 0.0) n.announce_period_s = announce;
+    n.announce_period_s = announcePeriod(c);
     xml = net::networkConfig(n);
   } else {
-    xml = net::loopbackConfig(c.dds_participants, c.dds_multicast, announce);
+    xml = net::loopbackConfig(c.dds_participants, c.dds_multicast, announcePeriod(c));
   }
   if (c.sparse_dds_timing) xml += "," + net::narrowRadioConfig();
   if (!c.dds_config_extra.empty()) xml += "," + c.dds_config_extra;
@@ -562,6 +565,7 @@ std::string describe(const AgentConfig& c) {
                                           (c.dds_network->peers.size() == 1 ? " peer)" : " peers)"));
   else
     s += std::string("loopback only") + (c.dds_multicast ? " (multicast)" : "");
+  if (const double a = announcePeriod(c); a > 0) s += fmt::format(", announced every {:g} s", a);
   if (c.sparse_dds_timing) s += ", DDS's sparse timing";
   s += c.dds_security.enabled() ? ", DDS Security\n" : ", open swarm\n";
   if (c.use_scenario)

@@ -659,11 +659,12 @@ void AgentNode::Impl::openDds() {
   }
   if (!cfg.dds_config_extra.empty()) log->info("DDS configuration extended by dds_config_extra");
   if (cfg.dds_network)
-    log->info("DDS on {} ({})", cfg.dds_network->interface,
+    log->info("DDS on {} ({}, announced every {:g} s)", cfg.dds_network->interface,
               cfg.dds_network->multicast
                   ? std::string("multicast")
                   : fmt::format("{} peer addresses, participant indices 0-{}", cfg.dds_network->peers.size(),
-                                cfg.dds_network->max_participants));
+                                cfg.dds_network->max_participants),
+              announcePeriod(cfg));
   else if (cfg.dds_config.empty() && !cfg.use_scenario)
     log->warn("DDS on the loopback interface only (no dds_network or dds_config): robots on other hosts will "
               "not be found");

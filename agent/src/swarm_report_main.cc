@@ -87,6 +87,8 @@ int main(int argc, char** argv) {
     double max_disagreement = 0;
     double offline_max_diff = 0;  // of any own replica's keyframe from the offline replay's
     std::size_t missing = 0;
+    nlohmann::json incomplete = nlohmann::json::array();  // of the trajectories written
+    std::string incomplete_lines;
     std::map<int, std::map<fusion::AgentId, vo::Trajectory>> est;  // replica -> agent -> trajectory
     for (int k = 1; k <= agents; ++k)
       for (const auto& a : s.agents) {
@@ -125,12 +127,33 @@ int main(int argc, char** argv) {
           d = std::max(d, (x[n].S_W_C.translation() - y[n].S_W_C.translation()).norm());
         return d;
       };
+      // Of the keyframes that both hold, matched by their stamps: two replicas
+      // agree on what they hold even when one of them is incomplete (counted
+      // in incomplete_outputs).
+      auto commonDifference = [&](const vo::Trajectory& x, const vo::Trajectory& y) {
+        if (x.size() == y.size()) return difference(x, y);
+        std::map<double, Eigen::Vector3d> at;
+        for (const auto& p : y) at[p.t] = p.S_W_C.translation();
+        double d = 0.0;
+        for (const auto& p : x)
+          if (const auto it = at.find(p.t); it != at.end()) d = std::max(d, (p.S_W_C.translation() - it->second).norm());
+        return d;
+      };
       // Replica agreement: every replica's estimate of this agent's keyframes.
       for (int k1 = 1; k1 <= agents; ++k1)
         for (int k2 = k1 + 1; k2 <= agents; ++k2) {
           auto i1 = est[k1].find(a.id), i2 = est[k2].find(a.id);
           if (i1 == est[k1].end() || i2 == est[k2].end()) continue;
-          max_disagreement = std::max(max_disagreement, difference(i1->second, i2->second));
+          max_disagreement = std::max(max_disagreement, commonDifference(i1->second, i2->second));
+        }
+      // A replica that holds fewer (or more) of this agent's keyframes than the
+      // agent had.
+      for (int k = 1; k <= agents; ++k)
+        if (const auto it = est[k].find(a.id); it != est[k].end() && it->second.size() != truth[a.id].size()) {
+          incomplete.push_back({{"replica", k}, {"agent", a.id}, {"keyframes", it->second.size()},
+                                {"of", truth[a.id].size()}});
+          incomplete_lines += fmt::format("  replica {} holds {} of agent {}'s {} keyframes\n", k,
+                                          it->second.size(), a.id, truth[a.id].size());
         }
       // The own replica against the offline replay, keyframe by keyframe: the
       // same measurements in the same wire form give the same estimate, to the
@@ -147,22 +170,26 @@ int main(int argc, char** argv) {
       j["ate_rel_diff"] = std::abs(own - off) / off;
       j["ate_every_replica_m"] = per_replica;
       ja.push_back(j);
-      // A replica that wrote no (or an incomplete) trajectory of this agent: "missing".
-      auto cell = [](double v, int width) {
-        return std::isfinite(v) ? fmt::format("{:{}.3f}", v, width) : fmt::format("{:>{}}", "missing", width);
+      // A replica that wrote no trajectory of this agent: "missing"; an
+      // incomplete one: "incomplete".
+      auto cell = [](double v, int width, bool written = false) {
+        return std::isfinite(v) ? fmt::format("{:{}.3f}", v, width)
+                                : fmt::format("{:>{}}", written ? "incomplete" : "missing", width);
       };
       std::printf("%5u %10zu %s %s %s  ", a.id, truth[a.id].size(), cell(own, 20).c_str(), cell(off, 23).c_str(),
                   std::isfinite(own) ? fmt::format("{:5.1f}%", 100.0 * std::abs(own - off) / off).c_str() : "     -");
-      for (double v : per_replica) std::printf(" %s", cell(v, 0).c_str());
+      for (int k = 1; k <= agents; ++k)
+        std::printf(" %s", cell(per_replica[static_cast<std::size_t>(k - 1)], 0, est[k].count(a.id) > 0).c_str());
       std::printf("\n");
     }
     report["agents"] = ja;
     report["replica_max_disagreement_m"] = max_disagreement;
     report["offline_max_difference_m"] = offline_max_diff;
     report["missing_outputs"] = missing;
-    std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing); "
-                "from the offline replay %.6f m\n",
-                max_disagreement, missing, offline_max_diff);
+    report["incomplete_outputs"] = incomplete;
+    std::printf("replica agreement: max position difference between replicas %.6f m (%zu outputs missing, %zu "
+                "incomplete); from the offline replay %.6f m\n%s",
+                max_disagreement, missing, incomplete.size(), offline_max_diff, incomplete_lines.c_str());
 
     // Every agent's final status.json.
     std::map<int, nlohmann::json> statuses;
@@ -312,7 +339,8 @@ int main(int argc, char** argv) {
     std::ofstream o(fs::path(out) / "report.json");
     o << report.dump(2) << '\n';
     std::printf("wrote %s/report.json\n", out.c_str());
-    return (missing == 0 && std::isfinite(max_disagreement)) ? 0 : 1;
+    // Exit 1 when a replica wrote no trajectory of an agent or an incomplete one.
+    return (missing == 0 && incomplete.empty() && std::isfinite(max_disagreement)) ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "covor-swarm-report: %s\n", e.what());
     return 1;

@@ -28,8 +28,7 @@ std::string timing(double announce_period_s) {
 }  // namespace
 
 double announcePeriod(const NetworkConfig& n) {
-  if (n.announce_period_s > 0.0) return n.announce_period_s;
-  return n.multicast ? kMulticastAnnouncePeriodS : kUnicastAnnouncePeriodS;
+  return n.announce_period_s > 0.0 ? n.announce_period_s : kAnnouncePeriodS;
 }
 
 std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n) {

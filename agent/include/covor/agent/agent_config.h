@@ -146,6 +146,12 @@ std::string describe(const AgentConfig& c);
 /// or the loopback default; then DDS's sparse timing if it is on, then
 /// dds_config_extra (Cyclone merges the comma-separated list, later ones winning).
 std::string ddsXml(const AgentConfig& c);
+/// How often the swarm participant announces itself (SPDP) [s], as ddsXml
+/// sets it: dds_network's announce_period_s, else 30 s on a narrow radio,
+/// else 5 s (net::kAnnouncePeriodS); 0 with
+/// a whole dds_config, which says for itself (dds_config_extra may override
+/// any of them).
+double announcePeriod(const AgentConfig& c);
 /// The host that a "ros2" odometry's publisher must run on (publisher_host:
 /// "this" is this host's name and machine id, from /etc/machine-id; a value of
 /// 32 hex digits is a machine id, any other a host name; "any": none).

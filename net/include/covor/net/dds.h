@@ -30,7 +30,7 @@ class DdsError : public std::runtime_error {
 /// host. Unicast by default; with `multicast` (a loopback that has multicast
 /// enabled, e.g. in the swarm simulation's own network namespace) discovery
 /// and data go once to all readers instead of once per peer. The announce
-/// period as NetworkConfig's (0: the default of the discovery).
+/// period as NetworkConfig's (0: kAnnouncePeriodS).
 std::string loopbackConfig(int max_participants = 50, bool multicast = false, double announce_period_s = 0.0);
 
 /// A robot's network: the interface the swarm's radio is on, and either the
@@ -41,22 +41,23 @@ struct NetworkConfig {
   bool multicast = false;
   int max_participants = 20;  ///< MaxAutoParticipantIndex (unicast discovery): per host
   /// How often the participant announces itself (SPDP) [s]; 0 for the
-  /// default of its discovery, announcePeriod().
+  /// default, kAnnouncePeriodS.
   double announce_period_s = 0.0;
 };
-/// How often a participant announces itself with multicast discovery [s]:
-/// one datagram each time. Cyclone's default is 30 s, and a robot whose first
-/// announcements a lossy radio dropped was then found 30-60 s late (at 40 %
-/// loss, after the peers had given up on it: docs/messages.md, "Discovery").
-constexpr double kMulticastAnnouncePeriodS = 5.0;
-/// With unicast discovery each announcement goes to max_participants + 1
-/// ports of every peer address, so it stays at Cyclone's 30 s; so it does on
-/// a narrow radio (radio_kbit_s) whatever the discovery.
-constexpr double kUnicastAnnouncePeriodS = 30.0;
+/// How often a participant announces itself (SPDP) [s] unless told. An
+/// announcement is not repeated when it is lost, and Cyclone's default of
+/// 30 s had a robot whose first announcements a lossy radio dropped found
+/// 30-60 s late (at 40 % loss, in one run of six after its peers had given up
+/// on it: docs/messages.md, "Discovery"). With multicast an announcement is
+/// one datagram (about 300 B); with unicast it goes to max_participants + 1
+/// ports of every peer address.
+constexpr double kAnnouncePeriodS = 5.0;
+/// On a narrow radio (radio_kbit_s), where the announcements' bytes count.
+constexpr double kNarrowRadioAnnouncePeriodS = 30.0;
 /// The longest announce period that can be set: half the DDS lease (60 s),
 /// so that a participant is announced at least twice within its lease.
 constexpr double kMaxAnnouncePeriodS = 30.0;
-/// `n.announce_period_s`, or the default of its discovery.
+/// `n.announce_period_s`, or kAnnouncePeriodS.
 double announcePeriod(const NetworkConfig& n);
 /// max_participants on a narrow radio unless given: each SPDP announcement
 /// goes to max_participants + 1 ports of every peer (about 300 B each), every
