@@ -4,6 +4,7 @@ add_library(covor_agent
   src/agent_config.cc
   src/agent_node.cc
   src/replica.cc
+  src/linger.cc
   src/swarm_link.cc
   src/journal.cc
   src/output_files.cc

@@ -97,7 +97,8 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # and 188 AgentNode.PublishesTheTransformThatCorrectsAMetricVio, 189 real_vo_topic_test.sh,
 # 190 foreign_dds_test.sh, 191
 # RosPoseInput.MatchesByTypeNameAndRefusesAnotherDataRepresentation, 192
-# SwarmLink.WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone.
+# SwarmLink.WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone, 193
+# swarm_radio_drain.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)
@@ -124,8 +125,15 @@ add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test
 # A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go").
 add_test(NAME swarm_8_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} eight --agents 8 --rate 10 --domain 134 --dds-timing sparse --census)
+# A radio narrower than the mission (radio_kbit_s paces the own samples): the
+# backlog drains for about 9 s after the sources end, and the peers wait for it
+# although linger_s is 5 s, since it keeps arriving (agent/linger.h; a fixed
+# linger of 5 s left both replicas incomplete).
+add_test(NAME swarm_radio_drain COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} drain --agents 3 --rate 40 --domain 193 --radio-kbit-s 128 --linger 5)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
-                     swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_8_agents_sparse PROPERTIES
+                     swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_8_agents_sparse
+                     swarm_radio_drain PROPERTIES
                      TIMEOUT 600)
 # Two robots on two "hosts" (network namespaces and a veth pair, as root):
 # dds_network with unicast peers and with multicast, nothing over loopback (126).

@@ -119,6 +119,19 @@ if "--loss" in args:
     n = r["network"]
     print("network: %d repair requests, %d keyframes sent again" % (n["repair_requests"], n["keyframes_sent_again"]))
     check(n["writes_refused"] == 0, "no write refused by DDS (%d)" % n["writes_refused"])
+if "--radio-kbit-s" in args:
+    # A radio narrower than the mission: the own samples waited for the
+    # budget, and what waited at the end drained while the peers lingered.
+    # They waited longer than linger_s, since a sample kept arriving.
+    linger = float(args[args.index("--linger") + 1].split(":")[0]) if "--linger" in args else 60.0
+    for k in range(1, len(r["agents"]) + 1):
+        ra = json.load(open(out + "/agent_%d/status.json" % k))["radio"]
+        check(ra["waited"] > 0 and ra["waiting"] == 0,
+              "agent %d: %d own samples waited for the radio (at most %.1f s), none is left" % (k, ra["waited"], ra["longest_wait_s"]))
+        log = open(out + "/logs/agent_%d.log" % k).read()
+        at = log.find("every peer complete, ")
+        waited = float(log[at:].split(", ")[1].split(" s ")[0]) if at >= 0 else -1.0
+        check(waited > linger, "agent %d: every peer complete %.1f s after its own sources ended (linger_s %g s)" % (k, waited, linger))
 if "--kill-restart" in args:
     # The restarted agent started from its journal (what it had received
     # before the kill), then its peers and its own sources sent it again.

@@ -303,6 +303,13 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"Tracing on\", " + scen + "}"), "/dds_config_extra");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"peer_silence_s\": 1.5, " + scen + "}"), "/peer_silence_s");  // <= status_period_s
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"peer_silence_s\": -3, " + scen + "}"), "/peer_silence_s");
+  // The wait for the peers: linger_max_s bounds it, so it is not shorter than linger_s.
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"linger_s\": 60, \"linger_max_s\": 30, " + scen + "}"), "/linger_max_s");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"linger_max_s\": -1, " + scen + "}"), "/linger_max_s");
+  {
+    const auto c = agent::parseAgentConfig(writeConfig("x", "{\"agent_id\": 1, \"linger_s\": 900, " + scen + "}"));
+    EXPECT_EQ(c.linger_max_s, 900) << "a linger_s beyond the default maximum raises it";
+  }
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"radio_kbit_s\": 0.5, " + scen + "}"), "/radio_kbit_s");  // not a radio
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"radio_kbit_s\": -16, " + scen + "}"), "/radio_kbit_s");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"dds_config_extra\": \"  \", " + scen + "}"), "/dds_config_extra");

@@ -3,7 +3,8 @@
 // asks for again, what it journals, and a restart that ends where an
 // uninterrupted run does. The swarm link (the network stage, DDS domains 128
 // and 130): each key published once, announcements, repairs, the clock
-// exchange, and a radio budget.
+// exchange, and a radio budget. How long the end of the mission waits
+// (agent/linger.h).
 #include <gtest/gtest.h>
 #include <spdlog/logger.h>
 #include <spdlog/sinks/null_sink.h>
@@ -17,9 +18,11 @@
 #include <cstring>
 #include <deque>
 #include <filesystem>
+#include <limits>
 #include <map>
 #include <thread>
 
+#include "covor/agent/linger.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/scenario.h"
 #include "covor/agent/swarm_link.h"
@@ -172,6 +175,108 @@ TEST(Replica, HoldsEverythingOnlyOnceEveryPeerIsDoneAndWhatItAnnouncedIsHere) {
   st3.complete = true;
   rep.apply({st3, false, 3});
   EXPECT_TRUE(rep.peersComplete());
+}
+
+TEST(Replica, CountsTheSwarmsProgressFromPeersOnly) {
+  // What the end of the mission waits for (agent/linger.h): each peer
+  // measurement the graph takes, a peer's first status, and a peer newly done
+  // or complete. Own measurements, duplicates, rejections, a status that says
+  // nothing new and one of a foreign agent do not count.
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  Replica rep(cfg, s.setups, s.anchors, nullptr, quietLog());
+  std::uint64_t peer_taken = 0;
+  std::optional<Event> peer_kf;
+  for (const auto& e : s.events) {
+    const FusionItem it = item(e, 1);
+    const std::uint64_t before = rep.progress();
+    rep.apply(it);
+    const std::uint64_t grew = rep.progress() - before;
+    ASSERT_LE(grew, 1u);
+    if (it.own) {
+      EXPECT_EQ(grew, 0u) << "an own measurement is no progress of the swarm";
+    }
+    peer_taken += grew;
+    if (!peer_kf && !it.own && e.kind == Event::Kind::kKeyframe) peer_kf = e;
+  }
+  ASSERT_TRUE(peer_kf);
+  std::size_t peer_events = 0;
+  for (const auto& e : s.events) peer_events += item(e, 1).own ? 0 : 1;
+  std::printf("%zu peer measurements, %llu taken, %llu rejected in all\n", peer_events,
+              static_cast<unsigned long long>(peer_taken),
+              static_cast<unsigned long long>(rep.graph().counters().totalRejected()));
+  EXPECT_LE(peer_taken, peer_events);
+  EXPECT_GT(peer_taken, peer_events * 9 / 10);
+  const std::uint64_t p0 = rep.progress();
+  rep.apply(item(*peer_kf, 1));
+  EXPECT_EQ(rep.progress(), p0) << "a duplicate";
+  fusion::KeyframeMeasurement bad = peer_kf->kf;
+  bad.id += 100000;
+  bad.t = std::numeric_limits<double>::quiet_NaN();
+  rep.apply({bad, false, bad.agent});
+  EXPECT_EQ(rep.progress(), p0) << "a rejection";
+  PeerStatus st{2, 10, 0, 0, false, false};
+  rep.apply({st, false, 2});
+  EXPECT_EQ(rep.progress(), p0 + 1) << "agent 2's first status";
+  st.keyframes = 20;
+  rep.apply({st, false, 2});
+  EXPECT_EQ(rep.progress(), p0 + 1) << "more announced is no progress here";
+  st.done = true;
+  rep.apply({st, false, 2});
+  EXPECT_EQ(rep.progress(), p0 + 2) << "agent 2 done";
+  rep.apply({st, false, 2});
+  EXPECT_EQ(rep.progress(), p0 + 2) << "said again";
+  st.complete = true;
+  rep.apply({st, false, 2});
+  EXPECT_EQ(rep.progress(), p0 + 3) << "agent 2 complete";
+  rep.apply({PeerStatus{9, 5, 0, 0, true, true}, false, 9});
+  EXPECT_EQ(rep.progress(), p0 + 3) << "not of this swarm";
+}
+
+TEST(Linger, LeavesWhenNothingProgressesForIdleOrAtTheMaximum) {
+  using C = Linger::Clock;
+  const C::time_point t0{};
+  const auto at = [&](double s) { return t0 + std::chrono::duration_cast<C::duration>(std::chrono::duration<double>(s)); };
+  {
+    // Nothing arrives: gone after idle_s, as the fixed linger (0.2.9 and before) was.
+    Linger l(30, 600);
+    EXPECT_EQ(l.check(at(0), 7), Linger::Verdict::kStay);
+    EXPECT_EQ(l.check(at(29.9), 7), Linger::Verdict::kStay);
+    EXPECT_EQ(l.check(at(30), 7), Linger::Verdict::kIdle);
+    EXPECT_DOUBLE_EQ(l.waitedS(at(30)), 30);
+    EXPECT_EQ(l.progressSeen(), 0u);
+  }
+  {
+    // A late peer's history drains for 100 s, a measurement every 10 s:
+    // stay, then leave idle_s after the last.
+    Linger l(30, 600);
+    std::uint64_t p = 0;
+    for (double t = 0; t <= 100; t += 10) EXPECT_EQ(l.check(at(t), p++), Linger::Verdict::kStay) << t;
+    EXPECT_EQ(l.progressSeen(), 10u);
+    --p;  // the count the last check saw
+    EXPECT_EQ(l.check(at(129.9), p), Linger::Verdict::kStay);
+    EXPECT_NEAR(l.idleS(at(129.9)), 29.9, 1e-9);
+    EXPECT_EQ(l.check(at(130), p), Linger::Verdict::kIdle);
+  }
+  {
+    // A peer that never stops delivering (a live source): gone at max_s.
+    Linger l(30, 600);
+    std::uint64_t p = 0;
+    for (double t = 0; t < 600; t += 5) ASSERT_EQ(l.check(at(t), p++), Linger::Verdict::kStay) << t;
+    EXPECT_EQ(l.check(at(600), p++), Linger::Verdict::kMax);
+    EXPECT_DOUBLE_EQ(l.idleS(at(600)), 0);
+  }
+  {
+    // The count that the first check sees is the baseline, not progress;
+    // any change of it is (a counter read from two places may be reset).
+    Linger l(0, 0);
+    EXPECT_EQ(l.check(at(0), 1000), Linger::Verdict::kIdle) << "linger_s 0: leave at once";
+    Linger m(5, 5);
+    EXPECT_EQ(m.check(at(0), 1000), Linger::Verdict::kStay);
+    EXPECT_EQ(m.check(at(4), 3), Linger::Verdict::kStay);
+    EXPECT_EQ(m.progressSeen(), 1u);
+    EXPECT_EQ(m.check(at(5), 3), Linger::Verdict::kMax) << "idle 1 s, but 5 s since the sources ended";
+  }
 }
 
 TEST(Replica, KeepsTheFirstValueOfAMeasurementThatComesAgainWithAnotherAndSaysSo) {

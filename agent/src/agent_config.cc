@@ -4,6 +4,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -155,7 +156,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   const auto j = config::loadJsonFile(file);
   const Node root(j, file + ":");
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
-                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "dds_timing", "max_clock_offset_s", "final_solve", "linger_s", "journal", "pose_output", "tf_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
+                  "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "dds_timing", "max_clock_offset_s", "final_solve", "linger_s", "linger_max_s", "journal", "pose_output", "tf_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
   c.agent_id = static_cast<fusion::AgentId>(root.integer("agent_id", -1, 1, 65535));
   if (!root.has("agent_id")) throw ConfigError(root.pathOf("agent_id"), "required key is missing");
@@ -231,6 +232,11 @@ AgentConfig parseAgentConfig(const std::string& file) {
                       fmt::format("must be more than status_period_s ({} s): a peer is silent between two statuses",
                                   c.status_period_s));
   c.linger_s = root.number("linger_s", c.linger_s, 0, 86400);
+  c.linger_max_s = root.number("linger_max_s", std::max(c.linger_max_s, c.linger_s), 0, 86400);
+  if (c.linger_max_s < c.linger_s)
+    throw ConfigError(root.pathOf("linger_max_s"),
+                      fmt::format("must be at least linger_s ({} s): it bounds the wait that linger_s ends when "
+                                  "nothing progresses", c.linger_s));
   c.flush_period_s = root.number("flush_period_s", c.flush_period_s, 0.0, 10.0);
   c.radio_kbit_s = root.number("radio_kbit_s", c.radio_kbit_s, 0.0, 1e7);
   if (c.radio_kbit_s > 0 && c.radio_kbit_s < 1)

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "covor/agent/journal.h"
+#include "covor/agent/linger.h"
 #include "covor/agent/output_files.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/swarm_link.h"
@@ -1039,7 +1040,9 @@ void AgentNode::Impl::fusionLoop() {
     journal_load.entries.shrink_to_fit();
   }
   auto last_output = Clock::now(), last_trajectories = Clock::now(), last_delays = Clock::now();
-  std::optional<Clock::time_point> own_done_at;
+  Linger linger(cfg.linger_s, cfg.linger_max_s);
+  std::uint64_t repairs_asked = 0;  // of this robot, by its peers (the link's ledger)
+  bool lingering = false;
   bool complete = false;
   while (!stop.load()) {
     fusionBeat();
@@ -1066,23 +1069,41 @@ void AgentNode::Impl::fusionLoop() {
     // the time its link takes, from the clock exchanges).
     if (Clock::now() - last_delays > 1s) {
       last_delays = Clock::now();
-      for (const auto& [peer, e] : link_ledger.snapshot().clocks) rep.linkDelay(peer, e.longest_round_trip_s);
+      const auto link = link_ledger.snapshot();
+      for (const auto& [peer, e] : link.clocks) rep.linkDelay(peer, e.longest_round_trip_s);
+      if (const auto rp = link.topics.find("repair"); rp != link.topics.end()) repairs_asked = rp->second.samples_in;
     }
     for (const auto& rq : rep.gaps(Clock::now(), repair_after)) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.
     const bool own_done = odo_done.load() && rng_done.load() && fusion_q.size() == 0;
-    if (own_done && !own_done_at) own_done_at = Clock::now();
     if (own_done) {
+      const auto now = Clock::now();
+      // The wait for the peers, fed what progressed (agent/linger.h).
+      const Linger::Verdict v = linger.check(now, rep.progress() + repairs_asked);
+      if (!lingering) {
+        lingering = true;
+        log->info("own sources ended; waiting for the peers while they progress (linger_s {} s without progress, "
+                  "linger_max_s {} s at most)", cfg.linger_s, cfg.linger_max_s);
+      }
       if (!complete && rep.holdsEverything()) {
         complete = true;
         self_complete = true;
         log->info("holding every peer's data");
       }
       // Leave once every peer holds everything too (they may still need our
-      // data, e.g. after a restart), or after the linger time.
-      if (complete && rep.peersComplete()) break;
-      if (Clock::now() - *own_done_at > std::chrono::duration<double>(cfg.linger_s)) {
-        log->warn("peers incomplete after {} s; finishing with what arrived", cfg.linger_s);
+      // data, e.g. after a restart), or when the linger ends.
+      if (complete && rep.peersComplete()) {
+        log->info("every peer complete, {:.1f} s after the own sources ended", linger.waitedS(now));
+        break;
+      }
+      if (v != Linger::Verdict::kStay) {
+        const bool idle = v == Linger::Verdict::kIdle;
+        log->warn("{}{}; finishing with what arrived, {:.0f} s after the own sources ended",
+                  complete ? "peers incomplete" : "incomplete (peers' data missing here)",
+                  idle ? fmt::format(": nothing progressed for linger_s ({} s)", cfg.linger_s)
+                       : fmt::format(" after linger_max_s ({} s), although the swarm still progressed (last {:.1f} s ago)",
+                                     cfg.linger_max_s, linger.idleS(now)),
+                  linger.waitedS(now));
         break;
       }
     }

@@ -54,13 +54,17 @@ void Replica::keep(const fusion::AddResult& r, const JournalValue& v, fusion::Ag
     log_->warn("{}, from agent {}, came again with another value: the first one is kept ({} such conflict{} so far; "
                "a robot of another version or set-up, or one that forges samples)",
                describe(v), from, conflicts_, conflicts_ == 1 ? "" : "s");
-  if (journal_ && !journalled && r.ok() && r.status != fusion::AddResult::Status::kDuplicate)
-    journal_->append({v, from});
+  const bool taken = r.ok() && r.status != fusion::AddResult::Status::kDuplicate;
+  if (taken && from != cfg_.agent_id) ++progress_;
+  if (journal_ && !journalled && taken) journal_->append({v, from});
 }
 
 bool Replica::apply(const FusionItem& item, bool journalled) {
   if (const auto* st = std::get_if<PeerStatus>(&item.value)) {
-    if (graph_.hasAgent(st->agent)) peers_[st->agent] = *st;
+    if (!graph_.hasAgent(st->agent)) return false;
+    const auto it = peers_.find(st->agent);
+    if (it == peers_.end() || (st->done && !it->second.done) || (st->complete && !it->second.complete)) ++progress_;
+    peers_[st->agent] = *st;
     return false;
   }
   const JournalValue v = *wireForm(item);

@@ -46,8 +46,11 @@ std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n) {
   if (n.max_participants < 2 || n.max_participants > 120)
     return NetworkConfigError{"max_participants", "expected 2 to 120"};
   if (!(n.announce_period_s == 0.0 || (n.announce_period_s >= 1.0 && n.announce_period_s <= kMaxAnnouncePeriodS)))
-    return NetworkConfigError{"announce_period_s", "expected 1 to 30 s (at most half the DDS lease of 60 s), or 0 "
-                                                   "for the default"};
+    return NetworkConfigError{"announce_period_s",
+                              "expected 1 to " + std::to_string(static_cast<int>(kMaxAnnouncePeriodS)) +
+                                  " s (at most half the DDS lease of " +
+                                  std::to_string(static_cast<int>(2 * kMaxAnnouncePeriodS)) +
+                                  " s), or 0 for the default"};
   return std::nullopt;
 }
 

@@ -60,7 +60,13 @@ struct AgentConfig {
   /// they arrived in) or "warm" (from the incremental estimate; cheaper, and
   /// after another delivery order possibly a neighbouring optimum).
   std::string final_solve = "canonical";
-  double linger_s = 30.0;    ///< after own sources end, wait this long for peers
+  /// After the own sources end, the agent waits for its peers to be
+  /// complete: it leaves once nothing has progressed for linger_s (no peer
+  /// measurement taken, no peer newly done or complete, no repair asked of
+  /// it), or linger_max_s after its sources ended while the swarm still
+  /// progresses (agent/linger.h).
+  double linger_s = 30.0;
+  double linger_max_s = 600.0;
   /// The measurement journal (agent/journal.h, docs/journal.md): what the
   /// graph accepted, kept on disk so that a restart loses nothing.
   struct Journal {

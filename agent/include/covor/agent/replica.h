@@ -103,6 +103,11 @@ class Replica {
   bool holdsEverything() const;
   /// Every peer has said that it holds everything (its `complete`).
   bool peersComplete() const;
+  /// A count that grows as the swarm gets closer to complete, from here: a
+  /// peer's measurement that the graph took (not a duplicate, not rejected),
+  /// a peer's first status, and a peer newly saying done or complete. The
+  /// end of the mission waits while it grows (agent/linger.h).
+  std::uint64_t progress() const { return progress_; }
 
   /// End of the mission: the final solve ("canonical" by default, or "warm"),
   /// or none when `stopped` by a signal beyond whole_graph_max_keyframes
@@ -142,6 +147,7 @@ class Replica {
   std::map<fusion::AgentId, double> round_trip_s_;  ///< wall seconds
   Clock::time_point last_sync_;
   FusionTally tally_;
+  std::uint64_t progress_ = 0;
   std::uint64_t conflicts_ = 0;  ///< measurements that came again with another value (logged 1, 10, 100, ... times)
 };
 
