@@ -17,6 +17,9 @@ def check(cond, what):
     ok = ok and cond
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
 check(not r["incomplete_outputs"], "every replica holds every keyframe of every agent (%s)" % r["incomplete_outputs"])
+ends = {e["agent"]: e for e in r["mission_end"]}
+check(sorted(ends) == list(range(1, len(r["agents"]) + 1)) and all(e["left"] == "complete" for e in ends.values()),
+      "every agent left with every peer complete (%s)" % ", ".join("%d: %s after %.1f s" % (k, e["left"], e["waited_s"]) for k, e in sorted(ends.items())))
 check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the trajectory file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
 for a in r["agents"]:
     if "--clock-offset" in args:  # not the offline replay's measurement times: only reported
@@ -128,10 +131,8 @@ if "--radio-kbit-s" in args:
         ra = json.load(open(out + "/agent_%d/status.json" % k))["radio"]
         check(ra["waited"] > 0 and ra["waiting"] == 0,
               "agent %d: %d own samples waited for the radio (at most %.1f s), none is left" % (k, ra["waited"], ra["longest_wait_s"]))
-        log = open(out + "/logs/agent_%d.log" % k).read()
-        at = log.find("every peer complete, ")
-        waited = float(log[at:].split(", ")[1].split(" s ")[0]) if at >= 0 else -1.0
-        check(waited > linger, "agent %d: every peer complete %.1f s after its own sources ended (linger_s %g s)" % (k, waited, linger))
+        e = json.load(open(out + "/agent_%d/status.json" % k))["mission_end"]
+        check(e["waited_s"] > linger, "agent %d: every peer complete %.1f s after its own sources ended (linger_s %g s)" % (k, e["waited_s"], linger))
 if "--kill-restart" in args:
     # The restarted agent started from its journal (what it had received
     # before the kill), then its peers and its own sources sent it again.

@@ -667,6 +667,16 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   EXPECT_EQ(second.at("counters").at("rejected"), first.at("counters").at("rejected"));
   // Nothing new went to the journal: its own sources only sent duplicates.
   EXPECT_EQ(second.at("journal").at("records_written").get<std::uint64_t>(), 0u);
+  // How each run ended (status.json "mission_end"): the first with its peer
+  // complete; the second alone, once nothing had progressed for linger_s (1 s)
+  // (nothing came from the peer, and the journal is no progress of the swarm).
+  std::printf("mission end: first run %s, second %s\n", first.at("mission_end").dump().c_str(),
+              second.at("mission_end").dump().c_str());
+  EXPECT_EQ(first.at("mission_end").at("left"), "complete");
+  EXPECT_EQ(second.at("mission_end").at("left"), "linger_s");
+  EXPECT_TRUE(second.at("mission_end").at("own_sources_ended").get<bool>());
+  EXPECT_GE(second.at("mission_end").at("idle_s").get<double>(), 1.0);
+  EXPECT_LT(second.at("mission_end").at("waited_s").get<double>(), 5.0);
   for (int a = 0; a < 2; ++a) {
     ASSERT_EQ(after[a].size(), before[a].size()) << "agent " << a + 1;
     double d = 0;

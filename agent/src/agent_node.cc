@@ -151,6 +151,12 @@ struct AgentNode::Impl {
   JournalLoad journal_load;
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
+  /// The end of the mission (status.json "mission_end"; fusion thread).
+  struct MissionEnd {
+    bool own_sources_ended = false;
+    double waited_s = 0, idle_s = 0;  ///< since they ended; since the swarm last progressed (agent/linger.h)
+    std::string left;  ///< "complete", "linger_s", "linger_max_s" or "stopped"; empty while running
+  } mission_end;
   OutputHealth output_health;         ///< fusion thread
   std::string thread_failure;         ///< the first thread that ended by an exception (status_mutex)
   std::atomic<bool> final_outputs_written{false};
@@ -773,6 +779,10 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   j["final"] = final;
   j["trajectories_period_s"] = trajectoryPeriod(g);
   if (final) j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"
+  j["mission_end"] = {{"own_sources_ended", mission_end.own_sources_ended},
+                      {"waited_s", mission_end.waited_s},
+                      {"idle_s", mission_end.idle_s},
+                      {"left", mission_end.left}};
   j["swarm_time"] = swarmNow();
   nlohmann::json kfs = nlohmann::json::object(), rej = nlohmann::json::object();
   for (fusion::AgentId a : g.agentIds()) kfs[std::to_string(a)] = g.numActive(a);
@@ -1080,6 +1090,9 @@ void AgentNode::Impl::fusionLoop() {
       const auto now = Clock::now();
       // The wait for the peers, fed what progressed (agent/linger.h).
       const Linger::Verdict v = linger.check(now, rep.progress() + repairs_asked);
+      mission_end.own_sources_ended = true;
+      mission_end.waited_s = linger.waitedS(now);
+      mission_end.idle_s = linger.idleS(now);
       if (!lingering) {
         lingering = true;
         log->info("own sources ended; waiting for the peers while they progress (linger_s {} s without progress, "
@@ -1094,6 +1107,7 @@ void AgentNode::Impl::fusionLoop() {
       // data, e.g. after a restart), or when the linger ends.
       if (complete && rep.peersComplete()) {
         log->info("every peer complete, {:.1f} s after the own sources ended", linger.waitedS(now));
+        mission_end.left = "complete";
         break;
       }
       if (v != Linger::Verdict::kStay) {
@@ -1104,6 +1118,7 @@ void AgentNode::Impl::fusionLoop() {
                        : fmt::format(" after linger_max_s ({} s), although the swarm still progressed (last {:.1f} s ago)",
                                      cfg.linger_max_s, linger.idleS(now)),
                   linger.waitedS(now));
+        mission_end.left = idle ? "linger_s" : "linger_max_s";
         break;
       }
     }
@@ -1121,6 +1136,7 @@ void AgentNode::Impl::fusionLoop() {
   // ends at the optimum nearest the incremental estimate. A stop by signal
   // beyond whole_graph_max_keyframes skips it (Replica::finish).
   while (auto item = fusion_q.pop(0ms)) rep.apply(*item);
+  if (mission_end.left.empty()) mission_end.left = "stopped";
   final_solve = rep.finish(stop.load(), complete);
   // The final estimate of the own latest keyframe, with its covariance.
   solved_since_pose = true;

@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/fmt/fmt.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -13,6 +14,7 @@
 #include <map>
 #include <set>
 #include <string>
+#include <vector>
 
 #include "covor/agent/replay.h"
 #include "covor/fusion/metrics.h"
@@ -257,6 +259,34 @@ int main(int argc, char** argv) {
       std::printf("set-up: CoVOR %s; swarm set-up fingerprint%s %s%s; %d peers heard of with another\n",
                   joined(versions).c_str(), setups.size() == 1 ? "" : "s", joined(setups).c_str(), how.c_str(),
                   mismatches);
+    }
+
+    // How each agent left (status.json "mission_end"; agent/linger.h): with
+    // every peer complete, or after linger_s without progress, linger_max_s,
+    // or a stop; and how long after its own sources ended.
+    {
+      nlohmann::json ends = nlohmann::json::array();
+      std::map<std::string, std::vector<int>> by;
+      double longest = 0;
+      for (const auto& [k, st] : statuses) {
+        if (!st.contains("mission_end")) continue;  // a version before 0.2.10
+        const auto& e = st.at("mission_end");
+        const std::string left = e.value("left", std::string());
+        const double waited = e.value("waited_s", 0.0);
+        ends.push_back({{"agent", k}, {"left", left}, {"waited_s", waited}});
+        by[left.empty() ? "running" : left].push_back(k);
+        longest = std::max(longest, waited);
+      }
+      report["mission_end"] = ends;
+      std::string text;
+      for (const auto& [left, ks] : by) {
+        std::string ids;
+        for (int k : ks) ids += (ids.empty() ? "" : " ") + std::to_string(k);
+        text += (text.empty() ? "" : "; ") + left + ": agent" + (ks.size() == 1 ? " " : "s ") + ids;
+      }
+      if (!ends.empty())
+        std::printf("mission end: %s (the longest wait for the peers %.1f s after the own sources ended)\n",
+                    text.c_str(), longest);
     }
 
     // Loss and its remedies (docs/messages.md, "Loss"): repairs asked, keyframes
