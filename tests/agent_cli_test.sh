@@ -42,6 +42,7 @@ expect 2 "no_source.json:/: exactly one of" --config "$out/no_source.json"
 expect 0 "is valid" --config "$root/config/rover.json" --check
 expect 0 "network wlan0 (1 peer)" --config "$root/config/rover.json" --check
 expect 0 "pose output /covor/agent_1/pose on domain 0" --config "$root/config/rover.json" --check
+expect 0 "announced every 5 s to 21 ports of each peer (about 12.1 kbit/s" --config "$root/config/rover.json" --check
 expect 2 "--rate 10: a live camera runs in real time; the rate must be 1" --config "$root/config/rover.json" --check --rate 10
 expect 0 "odometry: ros2 /vio/odometry (nav_msgs/msg/Odometry, domain 0)" --config "$root/config/rover_vio.json" --check
 expect 2 "--rate 10: a live odometry topic runs in real time; the rate must be 1" --config "$root/config/rover_vio.json" --check --rate 10
@@ -92,6 +93,20 @@ rmdir "$out/refused/journal.covor"
 sed 's/"agent_id": 2/"agent_id": 1/' "$out/agent2.json" > "$out/agent1.json"
 timeout 60 "$agent" --config "$out/agent1.json" --rate 1000 > /dev/null 2>&1 || true  # agent 1's journal
 expect 2 "belongs to agent 1; move it away" --config "$out/agent2.json"
+# With unicast discovery every DDS program on the host with the configuration
+# holds a participant index (DDS domain 194): three ddsperf hold 0-2, and an
+# agent allowed 0-2 says that they are taken and what to do (exit 1: systemd
+# tries again).
+echo '<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><Peers><Peer address="127.0.0.1"/></Peers><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>2</MaxAutoParticipantIndex></Discovery></Domain></CycloneDDS>' > "$out/three.xml"
+echo '{"agent_id": 1, "domain_id": 194, "output_dir": "'"$out"'/index", "dds_network": {"interface": "lo",
+      "peers": ["127.0.0.1"], "max_participants": 2}, "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/index.json"
+holders=()
+for _ in 1 2 3; do
+  CYCLONEDDS_URI="file://$out/three.xml" timeout 60 ddsperf -D 50 -i 194 sub > /dev/null 2>&1 & holders+=($!)
+done
+sleep 1.5
+expect 1 "participant indices 0-2 are all taken on this host, raise dds_network.max_participants" --config "$out/index.json"
+kill "${holders[@]}" 2> /dev/null; wait "${holders[@]}" 2> /dev/null
 # --check says what a start would meet on the disk, and changes nothing.
 expect 2 "belongs to agent 1: a start is refused (exit 2)" --config "$out/agent2.json" --check
 expect 0 "measurements of the mission of epoch .*; a start continues it" --config "$out/agent1.json" --check

@@ -478,6 +478,23 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(spdp(", \"dds_multicast\": true"), "5000 ms");  // the loopback default
   EXPECT_EQ(spdp(""), "5000 ms");
   EXPECT_EQ(spdp(", \"dds_multicast\": true, \"radio_kbit_s\": 16"), "30000 ms");
+  // What the announcements send: one datagram with multicast, max_participants
+  // + 1 to every peer address with unicast; --check says it.
+  {
+    net::NetworkConfig n;
+    n.interface = "wlan0";
+    n.multicast = true;
+    EXPECT_NEAR(net::announceKbitS(n, 5), 360 * 8 / 5.0 / 1000, 1e-12);
+    n.multicast = false;
+    n.peers = {"10.0.0.2", "10.0.0.3", "10.0.0.4"};
+    EXPECT_NEAR(net::announceKbitS(n, 5), 21 * 3 * 360 * 8 / 5.0 / 1000, 1e-12);  // 36.3 kbit/s
+    n.max_participants = 4;
+    EXPECT_NEAR(net::announceKbitS(n, 30), 5 * 3 * 360 * 8 / 30.0 / 1000, 1e-12);
+    const std::string said = agent::describe(agent::parseAgentConfig(writeConfig(
+        "announce", "{\"agent_id\": 1, " + scen + ", \"dds_network\": {\"interface\": \"wlan0\", \"peers\": "
+                    "[\"10.0.0.2\", \"10.0.0.3\", \"10.0.0.4\"]}}")));
+    EXPECT_NE(said.find("announced every 5 s to 21 ports of each peer (about 36.3 kbit/s"), std::string::npos) << said;
+  }
   // DDS's timing: sparse for a narrow radio, or when asked (a large swarm).
   auto sparse = [&](const std::string& more) {
     return agent::parseAgentConfig(writeConfig("timing", "{\"agent_id\": 1, " + scen + more + "}")).sparse_dds_timing;

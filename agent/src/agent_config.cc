@@ -571,7 +571,13 @@ std::string describe(const AgentConfig& c) {
                                           (c.dds_network->peers.size() == 1 ? " peer)" : " peers)"));
   else
     s += std::string("loopback only") + (c.dds_multicast ? " (multicast)" : "");
-  if (const double a = announcePeriod(c); a > 0) s += fmt::format(", announced every {:g} s", a);
+  if (const double a = announcePeriod(c); a > 0) {
+    s += fmt::format(", announced every {:g} s", a);
+    if (c.dds_network && !c.dds_network->multicast)
+      s += fmt::format(" to {} ports of each peer (about {:.1f} kbit/s, and as much in ICMP replies from ports that "
+                       "no participant holds; dds_network.max_participants and announce_period_s lower it)",
+                       c.dds_network->max_participants + 1, net::announceKbitS(*c.dds_network, a));
+  }
   if (c.sparse_dds_timing) s += ", DDS's sparse timing";
   s += c.dds_security.enabled() ? ", DDS Security\n" : ", open swarm\n";
   if (c.use_scenario)

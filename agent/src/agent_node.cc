@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <pthread.h>
 #include <set>
+#include <stdexcept>
 #include <thread>
 
 #include "covor/agent/journal.h"
@@ -675,7 +676,18 @@ void AgentNode::Impl::openDds() {
   else if (cfg.dds_config.empty() && !cfg.use_scenario)
     log->warn("DDS on the loopback interface only (no dds_network or dds_config): robots on other hosts will "
               "not be found");
-  pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
+  try {
+    pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
+  } catch (const net::DdsError& e) {
+    // With unicast discovery each DDS program on this host with this
+    // configuration holds one participant index (Cyclone logs "Failed to
+    // find a free participant index" when none is left).
+    if (!cfg.dds_network || cfg.dds_network->multicast) throw;
+    throw std::runtime_error(fmt::format("{} (if the participant indices 0-{} are all taken on this host, raise "
+                                         "dds_network.max_participants on every robot, or stop another DDS program "
+                                         "on domain {})",
+                                         e.what(), cfg.dds_network->max_participants, cfg.domain_id));
+  }
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
   // What the hellos compare; its parts are logged so that two robots whose
   // fingerprints differ can be compared by their logs.

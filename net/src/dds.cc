@@ -31,6 +31,13 @@ double announcePeriod(const NetworkConfig& n) {
   return n.announce_period_s > 0.0 ? n.announce_period_s : kAnnouncePeriodS;
 }
 
+double announceKbitS(const NetworkConfig& n, double period_s) {
+  assert(period_s > 0);
+  const double datagrams =
+      n.multicast ? 1.0 : static_cast<double>(n.max_participants + 1) * static_cast<double>(n.peers.size());
+  return datagrams * kAnnouncementWireBytes * 8.0 / period_s / 1000.0;
+}
+
 std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n) {
   if (n.interface.empty() || n.interface.size() > 15 || !allOf(n.interface, "_.-"))
     return NetworkConfigError{"interface", "'" + n.interface +

@@ -59,6 +59,14 @@ constexpr double kNarrowRadioAnnouncePeriodS = 30.0;
 constexpr double kMaxAnnouncePeriodS = 30.0;
 /// `n.announce_period_s`, or kAnnouncePeriodS.
 double announcePeriod(const NetworkConfig& n);
+/// One SPDP announcement on the wire [B]: about 300 B of DATA with the RTPS,
+/// INFO and IP/UDP headers (rtps-census, docs/bandwidth.md).
+constexpr double kAnnouncementWireBytes = 360.0;
+/// What the announcements of `n` send every `period_s` [kbit/s]: one datagram
+/// with multicast, max_participants + 1 to every peer address with unicast
+/// (where a peer's kernel answers each port that no participant holds with
+/// an ICMP "port unreachable" of about the same size, not counted here).
+double announceKbitS(const NetworkConfig& n, double period_s);
 /// max_participants on a narrow radio unless given: each SPDP announcement
 /// goes to max_participants + 1 ports of every peer (about 300 B each), every
 /// 30 s and a few times at the start.
