@@ -676,18 +676,24 @@ void AgentNode::Impl::openDds() {
   else if (cfg.dds_config.empty() && !cfg.use_scenario)
     log->warn("DDS on the loopback interface only (no dds_network or dds_config): robots on other hosts will "
               "not be found");
-  try {
-    pp = std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security);
-  } catch (const net::DdsError& e) {
-    // With unicast discovery each DDS program on this host with this
-    // configuration holds one participant index (Cyclone logs "Failed to
-    // find a free participant index" when none is left).
-    if (!cfg.dds_network || cfg.dds_network->multicast) throw;
-    throw std::runtime_error(fmt::format("{} (if the participant indices 0-{} are all taken on this host, raise "
-                                         "dds_network.max_participants on every robot, or stop another DDS program "
-                                         "on domain {})",
-                                         e.what(), cfg.dds_network->max_participants, cfg.domain_id));
-  }
+  // With unicast discovery each DDS program on this host with this
+  // configuration holds one participant index on each domain (Cyclone logs
+  // "Failed to find a free participant index" when none is left): a failure
+  // to open says what to do. `own_xml`: opened with this configuration.
+  const bool unicast = cfg.dds_network && !cfg.dds_network->multicast;
+  const auto open = [&](auto make, std::uint32_t domain, bool own_xml) {
+    try {
+      return make();
+    } catch (const net::DdsError& e) {
+      if (!unicast || !own_xml) throw;
+      throw std::runtime_error(fmt::format("{} (if the participant indices 0-{} are all taken on this host, raise "
+                                           "dds_network.max_participants on every robot, or stop another DDS "
+                                           "program on domain {})",
+                                           e.what(), cfg.dds_network->max_participants, domain));
+    }
+  };
+  pp = open([&] { return std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security); }, cfg.domain_id,
+            true);
   if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
   // What the hellos compare; its parts are logged so that two robots whose
   // fingerprints differ can be compared by their logs.
@@ -700,22 +706,35 @@ void AgentNode::Impl::openDds() {
   swarm_link = std::make_unique<SwarmLink>(*pp, cfg, setups, link_ledger, [this] { return swarmNow(); }, log,
                                            setup_fingerprint);
   if (cfg.pose_output.enabled) {
-    pose_out = std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
-                                                 cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,
-                                                 cfg.pose_output.topic, cfg.pose_output.frame_id);
+    pose_out = open(
+        [&] {
+          return std::make_unique<net::PoseOutput>(cfg.pose_output.domain_id,
+                                                   cfg.pose_output.dds_config.empty() ? xml : cfg.pose_output.dds_config,
+                                                   cfg.pose_output.topic, cfg.pose_output.frame_id);
+        },
+        cfg.pose_output.domain_id, cfg.pose_output.dds_config.empty());
     log->info("pose output: {} (DDS topic {}, domain {}, frame '{}')", cfg.pose_output.topic, pose_out->ddsTopic(),
               cfg.pose_output.domain_id, cfg.pose_output.frame_id);
   }
   if (cfg.tf_output.enabled) {
-    tf_out = std::make_unique<net::TfOutput>(cfg.tf_output.domain_id,
-                                             cfg.tf_output.dds_config.empty() ? xml : cfg.tf_output.dds_config);
+    tf_out = open(
+        [&] {
+          return std::make_unique<net::TfOutput>(cfg.tf_output.domain_id,
+                                                 cfg.tf_output.dds_config.empty() ? xml : cfg.tf_output.dds_config);
+        },
+        cfg.tf_output.domain_id, cfg.tf_output.dds_config.empty());
     log->info("transform output: {} -> {} on /tf (DDS topic rt/tf, domain {})", cfg.tf_output.parent_frame,
               cfg.tf_output.child_frame.empty() ? std::string("the odometry's frame") : cfg.tf_output.child_frame,
               cfg.tf_output.domain_id);
   }
   if (cfg.odometry_source == "ros2") {
-    ros_odo = std::make_unique<net::RosPoseInput>(cfg.ros2.domain_id, cfg.ros2.dds_config.empty() ? xml : cfg.ros2.dds_config,
-                                                  cfg.ros2.topic, *net::rosPoseTypeFromName(cfg.ros2.type));
+    ros_odo = open(
+        [&] {
+          return std::make_unique<net::RosPoseInput>(cfg.ros2.domain_id,
+                                                     cfg.ros2.dds_config.empty() ? xml : cfg.ros2.dds_config,
+                                                     cfg.ros2.topic, *net::rosPoseTypeFromName(cfg.ros2.type));
+        },
+        cfg.ros2.domain_id, cfg.ros2.dds_config.empty());
     log->info("odometry: {} on {} (DDS topic {}, domain {}), stamped {}", cfg.ros2.type, cfg.ros2.topic,
               ros_odo->ddsTopic(), cfg.ros2.domain_id,
               cfg.ros2.stamp_on_arrival ? fmt::format("on arrival less {:g} s", cfg.ros2.latency_s)
