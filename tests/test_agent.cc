@@ -690,6 +690,7 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   std::printf("mission end: first run %s, second %s\n", first.at("mission_end").dump().c_str(),
               second.at("mission_end").dump().c_str());
   EXPECT_EQ(first.at("mission_end").at("left"), "complete");
+  EXPECT_TRUE(first.at("peers").at("1").at("complete").get<bool>()) << "what agent 2 waited for";
   EXPECT_EQ(second.at("mission_end").at("left"), "linger_s");
   EXPECT_TRUE(second.at("mission_end").at("own_sources_ended").get<bool>());
   EXPECT_GE(second.at("mission_end").at("idle_s").get<double>(), 1.0);

@@ -827,7 +827,8 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   nlohmann::json pj = nlohmann::json::object();
   for (const auto& [a, p] : rep.peers())
     pj[std::to_string(a)] = {{"keyframes", p.keyframes}, {"inter_ranges", p.inter_ranges},
-                             {"anchor_ranges", p.anchor_ranges}, {"done", p.done}};
+                             {"anchor_ranges", p.anchor_ranges}, {"done", p.done},
+                             {"complete", p.complete}};
   // Whether each peer is heard from (net/peer_liveness.h): a peer never heard
   // from appears here too.
   for (const auto& [a, l] : traffic.links) {
