@@ -17,9 +17,15 @@ def check(cond, what):
     ok = ok and cond
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
 check(not r["incomplete_outputs"], "every replica holds every keyframe of every agent (%s)" % r["incomplete_outputs"])
+# How each agent left: with every peer complete. Under loss a peer's last
+# status (it says complete) can be lost for good while the peer waits 5 s for
+# its acknowledgement (docs/messages.md, "Discovery"); an agent that never
+# heard it leaves once nothing has progressed for linger_s.
 ends = {e["agent"]: e for e in r["mission_end"]}
-check(sorted(ends) == list(range(1, len(r["agents"]) + 1)) and all(e["left"] == "complete" for e in ends.values()),
-      "every agent left with every peer complete (%s)" % ", ".join("%d: %s after %.1f s" % (k, e["left"], e["waited_s"]) for k, e in sorted(ends.items())))
+allowed = ("complete", "linger_s") if "--loss" in args else ("complete",)
+check(sorted(ends) == list(range(1, len(r["agents"]) + 1)) and all(e["left"] in allowed for e in ends.values()),
+      "every agent left with every peer complete%s (%s)" % (" or after linger_s" if len(allowed) > 1 else "",
+      ", ".join("%d: %s after %.1f s" % (k, e["left"], e["waited_s"]) for k, e in sorted(ends.items()))))
 check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the trajectory file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
 for a in r["agents"]:
     if "--clock-offset" in args:  # not the offline replay's measurement times: only reported
