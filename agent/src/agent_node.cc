@@ -143,6 +143,8 @@ struct AgentNode::Impl {
   BoundedQueue<net::PoseSample> pose_q{16};
   std::atomic<std::uint64_t> pose_published{0}, pose_failures{0};
   std::atomic<bool> fusion_done{false};  ///< the fusion thread queued its last pose
+  std::atomic<bool> mission_over{false};  ///< it ended with the mission, not by a stop
+  std::atomic<bool> stop_requested{false};  ///< requestStop (a signal, a failed thread, the destructor)
   std::thread pose_thread;
   void poseLoop();
   std::atomic<bool>* finished = nullptr;
@@ -769,7 +771,8 @@ void AgentNode::Impl::netLoop() {
     link.flushIfDue(announcement());
     link.receive(0.1, toFusion);
   }
-  link.leave(announcement());
+  link.leave(announcement(), mission_over.load() && !stop_requested.load() ? SwarmLink::kLeaveAckWaitEndS
+                                                                           : SwarmLink::kLeaveAckWaitStopS);
 }
 
 double AgentNode::Impl::trajectoryPeriod(const fusion::SwarmGraph& g) const {
@@ -1176,6 +1179,7 @@ void AgentNode::Impl::fusionLoop() {
   poseOutput(true);
   fusion_done = true;
   writeOutputs(rep, true);
+  mission_over = mission_end.left != "stopped";  // before stop: the network thread reads it when it ends
   stop = true;
   if (finished) *finished = true;
 }
@@ -1241,6 +1245,7 @@ std::string AgentNode::threadFailure() const {
 }
 
 void AgentNode::requestStop() {
+  impl_->stop_requested = true;
   impl_->stop = true;
   impl_->fusion_q.close();
   impl_->net_q.close();

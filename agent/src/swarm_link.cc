@@ -549,12 +549,12 @@ void SwarmLink::logLiveness(const net::PeerLiveness::Event& e) {
   }
 }
 
-void SwarmLink::leave(const Announcement& a) {
+void SwarmLink::leave(const Announcement& a, double ack_wait_s) {
   sendRepairs();
   drain();
   sendStatus(a);
   flushAll();
-  dds_wait_for_acks(w_st_.get(), DDS_SECS(5));
+  dds_wait_for_acks(w_st_.get(), static_cast<dds_duration_t>(ack_wait_s * 1e9));
 }
 
 }  // namespace covor::agent

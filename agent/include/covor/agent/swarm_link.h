@@ -165,9 +165,15 @@ class SwarmLink {
   /// Leaving: a last status, so that the peers learn at once that this agent
   /// is done and complete (else the last one to complete would leave without
   /// having said so, and its peers would wait out linger_s), flushed and
-  /// acknowledged by the readers within 5 s (a lossy radio may need a few
-  /// retransmissions; a peer that died before its lease ran out costs the wait).
-  void leave(const Announcement& a);
+  /// acknowledged by the readers within `ack_wait_s` (a lossy radio may need
+  /// several retransmissions; a peer that died before its lease ran out costs
+  /// the wait): kLeaveAckWaitEndS at the end of a mission, kLeaveAckWaitStopS
+  /// on a stop, which must end within the service's stop timeout.
+  void leave(const Announcement& a, double ack_wait_s = kLeaveAckWaitStopS);
+  static constexpr double kLeaveAckWaitStopS = 5.0;
+  /// At 40 % loss each way, 5 s left a peer without the last status in 1 of 8
+  /// runs (docs/messages.md, "Discovery").
+  static constexpr double kLeaveAckWaitEndS = 15.0;
 
  private:
   double nowS() const { return std::chrono::duration<double>(Clock::now() - t0_).count(); }
