@@ -106,6 +106,10 @@ for _ in 1 2 3; do
 done
 sleep 1.5
 expect 1 "participant indices 0-2 are all taken on this host, raise dds_network.max_participants" --config "$out/index.json"
+# The same for the pose output, which joins another domain with the same
+# configuration: the swarm on domain 195 is free, the pose output's 194 is not.
+sed 's/"domain_id": 194,/"domain_id": 195, "pose_output": {"domain_id": 194},/' "$out/index.json" > "$out/index_pose.json"
+expect 1 "indices 0-2 are all taken on this host, raise dds_network.max_participants on every robot, or stop another DDS program on domain 194" --config "$out/index_pose.json"
 kill "${holders[@]}" 2> /dev/null; wait "${holders[@]}" 2> /dev/null
 # --check says what a start would meet on the disk, and changes nothing.
 expect 2 "belongs to agent 1: a start is refused (exit 2)" --config "$out/agent2.json" --check
