@@ -1087,7 +1087,6 @@ void AgentNode::Impl::fusionLoop() {
   auto last_output = Clock::now(), last_trajectories = Clock::now(), last_delays = Clock::now();
   Linger linger(cfg.linger_s, cfg.linger_max_s);
   std::uint64_t repairs_asked = 0;  // of this robot, by its peers (the link's ledger)
-  bool lingering = false;
   bool complete = false;
   while (!stop.load()) {
     fusionBeat();
@@ -1125,14 +1124,13 @@ void AgentNode::Impl::fusionLoop() {
       const auto now = Clock::now();
       // The wait for the peers, fed what progressed (agent/linger.h).
       const Linger::Verdict v = linger.check(now, rep.progress() + repairs_asked);
-      mission_end.own_sources_ended = true;
-      mission_end.waited_s = linger.waitedS(now);
-      mission_end.idle_s = linger.idleS(now);
-      if (!lingering) {
-        lingering = true;
+      if (!mission_end.own_sources_ended) {
+        mission_end.own_sources_ended = true;
         log->info("own sources ended; waiting for the peers while they progress (linger_s {} s without progress, "
                   "linger_max_s {} s at most)", cfg.linger_s, cfg.linger_max_s);
       }
+      mission_end.waited_s = linger.waitedS(now);
+      mission_end.idle_s = linger.idleS(now);
       if (!complete && rep.holdsEverything()) {
         complete = true;
         self_complete = true;

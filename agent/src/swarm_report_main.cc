@@ -132,8 +132,7 @@ int main(int argc, char** argv) {
       // Of the keyframes that both hold, matched by their stamps: two replicas
       // agree on what they hold even when one of them is incomplete (counted
       // in incomplete_outputs).
-      auto commonDifference = [&](const vo::Trajectory& x, const vo::Trajectory& y) {
-        if (x.size() == y.size()) return difference(x, y);
+      auto commonDifference = [](const vo::Trajectory& x, const vo::Trajectory& y) {
         std::map<double, Eigen::Vector3d> at;
         for (const auto& p : y) at[p.t] = p.S_W_C.translation();
         double d = 0.0;
