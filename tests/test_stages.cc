@@ -644,6 +644,15 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   EXPECT_EQ(kf_seen.begin()->first, 3u);
   EXPECT_EQ(kf_seen.rbegin()->first, 5u);
   EXPECT_EQ(l1.snapshot().topics.at("repair").samples_in, 1u);
+  EXPECT_EQ(l1.snapshot().repairs_new, 1u);
+  // The same request again (agent 2 did not hear the answer, say) is served,
+  // but is not new: it is no progress for agent 1's linger. Another one is.
+  a2.requestRepair({1, 3, 5});
+  ASSERT_TRUE(pump([&] { return l1.snapshot().topics.at("repair").samples_in == 2; }));
+  EXPECT_EQ(l1.snapshot().repairs_new, 1u);
+  a2.requestRepair({1, 4, 5});
+  ASSERT_TRUE(pump([&] { return l1.snapshot().topics.at("repair").samples_in == 3; }));
+  EXPECT_EQ(l1.snapshot().repairs_new, 2u);
   // A repair asked of another agent is not served by agent 1.
   kf_seen.clear();
   a2.requestRepair({3, 0, 10});

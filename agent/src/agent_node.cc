@@ -973,6 +973,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                   {"waiting_repairs", r.waiting_repairs}, {"oldest_wait_s", r.oldest_wait_s},
                   {"longest_wait_s", r.longest_wait_s}, {"waited", r.waited}};
     j["malformed_messages"] = traffic.malformed;
+    j["repair_requests_new"] = traffic.repairs_new;  // of traffic.repair.samples_in: not a repeat of the requester's last
     nlohmann::json dj = nlohmann::json::object();
     if (dds_drops)
       for (const auto& [topic, n] : dds_drops->counts()) dj[topic] = n;
@@ -1086,7 +1087,7 @@ void AgentNode::Impl::fusionLoop() {
   }
   auto last_output = Clock::now(), last_trajectories = Clock::now(), last_delays = Clock::now();
   Linger linger(cfg.linger_s, cfg.linger_max_s);
-  std::uint64_t repairs_asked = 0;  // of this robot, by its peers (the link's ledger)
+  std::uint64_t repairs_asked = 0;  // new repair requests of this robot (the link's ledger)
   bool complete = false;
   while (!stop.load()) {
     fusionBeat();
@@ -1115,7 +1116,7 @@ void AgentNode::Impl::fusionLoop() {
       last_delays = Clock::now();
       const auto link = link_ledger.snapshot();
       for (const auto& [peer, e] : link.clocks) rep.linkDelay(peer, e.longest_round_trip_s);
-      if (const auto rp = link.topics.find("repair"); rp != link.topics.end()) repairs_asked = rp->second.samples_in;
+      repairs_asked = link.repairs_new;
     }
     for (const auto& rq : rep.gaps(Clock::now(), repair_after)) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.

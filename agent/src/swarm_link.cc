@@ -80,6 +80,11 @@ void LinkLedger::countMalformed() {
   ++s_.malformed;
 }
 
+void LinkLedger::countNewRepair() {
+  std::lock_guard<std::mutex> lk(m_);
+  ++s_.repairs_new;
+}
+
 void LinkLedger::countForeign() {
   std::lock_guard<std::mutex> lk(m_);
   ++s_.foreign;
@@ -474,6 +479,11 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
       if (foreign(r, m) || m.target != me_) continue;
       ledger_.count("repair", false, net::kRepairCdrBytes);
       heard(m.requester);
+      const auto asked = std::make_pair(m.from_id, m.to_id);
+      if (const auto [it, first] = last_request_.try_emplace(m.requester, asked); first || it->second != asked) {
+        it->second = asked;
+        ledger_.countNewRepair();
+      }
       serveRepair(m.from_id, m.to_id);
     }
   }

@@ -42,6 +42,10 @@ class LinkLedger {
     /// that is not in the swarm's set-up (neither answered nor kept).
     std::uint64_t malformed = 0;
     std::uint64_t foreign = 0;    ///< secure swarm: samples from a peer about another agent's id
+    /// Repair requests of this robot that asked for other keyframes than the
+    /// requester's previous one: what the linger counts as progress, so that
+    /// a peer asking the same again (it cannot hear the answer) holds nobody.
+    std::uint64_t repairs_new = 0;
     /// Each peer's clock against ours, from the status exchanges.
     std::map<fusion::AgentId, net::ClockEstimate> clocks;
     std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
@@ -79,6 +83,7 @@ class LinkLedger {
   void countWriteFailure(const char* topic);
   void countMalformed();
   void countForeign();
+  void countNewRepair();
   void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
   void published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor);
   void hello(fusion::AgentId peer, const Snapshot::Hello& h);
@@ -242,6 +247,8 @@ class SwarmLink {
   };
   std::deque<Waiting> backlog_;         ///< refused or over budget, oldest first
   std::set<std::uint32_t> repair_due_;  ///< own keyframes to send again
+  /// Each requester's latest request (from_id, to_id): a request that repeats it is not new.
+  std::map<fusion::AgentId, std::pair<std::uint32_t, std::uint32_t>> last_request_;
   std::optional<net::TokenBucket> budget_;
   std::size_t receivers_ = 1;  ///< copies of a sample on the radio
   double longest_wait_s_ = 0;
