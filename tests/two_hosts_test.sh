@@ -61,6 +61,17 @@ JSON
     for h in "$h1" "$h2"; do ip netns exec "$h" tc qdisc replace dev radio0 root $qdisc; done
   fi
   tx1=$(radio_tx "$h1"); tx2=$(radio_tx "$h2"); lo1=$(lo_tx "$h1"); lo2=$(lo_tx "$h2")
+  # What goes over each host's loopback, by kind (scripts/rtps-census): no
+  # RTPS datagram may; the kernel's own ICMP errors do (below).
+  local census=()
+  for k in 1 2; do
+    h="$h1"; [ "$k" = 2 ] && h="$h2"
+    ip netns exec "$h" /usr/bin/python3 "$root/scripts/rtps-census" lo --out "$dir/lo_census_$k.json" > "$dir/lo_census_$k.log" 2>&1 &
+    census+=($!)
+  done
+  for k in 1 2; do
+    for _ in $(seq 100); do grep -q "^rtps-census on" "$dir/lo_census_$k.log" 2>/dev/null && break; sleep 0.1; done
+  done
   epoch=$(awk "BEGIN {printf \"%.3f\", $(date +%s.%N) + 1.5}")
   for k in 1 2; do
     h="$h1"; [ "$k" = 2 ] && h="$h2"
@@ -77,6 +88,7 @@ JSON
     ip -n "$h1" link set radio0 up
   fi
   for p in "${pids[@]}"; do wait "$p" || rc=1; done
+  kill -TERM "${census[@]}"; for p in "${census[@]}"; do wait "$p" || true; done
   if [ -n "$qdisc" ]; then
     for h in "$h1" "$h2"; do
       drops=$(( drops + $(ip netns exec "$h" tc -s qdisc show dev radio0 | awk '/dropped/ {sub(",", "", $7); print $7}') ))
@@ -157,10 +169,24 @@ if delay:
         check(c["uncertainty_ms"] >= delay * rate, "agent %d: the clock's uncertainty, %.1f ms of swarm time (%.1f ms "
               "on the wall), is at least the radio's least delay, %.0f ms" % (k, c["uncertainty_ms"], c["uncertainty_ms"] / rate, delay))
 check(radio > 100_000, "%d bytes went over the radio interfaces" % radio)
-# During an outage the kernel answers host 2's sends with ICMP "host
-# unreachable" (no neighbour on the radio), which it delivers over loopback.
-if not outage:
-    check(lo < 1000, "%d bytes over loopback" % lo)
+# No RTPS datagram over loopback: the swarm found itself over the radio.
+# The kernel's ICMP errors to its own senders go over loopback: "host
+# unreachable" when it has no neighbour on the radio (during an outage, or
+# when a full radio queue dropped its ARP probes), which lo counted before
+# 0.2.11 and failed a budget run with 9178 bytes.
+rtps, other, kinds = 0, 0, {}
+for k in (1, 2):
+    c = json.load(open("%s/lo_census_%d.json" % (d, k)))
+    rtps += c["datagrams"]
+    other += c["ip_bytes"] - c["bytes"]
+    for row in c["rows"]:
+        if row["topic"] == "non-RTPS":
+            # "datagram": UDP that is not RTPS (a 1-byte one of each agent as it ends,
+            # 29 B with IP and UDP: Cyclone waking its receive thread); "not UDP": ICMP
+            kind = {"datagram": "UDP, not RTPS", "not UDP": "not UDP"}.get(row["kind"], row["kind"])
+            kinds[kind] = kinds.get(kind, 0) + row["bytes"]
+check(rtps == 0, "%d RTPS datagrams over loopback (%d bytes of other packets: %s; lo's counters %d bytes)"
+      % (rtps, other, ", ".join("%s %d B" % kv for kv in sorted(kinds.items())) or "none", lo))
 sys.exit(0 if ok else 1)
 PY
 }
