@@ -653,6 +653,24 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   a2.requestRepair({1, 4, 5});
   ASSERT_TRUE(pump([&] { return l1.snapshot().topics.at("repair").samples_in == 3; }));
   EXPECT_EQ(l1.snapshot().repairs_new, 2u);
+  // A request of an agent that is not in the swarm is counted as malformed,
+  // not served, and no progress.
+  kf_seen.clear();
+  const auto malformed = l1.snapshot().malformed;
+  net::Topic t_repair(w.p2, &covor_msg_RepairRequestMsg_desc, net::kRepairTopic);
+  net::Writer stranger(w.p2, t_repair, net::Qos());
+  covor_msg_RepairRequestMsg rq{};
+  rq.requester = 9;
+  rq.target = 1;
+  rq.from_id = 0;
+  rq.to_id = 2;
+  ASSERT_TRUE(stranger.write(&rq));
+  stranger.flush();
+  ASSERT_TRUE(pump([&] { return l1.snapshot().topics.at("repair").samples_in == 4; }));
+  pump([&] { return !kf_seen.empty(); }, 1s);
+  EXPECT_TRUE(kf_seen.empty());
+  EXPECT_EQ(l1.snapshot().malformed, malformed + 1);
+  EXPECT_EQ(l1.snapshot().repairs_new, 2u);
   // A repair asked of another agent is not served by agent 1.
   kf_seen.clear();
   a2.requestRepair({3, 0, 10});

@@ -478,6 +478,10 @@ void SwarmLink::receive(double timeout_s, const std::function<void(FusionItem)>&
     for (const auto& m : r.rp.take<covor_msg_RepairRequestMsg>()) {
       if (foreign(r, m) || m.target != me_) continue;
       ledger_.count("repair", false, net::kRepairCdrBytes);
+      if (peers_.count(m.requester) == 0) {  // not of this swarm: not served, no progress
+        ledger_.countMalformed();
+        continue;
+      }
       heard(m.requester);
       const auto asked = std::make_pair(m.from_id, m.to_id);
       if (const auto [it, first] = last_request_.try_emplace(m.requester, asked); first || it->second != asked) {
