@@ -486,6 +486,27 @@ TEST(ExternalOdometry, ARestartContinuesTheSegmentWhenTheVoWentOnInItsFrame) {
   fourth.resumeAfter(*last, spacing, other);
   fourth.process(readings[120]);
   EXPECT_EQ(fourth.stats().resume_continued, false);
+  // Nor one that is no plausible pose (the sidecar is a file): the first pose
+  // re-links, and every pose has a scale. libFuzzer found log s = -inf at the
+  // last keyframe's position continued, and every pose after it at scale 0.
+  const double inf = std::numeric_limits<double>::infinity();
+  const Eigen::Vector3d at_last = last->S_L_Ck.translation();
+  for (const Sim3d& bad : {Sim3d(kept.S_L_O.quat(), at_last, -inf), Sim3d(kept.S_L_O.quat(), at_last, 31.0),
+                           Sim3d(kept.S_L_O.quat(), Eigen::Vector3d(1e8, 0, 0), 0.0),
+                           Sim3d(kept.S_L_O.quat(), Eigen::Vector3d(std::nan(""), 0, 0), 0.0)}) {
+    vo::SegmentState corrupt = kept;
+    corrupt.S_L_O = bad;
+    EXPECT_FALSE(vo::plausibleSegment(corrupt));
+    vo::ExternalOdometry fifth(1, opticalConfig());
+    fifth.resumeAfter(*last, spacing, corrupt);
+    for (std::size_t i = 120; i < 140; ++i) {
+      const auto o = fifth.process(readings[i]);
+      ASSERT_FALSE(o.rejected);
+      EXPECT_TRUE(std::isfinite(o.S_L_C.logScale()) && o.S_L_C.translation().allFinite()) << i;
+    }
+    EXPECT_EQ(fifth.stats().resume_continued, false) << bad.logScale();
+  }
+  EXPECT_TRUE(vo::plausibleSegment(kept));
 }
 
 TEST(RosPoseInput, ConvertsRos2MessagesAsTheyAre) {

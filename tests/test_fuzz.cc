@@ -117,6 +117,11 @@ TEST(Fuzz, ExternalOdometryPoses) {
   // libFuzzer's find: a restart after a keyframe stamped -1e300 s gave the
   // re-link keyframe no translation information.
   seeds.push_back(Bytes(31, '\xf0') + '\xf8');
+  // And (2026-12-24) a restart whose kept segment had log s = -inf at the
+  // last keyframe: it was continued, and every pose after it had no scale.
+  seeds.push_back(Bytes("\x0a\x10\x0a\x00\x0a\x2d\x0a\x0a\x00\x00\x0a\x0a\x2b\x00\x00\x00\x00\xff\x42\xff\xff\x00\x00\x00"
+                        "\x00\x00\x97\x00\x51\x29\x29\x00\x00\x00\x0a\x0a\x00\xd3\xea\x2f\x00\xff\x2d\x02\x97\x00\x51\xff",
+                        48));
   fuzzCorpus(covor::fuzz::externalOdometry, seeds, 20000);
 }
 

@@ -22,6 +22,7 @@
 #include "covor/agent/thread_guard.h"
 #include "covor/config/json_config.h"
 #include "covor/fusion/metrics.h"
+#include "covor/fusion/sim3_manifold.h"
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
 #include "covor/net/pose_output.h"
@@ -305,8 +306,13 @@ std::optional<vo::SegmentState> readSegment(const std::string& path, double epoc
     const Eigen::Vector3d tt(t[0], t[1], t[2]);
     if (!tt.allFinite() || !std::isfinite(log_s) || !(std::abs(qq.norm() - 1.0) < 1e-6))
       throw std::runtime_error("S_L_O: not a finite pose");
-    return vo::SegmentState{j.at("frame_id").get<std::string>(), j.at("child_frame_id").get<std::string>(),
-                            fusion::Sim3d(qq, tt, log_s)};
+    vo::SegmentState s{j.at("frame_id").get<std::string>(), j.at("child_frame_id").get<std::string>(),
+                       fusion::Sim3d(qq, tt, log_s)};
+    if (!vo::plausibleSegment(s))
+      throw std::runtime_error(fmt::format("S_L_O: not a plausible pose (a unit quaternion, |log_s| at most {:g}, "
+                                           "t within {:g})",
+                                           fusion::kMaxLogScale, vo::kMaxPosition));
+    return s;
   } catch (const std::exception& e) {
     why = std::string("unreadable: ") + e.what();
     return std::nullopt;

@@ -95,8 +95,13 @@ void swarmGraph(const std::uint8_t* data, std::size_t size) {
       if (jump >= 250) m.id = jump == 255 ? in.u32() : tr.next + (jump - 248u);
       m.t = in.pick(tr.t + 0.1 + in.unit());
       const double yaw = 0.1 * (in.unit() - 0.5);
+      // Each read a statement of its own: a function's arguments are evaluated
+      // in no set order (gcc and clang differ), and an input found by libFuzzer
+      // (clang) must mean the same in the suite (gcc).
+      const double side = in.pick(0.0);
+      const double ahead = 1.0 + 0.2 * in.unit();
       const Sim3d Z(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())),
-                    Eigen::Vector3d(in.pick(0.0), 0.0, 1.0 + 0.2 * in.unit()), 0.0);
+                    Eigen::Vector3d(side, 0.0, ahead), 0.0);
       const Sim3d S = tr.S_L_C * Z;
       Eigen::Quaterniond q = S.quat();
       q.w() = in.pick(q.w());

@@ -51,14 +51,19 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
     fusion::KeyframeMeasurement last;
     last.id = in.u32() % 100000;
     last.t = in.pick(10.0 * in.unit());
-    last.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(in.unit(), 0, in.unit()), 0.0);
+    // One read a statement: a function's arguments are evaluated in no set
+    // order (gcc and clang differ), and an input that libFuzzer (clang) found
+    // must mean the same in the suite (gcc).
+    const double lx = in.unit(), lz = in.unit();
+    last.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(lx, 0.0, lz), 0.0);
     if (std::isfinite(last.t)) {
       std::optional<vo::SegmentState> kept;
-      if (in.u8() & 1)  // the earlier run's segment, of any value
+      if (in.u8() & 1) {  // the earlier run's segment, of any value
+        const double qw = in.unit(), qx = in.unit(), qz = in.unit() + 1e-3;
+        const double tx = in.pick(0.0), ty = in.pick(1.0), tz = in.pick(2.0), log_s = in.pick(0.0);
         kept = vo::SegmentState{"odom", "base_link",
-                                fusion::Sim3d(Eigen::Quaterniond(in.unit(), in.unit(), 0.0, in.unit() + 1e-3),
-                                              Eigen::Vector3d(in.pick(0.0), in.pick(1.0), in.pick(2.0)),
-                                              in.pick(0.0))};
+                                fusion::Sim3d(Eigen::Quaterniond(qw, qx, 0.0, qz), Eigen::Vector3d(tx, ty, tz), log_s)};
+      }
       ext.resumeAfter(last, 1.0 + in.unit(), kept);
       next = last.id + 1;
     }
@@ -84,7 +89,8 @@ void externalOdometry(const std::uint8_t* data, std::size_t size) {
     std::string frame = kFrames[in.u8() % 5], child = kFrames[in.u8() % 5];
     m.header.frame_id = frame.data();
     m.child_frame_id = (in.u8() % 16) ? child.data() : nullptr;
-    p += Eigen::Vector3d(in.unit() - 0.3, 0.1 * (in.unit() - 0.5), in.unit());
+    const double dx = in.unit() - 0.3, dy = 0.1 * (in.unit() - 0.5), dz = in.unit();
+    p += Eigen::Vector3d(dx, dy, dz);
     m.pose.pose.position = {in.pick(p.x()), in.pick(p.y()), in.pick(p.z())};
     m.pose.pose.orientation = {in.pick(0.1 * in.unit()), in.pick(0.0), in.pick(0.0), in.pick(1.0)};
     const net::RosPose r = net::fromRos(m);

@@ -50,8 +50,10 @@ void wireSamples(const std::uint8_t* data, std::size_t size) {
         m.agent = 1 + in.u8() % 3;
         m.id = in.u8() % 8;
         m.t = in.pick(0.1 * m.id);
-        m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond(in.pick(1.0), in.pick(0.0), 0.0, 0.0),
-                                 Eigen::Vector3d(in.pick(0.0), 0.0, in.pick(1.0 * m.id)), in.pick(0.0));
+        // One read a statement (arguments are evaluated in no set order).
+        const double qw = in.pick(1.0), qx = in.pick(0.0), tx = in.pick(0.0), tz = in.pick(1.0 * m.id),
+                     log_s = in.pick(0.0);
+        m.S_L_Ck = fusion::Sim3d(Eigen::Quaterniond(qw, qx, 0.0, 0.0), Eigen::Vector3d(tx, 0.0, tz), log_s);
         m.info_odom = fusion::makeInformation(0.02, 0.002, 0.01);
         const std::uint8_t r = in.u8() % 7, c = in.u8() % 7;
         m.info_odom(r, c) = m.info_odom(c, r) = in.pick(m.info_odom(r, c));

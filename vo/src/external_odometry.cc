@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdio>
 
+#include "covor/fusion/sim3_manifold.h"
+
 namespace covor::vo {
 
 const char* toString(PoseReject r) {
@@ -45,8 +47,19 @@ ExternalOdometry::ExternalOdometry(fusion::AgentId agent, ExternalOdometryConfig
   assert(cfg_.relink_sigma_spacings > 0 && cfg_.relink_sigma_rot > 0 && cfg_.relink_sigma_log_scale > 0);
 }
 
+bool plausibleSegment(const SegmentState& s) {
+  const Eigen::Quaterniond& q = s.S_L_O.quat();
+  const Eigen::Vector3d& t = s.S_L_O.translation();
+  const double log_s = s.S_L_O.logScale();
+  return q.coeffs().allFinite() && std::abs(q.norm() - 1.0) < 1e-6 && t.allFinite() && t.norm() <= kMaxPosition &&
+         std::isfinite(log_s) && std::abs(log_s) <= fusion::kMaxLogScale;
+}
+
 void ExternalOdometry::resumeAfter(const fusion::KeyframeMeasurement& last, double spacing,
                                    std::optional<SegmentState> state) {
+  // A state of any value (the sidecar is a file): libFuzzer found that one
+  // with log s = -inf was continued, and every pose after it had no scale.
+  if (state && !plausibleSegment(*state)) state.reset();
   next_id_ = last.id + 1;
   last_kf_ = {last.t, last.S_L_Ck};
   t_last_ = last.t;

@@ -135,6 +135,12 @@ struct SegmentState {
   fusion::Sim3d S_L_O;  ///< the odometry's frame O in L
 };
 
+/// Whether a kept segment can be continued: a finite pose with a unit
+/// quaternion, |log s| at most fusion::kMaxLogScale and its origin within
+/// kMaxPosition. ExternalOdometry::resumeAfter drops any other (the first
+/// pose then re-links).
+bool plausibleSegment(const SegmentState& s);
+
 struct ExternalOdometryStats {
   std::uint64_t poses = 0;      ///< taken
   std::uint64_t keyframes = 0;
@@ -163,7 +169,8 @@ class ExternalOdometry {
   /// larger of the last keyframe spacing `spacing` [L units] and what that
   /// spacing's speed covers in the time since, and 0.3 rad) continues the
   /// segment: the VO went on in its frame, and its relative motions stay
-  /// exact. Otherwise the first pose is a re-link anchored at `last`.
+  /// exact. Otherwise (or when `state` is not plausibleSegment) the first
+  /// pose is a re-link anchored at `last`.
   void resumeAfter(const fusion::KeyframeMeasurement& last, double spacing,
                    std::optional<SegmentState> state = std::nullopt);
   const ExternalOdometryStats& stats() const { return stats_; }
