@@ -5,6 +5,7 @@ add_library(covor_agent
   src/agent_node.cc
   src/replica.cc
   src/linger.cc
+  src/odometry_segment.cc
   src/swarm_link.cc
   src/journal.cc
   src/output_files.cc

@@ -24,6 +24,7 @@
 #include "covor/agent/agent_config.h"
 #include "covor/agent/agent_node.h"
 #include "covor/agent/device_probe.h"
+#include "covor/agent/odometry_segment.h"
 #include "covor/net/dds.h"
 #include "covor/net/messages.h"
 #include "covor/net/pose_output.h"
@@ -507,6 +508,51 @@ TEST(ExternalOdometry, ARestartContinuesTheSegmentWhenTheVoWentOnInItsFrame) {
     EXPECT_EQ(fifth.stats().resume_continued, false) << bad.logScale();
   }
   EXPECT_TRUE(vo::plausibleSegment(kept));
+}
+
+TEST(OdometrySegment, AFileRoundTripsAndOneOfNoPlausiblePoseIsRefusedWithItsReason) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / "covor_segment_file";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string path = (dir / "odometry_segment.json").string();
+  const auto write = [&](const std::string& content) { std::ofstream(path) << content; };
+  const double epoch = 1766000000.25;
+  const vo::SegmentState kept{"odom", "base_link",
+                              Sim3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitY())),
+                                    Eigen::Vector3d(1.5, -0.2, 40.0), std::log(0.5))};
+  std::string why;
+  EXPECT_FALSE(agent::readSegment(path, epoch, why));
+  EXPECT_EQ(why, "none kept");
+  write(agent::segmentJson(kept, epoch));
+  const auto back = agent::readSegment(path, epoch, why);
+  ASSERT_TRUE(back) << why;
+  EXPECT_EQ(back->frame_id, "odom");
+  EXPECT_EQ(back->child_frame_id, "base_link");
+  EXPECT_LT((back->S_L_O.translation() - kept.S_L_O.translation()).norm(), 1e-12);
+  EXPECT_NEAR(back->S_L_O.logScale(), std::log(0.5), 1e-12);
+  EXPECT_LT(back->S_L_O.quat().angularDistance(kept.S_L_O.quat()), 1e-12);
+  EXPECT_FALSE(agent::readSegment(path, epoch + 1.0, why));
+  EXPECT_EQ(why, "of another mission");
+  // A file of no plausible pose: finite, but a scale of 0 in double precision,
+  // or an origin 1e8 units away. The restart then re-links.
+  for (const Sim3d& bad : {Sim3d(kept.S_L_O.quat(), kept.S_L_O.translation(), -1000.0),
+                           Sim3d(kept.S_L_O.quat(), Eigen::Vector3d(1e8, 0, 0), 0.0)}) {
+    write(agent::segmentJson({"odom", "base_link", bad}, epoch));
+    EXPECT_FALSE(agent::readSegment(path, epoch, why));
+    EXPECT_EQ(why.rfind("unreadable: S_L_O: not a plausible pose (a unit quaternion, |log_s| at most 30, t within "
+                        "1e+07)", 0),
+              0u)
+        << why;
+  }
+  for (const std::string& broken :
+       {std::string("{"), std::string("{\"epoch_unix\": 1766000000.25}"),
+        std::string("{\"epoch_unix\": 1766000000.25, \"frame_id\": \"odom\", \"child_frame_id\": \"b\", "
+                    "\"S_L_O\": {\"t\": [0, 0], \"q_xyzw\": [0, 0, 0, 1], \"log_s\": 0}}")}) {
+    write(broken);
+    EXPECT_FALSE(agent::readSegment(path, epoch, why)) << broken;
+    EXPECT_EQ(why.rfind("unreadable: ", 0), 0u) << why;
+  }
+  std::filesystem::remove_all(dir);
 }
 
 TEST(RosPoseInput, ConvertsRos2MessagesAsTheyAre) {
