@@ -18,8 +18,8 @@ def check(cond, what):
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
 check(not r["incomplete_outputs"], "every replica holds every keyframe of every agent (%s)" % r["incomplete_outputs"])
 # How each agent left: with every peer complete. Under loss a peer's last
-# status (it says complete) can be lost for good while the peer waits 5 s for
-# its acknowledgement (docs/messages.md, "Discovery"); an agent that never
+# status (it says complete) can be lost for good while the peer waits up to
+# 15 s for its acknowledgement (docs/messages.md, "Discovery"); an agent that never
 # heard it leaves once nothing has progressed for linger_s.
 ends = {e["agent"]: e for e in r["mission_end"]}
 allowed = ("complete", "linger_s") if "--loss" in args else ("complete",)

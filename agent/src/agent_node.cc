@@ -1048,7 +1048,7 @@ void AgentNode::Impl::fusionLoop() {
   }
   auto last_output = Clock::now(), last_trajectories = Clock::now(), last_delays = Clock::now();
   Linger linger(cfg.linger_s, cfg.linger_max_s);
-  std::uint64_t repairs_asked = 0;  // new repair requests of this robot (the link's ledger)
+  std::uint64_t repairs_new = 0;  // new repair requests of this robot (the link's ledger)
   bool complete = false;
   while (!stop.load()) {
     fusionBeat();
@@ -1077,7 +1077,7 @@ void AgentNode::Impl::fusionLoop() {
       last_delays = Clock::now();
       const auto link = link_ledger.snapshot();
       for (const auto& [peer, e] : link.clocks) rep.linkDelay(peer, e.longest_round_trip_s);
-      repairs_asked = link.repairs_new;
+      repairs_new = link.repairs_new;
     }
     for (const auto& rq : rep.gaps(Clock::now(), repair_after)) repair_q.push(rq, 0ms);
     // Completion: own sources exhausted and every peer's announced data here.
@@ -1085,7 +1085,7 @@ void AgentNode::Impl::fusionLoop() {
     if (own_done) {
       const auto now = Clock::now();
       // The wait for the peers, fed what progressed (agent/linger.h).
-      const Linger::Verdict v = linger.check(now, rep.progress() + repairs_asked);
+      const Linger::Verdict v = linger.check(now, rep.progress() + repairs_new);
       if (!mission_end.own_sources_ended) {
         mission_end.own_sources_ended = true;
         log->info("own sources ended; waiting for the peers while they progress (linger_s {} s without progress, "

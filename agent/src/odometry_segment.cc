@@ -39,13 +39,11 @@ std::optional<vo::SegmentState> readSegment(const std::string& path, double epoc
     const auto q = j.at("S_L_O").at("q_xyzw").get<std::vector<double>>();
     const double log_s = j.at("S_L_O").at("log_s").get<double>();
     if (t.size() != 3 || q.size() != 4) throw std::runtime_error("S_L_O: expected t [3] and q_xyzw [4]");
+    // The quaternion as written (Sim3d normalises it); NaNs fail either check.
     const Eigen::Quaterniond qq(q[3], q[0], q[1], q[2]);
-    const Eigen::Vector3d tt(t[0], t[1], t[2]);
-    if (!tt.allFinite() || !std::isfinite(log_s) || !(std::abs(qq.norm() - 1.0) < 1e-6))
-      throw std::runtime_error("S_L_O: not a finite pose");
     vo::SegmentState s{j.at("frame_id").get<std::string>(), j.at("child_frame_id").get<std::string>(),
-                       fusion::Sim3d(qq, tt, log_s)};
-    if (!vo::plausibleSegment(s))
+                       fusion::Sim3d(qq, Eigen::Vector3d(t[0], t[1], t[2]), log_s)};
+    if (!(std::abs(qq.norm() - 1.0) < 1e-6) || !vo::plausibleSegment(s))
       throw std::runtime_error(fmt::format("S_L_O: not a plausible pose (a unit quaternion, |log_s| at most {:g}, "
                                            "t within {:g})",
                                            fusion::kMaxLogScale, vo::kMaxPosition));

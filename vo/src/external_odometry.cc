@@ -48,11 +48,9 @@ ExternalOdometry::ExternalOdometry(fusion::AgentId agent, ExternalOdometryConfig
 }
 
 bool plausibleSegment(const SegmentState& s) {
-  const Eigen::Quaterniond& q = s.S_L_O.quat();
-  const Eigen::Vector3d& t = s.S_L_O.translation();
-  const double log_s = s.S_L_O.logScale();
-  return q.coeffs().allFinite() && std::abs(q.norm() - 1.0) < 1e-6 && t.allFinite() && t.norm() <= kMaxPosition &&
-         std::isfinite(log_s) && std::abs(log_s) <= fusion::kMaxLogScale;
+  // A NaN or an infinity fails each comparison.
+  return std::abs(s.S_L_O.quat().norm() - 1.0) < 1e-6 && s.S_L_O.translation().norm() <= kMaxPosition &&
+         std::abs(s.S_L_O.logScale()) <= fusion::kMaxLogScale;
 }
 
 void ExternalOdometry::resumeAfter(const fusion::KeyframeMeasurement& last, double spacing,
