@@ -158,6 +158,13 @@ int main(int argc, char** argv) {
     }
     std::printf("published %zu of %zu poses of %s on %s (domain %.0f), %.1f s from epoch %.3f\n", published,
                 traj.size(), trajectory.c_str(), dds_topic.c_str(), domain, unixNow() - epoch, epoch);
+    // Then a moment before the participant goes: a best-effort reader (the
+    // agent's) drops data of a writer it has been told is gone, and the
+    // writer's end, sent at once, may reach it first (likely why one
+    // agent_odometry_topic run missed one pose of each of its two publishers,
+    // which ended together).
+    std::fflush(stdout);
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
   } catch (const std::exception& e) {
     std::fprintf(stderr, "covor-odom-publish: %s\n", e.what());
     rc = 1;
