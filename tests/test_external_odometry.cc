@@ -1189,18 +1189,24 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
   }
 }
 
+namespace {
 // A restarted covor-agent (a crash, Restart=on-failure) while the VIO goes on
 // publishing: it restores its journal and resumes the topic after its last
-// journalled keyframe, with ids that go on and a re-link from there (domain 185).
-TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
-  constexpr int kRestartDomain = 185;
-  std::printf("DDS domain %d\n", kRestartDomain);
+// journalled keyframe, with ids that go on. With `segment_kept` the segment
+// file is left as the first run wrote it, and the segment continues; else it
+// is overwritten, while the agent is down, with a finite pose of no plausible
+// scale (log s = -1000: a scale of 0 in double precision), and the first pose
+// must re-link, with the reason in the log, and the fused path go on.
+void restartWhileTheVioGoesOn(int domain, bool segment_kept) {
+  std::printf("DDS domain %d\n", domain);
   const double mission_s = 18.0, stop_at = 8.0, start_again = 9.0;
-  auto [dir, cfg, log] = oneRobot("covor_ros2_restart", kRestartDomain, 185, mission_s, true,
+  auto [dir, cfg, log] = oneRobot(segment_kept ? "covor_ros2_restart" : "covor_ros2_restart_implausible", domain,
+                                  static_cast<unsigned>(domain), mission_s, true,
                                   R"("keyframes": {"min_distance": 1.0})", "");
+  const std::string segment_file = (dir / "agent_1" / "odometry_segment.json").string();
   const double epoch = cfg.epoch_unix;
 
-  OdometryPublisher vio(kRestartDomain);
+  OdometryPublisher vio(domain);
   ASSERT_TRUE(vio.ok());
   const Sim3d S_B_C = vo::opticalInRep103Body();
   const Sim3d S_O_G = bodyStartInO() * (cameraInG(0) * S_B_C.inverse()).inverse();
@@ -1217,6 +1223,21 @@ TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
       node->wait();
       node.reset();
       first_run_keyframes = vo::readTum((dir / "agent_1" / "agent_1.tum").string()).size();
+      std::string why;
+      const auto kept = agent::readSegment(segment_file, epoch, why);
+      ASSERT_TRUE(kept) << "the first run kept its segment: " << why;
+      if (!segment_kept) {
+        // As libFuzzer's find: a scale of 0 that puts every VO pose at the
+        // origin, here where the last keyframe was (in L, in the VO's units),
+        // so that the first pose after the restart is where the camera can
+        // have got to, and only plausibleSegment stops a segment that would
+        // stand still.
+        const double t_last = vo::readTum((dir / "agent_1" / "agent_1.tum").string()).back().t;
+        const Eigen::Vector3d p_L_last = kept->S_L_O * (scale * (S_O_G * cameraInG(t_last)).translation());
+        const vo::SegmentState bad{kept->frame_id, kept->child_frame_id,
+                                   Sim3d(kept->S_L_O.quat(), p_L_last, -1000.0)};
+        std::ofstream(segment_file) << agent::segmentJson(bad, epoch);
+      }
     }
     if (!node && t >= start_again) {
       node = std::make_unique<agent::AgentNode>(cfg, log);
@@ -1236,7 +1257,21 @@ TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
   std::printf("journal: %s\nodometry: %s\n", st.at("journal").dump().c_str(), o.dump().c_str());
   EXPECT_GE(st.at("journal").at("restored").get<std::size_t>(), first_run_keyframes);
   EXPECT_EQ(o.at("relinks").get<int>(), 0) << "a resume is not the VO's restart";
-  EXPECT_EQ(o.at("resume"), "continued") << "the VO went on in its frame";
+  if (segment_kept) {
+    EXPECT_EQ(o.at("resume"), "continued") << "the VO went on in its frame";
+  } else {
+    EXPECT_EQ(o.at("resume"), "re-linked") << "a kept segment of no plausible scale is not continued";
+    log->flush();
+    std::ifstream lf(dir / "agent.log");
+    const std::string text((std::istreambuf_iterator<char>(lf)), std::istreambuf_iterator<char>());
+    EXPECT_NE(text.find("its segment unreadable: S_L_O: not a plausible pose"), std::string::npos) << text;
+    EXPECT_NE(text.find("re-linked to keyframe"), std::string::npos) << text;
+    // The re-linked segment is kept in its place, a plausible one.
+    std::string why;
+    const auto now_kept = agent::readSegment(segment_file, epoch, why);
+    ASSERT_TRUE(now_kept) << why;
+    EXPECT_TRUE(vo::plausibleSegment(*now_kept));
+  }
   EXPECT_LE(o.at("rejected").at("out_of_order").get<int>(), 2) << "poses the journal already holds";
   const auto est = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
   EXPECT_EQ(est.size(), first_run_keyframes + o.at("keyframes").get<std::size_t>())
@@ -1260,6 +1295,11 @@ TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) {
   EXPECT_LT(ate, 0.5);
   EXPECT_LT(ate_after, 0.5);
 }
+}  // namespace
+
+TEST(AgentNode, ARestartResumesTheOdometryTopicAfterTheJournal) { restartWhileTheVioGoesOn(185, true); }
+
+TEST(AgentNode, ARestartReLinksWhenTheKeptSegmentIsNoPlausiblePose) { restartWhileTheVioGoesOn(196, false); }
 
 // A metric VIO whose heading drifts: the agent publishes the transform from
 // the VIO's frame into G on /tf (map -> odom), so that the VIO's own pose
