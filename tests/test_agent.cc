@@ -6,10 +6,12 @@
 #include <fstream>
 
 #include <dds/ddsi/ddsi_serdata.h>
+#include <dlfcn.h>
 #include <spdlog/logger.h>
 #include <spdlog/sinks/null_sink.h>
 
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -32,6 +34,40 @@
 #include "covor/net/messages.h"
 
 using namespace covor;
+
+// A robot that cannot hear another's keyframes: this test binary interposes
+// Cyclone's dds_write (the executable's definition wins over libddsc's, for
+// the covor libraries linked into it). While g_unheard_agent is set, the
+// writes of that agent's keyframes from g_unheard_from on, first sends and
+// repairs alike, are taken and dropped: the writer is told they went, and its
+// statuses, which announce them, still go. The peer asks for them again and
+// again, and no answer reaches it: the one-way link of docs/architecture.md.
+namespace {
+std::atomic<int> g_unheard_agent{0};
+std::atomic<std::uint32_t> g_unheard_from{0};
+std::atomic<unsigned> g_unheard_dropped{0};
+}  // namespace
+
+extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
+  using Write = dds_return_t (*)(dds_entity_t, const void*);
+  static const Write real = [] {
+    Write f = nullptr;
+    void* sym = dlsym(RTLD_NEXT, "dds_write");
+    std::memcpy(&f, &sym, sizeof f);  // POSIX: a function's address from dlsym
+    return f;
+  }();
+  if (const int agent = g_unheard_agent.load(); agent != 0 && data) {
+    char name[128] = {0};
+    if (dds_get_name(dds_get_topic(writer), name, sizeof name) > 0 && std::strcmp(name, net::kKeyframeTopic) == 0) {
+      const auto* m = static_cast<const covor_msg_KeyframeMsg*>(data);
+      if (m->agent == agent && m->id >= g_unheard_from.load()) {
+        ++g_unheard_dropped;
+        return DDS_RETCODE_OK;
+      }
+    }
+  }
+  return real ? real(writer, data) : DDS_RETCODE_ERROR;
+}
 
 TEST(Watchdog, StallLimitIsHalfTheUnitsPeriod) {
   using std::chrono::microseconds;
@@ -703,6 +739,80 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
     std::printf("agent %d: %zu keyframes, max difference after the restart %.2e m\n", a + 1, after[a].size(), d);
     EXPECT_LT(d, 1e-6) << "agent " << a + 1;
   }
+}
+
+// A peer that asks for the same keyframes again and again, because it cannot
+// hear them (the dds_write shim at the top), holds nobody: the robot it asks
+// leaves once nothing new has happened for linger_s, not at linger_max_s.
+// Before 0.2.11 each request it served was progress, and the requests of a
+// peer that stays come every 24 s at the longest, within linger_s (30 s).
+// Domain 197.
+TEST(AgentNode, APeerThatCannotHearItsRepairsHoldsNobody) {
+  InProcessSwarm swarm("deaf", 197);
+  swarm.rate = 50;
+  swarm.seed = 5;
+  swarm.extra = "\"linger_max_s\": 100, ";
+  const auto& out = swarm.out;
+  // The first 1500 frames of KITTI-00 (150 s), split between two agents.
+  {
+    std::ifstream gi(InProcessSwarm::root() + "/data/kitti00/00.txt"), ti(InProcessSwarm::root() + "/data/kitti00/times.txt");
+    std::ofstream go(out / "gt.txt"), to(out / "times.txt");
+    std::string line;
+    for (int i = 0; i < 1500 && std::getline(gi, line); ++i) go << line << '\n';
+    for (int i = 0; i < 1500 && std::getline(ti, line); ++i) to << line << '\n';
+  }
+  swarm.gt = (out / "gt.txt").string();
+  swarm.times = (out / "times.txt").string();
+  constexpr std::uint32_t kUnheardFrom = 60;
+  struct Unheard {
+    Unheard() {
+      g_unheard_dropped = 0;
+      g_unheard_from = kUnheardFrom;
+      g_unheard_agent = 1;
+    }
+    ~Unheard() { g_unheard_agent = 0; }
+  } unheard;
+  // Agent 2 waits up to 100 s (as a live robot that goes on and on would):
+  // it is stopped once agent 1 has left.
+  std::vector<std::unique_ptr<agent::AgentNode>> nodes;
+  nodes.push_back(swarm.node(1));
+  nodes.push_back(swarm.node(2, 100.0));
+  for (auto& n : nodes) n->start();
+  nodes[0]->wait();
+  nodes[1]->requestStop();
+  nodes[1]->wait();
+  g_unheard_agent = 0;
+  auto status = [&](int k) {
+    std::ifstream in(out / ("agent_" + std::to_string(k)) / "status.json");
+    return nlohmann::json::parse(in);
+  };
+  const auto s1 = status(1), s2 = status(2);
+  const auto& rp = s1.at("traffic").at("repair");
+  const auto asked = rp.at("samples_in").get<std::uint64_t>();
+  const auto asked_new = s1.at("repair_requests_new").get<std::uint64_t>();
+  const auto kf1 = s1.at("keyframes").at("1").get<std::size_t>();
+  const auto held = vo::readTum((out / "agent_2" / "agent_1.tum").string()).size();
+  std::printf("%u writes of agent 1's keyframes dropped; agent 1 had %zu keyframes, agent 2 holds %zu of them\n",
+              g_unheard_dropped.load(), kf1, held);
+  std::printf("agent 1 was asked for repairs %llu times, %llu of them new\n", static_cast<unsigned long long>(asked),
+              static_cast<unsigned long long>(asked_new));
+  std::printf("mission end: agent 1 %s\n             agent 2 %s\n", s1.at("mission_end").dump().c_str(),
+              s2.at("mission_end").dump().c_str());
+  EXPECT_EQ(held, kUnheardFrom) << "agent 2 heard agent 1's keyframes up to the cut, and none after it";
+  EXPECT_GT(kf1, kUnheardFrom + 20);
+  EXPECT_GT(g_unheard_dropped.load(), kf1 - kUnheardFrom) << "the repairs were sent, and dropped too";
+  // At 3, 9 and 21 s of the gap (3 round trips, at least 3 s, then twice,
+  // four times that); 2 at least, should the round trip not be measured yet.
+  EXPECT_GE(asked, 2u) << "agent 2 asked again and again";
+  EXPECT_GE(asked_new, 1u);
+  EXPECT_LT(asked_new, asked) << "a repeat of the last request is not new";
+  const auto& e1 = s1.at("mission_end");
+  EXPECT_EQ(e1.at("left"), "linger_s") << "agent 2's repeated requests did not hold agent 1";
+  EXPECT_LT(e1.at("waited_s").get<double>(), 70.0);
+  EXPECT_GE(e1.at("idle_s").get<double>(), 30.0);
+  EXPECT_EQ(s2.at("mission_end").at("left"), "stopped");
+  EXPECT_EQ(s2.at("peers").at("1").at("keyframes").get<std::size_t>(), kf1) << "agent 1's statuses went";
+  EXPECT_EQ(s2.at("keyframes").at("1").get<std::size_t>(), kUnheardFrom) << "its keyframes after the cut did not";
 }
 
 }  // namespace
