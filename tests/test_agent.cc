@@ -365,6 +365,18 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
             "/odometry/camera");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"lidar\"}}"),
             "/odometry/source");
+  {  // A KITTI folder is read as the start reads it: a times.txt short of the images.
+    const auto k = std::filesystem::temp_directory_path() / "covor_cfg_kitti";
+    std::filesystem::remove_all(k);
+    std::filesystem::create_directories(k / "image_0");
+    for (const char* f : {"000000.png", "000001.png"}) std::ofstream(k / "image_0" / f) << "x";
+    std::ofstream(k / "calib.txt") << "P0: 7.07e+02 0 6.0e+02 0 0 7.07e+02 1.8e+02 0 0 0 1 0\n";
+    const std::string images = ", \"odometry\": {\"source\": \"images\", \"kitti\": \"" + k.string() + "\"}}";
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + images), "(no error)");
+    std::ofstream(k / "times.txt") << "0\n";
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + images), "/odometry/kitti");
+    std::filesystem::remove_all(k);
+  }
   // A live camera: real time, a device, a calibration with its size and a
   // distortion of 4 or 5 numbers.
   const std::string cam = "\"camera\": {\"device\": \"/dev/video0\"}";

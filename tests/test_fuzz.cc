@@ -149,6 +149,35 @@ TEST(Fuzz, TrajectoryFiles) {
   fuzzCorpus(covor::fuzz::trajectoryFile, seeds, 3000);
 }
 
+TEST(Fuzz, RangeLogs) {
+  const std::vector<Bytes> seeds = {
+      "",
+      "# t,agent,kind,peer,range,sigma[,rx_power_dbm,fp_power_dbm]\n0.100000,1,anchor,7,12.3400,0.1000\n"
+      "0.200000,1,agent,2,30.0000,0.1000,-80.00,-82.50\r\n",
+      "0.1,1,anchor,7,12.34,0.1\n0.05,1,anchor,7,12.34,0.1\n0.3,1,anchor,7,-1,0.1\n0.4,1,radio,7,5,0.1\n",
+      "0.1,1,anchor,7,250,0.1\n0.2,4294967296,anchor,7,5,0.1\n0.3,1,anchor,7,5,0\n",
+  };
+  fuzzCorpus(covor::fuzz::rangeLog, seeds, 3000);
+}
+
+TEST(Fuzz, ImageFolders) {
+  // calib.txt, NUL, times.txt (also read as a TUM rgb.txt), NUL, EuRoC's data.csv.
+  const std::string clip = covor::test::sharedDataDir() + "/kitti_odometry_06_frames000-050_gray";
+  const Bytes p0 = "P0: 7.07e+02 0 6.0e+02 0 0 7.07e+02 1.8e+02 0 0 0 1 0\n";
+  const Bytes p1 = "P1: 7.07e+02 0 6.0e+02 -3.8e+02 0 7.07e+02 1.8e+02 0 0 0 1 0\n";
+  const Bytes nul(1, '\0');
+  std::vector<Bytes> seeds = {
+      "",
+      p0,
+      p0 + p1 + nul + "0\n0.1\n0.2\n",
+      p0 + p1 + nul + "0.0 000000.png\n0.1 000001.png\n" + nul + "#timestamp [ns],filename\n100,a.png\n200,b.png\n",
+      p0 + nul + "# timestamp filename\n1.0 rgb.png\n" + nul + "1403636579763555584,1403636579763555584.png\r\n",
+  };
+  if (std::ifstream(clip + "/calib.txt"))
+    seeds.push_back(readFile(clip + "/calib.txt") + nul + readFile(clip + "/times.txt").substr(0, 60));
+  fuzzCorpus(covor::fuzz::imageFolders, seeds, 1500);
+}
+
 TEST(Fuzz, JournalFiles) {
   // A journal of each kind of record, cut, flipped and spliced by the mutations.
   std::vector<std::uint8_t> j;

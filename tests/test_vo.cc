@@ -6,6 +6,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <filesystem>
+#include <functional>
 #include <fstream>
 
 #include <opencv2/imgcodecs.hpp>
@@ -205,6 +206,72 @@ TEST(VoSources, BadInputsGiveClearErrors) {
   EXPECT_NE(f->error.find("unreadable"), std::string::npos);
   MonoVo vo(1, src->camera());
   EXPECT_NO_THROW(vo.process(*f));
+}
+
+// Every list and calibration of an image folder is checked line by line; an
+// error names the file and line (before, a bad line was skipped or read as
+// far as it went, a times.txt too short was filled in 0.1 s apart, and
+// EuRoC's stamps went through std::stod, whose error says only "stod").
+TEST(VoSources, ImageListsAndCalibrationsAreCheckedLineByLine) {
+  namespace fs = std::filesystem;
+  const fs::path d = fs::temp_directory_path() / "covor_vo_lists";
+  fs::remove_all(d);
+  fs::create_directories(d / "kitti" / "image_0");
+  for (const char* f : {"000000.png", "000001.png"}) std::ofstream(d / "kitti" / "image_0" / f) << "x";
+  const std::string p0 = "7.07e+02 0 6.0e+02 0 0 7.07e+02 1.8e+02 0 0 0 1 0";
+  auto error = [](const std::function<void()>& f) -> std::string {
+    try {
+      f();
+    } catch (const std::runtime_error& e) {
+      return e.what();
+    }
+    return "(no error)";
+  };
+  auto kitti = [&](const std::string& calib, const std::string& times) {
+    std::ofstream(d / "kitti" / "calib.txt") << calib;
+    fs::remove(d / "kitti" / "times.txt");
+    if (!times.empty()) std::ofstream(d / "kitti" / "times.txt") << times;
+    return error([&] { openKitti((d / "kitti").string()); });
+  };
+  auto ends = [](const std::string& e, const std::string& tail) {
+    return e.size() >= tail.size() && e.compare(e.size() - tail.size(), tail.size(), tail) == 0;
+  };
+  EXPECT_EQ(kitti("P0: " + p0 + "\nP1: " + p0 + "\n", "0\n0.1\n"), "(no error)");
+  EXPECT_TRUE(ends(kitti("P0: " + p0 + "\nP1: 7.07e+02 0 6e2 x4 0 7.07e+02 1.8e+02 0 0 0 1 0\n", ""),
+                   "calib.txt:2: not a number: 'x4'"));
+  EXPECT_TRUE(ends(kitti("P0: " + p0 + "\nP1: 0 0 6e2 -3.8e2 0 7.07e+02 1.8e+02 0 0 0 1 0\n", ""),
+                   "calib.txt: P1's focal length must be positive"));
+  EXPECT_TRUE(ends(kitti("P0: " + p0 + "\nP1: 1e-300 0 6e2 -1e300 0 7.07e+02 1.8e+02 0 0 0 1 0\n", ""),
+                   "calib.txt: P1 gives no finite baseline"));
+  EXPECT_TRUE(ends(kitti(p0 + "\n", "0\n"), "times.txt: 1 times for 2 images"));
+  EXPECT_TRUE(ends(kitti(p0 + "\n", "0.2\n0.1\n"), "times.txt:2: times must increase"));
+  EXPECT_TRUE(ends(kitti(p0 + "\n", "0\n0.1 0.2\n"), "times.txt:2: expected one time per line"));
+  EXPECT_EQ(kitti(p0 + "\n", "0\n0.1\n0.2\n"), "(no error)") << "a times.txt of more images";
+  // TUM RGB-D's rgb.txt.
+  fs::create_directories(d / "tum");
+  auto tum = [&](const std::string& list) {
+    std::ofstream(d / "tum" / "rgb.txt") << list;
+    return error([&] { openTum((d / "tum").string(), PinholeCamera{500, 500, 320, 240, 0}); });
+  };
+  EXPECT_EQ(tum("# timestamp filename\n1.0 rgb/1.png\n1.1 rgb/2.png\r\n"), "(no error)");
+  EXPECT_TRUE(ends(tum("# timestamp filename\n1.0 rgb/1.png\n1.1\n"), "rgb.txt:3: expected 'timestamp filename'"));
+  EXPECT_TRUE(ends(tum("1.0 rgb/1.png\nnow rgb/2.png\n"), "rgb.txt:2: not a time: 'now'"));
+  EXPECT_TRUE(ends(tum("1.0 rgb/1.png\n1.0 rgb/2.png\n"), "rgb.txt:2: times must increase"));
+  EXPECT_TRUE(ends(tum("1e999 rgb/1.png\n"), "rgb.txt:1: the time is not a finite number"));
+  EXPECT_TRUE(ends(tum("# only a comment\n"), "rgb.txt: no images listed"));
+  // EuRoC's mav0/cam0/data.csv.
+  fs::create_directories(d / "euroc" / "mav0" / "cam0");
+  auto euroc = [&](const std::string& list) {
+    std::ofstream(d / "euroc" / "mav0" / "cam0" / "data.csv") << list;
+    return error([&] { openEuroc((d / "euroc").string(), PinholeCamera{500, 500, 320, 240, 0}); });
+  };
+  EXPECT_EQ(euroc("#timestamp [ns],filename\n1403636579763555584,1403636579763555584.png\r\n"), "(no error)");
+  EXPECT_TRUE(ends(euroc("#timestamp [ns],filename\n1.4e18,a.png\n"), "data.csv:2: not a time in nanoseconds: '1.4e18'"));
+  EXPECT_TRUE(ends(euroc("1403636579763555584 a.png\n"), "data.csv:1: expected 'timestamp [ns],filename'"));
+  EXPECT_TRUE(ends(euroc("1403636579763555584,\n"), "data.csv:1: no file name"));
+  EXPECT_TRUE(ends(euroc("2,a.png\n1,b.png\n"), "data.csv:2: times must increase"));
+  EXPECT_TRUE(ends(euroc(""), "data.csv: no images listed"));
+  fs::remove_all(d);
 }
 
 TEST(VoKitti06, RealClipAteWithinOnePercent) {

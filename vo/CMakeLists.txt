@@ -1,6 +1,7 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video calib3d features2d)
 add_library(covor_vo
   src/trajectory_io.cc
+  src/text_rows.cc
   src/simulated_vo.cc
   src/external_odometry.cc
   src/frame_source.cc

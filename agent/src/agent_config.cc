@@ -12,6 +12,7 @@
 #include "covor/config/json_config.h"
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
+#include "covor/vo/frame_source.h"
 
 namespace covor::agent {
 
@@ -371,6 +372,13 @@ AgentConfig parseAgentConfig(const std::string& file) {
       c.images_kitti = o.string("kitti");
       requireFile(o, "kitti", c.images_kitti + "/calib.txt");
       c.images_stereo = o.boolean("stereo", false);
+      // Its calibration and lists, as the start reads them (no image is
+      // read): a folder the VO cannot run on is a configuration error.
+      try {
+        vo::openKitti(c.images_kitti, c.images_stereo);
+      } catch (const std::runtime_error& e) {
+        throw ConfigError(o.pathOf("kitti"), e.what());
+      }
     } else if (c.odometry_source == "video") {
       c.video_path = o.string("video");
       requireFile(o, "video", c.video_path);

@@ -1,8 +1,11 @@
-// Fuzz targets: UWB device lines, configuration files, trajectory files.
+// Fuzz targets: UWB device lines, configuration files, trajectory files,
+// image folders' lists and calibrations.
 #include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -11,6 +14,8 @@
 #include "covor/agent/journal.h"
 #include "covor/fusion/swarm_graph.h"
 #include "covor/ranging/line_protocols.h"
+#include "covor/ranging/range_source.h"
+#include "covor/vo/frame_source.h"
 #include "covor/vo/trajectory_io.h"
 #include "fuzz_targets.h"
 
@@ -41,6 +46,50 @@ class TempFile {
  private:
   std::string path_;
 };
+
+/// A temporary directory, removed with what it holds at scope exit.
+class TempDir {
+ public:
+  TempDir() {
+    std::string tmpl = "/tmp/covor-fuzz-dir-XXXXXX";
+    FUZZ_CHECK(mkdtemp(tmpl.data()) != nullptr);
+    path_ = tmpl;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  const std::filesystem::path& path() const { return path_; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+/// Reads every frame of `src`: times finite and increasing, as many frames as
+/// `expected` when it is given.
+void checkFrames(vo::FrameSource& src, std::size_t expected) {
+  std::size_t n = 0;
+  double last = -INFINITY;
+  while (auto f = src.next()) {
+    FUZZ_CHECK(f->index == n);
+    FUZZ_CHECK(std::isfinite(f->t) && f->t > last);
+    FUZZ_CHECK(f->gray.empty() == !f->error.empty());
+    last = f->t;
+    ++n;
+  }
+  FUZZ_CHECK(expected == 0 || n == expected);
+}
+
+void checkCamera(const vo::PinholeCamera& c) {
+  FUZZ_CHECK(std::isfinite(c.fx) && c.fx > 0 && std::isfinite(c.fy) && c.fy > 0);
+  FUZZ_CHECK(std::isfinite(c.cx) && std::isfinite(c.cy) && std::isfinite(c.baseline));
+}
+
+/// Only names in the folder itself (the images that a list names are read,
+/// and a name such as /dev/zero would be read for ever).
+bool plainNames(const std::string& list) { return list.find('/') == std::string::npos; }
 
 void checkSamples(const std::vector<ranging::RangeSample>& out, const ranging::DecoderConfig& c) {
   for (const auto& s : out) {
@@ -189,6 +238,78 @@ void journalFile(const std::uint8_t* raw, std::size_t raw_size) {
       if (const auto* r = std::get_if<fusion::AnchorRangeMeasurement>(&e.value)) g.addAnchorRange(*r);
     }
     FUZZ_CHECK(g.pendingConsistent());
+  }
+}
+
+}  // namespace covor::fuzz
+
+namespace covor::fuzz {
+
+void imageFolders(const std::uint8_t* data, std::size_t size) {
+  // The input is up to three parts, split at NUL bytes: a KITTI calib.txt, a
+  // times.txt that is also a TUM rgb.txt, and a EuRoC data.csv.
+  const std::string in(reinterpret_cast<const char*>(data), size);
+  std::vector<std::string> parts(1);
+  for (const char c : in) {
+    if (c == '\0' && parts.size() < 3) parts.emplace_back();
+    else parts.back() += c;
+  }
+  namespace fs = std::filesystem;
+  const TempDir d;
+  const fs::path kitti = d.path() / "kitti";
+  for (const char* side : {"image_0", "image_1"}) {
+    fs::create_directories(kitti / side);
+    for (const char* f : {"000000.png", "000001.png", "000002.png"}) std::ofstream(kitti / side / f) << "x";
+  }
+  std::ofstream(kitti / "calib.txt") << parts[0];
+  if (parts.size() > 1) std::ofstream(kitti / "times.txt") << parts[1];
+  for (const bool stereo : {false, true}) {
+    try {
+      auto src = vo::openKitti(kitti.string(), stereo);
+      checkCamera(src->camera());
+      FUZZ_CHECK(!stereo || src->camera().baseline > 0);
+      checkFrames(*src, 3);
+    } catch (const std::runtime_error&) {
+    }
+  }
+  const vo::PinholeCamera cam{500, 500, 320, 240, 0};
+  if (parts.size() > 1) {
+    std::ofstream(d.path() / "rgb.txt") << parts[1];
+    try {
+      auto src = vo::openTum(d.path().string(), cam);
+      if (plainNames(parts[1])) checkFrames(*src, 0);
+    } catch (const std::runtime_error&) {
+    }
+  }
+  if (parts.size() > 2) {
+    fs::create_directories(d.path() / "mav0" / "cam0");
+    std::ofstream(d.path() / "mav0" / "cam0" / "data.csv") << parts[2];
+    try {
+      auto src = vo::openEuroc(d.path().string(), cam);
+      if (plainNames(parts[2])) checkFrames(*src, 0);
+    } catch (const std::runtime_error&) {
+    }
+  }
+}
+
+}  // namespace covor::fuzz
+
+namespace covor::fuzz {
+
+void rangeLog(const std::uint8_t* data, std::size_t size) {
+  TempFile f(data, size, ".csv");
+  constexpr double kMaxRange = 200.0;
+  ranging::CsvReplaySource src(f.path(), kMaxRange);
+  const auto& st = src.stats().decode;
+  FUZZ_CHECK(st.lines == st.samples + st.garbled + st.impossible + st.backwards);
+  std::vector<ranging::RangeSample> out;
+  FUZZ_CHECK(src.pollUntil(INFINITY, out) == st.samples && out.size() == st.samples);
+  double last = -INFINITY;
+  for (const auto& s : out) {
+    FUZZ_CHECK(std::isfinite(s.t) && s.t >= last);
+    FUZZ_CHECK(std::isfinite(s.range) && s.range > 0 && s.range <= kMaxRange);
+    FUZZ_CHECK(std::isfinite(s.sigma) && s.sigma > 0);
+    last = s.t;
   }
 }
 

@@ -30,6 +30,12 @@ void agentConfig(const std::uint8_t* data, std::size_t size);
 void trajectoryFile(const std::uint8_t* data, std::size_t size);
 /// Bytes -> the measurement journal's decoder, its file writer and a graph.
 void journalFile(const std::uint8_t* data, std::size_t size);
+/// Bytes -> a range log (CSV) -> ranging::CsvReplaySource: every row taken
+/// or counted, the samples in order and plausible.
+void rangeLog(const std::uint8_t* data, std::size_t size);
+/// Bytes -> an image folder's calib.txt, times.txt, TUM rgb.txt and EuRoC
+/// data.csv -> vo::openKitti, openTum, openEuroc and their frames.
+void imageFolders(const std::uint8_t* data, std::size_t size);
 /// Bytes -> ROS 2 odometry messages of any value -> net::fromRos -> the
 /// keyframing stage of another VO's poses (vo::ExternalOdometry).
 void externalOdometry(const std::uint8_t* data, std::size_t size);

@@ -1,5 +1,7 @@
 #include "covor/vo/frame_source.h"
 
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -9,28 +11,19 @@
 #include <opencv2/videoio.hpp>
 
 #include "covor/vo/undistorter.h"
+#include "text_rows.h"
 
 namespace covor::vo {
 namespace fs = std::filesystem;
 
 PinholeCamera readKittiCalib(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot open calibration");
-  std::string line;
+  // P0 (the left camera), P1 (the right), then any others: 3x4 each.
   std::vector<std::vector<double>> rows;
-  std::size_t n = 0;
-  while (std::getline(f, line)) {
-    ++n;
-    const auto colon = line.find(':');
-    if (colon != std::string::npos) line = line.substr(colon + 1);
-    std::istringstream is(line);
-    std::vector<double> v;
-    double x;
-    while (is >> x) v.push_back(x);
-    if (v.empty()) continue;
-    if (v.size() != 12) throw std::runtime_error(path + ":" + std::to_string(n) + ": expected a 3x4 matrix (12 numbers)");
+  text::forEachRow(path, false, [&](std::size_t n, const std::vector<double>& v) {
+    if (v.size() != 12) throw text::fileError(path, n, "expected a 3x4 matrix (12 numbers)");
     rows.push_back(v);
-  }
+    return true;
+  });
   if (rows.empty()) throw std::runtime_error(path + ": no projection matrix");
   PinholeCamera c;
   c.fx = rows[0][0];
@@ -38,7 +31,12 @@ PinholeCamera readKittiCalib(const std::string& path) {
   c.cx = rows[0][2];
   c.cy = rows[0][6];
   if (!(c.fx > 0 && c.fy > 0)) throw std::runtime_error(path + ": focal length must be positive");
-  if (rows.size() > 1 && rows[1][3] != 0) c.baseline = -rows[1][3] / rows[1][0];
+  if (rows.size() > 1 && rows[1][3] != 0) {
+    // P1 = K [I | -K^-1 (fx b, 0, 0)]: its fourth column is -fx * baseline.
+    if (!(rows[1][0] > 0)) throw std::runtime_error(path + ": P1's focal length must be positive");
+    c.baseline = -rows[1][3] / rows[1][0];
+    if (!std::isfinite(c.baseline)) throw std::runtime_error(path + ": P1 gives no finite baseline");
+  }
   return c;
 }
 
@@ -128,9 +126,11 @@ std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo) {
   std::vector<double> times;
   const fs::path tp = fs::path(dir) / "times.txt";
   if (fs::exists(tp)) {
-    std::ifstream f(tp);
-    double t;
-    while (f >> t) times.push_back(t);
+    times = readTimes(tp.string());
+    if (times.size() < files.size())
+      throw std::runtime_error(tp.string() + ": " + std::to_string(times.size()) + " times for " +
+                               std::to_string(files.size()) + " images");
+    times.resize(files.size());
   }
   std::vector<std::string> right;
   if (stereo) {
@@ -146,21 +146,22 @@ std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo) {
 }
 
 std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera) {
-  std::ifstream f(fs::path(dir) / "rgb.txt");
-  if (!f) throw std::runtime_error(dir + ": no rgb.txt");
+  const std::string list = (fs::path(dir) / "rgb.txt").string();
+  if (!fs::is_regular_file(list)) throw std::runtime_error(dir + ": no rgb.txt");
   std::vector<std::string> files;
   std::vector<double> times;
-  std::string line;
-  while (std::getline(f, line)) {
-    if (line.empty() || line[0] == '#') continue;
+  text::forEachLine(list, [&](std::size_t n, const std::string& line) {
     std::istringstream is(line);
-    double t;
-    std::string p;
-    if (is >> t >> p) {
-      times.push_back(t);
-      files.push_back((fs::path(dir) / p).string());
-    }
-  }
+    std::string stamp, p, more;
+    if (!(is >> stamp >> p) || (is >> more)) throw text::fileError(list, n, "expected 'timestamp filename'");
+    char* end = nullptr;
+    const double t = std::strtod(stamp.c_str(), &end);
+    if (end == stamp.c_str() || *end != '\0') throw text::fileError(list, n, "not a time: '" + stamp + "'");
+    text::appendIncreasing(times, t, list, n);
+    files.push_back((fs::path(dir) / p).string());
+    return true;
+  });
+  if (files.empty()) throw std::runtime_error(list + ": no images listed");
   auto src = std::make_unique<ImageListSource>(files, times, camera);
   const fs::path gt = fs::path(dir) / "groundtruth.txt";
   if (fs::exists(gt)) src->setGroundTruth(readTum(gt.string()));
@@ -169,20 +170,26 @@ std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera
 
 std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCamera& camera) {
   const fs::path cam0 = fs::path(dir) / "mav0" / "cam0";
-  std::ifstream f(cam0 / "data.csv");
-  if (!f) throw std::runtime_error(dir + ": no mav0/cam0/data.csv");
+  const std::string list = (cam0 / "data.csv").string();
+  if (!fs::is_regular_file(list)) throw std::runtime_error(dir + ": no mav0/cam0/data.csv");
   std::vector<std::string> files;
   std::vector<double> times;
-  std::string line;
-  while (std::getline(f, line)) {
-    if (line.empty() || line[0] == '#') continue;
+  text::forEachLine(list, [&](std::size_t n, const std::string& line) {
+    // "timestamp [ns],filename": the stamp a whole number of nanoseconds.
     const auto comma = line.find(',');
-    if (comma == std::string::npos) continue;
-    times.push_back(std::stod(line.substr(0, comma)) * 1e-9);
-    std::string name = line.substr(comma + 1);
-    while (!name.empty() && (name.back() == '\r' || name.back() == ' ')) name.pop_back();
+    if (comma == std::string::npos) throw text::fileError(list, n, "expected 'timestamp [ns],filename'");
+    std::string stamp = line.substr(0, comma), name = line.substr(comma + 1);
+    while (!stamp.empty() && stamp.back() == ' ') stamp.pop_back();
+    while (!name.empty() && (name.front() == ' ')) name.erase(0, 1);
+    while (!name.empty() && (name.back() == ' ')) name.pop_back();
+    if (stamp.empty() || stamp.size() > 19 || stamp.find_first_not_of("0123456789") != std::string::npos)
+      throw text::fileError(list, n, "not a time in nanoseconds: '" + stamp + "'");
+    if (name.empty()) throw text::fileError(list, n, "no file name");
+    text::appendIncreasing(times, 1e-9 * static_cast<double>(std::stoull(stamp)), list, n);
     files.push_back((cam0 / "data" / name).string());
-  }
+    return true;
+  });
+  if (files.empty()) throw std::runtime_error(list + ": no images listed");
   return std::make_unique<ImageListSource>(files, times, camera);
 }
 

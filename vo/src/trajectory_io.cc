@@ -1,5 +1,7 @@
 #include "covor/vo/trajectory_io.h"
 
+#include "text_rows.h"
+
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
@@ -13,37 +15,8 @@
 namespace covor::vo {
 namespace {
 
-std::runtime_error fileError(const std::string& path, std::size_t line, const std::string& what) {
-  return std::runtime_error(path + ":" + std::to_string(line) + ": " + what);
-}
-
-std::vector<double> parseNumbers(const std::string& path, std::size_t lineno, std::string line) {
-  // Strip an optional "label:" prefix (KITTI calib style).
-  const auto colon = line.find(':');
-  if (colon != std::string::npos) line = line.substr(colon + 1);
-  std::vector<double> v;
-  std::istringstream is(line);
-  std::string tok;
-  while (is >> tok) {
-    char* end = nullptr;
-    const double x = std::strtod(tok.c_str(), &end);
-    if (end == tok.c_str() || *end != '\0') throw fileError(path, lineno, "not a number: '" + tok + "'");
-    if (!std::isfinite(x)) throw fileError(path, lineno, "non-finite value");
-    v.push_back(x);
-  }
-  return v;
-}
-
-std::ifstream openOrThrow(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot open");
-  return f;
-}
-
-bool isBlankOrComment(const std::string& line) {
-  const auto p = line.find_first_not_of(" \t\r");
-  return p == std::string::npos || line[p] == '#';
-}
+using text::fileError;
+using text::forEachRow;
 
 fusion::Sim3d fromRt(const Eigen::Matrix3d& R_in, const Eigen::Vector3d& t, const std::string& path,
                      std::size_t lineno) {
@@ -55,33 +28,20 @@ fusion::Sim3d fromRt(const Eigen::Matrix3d& R_in, const Eigen::Vector3d& t, cons
   return fusion::Sim3d(Eigen::Quaterniond(R), t, 0.0);
 }
 
-// Calls row(line number, numbers) for every data line of a text file (blank
-// and '#' lines skipped); stops early when row returns false.
-void forEachRow(const std::string& path, bool commas_are_spaces,
-                const std::function<bool(std::size_t, const std::vector<double>&)>& row) {
-  auto f = openOrThrow(path);
-  std::string line;
-  std::size_t n = 0;
-  while (std::getline(f, line)) {
-    ++n;
-    if (isBlankOrComment(line)) continue;
-    if (commas_are_spaces) std::replace(line.begin(), line.end(), ',', ' ');
-    if (!row(n, parseNumbers(path, n, line))) return;
-  }
-}
-
 }  // namespace
 
-Trajectory readKitti(const std::string& poses_path, const std::string& times_path) {
+std::vector<double> readTimes(const std::string& path) {
   std::vector<double> times;
-  if (!times_path.empty()) {
-    forEachRow(times_path, false, [&](std::size_t n, const std::vector<double>& v) {
-      if (v.size() != 1) throw fileError(times_path, n, "expected one time per line");
-      if (!times.empty() && !(v[0] > times.back())) throw fileError(times_path, n, "times must increase");
-      times.push_back(v[0]);
-      return true;
-    });
-  }
+  forEachRow(path, false, [&](std::size_t n, const std::vector<double>& v) {
+    if (v.size() != 1) throw fileError(path, n, "expected one time per line");
+    text::appendIncreasing(times, v[0], path, n);
+    return true;
+  });
+  return times;
+}
+
+Trajectory readKitti(const std::string& poses_path, const std::string& times_path) {
+  const std::vector<double> times = times_path.empty() ? std::vector<double>() : readTimes(times_path);
   Trajectory out;
   forEachRow(poses_path, false, [&](std::size_t n, const std::vector<double>& v) {
     if (v.size() != 12) throw fileError(poses_path, n, "expected 12 numbers, got " + std::to_string(v.size()));

@@ -38,10 +38,16 @@ class FrameSource {
 
 /// KITTI odometry folder: image_0/*.png, calib.txt, optional times.txt and
 /// poses.txt; with `stereo`, image_1/*.png too (the baseline comes from P1).
+/// times.txt holds a time for each image at least (readTimes: one a line,
+/// increasing); without it, frames are 0.1 s apart. Throws
+/// std::runtime_error naming the file (and line) that is wrong.
 std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo = false);
-/// TUM RGB-D: rgb.txt ("t path" lines), camera from `camera` (TUM publishes none in the folder).
+/// TUM RGB-D: rgb.txt ("t path" lines, times increasing), camera from
+/// `camera` (TUM publishes none in the folder).
 std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera);
-/// EuRoC MAV: mav0/cam0/data.csv and mav0/cam0/data/*.png.
+/// EuRoC MAV: mav0/cam0/data.csv ("ns,filename" lines, times increasing)
+/// and mav0/cam0/data/*.png. A list line that is not of its form throws,
+/// naming the file and line.
 std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCamera& camera);
 /// A video file (frames timed by the file), converted to grey and
 /// undistorted with `calib`; frames not of the calibrated size come out empty

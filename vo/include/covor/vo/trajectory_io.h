@@ -18,6 +18,10 @@ struct StampedPose {
 };
 using Trajectory = std::vector<StampedPose>;
 
+/// Reads a KITTI times.txt: one time per line, each later than the one
+/// before ('#' comments and blank lines skipped).
+std::vector<double> readTimes(const std::string& path);
+
 /// Reads a KITTI pose file. Times are taken from times_path when given
 /// (must have as many lines), else 0.1 s apart.
 Trajectory readKitti(const std::string& poses_path, const std::string& times_path = "");

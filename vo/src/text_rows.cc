@@ -1,0 +1,63 @@
+#include "text_rows.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+namespace covor::vo::text {
+
+std::runtime_error fileError(const std::string& path, std::size_t line, const std::string& what) {
+  return std::runtime_error(path + ":" + std::to_string(line) + ": " + what);
+}
+
+std::vector<double> parseNumbers(const std::string& path, std::size_t lineno, std::string line) {
+  const auto colon = line.find(':');
+  if (colon != std::string::npos) line = line.substr(colon + 1);
+  std::vector<double> v;
+  std::istringstream is(line);
+  std::string tok;
+  while (is >> tok) {
+    char* end = nullptr;
+    const double x = std::strtod(tok.c_str(), &end);
+    if (end == tok.c_str() || *end != '\0') throw fileError(path, lineno, "not a number: '" + tok + "'");
+    if (!std::isfinite(x)) throw fileError(path, lineno, "non-finite value");
+    v.push_back(x);
+  }
+  return v;
+}
+
+bool isBlankOrComment(const std::string& line) {
+  const auto p = line.find_first_not_of(" \t\r");
+  return p == std::string::npos || line[p] == '#';
+}
+
+void forEachLine(const std::string& path, const std::function<bool(std::size_t, const std::string&)>& line) {
+  std::ifstream f(path);
+  if (!f) throw std::runtime_error(path + ": cannot open");
+  std::string text;
+  std::size_t n = 0;
+  while (std::getline(f, text)) {
+    ++n;
+    if (isBlankOrComment(text)) continue;
+    if (!text.empty() && text.back() == '\r') text.pop_back();
+    if (!line(n, text)) return;
+  }
+}
+
+void forEachRow(const std::string& path, bool commas_are_spaces,
+                const std::function<bool(std::size_t, const std::vector<double>&)>& row) {
+  forEachLine(path, [&](std::size_t n, std::string text) {
+    if (commas_are_spaces) std::replace(text.begin(), text.end(), ',', ' ');
+    return row(n, parseNumbers(path, n, text));
+  });
+}
+
+void appendIncreasing(std::vector<double>& times, double t, const std::string& path, std::size_t lineno) {
+  if (!std::isfinite(t)) throw fileError(path, lineno, "the time is not a finite number");
+  if (!times.empty() && !(t > times.back())) throw fileError(path, lineno, "times must increase");
+  times.push_back(t);
+}
+
+}  // namespace covor::vo::text
