@@ -375,6 +375,17 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
     EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + images), "(no error)");
     std::ofstream(k / "times.txt") << "0\n";
     EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + images), "/odometry/kitti");
+    // So is a trajectory file: a line that is no pose.
+    std::ofstream(k / "vo.tum") << "0 0 0 0 0 0 0 1\n0.1 0 0 x 0 0 0 1\n";
+    const std::string traj = ", \"odometry\": {\"source\": \"trajectory\", \"trajectory\": \"" +
+                             (k / "vo.tum").string() + "\"}}";
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + traj), "/odometry/trajectory");
+    std::ofstream(k / "vo.tum") << "0 0 0 0 0 0 0 1\n0.1 0 0 1 0 0 0 1\n";
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + traj), "(no error)");
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen +
+                        ", \"odometry\": {\"source\": \"trajectory\", \"trajectory\": \"/dev/zero\"}}"),
+              "/odometry/trajectory")
+        << "not a regular file: read whole, it would never end";
     std::filesystem::remove_all(k);
   }
   // A live camera: real time, a device, a calibration with its size and a

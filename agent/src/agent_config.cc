@@ -13,6 +13,7 @@
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
 #include "covor/vo/frame_source.h"
+#include "covor/vo/trajectory_io.h"
 
 namespace covor::agent {
 
@@ -32,6 +33,8 @@ fusion::Sim3d parsePose(const Node& n) {
 
 void requireFile(const Node& n, const std::string& key, const std::string& path) {
   if (!std::filesystem::exists(path)) throw ConfigError(n.pathOf(key), "file not found: " + path);
+  // Each is read whole (a device or a pipe, such as /dev/zero, could be read for ever).
+  if (!std::filesystem::is_regular_file(path)) throw ConfigError(n.pathOf(key), "not a regular file: " + path);
 }
 
 // A real camera's calibration: the raw image's intrinsics, its distortion
@@ -368,6 +371,11 @@ AgentConfig parseAgentConfig(const std::string& file) {
     } else if (c.odometry_source == "trajectory") {
       c.trajectory_path = o.string("trajectory");
       requireFile(o, "trajectory", c.trajectory_path);
+      try {  // as the start reads it
+        vo::readAny(c.trajectory_path);
+      } catch (const std::runtime_error& e) {
+        throw ConfigError(o.pathOf("trajectory"), e.what());
+      }
     } else if (c.odometry_source == "images") {
       c.images_kitti = o.string("kitti");
       requireFile(o, "kitti", c.images_kitti + "/calib.txt");
