@@ -6,7 +6,6 @@
 #include <fstream>
 
 #include <dds/ddsi/ddsi_serdata.h>
-#include <dlfcn.h>
 #include <spdlog/logger.h>
 #include <spdlog/sinks/null_sink.h>
 
@@ -32,6 +31,7 @@
 #include "covor/config/json_config.h"
 #include "covor/fusion/factors.h"
 #include "covor/net/messages.h"
+#include "dds_write_shim.h"
 
 using namespace covor;
 
@@ -49,23 +49,14 @@ std::atomic<unsigned> g_unheard_dropped{0};
 }  // namespace
 
 extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
-  using Write = dds_return_t (*)(dds_entity_t, const void*);
-  static const Write real = [] {
-    Write f = nullptr;
-    void* sym = dlsym(RTLD_NEXT, "dds_write");
-    std::memcpy(&f, &sym, sizeof f);  // POSIX: a function's address from dlsym
-    return f;
-  }();
-  if (const int agent = g_unheard_agent.load(); agent != 0 && data) {
-    char name[128] = {0};
-    if (dds_get_name(dds_get_topic(writer), name, sizeof name) > 0 && std::strcmp(name, net::kKeyframeTopic) == 0) {
-      const auto* m = static_cast<const covor_msg_KeyframeMsg*>(data);
-      if (m->agent == agent && m->id >= g_unheard_from.load()) {
-        ++g_unheard_dropped;
-        return DDS_RETCODE_OK;
-      }
+  if (const int agent = g_unheard_agent.load(); agent != 0 && data && test::writerTopicIs(writer, net::kKeyframeTopic)) {
+    const auto* m = static_cast<const covor_msg_KeyframeMsg*>(data);
+    if (m->agent == agent && m->id >= g_unheard_from.load()) {
+      ++g_unheard_dropped;
+      return DDS_RETCODE_OK;
     }
   }
+  const auto real = test::realDdsWrite();
   return real ? real(writer, data) : DDS_RETCODE_ERROR;
 }
 
@@ -316,6 +307,16 @@ struct InProcessSwarm {
     auto c = agent::parseAgentConfig(writeConfig(name + std::to_string(k), text));
     c.epoch_unix = epoch;
     return c;
+  }
+  /// The first `n` frames of KITTI-00 as the scenario (0.1 s each).
+  void firstFrames(int n) {
+    std::ifstream gi(root() + "/data/kitti00/00.txt"), ti(root() + "/data/kitti00/times.txt");
+    std::ofstream go(out / "gt.txt"), to(out / "times.txt");
+    std::string line;
+    for (int i = 0; i < n && std::getline(gi, line); ++i) go << line << '\n';
+    for (int i = 0; i < n && std::getline(ti, line); ++i) to << line << '\n';
+    gt = (out / "gt.txt").string();
+    times = (out / "times.txt").string();
   }
   /// Agent k's daemon with a quiet logger (no sinks).
   std::unique_ptr<agent::AgentNode> node(int k, std::optional<double> linger = std::nullopt) const {
@@ -693,16 +694,7 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   swarm.rate = 50;
   swarm.seed = 4;
   const auto& out = swarm.out;
-  // The first 1500 frames of KITTI-00 (150 s), split between two agents.
-  {
-    std::ifstream gi(InProcessSwarm::root() + "/data/kitti00/00.txt"), ti(InProcessSwarm::root() + "/data/kitti00/times.txt");
-    std::ofstream go(out / "gt.txt"), to(out / "times.txt");
-    std::string line;
-    for (int i = 0; i < 1500 && std::getline(gi, line); ++i) go << line << '\n';
-    for (int i = 0; i < 1500 && std::getline(ti, line); ++i) to << line << '\n';
-  }
-  swarm.gt = (out / "gt.txt").string();
-  swarm.times = (out / "times.txt").string();
+  swarm.firstFrames(1500);  // 150 s of KITTI-00, split between two agents
   auto readAll = [&](int k) {
     std::vector<vo::Trajectory> t;
     for (int a = 1; a <= 2; ++a)
@@ -776,16 +768,7 @@ TEST(AgentNode, APeerThatCannotHearItsRepairsHoldsNobody) {
   swarm.seed = 5;
   swarm.extra = "\"linger_max_s\": 100, ";
   const auto& out = swarm.out;
-  // The first 1500 frames of KITTI-00 (150 s), split between two agents.
-  {
-    std::ifstream gi(InProcessSwarm::root() + "/data/kitti00/00.txt"), ti(InProcessSwarm::root() + "/data/kitti00/times.txt");
-    std::ofstream go(out / "gt.txt"), to(out / "times.txt");
-    std::string line;
-    for (int i = 0; i < 1500 && std::getline(gi, line); ++i) go << line << '\n';
-    for (int i = 0; i < 1500 && std::getline(ti, line); ++i) to << line << '\n';
-  }
-  swarm.gt = (out / "gt.txt").string();
-  swarm.times = (out / "times.txt").string();
+  swarm.firstFrames(1500);  // 150 s of KITTI-00, split between two agents
   constexpr std::uint32_t kUnheardFrom = 60;
   struct Unheard {
     Unheard() {

@@ -11,7 +11,6 @@
 #include <spdlog/sinks/ringbuffer_sink.h>
 
 #include <dds/dds.h>
-#include <dlfcn.h>
 
 #include <atomic>
 #include <cstdio>
@@ -27,6 +26,7 @@
 #include "covor/agent/scenario.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/thread_guard.h"
+#include "dds_write_shim.h"
 #include "synthetic_drive.h"
 
 // A write that DDS refuses for a while, then takes again: this test binary
@@ -55,20 +55,11 @@ class RefuseWrites {
 }  // namespace
 
 extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
-  using Write = dds_return_t (*)(dds_entity_t, const void*);
-  static const Write real = [] {
-    Write f = nullptr;
-    void* sym = dlsym(RTLD_NEXT, "dds_write");
-    std::memcpy(&f, &sym, sizeof f);  // POSIX: a function's address from dlsym
-    return f;
-  }();
-  if (const char* refuse = g_refuse_topic.load()) {
-    char name[128] = {0};
-    if (dds_get_name(dds_get_topic(writer), name, sizeof name) > 0 && std::strcmp(name, refuse) == 0) {
-      ++g_refused_writes;
-      return DDS_RETCODE_OUT_OF_RESOURCES;
-    }
+  if (const char* refuse = g_refuse_topic.load(); refuse && covor::test::writerTopicIs(writer, refuse)) {
+    ++g_refused_writes;
+    return DDS_RETCODE_OUT_OF_RESOURCES;
   }
+  const auto real = covor::test::realDdsWrite();
   return real ? real(writer, data) : DDS_RETCODE_ERROR;
 }
 
