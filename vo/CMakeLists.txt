@@ -5,6 +5,7 @@ add_library(covor_vo
   src/simulated_vo.cc
   src/external_odometry.cc
   src/frame_source.cc
+  src/kitti_folder.cc
   src/undistorter.cc
   src/live_camera.cc
   src/mono_vo.cc

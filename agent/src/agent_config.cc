@@ -12,7 +12,7 @@
 #include "covor/config/json_config.h"
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
-#include "covor/vo/frame_source.h"
+#include "covor/vo/kitti_folder.h"
 #include "covor/vo/trajectory_io.h"
 
 namespace covor::agent {
@@ -383,7 +383,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
       // Its calibration and lists, as the start reads them (no image is
       // read): a folder the VO cannot run on is a configuration error.
       try {
-        vo::openKitti(c.images_kitti, c.images_stereo);
+        vo::readKittiFolder(c.images_kitti, c.images_stereo);
       } catch (const std::runtime_error& e) {
         throw ConfigError(o.pathOf("kitti"), e.what());
       }

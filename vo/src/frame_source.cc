@@ -10,35 +10,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "covor/vo/kitti_folder.h"
 #include "covor/vo/undistorter.h"
 #include "text_rows.h"
 
 namespace covor::vo {
 namespace fs = std::filesystem;
-
-PinholeCamera readKittiCalib(const std::string& path) {
-  // P0 (the left camera), P1 (the right), then any others: 3x4 each.
-  std::vector<std::vector<double>> rows;
-  text::forEachRow(path, false, [&](std::size_t n, const std::vector<double>& v) {
-    if (v.size() != 12) throw text::fileError(path, n, "expected a 3x4 matrix (12 numbers)");
-    rows.push_back(v);
-    return true;
-  });
-  if (rows.empty()) throw std::runtime_error(path + ": no projection matrix");
-  PinholeCamera c;
-  c.fx = rows[0][0];
-  c.fy = rows[0][5];
-  c.cx = rows[0][2];
-  c.cy = rows[0][6];
-  if (!(c.fx > 0 && c.fy > 0)) throw std::runtime_error(path + ": focal length must be positive");
-  if (rows.size() > 1 && rows[1][3] != 0) {
-    // P1 = K [I | -K^-1 (fx b, 0, 0)]: its fourth column is -fx * baseline.
-    if (!(rows[1][0] > 0)) throw std::runtime_error(path + ": P1's focal length must be positive");
-    c.baseline = -rows[1][3] / rows[1][0];
-    if (!std::isfinite(c.baseline)) throw std::runtime_error(path + ": P1 gives no finite baseline");
-  }
-  return c;
-}
 
 namespace {
 
@@ -114,34 +91,9 @@ class VideoSource final : public FrameSource {
 }  // namespace
 
 std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo) {
-  if (!fs::is_directory(dir)) throw std::runtime_error(dir + ": not a directory");
-  const fs::path img = fs::path(dir) / "image_0";
-  if (!fs::is_directory(img)) throw std::runtime_error(dir + ": no image_0/ folder");
-  const PinholeCamera cam = readKittiCalib((fs::path(dir) / "calib.txt").string());
-  std::vector<std::string> files;
-  for (const auto& e : fs::directory_iterator(img))
-    if (e.path().extension() == ".png") files.push_back(e.path().string());
-  std::sort(files.begin(), files.end());
-  if (files.empty()) throw std::runtime_error(img.string() + ": no .png images");
-  std::vector<double> times;
-  const fs::path tp = fs::path(dir) / "times.txt";
-  if (fs::exists(tp)) {
-    times = readTimes(tp.string());
-    if (times.size() < files.size())
-      throw std::runtime_error(tp.string() + ": " + std::to_string(times.size()) + " times for " +
-                               std::to_string(files.size()) + " images");
-    times.resize(files.size());
-  }
-  std::vector<std::string> right;
-  if (stereo) {
-    const fs::path img1 = fs::path(dir) / "image_1";
-    if (!fs::is_directory(img1)) throw std::runtime_error(dir + ": stereo needs image_1/ (right images)");
-    if (!(cam.baseline > 0)) throw std::runtime_error(dir + "/calib.txt: stereo needs P1 with a baseline");
-    for (const auto& f : files) right.push_back((img1 / fs::path(f).filename()).string());
-  }
-  auto src = std::make_unique<ImageListSource>(files, times, cam, right);
-  const fs::path pp = fs::path(dir) / "poses.txt";
-  if (fs::exists(pp)) src->setGroundTruth(readKitti(pp.string(), fs::exists(tp) ? tp.string() : ""));
+  KittiFolder k = readKittiFolder(dir, stereo);
+  auto src = std::make_unique<ImageListSource>(std::move(k.left), std::move(k.times), k.camera, std::move(k.right));
+  if (!k.poses_path.empty()) src->setGroundTruth(readKitti(k.poses_path, k.times_path));
   return src;
 }
 
