@@ -1,6 +1,7 @@
 // covor-replay: the offline 4-agent reproduction (and any KITTI/TUM ground truth).
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <sys/resource.h>
 
 #include <cmath>
 #include <cstdio>
@@ -193,9 +194,16 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "\r%-16s %5.1f%%%s", agent::modeName(m), 100.0 * f, f >= 1.0 ? "\n" : "");
       };
     const agent::ReplayResult r = agent::runReplay(s, rc, progress);
-    const auto report = agent::toJson(r, sc.seed, sc);
+    auto report = agent::toJson(r, sc.seed, sc);
+    // The run's peak resident memory (Linux: ru_maxrss in KiB), the issue's
+    // memory target, so that a change that grows it shows in every report.
+    rusage ru{};
+    if (getrusage(RUSAGE_SELF, &ru) == 0) report["peak_rss_mb"] = static_cast<double>(ru.ru_maxrss) / 1024.0;
     agent::writeOutputs(out, r, report);
     std::cout << agent::formatTable(r);
+    if (report.contains("peak_rss_mb"))
+      std::printf("peak resident memory %.1f MB\n", report["peak_rss_mb"].get<double>());
+    std::fflush(stdout);
     std::cout << "outputs in " << out << "/ (report.json, <mode>/agent_<k>.tum)\n";
     if (plot) {
       const std::string script = std::string(COVOR_SOURCE_DIR) + "/scripts/plot_replay.py";
