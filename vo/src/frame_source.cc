@@ -1,9 +1,7 @@
 #include "covor/vo/frame_source.h"
 
-#include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 #include <stdexcept>
 

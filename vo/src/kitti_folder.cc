@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "covor/vo/trajectory_io.h"
 #include "text_rows.h"
 
 namespace covor::vo {

@@ -7,9 +7,7 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
-#include <functional>
 #include <iomanip>
-#include <sstream>
 #include <stdexcept>
 
 namespace covor::vo {

@@ -7,7 +7,6 @@
 #include <vector>
 
 #include "covor/vo/camera.h"
-#include "covor/vo/trajectory_io.h"
 
 namespace covor::vo {
 
