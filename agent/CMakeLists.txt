@@ -12,7 +12,8 @@ add_library(covor_agent
   src/ceres_log.cc
   src/dds_log.cc
   src/watchdog.cc
-  src/device_probe.cc)
+  src/device_probe.cc
+  src/input_check.cc)
 add_library(covor::agent ALIAS covor_agent)
 target_include_directories(covor_agent PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(covor_agent PUBLIC covor::fusion covor::vo covor::ranging covor::config covor::net

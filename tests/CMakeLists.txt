@@ -69,6 +69,9 @@ target_link_libraries(test_ceres_log PRIVATE covor::agent)
 covor_test(test_agent test_agent.cc)
 target_link_libraries(test_agent PRIVATE covor::agent)
 
+covor_test(test_input_check test_input_check.cc)
+target_link_libraries(test_input_check PRIVATE covor::agent)
+
 covor_test(test_stages test_stages.cc)
 target_link_libraries(test_stages PRIVATE covor::agent)
 

@@ -47,6 +47,15 @@ expect 2 "--rate 10: a live camera runs in real time; the rate must be 1" --conf
 expect 0 "odometry: ros2 /vio/odometry (nav_msgs/msg/Odometry, domain 0)" --config "$root/config/rover_vio.json" --check
 expect 2 "--rate 10: a live odometry topic runs in real time; the rate must be 1" --config "$root/config/rover_vio.json" --check --rate 10
 expect 0 "swarm: simulated scenario, 4 agents" --config "$out/ok.json" --check
+# --check reads the recorded inputs as a start would, and says what they hold;
+# a scenario whose files a start cannot split is a configuration error.
+expect 0 "scenario: ground truth .*/00.txt: 4541 poses over 454.0 s, split among 4 agents" --config "$out/ok.json" --check
+head -n 7 "$root/data/kitti00/00.txt" > "$out/short_gt.txt"
+sed "s|$root/data/kitti00/00.txt|$out/short_gt.txt|" "$out/ok.json" > "$out/short_gt.json"
+expect 2 "short_gt.json:/scenario/agents: 4 agents need 2 poses each, and .*short_gt.txt has 7" --config "$out/short_gt.json" --check
+expect 2 "short_gt.json:/scenario/agents: 4 agents need 2 poses each" --config "$out/short_gt.json"
+sed "s|\"agents\": 4|\"agents\": 4, \"vo_trajectory\": \"$out/short_gt.txt\"|" "$out/ok.json" > "$out/short_vo.json"
+expect 2 "short_vo.json:/scenario/vo_trajectory: 7 poses, and the ground truth has 4541" --config "$out/short_vo.json" --check
 expect 2 "--rate wants a positive number" --config "$out/ok.json" --check --rate -3
 # The swarm set-up fingerprint that --check prints is what the hellos compare:
 # the same for the swarm's other robot and for the defaults written out, another

@@ -334,6 +334,26 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"domain_id\": 300, " + scen + "}"), "/domain_id");
   EXPECT_EQ(errorPath("{\"agent_id\": 9, " + scen + "}"), "/agent_id");  // not in a swarm of 4
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"scenario\": {\"gt\": \"/nope.txt\"}}"), "/scenario/gt");
+  {  // The scenario's files are read with the configuration, as the start reads them.
+    const auto dir = std::filesystem::temp_directory_path();
+    const std::string gt = root + "/data/kitti00/00.txt", bad = (dir / "covor_cfg_bad_gt.txt").string(),
+                      times = (dir / "covor_cfg_times.txt").string();
+    std::ofstream(bad) << "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 x 0\n";
+    std::ofstream(times) << "0\n0.1\n0.2\n";
+    auto scenario = [](const std::string& more) { return "{\"agent_id\": 1, \"scenario\": {" + more + "}}"; };
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + bad + "\"")), "/scenario/gt");
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + gt + "\", \"times\": \"" + times + "\"")), "/scenario/times");
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + gt + "\", \"agents\": 64, \"vo_trajectory\": \"" + gt + "\"")),
+              "(no error)");  // 4541 poses: 70 for each of 64 agents
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + gt + "\", \"vo_trajectory\": \"" + bad + "\"")),
+              "/scenario/vo_trajectory");
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + gt + "\", \"vo_trajectory\": \"/dev/zero\"")),
+              "/scenario/vo_trajectory");
+    std::ofstream(bad) << "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 1 0 1 0 0 0 0 1 0\n1 0 0 2 0 1 0 0 0 0 1 0\n";
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + bad + "\", \"agents\": 2")), "/scenario/agents");  // 3 poses
+    EXPECT_EQ(errorPath(scenario("\"gt\": \"" + gt + "\", \"vo_trajectory\": \"" + bad + "\"")),
+              "/scenario/vo_trajectory");  // 3 poses for 4541
+  }
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": -2, " + scen + "}"), "/rate");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"colour\": 1, " + scen + "}"), "/colour");
   // A configuration fragment for Cyclone: XML, and no comma (Cyclone's list separator).

@@ -317,6 +317,32 @@ AgentConfig parseAgentConfig(const std::string& file) {
     if (static_cast<int>(c.agent_id) > c.scenario.agents)
       throw ConfigError(root.pathOf("agent_id"), "agent " + std::to_string(c.agent_id) + " is not in a swarm of " +
                                                      std::to_string(c.scenario.agents));
+    // The ground truth and the VO poses, as the start reads them (the
+    // scenario is built from them there): files it cannot split among the
+    // agents are a configuration error, not a failed start.
+    std::size_t gt_poses = 0;
+    try {
+      gt_poses = vo::readAny(c.gt_path, c.times_path).size();
+    } catch (const std::runtime_error& e) {
+      const bool times = !c.times_path.empty() && std::string(e.what()).rfind(c.times_path, 0) == 0;
+      throw ConfigError(s.pathOf(times ? "times" : "gt"), e.what());
+    }
+    if (gt_poses < 2 * static_cast<std::size_t>(c.scenario.agents))
+      throw ConfigError(s.pathOf("agents"), std::to_string(c.scenario.agents) + " agents need 2 poses each, and " +
+                                                c.gt_path + " has " + std::to_string(gt_poses));
+    if (!c.scenario.vo_trajectory.empty()) {
+      requireFile(s, "vo_trajectory", c.scenario.vo_trajectory);
+      std::size_t vo_poses = 0;
+      try {
+        vo_poses = vo::readAny(c.scenario.vo_trajectory).size();
+      } catch (const std::runtime_error& e) {
+        throw ConfigError(s.pathOf("vo_trajectory"), e.what());
+      }
+      if (vo_poses != gt_poses)
+        throw ConfigError(s.pathOf("vo_trajectory"), std::to_string(vo_poses) + " poses, and the ground truth has " +
+                                                         std::to_string(gt_poses) +
+                                                         ": one VO pose for each ground-truth pose is needed");
+    }
   } else {
     c.use_scenario = false;
     const Node s = root.child("swarm");

@@ -24,6 +24,7 @@
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/dds_log.h"
 #include "covor/agent/device_probe.h"
+#include "covor/agent/input_check.h"
 #include "covor/agent/journal.h"
 #include "covor/agent/output_files.h"
 #include "covor/agent/scenario.h"
@@ -41,12 +42,14 @@ std::optional<double> positiveNumber(const char* text) {
   return v;
 }
 
-// What a start would meet on this robot's disk (--check): the output
-// directory, another agent holding it, and the journal. 2 when the start
+// What a start would meet on this robot's disk (--check): the recorded
+// inputs, the output directory, another agent holding it, and the journal. 2 when the start
 // would be refused for good, as for a configuration error.
 int preflight(const covor::agent::AgentConfig& cfg) {
   namespace agent = covor::agent;
-  int rc = 0;
+  const agent::InputReport inputs = agent::checkInputs(cfg);
+  std::cout << inputs.text;
+  int rc = inputs.start_fails ? 2 : 0;
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
     std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";
     rc = 2;
@@ -155,6 +158,10 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (!out.empty()) cfg.output_dir = out;
+  // OpenCV prints every video back-end's failed attempt to open a camera
+  // (several lines per retry); the camera thread and --check say what failed
+  // themselves. OPENCV_LOG_LEVEL in the environment still chooses otherwise.
+  if (!std::getenv("OPENCV_LOG_LEVEL")) cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
   if (check) {
     std::cout << "configuration " << config_path << " is valid\n" << covor::agent::describe(cfg);
     // What the hellos compare: every robot of a swarm must print the same.
@@ -196,11 +203,6 @@ int main(int argc, char** argv) {
   auto log = stderrLogger("a" + std::to_string(cfg.agent_id));
   const covor::agent::CeresLogRoute ceres_log(
       std::make_shared<spdlog::logger>(log->name() + ".ceres", log->sinks().begin(), log->sinks().end()));
-
-  // OpenCV prints every video back-end's failed attempt to open a camera
-  // (several lines per retry); the camera thread logs the failure itself.
-  // OPENCV_LOG_LEVEL in the environment still chooses otherwise.
-  if (!std::getenv("OPENCV_LOG_LEVEL")) cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
 
   // Signals are taken synchronously by this thread (no async handlers).
   // SIGHUP (the terminal or ssh session went away) stops in order, as SIGTERM

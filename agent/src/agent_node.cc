@@ -217,28 +217,8 @@ void AgentNode::Impl::setUp() {
     setups = cfg.agents;
     anchors = cfg.anchors;
   }
-  if (cfg.odometry_source == "trajectory") {
-    // A VO trajectory of this agent (poses in its local frame), keyframes by the policy.
-    own_keyframes.clear();
-    const vo::Trajectory traj = vo::readAny(cfg.trajectory_path);
-    vo::KeyframePolicy policy;
-    fusion::KeyframeId id = 0;
-    const fusion::Sim3d T0inv = traj.front().S_W_C.inverse();
-    for (std::size_t i = 0; i < traj.size(); ++i) {
-      if (i > 0 && !vo::isKeyframe(policy, own_keyframes.back().S_G_C_true, own_keyframes.back().t,
-                                   traj[i].S_W_C, traj[i].t))
-        continue;
-      Event e;
-      e.t = traj[i].t - traj.front().t;
-      e.kf.agent = cfg.agent_id;
-      e.kf.id = id++;
-      e.kf.t = e.t;
-      e.kf.S_L_Ck = T0inv * traj[i].S_W_C;
-      e.kf.info_odom = fusion::makeInformation(0.03, 1e-3, 3e-3);
-      e.S_G_C_true = traj[i].S_W_C;  // policy reference only
-      own_keyframes.push_back(e);
-    }
-  }
+  if (cfg.odometry_source == "trajectory")  // a VO trajectory of this agent, keyframes by the policy
+    own_keyframes = trajectoryKeyframes(vo::readAny(cfg.trajectory_path), cfg.agent_id);
   if (cfg.odometry_source == "images") frames = vo::openKitti(cfg.images_kitti, cfg.images_stereo);
   if (cfg.odometry_source == "video") frames = vo::openVideo(cfg.video_path, cfg.calibration);
   if (cfg.odometry_source == "camera")  // opened by the camera thread, and re-opened when it goes away

@@ -215,4 +215,27 @@ std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a) {
   return out;
 }
 
+std::vector<Event> trajectoryKeyframes(const vo::Trajectory& traj, fusion::AgentId agent,
+                                       const vo::KeyframePolicy& policy) {
+  std::vector<Event> out;
+  if (traj.empty()) return out;
+  fusion::KeyframeId id = 0;
+  const fusion::Sim3d T0inv = traj.front().S_W_C.inverse();
+  for (std::size_t i = 0; i < traj.size(); ++i) {
+    if (i > 0 && !vo::isKeyframe(policy, out.back().S_G_C_true, out.back().t + traj.front().t, traj[i].S_W_C,
+                                 traj[i].t))
+      continue;
+    Event e;
+    e.t = traj[i].t - traj.front().t;
+    e.kf.agent = agent;
+    e.kf.id = id++;
+    e.kf.t = e.t;
+    e.kf.S_L_Ck = T0inv * traj[i].S_W_C;
+    e.kf.info_odom = fusion::makeInformation(0.03, 1e-3, 3e-3);
+    e.S_G_C_true = traj[i].S_W_C;  // the policy's reference only
+    out.push_back(e);
+  }
+  return out;
+}
+
 }  // namespace covor::agent

@@ -94,4 +94,11 @@ fusion::AddResult feedEvent(fusion::SwarmGraph& graph, const Event& e, bool anch
 /// Only the keyframe events of one agent, for the VO model.
 std::vector<Event> agentKeyframes(const Scenario& s, fusion::AgentId a);
 
+/// A VO trajectory of one agent (the odometry source "trajectory") as its
+/// keyframes, chosen by `policy`: the agent's local frame is the first pose,
+/// swarm time starts at its time, the scale is the trajectory's own (unknown
+/// to the fusion). Empty for an empty trajectory.
+std::vector<Event> trajectoryKeyframes(const vo::Trajectory& traj, fusion::AgentId agent,
+                                       const vo::KeyframePolicy& policy = {});
+
 }  // namespace covor::agent

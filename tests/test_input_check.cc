@@ -1,0 +1,190 @@
+// covor-agent --check's account of the recorded inputs (input_check.h): its
+// numbers against what the files hold and what a start takes from them.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <string>
+
+#include <opencv2/core/utils/logger.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "covor/agent/agent_config.h"
+#include "covor/agent/input_check.h"
+#include "covor/agent/scenario.h"
+#include "covor/vo/trajectory_io.h"
+#include "test_data.h"
+
+using namespace covor;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string kitti06() { return test::sharedDataDir() + "/kitti_odometry_06_frames000-050_gray"; }
+
+// A fresh directory of the running test's own.
+fs::path scratch() {
+  const auto d = fs::temp_directory_path() /
+                 ("covor_input_check_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+void write(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
+
+// A configuration of two agents and anchor 0, with `odometry` and `ranging` sections.
+agent::AgentConfig parse(const fs::path& dir, const std::string& odometry, const std::string& ranging) {
+  const fs::path p = dir / "agent.json";
+  write(p, R"({"agent_id": 1, "output_dir": ")" + (dir / "out").string() + R"(",
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}},
+                       {"id": 2, "S_G_L": {"t": [5, 0, 0], "q_xyzw": [0, 0, 0, 1]}}],
+            "anchors": [{"id": 0, "p_G": [1, 2, 3]}]},
+  "odometry": )" + odometry + R"(, "ranging": )" + ranging + "}");
+  return agent::parseAgentConfig(p.string());
+}
+
+bool has(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+
+std::string oneDecimal(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f", v);
+  return b;
+}
+
+}  // namespace
+
+TEST(AgentInputs, TheScenarioIsCountedAsTheAgentTakesIt) {
+  const std::string data = test::sourceDir() + "/data/kitti00";
+  const fs::path dir = scratch();
+  write(dir / "agent.json", R"({"agent_id": 3, "output_dir": ")" + (dir / "out").string() + R"(",
+    "scenario": {"gt": ")" + data + R"(/00.txt", "times": ")" + data + R"(/times.txt", "agents": 4, "seed": 5}})");
+  const auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  const auto r = agent::checkInputs(cfg);
+  std::cout << "seed 5\n" << r.text;
+  EXPECT_FALSE(r.start_fails);
+  // KITTI-00: 4541 poses over 470.6 s (times.txt).
+  EXPECT_TRUE(has(r.text, "4541 poses over 470.6 s, split among 4 agents")) << r.text;
+  const auto sc = agent::buildScenario(vo::readAny(cfg.gt_path, cfg.times_path), cfg.scenario);
+  std::size_t kfs = 0, inter = 0, anchor = 0;
+  for (const auto& e : sc.events) {
+    kfs += e.kind == agent::Event::Kind::kKeyframe && e.kf.agent == 3;
+    inter += e.kind == agent::Event::Kind::kInterRange && e.range.agent == 3;
+    anchor += e.kind == agent::Event::Kind::kAnchorRange && e.range.agent == 3;
+  }
+  ASSERT_GT(kfs, 100u);
+  EXPECT_TRUE(has(r.text, "agent 3: " + std::to_string(kfs) + " keyframes (simulated VO), " + std::to_string(inter) +
+                              " ranges to peers, " + std::to_string(anchor) + " to anchors"))
+      << r.text;
+}
+
+TEST(AgentInputs, ATrajectoryIsKeyframedWhateverItsFirstTime) {
+  // KITTI-06 frames 0-50 (times from 0) and the same poses as a TUM file
+  // stamped in Unix time: the same keyframes, at the same swarm times.
+  const fs::path dir = scratch();
+  const vo::Trajectory kitti = vo::readAny(kitti06() + "/poses.txt", kitti06() + "/times.txt");
+  vo::Trajectory unix_time = kitti;
+  for (auto& p : unix_time) p.t += 1.7e9;
+  vo::writeTum((dir / "vo.tum").string(), unix_time);
+  const auto a = agent::trajectoryKeyframes(kitti, 1);
+  const auto b = agent::trajectoryKeyframes(vo::readAny((dir / "vo.tum").string()), 1);
+  ASSERT_EQ(a.size(), b.size());
+  // KITTI-06 drives about 1 m per frame: a keyframe every 2.5 m of the policy.
+  EXPECT_GT(a.size(), 12u);
+  EXPECT_LT(a.size(), 30u);
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].kf.id, i);
+    EXPECT_NEAR(a[i].t, b[i].t, 1e-5);
+    EXPECT_LT((a[i].kf.S_L_Ck.translation() - b[i].kf.S_L_Ck.translation()).norm(), 1e-5);
+  }
+  const auto r = agent::checkInputs(
+      parse(dir, R"({"source": "trajectory", "trajectory": ")" + (dir / "vo.tum").string() + "\"}", R"({"source": "none"})"));
+  EXPECT_FALSE(r.start_fails);
+  EXPECT_TRUE(has(r.text, "51 poses over " + oneDecimal(kitti.back().t - kitti.front().t) + " s, " + std::to_string(a.size()) +
+                              " keyframes"))
+      << r.text;
+}
+
+TEST(AgentInputs, AnImageFolderIsCountedAndItsFirstImageDecoded) {
+  const fs::path dir = scratch();
+  const std::string odo = R"({"source": "images", "kitti": ")" + kitti06() + "\"}";
+  const auto r = agent::checkInputs(parse(dir, odo, R"({"source": "none"})"));
+  EXPECT_FALSE(r.start_fails);
+  // 51 frames, times.txt from 0 to 5.187 s, P0's focal length 707.0912 px, 1226x370 images.
+  EXPECT_TRUE(has(r.text, "51 images over 5.2 s (times.txt), fx 707.1 px, the first 1226x370\n")) << r.text;
+  EXPECT_FALSE(has(r.text, "principal point")) << r.text;
+
+  // A copy whose first image is not a PNG, and whose calibration is another camera's.
+  const fs::path copy = dir / "kitti";
+  fs::create_directories(copy / "image_0");
+  for (const auto& e : fs::directory_iterator(kitti06() + "/image_0")) fs::copy(e.path(), copy / "image_0");
+  fs::copy(kitti06() + "/times.txt", copy);
+  write(copy / "calib.txt", "P0: 700 0 2000 0 0 700 185 0 0 0 1 0\n");
+  write(copy / "image_0" / "000000.png", "not an image");
+  const auto bad = agent::checkInputs(parse(dir, R"({"source": "images", "kitti": ")" + copy.string() + "\"}",
+                                            R"({"source": "none"})"));
+  EXPECT_FALSE(bad.start_fails);  // the VO counts the frame and goes on
+  EXPECT_TRUE(has(bad.text, "000000.png does not decode: a start counts each such frame and goes on")) << bad.text;
+  write(copy / "image_0" / "000000.png", "");
+  fs::copy(kitti06() + "/image_0/000001.png", copy / "image_0" / "000000.png", fs::copy_options::overwrite_existing);
+  const auto off = agent::checkInputs(parse(dir, R"({"source": "images", "kitti": ")" + copy.string() + "\"}",
+                                            R"({"source": "none"})"));
+  EXPECT_TRUE(has(off.text, "the principal point (2000.0, 185.0) is outside the 1226x370 image")) << off.text;
+}
+
+TEST(AgentInputs, AVideoIsMeasuredAgainstItsCalibration) {
+  const fs::path dir = scratch();
+  const fs::path video = dir / "clip.avi";
+  {
+    cv::VideoWriter w(video.string(), cv::CAP_FFMPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0,
+                      cv::Size(64, 48), false);
+    ASSERT_TRUE(w.isOpened());
+    for (int i = 0; i < 20; ++i) w.write(cv::Mat(48, 64, CV_8UC1, cv::Scalar(10 * i)));
+  }
+  auto config = [&](const fs::path& v, int w, int h) {
+    return parse(dir,
+                 R"({"source": "video", "video": ")" + v.string() +
+                     R"(", "calibration": {"fx": 50, "fy": 50, "cx": 32, "cy": 24, "width": )" + std::to_string(w) +
+                     R"(, "height": )" + std::to_string(h) + "}}",
+                 R"({"source": "none"})");
+  };
+  const auto ok = agent::checkInputs(config(video, 64, 48));
+  EXPECT_FALSE(ok.start_fails);
+  EXPECT_TRUE(has(ok.text, "clip.avi: 20 frames at 10 a second (2.0 s), 64x48, calibrated for 64x48\n")) << ok.text;
+  EXPECT_FALSE(has(ok.text, "not the calibrated size")) << ok.text;
+  const auto other = agent::checkInputs(config(video, 80, 60));
+  EXPECT_FALSE(other.start_fails);
+  EXPECT_TRUE(has(other.text, "frame 0: 64x48, not the calibrated size: a start counts each such frame")) << other.text;
+  write(dir / "text.avi", "not a video");
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);  // each back-end's failure to open it
+  const auto none = agent::checkInputs(config(dir / "text.avi", 64, 48));
+  EXPECT_TRUE(none.start_fails);
+  EXPECT_TRUE(has(none.text, "text.avi: cannot open video")) << none.text;
+}
+
+TEST(AgentInputs, ARangeLogSaysWhatAStartWouldRejectAndWhatTheFusionWould) {
+  const fs::path dir = scratch();
+  write(dir / "ranges.csv",
+        "# t,agent,kind,peer,range,sigma\n"
+        "0.5,1,agent,2,10.0,0.1\n"   // taken
+        "0.7,1,anchor,0,5.0,0.1\n"   // taken
+        "0.6,1,anchor,0,5.0,0.1\n"   // back in time
+        "a row of nothing\n"          // not a row
+        "1.0,2,agent,1,4.0,0.1\n"    // agent 2's, taken
+        "1.1,3,agent,7,4.0,0.1\n"    // agents the swarm does not have
+        "1.2,1,anchor,9,4.0,0.1\n"   // an anchor it does not have
+        "2.0,1,anchor,0,-1,0.1\n");  // impossible
+  const auto r = agent::checkInputs(
+      parse(dir, R"({"source": "trajectory", "trajectory": ")" + kitti06() + R"(/poses.txt"})", R"({"source": "csv", "csv": ")" + (dir / "ranges.csv").string() + "\"}"));
+  EXPECT_FALSE(r.start_fails);
+  EXPECT_TRUE(has(r.text, "ranges.csv: 8 rows, 5 ranges over 0.7 s (3 to peers, 2 to anchors)\n")) << r.text;
+  EXPECT_TRUE(has(r.text, "a start rejects 3 rows: 1 not a row of the log, 1 no possible range, 1 back in time"))
+      << r.text;
+  EXPECT_TRUE(has(r.text, "rows measured by agent 2, not this one")) << r.text;
+  EXPECT_TRUE(has(r.text, "agent 3 not in the swarm")) << r.text;
+  EXPECT_TRUE(has(r.text, "peer 7 not in the swarm")) << r.text;
+  EXPECT_TRUE(has(r.text, "anchor 9 not in the swarm")) << r.text;
+}
