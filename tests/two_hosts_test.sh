@@ -16,7 +16,13 @@
 # sixth puts a bridge between the hosts that holds every frame for a random
 # 20-200 ms (tests/jitter_bridge.py, netem in user space): most datagrams
 # arrive out of order, the round trips vary by a factor of five, and 5 % of
-# the frames are lost.
+# the frames are lost. A seventh makes the radio one-way in the middle of the
+# mission: from then on nothing of host 2's reaches host 1 (a token bucket too
+# small for any frame on host 2's side; the neighbours' addresses are fixed, so
+# that no ARP is needed), while host 1's still reaches host 2. Robot 2 hears
+# everything and must end with the offline replay's estimate; robot 1 must see
+# robot 2 go out of reach and never come back; and neither may be held beyond
+# linger_s by a peer it cannot complete.
 # Each run has hosts of its own, so the six run at the same time; a run's
 # verdict is its exit status, and every run's output is printed in order.
 # COVOR_TWO_HOSTS_RUNS="narrow jitter" runs only those.
@@ -45,13 +51,14 @@ gt="$root/data/kitti00/00.txt"; times="$root/data/kitti00/times.txt"
 radio_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "radio0" {print $10}'; }
 lo_tx() { ip netns exec "$1" cat /proc/net/dev | sed 's/:/ /' | awk '$1 == "lo" {print $10}'; }
 
-run() {  # in the run's subshell, with its hosts in h1 and h2; $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s, $8 = the radio's least delay each way, ms]
-  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" radio="${7:-0}" delay="${8:-0}" epoch pids=() k h rc=0
+run() {  # in the run's subshell, with its hosts in h1 and h2; $1 = name, $2 = agent 1's dds_network, $3 = agent 2's, [$4 = rate, $5 = outage "START_S LENGTH_S", $6 = tc qdisc, $7 = radio_kbit_s, $8 = the radio's least delay each way, ms, $9 = one-way from START_S]
+  local name="$1" dir="$out/$1" rate="${4:-40}" outage="${5:-}" qdisc="${6:-}" radio="${7:-0}" delay="${8:-0}" oneway="${9:-}" epoch pids=() k h rc=0
   mkdir -p "$dir"
   for k in 1 2; do
     local net="$2"; [ "$k" = 2 ] && net="$3"
     cat > "$dir/agent_$k.json" <<JSON
-{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": $rate, "linger_s": 30, "radio_kbit_s": $radio,
+{"agent_id": $k, "domain_id": 126, "output_dir": "$dir/agent_$k", "rate": $rate, "linger_s": 30, "linger_max_s": 120,
+ "radio_kbit_s": $radio,
  "dds_network": $net,
  "scenario": {"gt": "$gt", "times": "$times", "agents": 2, "seed": 1}}
 JSON
@@ -78,6 +85,15 @@ JSON
     ip netns exec "$h" "$build/agent/covor-agent" --config "$dir/agent_$k.json" --epoch "$epoch" > "$dir/agent_$k.log" 2>&1 &
     pids+=($!)
   done
+  if [ -n "$oneway" ]; then
+    # Host 2's radio stops sending anything (its token bucket is smaller than
+    # any frame); it still receives. Fixed neighbours: no ARP reply is needed.
+    ip -n "$h1" neigh replace 10.213.47.2 lladdr "$(ip -n "$h2" -br link show radio0 | awk '{print $3}')" dev radio0 nud permanent
+    ip -n "$h2" neigh replace 10.213.47.1 lladdr "$(ip -n "$h1" -br link show radio0 | awk '{print $3}')" dev radio0 nud permanent
+    sleep "$(awk "BEGIN {print $epoch - $(date +%s.%N) + $oneway}")"
+    ip netns exec "$h2" tc qdisc replace dev radio0 root tbf rate 8bit burst 20 limit 1
+    echo "$name: host 2's radio sends nothing from $oneway s on"
+  fi
   if [ -n "$outage" ]; then
     # Host 1's radio goes down: its sends fail at once (Cyclone logs each),
     # and what host 2 sends vanishes.
@@ -99,14 +115,17 @@ JSON
   [ "$rc" -eq 0 ] || { echo "FAIL $name: an agent failed"; tail -20 "$dir"/agent_*.log; exit 1; }
   local radio_bytes=$(( $(radio_tx "$h1") - tx1 + $(radio_tx "$h2") - tx2 ))
   local lo=$(( $(lo_tx "$h1") - lo1 + $(lo_tx "$h2") - lo2 ))
+  [ -z "$oneway" ] || ip netns exec "$h2" tc qdisc del dev radio0 root
+  # (exit 1 with an incomplete replica, as robot 1's is on a one-way radio)
   "$build/agent/covor-swarm-report" --out "$dir" --gt "$gt" --times "$times" --agents 2 --seed 1 > "$dir/report.txt" 2>&1 ||
-    { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
-  /usr/bin/python3 - "$dir" "$name" "$radio_bytes" "$lo" "$outage" "$qdisc" "$drops" "$radio" "$delay" "$rate" <<'PY'
+    [ -n "$oneway" ] || { echo "FAIL $name: the swarm report"; cat "$dir/report.txt"; exit 1; }
+  /usr/bin/python3 - "$dir" "$name" "$radio_bytes" "$lo" "$outage" "$qdisc" "$drops" "$radio" "$delay" "$rate" "$oneway" <<'PY'
 import json, sys
 d, name, radio, lo = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 outage = [float(x) for x in sys.argv[5].split()] if sys.argv[5] else None
 qdisc, drops, budget, delay = sys.argv[6], int(sys.argv[7]), float(sys.argv[8]), float(sys.argv[9])
 rate = float(sys.argv[10])
+oneway = float(sys.argv[11]) if sys.argv[11] else None
 r = json.load(open(d + "/report.json"))
 ok = True
 def check(cond, what):
@@ -114,21 +133,51 @@ def check(cond, what):
     print(("PASS " if cond else "FAIL ") + name + ": " + what)
     ok = ok and cond
 check(r["missing_outputs"] == 0, "every agent wrote every trajectory")
-check(not r["incomplete_outputs"], "every replica holds every keyframe of every agent (%s)" % r["incomplete_outputs"])
-# Both left with the other complete, or (the radios drop frames in some runs)
-# after linger_s, when the other's last status was lost.
-check(len(r["mission_end"]) == 2 and all(e["left"] in ("complete", "linger_s") for e in r["mission_end"]),
-      "both robots left with the other complete or after linger_s (%s)" % ", ".join("%d: %s after %.1f s" % (e["agent"], e["left"], e["waited_s"]) for e in r["mission_end"]))
-check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
-for a in r["agents"]:
-    check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m, the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
-    check(a["offline_max_difference_m"] <= 1e-6, "agent %d: every keyframe where the offline replay has it (%.2e m)"
-          % (a["id"], a["offline_max_difference_m"]))
+status = {k: json.load(open("%s/agent_%d/status.json" % (d, k))) for k in (1, 2)}
+ends = ", ".join("%d: %s after %.1f s" % (e["agent"], e["left"], e["waited_s"]) for e in r["mission_end"])
+if oneway is None:
+    check(not r["incomplete_outputs"], "every replica holds every keyframe of every agent (%s)" % r["incomplete_outputs"])
+    # Both left with the other complete, or (the radios drop frames in some runs)
+    # after linger_s, when the other's last status was lost.
+    check(len(r["mission_end"]) == 2 and all(e["left"] in ("complete", "linger_s") for e in r["mission_end"]),
+          "both robots left with the other complete or after linger_s (%s)" % ends)
+    check(r["replica_max_disagreement_m"] <= 1e-6, "the replicas agree to the file's 1 um (max %.2e m)" % r["replica_max_disagreement_m"])
+    for a in r["agents"]:
+        check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m, the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
+        check(a["offline_max_difference_m"] <= 1e-6, "agent %d: every keyframe where the offline replay has it (%.2e m)"
+              % (a["id"], a["offline_max_difference_m"]))
+else:
+    # Robot 2 heard everything: its replica is complete, and the offline
+    # replay's to the file's 1 um. Robot 1 holds robot 2's keyframes up to
+    # about the cut.
+    a1, a2 = r["agents"]
+    inc = r["incomplete_outputs"]
+    # (the cut at 10 s of the mission's 23.5 s on the wall: about 0.43 of them)
+    check(len(inc) == 1 and inc[0]["replica"] == 1 and inc[0]["agent"] == 2 and
+          0.3 * inc[0]["of"] < inc[0]["keyframes"] < 0.6 * inc[0]["of"],
+          "only robot 1's replica lacks keyframes: it holds %s of robot 2's %s" % (inc[0]["keyframes"], inc[0]["of"]) if len(inc) == 1 else str(inc))
+    check(a2["offline_max_difference_m"] <= 1e-6, "robot 2's own trajectory is the offline replay's (%.2e m)" % a2["offline_max_difference_m"])
+    check(abs(a1["ate_every_replica_m"][1] - a1["ate_offline_m"]) <= 1e-6,
+          "robot 2's replica has robot 1's offline ATE, %.3f m (%.6f m)" % (a1["ate_offline_m"], a1["ate_every_replica_m"][1]))
+    check(status[2]["traffic"]["keyframes"]["samples_in"] == a1["keyframes"],
+          "robot 2 received all %d of robot 1's keyframes, those after the cut never acknowledged (%d)"
+          % (a1["keyframes"], status[2]["traffic"]["keyframes"]["samples_in"]))
+    p1, p2 = status[1]["peers"]["2"], status[2]["peers"]["1"]
+    check(p1["outages"] == 1 and p1["out_of_reach"], "robot 1 saw robot 2 go out of reach and not come back (%d outages, "
+          "silent %.1f s at the end)" % (p1["outages"], p1["silent_s"]))
+    check(p2["outages"] == 0 and not p2["out_of_reach"], "robot 2 heard robot 1 throughout (%d outages)" % p2["outages"])
+    log1 = open(d + "/agent_1.log").read()
+    check("agent 2: nothing heard for" in log1 and "agent 2: heard again after" not in log1,
+          "robot 1 logged robot 2 out of reach, and never back")
+    # Neither is held by the peer it cannot complete: each leaves once
+    # nothing has progressed for linger_s (30 s), not after linger_max_s (120 s).
+    check(len(r["mission_end"]) == 2 and all(e["left"] != "linger_max_s" and e["waited_s"] <= 30 + 10
+                                              for e in r["mission_end"]),
+          "neither robot waited for the other beyond linger_s (%s)" % ends)
 for k in (1, 2):
-    s = json.load(open("%s/agent_%d/status.json" % (d, k)))
-    inn = s["traffic"]["keyframes"]["samples_in"]
+    inn = status[k]["traffic"]["keyframes"]["samples_in"]
     check(inn > 100, "agent %d received %d keyframes from the other host" % (k, inn))
-    c = s["clocks"]["peers"].get(str(3 - k))
+    c = status[k]["clocks"]["peers"].get(str(3 - k))
     check(c is not None and abs(c["offset_ms"]) <= c["uncertainty_ms"] + 0.01,
           "agent %d measured the other's clock: %s" % (k, c and "%+.2f +- %.2f ms" % (c["offset_ms"], c["uncertainty_ms"])))
 if outage:
@@ -191,7 +240,7 @@ sys.exit(0 if ok else 1)
 PY
 }
 
-runs="${COVOR_TWO_HOSTS_RUNS:-unicast multicast outage narrow budget jitter}"
+runs="${COVOR_TWO_HOSTS_RUNS:-unicast multicast outage narrow budget jitter oneway}"
 want() { [[ " $runs " == *" $1 "* ]]; }
 uni1='{"interface": "radio0", "peers": ["10.213.47.2"]}' uni2='{"interface": "radio0", "peers": ["10.213.47.1"]}'
 # 64 kbit/s each way with an 8 kB queue; the mission at rate 10 needs about 48.
@@ -218,6 +267,8 @@ fi
 # The radio down for 15 s of a 24 s mission, from 7 s on (longer than
 # peer_silence_s, 10 s; shorter than the DDS lease, 60 s).
 if want outage; then start outage "a radio outage" run outage "$uni1" "$uni2" 10 "7 15"; fi
+# One-way from 10 s of a 24 s mission on.
+if want oneway; then start oneway "a radio gone one-way" run oneway "$uni1" "$uni2" 10 "" "" 0 0 10; fi
 if want narrow || want budget; then
   probe="covor-tbf-$$"; ip netns add "$probe"; hosts+=("$probe")
   if ip -n "$probe" link add tbf0 type veth peer name tbf1 && ip netns exec "$probe" tc qdisc replace dev tbf0 root $narrow 2>/dev/null; then
