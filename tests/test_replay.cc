@@ -112,7 +112,7 @@ TEST(TrajectoryIo, BadFilesGiveClearErrors) {
   expectError(tmpFile("short.txt", "1 2 3\n"), "neither TUM");
   expectError(tmpFile("nan.txt", "1 0 0 1 0 1 0 2 0 0 1 x\n"), ":1: not a number");
   expectError(tmpFile("rot.txt", "2 0 0 1 0 1 0 2 0 0 1 3\n"), "not a rotation");
-  expectError(tmpFile("tum.txt", "1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n"), ":2: timestamps must increase");
+  expectError(tmpFile("tum.txt", "1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n"), ":2: times must increase");
   expectError(tmpFile("empty.txt", "# nothing\n"), "empty");
   EXPECT_THROW(vo::readKitti(sourceDir() + "/data/kitti00/00.txt", tmpFile("times.txt", "0\n0.1\n")),
                std::runtime_error);

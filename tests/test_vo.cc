@@ -257,7 +257,7 @@ TEST(VoSources, ImageListsAndCalibrationsAreCheckedLineByLine) {
   EXPECT_TRUE(ends(tum("# timestamp filename\n1.0 rgb/1.png\n1.1\n"), "rgb.txt:3: expected 'timestamp filename'"));
   EXPECT_TRUE(ends(tum("1.0 rgb/1.png\nnow rgb/2.png\n"), "rgb.txt:2: not a time: 'now'"));
   EXPECT_TRUE(ends(tum("1.0 rgb/1.png\n1.0 rgb/2.png\n"), "rgb.txt:2: times must increase"));
-  EXPECT_TRUE(ends(tum("1e999 rgb/1.png\n"), "rgb.txt:1: the time is not a finite number"));
+  EXPECT_TRUE(ends(tum("1e999 rgb/1.png\n"), "rgb.txt:1: a time that is not finite: '1e999'"));
   EXPECT_TRUE(ends(tum("# only a comment\n"), "rgb.txt: no images listed"));
   // EuRoC's mav0/cam0/data.csv.
   fs::create_directories(d / "euroc" / "mav0" / "cam0");

@@ -104,10 +104,7 @@ std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera
     std::istringstream is(line);
     std::string stamp, p, more;
     if (!(is >> stamp >> p) || (is >> more)) throw text::fileError(list, n, "expected 'timestamp filename'");
-    char* end = nullptr;
-    const double t = std::strtod(stamp.c_str(), &end);
-    if (end == stamp.c_str() || *end != '\0') throw text::fileError(list, n, "not a time: '" + stamp + "'");
-    text::appendIncreasing(times, t, list, n);
+    text::appendIncreasing(times, text::parseNumber(list, n, stamp, "a time"), list, n);
     files.push_back((fs::path(dir) / p).string());
     return true;
   });

@@ -12,19 +12,21 @@ std::runtime_error fileError(const std::string& path, std::size_t line, const st
   return std::runtime_error(path + ":" + std::to_string(line) + ": " + what);
 }
 
+double parseNumber(const std::string& path, std::size_t lineno, const std::string& token, const char* what) {
+  char* end = nullptr;
+  const double x = std::strtod(token.c_str(), &end);
+  if (end == token.c_str() || *end != '\0') throw fileError(path, lineno, std::string("not ") + what + ": '" + token + "'");
+  if (!std::isfinite(x)) throw fileError(path, lineno, std::string(what) + " that is not finite: '" + token + "'");
+  return x;
+}
+
 std::vector<double> parseNumbers(const std::string& path, std::size_t lineno, std::string line) {
   const auto colon = line.find(':');
   if (colon != std::string::npos) line = line.substr(colon + 1);
   std::vector<double> v;
   std::istringstream is(line);
   std::string tok;
-  while (is >> tok) {
-    char* end = nullptr;
-    const double x = std::strtod(tok.c_str(), &end);
-    if (end == tok.c_str() || *end != '\0') throw fileError(path, lineno, "not a number: '" + tok + "'");
-    if (!std::isfinite(x)) throw fileError(path, lineno, "non-finite value");
-    v.push_back(x);
-  }
+  while (is >> tok) v.push_back(parseNumber(path, lineno, tok));
   return v;
 }
 

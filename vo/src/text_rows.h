@@ -13,6 +13,11 @@ namespace covor::vo::text {
 
 std::runtime_error fileError(const std::string& path, std::size_t line, const std::string& what);
 
+/// One token as a number: the whole token as strtod takes it, and finite;
+/// otherwise an error "not <what>: 'token'" or "<what> that is not finite: 'token'".
+double parseNumber(const std::string& path, std::size_t lineno, const std::string& token,
+                   const char* what = "a number");
+
 /// The numbers of one line, after an optional "label:" prefix (KITTI calib
 /// style): each a whole token that strtod takes, and finite.
 std::vector<double> parseNumbers(const std::string& path, std::size_t lineno, std::string line);

@@ -63,11 +63,12 @@ Trajectory readKitti(const std::string& poses_path, const std::string& times_pat
 
 Trajectory readTum(const std::string& path) {
   Trajectory out;
+  std::vector<double> times;
   forEachRow(path, true, [&](std::size_t n, const std::vector<double>& v) {
     if (v.size() != 8) throw fileError(path, n, "expected 8 numbers (t tx ty tz qx qy qz qw)");
     Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);
     if (std::abs(q.norm() - 1.0) > 1e-2) throw fileError(path, n, "quaternion not of unit norm");
-    if (!out.empty() && !(v[0] > out.back().t)) throw fileError(path, n, "timestamps must increase");
+    text::appendIncreasing(times, v[0], path, n);
     StampedPose p;
     p.t = v[0];
     p.S_W_C = fusion::Sim3d(q.normalized(), Eigen::Vector3d(v[1], v[2], v[3]), 0.0);
