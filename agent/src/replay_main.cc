@@ -71,7 +71,8 @@ int main(int argc, char** argv) {
         if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
         return argv[++i];
       };
-      auto num = [&](double lo, double hi) {
+      // A number in [lo, hi]; with `whole`, a whole one (a count, a seed).
+      auto num = [&](double lo, double hi, bool whole = false) {
         const std::string v = next();
         std::size_t pos = 0;
         double x = 0;
@@ -80,9 +81,9 @@ int main(int argc, char** argv) {
         } catch (...) {
           pos = 0;
         }
-        if (pos != v.size() || !(x >= lo && x <= hi))
-          throw std::invalid_argument(a + ": expected a number in [" + std::to_string(lo) + ", " +
-                                      std::to_string(hi) + "], got '" + v + "'");
+        if (pos != v.size() || !(x >= lo && x <= hi) || (whole && x != std::floor(x)))
+          throw std::invalid_argument(fmt::format("{}: expected {} in [{:g}, {:g}], got '{}'", a,
+                                                  whole ? "a whole number" : "a number", lo, hi, v));
         return x;
       };
       if (a == "-h" || a == "--help") {
@@ -93,11 +94,11 @@ int main(int argc, char** argv) {
       } else if (a == "--times") {
         times_path = next();
       } else if (a == "--laps") {
-        laps = static_cast<int>(num(1, 1000));
+        laps = static_cast<int>(num(1, 1000, true));
       } else if (a == "--agents") {
-        sc.agents = static_cast<int>(num(1, 64));
+        sc.agents = static_cast<int>(num(1, 64, true));
       } else if (a == "--seed") {
-        sc.seed = static_cast<std::uint64_t>(num(0, 1e15));
+        sc.seed = static_cast<std::uint64_t>(num(0, 1e15, true));
       } else if (a == "--out") {
         out = next();
       } else if (a == "--stereo") {

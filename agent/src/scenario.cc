@@ -49,7 +49,8 @@ std::vector<AgentTruth> splitTrajectory(const vo::Trajectory& gt, int k) {
   if (k < 1) throw std::invalid_argument("number of agents must be >= 1");
   const std::size_t n = gt.size();
   if (n < static_cast<std::size_t>(2 * k))
-    throw std::invalid_argument("trajectory too short for " + std::to_string(k) + " agents");
+    throw std::invalid_argument("a trajectory of " + std::to_string(n) + " poses is too short for " +
+                                std::to_string(k) + " agents (2 poses each)");
   std::vector<AgentTruth> out;
   for (int a = 0; a < k; ++a) {
     const std::size_t b = n * static_cast<std::size_t>(a) / static_cast<std::size_t>(k);
