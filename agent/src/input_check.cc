@@ -1,7 +1,5 @@
 #include "covor/agent/input_check.h"
 
-#include <algorithm>
-#include <map>
 #include <set>
 #include <stdexcept>
 #include <vector>
