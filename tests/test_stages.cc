@@ -443,7 +443,7 @@ TEST(Replica, JournalsWhatItTakesAndARestartEndsWhereAnUninterruptedRunDoes) {
   Replica whole(cfg, s.setups, s.anchors, nullptr, quietLog());
   for (const auto& e : s.events)
     if (whole.apply(item(e, 1))) whole.fuse();
-  EXPECT_EQ(whole.finish(false, true), "canonical");
+  EXPECT_EQ(whole.finish(false, "every peer complete"), "canonical");
 
   // The first run takes 60 % of the events, each of them twice, and some
   // that cannot be; it is killed (its journal flushed as after each cycle).
@@ -487,7 +487,7 @@ TEST(Replica, JournalsWhatItTakesAndARestartEndsWhereAnUninterruptedRunDoes) {
   });
   EXPECT_EQ(r.solve, "canonical");
   EXPECT_EQ(r.arrivals, n_rest) << "everything arrived during the solve";
-  EXPECT_EQ(again.finish(false, true), "canonical");
+  EXPECT_EQ(again.finish(false, "every peer complete"), "canonical");
   EXPECT_GT(jw.recordsWritten(), n_rest / 2) << "the arrivals are journalled";
   EXPECT_EQ(again.graph().numActiveTotal(), whole.graph().numActiveTotal());
   const auto a = estimates(again.graph()), b = estimates(whole.graph());

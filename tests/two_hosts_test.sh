@@ -146,6 +146,10 @@ if oneway is None:
         check(a["ate_rel_diff"] <= 0.05, "agent %d ATE %.3f m, the offline replay %.3f m" % (a["id"], a["ate_m"], a["ate_offline_m"]))
         check(a["offline_max_difference_m"] <= 1e-6, "agent %d: every keyframe where the offline replay has it (%.2e m)"
               % (a["id"], a["offline_max_difference_m"]))
+    for k in (1, 2):
+        p = status[k]["peers"][str(3 - k)]
+        check(p["one_way_spells"] == 0 and "does not hear us" not in open("%s/agent_%d.log" % (d, k)).read(),
+              "agent %d: the other heard it throughout (its statuses answered)" % k)
 else:
     # Robot 2 heard everything: its replica is complete, and the offline
     # replay's to the file's 1 um. Robot 1 holds robot 2's keyframes up to
@@ -166,9 +170,17 @@ else:
     check(p1["outages"] == 1 and p1["out_of_reach"], "robot 1 saw robot 2 go out of reach and not come back (%d outages, "
           "silent %.1f s at the end)" % (p1["outages"], p1["silent_s"]))
     check(p2["outages"] == 0 and not p2["out_of_reach"], "robot 2 heard robot 1 throughout (%d outages)" % p2["outages"])
-    log1 = open(d + "/agent_1.log").read()
+    log1, log2 = open(d + "/agent_1.log").read(), open(d + "/agent_2.log").read()
     check("agent 2: nothing heard for" in log1 and "agent 2: heard again after" not in log1,
           "robot 1 logged robot 2 out of reach, and never back")
+    # Robot 2 hears robot 1, whose statuses stop answering its own: it knows
+    # the link is one-way.
+    check(not p2["hears_us"] and p2["one_way_spells"] == 1 and "agent 1: heard, but it has answered none of our statuses" in log2,
+          "robot 2 found that robot 1 does not hear it (hears_us %s, %d spells)" % (p2["hears_us"], p2["one_way_spells"]))
+    # Neither waits for an acknowledgement that cannot come (DDS would wait
+    # the 15 s of a leave for robot 1's reader, or robot 2's).
+    check(all("leaving without waiting for the last status to be acknowledged: no peer hears us" in t for t in (log1, log2)),
+          "neither robot waited for the last status to be acknowledged")
     # Neither is held by the peer it cannot complete: each leaves once
     # nothing has progressed for linger_s (30 s), not after linger_max_s (120 s).
     check(len(r["mission_end"]) == 2 and all(e["left"] != "linger_max_s" and e["waited_s"] <= 30 + 10

@@ -782,6 +782,8 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
     o["out_of_reach"] = l.lost;
     o["outages"] = l.outages;
     o["longest_silence_s"] = l.longest_silence_s;
+    o["hears_us"] = l.hears_us;
+    o["one_way_spells"] = l.one_way_spells;
   }
   // What each peer said it runs (its hello).
   for (const auto& [a, h] : traffic.hellos) {
@@ -1112,7 +1114,13 @@ void AgentNode::Impl::fusionLoop() {
   // beyond whole_graph_max_keyframes skips it (Replica::finish).
   while (auto item = fusion_q.pop(0ms)) rep.apply(*item);
   if (mission_end.left.empty()) mission_end.left = "stopped";
-  final_solve = rep.finish(stop.load(), complete);
+  const std::string why = mission_end.left == "complete" ? std::string("every peer complete")
+                          : mission_end.left == "stopped"
+                              ? std::string("stopped")
+                              : (complete ? "this replica complete, peers incomplete after "
+                                          : "this replica incomplete after ") +
+                                    mission_end.left;
+  final_solve = rep.finish(stop.load(), why);
   // The final estimate of the own latest keyframe, with its covariance.
   solved_since_pose = true;
   next_cov_at.reset();
@@ -1244,6 +1252,8 @@ std::string AgentNode::statusLine() const {
     if (l.lost && !l.finished)
       s += l.silent_s ? fmt::format("; agent {} out of reach for {:.0f} s", a, *l.silent_s)
                       : fmt::format("; agent {} never heard", a);
+    else if (!l.lost && !l.hears_us)
+      s += fmt::format("; agent {} does not hear us", a);
   return s;
 }
 

@@ -235,7 +235,7 @@ bool Replica::peersComplete() const {
   return true;
 }
 
-std::string Replica::finish(bool stopped, bool complete) {
+std::string Replica::finish(bool stopped, const std::string& why) {
   flushJournal(true);
   if (stopped && !solver_.wholeGraphAffordable()) {
     log_->warn("stopped with {} keyframes (more than whole_graph_max_keyframes {}): no final solve, the live "
@@ -252,7 +252,7 @@ std::string Replica::finish(bool stopped, bool complete) {
   const fusion::UpdateStats st =
       solver_.finish(warm ? fusion::FusionSolver::FinishMode::kWarm : fusion::FusionSolver::FinishMode::kCanonical);
   log_->info("final solve over {} keyframes in {:.1f} ms ({}{})", st.window_keyframes, st.fusion_ms,
-             complete ? "all peers complete" : "stopped",
+             why,
              st.canonical_fallback ? "; the warm solve left too many ranges gated: canonical solve" : "");
   return st.canonical_fallback || !warm ? "canonical" : "warm";
 }

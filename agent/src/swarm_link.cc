@@ -117,6 +117,8 @@ void LinkLedger::links(const net::PeerLiveness& l, double now_s) {
     o.finished = s.finished;
     o.outages = s.outages;
     o.longest_silence_s = s.longest_silence_s;
+    o.hears_us = !s.deaf;
+    o.one_way_spells = s.deaf_spells;
   }
 }
 
@@ -129,6 +131,17 @@ LinkLedger::Snapshot LinkLedger::snapshot() const {
   std::lock_guard<std::mutex> lk(m_);
   return s_;
 }
+
+namespace {
+// How long a heard peer may leave our statuses unanswered before it counts as
+// not hearing us: a status answers up to kMaxStatusEchoes peers, in turn
+// beyond, so a peer answers one of ours at least every ceil(peers / 8)
+// status periods; two more for the status in flight and the answer's.
+double unansweredS(const AgentConfig& cfg, std::size_t peers) {
+  const double turns = std::ceil(static_cast<double>(peers) / static_cast<double>(net::kMaxStatusEchoes));
+  return std::max(cfg.peer_silence_s, cfg.status_period_s * (turns + 2.0));
+}
+}  // namespace
 
 // One reader per topic, for the samples of one peer (owner: a secure swarm,
 // where each agent publishes in its own partition) or of anyone (owner 0).
@@ -174,7 +187,8 @@ SwarmLink::SwarmLink(const net::Participant& pp, const AgentConfig& cfg,
       last_status_(Clock::now() - std::chrono::hours(1)),
       last_flush_(Clock::now()),
       peers_(peersOf(setups, cfg.agent_id)),
-      liveness_(std::vector<fusion::AgentId>(peers_.begin(), peers_.end()), cfg.peer_silence_s, 0.0) {
+      liveness_(std::vector<fusion::AgentId>(peers_.begin(), peers_.end()), cfg.peer_silence_s, 0.0,
+                unansweredS(cfg, peers_.size())) {
   // Open swarm: one reader per topic, for everyone. Secure swarm: one per
   // peer in that peer's partition, and a sample must be about its publisher
   // (a credentialed robot cannot publish for another's id).
@@ -408,6 +422,12 @@ void SwarmLink::clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us) 
   echoes_.received(m.agent, m.t_us, rx_us);
   const auto x = net::exchangeFor(m, me_, rx_us);
   if (!x) return;
+  // It heard the status of ours stamped t1: sent that long ago, on the wall
+  // (the stamps are swarm time, `rate` times the wall's).
+  const double now = nowS();
+  if (const auto e = liveness_.answered(
+          m.agent, now - static_cast<double>(rx_us - x->t1_us) * 1e-6 / cfg_.rate, now))
+    logLiveness(*e);
   auto& est = clock_of_[m.agent];
   const std::size_t rejected_before = est.rejected();
   const auto e = est.process(*x);
@@ -549,6 +569,14 @@ void SwarmLink::logLiveness(const net::PeerLiveness::Event& e) {
     case C::kLeft:
       log_->info("agent {}: silent since it finished", e.peer);
       break;
+    case C::kDeaf:
+      log_->warn("agent {}: heard, but it has answered none of our statuses for {:.0f} s: it does not hear us (a "
+                 "one-way link: its radio reaches us, ours not it). What we send waits until it hears us again",
+                 e.peer, e.silent_s);
+      break;
+    case C::kHearsAgain:
+      log_->info("agent {}: hears us again (it answers our statuses)", e.peer);
+      break;
     case C::kNeverHeard:
       if (protocol_warned_.count(e.peer))
         log_->warn("agent {}: nothing heard from it {:.0f} s after the start: it speaks another swarm protocol (its "
@@ -568,6 +596,13 @@ void SwarmLink::leave(const Announcement& a, double ack_wait_s) {
   drain();
   sendStatus(a);
   flushAll();
+  // DDS waits for every matched reader; one whose robot is out of reach, or
+  // does not hear us, never acknowledges, and the wait would only end the
+  // mission ack_wait_s later.
+  if (!liveness_.anyHearsUs()) {
+    log_->info("leaving without waiting for the last status to be acknowledged: no peer hears us");
+    return;
+  }
   dds_wait_for_acks(w_st_.get(), static_cast<dds_duration_t>(ack_wait_s * 1e9));
 }
 

@@ -112,8 +112,9 @@ class Replica {
   /// End of the mission: the final solve ("canonical" by default, or "warm"),
   /// or none when `stopped` by a signal beyond whole_graph_max_keyframes
   /// (it must end within the service's stop timeout). Returns how it was
-  /// solved: "canonical", "warm" or "skipped".
-  std::string finish(bool stopped, bool complete);
+  /// solved: "canonical", "warm" or "skipped". `why` says in the log why the
+  /// mission ended ("every peer complete", "stopped", ...).
+  std::string finish(bool stopped, const std::string& why);
 
   /// Writes the journal's buffer, and syncs it when `force_sync` or
   /// sync_period_s has passed. A failure is logged once; the fusion goes on.

@@ -64,6 +64,8 @@ class LinkLedger {
       bool finished = false;  ///< its latest status said done and complete
       std::uint32_t outages = 0;
       double longest_silence_s = 0;
+      bool hears_us = true;              ///< false: heard, but it answers none of our statuses (a one-way link)
+      std::uint32_t one_way_spells = 0;  ///< how often it stopped hearing us
     };
     std::map<fusion::AgentId, PeerLink> links;
     /// Distinct own measurements published (what the statuses announce).
