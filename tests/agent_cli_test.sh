@@ -56,6 +56,10 @@ expect 2 "short_gt.json:/scenario/agents: 4 agents need 2 poses each, and .*shor
 expect 2 "short_gt.json:/scenario/agents: 4 agents need 2 poses each" --config "$out/short_gt.json"
 sed "s|\"agents\": 4|\"agents\": 4, \"vo_trajectory\": \"$out/short_gt.txt\"|" "$out/ok.json" > "$out/short_vo.json"
 expect 2 "short_vo.json:/scenario/vo_trajectory: 7 poses, and the ground truth has 4541" --config "$out/short_vo.json" --check
+# A video that no back-end opens: the configuration is valid, the start would fail.
+echo "not a video" > "$out/clip.avi"
+sed 's|"scenario"|"odometry": {"source": "video", "video": "'"$out"'/clip.avi", "calibration": {"fx": 500, "fy": 500, "cx": 320, "cy": 240}}, "scenario"|' "$out/ok.json" > "$out/video.json"
+expect 2 "odometry: .*clip.avi: cannot open video (no backend decodes it): a start fails (exit 1)" --config "$out/video.json" --check
 expect 2 "--rate wants a positive number" --config "$out/ok.json" --check --rate -3
 # The swarm set-up fingerprint that --check prints is what the hellos compare:
 # the same for the swarm's other robot and for the defaults written out, another
