@@ -6,17 +6,8 @@ root="$1"; build="$2"
 agent="$build/agent/covor-agent"
 out="$build/agent_cli_test"; rm -rf "$out"; mkdir -p "$out"
 fails=0
-expect() {  # expect RC PATTERN ARGS...
-  local want="$1" pattern="$2"; shift 2
-  local got=0
-  "$agent" "$@" > "$out/stdout" 2> "$out/stderr" || got=$?
-  if [ "$got" -ne "$want" ] || ! grep -q -- "$pattern" "$out/stdout" "$out/stderr"; then
-    echo "FAIL: covor-agent $* -> exit $got (want $want), output:"; cat "$out/stdout" "$out/stderr"
-    fails=$((fails + 1))
-  else
-    echo "PASS: covor-agent $* -> exit $got: $(head -n1 "$out/stderr" "$out/stdout" | grep -v '^==>' | grep -m1 .)"
-  fi
-}
+cli="$agent"
+. "$(dirname "$0")/cli_expect.sh"
 echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/run", "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/ok.json"
 echo '{"agent_id": 1, "domain_id": 117, "fusion": {"solver": {"window": "eight"}},
       "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/bad_key.json"

@@ -10,17 +10,8 @@ root="$1"; build="$2"
 replay="$build/agent/covor-replay"
 out="$build/replay_cli_test"; rm -rf "$out"; mkdir -p "$out"
 fails=0
-expect() {  # expect RC PATTERN ARGS...
-  local want="$1" pattern="$2"; shift 2
-  local got=0
-  "$replay" "$@" > "$out/stdout" 2> "$out/stderr" || got=$?
-  if [ "$got" -ne "$want" ] || ! grep -q -- "$pattern" "$out/stdout" "$out/stderr"; then
-    echo "FAIL: covor-replay $* -> exit $got (want $want), output:"; cat "$out/stdout" "$out/stderr"
-    fails=$((fails + 1))
-  else
-    echo "PASS: covor-replay $* -> exit $got: $(grep -h -m1 -- "$pattern" "$out/stderr" "$out/stdout" | head -n1)"
-  fi
-}
+cli="$replay"
+. "$(dirname "$0")/cli_expect.sh"
 # The first 800 frames of KITTI-00 (2 agents of 400 frames, about 40 s each).
 head -n 800 "$root/data/kitti00/00.txt" > "$out/gt.txt"
 head -n 800 "$root/data/kitti00/times.txt" > "$out/times.txt"

@@ -1,0 +1,17 @@
+# Sourced by the command-line tests (agent_cli_test.sh, replay_cli_test.sh).
+# Needs $cli (the program), $out (a scratch directory) and $fails (a count).
+
+# expect RC PATTERN ARGS...: runs "$cli ARGS..."; a PASS when it exits RC and
+# its output (stdout or stderr) matches PATTERN (grep), else a FAIL that shows
+# the output and counts in $fails.
+expect() {
+  local want="$1" pattern="$2"; shift 2
+  local got=0
+  "$cli" "$@" > "$out/stdout" 2> "$out/stderr" || got=$?
+  if [ "$got" -ne "$want" ] || ! grep -q -- "$pattern" "$out/stdout" "$out/stderr"; then
+    echo "FAIL: $(basename "$cli") $* -> exit $got (want $want), output:"; cat "$out/stdout" "$out/stderr"
+    fails=$((fails + 1))
+  else
+    echo "PASS: $(basename "$cli") $* -> exit $got: $(grep -h -m1 -- "$pattern" "$out/stderr" "$out/stdout" | head -n1)"
+  fi
+}
