@@ -423,11 +423,11 @@ void SwarmLink::clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us) 
   const auto x = net::exchangeFor(m, me_, rx_us);
   if (!x) return;
   // It heard the status of ours stamped t1: sent that long ago, on the wall
-  // (the stamps are swarm time, `rate` times the wall's).
+  // (the stamps are swarm time, `rate` times the wall's). t1 comes from the
+  // network: in doubles, so that no stamp overflows the difference.
   const double now = nowS();
-  if (const auto e = liveness_.answered(
-          m.agent, now - static_cast<double>(rx_us - x->t1_us) * 1e-6 / cfg_.rate, now))
-    logLiveness(*e);
+  const double age_s = (static_cast<double>(rx_us) - static_cast<double>(x->t1_us)) * 1e-6 / cfg_.rate;
+  if (const auto e = liveness_.answered(m.agent, now - age_s, now)) logLiveness(*e);
   auto& est = clock_of_[m.agent];
   const std::size_t rejected_before = est.rejected();
   const auto e = est.process(*x);
