@@ -103,7 +103,9 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # SwarmLink.WhenDdsTakesWritesAgainWhatWaitedGoesOutInOrderAndTheAgentIsDone, 193
 # swarm_radio_drain, 194 and 195 agent_cli_test.sh (the participant indices held), 196
 # AgentNode.ARestartReLinksWhenTheKeptSegmentIsNoPlausiblePose, 197
-# AgentNode.APeerThatCannotHearItsRepairsHoldsNobody.
+# AgentNode.APeerThatCannotHearItsRepairsHoldsNobody, 198
+# SwarmLink.APeerThatStopsHearingUsIsFoundOneWayAndAgainWhenItHears, 199 agent_cli_test.sh
+# (the odometry topic's domain, which it never opens).
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

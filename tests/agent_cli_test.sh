@@ -117,7 +117,7 @@ expect 1 "indices 0-2 are all taken on this host, raise dds_network.max_particip
 # And for the odometry topic's participant and the transforms', each on a domain of its own.
 sed 's|"domain_id": 194,|"domain_id": 195, "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "domain_id": 194}},|; s|/index"|/index_odom"|' "$out/index.json" > "$out/index_odom.json"
 expect 1 "indices 0-2 are all taken on this host, raise dds_network.max_participants on every robot, or stop another DDS program on domain 194" --config "$out/index_odom.json"
-sed 's|"domain_id": 194,|"domain_id": 195, "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "domain_id": 196}}, "tf_output": {"domain_id": 194},|; s|/index"|/index_tf"|; s|"agents": 4|"agents": 4, "monocular": false|' "$out/index.json" > "$out/index_tf.json"
+sed 's|"domain_id": 194,|"domain_id": 195, "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "domain_id": 199}}, "tf_output": {"domain_id": 194},|; s|/index"|/index_tf"|; s|"agents": 4|"agents": 4, "monocular": false|' "$out/index.json" > "$out/index_tf.json"
 expect 1 "indices 0-2 are all taken on this host, raise dds_network.max_participants on every robot, or stop another DDS program on domain 194" --config "$out/index_tf.json"
 kill "${holders[@]}" 2> /dev/null; wait "${holders[@]}" 2> /dev/null
 # --check says what a start would meet on the disk, and changes nothing.

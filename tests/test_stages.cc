@@ -38,13 +38,16 @@
 namespace {
 std::atomic<const char*> g_refuse_topic{nullptr};
 std::atomic<unsigned> g_refused_writes{0};
+std::atomic<unsigned> g_refuse_status_of{0};  ///< with the status topic: only this agent's statuses
 
-/// Refuses the writes on `topic` while it lives, so that a test that ends
-/// early (a failed ASSERT) leaves the other tests' writes alone.
+/// Refuses the writes on `topic` while it lives (on the status topic, with
+/// `agent`, only that agent's statuses), so that a test that ends early (a
+/// failed ASSERT) leaves the other tests' writes alone.
 class RefuseWrites {
  public:
-  explicit RefuseWrites(const char* topic) {
+  explicit RefuseWrites(const char* topic, unsigned agent = 0) {
     g_refused_writes = 0;
+    g_refuse_status_of = agent;
     g_refuse_topic = topic;
   }
   ~RefuseWrites() { end(); }
@@ -55,7 +58,10 @@ class RefuseWrites {
 }  // namespace
 
 extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
-  if (const char* refuse = g_refuse_topic.load(); refuse && covor::test::writerTopicIs(writer, refuse)) {
+  const unsigned only = g_refuse_status_of.load();
+  if (const char* refuse = g_refuse_topic.load();
+      refuse && covor::test::writerTopicIs(writer, refuse) &&
+      (only == 0 || static_cast<const covor_msg_StatusMsg*>(data)->agent == only)) {
     ++g_refused_writes;
     return DDS_RETCODE_OUT_OF_RESOURCES;
   }
@@ -670,6 +676,43 @@ TEST(SwarmLink, PublishesEachKeyOnceAnnouncesItAndServesRepairs) {
   // Leaving, agent 1 says at once that it is complete.
   a1.leave({true, true});
   ASSERT_TRUE(pump([&] { return last1 && last1->complete; }));
+}
+
+TEST(SwarmLink, APeerThatStopsHearingUsIsFoundOneWayAndAgainWhenItHears) {
+  TwoLinks w(198);
+  const auto none = [](FusionItem) {};
+  const auto pump = [&](const std::function<bool()>& until) { return w.pump(none, none, until, 20s); };
+  // Both hear each other, and each answers the other's statuses.
+  ASSERT_TRUE(pump([&] { return w.l1.snapshot().clocks.count(2) && w.l2.snapshot().clocks.count(1); }));
+  for (const auto& [l, peer] : {std::pair{&w.l1, 2}, std::pair{&w.l2, 1}}) {
+    const auto link = l->snapshot().links.at(static_cast<fusion::AgentId>(peer));
+    EXPECT_TRUE(link.hears_us);
+    EXPECT_EQ(link.one_way_spells, 0u);
+  }
+  // Agent 2's statuses no longer reach agent 1 (DDS refuses their writes):
+  // agent 1 hears nothing of agent 2 (its only samples), and agent 2 still
+  // hears agent 1, whose statuses answer none of its own after 0.5 s
+  // (peer_silence_s; statuses every 0.05 s).
+  const auto start = std::chrono::steady_clock::now();
+  {
+    RefuseWrites drop(net::kStatusTopic, 2);
+    ASSERT_TRUE(pump([&] { return !w.l2.snapshot().links.at(1).hears_us; }));
+    const double found_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    std::printf("agent 2 found agent 1 one-way after %.2f s (%u statuses of agent 2 refused)\n", found_s,
+                g_refused_writes.load());
+    EXPECT_GT(g_refused_writes.load(), 5u);
+    const auto l2 = w.l2.snapshot().links.at(1);
+    EXPECT_FALSE(l2.lost);  // heard all along
+    EXPECT_EQ(l2.one_way_spells, 1u);
+    ASSERT_TRUE(pump([&] { return w.l1.snapshot().links.at(2).lost; }));
+    EXPECT_EQ(w.l1.snapshot().links.at(2).one_way_spells, 0u);  // out of reach: no status shows anything
+    // Agent 3 of the scenario never runs: never heard, never judged.
+    EXPECT_EQ(w.l2.snapshot().links.at(3).one_way_spells, 0u);
+  }
+  // The statuses go again: agent 1 hears agent 2 and answers it.
+  ASSERT_TRUE(pump([&] { return w.l2.snapshot().links.at(1).hears_us && !w.l1.snapshot().links.at(2).lost; }));
+  EXPECT_EQ(w.l2.snapshot().links.at(1).one_way_spells, 1u);
+  EXPECT_EQ(w.l1.snapshot().links.at(2).outages, 1u);
 }
 
 TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
