@@ -27,12 +27,10 @@
 #include "covor/agent/input_check.h"
 #include "covor/agent/journal.h"
 #include "covor/agent/output_files.h"
-#include "covor/agent/scenario.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/watchdog.h"
 #include "covor/config/cli.h"
 #include "covor/config/json_config.h"
-#include "covor/vo/trajectory_io.h"
 
 namespace {
 // A positive finite number, or nullopt (the caller names the option).
@@ -63,19 +61,11 @@ int preflight(const covor::agent::AgentConfig& cfg) {
     std::cout << "journal: off (a restart starts from what its peers and sources send again)\n";
     return rc;
   }
-  std::vector<covor::fusion::AgentSetup> setups = cfg.agents;
-  std::vector<covor::fusion::Anchor> anchors = cfg.anchors;
-  if (cfg.use_scenario) {
-    try {
-      const agent::Scenario sc = agent::buildScenario(covor::vo::readAny(cfg.gt_path, cfg.times_path), cfg.scenario);
-      setups = sc.setups;
-      anchors = sc.anchors;
-    } catch (const std::exception& e) {
-      std::cout << "journal: not checked: the scenario cannot be built (" << e.what() << ")\n";
-      return 2;
-    }
+  if (!inputs.setups || !inputs.anchors) {  // the scenario did not build (above)
+    std::cout << "journal: not checked: the scenario cannot be built\n";
+    return 2;
   }
-  const auto fp = agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg));
+  const auto fp = agent::journalFingerprint(cfg.agent_id, *inputs.setups, *inputs.anchors, agent::journalDataTag(cfg));
   const agent::JournalPreview p = agent::previewJournal(agent::journalPath(cfg), cfg.agent_id, fp, cfg.epoch_unix);
   std::cout << p.text << "\n";
   return p.outcome == agent::JournalPreview::Outcome::kRefused ? 2 : rc;

@@ -35,6 +35,8 @@ Swarm checkScenario(const AgentConfig& cfg, InputReport& r) {
   const Scenario sc = buildScenario(gt, cfg.scenario);
   for (const auto& a : sc.setups) sw.agents.insert(a.id);
   for (const auto& a : sc.anchors) sw.anchors.insert(a.id);
+  r.setups = sc.setups;
+  r.anchors = sc.anchors;
   std::size_t kfs = 0, inter = 0, anchor = 0;
   for (const auto& e : sc.events) {
     if (e.kind == Event::Kind::kKeyframe) kfs += e.kf.agent == cfg.agent_id;
@@ -176,6 +178,8 @@ InputReport checkInputs(const AgentConfig& cfg) {
   } else {
     for (const auto& a : cfg.agents) sw.agents.insert(a.id);
     for (const auto& a : cfg.anchors) sw.anchors.insert(a.id);
+    r.setups = cfg.agents;
+    r.anchors = cfg.anchors;
   }
   if (cfg.odometry_source == "trajectory") guarded("odometry", r, [&] { checkTrajectory(cfg, r); });
   if (cfg.odometry_source == "images") guarded("odometry", r, [&] { checkImages(cfg, r); });

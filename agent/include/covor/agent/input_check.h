@@ -6,15 +6,22 @@
 // changes nothing.
 #pragma once
 
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "covor/agent/agent_config.h"
+#include "covor/fusion/types.h"
 
 namespace covor::agent {
 
 struct InputReport {
   std::string text;         ///< lines for a person, each starting "scenario:", "odometry:" or "ranging:"
   bool start_fails = false;  ///< an input a start cannot use at all (it would exit)
+  /// The swarm a scenario sets up (its agents and anchors), once built; the
+  /// configuration's own "swarm" otherwise.
+  std::optional<std::vector<fusion::AgentSetup>> setups;
+  std::optional<std::vector<fusion::Anchor>> anchors;
 };
 
 /// Reads the configuration's recorded inputs. Images are not decoded beyond
