@@ -105,7 +105,8 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # AgentNode.ARestartReLinksWhenTheKeptSegmentIsNoPlausiblePose, 197
 # AgentNode.APeerThatCannotHearItsRepairsHoldsNobody, 198
 # SwarmLink.APeerThatStopsHearingUsIsFoundOneWayAndAgainWhenItHears, 199 agent_cli_test.sh
-# (the odometry topic's domain, which it never opens).
+# (the odometry topic's domain, which it never opens), 200 and 201
+# SwarmLink.ALeaveEndsOnceEveryPeerThatHearsUsAnsweredTheLastStatus.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} three --agents 3 --rate 20 --domain 101 --census)

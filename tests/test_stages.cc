@@ -57,6 +57,26 @@ class RefuseWrites {
 };
 }  // namespace
 
+// While set, dds_wait_for_acks behaves as with a matched reader that never
+// acknowledges (a robot that died before its DDS lease ran out): it waits
+// out its timeout.
+std::atomic<bool> g_acks_never{false};
+
+extern "C" dds_return_t dds_wait_for_acks(dds_entity_t entity, dds_duration_t timeout) {
+  if (g_acks_never.load()) {
+    std::this_thread::sleep_for(std::chrono::nanoseconds(timeout));
+    return DDS_RETCODE_TIMEOUT;
+  }
+  using Wait = dds_return_t (*)(dds_entity_t, dds_duration_t);
+  static const Wait real = [] {
+    Wait f = nullptr;
+    void* sym = dlsym(RTLD_NEXT, "dds_wait_for_acks");
+    std::memcpy(&f, &sym, sizeof f);
+    return f;
+  }();
+  return real ? real(entity, timeout) : DDS_RETCODE_ERROR;
+}
+
 extern "C" dds_return_t dds_write(dds_entity_t writer, const void* data) {
   const unsigned only = g_refuse_status_of.load();
   if (const char* refuse = g_refuse_topic.load();
@@ -713,6 +733,57 @@ TEST(SwarmLink, APeerThatStopsHearingUsIsFoundOneWayAndAgainWhenItHears) {
   ASSERT_TRUE(pump([&] { return w.l2.snapshot().links.at(1).hears_us && !w.l1.snapshot().links.at(2).lost; }));
   EXPECT_EQ(w.l2.snapshot().links.at(1).one_way_spells, 1u);
   EXPECT_EQ(w.l1.snapshot().links.at(2).outages, 1u);
+}
+
+TEST(SwarmLink, ALeaveEndsOnceEveryPeerThatHearsUsAnsweredTheLastStatus) {
+  // A reader that never acknowledges (dds_wait_for_acks waits out its
+  // timeout, as with a dead robot's readers within the DDS lease): the leave
+  // must end once agent 2 has answered the last status, not after 15 s.
+  {
+    TwoLinks w(200);
+    ASSERT_TRUE(w.pump([](FusionItem) {}, [](FusionItem) {},
+                       [&] {
+                         const auto t = w.l1.snapshot();
+                         return t.clocks.count(2) && t.links.count(3) && t.links.at(3).lost;
+                       },
+                       20s));
+    std::atomic<bool> leaving{true};
+    std::atomic<bool> complete_seen{false};
+    std::thread agent2([&] {  // agent 2 goes on, answering agent 1's statuses
+      while (leaving.load()) {
+        w.a2.flushIfDue({false, false});
+        w.a2.receive(0.01, [&](FusionItem it) {
+          if (const auto* st = std::get_if<PeerStatus>(&it.value); st && st->complete) complete_seen = true;
+        });
+      }
+    });
+    g_acks_never = true;
+    const auto t0 = std::chrono::steady_clock::now();
+    w.a1.leave({true, true}, SwarmLink::kLeaveAckWaitEndS);
+    const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    g_acks_never = false;
+    std::this_thread::sleep_for(200ms);  // what agent 2 still had in flight
+    leaving = false;
+    agent2.join();
+    std::printf("the leave took %.2f s (a reader that never acknowledges; statuses every 0.05 s)\n", took);
+    EXPECT_TRUE(complete_seen.load());  // agent 2 has the last status, which says complete
+    EXPECT_LT(took, 0.5 * SwarmLink::kLeaveAckWaitEndS);
+  }
+  // When agent 2 does not hear agent 1 either (agent 1's statuses reach
+  // nobody; agent 3 never ran), there is nothing to wait for.
+  TwoLinks alone(201);
+  g_acks_never = true;
+  RefuseWrites drop(net::kStatusTopic, 1);
+  ASSERT_TRUE(alone.pump([](FusionItem) {}, [](FusionItem) {}, [&] {
+    const auto l = alone.l1.snapshot().links;
+    return l.count(3) && l.at(3).lost && l.count(2) && l.at(2).silent_s && !l.at(2).hears_us;
+  }, 20s));
+  const auto t1 = std::chrono::steady_clock::now();
+  alone.a1.leave({true, true}, SwarmLink::kLeaveAckWaitEndS);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+  g_acks_never = false;
+  std::printf("with no peer that hears us, the leave took %.3f s\n", took);
+  EXPECT_LT(took, 0.5 * SwarmLink::kLeaveAckWaitEndS);
 }
 
 TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {

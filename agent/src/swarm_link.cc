@@ -387,6 +387,7 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.done = a.done && backlog_.empty();  // not done while a refused (or unpaid) write waits
   s.complete = a.complete;
   s.t_us = net::toMicros(swarm_now_());
+  last_status_t_us_ = s.t_us;
   std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
   std::uint32_t n = 0;
   for (const auto& e : echoes_.next(answers.size()))
@@ -428,6 +429,10 @@ void SwarmLink::clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us) 
   const double now = nowS();
   const double age_s = (static_cast<double>(rx_us) - static_cast<double>(x->t1_us)) * 1e-6 / cfg_.rate;
   if (const auto e = liveness_.answered(m.agent, now - age_s, now)) logLiveness(*e);
+  if (x->t1_us <= rx_us) {  // a stamp of ours, not one from the future
+    auto [it, first] = answered_t_us_.try_emplace(m.agent, x->t1_us);
+    if (!first) it->second = std::max(it->second, x->t1_us);
+  }
   auto& est = clock_of_[m.agent];
   const std::size_t rejected_before = est.rejected();
   const auto e = est.process(*x);
@@ -596,14 +601,38 @@ void SwarmLink::leave(const Announcement& a, double ack_wait_s) {
   drain();
   sendStatus(a);
   flushAll();
-  // DDS waits for every matched reader; one whose robot is out of reach, or
-  // does not hear us, never acknowledges, and the wait would only end the
-  // mission ack_wait_s later.
-  if (!liveness_.anyHearsUs()) {
-    log_->info("leaving without waiting for the last status to be acknowledged: no peer hears us");
-    return;
+  // DDS waits for every matched reader, and one whose robot is out of reach
+  // or does not hear us never acknowledges: a dead robot's readers stay
+  // matched for the DDS lease (60 s). So the wait also ends once every peer
+  // that hears us has answered this last status in one of its own (the
+  // clock exchange's echo): it has it. Meanwhile the link goes on receiving,
+  // so that those answers arrive, a peer falls silent, and repairs are served.
+  const std::int64_t last = last_status_t_us_;
+  const auto end = Clock::now() + std::chrono::duration<double>(ack_wait_s);
+  for (;;) {
+    if (!liveness_.anyHearsUs()) {
+      log_->info("leaving without waiting for the last status to be acknowledged: no peer hears us");
+      return;
+    }
+    bool unanswered = false;
+    for (const auto& [p, st] : liveness_.peers()) {
+      const auto it = answered_t_us_.find(p);
+      if (st.last_heard_s && !st.lost && !st.deaf && (it == answered_t_us_.end() || it->second < last))
+        unanswered = true;
+    }
+    if (!unanswered) {
+      log_->info("leaving: every peer that hears us answered the last status");
+      return;
+    }
+    if (dds_wait_for_acks(w_st_.get(), DDS_MSECS(50)) == DDS_RETCODE_OK || Clock::now() >= end) return;
+    receive(0.05, [](FusionItem) {});  // the fusion has finished: what arrives now is not taken
+    // The same last status again every status period: it answers the peers'
+    // statuses, so that a peer leaving at the same time has its answer too.
+    if (Clock::now() - last_status_ >= std::chrono::duration<double>(cfg_.status_period_s)) {
+      sendStatus(a);
+      flushAll();
+    }
   }
-  dds_wait_for_acks(w_st_.get(), static_cast<dds_duration_t>(ack_wait_s * 1e9));
 }
 
 }  // namespace covor::agent

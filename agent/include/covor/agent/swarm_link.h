@@ -173,9 +173,11 @@ class SwarmLink {
   /// is done and complete (else the last one to complete would leave without
   /// having said so, and its peers would wait out linger_s), flushed and
   /// acknowledged by the readers within `ack_wait_s` (a lossy radio may need
-  /// several retransmissions; a peer that died before its lease ran out costs
-  /// the wait): kLeaveAckWaitEndS at the end of a mission, kLeaveAckWaitStopS
-  /// on a stop, which must end within the service's stop timeout.
+  /// several retransmissions): kLeaveAckWaitEndS at the end of a mission,
+  /// kLeaveAckWaitStopS on a stop, which must end within the service's stop
+  /// timeout. The wait ends earlier once every peer that hears us has
+  /// answered the last status (a dead peer's readers stay matched for the DDS
+  /// lease and never acknowledge), and at once when no peer hears us.
   void leave(const Announcement& a, double ack_wait_s = kLeaveAckWaitStopS);
   static constexpr double kLeaveAckWaitStopS = 5.0;
   /// At 40 % loss each way, 5 s left a peer without the last status in 1 of 8
@@ -260,6 +262,8 @@ class SwarmLink {
   // Clock offsets: each status answers up to net::kMaxStatusEchoes peers', and the answers to ours
   // give each peer's offset (net/clock_sync.h).
   net::EchoScheduler echoes_;
+  std::int64_t last_status_t_us_ = 0;                         ///< the stamp of our latest status
+  std::map<fusion::AgentId, std::int64_t> answered_t_us_;      ///< the newest status of ours each peer answered
   std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;
   std::set<fusion::AgentId> clock_warned_;
   Clock::time_point t0_ = Clock::now();
