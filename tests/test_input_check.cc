@@ -128,7 +128,6 @@ TEST(AgentInputs, AnImageFolderIsCountedAndItsFirstImageDecoded) {
                                             R"({"source": "none"})"));
   EXPECT_FALSE(bad.start_fails);  // the VO counts the frame and goes on
   EXPECT_TRUE(has(bad.text, "000000.png does not decode: a start counts each such frame and goes on")) << bad.text;
-  write(copy / "image_0" / "000000.png", "");
   fs::copy(kitti06() + "/image_0/000001.png", copy / "image_0" / "000000.png", fs::copy_options::overwrite_existing);
   const auto off = agent::checkInputs(parse(dir, R"({"source": "images", "kitti": ")" + copy.string() + "\"}",
                                             R"({"source": "none"})"));

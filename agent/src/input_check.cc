@@ -24,17 +24,10 @@ std::string idList(const std::set<unsigned>& ids) {
   return s;
 }
 
-struct Swarm {
-  std::set<unsigned> agents, anchors;
-};
-
-// The scenario's numbers for this agent; the swarm it sets up.
-Swarm checkScenario(const AgentConfig& cfg, InputReport& r) {
-  Swarm sw;
+// The scenario's numbers for this agent, and the swarm it sets up.
+void checkScenario(const AgentConfig& cfg, InputReport& r) {
   const vo::Trajectory gt = vo::readAny(cfg.gt_path, cfg.times_path);
   const Scenario sc = buildScenario(gt, cfg.scenario);
-  for (const auto& a : sc.setups) sw.agents.insert(a.id);
-  for (const auto& a : sc.anchors) sw.anchors.insert(a.id);
   r.setups = sc.setups;
   r.anchors = sc.anchors;
   std::size_t kfs = 0, inter = 0, anchor = 0;
@@ -55,7 +48,6 @@ Swarm checkScenario(const AgentConfig& cfg, InputReport& r) {
   for (std::size_t i = 0; i < own.size(); ++i)
     r.text += (i == 0 ? fmt::format("scenario: agent {}: ", cfg.agent_id) : std::string(", ")) + own[i];
   if (!own.empty()) r.text += "\n";
-  return sw;
 }
 
 void checkTrajectory(const AgentConfig& cfg, InputReport& r) {
@@ -67,8 +59,8 @@ void checkTrajectory(const AgentConfig& cfg, InputReport& r) {
 
 void checkImages(const AgentConfig& cfg, InputReport& r) {
   const vo::KittiFolder k = vo::readKittiFolder(cfg.images_kitti, cfg.images_stereo);
-  const double t_span = k.times.empty() ? 0.1 * static_cast<double>(k.left.size() - 1)
-                                        : k.times[k.left.size() - 1] - k.times.front();
+  const double t_span =
+      k.times.empty() ? 0.1 * static_cast<double>(k.left.size() - 1) : k.times.back() - k.times.front();
   r.text += fmt::format("odometry: KITTI folder {}: {} {} over {:.1f} s ({}), fx {:.1f} px", cfg.images_kitti,
                         k.left.size(), cfg.images_stereo ? "stereo pairs" : "images", t_span,
                         k.times.empty() ? "no times.txt: 0.1 s apart" : "times.txt", k.camera.fx);
@@ -117,7 +109,12 @@ void checkVideo(const AgentConfig& cfg, InputReport& r) {
     r.text += "odometry:   " + fr->error + ": a start counts each such frame and takes none of them\n";
 }
 
-void checkRangeLog(const AgentConfig& cfg, const Swarm& sw, InputReport& r) {
+void checkRangeLog(const AgentConfig& cfg, InputReport& r) {
+  std::set<unsigned> agents, anchors;  // of the swarm: the configuration's, or the scenario's
+  if (r.setups)
+    for (const auto& a : *r.setups) agents.insert(a.id);
+  if (r.anchors)
+    for (const auto& a : *r.anchors) anchors.insert(a.id);
   const ranging::CsvReplaySource src(cfg.csv_path);
   const auto& d = src.stats().decode;
   const auto& all = src.all();
@@ -126,9 +123,9 @@ void checkRangeLog(const AgentConfig& cfg, const Swarm& sw, InputReport& r) {
   for (const auto& s : all) {
     const bool to_agent = s.peer_kind == ranging::RangeSample::PeerKind::kAgent;
     inter += to_agent;
-    if (s.agent != cfg.agent_id) (sw.agents.count(s.agent) ? others : unknown_agents).insert(s.agent);
-    if (to_agent && !sw.agents.count(s.peer)) unknown_peers.insert(s.peer);
-    if (!to_agent && !sw.anchors.count(s.peer)) unknown_anchors.insert(s.peer);
+    if (s.agent != cfg.agent_id) (agents.count(s.agent) ? others : unknown_agents).insert(s.agent);
+    if (to_agent && !agents.count(s.peer)) unknown_peers.insert(s.peer);
+    if (!to_agent && !anchors.count(s.peer)) unknown_anchors.insert(s.peer);
   }
   r.text += fmt::format("ranging: range log {}: {} rows, {} ranges", cfg.csv_path, d.lines, all.size());
   if (!all.empty())
@@ -146,7 +143,7 @@ void checkRangeLog(const AgentConfig& cfg, const Swarm& sw, InputReport& r) {
   if (all.empty()) r.text += "ranging:   no range: the fusion has only the odometry\n";
   if (!others.empty())
     r.text += "ranging:   rows measured by agent " + idList(others) + ", not this one: sent as theirs\n";
-  if (sw.agents.empty()) return;  // the scenario did not build
+  if (!r.setups) return;  // the scenario did not build
   auto notInSwarm = [&](const char* what, const std::set<unsigned>& ids) {
     if (!ids.empty())
       r.text += fmt::format("ranging:   {} {} not in the swarm: the fusion rejects {} ranges\n", what, idList(ids),
@@ -172,19 +169,16 @@ void guarded(const char* what, InputReport& r, F&& f) {
 
 InputReport checkInputs(const AgentConfig& cfg) {
   InputReport r;
-  Swarm sw;
   if (cfg.use_scenario) {
-    guarded("scenario", r, [&] { sw = checkScenario(cfg, r); });
+    guarded("scenario", r, [&] { checkScenario(cfg, r); });
   } else {
-    for (const auto& a : cfg.agents) sw.agents.insert(a.id);
-    for (const auto& a : cfg.anchors) sw.anchors.insert(a.id);
     r.setups = cfg.agents;
     r.anchors = cfg.anchors;
   }
   if (cfg.odometry_source == "trajectory") guarded("odometry", r, [&] { checkTrajectory(cfg, r); });
   if (cfg.odometry_source == "images") guarded("odometry", r, [&] { checkImages(cfg, r); });
   if (cfg.odometry_source == "video") guarded("odometry", r, [&] { checkVideo(cfg, r); });
-  if (cfg.ranging_source == "csv") guarded("ranging", r, [&] { checkRangeLog(cfg, sw, r); });
+  if (cfg.ranging_source == "csv") guarded("ranging", r, [&] { checkRangeLog(cfg, r); });
   return r;
 }
 

@@ -617,7 +617,7 @@ void SwarmLink::leave(const Announcement& a, double ack_wait_s) {
     bool unanswered = false;
     for (const auto& [p, st] : liveness_.peers()) {
       const auto it = answered_t_us_.find(p);
-      if (st.last_heard_s && !st.lost && !st.deaf && (it == answered_t_us_.end() || it->second < last))
+      if (net::PeerLiveness::hearsUs(st) && (it == answered_t_us_.end() || it->second < last))
         unanswered = true;
     }
     if (!unanswered) {

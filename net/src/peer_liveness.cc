@@ -48,7 +48,7 @@ std::optional<PeerLiveness::Event> PeerLiveness::answered(fusion::AgentId peer, 
 
 bool PeerLiveness::anyHearsUs() const {
   for (const auto& [p, s] : peers_)
-    if (s.last_heard_s && !s.lost && !s.deaf) return true;
+    if (hearsUs(s)) return true;
   return false;
 }
 

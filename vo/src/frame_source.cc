@@ -1,6 +1,5 @@
 #include "covor/vo/frame_source.h"
 
-#include <cstdlib>
 #include <filesystem>
 #include <sstream>
 #include <stdexcept>

@@ -71,12 +71,13 @@ class PeerLiveness {
   std::optional<Event> answered(fusion::AgentId peer, double sent_s, double now_s);
   /// The peers that fell silent, or stopped hearing us, since the last call.
   std::vector<Event> check(double now_s);
-  /// Whether any peer may hear us now: heard, not out of reach, and not
+  /// Whether a peer may hear us now: heard, not out of reach, and not
   /// judged deaf (a finished peer still listens until it leaves).
+  static bool hearsUs(const State& s) { return s.last_heard_s && !s.lost && !s.deaf; }
+  /// Whether any peer may hear us now (hearsUs).
   bool anyHearsUs() const;
   const std::map<fusion::AgentId, State>& peers() const { return peers_; }
   double silence_s() const { return silence_s_; }
-  double unanswered_s() const { return unanswered_s_; }
 
  private:
   double silence_s_, start_s_, unanswered_s_;
