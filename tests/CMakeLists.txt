@@ -151,14 +151,16 @@ add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BIN
 
 # Fuzz targets (tests/fuzz): on a deterministic corpus in the suite, and under
 # libFuzzer with -DCOVOR_FUZZ=ON (clang; combine with -DCOVOR_SANITIZE=address,undefined).
-add_library(covor_fuzz_targets STATIC fuzz/fuzz_graph.cc fuzz/fuzz_io.cc fuzz/fuzz_wire.cc fuzz/fuzz_odometry.cc)
+add_library(covor_fuzz_targets STATIC fuzz/fuzz_graph.cc fuzz/fuzz_io.cc fuzz/fuzz_wire.cc fuzz/fuzz_odometry.cc
+            fuzz/fuzz_link.cc)
 target_link_libraries(covor_fuzz_targets PUBLIC covor::agent)
 covor_warnings(covor_fuzz_targets)
 covor_test(test_fuzz test_fuzz.cc)
 target_link_libraries(test_fuzz PRIVATE covor_fuzz_targets)
 option(COVOR_FUZZ "Build libFuzzer executables fuzz_<target> (needs clang)" OFF)
 if(COVOR_FUZZ)
-  foreach(t uwbLines swarmGraph wireSamples agentConfig trajectoryFile journalFile externalOdometry imageFolders rangeLog)
+  foreach(t uwbLines swarmGraph wireSamples agentConfig trajectoryFile journalFile externalOdometry imageFolders rangeLog
+          peerClocks)
     add_executable(fuzz_${t} fuzz/libfuzzer_main.cc)
     target_compile_definitions(fuzz_${t} PRIVATE COVOR_FUZZ_TARGET=${t})
     target_compile_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)

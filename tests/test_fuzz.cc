@@ -125,6 +125,10 @@ TEST(Fuzz, ExternalOdometryPoses) {
   fuzzCorpus(covor::fuzz::externalOdometry, seeds, 20000);
 }
 
+TEST(Fuzz, PeersStatusesAndClocks) {
+  fuzzCorpus(covor::fuzz::peerClocks, randomSeeds(kSeed + 3, 3000), 3000);
+}
+
 TEST(Fuzz, AgentConfigFiles) {
   const std::string src = covor::test::sourceDir();
   const std::vector<Bytes> seeds = {

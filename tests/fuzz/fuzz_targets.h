@@ -1,6 +1,7 @@
 // Fuzz targets: each takes arbitrary bytes and drives one input boundary of
 // CoVOR (UWB device lines, peers' samples into the swarm graph and solver,
-// configuration files, trajectory files, another VO's poses). They return normally for every
+// configuration files, trajectory files, another VO's poses, peers' statuses).
+// They return normally for every
 // input; a broken invariant aborts (FUZZ_CHECK), so that libFuzzer
 // (tests/fuzz/libfuzzer_main.cc, -DCOVOR_FUZZ=ON with clang) and the
 // deterministic corpus test (tests/test_fuzz.cc, in the normal suite) both
@@ -39,6 +40,10 @@ void imageFolders(const std::uint8_t* data, std::size_t size);
 /// Bytes -> ROS 2 odometry messages of any value -> net::fromRos -> the
 /// keyframing stage of another VO's poses (vo::ExternalOdometry).
 void externalOdometry(const std::uint8_t* data, std::size_t size);
+/// Bytes -> peers' statuses (honest or forged stamps and echoes), other
+/// samples, silences and own statuses -> net::exchangeFor, EchoScheduler,
+/// ClockOffsetEstimator and PeerLiveness, as the swarm link drives them.
+void peerClocks(const std::uint8_t* data, std::size_t size);
 
 [[noreturn]] inline void fuzzFail(const char* what, const char* file, int line) {
   std::fprintf(stderr, "%s:%d: fuzz invariant broken: %s\n", file, line, what);
