@@ -187,3 +187,56 @@ TEST(AgentInputs, ARangeLogSaysWhatAStartWouldRejectAndWhatTheFusionWould) {
   EXPECT_TRUE(has(r.text, "peer 7 not in the swarm")) << r.text;
   EXPECT_TRUE(has(r.text, "anchor 9 not in the swarm")) << r.text;
 }
+
+TEST(AgentInputs, TheScenarioIsBuiltFromWhatTheConfigurationRead) {
+  // A start (and --check) takes the ground truth and the VO poses that the
+  // configuration read and checked: a file replaced or removed after that
+  // changes nothing, so a configuration found valid cannot fail its start.
+  const std::string data = test::sourceDir() + "/data/kitti00";
+  const fs::path dir = scratch();
+  const vo::Trajectory gt = vo::readAny(data + "/00.txt", data + "/times.txt");
+  vo::Trajectory head(gt.begin(), gt.begin() + 400);
+  vo::writeKitti((dir / "gt.txt").string(), head);
+  vo::Trajectory vo_poses = head;
+  for (auto& p : vo_poses) p.S_W_C = fusion::Sim3d(p.S_W_C.quat(), 0.5 * p.S_W_C.translation(), 0.0);
+  vo::writeTum((dir / "vo.tum").string(), vo_poses);
+  write(dir / "agent.json", R"({"agent_id": 2, "output_dir": ")" + (dir / "out").string() + R"(",
+    "scenario": {"gt": ")" + (dir / "gt.txt").string() + R"(", "agents": 2, "seed": 3,
+                 "vo_trajectory": ")" + (dir / "vo.tum").string() + R"("}})");
+  const auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  ASSERT_TRUE(cfg.scenario_gt && cfg.scenario.vo_poses);
+  // The scenario from the files as they are now, read again.
+  agent::AgentConfig bare = cfg;
+  bare.scenario_gt.reset();
+  bare.scenario.vo_poses.reset();
+  const auto sc = agent::buildScenario(*agent::scenarioTruth(bare), bare.scenario);
+  const auto before = agent::checkInputs(cfg);
+  fs::remove(dir / "gt.txt");
+  vo::writeTum((dir / "vo.tum").string(), vo::Trajectory(head.begin(), head.begin() + 10));  // now too short
+  const auto after = agent::checkInputs(cfg);
+  std::cout << "seed 3\n" << after.text;
+  EXPECT_FALSE(after.start_fails);
+  EXPECT_EQ(after.text, before.text);
+  EXPECT_TRUE(has(after.text, "400 poses")) << after.text;
+  ASSERT_TRUE(after.setups && after.setups->size() == 2u);
+  // The same scenario as one built from the files as they were.
+  const auto again = agent::buildScenario(*agent::scenarioTruth(cfg), cfg.scenario);
+  ASSERT_EQ(again.events.size(), sc.events.size());
+  for (std::size_t i = 0; i < sc.events.size(); ++i) {
+    EXPECT_EQ(again.events[i].t, sc.events[i].t);
+    if (sc.events[i].kind == agent::Event::Kind::kKeyframe) {
+      EXPECT_TRUE(again.events[i].kf.S_L_Ck.matrix().isApprox(sc.events[i].kf.S_L_Ck.matrix(), 1e-12)) << i;
+    }
+  }
+  // A configuration made in code, without them, reads the files (gone now).
+  EXPECT_THROW(agent::scenarioTruth(bare), std::runtime_error);
+
+  // The odometry source "trajectory" alike.
+  vo::writeTum((dir / "own.tum").string(), vo_poses);
+  const auto own = parse(dir, R"({"source": "trajectory", "trajectory": ")" + (dir / "own.tum").string() + "\"}",
+                         R"({"source": "none"})");
+  const std::string counted = agent::checkInputs(own).text;
+  fs::remove(dir / "own.tum");
+  EXPECT_EQ(agent::checkInputs(own).text, counted);
+  EXPECT_TRUE(has(counted, "400 poses")) << counted;
+}

@@ -322,7 +322,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     // agents are a configuration error, not a failed start.
     std::size_t gt_poses = 0;
     try {
-      gt_poses = vo::readAny(c.gt_path, c.times_path).size();
+      c.scenario_gt = std::make_shared<const vo::Trajectory>(vo::readAny(c.gt_path, c.times_path));
+      gt_poses = c.scenario_gt->size();
     } catch (const std::runtime_error& e) {
       const bool times = !c.times_path.empty() && std::string(e.what()).rfind(c.times_path, 0) == 0;
       throw ConfigError(s.pathOf(times ? "times" : "gt"), e.what());
@@ -334,7 +335,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
       requireFile(s, "vo_trajectory", c.scenario.vo_trajectory);
       std::size_t vo_poses = 0;
       try {
-        vo_poses = vo::readAny(c.scenario.vo_trajectory).size();
+        c.scenario.vo_poses = std::make_shared<const vo::Trajectory>(vo::readAny(c.scenario.vo_trajectory));
+        vo_poses = c.scenario.vo_poses->size();
       } catch (const std::runtime_error& e) {
         throw ConfigError(s.pathOf("vo_trajectory"), e.what());
       }
@@ -397,8 +399,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     } else if (c.odometry_source == "trajectory") {
       c.trajectory_path = o.string("trajectory");
       requireFile(o, "trajectory", c.trajectory_path);
-      try {  // as the start reads it
-        vo::readAny(c.trajectory_path);
+      try {  // the start takes these poses
+        c.trajectory_poses = std::make_shared<const vo::Trajectory>(vo::readAny(c.trajectory_path));
       } catch (const std::runtime_error& e) {
         throw ConfigError(o.pathOf("trajectory"), e.what());
       }
@@ -579,6 +581,21 @@ std::string ddsXml(const AgentConfig& c) {
   if (c.sparse_dds_timing) xml += "," + net::narrowRadioConfig();
   if (!c.dds_config_extra.empty()) xml += "," + c.dds_config_extra;
   return xml;
+}
+
+namespace {
+std::shared_ptr<const vo::Trajectory> keptOrRead(const std::shared_ptr<const vo::Trajectory>& kept,
+                                                 const std::string& path, const std::string& times = "") {
+  return kept ? kept : std::make_shared<const vo::Trajectory>(vo::readAny(path, times));
+}
+}  // namespace
+
+std::shared_ptr<const vo::Trajectory> scenarioTruth(const AgentConfig& c) {
+  return keptOrRead(c.scenario_gt, c.gt_path, c.times_path);
+}
+
+std::shared_ptr<const vo::Trajectory> odometryTrajectory(const AgentConfig& c) {
+  return keptOrRead(c.trajectory_poses, c.trajectory_path);
 }
 
 std::string journalPath(const AgentConfig& c) {

@@ -203,8 +203,7 @@ struct AgentNode::Impl {
 void AgentNode::Impl::setUp() {
   epoch = cfg.epoch_unix > 0 ? cfg.epoch_unix : unixNow();
   if (cfg.use_scenario) {
-    const vo::Trajectory gt = vo::readAny(cfg.gt_path, cfg.times_path);
-    const Scenario s = buildScenario(gt, cfg.scenario);
+    const Scenario s = buildScenario(*scenarioTruth(cfg), cfg.scenario);
     setups = s.setups;
     anchors = s.anchors;
     for (const auto& e : s.events) {
@@ -218,7 +217,7 @@ void AgentNode::Impl::setUp() {
     anchors = cfg.anchors;
   }
   if (cfg.odometry_source == "trajectory")  // a VO trajectory of this agent, keyframes by the policy
-    own_keyframes = trajectoryKeyframes(vo::readAny(cfg.trajectory_path), cfg.agent_id);
+    own_keyframes = trajectoryKeyframes(*odometryTrajectory(cfg), cfg.agent_id);
   if (cfg.odometry_source == "images") frames = vo::openKitti(cfg.images_kitti, cfg.images_stereo);
   if (cfg.odometry_source == "video") frames = vo::openVideo(cfg.video_path, cfg.calibration);
   if (cfg.odometry_source == "camera")  // opened by the camera thread, and re-opened when it goes away

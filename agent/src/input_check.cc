@@ -26,7 +26,8 @@ std::string idList(const std::set<unsigned>& ids) {
 
 // The scenario's numbers for this agent, and the swarm it sets up.
 void checkScenario(const AgentConfig& cfg, InputReport& r) {
-  const vo::Trajectory gt = vo::readAny(cfg.gt_path, cfg.times_path);
+  const std::shared_ptr<const vo::Trajectory> truth = scenarioTruth(cfg);
+  const vo::Trajectory& gt = *truth;
   const Scenario sc = buildScenario(gt, cfg.scenario);
   r.setups = sc.setups;
   r.anchors = sc.anchors;
@@ -51,7 +52,8 @@ void checkScenario(const AgentConfig& cfg, InputReport& r) {
 }
 
 void checkTrajectory(const AgentConfig& cfg, InputReport& r) {
-  const vo::Trajectory traj = vo::readAny(cfg.trajectory_path);
+  const std::shared_ptr<const vo::Trajectory> poses = odometryTrajectory(cfg);
+  const vo::Trajectory& traj = *poses;
   const auto kfs = trajectoryKeyframes(traj, cfg.agent_id);
   r.text += fmt::format("odometry: trajectory {}: {} poses over {:.1f} s, {} keyframes\n", cfg.trajectory_path,
                         traj.size(), span(traj), kfs.size());

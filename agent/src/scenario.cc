@@ -71,8 +71,12 @@ Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config) {
   s.anchors = config.anchors;
 
   vo::Trajectory vo_traj;
-  if (!config.vo_trajectory.empty()) {
+  if (config.vo_poses) {
+    vo_traj = *config.vo_poses;
+  } else if (!config.vo_trajectory.empty()) {
     vo_traj = vo::readAny(config.vo_trajectory);
+  }
+  if (!vo_traj.empty() || !config.vo_trajectory.empty()) {
     if (vo_traj.size() != gt.size())
       throw std::runtime_error(config.vo_trajectory + ": " + std::to_string(vo_traj.size()) +
                                " poses, but the ground truth has " + std::to_string(gt.size()) +

@@ -2,6 +2,7 @@
 // path. Samples: config/swarm_sim_agent.json, config/rover.json.
 #pragma once
 
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -106,12 +107,16 @@ struct AgentConfig {
   // Swarm description: from the scenario (simulation), or explicit (rover).
   bool use_scenario = true;
   std::string gt_path, times_path;
+  /// The ground truth as the configuration read it (with scenario.vo_poses):
+  /// the start builds the scenario from these, not from the files again.
+  std::shared_ptr<const vo::Trajectory> scenario_gt;
   ScenarioConfig scenario;
   std::vector<fusion::AgentSetup> agents;  ///< explicit swarm
   std::vector<fusion::Anchor> anchors;
 
   std::string odometry_source = "simulated";  ///< simulated | trajectory | images | video | camera | ros2
   std::string trajectory_path;                ///< for "trajectory": KITTI/TUM VO poses of this agent
+  std::shared_ptr<const vo::Trajectory> trajectory_poses;  ///< those poses, as the configuration read them
   std::string images_kitti;                   ///< for "images": a KITTI odometry folder (built-in VO)
   bool images_stereo = false;
   std::string video_path;                     ///< for "video": a video file (built-in VO)
@@ -173,6 +178,13 @@ vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
                             const std::optional<net::PublisherHost>& host, const net::RequiredHost& required);
 /// Where the journal is (journal/path, or <output_dir>/journal.covor).
 std::string journalPath(const AgentConfig& c);
+/// The scenario's ground truth: as the configuration read it, or read from
+/// gt_path and times_path (a configuration made in code). Throws
+/// std::runtime_error when that read fails.
+std::shared_ptr<const vo::Trajectory> scenarioTruth(const AgentConfig& c);
+/// The odometry source "trajectory"'s poses, the same way (trajectory_poses,
+/// or trajectory_path read).
+std::shared_ptr<const vo::Trajectory> odometryTrajectory(const AgentConfig& c);
 /// The lock that one agent at a time holds on its output directory.
 std::string outputLockPath(const AgentConfig& c);
 /// What determines an agent's measurements beyond the swarm's set-up (its

@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -39,6 +40,9 @@ struct ScenarioConfig {
   double prior_sigma_log_scale_mono = 2.0, prior_sigma_log_scale_stereo = 0.01;
   /// Optional real odometry (one pose per ground-truth frame, KITTI or TUM).
   std::string vo_trajectory;
+  /// Its poses when they were read already (the agent's configuration reads
+  /// them); null: buildScenario reads vo_trajectory.
+  std::shared_ptr<const vo::Trajectory> vo_poses;
   /// Robots whose clocks are off: agent -> its clock minus the true swarm
   /// time [s]. Its keyframes and the ranges it measures carry stamps that far
   /// from when they were taken (docs/clocks.md). None by default.
