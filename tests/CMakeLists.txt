@@ -89,7 +89,7 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # AgentNode.EachAgentMeasuresItsPeersClockOffset, 125 swarm_clock_offset, 126
 # swarm_two_hosts, 127 restore_window_test.sh, 128
 # SwarmLink.PublishesEachKeyOnceAnnouncesItAndServesRepairs, 129 swarm_lossy_network,
-# 134 swarm_8_agents_sparse, 135 AgentNode.RunsTheBuiltInVoOnALiveGStreamerPipeline,
+# 134 swarm_10_agents_sparse, 135 AgentNode.RunsTheBuiltInVoOnALiveGStreamerPipeline,
 # 136 full_disk_test.sh, 137 AgentNode.ReadsALiveUwbDeviceOnASerialPort, 138
 # device_probe_test.sh (its configurations; the probe opens no DDS), 139
 # sync_failure_test.sh, 180 RosPoseInput.TakesWhatReliableAndBestEffortPublishersSend,
@@ -130,9 +130,11 @@ add_test(NAME swarm_clock_offset COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.
 # those since 0.2.9; docs/clocks.md, "Loss").
 add_test(NAME swarm_lossy_network COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} lossy --agents 3 --rate 20 --domain 129 --loss 200 --status-period 0.5)
-# A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go").
-add_test(NAME swarm_8_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
-         ${PROJECT_BINARY_DIR} eight --agents 8 --rate 10 --domain 134 --dds-timing sparse --census)
+# A larger swarm, with DDS's sparse timing (docs/bandwidth.md, "Where the bytes go"):
+# 9 peers, more than a status answers (net::kMaxStatusEchoes), so they are
+# answered in turn, and every pair must still be measured twice.
+add_test(NAME swarm_10_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
+         ${PROJECT_BINARY_DIR} ten --agents 10 --rate 10 --domain 134 --dds-timing sparse --census)
 # A radio narrower than the mission (radio_kbit_s paces the own samples): the
 # backlog drains for about 9 s after the sources end, and the peers wait for it
 # although linger_s is 5 s, since it keeps arriving (agent/linger.h; a fixed
@@ -140,7 +142,7 @@ add_test(NAME swarm_8_agents_sparse COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_te
 add_test(NAME swarm_radio_drain COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}
          ${PROJECT_BINARY_DIR} drain --agents 3 --rate 40 --domain 193 --radio-kbit-s 128 --linger 5)
 set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad_samples swarm_secure_rogue
-                     swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_8_agents_sparse
+                     swarm_secure_insider swarm_clock_offset swarm_lossy_network swarm_10_agents_sparse
                      swarm_radio_drain PROPERTIES
                      TIMEOUT 600)
 # Two robots on two "hosts" (network namespaces and a veth pair, as root):

@@ -156,8 +156,8 @@ if "--rogue" not in args and "--rogue-as" not in args:
         n = json.load(open(f))["counters"]["rejected"].get("conflicts with an earlier measurement of the same key", 0)
         check(n == 0, "%s: no measurement arrived with two values (%d conflicts)" % (f, n))
 # Clocks: every agent measured every peer's offset, at least twice (a status
-# answers up to 8 peers, so even the 8-agent swarm measures each pair at every
-# status period; docs/clocks.md). On one host the truth is
+# answers up to 8 peers, so a swarm of up to 9 measures each pair at every
+# status period, and the 10-agent swarm in turn; docs/clocks.md). On one host the truth is
 # 0, or with --clock-offset K:S agent K's clock is S * rate swarm seconds behind.
 rate = float(args[args.index("--rate") + 1]) if "--rate" in args else 10.0
 shifted, shift_s = None, 0.0
