@@ -38,6 +38,16 @@ expect 2 "--rate 10: a live camera runs in real time; the rate must be 1" --conf
 expect 0 "odometry: ros2 /vio/odometry (nav_msgs/msg/Odometry, domain 0)" --config "$root/config/rover_vio.json" --check
 expect 2 "--rate 10: a live odometry topic runs in real time; the rate must be 1" --config "$root/config/rover_vio.json" --check --rate 10
 expect 0 "swarm: simulated scenario, 4 agents" --config "$out/ok.json" --check
+# A private key handed over as a systemd credential (docs/security.md) is there
+# only inside the service: --check notes it, a start outside is refused.
+f="\"$root/README.md\""
+echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/cred", "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4},
+      "dds_security": {"identity_ca": '"$f"', "identity_certificate": '"$f"', "permissions_ca": '"$f"', "governance": '"$f"',
+                       "permissions": '"$f"', "private_key": "/run/credentials/covor-agent.service/agent.key"}}' > "$out/credential.json"
+expect 0 "security: .*credential.json:/dds_security/private_key: /run/credentials/covor-agent.service/agent.key: a systemd credential, there only while covor-agent.service runs" \
+  --config "$out/credential.json" --check
+expect 2 "credential.json:/dds_security/private_key: /run/credentials/covor-agent.service/agent.key is not there: a systemd credential exists only inside the service that loads it (covor-agent.service" \
+  --config "$out/credential.json"
 # --check reads the recorded inputs as a start would, and says what they hold;
 # a scenario whose files a start cannot split is a configuration error.
 expect 0 "scenario: ground truth .*/00.txt: 4541 poses over 454.0 s, split among 4 agents" --config "$out/ok.json" --check

@@ -190,6 +190,9 @@ epoch=$(( $(date +%s) + 6 ))
 mkdir -p /root/a2s
 mkcfg 1 "$state" "$epoch" | sed "1a $(security 1 /run/credentials/covor-agent.service/agent.key | tr '\n' ' ')" > "$etc/agent.json"
 mkcfg 2 /root/a2s "$epoch" | sed "1a $(security 2 "$certs/agent_2.key" | tr '\n' ' ')" > /root/agent2s.json
+covor-agent --config "$etc/agent.json" --check > /root/check_cred.txt 2>&1
+[ $? = 0 ] && grep -q "private_key: /run/credentials/covor-agent.service/agent.key: a systemd credential" /root/check_cred.txt
+check $? "--check takes the key handed over as a credential (there only inside the service): $(grep -h '^security' /root/check_cred.txt | cut -c1-60)..."
 mkdir -p /run/systemd/system/covor-agent.service.d
 printf '[Service]\nLoadCredential=agent.key:%s/agent_1.key\n' "$certs" > /run/systemd/system/covor-agent.service.d/key.conf
 systemctl daemon-reload

@@ -607,6 +607,31 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
             "/pose_output/domain_id");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"domain_id\": 7, " + sec + scen + ", \"pose_output\": {\"domain_id\": 0}}"),
             "(no error)");
+  // A key handed over as a systemd credential is there only inside its
+  // service: it is noted, and the start refuses it when it is not there.
+  EXPECT_EQ(agent::credentialUnit("/run/credentials/covor-agent.service/agent.key"), "covor-agent.service");
+  EXPECT_EQ(agent::credentialUnit("/run/credentials/covor-agent.service/"), std::nullopt);
+  EXPECT_EQ(agent::credentialUnit("/run/credentials/agent.key"), std::nullopt);
+  EXPECT_EQ(agent::credentialUnit("/etc/covor/agent.key"), std::nullopt);
+  const std::string cred = "\"/run/credentials/covor-agent.service/agent.key\"";
+  const std::string sec_cred = "\"dds_security\": {\"identity_ca\": " + f + ", \"identity_certificate\": " + f +
+                               ", \"private_key\": " + cred + ", \"permissions_ca\": " + f +
+                               ", \"governance\": " + f + ", \"permissions\": " + f + "}, ";
+  {
+    const auto c = agent::parseAgentConfig(writeConfig("cred", "{\"agent_id\": 1, " + sec_cred + scen + "}"));
+    ASSERT_EQ(c.systemd_credentials.size(), 1u);
+    EXPECT_EQ(c.systemd_credentials[0].file, "/run/credentials/covor-agent.service/agent.key");
+    const auto e = agent::missingCredential(c);
+    ASSERT_TRUE(e);
+    EXPECT_EQ(e->path().substr(e->path().find(':')), ":/dds_security/private_key");
+    // A start outside the service: a configuration error (exit 2), before DDS.
+    auto log = std::make_shared<spdlog::logger>("a1", std::make_shared<spdlog::sinks::null_sink_mt>());
+    agent::AgentNode node(c, log);
+    EXPECT_THROW(node.start(), config::ConfigError);
+  }
+  // Anywhere else a missing file is an error, as before.
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"dds_security\": {\"identity_ca\": \"/run/credentials/x.pem\"}}"),
+            "/dds_security/identity_ca");
   // The shipped samples parse (paths relative to the repository).
   std::filesystem::current_path(root);
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/swarm_sim_agent.json"));

@@ -211,10 +211,17 @@ AgentConfig parseAgentConfig(const std::string& file) {
     sec.allowOnly({"identity_ca", "identity_certificate", "private_key", "permissions_ca", "governance",
                    "permissions", "crl"});
     // An existing file, as an absolute path (the plugins take file: URIs).
+    // A systemd credential exists only inside its service: --check runs
+    // outside, so it is noted, and the start checks it (missingCredential).
     auto existingFile = [&](const char* key) {
       const std::string path = sec.string(key);
+      const std::string abs = std::filesystem::absolute(path).string();
+      if (credentialUnit(abs) && !std::filesystem::exists(abs)) {
+        c.systemd_credentials.push_back({sec.pathOf(key), abs});
+        return abs;
+      }
       requireFile(sec, key, path);
-      return std::filesystem::absolute(path).string();
+      return abs;
     };
     net::SecurityFiles& f = c.dds_security;
     f.identity_ca = existingFile("identity_ca");
@@ -596,6 +603,26 @@ std::shared_ptr<const vo::Trajectory> scenarioTruth(const AgentConfig& c) {
 
 std::shared_ptr<const vo::Trajectory> odometryTrajectory(const AgentConfig& c) {
   return keptOrRead(c.trajectory_poses, c.trajectory_path);
+}
+
+std::optional<std::string> credentialUnit(const std::string& path) {
+  static constexpr const char kDir[] = "/run/credentials/";
+  if (path.rfind(kDir, 0) != 0) return std::nullopt;
+  const std::string rest = path.substr(sizeof kDir - 1);
+  const auto slash = rest.find('/');
+  if (slash == 0 || slash == std::string::npos || slash + 1 == rest.size()) return std::nullopt;
+  return rest.substr(0, slash);
+}
+
+std::optional<config::ConfigError> missingCredential(const AgentConfig& c) {
+  for (const auto& cr : c.systemd_credentials) {
+    if (std::filesystem::exists(cr.file)) continue;
+    return config::ConfigError(cr.key, cr.file + " is not there: a systemd credential exists only inside the service "
+                                       "that loads it (" + credentialUnit(cr.file).value_or("?") +
+                                       ", LoadCredential=NAME:FILE; docs/security.md). Start the agent as that "
+                                       "service, or name the file itself");
+  }
+  return std::nullopt;
 }
 
 std::string journalPath(const AgentConfig& c) {

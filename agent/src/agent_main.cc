@@ -47,6 +47,10 @@ int preflight(const covor::agent::AgentConfig& cfg) {
   namespace agent = covor::agent;
   const agent::InputReport inputs = agent::checkInputs(cfg);
   std::cout << inputs.text;
+  for (const auto& cr : cfg.systemd_credentials)
+    std::cout << "security: " << cr.key << ": " << cr.file << ": a systemd credential, there only while "
+              << agent::credentialUnit(cr.file).value_or("?")
+              << " runs (LoadCredential=): not checked here; a start outside that service is refused\n";
   int rc = inputs.start_fails ? 2 : 0;
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
     std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";

@@ -13,6 +13,7 @@
 #include <set>
 #include <stdexcept>
 #include <thread>
+#include <utility>
 
 #include "covor/agent/journal.h"
 #include "covor/agent/linger.h"
@@ -600,6 +601,8 @@ void AgentNode::Impl::openJournal() {
 }
 
 void AgentNode::Impl::openDds() {
+  // A systemd credential that is not there: a start outside its service.
+  if (auto e = missingCredential(cfg)) throw std::move(*e);
   // Cyclone merges a comma-separated list of configurations, later ones
   // winning: a narrow radio's timing, then the user's fragment.
   const std::string xml = ddsXml(cfg);

@@ -33,6 +33,15 @@ struct AgentConfig {
   bool dds_multicast = false;  ///< loopback multicast (only where lo has multicast enabled)
   /// DDS Security credentials ("dds_security"; docs/security.md); none = an open swarm.
   net::SecurityFiles dds_security;
+  /// Files of dds_security under /run/credentials/ that were not there when
+  /// the configuration was read: systemd credentials (LoadCredential=), which
+  /// exist only inside the service that loads them. --check says so; a start
+  /// without them is refused (missingCredential).
+  struct Credential {
+    std::string key;   ///< the key path, e.g. "agent.json:/dds_security/private_key"
+    std::string file;  ///< /run/credentials/<unit>/<name>
+  };
+  std::vector<Credential> systemd_credentials;
   std::string output_dir = "out/agent";
   double rate = 1.0;         ///< swarm time per wall time
   double epoch_unix = 0.0;   ///< wall time [s since 1970] of swarm time 0; 0 = at start
@@ -178,6 +187,13 @@ vo::PoseReading ros2Reading(const net::RosPose& m, double t, double t_received,
                             const std::optional<net::PublisherHost>& host, const net::RequiredHost& required);
 /// Where the journal is (journal/path, or <output_dir>/journal.covor).
 std::string journalPath(const AgentConfig& c);
+/// Whether `path` names a systemd credential (/run/credentials/<unit>/<name>);
+/// the unit's name when it does.
+std::optional<std::string> credentialUnit(const std::string& path);
+/// A systemd credential of the configuration that is not there now (a start
+/// outside its service): the configuration error that the start throws,
+/// naming the key. None when every one is there.
+std::optional<config::ConfigError> missingCredential(const AgentConfig& c);
 /// The scenario's ground truth: as the configuration read it, or read from
 /// gt_path and times_path (a configuration made in code). Throws
 /// std::runtime_error when that read fails.
