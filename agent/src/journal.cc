@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <system_error>
 
 namespace covor::agent {
 namespace {
@@ -139,7 +140,7 @@ void fnvU32(std::uint64_t& h, std::uint32_t v) {
 }
 
 std::string errnoText(const std::string& what, const std::string& path) {
-  return what + " " + path + ": " + std::strerror(errno);
+  return what + " " + path + ": " + std::system_category().message(errno);
 }
 
 }  // namespace

@@ -5,7 +5,6 @@
 #include <unistd.h>
 
 #include <cerrno>
-#include <cstring>
 #include <exception>
 #include <filesystem>
 #include <fstream>
@@ -42,12 +41,12 @@ std::optional<std::string> replaceFile(const std::string& path,
 std::optional<std::string> replaceFileWith(const std::string& path, const std::string& content) {
   return replaceFile(path, [&content](const std::string& tmp) {
     std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(errno));
+    if (!f) throw std::runtime_error("cannot write " + tmp + ": " + std::system_category().message(errno));
     f << content;
     f.flush();
-    if (!f) throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(errno));
+    if (!f) throw std::runtime_error("cannot write " + tmp + ": " + std::system_category().message(errno));
     f.close();
-    if (f.fail()) throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(errno));
+    if (f.fail()) throw std::runtime_error("cannot write " + tmp + ": " + std::system_category().message(errno));
   });
 }
 
@@ -65,7 +64,7 @@ std::optional<std::string> unwritableDir(const std::string& dir) {
   const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
   if (fd < 0) {
     const int e = errno;
-    if (permanent(e)) return "cannot write in " + dir + ": " + std::strerror(e);
+    if (permanent(e)) return "cannot write in " + dir + ": " + std::system_category().message(e);
     return std::nullopt;
   }
   ::close(fd);
@@ -86,7 +85,7 @@ std::string pidIn(int fd) {
 
 InstanceLock::InstanceLock(const std::string& path) {
   fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-  if (fd_ < 0) throw std::runtime_error("cannot open the lock " + path + ": " + std::strerror(errno));
+  if (fd_ < 0) throw std::runtime_error("cannot open the lock " + path + ": " + std::system_category().message(errno));
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
     const int e = errno;
     const std::string who = pidIn(fd_);
@@ -95,7 +94,7 @@ InstanceLock::InstanceLock(const std::string& path) {
     if (e == EWOULDBLOCK)
       throw std::runtime_error(path + " is held by another covor-agent" + (who.empty() ? "" : " (pid " + who + ")") +
                                ": one agent per output directory and journal");
-    throw std::runtime_error("cannot lock " + path + ": " + std::strerror(e));
+    throw std::runtime_error("cannot lock " + path + ": " + std::system_category().message(e));
   }
   const std::string pid = std::to_string(::getpid()) + "\n";
   if (::ftruncate(fd_, 0) == 0) {
@@ -111,7 +110,7 @@ std::optional<std::string> unwritableDirProbe(const std::string& dir) {
   if (ec) return std::nullopt;
   while (!fs::exists(p, ec) && p.has_parent_path() && p != p.parent_path()) p = p.parent_path();
   if (!fs::is_directory(p, ec)) return p.string() + " is not a directory";
-  if (::access(p.c_str(), W_OK | X_OK) != 0) return "cannot write in " + p.string() + ": " + std::strerror(errno);
+  if (::access(p.c_str(), W_OK | X_OK) != 0) return "cannot write in " + p.string() + ": " + std::system_category().message(errno);
   return std::nullopt;
 }
 

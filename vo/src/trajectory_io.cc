@@ -5,10 +5,10 @@
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
-#include <cstring>
 #include <fstream>
 #include <iomanip>
 #include <stdexcept>
+#include <system_error>
 
 namespace covor::vo {
 namespace {
@@ -93,7 +93,7 @@ Trajectory readAny(const std::string& path, const std::string& times_path) {
 
 void writeTum(const std::string& path, const Trajectory& traj) {
   std::ofstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot write: " + std::strerror(errno));
+  if (!f) throw std::runtime_error(path + ": cannot write: " + std::system_category().message(errno));
   f << std::setprecision(9);
   for (const auto& p : traj) {
     const auto& q = p.S_W_C.quat();
@@ -103,12 +103,12 @@ void writeTum(const std::string& path, const Trajectory& traj) {
       << q.z() << ' ' << q.w() << '\n';
   }
   f.close();  // the last buffer goes out here: a full disk can refuse it too
-  if (f.fail()) throw std::runtime_error(path + ": write failed: " + std::strerror(errno));
+  if (f.fail()) throw std::runtime_error(path + ": write failed: " + std::system_category().message(errno));
 }
 
 void writeKitti(const std::string& path, const Trajectory& traj) {
   std::ofstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot write: " + std::strerror(errno));
+  if (!f) throw std::runtime_error(path + ": cannot write: " + std::system_category().message(errno));
   f << std::scientific << std::setprecision(6);
   for (const auto& p : traj) {
     const Eigen::Matrix3d R = p.S_W_C.rotation();
@@ -117,7 +117,7 @@ void writeKitti(const std::string& path, const Trajectory& traj) {
       f << R(r, 0) << ' ' << R(r, 1) << ' ' << R(r, 2) << ' ' << t(r) << (r == 2 ? '\n' : ' ');
   }
   f.close();  // the last buffer goes out here: a full disk can refuse it too
-  if (f.fail()) throw std::runtime_error(path + ": write failed: " + std::strerror(errno));
+  if (f.fail()) throw std::runtime_error(path + ": write failed: " + std::system_category().message(errno));
 }
 
 fusion::Sim3d interpolate(const Trajectory& traj, double t) {
