@@ -13,7 +13,8 @@ add_library(covor_agent
   src/dds_log.cc
   src/watchdog.cc
   src/device_probe.cc
-  src/input_check.cc)
+  src/input_check.cc
+  src/service_check.cc)
 add_library(covor::agent ALIAS covor_agent)
 target_include_directories(covor_agent PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(covor_agent PUBLIC covor::fusion covor::vo covor::ranging covor::config covor::net
@@ -40,6 +41,9 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_executable(covor-agent src/agent_main.cc)
 target_link_libraries(covor-agent PRIVATE covor::agent PkgConfig::SYSTEMD)
+# The installed unit's configuration (config/CMakeLists.txt): --check on it
+# also says what the unit's sandbox keeps out of reach.
+target_compile_definitions(covor-agent PRIVATE COVOR_UNIT_CONFIG="${CMAKE_INSTALL_FULL_SYSCONFDIR}/covor/agent.json")
 covor_warnings(covor-agent)
 install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 

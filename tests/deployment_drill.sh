@@ -75,6 +75,8 @@ check $? "a second agent on the unit's directory is refused (exit $rc), naming t
 preview=$(covor-agent --config "$etc/agent.json" --check 2>&1)
 grep -q "in use by covor-agent pid $pid" <<< "$preview"
 check $? "covor-agent --check says so: $(grep 'in use by' <<< "$preview")"
+grep -q "^service: covor-agent.service reaches every file this configuration names" <<< "$preview"
+check $? "covor-agent --check on the unit's configuration finds every file in the sandbox's reach"
 
 # 2. A crash: kill -9. systemd restarts it, and it starts from its journal.
 pid=$(prop MainPID)
@@ -193,6 +195,8 @@ mkcfg 2 /root/a2s "$epoch" | sed "1a $(security 2 "$certs/agent_2.key" | tr '\n'
 covor-agent --config "$etc/agent.json" --check > /root/check_cred.txt 2>&1
 [ $? = 0 ] && grep -q "private_key: /run/credentials/covor-agent.service/agent.key: a systemd credential" /root/check_cred.txt
 check $? "--check takes the key handed over as a credential (there only inside the service): $(grep -h '^security' /root/check_cred.txt | cut -c1-60)..."
+grep -q "^service: covor-agent.service reaches every file" /root/check_cred.txt
+check $? "the secure unit's certificates (mode 644) are in the sandbox's reach"
 mkdir -p /run/systemd/system/covor-agent.service.d
 printf '[Service]\nLoadCredential=agent.key:%s/agent_1.key\n' "$certs" > /run/systemd/system/covor-agent.service.d/key.conf
 systemctl daemon-reload
@@ -211,6 +215,20 @@ below "$rep" 0 && [ "$kfs" -gt 1000 ]
 check $? "the secure replicas agree ($kfs keyframes, largest difference $rep m)"
 rm -r /run/systemd/system/covor-agent.service.d
 systemctl daemon-reload
+
+# What the sandbox keeps out of reach, said by --check before a start fails on
+# it: a ground truth in /root (ProtectHome), outputs in /tmp (PrivateTmp), a
+# key of mode 600 (the dynamic user).
+cp "$share/kitti00/00.txt" /root/gt00.txt
+install -m 600 "$share/kitti00/times.txt" /etc/covor-times.txt
+mkcfg 1 /tmp/covor-out "$epoch" | sed "s|$share/kitti00/00.txt|/root/gt00.txt|; s|$share/kitti00/times.txt|/etc/covor-times.txt|" > "$etc/agent.json"
+covor-agent --config "$etc/agent.json" --check > /root/check_box.txt 2>&1
+rc=$?
+[ $rc = 0 ] && grep -q "cannot use /scenario/gt /root/gt00.txt: under /root, which the service does not see (ProtectHome=yes)" /root/check_box.txt &&
+  grep -q "cannot use /scenario/times /etc/covor-times.txt: the service's dynamic user may not read it (mode 600" /root/check_box.txt &&
+  grep -q "cannot use /output_dir /tmp/covor-out: under /tmp, of which the service has its own (PrivateTmp=yes)" /root/check_box.txt
+check $? "--check says what the unit's sandbox keeps out of reach (exit $rc): $(grep -c '^service: covor-agent.service cannot use' /root/check_box.txt) paths"
+rm -f /root/gt00.txt /etc/covor-times.txt
 
 cp /root/agent.json.sample "$etc/agent.json"
 exit $fail

@@ -3,9 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <grp.h>
+#include <unistd.h>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <set>
 #include <string>
 
 #include <opencv2/core/utils/logger.hpp>
@@ -15,6 +18,7 @@
 #include "covor/agent/agent_config.h"
 #include "covor/agent/input_check.h"
 #include "covor/agent/scenario.h"
+#include "covor/agent/service_check.h"
 #include "covor/vo/trajectory_io.h"
 #include "test_data.h"
 
@@ -239,4 +243,76 @@ TEST(AgentInputs, TheScenarioIsBuiltFromWhatTheConfigurationRead) {
   fs::remove(dir / "own.tum");
   EXPECT_EQ(agent::checkInputs(own).text, counted);
   EXPECT_TRUE(has(counted, "400 poses")) << counted;
+}
+
+TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
+  // The sandbox of covor-agent.service (DynamicUser, ProtectHome, PrivateTmp,
+  // ProtectSystem=strict, StateDirectory), with its directories in a scratch
+  // directory: each path out of reach is named with its reason, and only those.
+  const fs::path d = scratch();
+  agent::ServiceSandbox box;
+  box.hidden = {(d / "home").string()};
+  box.private_tmp = {(d / "tmp").string()};
+  box.state_dir = (d / "state").string();
+  for (const char* sub : {"home/u", "tmp", "etc", "locked", "dev", "state/out"}) fs::create_directories(d / sub);
+  auto file = [&](const std::string& rel, fs::perms mode) {
+    write(d / rel, "x\n");
+    fs::permissions(d / rel, mode);
+    return (d / rel).string();
+  };
+  using P = fs::perms;
+  const P r644 = P::owner_read | P::owner_write | P::group_read | P::others_read;
+  const std::string hidden = file("home/u/gt.txt", r644), in_tmp = file("tmp/ranges.csv", r644),
+                    ok = file("etc/agent.json", r644), key = file("etc/agent.key", P::owner_read | P::owner_write),
+                    behind = file("locked/poses.txt", r644);
+  fs::permissions(d / "locked", P::owner_all);
+  fs::create_symlink(hidden, d / "etc" / "link.txt");
+  const std::string tty = file("dev/ttyUWB", P::owner_read | P::owner_write | P::group_read | P::group_write);
+  using Need = agent::ServicePath::Need;
+  std::vector<agent::ServicePath> paths = {
+      {"configuration", ok, Need::kRead},
+      {"/scenario/gt", hidden, Need::kRead},
+      {"/scenario/times", (d / "etc" / "link.txt").string(), Need::kRead},
+      {"/ranging/csv", in_tmp, Need::kRead},
+      {"/dds_security/private_key", key, Need::kRead},
+      {"/odometry/trajectory", behind, Need::kRead},
+      {"/output_dir", (d / "state" / "out").string(), Need::kWriteDir},
+      {"/journal/path", (d / "var").string(), Need::kWriteDir},
+      {"/journal/path", (d / "tmp" / "out").string(), Need::kWriteDir},
+      {"/ranging/device", (d / "dev" / "gone").string(), Need::kReadWrite},  // not there: the others say so
+  };
+  const auto problems = agent::serviceProblems(paths, box);
+  for (const auto& p : problems) std::cout << p << "\n";
+  auto named = [&](const std::string& what, const std::string& why) {
+    for (const auto& p : problems)
+      if (p.rfind(what + " ", 0) == 0 && has(p, why)) return true;
+    return false;
+  };
+  EXPECT_TRUE(named("/scenario/gt", "which the service does not see (ProtectHome=yes)"));
+  EXPECT_TRUE(named("/scenario/times", "which the service does not see (ProtectHome=yes)"));  // through the link
+  EXPECT_TRUE(named("/ranging/csv", "(PrivateTmp=yes): it does not see this file"));
+  EXPECT_TRUE(named("/dds_security/private_key", "may not read it (mode 600") &&
+              named("/dds_security/private_key", "LoadCredential="));
+  EXPECT_TRUE(named("/odometry/trajectory", "the directory " + (d / "locked").string() + " (mode 700"));
+  EXPECT_TRUE(named("/journal/path", "read-only for the service (ProtectSystem=strict)"));
+  EXPECT_TRUE(named("/journal/path", "what it writes there is gone when it stops"));
+  EXPECT_EQ(problems.size(), 7u);  // not the configuration, the state directory or the missing device
+
+  // A device is read and written: in a supplementary group with rw, it is in
+  // reach; otherwise not.
+  const std::vector<agent::ServicePath> dev = {{"/ranging/device", tty, Need::kReadWrite}};
+  EXPECT_TRUE(has(agent::serviceProblems(dev, box).at(0), "may not read and write it (mode 660"));
+  const struct group* dialout = ::getgrnam("dialout");  // single-threaded here
+  if (dialout && ::chown(tty.c_str(), static_cast<uid_t>(-1), dialout->gr_gid) == 0) {
+    EXPECT_TRUE(agent::serviceProblems(dev, box).empty()) << agent::serviceProblems(dev, box).at(0);
+  }
+
+  // What a configuration names: its file, the recorded inputs and the outputs.
+  write(d / "vo.tum", "0 0 0 0 0 0 0 1\n1 0 0 1 0 0 0 1\n");
+  write(d / "ranges.csv", "0.1,1,anchor,0,5,0.1\n");
+  const auto cfg = parse(d, R"({"source": "trajectory", "trajectory": ")" + (d / "vo.tum").string() + "\"}",
+                         R"({"source": "csv", "csv": ")" + (d / "ranges.csv").string() + "\"}");
+  std::set<std::string> whats;
+  for (const auto& p : agent::servicePaths(cfg, (d / "agent.json").string())) whats.insert(p.what);
+  EXPECT_EQ(whats, (std::set<std::string>{"configuration", "/odometry/trajectory", "/ranging/csv", "/output_dir"}));
 }

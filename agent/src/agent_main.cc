@@ -14,8 +14,10 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <iostream>
 #include <optional>
+#include <system_error>
 #include <thread>
 
 #include <opencv2/core/utils/logger.hpp>
@@ -27,6 +29,7 @@
 #include "covor/agent/input_check.h"
 #include "covor/agent/journal.h"
 #include "covor/agent/output_files.h"
+#include "covor/agent/service_check.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/watchdog.h"
 #include "covor/config/cli.h"
@@ -40,13 +43,27 @@ std::optional<double> positiveNumber(const char* text) {
   return v;
 }
 
+// The installed unit's own configuration: a start of it runs in the unit's sandbox.
+bool isUnitConfig(const std::string& path) {
+  std::error_code ec;
+  const auto p = std::filesystem::weakly_canonical(path, ec);
+  return !ec && p == std::filesystem::weakly_canonical(COVOR_UNIT_CONFIG, ec) && !ec;
+}
+
 // What a start would meet on this robot's disk (--check): the recorded
-// inputs, the output directory, another agent holding it, and the journal. 2 when the start
-// would be refused for good, as for a configuration error.
-int preflight(const covor::agent::AgentConfig& cfg) {
+// inputs, the output directory, another agent holding it, and the journal;
+// for the unit's configuration, what its sandbox keeps out of reach. 2 when
+// the start would be refused for good, as for a configuration error.
+int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_path) {
   namespace agent = covor::agent;
   const agent::InputReport inputs = agent::checkInputs(cfg);
   std::cout << inputs.text;
+  if (isUnitConfig(config_path)) {
+    const auto problems = agent::serviceProblems(agent::servicePaths(cfg, config_path));
+    if (problems.empty())
+      std::cout << "service: covor-agent.service reaches every file this configuration names\n";
+    for (const auto& p : problems) std::cout << "service: covor-agent.service cannot use " << p << "\n";
+  }
   for (const auto& cr : cfg.systemd_credentials)
     std::cout << "security: " << cr.key << ": " << cr.file << ": a systemd credential, there only while "
               << agent::credentialUnit(cr.file).value_or("?")
@@ -171,7 +188,7 @@ int main(int argc, char** argv) {
                                covor::agent::swarmFingerprint(parts), parts.agents, parts.anchors, parts.rate,
                                parts.fusion);
     }
-    int rc = preflight(cfg);
+    int rc = preflight(cfg, config_path);
     if (probe > 0 && rc != 2) {
       // The agent that holds this robot's outputs holds its devices too: a
       // second reader would take lines from it.
