@@ -33,8 +33,9 @@ expect 1 "a trajectory of 5 poses is too short for 4 agents" --gt "$out/short/sh
 expect 1 "short.txt: 5 poses, but the ground truth has 800" --gt "$out/gt.txt" --vo-trajectory "$out/short/short.txt" --out "$out/never"
 [ ! -e "$out/never" ] || { echo "FAIL: a refused run wrote $out/never"; fails=$((fails + 1)); }
 
-# A run, and the same run again.
-for run in a b; do
+# A run, and the same run again, into a directory whose name has a quote and
+# a space (the plot is run without a shell: it is one argument).
+for run in a "b it's"; do
   "$replay" --gt "$out/gt.txt" --times "$out/times.txt" --agents 2 --seed 7 --out "$out/$run" --quiet \
     > "$out/$run.stdout" 2> "$out/$run.stderr" ||
     { echo "FAIL: the run exited $?"; cat "$out/$run.stdout" "$out/$run.stderr"; exit 1; }
@@ -76,11 +77,12 @@ for a in r["agents"]:
           "agent %d: fused ATE %.2f m < 0.6 x VO-only %.2f m" % (k, a["ate_m"]["vo_inter_anchor"], a["ate_m"]["vo"]))
     av = a["availability"]
     check(0 <= av["anchor"] <= 1, "agent %d: availability of the anchor %.2f" % (k, av["anchor"]))
-b = json.load(open(out + "/b/report.json"))
+b = json.load(open(out + "/b it's/report.json"))
 check([a["ate_m"] for a in r["agents"]] == [a["ate_m"] for a in b["agents"]], "the same seed gives the same ATE, bit for bit")
 png = out + "/a/trajectories.png"
 if os.path.exists("/usr/bin/python3") and os.system("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0:
-    check(os.path.exists(png) and open(png, "rb").read(8) == b"\x89PNG\r\n\x1a\n", "the plot is a PNG")
+    for p in (png, out + "/b it's/trajectories.png"):
+        check(os.path.exists(p) and open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n", "the plot is a PNG: " + p)
 sys.exit(0 if ok else 1)
 PY
 [ "$fails" -eq 0 ] || { echo "FAIL: $fails checks"; exit 1; }

@@ -1,13 +1,19 @@
 // covor-replay: the offline 4-agent reproduction (and any KITTI/TUM ground truth).
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <spawn.h>
 #include <sys/resource.h>
+#include <sys/wait.h>
 
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <string>
+#include <vector>
+
+extern char** environ;
 
 #include "covor/agent/agent_config.h"
 #include "covor/agent/ceres_log.h"
@@ -15,6 +21,19 @@
 #include "covor/config/json_config.h"
 
 namespace {
+// Runs argv[0] with these arguments and waits: its exit code, or -1. No shell,
+// so that a path with quotes or spaces stays one argument.
+int runProgram(const std::vector<std::string>& argv) {
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  pid_t pid = 0;
+  if (posix_spawn(&pid, args[0], nullptr, nullptr, args.data(), environ) != 0) return -1;
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0)
+    if (errno != EINTR) return -1;
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
 
 const char* kUsage = R"(usage: covor-replay [options]
 Runs VO only, VO + inter-agent ranges and VO + inter-agent + anchor ranges on
@@ -209,8 +228,8 @@ int main(int argc, char** argv) {
     if (plot) {
       const std::string script = std::string(COVOR_SOURCE_DIR) + "/scripts/plot_replay.py";
       if (std::filesystem::exists(script) && std::filesystem::exists("/usr/bin/python3")) {
-        const std::string cmd = "/usr/bin/python3 '" + script + "' '" + out + "'";
-        if (std::system(cmd.c_str()) != 0) log->warn("plotting failed (is python3-matplotlib installed?)");
+        if (runProgram({"/usr/bin/python3", script, out}) != 0)
+          log->warn("plotting failed (is python3-matplotlib installed?)");
       } else {
         log->warn("plot script or /usr/bin/python3 not found; no PNG written");
       }

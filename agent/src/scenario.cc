@@ -48,7 +48,7 @@ vo::Trajectory backAndForth(const vo::Trajectory& gt, int laps) {
 std::vector<AgentTruth> splitTrajectory(const vo::Trajectory& gt, int k) {
   if (k < 1) throw std::invalid_argument("number of agents must be >= 1");
   const std::size_t n = gt.size();
-  if (n < static_cast<std::size_t>(2 * k))
+  if (n < 2 * static_cast<std::size_t>(k))
     throw std::invalid_argument("a trajectory of " + std::to_string(n) + " poses is too short for " +
                                 std::to_string(k) + " agents (2 poses each)");
   std::vector<AgentTruth> out;
