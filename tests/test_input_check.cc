@@ -307,6 +307,22 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
     EXPECT_TRUE(agent::serviceProblems(dev, box).empty()) << agent::serviceProblems(dev, box).at(0);
   }
 
+  // A relative path starts where the service runs (/), not here.
+  const fs::path here = fs::current_path();
+  fs::current_path(d);
+  const std::vector<agent::ServicePath> rel = {{"/scenario/gt", "etc/agent.json", Need::kRead},
+                                               {"/output_dir", "state/out", Need::kWriteDir}};
+  const auto from_root = agent::serviceProblems(rel, box);
+  agent::ServiceSandbox box_here = box;
+  box_here.working_dir = d.string();
+  const auto from_here = agent::serviceProblems(rel, box_here);
+  fs::current_path(here);
+  ASSERT_EQ(from_root.size(), 2u);
+  EXPECT_TRUE(has(from_root[0], "relative, so the service (in /) takes /etc/agent.json; there is no such file"))
+      << from_root[0];
+  EXPECT_TRUE(has(from_root[1], "takes /state/out; read-only for the service")) << from_root[1];
+  EXPECT_TRUE(from_here.empty()) << from_here.at(0);
+
   // What a configuration names: its file, the recorded inputs and the outputs.
   write(d / "vo.tum", "0 0 0 0 0 0 0 1\n1 0 0 1 0 0 0 1\n");
   write(d / "ranges.csv", "0.1,1,anchor,0,5,0.1\n");

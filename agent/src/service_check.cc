@@ -89,6 +89,41 @@ std::string groupsText(const std::vector<std::string>& groups) {
   return s.empty() ? "no group" : "groups " + s;
 }
 
+// Why the service cannot use `path` as `need` says, or nothing.
+std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need need, const ServiceSandbox& box,
+                                      const std::array<fs::path, 2>& state, const std::set<gid_t>& gids) {
+  using Need = ServicePath::Need;
+  const auto p = forms(path);
+  if (const auto d = firstUnder(p, box.hidden)) return "under " + *d + ", which the service does not see (ProtectHome=yes)";
+  const bool in_state = under(p[0], state[0]) || under(p[1], state[1]);
+  if (const auto d = firstUnder(p, box.private_tmp); d && !in_state)
+    return "under " + *d + ", of which the service has its own (PrivateTmp=yes): " +
+           (need == Need::kWriteDir ? "what it writes there is gone when it stops" : "it does not see this file");
+  if (need == Need::kWriteDir) {
+    if (in_state) return std::nullopt;  // systemd makes the state directory the dynamic user's
+    return "read-only for the service (ProtectSystem=strict): it writes only in " + box.state_dir + " (StateDirectory)";
+  }
+  std::error_code ec;
+  if (!fs::exists(p[1], ec)) return std::nullopt;  // the other checks say so
+  if (in_state) return std::nullopt;
+  // Every directory on the way must let it through, and the file itself be
+  // readable (and writable, for a device).
+  for (fs::path dir = p[1].parent_path();; dir = dir.parent_path()) {
+    struct stat st {};
+    if (::stat(dir.c_str(), &st) == 0 && (bitsFor(st, gids) & 1u) == 0)
+      return "the directory " + dir.string() + " (" + modeText(st) +
+             ") does not let the service's dynamic user through (it is in " + groupsText(box.groups) + " only)";
+    if (dir == dir.root_path() || dir.empty()) break;
+  }
+  struct stat st {};
+  if (::stat(p[1].c_str(), &st) != 0) return std::nullopt;
+  const unsigned want = need == Need::kReadWrite ? 6u : S_ISDIR(st.st_mode) ? 5u : 4u;
+  if ((bitsFor(st, gids) & want) == want) return std::nullopt;
+  return std::string("the service's dynamic user may not ") +
+         (need == Need::kReadWrite ? "read and write it" : "read it") + " (" + modeText(st) + "; it is in " +
+         groupsText(box.groups) + " only)";
+}
+
 }  // namespace
 
 std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& config_path) {
@@ -97,7 +132,9 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
   auto add = [&](const std::string& what, const std::string& path, Need need = Need::kRead) {
     if (!path.empty()) out.push_back({what, path, need});
   };
-  add("configuration", config_path);
+  std::error_code ec;  // the unit names its configuration by its absolute path
+  const fs::path conf = fs::weakly_canonical(config_path, ec);
+  add("configuration", ec ? config_path : conf.string());
   if (c.use_scenario) {
     add("/scenario/gt", c.gt_path);
     add("/scenario/times", c.times_path);
@@ -129,58 +166,28 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
 }
 
 std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, const ServiceSandbox& box) {
-  using Need = ServicePath::Need;
   std::vector<std::string> out;
   const std::set<gid_t> gids = groupIds(box.groups);
   const auto state = forms(box.state_dir);
+  std::error_code cwd_ec;
+  const fs::path cwd = fs::current_path(cwd_ec);
   for (const auto& u : paths) {
-    const auto p = forms(u.path);
-    const std::string head = u.what + " " + u.path + ": ";
-    if (const auto d = firstUnder(p, box.hidden)) {
-      out.push_back(head + "under " + *d + ", which the service does not see (ProtectHome=yes)");
-      continue;
+    std::string head = u.what + " " + u.path + ": ";
+    std::string path = u.path;
+    bool moved = false;  // a relative path that names another file for the service
+    if (fs::path(path).is_relative()) {
+      const fs::path theirs = (fs::path(box.working_dir) / path).lexically_normal();
+      moved = static_cast<bool>(cwd_ec) || theirs != (cwd / path).lexically_normal();
+      if (moved) head += "relative, so the service (in " + box.working_dir + ") takes " + theirs.string() + "; ";
+      path = theirs.string();
     }
-    const bool in_state = under(p[0], state[0]) || under(p[1], state[1]);
-    if (const auto d = firstUnder(p, box.private_tmp); d && !in_state) {
-      out.push_back(head + "under " + *d + ", of which the service has its own (PrivateTmp=yes): " +
-                    (u.need == Need::kWriteDir ? "what it writes there is gone when it stops"
-                                               : "it does not see this file"));
-      continue;
-    }
-    if (u.need == Need::kWriteDir) {
-      if (!in_state)
-        out.push_back(head + "read-only for the service (ProtectSystem=strict): it writes only in " + box.state_dir +
-                      " (StateDirectory)");
-      continue;  // systemd makes the state directory the dynamic user's
-    }
-    std::error_code ec;
-    if (!fs::exists(p[1], ec)) continue;  // the other checks say so
-    if (in_state) continue;
-    // Every directory on the way must let it through, and the file itself be
-    // readable (and writable, for a device).
-    bool barred = false;
-    for (fs::path dir = p[1].parent_path(); !barred; dir = dir.parent_path()) {
-      struct stat st {};
-      if (::stat(dir.c_str(), &st) == 0 && (bitsFor(st, gids) & 1u) == 0) {
-        out.push_back(head + "the directory " + dir.string() + " (" + modeText(st) +
-                      ") does not let the service's dynamic user through (it is in " + groupsText(box.groups) +
-                      " only)");
-        barred = true;
-      }
-      if (dir == dir.root_path() || dir.empty()) break;
-    }
-    if (barred) continue;
-    struct stat st {};
-    if (::stat(p[1].c_str(), &st) != 0) continue;
-    const bool is_dir = S_ISDIR(st.st_mode);
-    const unsigned want = u.need == Need::kReadWrite ? 6u : is_dir ? 5u : 4u;
-    if ((bitsFor(st, gids) & want) != want)
-      out.push_back(head + "the service's dynamic user may not " +
-                    (u.need == Need::kReadWrite ? "read and write it" : "read it") + " (" + modeText(st) +
-                    "; it is in " + groupsText(box.groups) + " only)" +
+    if (auto why = outOfReach(path, u.need, box, state, gids))
+      out.push_back(head + *why +
                     (u.what == "/dds_security/private_key"
                          ? ": hand the key over as a systemd credential (LoadCredential=, docs/security.md)"
                          : ""));
+    else if (moved)
+      out.push_back(head + (fs::exists(path) ? "not the file that a start from here takes" : "there is no such file"));
   }
   return out;
 }

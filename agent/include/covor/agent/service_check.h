@@ -22,6 +22,7 @@ struct ServiceSandbox {
   std::vector<std::string> private_tmp = {"/tmp", "/var/tmp"};        ///< PrivateTmp=yes
   std::string state_dir = "/var/lib/covor";                           ///< StateDirectory=covor: all it may write
   std::vector<std::string> groups = {"dialout", "video"};             ///< SupplementaryGroups=
+  std::string working_dir = "/";  ///< systemd's default WorkingDirectory: where relative paths start
 };
 
 /// One path that the agent uses.
@@ -39,7 +40,9 @@ struct ServicePath {
 std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& config_path);
 
 /// What the sandbox keeps out of reach, one line each: "<what> <path>: <why>".
-/// Paths that do not exist are left to the other checks.
+/// A relative path is the service's from working_dir: named when that is not
+/// the file this process sees. Paths that do not exist are left to the other
+/// checks.
 std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, const ServiceSandbox& box = {});
 
 }  // namespace covor::agent
