@@ -5,6 +5,7 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 
 #include "covor/fusion/solver.h"
 #include "covor/ranging/uwb_fit.h"
@@ -145,4 +146,41 @@ TEST(UwbFit, MurpInterRobotTrialsMatchTheirSourceStatistics) {
     EXPECT_LT(f.sigma, 0.2) << e.trial;
   }
   EXPECT_THROW(readMurpTrial(dir + "/no_such_trial"), std::runtime_error);
+}
+
+TEST(UwbFit, LiasTimesOutOfRangeAreRefusedWithTheirLine) {
+  // The LIAS files' clock ("YYYY-MM-DD H:MM:SS.fff"): a field beyond its range
+  // (an hour beyond int was undefined behaviour in sscanf) is an error that
+  // names the file, the line and the time; a good one is taken.
+  const std::string src = sharedData() + "/uwb_lias_cuhksz_planar";
+  if (!std::filesystem::exists(src + "/anchors.csv")) {
+    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << src;
+    FAIL() << "no LIAS data at " << src << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
+  }
+  const auto dir = std::filesystem::temp_directory_path() / "covor_lias_times";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir / "dynamic");
+  for (const char* f : {"anchors.csv", "tags_local.csv"}) std::filesystem::copy_file(src + "/" + f, dir / f);
+  const std::string pose = ",0.29,1.86,0.96,0.006,0.9999,0.0116,-0.005\n";
+  std::string uwb = "";
+  for (int i = 0; i < 24; ++i) uwb += ",4.0";
+  auto run = [&](const std::string& mocap_time, const std::string& uwb_time) {
+    std::ofstream(dir / "dynamic" / "motion_capture_dynamic_exp_t.csv")
+        << "time,x,y,z,rotation,,,\n2022-08-15 " << mocap_time << pose << "2022-08-15 9:37:26.0" << pose;
+    std::ofstream(dir / "dynamic" / "UWB_dynamic_exp_t.csv") << "2022-08-15 " << uwb_time << uwb << "\n";
+    try {
+      readLiasRun(dir.string(), "t");
+      return std::string("taken");
+    } catch (const std::runtime_error& e) {
+      return std::string(e.what());
+    }
+  };
+  EXPECT_EQ(run("9:37:25.5", "9:37:25.8"), "taken");
+  for (const std::string bad : {"99999999999:00:00", "9:60:00", "9:37:61", "-1:37:25", "9:37", "9:37:2x", "9:37:.5",
+                                "1e3:00:00", "9:37:25.5.1"}) {
+    const std::string why = run(bad, "9:37:25.8");
+    EXPECT_NE(why.find("motion_capture_dynamic_exp_t.csv:2: bad time '2022-08-15 " + bad + "'"), std::string::npos)
+        << bad << ": " << why;
+  }
+  EXPECT_NE(run("9:37:25.5", "25:99:00").find("UWB_dynamic_exp_t.csv:1: bad time"), std::string::npos);
 }

@@ -4,6 +4,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -151,14 +152,29 @@ double predictedMedianBias(const UwbFit& f, const std::vector<RangeObservation>&
 
 namespace {
 
-// "YYYY-MM-DD H:MM:SS.fff" -> seconds of the day.
+// "YYYY-MM-DD H:MM:SS.fff" -> seconds of the day. Each field is a whole
+// number in its range (seconds with a fraction); anything else is refused
+// (sscanf's %d had no bound: a field beyond int was undefined).
 double parseClock(const std::string& s, const std::string& file, std::size_t line) {
+  const auto bad = [&] { return std::runtime_error(file + ":" + std::to_string(line) + ": bad time '" + s + "'"); };
   const auto sp = s.find(' ');
-  int h = 0, m = 0;
-  double sec = 0;
-  if (sp == std::string::npos || std::sscanf(s.c_str() + sp + 1, "%d:%d:%lf", &h, &m, &sec) != 3)
-    throw std::runtime_error(file + ":" + std::to_string(line) + ": bad time '" + s + "'");
-  return h * 3600.0 + m * 60.0 + sec;
+  if (sp == std::string::npos) throw bad();
+  const std::string t = s.substr(sp + 1);
+  const auto c1 = t.find(':');
+  const auto c2 = c1 == std::string::npos ? c1 : t.find(':', c1 + 1);
+  if (c2 == std::string::npos) throw bad();
+  // A field of digits (and one point, for the seconds) below `limit`.
+  auto field = [&](const std::string& f, double limit, bool fraction) {
+    const bool digits = !f.empty() && f.size() <= 12 && std::all_of(f.begin(), f.end(), [&](char c) {
+      return (c >= '0' && c <= '9') || (fraction && c == '.');
+    }) && std::count(f.begin(), f.end(), '.') <= 1 && f.front() != '.';
+    if (!digits) throw bad();
+    const double v = std::strtod(f.c_str(), nullptr);
+    if (!(v < limit)) throw bad();
+    return v;
+  };
+  return field(t.substr(0, c1), 48, false) * 3600.0 + field(t.substr(c1 + 1, c2 - c1 - 1), 60, false) * 60.0 +
+         field(t.substr(c2 + 1), 61, true);
 }
 
 std::vector<std::string> splitCsv(const std::string& line) {
