@@ -137,4 +137,15 @@ expect 0 "the epoch given is another: a start sets it aside" --config "$out/agen
 expect 0 "journal .*/fresh/journal.covor: none yet; a start begins a new one" --config "$out/agent1.json" --check --out "$out/fresh"
 [ ! -e "$out/fresh" ] || { echo "FAIL: --check created the output directory"; fails=$((fails + 1)); }
 expect 2 "outputs: $out/in_the_way is not a directory: a start fails (exit 2)" --config "$out/ok.json" --check --out "$out/in_the_way/run"
+# The other tools' numbers: refused with exit 2 and the option named (they
+# threw std::invalid_argument and aborted).
+cli="$build/agent/covor-swarm-report"
+expect 2 "covor-swarm-report: --agents: expected a whole number in \[1, 64\], got 'x'" --agents x
+expect 2 "covor-swarm-report: --seed: expected a whole number in \[0, 1e+15\], got '-1'" --seed -1
+expect 2 "covor-swarm-report: --duration: expected a number in \[0, 1e+09\], got 'nan'" --duration nan
+expect 2 "covor-swarm-report: --out needs a value" --out
+cli="$build/agent/covor-lias-fuse"
+expect 2 "covor-lias-fuse: --rate: expected a rate in \[0.01, 1000\] Hz, got 'x'" --rate x
+expect 2 "covor-lias-fuse: --seed: expected a whole number in \[0, 1e15\], got '1.5'" --seed 1.5
+expect 2 "covor-lias-fuse: --run needs a value" --run
 [ "$fails" -eq 0 ] || exit 1

@@ -5,6 +5,7 @@
 #include <iostream>
 #include <string>
 
+#include "covor/config/cli.h"
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/solver.h"
 #include "covor/ranging/uwb_fit.h"
@@ -111,13 +112,28 @@ int main(int argc, char** argv) {
   std::string dir = "../shared/data/uwb_lias_cuhksz_planar", runname = "fast";
   std::uint64_t seed = 1;
   double rate = 10.0;
-  for (int i = 1; i + 1 < argc; i += 2) {
+  for (int i = 1; i < argc; i += 2) {
     const std::string a = argv[i];
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "covor-lias-fuse: %s needs a value (usage: covor-lias-fuse [--lias DIR] [--run fast|mid] "
+                           "[--seed N] [--rate HZ])\n", a.c_str());
+      return 2;
+    }
     if (a == "--lias") dir = argv[i + 1];
     else if (a == "--run") runname = argv[i + 1];
-    else if (a == "--seed") seed = std::stoull(argv[i + 1]);
-    else if (a == "--rate") rate = std::stod(argv[i + 1]);
-    else {
+    else if (a == "--seed" || a == "--rate") {
+      const bool is_seed = a == "--seed";
+      const auto v = config::parseNumberIn(argv[i + 1], is_seed ? 0 : 0.01, is_seed ? 1e15 : 1000, is_seed);
+      if (!v) {
+        std::fprintf(stderr, "covor-lias-fuse: %s: expected %s, got '%s'\n", a.c_str(),
+                     is_seed ? "a whole number in [0, 1e15]" : "a rate in [0.01, 1000] Hz", argv[i + 1]);
+        return 2;
+      }
+      if (is_seed)
+        seed = static_cast<std::uint64_t>(*v);
+      else
+        rate = *v;
+    } else {
       std::fprintf(stderr, "usage: covor-lias-fuse [--lias DIR] [--run fast|mid] [--seed N] [--rate HZ]\n");
       return 2;
     }

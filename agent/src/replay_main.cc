@@ -18,6 +18,7 @@ extern char** environ;
 #include "covor/agent/agent_config.h"
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/replay.h"
+#include "covor/config/cli.h"
 #include "covor/config/json_config.h"
 
 namespace {
@@ -93,17 +94,11 @@ int main(int argc, char** argv) {
       // A number in [lo, hi]; with `whole`, a whole one (a count, a seed).
       auto num = [&](double lo, double hi, bool whole = false) {
         const std::string v = next();
-        std::size_t pos = 0;
-        double x = 0;
-        try {
-          x = std::stod(v, &pos);
-        } catch (...) {
-          pos = 0;
-        }
-        if (pos != v.size() || !(x >= lo && x <= hi) || (whole && x != std::floor(x)))
+        const auto x = config::parseNumberIn(v.c_str(), lo, hi, whole);
+        if (!x)
           throw std::invalid_argument(fmt::format("{}: expected {} in [{:g}, {:g}], got '{}'", a,
                                                   whole ? "a whole number" : "a number", lo, hi, v));
-        return x;
+        return *x;
       };
       if (a == "-h" || a == "--help") {
         std::cout << kUsage;

@@ -12,11 +12,13 @@
 #include <iostream>
 #include <limits>
 #include <map>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
 
 #include "covor/agent/replay.h"
+#include "covor/config/cli.h"
 #include "covor/fusion/metrics.h"
 
 using namespace covor;
@@ -46,21 +48,36 @@ int main(int argc, char** argv) {
   int agents = 4;
   std::uint64_t seed = 1;
   double uwb_rate = 1.0, wire_bytes = -1, wire_packets = -1, duration = 0;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string a = argv[i], v = argv[i + 1];
+  for (int i = 1; i < argc; i += 2) {
+    const std::string a = argv[i];
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "covor-swarm-report: %s needs a value\n", a.c_str());
+      return 2;
+    }
+    const std::string v = argv[i + 1];
+    // A number in [lo, hi] (whole for a count or a seed), or exit 2 naming it.
+    auto num = [&](double lo, double hi, bool whole = false) -> std::optional<double> {
+      const auto x = config::parseNumberIn(v.c_str(), lo, hi, whole);
+      if (!x)
+        std::fprintf(stderr, "covor-swarm-report: %s: expected %s in [%g, %g], got '%s'\n", a.c_str(),
+                     whole ? "a whole number" : "a number", lo, hi, v.c_str());
+      return x;
+    };
+    std::optional<double> x = 0.0;
     if (a == "--out") out = v;
     else if (a == "--gt") gt_path = v;
     else if (a == "--times") times_path = v;
-    else if (a == "--agents") agents = std::stoi(v);
-    else if (a == "--seed") seed = std::stoull(v);
-    else if (a == "--uwb-rate") uwb_rate = std::stod(v);
-    else if (a == "--wire-bytes") wire_bytes = std::stod(v);
-    else if (a == "--wire-packets") wire_packets = std::stod(v);
-    else if (a == "--duration") duration = std::stod(v);
-    else {
+    else if (a == "--agents" && (x = num(1, 64, true))) agents = static_cast<int>(*x);
+    else if (a == "--seed" && (x = num(0, 1e15, true))) seed = static_cast<std::uint64_t>(*x);
+    else if (a == "--uwb-rate" && (x = num(0.01, 100))) uwb_rate = *x;
+    else if (a == "--wire-bytes" && (x = num(0, 1e15))) wire_bytes = *x;
+    else if (a == "--wire-packets" && (x = num(0, 1e15))) wire_packets = *x;
+    else if (a == "--duration" && (x = num(0, 1e9))) duration = *x;
+    else if (x) {
       std::fprintf(stderr, "covor-swarm-report: unknown option %s\n", a.c_str());
       return 2;
     }
+    if (!x) return 2;
   }
   try {
     const vo::Trajectory gt = vo::readAny(gt_path, times_path);

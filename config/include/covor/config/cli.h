@@ -1,5 +1,5 @@
-// Command-line values of the tools (covor-agent, covor-pose-echo,
-// covor-odom-publish): each tool names the option in its own message.
+// Command-line values of the tools (covor-agent, covor-replay, covor-pose-echo,
+// covor-odom-publish, covor-swarm-report, covor-lias-fuse): each tool names the option in its own message.
 #pragma once
 
 #include <cerrno>
@@ -16,6 +16,14 @@ inline std::optional<double> parseNumber(const char* text) {
   errno = 0;
   const double v = std::strtod(text, &end);
   if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v)) return std::nullopt;
+  return v;
+}
+
+/// parseNumber within [lo, hi], and with `whole` a whole number (a count, a
+/// seed); nullopt otherwise.
+inline std::optional<double> parseNumberIn(const char* text, double lo, double hi, bool whole = false) {
+  const auto v = parseNumber(text);
+  if (!v || !(*v >= lo && *v <= hi) || (whole && *v != std::floor(*v))) return std::nullopt;
   return v;
 }
 
