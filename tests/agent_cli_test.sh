@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# covor-agent's command line: every bad argument is refused with exit code 2
-# and a message that names it; --help exits 0.
+# covor-agent's command line (and, at the end, the other tools' numbers):
+# every bad argument is refused with exit code 2 and a message that names it;
+# --help exits 0.
 set -uo pipefail
 root="$1"; build="$2"
 agent="$build/agent/covor-agent"
@@ -148,4 +149,8 @@ cli="$build/agent/covor-lias-fuse"
 expect 2 "covor-lias-fuse: --rate: expected a rate in \[0.01, 1000\] Hz, got 'x'" --rate x
 expect 2 "covor-lias-fuse: --seed: expected a whole number in \[0, 1e15\], got '1.5'" --seed 1.5
 expect 2 "covor-lias-fuse: --run needs a value" --run
+cli="$build/vo/covor-vo"
+expect 2 "covor-vo: --fx: expected a number in \[0.001, 1e+06\], got 'abc'" --fx abc --out "$out/vo.tum"
+expect 2 "covor-vo: --max-frames: expected a whole number in \[1, 1e+09\], got '2.5'" --max-frames 2.5 --out "$out/vo.tum"
+expect 1 "covor-vo: --size: expected WxH of whole numbers up to 8192" --video /nope.avi --fx 100 --fy 100 --size 99999999999x5 --out "$out/vo.tum"
 [ "$fails" -eq 0 ] || exit 1

@@ -18,6 +18,6 @@ target_link_libraries(covor_vo PUBLIC covor::fusion ${OpenCV_LIBS})
 covor_warnings(covor_vo)
 
 add_executable(covor-vo tools/vo_main.cc)
-target_link_libraries(covor-vo PRIVATE covor::vo)
+target_link_libraries(covor-vo PRIVATE covor::vo covor::config)  # config/cli.h
 covor_warnings(covor-vo)
 install(TARGETS covor-vo RUNTIME DESTINATION bin)

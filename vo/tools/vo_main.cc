@@ -4,11 +4,13 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <optional>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
 #include <string>
 
+#include "covor/config/cli.h"
 #include "covor/fusion/metrics.h"
 #include "covor/vo/frame_source.h"
 #include "covor/vo/live_camera.h"
@@ -83,6 +85,16 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
+    // A number in [lo, hi] (whole for a count), or exit 2 naming the option.
+    auto number = [&](const std::string& v, double lo, double hi, bool whole = false) {
+      const auto x = config::parseNumberIn(v.c_str(), lo, hi, whole);
+      if (!x) {
+        std::fprintf(stderr, "covor-vo: %s: expected %s in [%g, %g], got '%s'\n", a.c_str(),
+                     whole ? "a whole number" : "a number", lo, hi, v.c_str());
+        std::exit(2);
+      }
+      return *x;
+    };
     if (a == "--kitti") kitti = next();
     else if (a == "--tum") tum = next();
     else if (a == "--euroc") euroc = next();
@@ -90,11 +102,11 @@ int main(int argc, char** argv) {
     else if (a == "--camera") camera_dev = next();
     else if (a == "--out") out = next();
     else if (a == "--stereo") stereo = true;
-    else if (a == "--max-frames") max_frames = std::stol(next());
-    else if (a == "--fx") cam.fx = std::stod(next());
-    else if (a == "--fy") cam.fy = std::stod(next());
-    else if (a == "--cx") cam.cx = std::stod(next());
-    else if (a == "--cy") cam.cy = std::stod(next());
+    else if (a == "--max-frames") max_frames = static_cast<long>(number(next(), 1, 1e9, true));
+    else if (a == "--fx") cam.fx = number(next(), 1e-3, 1e6);
+    else if (a == "--fy") cam.fy = number(next(), 1e-3, 1e6);
+    else if (a == "--cx") cam.cx = number(next(), -1e5, 1e5);
+    else if (a == "--cy") cam.cy = number(next(), -1e5, 1e5);
     else if (a == "--distortion") distortion = next();
     else if (a == "--size") size = next();
     else if (a == "--gt") gt_path = next();
@@ -120,12 +132,12 @@ int main(int argc, char** argv) {
       calib.distortion = {d[0], d[1], d[2], d[3], d.size() == 5 ? d[4] : 0.0};
     }
     if (!size.empty()) {
-      int w = 0, h = 0;
-      char x = 0, extra = 0;
-      if (std::sscanf(size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || x != 'x' || w <= 0 || h <= 0)
-        throw std::runtime_error("--size: expected WxH, e.g. 1226x370");
-      calib.width = w;
-      calib.height = h;
+      const auto x = size.find('x');
+      const auto w = config::parseNumberIn(size.substr(0, x).c_str(), 1, 8192, true);
+      const auto h = x == std::string::npos ? std::nullopt : config::parseNumberIn(size.substr(x + 1).c_str(), 1, 8192, true);
+      if (!w || !h) throw std::runtime_error("--size: expected WxH of whole numbers up to 8192, e.g. 1226x370");
+      calib.width = static_cast<int>(*w);
+      calib.height = static_cast<int>(*h);
     }
     if ((!distortion.empty() || !size.empty()) && (video.empty() && camera_dev.empty()))
       throw std::runtime_error("--distortion and --size are for --video and --camera");
