@@ -149,6 +149,13 @@ cli="$build/agent/covor-lias-fuse"
 expect 2 "covor-lias-fuse: --rate: expected a rate in \[0.01, 1000\] Hz, got 'x'" --rate x
 expect 2 "covor-lias-fuse: --seed: expected a whole number in \[0, 1e15\], got '1.5'" --seed 1.5
 expect 2 "covor-lias-fuse: --run needs a value" --run
+cli="$root/scripts/swarm-sim"
+export COVOR_BUILD_DIR="$build"
+expect 2 "swarm-sim: --agents wants a whole number in 1..64, not 'x'" --agents x --out "$out/sim"
+expect 2 "swarm-sim: --rate wants a number in \[0.001, 10000\], not '0'" --rate 0 --out "$out/sim"
+expect 2 "swarm-sim: --domain wants a whole number in 0..232, not '999'" --domain 999 --out "$out/sim"
+expect 2 "swarm-sim: --kill-restart wants AGENT:SECONDS with AGENT in 1..4, not '9:5'" --kill-restart 9:5 --out "$out/sim"
+[ ! -e "$out/sim" ] || { echo "FAIL: a refused swarm-sim wrote $out/sim"; fails=$((fails + 1)); }
 cli="$build/vo/covor-vo"
 expect 2 "covor-vo: --fx: expected a number in \[0.001, 1e+06\], got 'abc'" --fx abc --out "$out/vo.tum"
 expect 2 "covor-vo: --max-frames: expected a whole number in \[1, 1e+09\], got '2.5'" --max-frames 2.5 --out "$out/vo.tum"
