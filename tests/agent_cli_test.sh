@@ -28,6 +28,9 @@ expect 2 "--probe wants a positive number of seconds up to 600, not '1000'" --co
 expect 0 "probe: no live device configured" --config "$out/ok.json" --probe 0.1
 expect 2 "--epoch wants a positive number" --config "$out/ok.json" --epoch nan
 expect 2 "config error" --config "$out/missing.json"
+expect 2 "config error: $out: a directory, not a config file" --config "$out"
+expect 2 "config error: /dev/zero: a device, not a config file" --config /dev/zero
+expect 0 "configuration /dev/fd/[0-9]* is valid" --config <(cat "$out/ok.json") --check
 expect 2 "/fusion/solver/window: expected an integer" --config "$out/bad_key.json"
 expect 2 "invalid JSON" --config "$out/truncated.json"
 expect 2 "no_source.json:/: exactly one of" --config "$out/no_source.json"

@@ -2,18 +2,27 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
 namespace covor::config {
 
 Json loadJsonFile(const std::string& file) {
+  // A file or a pipe (--config <(...)); a directory or a device is neither.
+  std::error_code ec;
+  const auto st = std::filesystem::status(file, ec);
+  if (!ec && std::filesystem::is_directory(st)) throw ConfigError(file, "a directory, not a config file");
+  if (!ec && (std::filesystem::is_character_file(st) || std::filesystem::is_block_file(st)))
+    throw ConfigError(file, "a device, not a config file");
   std::ifstream f(file);
   if (!f) throw ConfigError(file, "cannot open config file");
   try {
     return Json::parse(f, nullptr, true, /*ignore_comments=*/true);
   } catch (const Json::exception& e) {  // parse errors, number overflow (1e400), ...
     throw ConfigError(file, std::string("invalid JSON: ") + e.what());
+  } catch (const std::exception& e) {  // the stream failed while it was read
+    throw ConfigError(file, std::string("cannot read: ") + e.what());
   }
 }
 
