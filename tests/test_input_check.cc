@@ -332,3 +332,21 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   for (const auto& p : agent::servicePaths(cfg, (d / "agent.json").string())) whats.insert(p.what);
   EXPECT_EQ(whats, (std::set<std::string>{"configuration", "/odometry/trajectory", "/ranging/csv", "/output_dir"}));
 }
+
+TEST(AgentInputs, ALiveDeviceIsSaidToBeThereOrNot) {
+  // --check says whether the UWB device (and a camera's /dev path) is there;
+  // a start opens a missing one once it appears, so that is no failure.
+  const fs::path dir = scratch();
+  const std::string odo = R"({"source": "trajectory", "trajectory": ")" + kitti06() + R"(/poses.txt"})";
+  auto serial = [&](const std::string& dev) {
+    return agent::checkInputs(parse(dir, odo, R"({"source": "serial", "device": ")" + dev + "\"}"));
+  };
+  const auto missing = serial((dir / "ttyUWB").string());
+  EXPECT_FALSE(missing.start_fails);
+  EXPECT_TRUE(has(missing.text, "ranging: UWB device " + (dir / "ttyUWB").string() +
+                                    ": not there now: a start opens it once it appears"))
+      << missing.text;
+  EXPECT_TRUE(has(serial("/dev/null").text, "ranging: UWB device /dev/null: a device (--probe SECONDS reads it)"));
+  write(dir / "plain", "x");
+  EXPECT_TRUE(has(serial((dir / "plain").string()).text, ": there, but not a device"));
+}

@@ -1,5 +1,6 @@
 #include "covor/agent/input_check.h"
 
+#include <filesystem>
 #include <set>
 #include <stdexcept>
 #include <vector>
@@ -169,6 +170,22 @@ void guarded(const char* what, InputReport& r, F&& f) {
 
 }  // namespace
 
+namespace {
+// Whether a live device is there now; --probe reads it.
+void checkDevice(const char* section, const std::string& what, const std::string& path, InputReport& r) {
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  std::string state;
+  if (!std::filesystem::exists(st))
+    state = "not there now: a start opens it once it appears, and again whenever it goes away";
+  else if (std::filesystem::is_character_file(st))
+    state = "a device (--probe SECONDS reads it)";
+  else
+    state = "there, but not a device";
+  r.text += fmt::format("{}: {} {}: {}\n", section, what, path, state);
+}
+}  // namespace
+
 InputReport checkInputs(const AgentConfig& cfg) {
   InputReport r;
   if (cfg.use_scenario) {
@@ -181,6 +198,9 @@ InputReport checkInputs(const AgentConfig& cfg) {
   if (cfg.odometry_source == "images") guarded("odometry", r, [&] { checkImages(cfg, r); });
   if (cfg.odometry_source == "video") guarded("odometry", r, [&] { checkVideo(cfg, r); });
   if (cfg.ranging_source == "csv") guarded("ranging", r, [&] { checkRangeLog(cfg, r); });
+  if (cfg.odometry_source == "camera" && cfg.camera.device.rfind("/dev/", 0) == 0)
+    checkDevice("odometry", "camera", cfg.camera.device, r);
+  if (cfg.ranging_source == "serial") checkDevice("ranging", "UWB device", cfg.serial.device, r);
   return r;
 }
 

@@ -2,8 +2,9 @@
 // ground truth, a VO trajectory, a KITTI image folder, a video file and a
 // range log, read as a start would read them, and said in numbers: how many
 // poses, keyframes, images, frames and ranges over how long, what a start
-// would reject and why. Live devices are `--probe`'s (device_probe.h). It
-// changes nothing.
+// would reject and why. Of a live device (a camera's /dev path, the UWB
+// device) it says whether it is there; reading it is `--probe`'s
+// (device_probe.h). It changes nothing.
 #pragma once
 
 #include <optional>
