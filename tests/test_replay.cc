@@ -109,6 +109,10 @@ TEST(TrajectoryIo, BadFilesGiveClearErrors) {
     }
   };
   expectError("/nonexistent/poses.txt", "cannot open");
+  // A directory read as nothing ("empty trajectory file"), a device as one
+  // endless line.
+  expectError(std::filesystem::temp_directory_path().string(), ": a directory, not a file");
+  expectError("/dev/zero", "/dev/zero: a device, not a file");
   expectError(tmpFile("short.txt", "1 2 3\n"), "neither TUM");
   expectError(tmpFile("nan.txt", "1 0 0 1 0 1 0 2 0 0 1 x\n"), ":1: not a number");
   expectError(tmpFile("rot.txt", "2 0 0 1 0 1 0 2 0 0 1 3\n"), "not a rotation");

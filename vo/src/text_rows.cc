@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -36,6 +37,13 @@ bool isBlankOrComment(const std::string& line) {
 }
 
 void forEachLine(const std::string& path, const std::function<bool(std::size_t, const std::string&)>& line) {
+  // A file or a pipe. A directory reads as nothing, and a device (/dev/zero)
+  // as one endless line.
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  if (!ec && std::filesystem::is_directory(st)) throw std::runtime_error(path + ": a directory, not a file");
+  if (!ec && (std::filesystem::is_character_file(st) || std::filesystem::is_block_file(st)))
+    throw std::runtime_error(path + ": a device, not a file");
   std::ifstream f(path);
   if (!f) throw std::runtime_error(path + ": cannot open");
   std::string text;
@@ -46,6 +54,7 @@ void forEachLine(const std::string& path, const std::function<bool(std::size_t, 
     if (!text.empty() && text.back() == '\r') text.pop_back();
     if (!line(n, text)) return;
   }
+  if (f.bad()) throw std::runtime_error(path + ": read error after line " + std::to_string(n));
 }
 
 void forEachRow(const std::string& path, bool commas_are_spaces,
