@@ -61,4 +61,9 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) != 2:
+        sys.exit("usage: %s OUTPUT_DIR" % sys.argv[0])
+    try:
+        main()
+    except (OSError, ValueError, KeyError) as e:  # a missing or damaged report
+        sys.exit("%s: %s: %s" % (os.path.basename(sys.argv[0]), sys.argv[1], e))
