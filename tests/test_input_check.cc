@@ -331,6 +331,16 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   std::set<std::string> whats;
   for (const auto& p : agent::servicePaths(cfg, (d / "agent.json").string())) whats.insert(p.what);
   EXPECT_EQ(whats, (std::set<std::string>{"configuration", "/odometry/trajectory", "/ranging/csv", "/output_dir"}));
+  // And a Cyclone configuration given as a file (the pose output's, here).
+  write(d / "cyclone.xml", "<CycloneDDS/>\n");
+  write(d / "pose.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
+    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4},
+    "pose_output": {"domain_id": 5, "dds_config": "file://)" + (d / "cyclone.xml").string() + R"("}})");
+  const auto pose_cfg = agent::parseAgentConfig((d / "pose.json").string());
+  bool listed = false;
+  for (const auto& p : agent::servicePaths(pose_cfg, (d / "pose.json").string()))
+    listed = listed || (p.what == "/pose_output/dds_config" && p.path == (d / "cyclone.xml").string());
+  EXPECT_TRUE(listed);
 }
 
 TEST(AgentInputs, ALiveDeviceIsSaidToBeThereOrNot) {

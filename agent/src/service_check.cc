@@ -147,7 +147,14 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
     add("/odometry/camera/device", c.camera.device, Need::kReadWrite);
   if (c.ranging_source == "csv") add("/ranging/csv", c.csv_path);
   if (c.ranging_source == "serial") add("/ranging/device", c.serial.device, Need::kReadWrite);
-  if (c.dds_config.rfind("file://", 0) == 0) add("/dds_config", c.dds_config.substr(7));
+  // Cyclone configurations given as files (file://PATH; others are inline XML).
+  auto ddsConfig = [&](const std::string& what, const std::string& cfg) {
+    if (cfg.rfind("file://", 0) == 0) add(what, cfg.substr(7));
+  };
+  ddsConfig("/dds_config", c.dds_config);
+  if (c.pose_output.enabled) ddsConfig("/pose_output/dds_config", c.pose_output.dds_config);
+  if (c.tf_output.enabled) ddsConfig("/tf_output/dds_config", c.tf_output.dds_config);
+  if (c.odometry_source == "ros2") ddsConfig("/odometry/ros2/dds_config", c.ros2.dds_config);
   std::set<std::string> credentials;
   for (const auto& cr : c.systemd_credentials) credentials.insert(cr.file);
   const net::SecurityFiles& s = c.dds_security;

@@ -34,9 +34,10 @@ struct ServicePath {
 };
 
 /// The paths that a start of this configuration reads or writes: the
-/// configuration file, the recorded inputs, DDS Security files (not the
-/// systemd credentials: the service is handed those), the UWB device and a
-/// camera device (read and written), the output directory and the journal's.
+/// configuration file, the recorded inputs, Cyclone configurations given as
+/// file:// URIs, DDS Security files (not the systemd credentials: the service
+/// is handed those), the UWB device and a camera device (read and written),
+/// the output directory and the journal's.
 std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& config_path);
 
 /// What the sandbox keeps out of reach, one line each: "<what> <path>: <why>".
