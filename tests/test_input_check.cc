@@ -4,12 +4,16 @@
 
 #include <filesystem>
 #include <grp.h>
+#include <sys/xattr.h>
 #include <unistd.h>
+#include <cerrno>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
 #include <set>
 #include <string>
+#include <vector>
 
 #include <opencv2/core/utils/logger.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -305,6 +309,32 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   const struct group* dialout = ::getgrnam("dialout");  // single-threaded here
   if (dialout && ::chown(tty.c_str(), static_cast<uid_t>(-1), dialout->gr_gid) == 0) {
     EXPECT_TRUE(agent::serviceProblems(dev, box).empty()) << agent::serviceProblems(dev, box).at(0);
+  }
+
+  // A file whose ACL may grant what its mode does not is said to have one.
+  {
+    const std::string acl_file = file("etc/acl.key", P::owner_read | P::owner_write);
+    // POSIX ACL xattr: version 2, then (tag, perm, id) entries sorted by tag:
+    // user::rw-, user:12345:r--, group::---, mask::r--, other::---.
+    std::vector<std::uint8_t> acl = {2, 0, 0, 0};
+    auto entry = [&](std::uint16_t tag, std::uint16_t perm, std::uint32_t id) {
+      for (int i = 0; i < 2; ++i) acl.push_back(static_cast<std::uint8_t>(tag >> (8 * i)));
+      for (int i = 0; i < 2; ++i) acl.push_back(static_cast<std::uint8_t>(perm >> (8 * i)));
+      for (int i = 0; i < 4; ++i) acl.push_back(static_cast<std::uint8_t>(id >> (8 * i)));
+    };
+    entry(0x01, 6, 0xffffffffu);
+    entry(0x02, 4, 12345);
+    entry(0x04, 0, 0xffffffffu);
+    entry(0x10, 4, 0xffffffffu);
+    entry(0x20, 0, 0xffffffffu);
+    const std::vector<agent::ServicePath> acl_key = {{"/dds_security/private_key", acl_file, Need::kRead}};
+    if (::setxattr(acl_file.c_str(), "system.posix_acl_access", acl.data(), acl.size(), 0) == 0) {
+      const auto p = agent::serviceProblems(acl_key, box);
+      ASSERT_EQ(p.size(), 1u);
+      EXPECT_TRUE(has(p[0], "; it has an ACL too, which may let it (getfacl " + acl_file + ")")) << p[0];
+    } else {
+      std::cout << "no POSIX ACLs on " << d << " (errno " << errno << "): the ACL case not run\n";
+    }
   }
 
   // A relative path starts where the service runs (/), not here.

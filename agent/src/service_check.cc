@@ -3,6 +3,7 @@
 #include <grp.h>
 #include <pwd.h>
 #include <sys/stat.h>
+#include <sys/xattr.h>
 
 #include <array>
 #include <filesystem>
@@ -83,6 +84,13 @@ std::string modeText(const struct stat& st) {
                      ownerName(st.st_uid), groupName(st.st_gid));
 }
 
+// A POSIX ACL on it, which may grant what the mode bits do not.
+bool hasAcl(const fs::path& p) { return ::getxattr(p.c_str(), "system.posix_acl_access", nullptr, 0) > 0; }
+
+std::string aclText(const fs::path& p) {
+  return hasAcl(p) ? "; it has an ACL too, which may let it (getfacl " + p.string() + ")" : "";
+}
+
 std::string groupsText(const std::vector<std::string>& groups) {
   std::string s;
   for (const auto& g : groups) s += (s.empty() ? "" : ", ") + g;
@@ -112,7 +120,8 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
     struct stat st {};
     if (::stat(dir.c_str(), &st) == 0 && (bitsFor(st, gids) & 1u) == 0)
       return "the directory " + dir.string() + " (" + modeText(st) +
-             ") does not let the service's dynamic user through (it is in " + groupsText(box.groups) + " only)";
+             ") does not let the service's dynamic user through (it is in " + groupsText(box.groups) + " only" +
+             aclText(dir) + ")";
     if (dir == dir.root_path() || dir.empty()) break;
   }
   struct stat st {};
@@ -121,7 +130,7 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
   if ((bitsFor(st, gids) & want) == want) return std::nullopt;
   return std::string("the service's dynamic user may not ") +
          (need == Need::kReadWrite ? "read and write it" : "read it") + " (" + modeText(st) + "; it is in " +
-         groupsText(box.groups) + " only)";
+         groupsText(box.groups) + " only" + aclText(p[1]) + ")";
 }
 
 }  // namespace
