@@ -168,9 +168,6 @@ void guarded(const char* what, InputReport& r, F&& f) {
   }
 }
 
-}  // namespace
-
-namespace {
 // Whether a live device is there now; --probe reads it.
 void checkDevice(const char* section, const std::string& what, const std::string& path, InputReport& r) {
   std::error_code ec;

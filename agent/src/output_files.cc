@@ -85,7 +85,8 @@ std::string pidIn(int fd) {
 
 InstanceLock::InstanceLock(const std::string& path) {
   fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-  if (fd_ < 0) throw std::runtime_error("cannot open the lock " + path + ": " + std::system_category().message(errno));
+  if (fd_ < 0)
+    throw std::runtime_error("cannot open the lock " + path + ": " + std::system_category().message(errno));
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
     const int e = errno;
     const std::string who = pidIn(fd_);
@@ -110,7 +111,8 @@ std::optional<std::string> unwritableDirProbe(const std::string& dir) {
   if (ec) return std::nullopt;
   while (!fs::exists(p, ec) && p.has_parent_path() && p != p.parent_path()) p = p.parent_path();
   if (!fs::is_directory(p, ec)) return p.string() + " is not a directory";
-  if (::access(p.c_str(), W_OK | X_OK) != 0) return "cannot write in " + p.string() + ": " + std::system_category().message(errno);
+  if (::access(p.c_str(), W_OK | X_OK) != 0)
+    return "cannot write in " + p.string() + ": " + std::system_category().message(errno);
   return std::nullopt;
 }
 

@@ -13,13 +13,13 @@
 #include <string>
 #include <vector>
 
-extern char** environ;
-
 #include "covor/agent/agent_config.h"
 #include "covor/agent/ceres_log.h"
 #include "covor/agent/replay.h"
 #include "covor/config/cli.h"
 #include "covor/config/json_config.h"
+
+extern char** environ;  // posix_spawn's environment
 
 namespace {
 // Runs argv[0] with these arguments and waits: its exit code, or -1. No shell,

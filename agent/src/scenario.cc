@@ -70,18 +70,16 @@ Scenario buildScenario(const vo::Trajectory& gt, const ScenarioConfig& config) {
   s.agents = splitTrajectory(gt, config.agents);
   s.anchors = config.anchors;
 
-  vo::Trajectory vo_traj;
-  if (config.vo_poses) {
-    vo_traj = *config.vo_poses;
-  } else if (!config.vo_trajectory.empty()) {
-    vo_traj = vo::readAny(config.vo_trajectory);
-  }
-  if (!vo_traj.empty() || !config.vo_trajectory.empty()) {
-    if (vo_traj.size() != gt.size())
-      throw std::runtime_error(config.vo_trajectory + ": " + std::to_string(vo_traj.size()) +
-                               " poses, but the ground truth has " + std::to_string(gt.size()) +
-                               " (one VO pose per ground-truth frame is required)");
-  }
+  // Real odometry: the poses the configuration read, or vo_trajectory read here.
+  std::shared_ptr<const vo::Trajectory> vo_poses = config.vo_poses;
+  if (!vo_poses && !config.vo_trajectory.empty())
+    vo_poses = std::make_shared<const vo::Trajectory>(vo::readAny(config.vo_trajectory));
+  const vo::Trajectory none;
+  const vo::Trajectory& vo_traj = vo_poses ? *vo_poses : none;  // both lvalues: no copy
+  if (vo_poses && vo_traj.size() != gt.size())
+    throw std::runtime_error(config.vo_trajectory + ": " + std::to_string(vo_traj.size()) +
+                             " poses, but the ground truth has " + std::to_string(gt.size()) +
+                             " (one VO pose per ground-truth frame is required)");
 
   std::mt19937_64 scale_rng(splitmix(config.seed ^ 0x5ca1eull));
   std::uniform_real_distribution<double> u(std::log(config.mono_scale_min),

@@ -164,8 +164,6 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
   if (c.pose_output.enabled) ddsConfig("/pose_output/dds_config", c.pose_output.dds_config);
   if (c.tf_output.enabled) ddsConfig("/tf_output/dds_config", c.tf_output.dds_config);
   if (c.odometry_source == "ros2") ddsConfig("/odometry/ros2/dds_config", c.ros2.dds_config);
-  std::set<std::string> credentials;
-  for (const auto& cr : c.systemd_credentials) credentials.insert(cr.file);
   const net::SecurityFiles& s = c.dds_security;
   for (const auto& [key, file] : {std::pair<const char*, const std::string&>{"identity_ca", s.identity_ca},
                                   {"identity_certificate", s.identity_certificate},

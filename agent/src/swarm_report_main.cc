@@ -12,7 +12,6 @@
 #include <iostream>
 #include <limits>
 #include <map>
-#include <optional>
 #include <set>
 #include <string>
 #include <vector>
@@ -45,9 +44,17 @@ struct VisualSlamModel {
 
 int main(int argc, char** argv) {
   std::string out, gt_path, times_path;
-  int agents = 4;
-  std::uint64_t seed = 1;
-  double uwb_rate = 1.0, wire_bytes = -1, wire_packets = -1, duration = 0;
+  double agents_n = 4, seed_n = 1, uwb_rate = 1.0, wire_bytes = -1, wire_packets = -1, duration = 0;
+  // The numeric options: each in [lo, hi] (whole for a count or a seed).
+  struct Number {
+    double lo, hi;
+    bool whole;
+    double* to;
+  };
+  const std::map<std::string, Number> numbers = {
+      {"--agents", {1, 64, true, &agents_n}},        {"--seed", {0, 1e15, true, &seed_n}},
+      {"--uwb-rate", {0.01, 100, false, &uwb_rate}}, {"--wire-bytes", {0, 1e15, false, &wire_bytes}},
+      {"--wire-packets", {0, 1e15, false, &wire_packets}}, {"--duration", {0, 1e9, false, &duration}}};
   for (int i = 1; i < argc; i += 2) {
     const std::string a = argv[i];
     if (i + 1 >= argc) {
@@ -55,30 +62,28 @@ int main(int argc, char** argv) {
       return 2;
     }
     const std::string v = argv[i + 1];
-    // A number in [lo, hi] (whole for a count or a seed), or exit 2 naming it.
-    auto num = [&](double lo, double hi, bool whole = false) -> std::optional<double> {
-      const auto x = config::parseNumberIn(v.c_str(), lo, hi, whole);
-      if (!x)
+    if (a == "--out") {
+      out = v;
+    } else if (a == "--gt") {
+      gt_path = v;
+    } else if (a == "--times") {
+      times_path = v;
+    } else if (const auto n = numbers.find(a); n != numbers.end()) {
+      const Number& num = n->second;
+      const auto x = config::parseNumberIn(v.c_str(), num.lo, num.hi, num.whole);
+      if (!x) {
         std::fprintf(stderr, "covor-swarm-report: %s: expected %s in [%g, %g], got '%s'\n", a.c_str(),
-                     whole ? "a whole number" : "a number", lo, hi, v.c_str());
-      return x;
-    };
-    std::optional<double> x = 0.0;
-    if (a == "--out") out = v;
-    else if (a == "--gt") gt_path = v;
-    else if (a == "--times") times_path = v;
-    else if (a == "--agents" && (x = num(1, 64, true))) agents = static_cast<int>(*x);
-    else if (a == "--seed" && (x = num(0, 1e15, true))) seed = static_cast<std::uint64_t>(*x);
-    else if (a == "--uwb-rate" && (x = num(0.01, 100))) uwb_rate = *x;
-    else if (a == "--wire-bytes" && (x = num(0, 1e15))) wire_bytes = *x;
-    else if (a == "--wire-packets" && (x = num(0, 1e15))) wire_packets = *x;
-    else if (a == "--duration" && (x = num(0, 1e9))) duration = *x;
-    else if (x) {
+                     num.whole ? "a whole number" : "a number", num.lo, num.hi, v.c_str());
+        return 2;
+      }
+      *num.to = *x;
+    } else {
       std::fprintf(stderr, "covor-swarm-report: unknown option %s\n", a.c_str());
       return 2;
     }
-    if (!x) return 2;
   }
+  const int agents = static_cast<int>(agents_n);
+  const auto seed = static_cast<std::uint64_t>(seed_n);
   try {
     const vo::Trajectory gt = vo::readAny(gt_path, times_path);
     agent::ScenarioConfig sc;

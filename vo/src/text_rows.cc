@@ -16,7 +16,8 @@ std::runtime_error fileError(const std::string& path, std::size_t line, const st
 double parseNumber(const std::string& path, std::size_t lineno, const std::string& token, const char* what) {
   char* end = nullptr;
   const double x = std::strtod(token.c_str(), &end);
-  if (end == token.c_str() || *end != '\0') throw fileError(path, lineno, std::string("not ") + what + ": '" + token + "'");
+  if (end == token.c_str() || *end != '\0')
+    throw fileError(path, lineno, std::string("not ") + what + ": '" + token + "'");
   if (!std::isfinite(x)) throw fileError(path, lineno, std::string(what) + " that is not finite: '" + token + "'");
   return x;
 }

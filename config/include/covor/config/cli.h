@@ -1,5 +1,6 @@
 // Command-line values of the tools (covor-agent, covor-replay, covor-pose-echo,
-// covor-odom-publish, covor-swarm-report, covor-lias-fuse): each tool names the option in its own message.
+// covor-odom-publish, covor-swarm-report, covor-lias-fuse, covor-vo): each
+// tool names the option in its own message.
 #pragma once
 
 #include <cerrno>
