@@ -14,7 +14,8 @@ add_library(covor_agent
   src/watchdog.cc
   src/device_probe.cc
   src/input_check.cc
-  src/service_check.cc)
+  src/service_check.cc
+  src/service_unit.cc)
 add_library(covor::agent ALIAS covor_agent)
 target_include_directories(covor_agent PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(covor_agent PUBLIC covor::fusion covor::vo covor::ranging covor::config covor::net
@@ -43,7 +44,8 @@ add_executable(covor-agent src/agent_main.cc)
 target_link_libraries(covor-agent PRIVATE covor::agent PkgConfig::SYSTEMD)
 # The installed unit's configuration (config/CMakeLists.txt): --check on it
 # also says what the unit's sandbox keeps out of reach.
-target_compile_definitions(covor-agent PRIVATE COVOR_UNIT_CONFIG="${CMAKE_INSTALL_FULL_SYSCONFDIR}/covor/agent.json")
+target_compile_definitions(covor-agent PRIVATE COVOR_UNIT_CONFIG="${CMAKE_INSTALL_FULL_SYSCONFDIR}/covor/agent.json"
+  COVOR_UNIT_FILE="${CMAKE_INSTALL_PREFIX}/lib/systemd/system/covor-agent.service")
 covor_warnings(covor-agent)
 install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 

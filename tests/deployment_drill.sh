@@ -192,14 +192,21 @@ epoch=$(( $(date +%s) + 6 ))
 mkdir -p /root/a2s
 mkcfg 1 "$state" "$epoch" | sed "1a $(security 1 /run/credentials/covor-agent.service/agent.key | tr '\n' ' ')" > "$etc/agent.json"
 mkcfg 2 /root/a2s "$epoch" | sed "1a $(security 2 "$certs/agent_2.key" | tr '\n' ' ')" > /root/agent2s.json
-covor-agent --config "$etc/agent.json" --check > /root/check_cred.txt 2>&1
-[ $? = 0 ] && grep -q "private_key: /run/credentials/covor-agent.service/agent.key: a systemd credential" /root/check_cred.txt
-check $? "--check takes the key handed over as a credential (there only inside the service): $(grep -h '^security' /root/check_cred.txt | cut -c1-60)..."
-grep -q "^service: covor-agent.service reaches every file" /root/check_cred.txt
-check $? "the secure unit's certificates (mode 644) are in the sandbox's reach"
+# The unit as shipped hands over no key: --check says a start of it is refused.
+covor-agent --config "$etc/agent.json" --check > /root/check_nocred.txt 2>&1
+rc=$?
+[ $rc = 2 ] && grep -q "^service: covor-agent.service credential /dds_security/private_key /run/credentials/covor-agent.service/agent.key: covor-agent.service hands over no credential agent.key" /root/check_nocred.txt
+check $? "--check says the unit hands over no key yet (exit $rc)"
 mkdir -p /run/systemd/system/covor-agent.service.d
 printf '[Service]\nLoadCredential=agent.key:%s/agent_1.key\n' "$certs" > /run/systemd/system/covor-agent.service.d/key.conf
 systemctl daemon-reload
+covor-agent --config "$etc/agent.json" --check > /root/check_cred.txt 2>&1
+[ $? = 0 ] && grep -q "private_key: /run/credentials/covor-agent.service/agent.key: a systemd credential" /root/check_cred.txt &&
+  grep -q "^service: covor-agent.service as systemd loads it: /usr/local/lib/systemd/system/covor-agent.service; drop-ins /run/systemd/system/covor-agent.service.d/key.conf" /root/check_cred.txt &&
+  grep -q "credential /dds_security/private_key .*: LoadCredential= in /run/systemd/system/covor-agent.service.d/key.conf loads it from $certs/agent_1.key" /root/check_cred.txt
+check $? "--check follows the drop-in that hands the key over as a credential: $(grep -h 'credential /dds' /root/check_cred.txt | cut -c1-60)..."
+grep -q "^service: covor-agent.service reaches every file" /root/check_cred.txt
+check $? "the secure unit's certificates (mode 644) are in the sandbox's reach"
 systemctl start covor-agent
 check $? "the secure unit started, its key handed over as a credential"
 covor-agent --config /root/agent2s.json > /root/a2s.log 2>&1 &
@@ -229,6 +236,23 @@ rc=$?
   grep -q "cannot use /output_dir /tmp/covor-out: under /tmp, of which the service has its own (PrivateTmp=yes)" /root/check_box.txt
 check $? "--check says what the unit's sandbox keeps out of reach (exit $rc): $(grep -c '^service: covor-agent.service cannot use' /root/check_box.txt) paths"
 rm -f /root/gt00.txt /etc/covor-times.txt
+
+# A drop-in that lets it write elsewhere (ReadWritePaths=): the file modes
+# still hold for the dynamic user, and --check says so until they let it.
+mkdir -p /srv/covor && chmod 755 /srv/covor
+mkdir -p /etc/systemd/system/covor-agent.service.d
+printf '[Service]\nReadWritePaths=/srv/covor\n' > /etc/systemd/system/covor-agent.service.d/override.conf
+systemctl daemon-reload
+mkcfg 1 /srv/covor/out "$epoch" > "$etc/agent.json"
+covor-agent --config "$etc/agent.json" --check > /root/check_rw.txt 2>&1
+grep -q "cannot use /output_dir /srv/covor/out: the service's dynamic user may not write in /srv/covor (mode 755" /root/check_rw.txt
+check $? "--check follows ReadWritePaths= in a drop-in, and the modes: $(grep -h 'cannot use /output_dir' /root/check_rw.txt | cut -c1-90)..."
+chmod 1777 /srv/covor
+covor-agent --config "$etc/agent.json" --check > /root/check_rw.txt 2>&1
+grep -q "^service: covor-agent.service reaches every file this configuration names" /root/check_rw.txt
+check $? "with /srv/covor writable for it, the drop-in's directory is in reach"
+rm -r /etc/systemd/system/covor-agent.service.d /srv/covor
+systemctl daemon-reload
 
 cp /root/agent.json.sample "$etc/agent.json"
 exit $fail

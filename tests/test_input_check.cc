@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <grp.h>
+#include <pwd.h>
 #include <sys/xattr.h>
 #include <unistd.h>
 #include <cerrno>
@@ -12,6 +13,7 @@
 #include <fstream>
 #include <iostream>
 #include <set>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -254,10 +256,12 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   // ProtectSystem=strict, StateDirectory), with its directories in a scratch
   // directory: each path out of reach is named with its reason, and only those.
   const fs::path d = scratch();
+  using A = agent::ServiceSandbox::Access;
   agent::ServiceSandbox box;
-  box.hidden = {(d / "home").string()};
-  box.private_tmp = {(d / "tmp").string()};
-  box.state_dir = (d / "state").string();
+  box.rules = {{"/", A::kReadOnly, "ProtectSystem=strict"},
+               {(d / "home").string(), A::kHidden, "ProtectHome=yes"},
+               {(d / "tmp").string(), A::kPrivateTmp, "PrivateTmp=yes"},
+               {(d / "state").string(), A::kOwn, "StateDirectory=covor"}};
   for (const char* sub : {"home/u", "tmp", "etc", "locked", "dev", "state/out"}) fs::create_directories(d / sub);
   auto file = [&](const std::string& rel, fs::perms mode) {
     write(d / rel, "x\n");
@@ -371,6 +375,242 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   for (const auto& p : agent::servicePaths(pose_cfg, (d / "pose.json").string()))
     listed = listed || (p.what == "/pose_output/dds_config" && p.path == (d / "cyclone.xml").string());
   EXPECT_TRUE(listed);
+}
+
+namespace {
+// The shipped unit (config/covor-agent.service.in) with its @…@ filled in.
+std::string shippedUnit(const std::string& config) {
+  std::ifstream in(test::sourceDir() + "/config/covor-agent.service.in");
+  std::ostringstream s;
+  s << in.rdbuf();
+  std::string text = s.str();
+  for (const auto& [key, value] : {std::pair<std::string, std::string>{"@COVOR_AGENT_BIN@", "/usr/bin/covor-agent"},
+                                   {"@COVOR_AGENT_CONFIG@", config},
+                                   {"@CMAKE_INSTALL_FULL_DATADIR@", "/usr/share"}})
+    for (auto at = text.find(key); at != std::string::npos; at = text.find(key)) text.replace(at, key.size(), value);
+  return text;
+}
+
+std::string joined(const std::vector<std::string>& lines) {
+  std::string s;
+  for (const auto& l : lines) s += l + "\n";
+  return s;
+}
+}  // namespace
+
+TEST(ServiceUnit, IsReadAsSystemdLoadsIt) {
+  // A unit in the later directory of the load path, drop-ins in both: the
+  // more specific drop-in directory, then the earlier directory, gives a name;
+  // a drop-in linked to /dev/null masks its name; they apply by name.
+  const fs::path d = scratch();
+  const fs::path etc = d / "etc", lib = d / "lib";
+  for (const char* sub : {"etc/covor-agent.service.d", "etc/covor-.service.d", "lib/covor-agent.service.d",
+                          "lib/service.d"})
+    fs::create_directories(d / sub);
+  write(lib / "covor-agent.service", "[Unit]\nDescription=x\nUser=ignored\n# a comment\n[Service]\n"
+                                     "ExecStart=/usr/bin/covor-agent \\\n  --config \"/etc/covor/my agent.json\"\n"
+                                     "User = covor\n; another comment\nReadWritePaths=/a /b\n");
+  write(lib / "covor-agent.service.d/10-rw.conf", "[Service]\nReadWritePaths=/lib-10\n");
+  write(etc / "covor-agent.service.d/10-rw.conf", "[Service]\nReadWritePaths=\nReadWritePaths=/etc-10\n");
+  write(etc / "covor-.service.d/20-groups.conf", "[Service]\nSupplementaryGroups=video\n");
+  write(lib / "service.d/05-all.conf", "[Service]\nPrivateTmp=yes\n");
+  write(lib / "covor-agent.service.d/30-gone.conf", "[Service]\nUser=gone\n");
+  fs::create_symlink("/dev/null", etc / "covor-agent.service.d/30-gone.conf");
+  write(etc / "covor-agent.service.d/40-other.txt", "[Service]\nUser=not-a-conf\n");
+  const auto r = agent::loadServiceUnit("covor-agent.service", {etc.string(), lib.string()});
+  ASSERT_EQ(r.outcome, agent::UnitLookup::Outcome::kFound);
+  const auto& u = r.unit;
+  EXPECT_EQ(u.files, (std::vector<std::string>{(lib / "covor-agent.service").string(),
+                                               (lib / "service.d/05-all.conf").string(),
+                                               (etc / "covor-agent.service.d/10-rw.conf").string(),
+                                               (etc / "covor-.service.d/20-groups.conf").string()}));
+  ASSERT_TRUE(u.last("User"));
+  EXPECT_EQ(u.last("User")->value, "covor");  // [Unit]'s is not the service's; the masked one is gone
+  EXPECT_EQ(u.last("User")->line, 8);
+  ASSERT_EQ(u.list("ReadWritePaths").size(), 1u);  // the empty assignment reset the unit's
+  EXPECT_EQ(u.list("ReadWritePaths")[0].value, "/etc-10");
+  EXPECT_EQ(agent::unitConfigPath(u), std::optional<std::string>("/etc/covor/my agent.json"));
+  // Masked: the unit file linked to /dev/null in the earlier directory.
+  fs::create_symlink("/dev/null", etc / "covor-agent.service");
+  const auto masked = agent::loadServiceUnit("covor-agent.service", {etc.string(), lib.string()});
+  EXPECT_EQ(masked.outcome, agent::UnitLookup::Outcome::kMasked);
+  EXPECT_EQ(masked.masked_by, (etc / "covor-agent.service").string());
+  EXPECT_EQ(agent::loadServiceUnit("other.service", {etc.string(), lib.string()}).outcome,
+            agent::UnitLookup::Outcome::kNotFound);
+
+  EXPECT_EQ(agent::unitWords(R"(a "b c" 'd e'f g\ h)"), (std::vector<std::string>{"a", "b c", "d ef", "g h"}));
+  EXPECT_EQ(agent::unitBool("On"), std::optional<bool>(true));
+  EXPECT_EQ(agent::unitBool("0"), std::optional<bool>(false));
+  EXPECT_EQ(agent::unitBool("maybe"), std::nullopt);
+  EXPECT_EQ(agent::resolveSpecifiers("%S/%N/100%%", "covor-agent.service"),
+            std::optional<std::string>("/var/lib/covor-agent/100%"));
+  EXPECT_EQ(agent::resolveSpecifiers("%h/x", "covor-agent.service"), std::nullopt);
+}
+
+TEST(ServiceCheck, TheShippedUnitIsTheSandboxAssumedWithoutOne) {
+  // --check judges a configuration with ServiceSandbox{} when no unit is
+  // installed: that must be what the shipped unit sets up.
+  agent::ServiceUnit u;
+  u.name = "covor-agent.service";
+  agent::parseUnitText(shippedUnit("/etc/covor/agent.json"), "covor-agent.service", u);
+  const agent::ServiceSandbox b = agent::sandboxOf(u), assumed;
+  auto text = [](const agent::ServiceSandbox& x) {
+    std::set<std::string> s;
+    for (const auto& r : x.rules) s.insert(r.path + " " + std::to_string(static_cast<int>(r.access)) + " " + r.why);
+    return s;
+  };
+  EXPECT_EQ(text(b), text(assumed));
+  EXPECT_EQ(b.groups, assumed.groups);
+  EXPECT_EQ(b.working_dir, "/");
+  EXPECT_TRUE(b.not_judged.empty() && b.problems.empty() && b.credentials.empty());
+  if (!::getpwnam("covor-agent")) {  // single-threaded here
+    EXPECT_EQ(b.user, agent::ServiceSandbox::User::kDynamic);
+  }
+  EXPECT_EQ(agent::unitConfigPath(u), std::optional<std::string>("/etc/covor/agent.json"));
+}
+
+TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
+  // The shipped unit on a scratch load path, then drop-ins as `systemctl edit`
+  // writes them: --check's service lines follow each one. The scratch
+  // directory must be where the unit's sandbox does not hide it or give the
+  // service its own (not /tmp or /home): /var/lib/covor-test.
+  const fs::path d = fs::path("/var/lib/covor-test") / "DropInsChangeWhatTheServiceReaches";
+  std::error_code ec;
+  fs::remove_all(d, ec);
+  if (!fs::create_directories(d, ec) || ec) GTEST_SKIP() << "cannot make " << d << ": " << ec.message();
+  const fs::path etc = d / "etc", lib = d / "lib", data = d / "data";
+  for (const fs::path& p : {etc / "covor-agent.service.d", lib, data}) fs::create_directories(p);
+  fs::permissions(data, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
+                            fs::perms::others_read | fs::perms::others_exec);
+  write(d / "gt.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n");
+  const std::string kitti = test::sourceDir() + "/data/kitti00";
+  fs::copy_file(kitti + "/00.txt", d / "00.txt");
+  const std::string conf = (d / "agent.json").string();
+  write(conf, R"({"agent_id": 1, "output_dir": ")" + (data / "out").string() + R"(",
+    "scenario": {"gt": ")" + (d / "00.txt").string() + R"(", "agents": 4}})");
+  const auto cfg = agent::parseAgentConfig(conf);
+  agent::ServiceSetup setup;
+  setup.unit_path = {etc.string(), lib.string()};
+  setup.installed_config = conf;
+  setup.installed_unit = (lib / "covor-agent.service").string();
+  auto report = [&] {
+    const auto r = agent::serviceReport(cfg, conf, setup);
+    std::cout << r.text;
+    return r;
+  };
+  // Not installed: judged as shipped.
+  auto r = report();
+  EXPECT_TRUE(has(r.text, "is not installed (not on systemd's unit path)")) << r.text;
+  EXPECT_TRUE(has(r.text, "cannot use /output_dir " + (data / "out").string() +
+                              ": read-only for the service (ProtectSystem=strict): it writes only in /var/lib/covor "
+                              "(StateDirectory=covor)"))
+      << r.text;
+  // Installed where systemd does not look.
+  setup.unit_path = {etc.string()};
+  write(lib / "covor-agent.service", shippedUnit(conf));
+  r = report();
+  EXPECT_TRUE(has(r.text, "is installed as " + setup.installed_unit + ", which is not on systemd's unit path"));
+  // On the path, with a drop-in that lets it write in data/: the mode bits
+  // (root's 755) still do not.
+  setup.unit_path = {etc.string(), lib.string()};
+  const fs::path over = etc / "covor-agent.service.d/override.conf";
+  write(over, "[Service]\nReadWritePaths=" + data.string() + "\n");
+  r = report();
+  EXPECT_TRUE(has(r.text, "as systemd loads it: " + setup.installed_unit + "; drop-ins " + over.string())) << r.text;
+  EXPECT_TRUE(has(r.text, "cannot use /output_dir " + (data / "out").string() + ": the service's dynamic user may not "
+                          "write in " + data.string() + " (mode 755"))
+      << r.text;
+  EXPECT_FALSE(r.start_fails);
+  fs::permissions(data, fs::perms::all);
+  r = report();
+  EXPECT_TRUE(has(r.text, "reaches every file this configuration names")) << r.text;
+  // ExecStart= replaced with another configuration: this one is not the unit's.
+  write(over, "[Service]\nExecStart=\nExecStart=/usr/bin/covor-agent -c /etc/covor/other.json\n");
+  r = report();
+  EXPECT_TRUE(has(r.text, "runs covor-agent --config /etc/covor/other.json (its ExecStart=), not this file")) << r.text;
+  EXPECT_FALSE(has(r.text, "reaches"));
+  // A static user: its own files are in reach, others' by their modes.
+  write(over, "[Service]\nDynamicUser=no\nUser=nobody\nProtectSystem=full\nProtectHome=no\nPrivateTmp=no\n"
+              "BindPaths=/srv:/mnt\n");
+  fs::permissions(d / "gt.txt", fs::perms::owner_read | fs::perms::owner_write);
+  agent::ServicePath gt{"/scenario/gt", (d / "gt.txt").string(), agent::ServicePath::Need::kRead};
+  agent::ServiceUnit u = agent::loadServiceUnit("covor-agent.service", setup.unit_path).unit;
+  const agent::ServiceSandbox nobody = agent::sandboxOf(u);
+  if (::getpwnam("nobody")) {
+    ASSERT_EQ(nobody.user, agent::ServiceSandbox::User::kStatic);
+    const auto p = agent::serviceProblems({gt}, nobody);
+    ASSERT_EQ(p.size(), 1u);
+    EXPECT_TRUE(has(p[0], "the service's user nobody may not read it (mode 600, owner root")) << p[0];
+    EXPECT_EQ(joined(nobody.not_judged), "BindPaths= in " + over.string() + "\n");
+    // With DynamicUser=no, ProtectSystem=full leaves the state directory's
+    // parent to the modes: /var/lib is root's.
+    bool etc_ro = false;
+    for (const auto& rule : nobody.rules) etc_ro = etc_ro || (rule.path == "/etc" && rule.why == "ProtectSystem=full");
+    EXPECT_TRUE(etc_ro);
+  }
+  write(over, "[Service]\nDynamicUser=no\nUser=no-such-user-here\n");
+  r = report();
+  EXPECT_TRUE(has(r.text, "User=no-such-user-here in " + over.string() + ": no such user on this host")) << r.text;
+  EXPECT_TRUE(r.start_fails);
+  // "+": full privileges, no sandbox.
+  write(over, "[Service]\nExecStart=\nExecStart=+/usr/bin/covor-agent --config " + conf + "\n");
+  u = agent::loadServiceUnit("covor-agent.service", setup.unit_path).unit;
+  EXPECT_TRUE(agent::serviceProblems({gt, {"/output_dir", "/usr/x", agent::ServicePath::Need::kWriteDir}},
+                                     agent::sandboxOf(u))
+                  .empty());
+  // DynamicUser=yes keeps ProtectSystem=strict and PrivateTmp, whatever a
+  // drop-in says.
+  write(over, "[Service]\nProtectSystem=no\nPrivateTmp=no\nProtectHome=no\n");
+  u = agent::loadServiceUnit("covor-agent.service", setup.unit_path).unit;
+  const auto kept = agent::serviceProblems({{"/output_dir", "/usr/x", agent::ServicePath::Need::kWriteDir},
+                                            {"/ranging/csv", "/tmp/x.csv", agent::ServicePath::Need::kWriteDir},
+                                            {"/output_dir", "/home/x", agent::ServicePath::Need::kWriteDir}},
+                                           agent::sandboxOf(u));
+  ASSERT_EQ(kept.size(), 3u) << joined(kept);
+  EXPECT_TRUE(has(kept[0], "(ProtectSystem=strict)")) << kept[0];
+  EXPECT_TRUE(has(kept[1], "(PrivateTmp=yes, implied by DynamicUser=yes)")) << kept[1];
+  EXPECT_TRUE(has(kept[2], "read-only for the service (ProtectHome=read-only, implied by DynamicUser=yes)")) << kept[2];
+  // Masked.
+  fs::create_symlink("/dev/null", etc / "covor-agent.service");
+  r = report();
+  EXPECT_TRUE(has(r.text, "is masked (" + (etc / "covor-agent.service").string() + ")")) << r.text;
+  EXPECT_TRUE(r.start_fails);
+  fs::remove_all(d, ec);
+}
+
+TEST(ServiceCheck, CredentialsAreHandedOverOrTheStartFails) {
+  // How the unit hands over each credential the configuration names: a
+  // missing LoadCredential=, or one whose file is not there, fails the start.
+  const fs::path d = scratch();
+  fs::create_directories(d / "store");
+  fs::create_directories(d / "keys");
+  write(d / "keys" / "agent_1.key", "k\n");
+  write(d / "store" / "ca.pem", "c\n");
+  const std::string own = "/run/credentials/covor-agent.service/";
+  const std::vector<agent::AgentConfig::Credential> named = {
+      {"/dds_security/private_key", own + "agent.key"},  {"/dds_security/identity_ca", own + "ca.pem"},
+      {"/dds_security/permissions", own + "perms.p7s"},  {"/dds_security/governance", own + "gov.p7s"},
+      {"/dds_security/crl", "/run/credentials/other.service/crl.pem"}, {"/dds_security/identity_certificate", own + "keys_agent_1.key"}};
+  agent::ServiceSandbox box;
+  const std::string f = "/etc/systemd/system/covor-agent.service.d/key.conf";
+  box.credentials = {{"agent.key", "LoadCredential", (d / "keys" / "agent_1.key").string(), f},
+                     {"ca.pem", "LoadCredential", "ca.pem", f},
+                     {"perms.p7s", "LoadCredential", (d / "none.p7s").string(), f},
+                     {"keys", "LoadCredential", (d / "keys").string(), f}};
+  const auto c = agent::credentialChecks(named, box, {(d / "store").string()});
+  ASSERT_EQ(c.size(), named.size());
+  for (const auto& x : c) std::cout << x.text << (x.start_fails ? " [fails]" : "") << "\n";
+  EXPECT_TRUE(has(c[0].text, "LoadCredential= in " + f + " loads it from " + (d / "keys/agent_1.key").string()));
+  EXPECT_FALSE(c[0].start_fails);
+  EXPECT_TRUE(has(c[1].text, "loads it from the credential store: " + (d / "store/ca.pem").string())) << c[1].text;
+  EXPECT_FALSE(c[1].start_fails);
+  EXPECT_TRUE(has(c[2].text, "which does not exist: every start fails") && c[2].start_fails) << c[2].text;
+  EXPECT_TRUE(has(c[3].text, "covor-agent.service hands over no credential gov.p7s: add LoadCredential=gov.p7s:FILE"));
+  EXPECT_TRUE(c[3].start_fails);
+  EXPECT_TRUE(has(c[4].text, "a credential of other.service, but the agent runs as covor-agent.service") &&
+              c[4].start_fails);
+  EXPECT_TRUE(has(c[5].text, "loads it from " + (d / "keys/agent_1.key").string())) << c[5].text;  // ID_FILE of a directory
+  EXPECT_FALSE(c[5].start_fails);
 }
 
 TEST(AgentInputs, ALiveDeviceIsSaidToBeThereOrNot) {

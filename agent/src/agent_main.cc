@@ -43,32 +43,27 @@ std::optional<double> positiveNumber(const char* text) {
   return v;
 }
 
-// The installed unit's own configuration: a start of it runs in the unit's sandbox.
-bool isUnitConfig(const std::string& path) {
-  std::error_code ec;
-  const auto p = std::filesystem::weakly_canonical(path, ec);
-  return !ec && p == std::filesystem::weakly_canonical(COVOR_UNIT_CONFIG, ec) && !ec;
-}
-
 // What a start would meet on this robot's disk (--check): the recorded
 // inputs, the output directory, another agent holding it, and the journal;
-// for the unit's configuration, what its sandbox keeps out of reach. 2 when
-// the start would be refused for good, as for a configuration error.
+// for the unit's configuration, what the unit as systemd loads it keeps out
+// of reach and how it hands over the credentials. 2 when the start would be
+// refused for good (also under the unit: a credential it does not hand over),
+// as for a configuration error.
 int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_path) {
   namespace agent = covor::agent;
   const agent::InputReport inputs = agent::checkInputs(cfg);
   std::cout << inputs.text;
-  if (isUnitConfig(config_path)) {
-    const auto problems = agent::serviceProblems(agent::servicePaths(cfg, config_path));
-    if (problems.empty())
-      std::cout << "service: covor-agent.service reaches every file this configuration names\n";
-    for (const auto& p : problems) std::cout << "service: covor-agent.service cannot use " << p << "\n";
-  }
+  agent::ServiceSetup unit;
+  unit.unit_path = agent::systemUnitPath();
+  unit.installed_unit = COVOR_UNIT_FILE;
+  unit.installed_config = COVOR_UNIT_CONFIG;
+  const agent::ServiceReport service = agent::serviceReport(cfg, config_path, unit);
+  std::cout << service.text;
   for (const auto& cr : cfg.systemd_credentials)
     std::cout << "security: " << cr.key << ": " << cr.file << ": a systemd credential, there only while "
               << agent::credentialUnit(cr.file).value_or("?")
-              << " runs (LoadCredential=): not checked here; a start outside that service is refused\n";
-  int rc = inputs.start_fails ? 2 : 0;
+              << " runs (LoadCredential=); a start outside that service is refused\n";
+  int rc = inputs.start_fails || service.start_fails ? 2 : 0;
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
     std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";
     rc = 2;

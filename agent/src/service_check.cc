@@ -1,12 +1,17 @@
 #include "covor/agent/service_check.h"
 
+#include <fnmatch.h>
 #include <grp.h>
 #include <pwd.h>
 #include <sys/stat.h>
 #include <sys/xattr.h>
 
+#include <algorithm>
 #include <array>
+#include <cctype>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <optional>
 #include <set>
 #include <system_error>
@@ -19,6 +24,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
+using Access = ServiceSandbox::Access;
+using Rule = ServiceSandbox::Rule;
+
 bool under(const fs::path& p, const fs::path& dir) {
   auto d = dir.begin(), q = p.begin();
   for (; d != dir.end(); ++d, ++q) {
@@ -26,6 +34,13 @@ bool under(const fs::path& p, const fs::path& dir) {
     if (q == p.end() || *q != *d) return false;
   }
   return true;
+}
+
+std::size_t depth(const fs::path& p) {
+  std::size_t n = 0;
+  for (const auto& c : p)
+    if (!c.empty() && c != "/") ++n;
+  return n;
 }
 
 // The path as written (absolute, normalised) and with its links resolved: a
@@ -38,17 +53,12 @@ std::array<fs::path, 2> forms(const std::string& path) {
   return {lexical, canonical};
 }
 
-std::optional<std::string> firstUnder(const std::array<fs::path, 2>& p, const std::vector<std::string>& dirs) {
-  for (const auto& d : dirs)
-    for (const auto& q : p)
-      if (under(q, d)) return d;
-  return std::nullopt;
-}
+// ---- the user database ----------------------------------------------------
 
 std::string ownerName(uid_t uid) {
   struct passwd pw {};
   struct passwd* res = nullptr;
-  std::array<char, 1024> buf{};
+  std::array<char, 4096> buf{};
   if (getpwuid_r(uid, &pw, buf.data(), buf.size(), &res) == 0 && res) return res->pw_name;
   return std::to_string(uid);
 }
@@ -61,22 +71,76 @@ std::string groupName(gid_t gid) {
   return std::to_string(gid);
 }
 
-std::set<gid_t> groupIds(const std::vector<std::string>& names) {
-  std::set<gid_t> out;
-  for (const auto& n : names) {
-    struct group gr {};
-    struct group* res = nullptr;
-    std::array<char, 4096> buf{};
-    if (getgrnam_r(n.c_str(), &gr, buf.data(), buf.size(), &res) == 0 && res) out.insert(res->gr_gid);
+std::optional<gid_t> groupId(const std::string& name) {
+  struct group gr {};
+  struct group* res = nullptr;
+  std::array<char, 4096> buf{};
+  if (getgrnam_r(name.c_str(), &gr, buf.data(), buf.size(), &res) == 0 && res) return res->gr_gid;
+  if (!name.empty() && std::all_of(name.begin(), name.end(), [](unsigned char c) { return std::isdigit(c); }))
+    return static_cast<gid_t>(std::stoul(name));
+  return std::nullopt;
+}
+
+struct Account {
+  std::string name;
+  uid_t uid = 0;
+  gid_t gid = 0;
+  std::string home;
+};
+
+std::optional<Account> account(const std::string& name) {
+  struct passwd pw {};
+  struct passwd* res = nullptr;
+  std::array<char, 4096> buf{};
+  if (getpwnam_r(name.c_str(), &pw, buf.data(), buf.size(), &res) == 0 && res)
+    return Account{res->pw_name, res->pw_uid, res->pw_gid, res->pw_dir};
+  return std::nullopt;
+}
+
+// The groups of the user database that `a` is in, by name.
+std::vector<std::string> dbGroups(const Account& a) {
+  std::vector<gid_t> g(64);
+  int n = static_cast<int>(g.size());
+  if (getgrouplist(a.name.c_str(), a.gid, g.data(), &n) < 0) {
+    g.resize(static_cast<std::size_t>(n));
+    if (getgrouplist(a.name.c_str(), a.gid, g.data(), &n) < 0) n = 0;
   }
+  std::vector<std::string> out;
+  for (int i = 0; i < n; ++i) out.push_back(groupName(g[static_cast<std::size_t>(i)]));
   return out;
 }
 
-// The permission bits (r = 4, w = 2, x = 1) that apply to a user who owns
-// nothing and is in `gids` only.
-unsigned bitsFor(const struct stat& st, const std::set<gid_t>& gids) {
+// ---- whom it runs as -------------------------------------------------------
+
+struct Who {
+  ServiceSandbox::User kind = ServiceSandbox::User::kDynamic;
+  uid_t uid = 0;
+  std::set<gid_t> gids;
+  std::string text;         // "the service's dynamic user"
+  std::string groups_text;  // "groups dialout, video"
+};
+
+Who whoOf(const ServiceSandbox& box) {
+  Who w;
+  w.kind = box.user;
+  w.uid = box.uid;
+  for (const auto& n : box.groups)
+    if (const auto g = groupId(n)) w.gids.insert(*g);
+  if (box.user == ServiceSandbox::User::kStatic) w.gids.insert(box.gid);
+  w.text = box.user == ServiceSandbox::User::kStatic ? "the service's user " + box.user_name
+                                                     : std::string("the service's dynamic user");
+  std::string g;
+  for (const auto& n : box.groups) g += (g.empty() ? "" : ", ") + n;
+  w.groups_text = g.empty() ? "no group" : "groups " + g;
+  return w;
+}
+
+// The permission bits (r = 4, w = 2, x = 1) of `st` for `w`.
+unsigned bitsFor(const struct stat& st, const Who& w) {
+  if (w.kind == ServiceSandbox::User::kRoot) return 7u;
   const unsigned mode = static_cast<unsigned>(st.st_mode);
-  return gids.count(st.st_gid) ? (mode >> 3) & 7u : mode & 7u;
+  if (w.kind == ServiceSandbox::User::kStatic && st.st_uid == w.uid) return (mode >> 6) & 7u;
+  return w.gids.count(st.st_gid) ? (mode >> 3) & 7u : mode & 7u;
 }
 
 std::string modeText(const struct stat& st) {
@@ -91,49 +155,281 @@ std::string aclText(const fs::path& p) {
   return hasAcl(p) ? "; it has an ACL too, which may let it (getfacl " + p.string() + ")" : "";
 }
 
-std::string groupsText(const std::vector<std::string>& groups) {
-  std::string s;
-  for (const auto& g : groups) s += (s.empty() ? "" : ", ") + g;
-  return s.empty() ? "no group" : "groups " + s;
-}
+// ---- the rules over a path -------------------------------------------------
+
+struct Rules {
+  const ServiceSandbox& box;
+  std::vector<std::array<fs::path, 2>> paths;  // each rule's path as written and resolved
+
+  explicit Rules(const ServiceSandbox& b) : box(b) {
+    for (const auto& r : b.rules) paths.push_back(forms(r.path));
+  }
+  bool covers(std::size_t i, const std::array<fs::path, 2>& p) const {
+    return under(p[0], paths[i][0]) || under(p[1], paths[i][1]) || under(p[1], paths[i][0]);
+  }
+  // A hidden or private rule over `p`, or else the deepest other one.
+  const Rule* over(const std::array<fs::path, 2>& p) const {
+    for (const Access a : {Access::kHidden, Access::kPrivateTmp})
+      for (std::size_t i = 0; i < box.rules.size(); ++i)
+        if (box.rules[i].access == a && covers(i, p)) return &box.rules[i];
+    const Rule* best = nullptr;
+    std::size_t best_depth = 0;
+    for (std::size_t i = 0; i < box.rules.size(); ++i) {
+      const Rule& r = box.rules[i];
+      if (!covers(i, p)) continue;
+      const std::size_t d = depth(paths[i][0]);
+      if (!best || d > best_depth || (d == best_depth && (r.access == Access::kOwn || best->access != Access::kOwn))) {
+        best = &r;
+        best_depth = d;
+      }
+    }
+    return best;
+  }
+  // Where it may write: "/var/lib/covor (StateDirectory=covor)", …
+  std::string writable() const {
+    std::string s;
+    for (const auto& r : box.rules)
+      if (r.access == Access::kOwn || (r.access == Access::kWritable && r.why != "an API file system"))
+        s += (s.empty() ? "" : ", ") + r.path + " (" + r.why + ")";
+    return s.empty() ? "no directory" : s;
+  }
+};
 
 // Why the service cannot use `path` as `need` says, or nothing.
-std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need need, const ServiceSandbox& box,
-                                      const std::array<fs::path, 2>& state, const std::set<gid_t>& gids) {
+std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need need, const Rules& rules,
+                                      const Who& who) {
   using Need = ServicePath::Need;
+  const ServiceSandbox& box = rules.box;
   const auto p = forms(path);
-  if (const auto d = firstUnder(p, box.hidden)) return "under " + *d + ", which the service does not see (ProtectHome=yes)";
-  const bool in_state = under(p[0], state[0]) || under(p[1], state[1]);
-  if (const auto d = firstUnder(p, box.private_tmp); d && !in_state)
-    return "under " + *d + ", of which the service has its own (PrivateTmp=yes): " +
+  const Rule* r = rules.over(p);
+  const Access a = r ? r->access : Access::kWritable;
+  if (a == Access::kHidden) return "under " + r->path + ", which the service does not see (" + r->why + ")";
+  if (a == Access::kPrivateTmp)
+    return "under " + r->path + ", of which the service has its own (" + r->why + "): " +
            (need == Need::kWriteDir ? "what it writes there is gone when it stops" : "it does not see this file");
-  if (need == Need::kWriteDir) {
-    if (in_state) return std::nullopt;  // systemd makes the state directory the dynamic user's
-    return "read-only for the service (ProtectSystem=strict): it writes only in " + box.state_dir + " (StateDirectory)";
-  }
+  if (need == Need::kReadWrite && box.private_devices && under(p[1], "/dev"))
+    return std::string("a device, and the service has a /dev of its own without physical devices (PrivateDevices=yes)");
+  if (a == Access::kOwn) return std::nullopt;  // systemd makes it the service user's
   std::error_code ec;
+  if (need == Need::kWriteDir) {
+    if (a == Access::kReadOnly) return "read-only for the service (" + r->why + "): it writes only in " + rules.writable();
+    // Writable as the modes allow: the directory, or the nearest one there
+    // that it would be made in.
+    fs::path dir = p[1];
+    while (!fs::exists(dir, ec) && dir.has_relative_path()) dir = dir.parent_path();
+    struct stat st {};
+    if (::stat(dir.c_str(), &st) != 0 || (bitsFor(st, who) & 3u) == 3u) return std::nullopt;
+    return who.text + " may not write in " + dir.string() + " (" + modeText(st) + "; it is in " + who.groups_text +
+           " only" + aclText(dir) + ")";
+  }
   if (!fs::exists(p[1], ec)) return std::nullopt;  // the other checks say so
-  if (in_state) return std::nullopt;
   // Every directory on the way must let it through, and the file itself be
   // readable (and writable, for a device).
   for (fs::path dir = p[1].parent_path();; dir = dir.parent_path()) {
     struct stat st {};
-    if (::stat(dir.c_str(), &st) == 0 && (bitsFor(st, gids) & 1u) == 0)
-      return "the directory " + dir.string() + " (" + modeText(st) +
-             ") does not let the service's dynamic user through (it is in " + groupsText(box.groups) + " only" +
-             aclText(dir) + ")";
+    if (::stat(dir.c_str(), &st) == 0 && (bitsFor(st, who) & 1u) == 0)
+      return "the directory " + dir.string() + " (" + modeText(st) + ") does not let " + who.text + " through (it is in " +
+             who.groups_text + " only" + aclText(dir) + ")";
     if (dir == dir.root_path() || dir.empty()) break;
   }
   struct stat st {};
   if (::stat(p[1].c_str(), &st) != 0) return std::nullopt;
   const unsigned want = need == Need::kReadWrite ? 6u : S_ISDIR(st.st_mode) ? 5u : 4u;
-  if ((bitsFor(st, gids) & want) == want) return std::nullopt;
-  return std::string("the service's dynamic user may not ") +
-         (need == Need::kReadWrite ? "read and write it" : "read it") + " (" + modeText(st) + "; it is in " +
-         groupsText(box.groups) + " only" + aclText(p[1]) + ")";
+  if ((bitsFor(st, who) & want) == want) return std::nullopt;
+  return who.text + " may not " + (need == Need::kReadWrite ? "read and write it" : "read it") + " (" + modeText(st) +
+         "; it is in " + who.groups_text + " only" + aclText(p[1]) + ")";
+}
+
+// ---- the unit's settings ---------------------------------------------------
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return s;
+}
+
+// ExecStart='s words, and its prefixes ("@-:+!") taken off the first.
+struct Exec {
+  std::vector<std::string> argv;
+  std::string prefixes;
+  std::string file;
+};
+
+std::optional<Exec> execStart(const ServiceUnit& u) {
+  const auto all = u.list("ExecStart");
+  if (all.empty()) return std::nullopt;
+  Exec e;
+  e.argv = unitWords(all.back().value);
+  e.file = all.back().file;
+  if (e.argv.empty()) return std::nullopt;
+  std::string& first = e.argv.front();
+  const auto n = first.find_first_not_of("@-:+!");
+  e.prefixes = first.substr(0, n == std::string::npos ? first.size() : n);
+  first.erase(0, e.prefixes.size());
+  return e;
 }
 
 }  // namespace
+
+ServiceSandbox sandboxOf(const ServiceUnit& u) {
+  ServiceSandbox b;
+  b.rules.clear();
+  b.groups.clear();
+  b.unit = u.name;
+  auto value = [&](const char* key, const std::string& dflt) {
+    const auto s = u.last(key);
+    return s ? s->value : dflt;
+  };
+  auto flag = [&](const char* key) {
+    const auto s = u.last(key);
+    if (!s) return false;
+    const auto v = unitBool(s->value);
+    if (!v) b.not_judged.push_back(std::string(key) + "=" + s->value + " (not a boolean) in " + s->file);
+    return v.value_or(false);
+  };
+  auto path = [&](const std::string& w, const UnitSetting& s) -> std::optional<std::string> {
+    auto r = resolveSpecifiers(w, u.name);
+    if (!r) b.not_judged.push_back(s.key + "=" + w + " in " + s.file + " (a specifier only the manager resolves)");
+    return r;
+  };
+  const auto exec = execStart(u);
+  const std::string prefixes = exec ? exec->prefixes : "";
+  const bool dynamic = flag("DynamicUser");
+
+  // Credentials are handed over even to a "+" command.
+  for (const char* key : {"LoadCredential", "LoadCredentialEncrypted", "SetCredential", "SetCredentialEncrypted"})
+    for (const auto& s : u.list(key)) {
+      const auto colon = s.value.find(':');
+      const std::string id = s.value.substr(0, colon);
+      const bool load = std::string(key).rfind("Load", 0) == 0;
+      const std::string source = !load ? "" : colon == std::string::npos ? id : s.value.substr(colon + 1);
+      b.credentials.push_back({id, key, load ? resolveSpecifiers(source, u.name).value_or(source) : "", s.file});
+    }
+  for (const auto& s : u.list("ImportCredential"))
+    for (const auto& w : unitWords(s.value)) b.imported.push_back(w);
+
+  // WorkingDirectory=: "-" (may be missing) and "~" (the user's home).
+  std::string wd = value("WorkingDirectory", "/");
+  if (!wd.empty() && wd[0] == '-') wd.erase(0, 1);
+
+  if (prefixes.find('+') != std::string::npos) {  // full privileges: no sandbox, root
+    b.user = ServiceSandbox::User::kRoot;
+    b.working_dir = wd == "~" ? "/root" : resolveSpecifiers(wd, u.name).value_or(wd);
+    return b;
+  }
+
+  // Whom it runs as.
+  const std::string stem = u.name.substr(0, u.name.rfind('.'));
+  const auto user = u.last("User");
+  const std::string user_name = user ? user->value : dynamic ? stem : "";
+  std::string home = "/";
+  if (prefixes.find('!') != std::string::npos || (!dynamic && user_name.empty()) || user_name == "root" ||
+      user_name == "0") {
+    b.user = ServiceSandbox::User::kRoot;
+    home = "/root";
+  } else if (const auto a = account(user_name)) {  // a static user of that name is used, dynamic or not
+    b.user = ServiceSandbox::User::kStatic;
+    b.user_name = a->name;
+    b.uid = a->uid;
+    b.gid = a->gid;
+    home = a->home;
+    if (const auto g = u.last("Group")) {
+      if (const auto gid = groupId(g->value))
+        b.gid = *gid;
+      else
+        b.problems.push_back("Group=" + g->value + " in " + g->file + ": no such group: every start fails");
+    }
+    b.groups = dbGroups(*a);
+    if (std::find(b.groups.begin(), b.groups.end(), groupName(b.gid)) == b.groups.end())
+      b.groups.insert(b.groups.begin(), groupName(b.gid));
+  } else if (!dynamic) {
+    b.user = ServiceSandbox::User::kRoot;  // judged as root; the start fails anyway
+    b.problems.push_back("User=" + user_name + " in " + user->file +
+                         ": no such user on this host: every start fails (or set DynamicUser=yes)");
+  }
+  for (const auto& s : u.list("SupplementaryGroups"))
+    for (const auto& g : unitWords(s.value)) {
+      if (!groupId(g)) b.problems.push_back("SupplementaryGroups=" + g + " in " + s.file + ": no such group: every start fails");
+      if (std::find(b.groups.begin(), b.groups.end(), g) == b.groups.end()) b.groups.push_back(g);
+    }
+  b.working_dir = wd == "~" ? home : resolveSpecifiers(wd, u.name).value_or(wd);
+
+  // The file system: what DynamicUser=yes implies first.
+  std::string protect_system = lower(value("ProtectSystem", "no")), protect_home = lower(value("ProtectHome", "no"));
+  if (unitBool(protect_home) == std::optional<bool>(true)) protect_home = "yes";
+  const bool private_tmp_set = flag("PrivateTmp");
+  bool private_tmp = private_tmp_set;
+  std::string implied;
+  if (dynamic) {
+    protect_system = "strict";
+    if (unitBool(protect_home) == std::optional<bool>(false)) {
+      protect_home = "read-only";
+      implied = ", implied by DynamicUser=yes";
+    }
+    private_tmp = true;
+  }
+  auto add = [&](const std::string& p, Access a, const std::string& why) { b.rules.push_back({p, a, why}); };
+  if (protect_system == "strict") {
+    add("/", Access::kReadOnly, "ProtectSystem=strict");
+    for (const char* api : {"/dev", "/proc", "/sys"}) add(api, Access::kWritable, "an API file system");
+  } else if (protect_system == "full" || unitBool(protect_system) == std::optional<bool>(true)) {
+    const bool full = protect_system == "full";
+    for (const char* d : {"/usr", "/boot", "/efi"}) add(d, Access::kReadOnly, "ProtectSystem=" + protect_system);
+    if (full) add("/etc", Access::kReadOnly, "ProtectSystem=full");
+  } else if (unitBool(protect_system) != std::optional<bool>(false)) {
+    b.not_judged.push_back("ProtectSystem=" + protect_system + " (not a value systemd 252 knows)");
+  }
+  const bool home_hidden = protect_home == "tmpfs" || unitBool(protect_home) == std::optional<bool>(true);
+  if (home_hidden || protect_home == "read-only")
+    for (const char* d : {"/home", "/root", "/run/user"})
+      add(d, home_hidden ? Access::kHidden : Access::kReadOnly,
+          "ProtectHome=" + protect_home + implied);
+  else if (unitBool(protect_home) != std::optional<bool>(false))
+    b.not_judged.push_back("ProtectHome=" + protect_home + " (not a value systemd 252 knows)");
+  if (private_tmp)
+    for (const char* d : {"/tmp", "/var/tmp"})
+      add(d, Access::kPrivateTmp, dynamic && !private_tmp_set ? "PrivateTmp=yes, implied by DynamicUser=yes" : "PrivateTmp=yes");
+  const std::pair<const char*, Access> lists[] = {{"ReadOnlyPaths", Access::kReadOnly},
+                                                  {"ReadWritePaths", Access::kWritable},
+                                                  {"InaccessiblePaths", Access::kHidden},
+                                                  {"TemporaryFileSystem", Access::kHidden}};
+  for (const auto& [key, access] : lists)
+    for (const auto& s : u.list(key))
+      for (std::string w : unitWords(s.value)) {
+        if (std::string(key) == "TemporaryFileSystem") w = w.substr(0, w.find(':'));
+        while (!w.empty() && (w[0] == '-' || w[0] == '+')) w.erase(0, 1);
+        if (const auto p = path(w, s)) add(*p, access, std::string(key) + "= in " + s.file);
+      }
+  const std::pair<const char*, const char*> dirs[] = {{"StateDirectory", "/var/lib/"},
+                                                      {"CacheDirectory", "/var/cache/"},
+                                                      {"LogsDirectory", "/var/log/"},
+                                                      {"RuntimeDirectory", "/run/"}};
+  for (const auto& [key, base] : dirs)
+    for (const auto& s : u.list(key))
+      for (const auto& w : unitWords(s.value)) {
+        const std::string name = w.substr(0, w.find(':'));
+        if (const auto p = path(name, s)) add(base + *p, Access::kOwn, std::string(key) + "=" + *p);
+      }
+  b.private_devices = flag("PrivateDevices");
+  for (const char* key : {"BindPaths", "BindReadOnlyPaths", "RootDirectory", "RootImage", "MountImages",
+                          "ExtensionImages", "ExtensionDirectories", "DeviceAllow"})
+    for (const auto& s : u.list(key)) b.not_judged.push_back(std::string(key) + "= in " + s.file);
+  if (const auto s = u.last("DevicePolicy"); s && lower(s->value) != "auto")
+    b.not_judged.push_back("DevicePolicy=" + s->value + " in " + s->file);
+  return b;
+}
+
+std::optional<std::string> unitConfigPath(const ServiceUnit& u) {
+  const auto exec = execStart(u);
+  if (!exec) return std::nullopt;
+  const auto& argv = exec->argv;
+  for (std::size_t i = 1; i + 1 < argv.size(); ++i) {
+    if (argv[i] != "--config" && argv[i] != "-c") continue;
+    const std::string p = resolveSpecifiers(argv[i + 1], u.name).value_or(argv[i + 1]);
+    if (fs::path(p).is_absolute()) return p;
+    return (fs::path(sandboxOf(u).working_dir) / p).lexically_normal().string();
+  }
+  return std::nullopt;
+}
 
 std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& config_path) {
   using Need = ServicePath::Need;
@@ -181,8 +477,8 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
 
 std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, const ServiceSandbox& box) {
   std::vector<std::string> out;
-  const std::set<gid_t> gids = groupIds(box.groups);
-  const auto state = forms(box.state_dir);
+  const Rules rules(box);
+  const Who who = whoOf(box);
   std::error_code cwd_ec;
   const fs::path cwd = fs::current_path(cwd_ec);
   for (const auto& u : paths) {
@@ -195,7 +491,7 @@ std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, 
       if (moved) head += "relative, so the service (in " + box.working_dir + ") takes " + theirs.string() + "; ";
       path = theirs.string();
     }
-    if (auto why = outOfReach(path, u.need, box, state, gids))
+    if (auto why = outOfReach(path, u.need, rules, who))
       out.push_back(head + *why +
                     (u.what == "/dds_security/private_key"
                          ? ": hand the key over as a systemd credential (LoadCredential=, docs/security.md)"
@@ -204,6 +500,152 @@ std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, 
       out.push_back(head + (fs::exists(path) ? "not the file that a start from here takes" : "there is no such file"));
   }
   return out;
+}
+
+std::vector<CredentialCheck> credentialChecks(const std::vector<AgentConfig::Credential>& named,
+                                              const ServiceSandbox& box, const std::vector<std::string>& credstores) {
+  std::vector<CredentialCheck> out;
+  const std::string own_dir = "/run/credentials/" + box.unit + "/";
+  for (const auto& cr : named) {
+    const std::string head = cr.key + " " + cr.file + ": ";
+    const std::string unit = credentialUnit(cr.file).value_or("?");
+    if (unit != box.unit) {
+      out.push_back({head + "a credential of " + unit + ", but the agent runs as " + box.unit +
+                         ", whose credentials are in " + own_dir + ": a start of it is refused",
+                     true});
+      continue;
+    }
+    const std::string id = cr.file.substr(own_dir.size());
+    const ServiceSandbox::Credential* given = nullptr;
+    std::string from_dir;  // LoadCredential=ID:DIR gives ID_NAME for each file NAME in it
+    for (const auto& c : box.credentials) {
+      std::error_code ec;
+      if (c.id == id) given = &c;
+      else if (c.setting.rfind("Load", 0) == 0 && id.rfind(c.id + "_", 0) == 0 && fs::is_directory(c.source, ec)) {
+        given = &c;
+        from_dir = (fs::path(c.source) / id.substr(c.id.size() + 1)).string();
+      }
+    }
+    if (!given) {
+      const auto g = std::find_if(box.imported.begin(), box.imported.end(),
+                                  [&](const std::string& glob) { return ::fnmatch(glob.c_str(), id.c_str(), 0) == 0; });
+      if (g != box.imported.end())
+        out.push_back({head + "ImportCredential=" + *g +
+                           " takes it from the service manager's credentials or a credential store",
+                       false});
+      else
+        out.push_back({head + box.unit + " hands over no credential " + id + ": add LoadCredential=" + id +
+                           ":FILE to it (systemctl edit " + box.unit.substr(0, box.unit.rfind('.')) +
+                           "; docs/security.md): a start of it is refused",
+                       true});
+      continue;
+    }
+    const std::string how = given->setting + "= in " + given->file;
+    if (given->setting.rfind("Set", 0) == 0) {
+      out.push_back({head + how + " gives it", false});
+      continue;
+    }
+    std::error_code ec;
+    const std::string src = from_dir.empty() ? given->source : from_dir;
+    if (fs::path(src).is_absolute()) {
+      const auto st = fs::status(src, ec);
+      if (fs::is_regular_file(st))
+        out.push_back({head + how + " loads it from " + src, false});
+      else if (fs::is_socket(st))
+        out.push_back({head + how + " reads it from the socket " + src + " at each start", false});
+      else if (!fs::exists(st))
+        out.push_back({head + how + " loads it from " + src + ", which does not exist: every start fails", true});
+      else
+        out.push_back({head + how + " loads it from " + src + ", which is not a file: every start fails", true});
+      continue;
+    }
+    // A name: the manager's own credentials, then the credential stores.
+    std::vector<std::string> stores = credstores;
+    if (given->setting == "LoadCredentialEncrypted")
+      for (const auto& s : credstores) stores.push_back(s + ".encrypted");
+    std::string found;
+    for (const auto& s : stores)
+      if (found.empty() && fs::is_regular_file(fs::path(s) / src, ec)) found = (fs::path(s) / src).string();
+    out.push_back({head + how + (found.empty() ? " takes " + src + " from the service manager's own credentials, "
+                                                 "since no credential store here holds it"
+                                               : " loads it from the credential store: " + found),
+                   false});
+  }
+  return out;
+}
+
+namespace {
+bool sameFile(const std::string& a, const std::string& b) {
+  if (a.empty() || b.empty()) return false;
+  std::error_code ea, eb;
+  const auto pa = fs::weakly_canonical(a, ea), pb = fs::weakly_canonical(b, eb);
+  return !ea && !eb && pa == pb;
+}
+}  // namespace
+
+ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path, const ServiceSetup& setup) {
+  ServiceReport r;
+  const std::string head = "service: " + setup.name;
+  auto line = [&](const std::string& s) { r.text += s + "\n"; };
+  const bool installed_config = sameFile(config_path, setup.installed_config);
+  const UnitLookup lookup = loadServiceUnit(setup.name, setup.unit_path);
+  ServiceSandbox box;
+  if (lookup.outcome == UnitLookup::Outcome::kMasked) {
+    if (installed_config) {
+      line(head + " is masked (" + lookup.masked_by + "): systemd starts nothing of it (systemctl unmask " +
+           setup.name + ")");
+      r.start_fails = true;
+    }
+    return r;
+  }
+  if (lookup.outcome == UnitLookup::Outcome::kNotFound) {
+    if (!installed_config) return r;
+    std::error_code ec;
+    ServiceUnit shipped;
+    std::string why;
+    if (!setup.installed_unit.empty() && fs::is_regular_file(setup.installed_unit, ec)) {
+      line(head + " is installed as " + setup.installed_unit +
+           ", which is not on systemd's unit path: systemd does not know it (systemctl link " + setup.installed_unit +
+           ", or install with the prefix /usr/local or /usr)");
+      shipped.name = setup.name;
+      std::ifstream in(setup.installed_unit);
+      std::ostringstream text;
+      text << in.rdbuf();
+      parseUnitText(text.str(), setup.installed_unit, shipped);
+      box = sandboxOf(shipped);
+    } else {
+      line(head + " is not installed (not on systemd's unit path): judged as config/covor-agent.service.in sets it");
+    }
+  } else {
+    const ServiceUnit& u = lookup.unit;
+    const auto runs = unitConfigPath(u);
+    if (!runs || !sameFile(config_path, *runs)) {
+      if (installed_config)
+        line(head + (runs ? " runs covor-agent --config " + *runs : std::string(" names no --config")) +
+             " (its ExecStart=), not this file: its sandbox is judged for that one");
+      return r;
+    }
+    std::string files;
+    for (std::size_t i = 0; i < u.files.size(); ++i)
+      files += (i == 0 ? "" : i == 1 ? "; drop-ins " : ", ") + u.files[i];
+    line(head + " as systemd loads it: " + files);
+    for (const auto& f : u.unreadable) line(head + ": cannot read " + f + ": judged without it");
+    box = sandboxOf(u);
+  }
+  for (const auto& p : box.problems) {
+    line(head + ": " + p);
+    r.start_fails = true;
+  }
+  for (const auto& n : box.not_judged)
+    line(head + " sets " + n + ": not followed here; the paths are judged as this host sees them");
+  const auto problems = serviceProblems(servicePaths(c, config_path), box);
+  if (problems.empty()) line(head + " reaches every file this configuration names");
+  for (const auto& p : problems) line(head + " cannot use " + p);
+  for (const auto& cc : credentialChecks(c.systemd_credentials, box, setup.credstores)) {
+    line(head + " credential " + cc.text);
+    r.start_fails = r.start_fails || cc.start_fails;
+  }
+  return r;
 }
 
 }  // namespace covor::agent

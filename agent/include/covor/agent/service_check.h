@@ -1,29 +1,94 @@
 // What covor-agent.service's sandbox lets the agent reach, for `covor-agent
-// --check` on the unit's configuration. The unit (config/covor-agent.service.in)
-// runs the agent as a dynamic user (DynamicUser=yes: no file's owner, in no
-// group but its own and SupplementaryGroups), hides the home directories
-// (ProtectHome=yes), gives it a /tmp of its own (PrivateTmp=yes) and makes the
-// whole file system read-only (ProtectSystem=strict) but its StateDirectory.
-// A file that a start by hand reads (as root, or as its owner) may therefore
-// be out of the service's reach: this says which, and why, before a start
-// under systemd fails on it. It reads file modes (stat), nothing else.
+// --check` on the unit's configuration. The unit as shipped
+// (config/covor-agent.service.in) runs the agent as a dynamic user
+// (DynamicUser=yes: no file's owner, in no group but its own and
+// SupplementaryGroups), hides the home directories (ProtectHome=yes), gives it
+// a /tmp of its own (PrivateTmp=yes) and makes the whole file system
+// read-only (ProtectSystem=strict) but its StateDirectory. Drop-ins may change
+// any of that (ReadWritePaths=, User=, LoadCredential= …): the sandbox is
+// taken from the unit as systemd loads it (service_unit.h). A file that a
+// start by hand reads (as root, or as its owner) may be out of the service's
+// reach: this says which, and why, before a start under systemd fails on it.
+// It reads file modes (stat), nothing else.
 #pragma once
 
+#include <sys/types.h>
+
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "covor/agent/agent_config.h"
+#include "covor/agent/service_unit.h"
 
 namespace covor::agent {
 
-/// The unit's sandbox, as config/covor-agent.service.in sets it.
+/// The unit's sandbox: its file system rules, the user it runs as, its
+/// credentials.
 struct ServiceSandbox {
-  std::vector<std::string> hidden = {"/home", "/root", "/run/user"};  ///< ProtectHome=yes
-  std::vector<std::string> private_tmp = {"/tmp", "/var/tmp"};        ///< PrivateTmp=yes
-  std::string state_dir = "/var/lib/covor";                           ///< StateDirectory=covor: all it may write
-  std::vector<std::string> groups = {"dialout", "video"};             ///< SupplementaryGroups=
-  std::string working_dir = "/";  ///< systemd's default WorkingDirectory: where relative paths start
+  enum class Access {
+    kHidden,      ///< not there for the service (ProtectHome=yes, InaccessiblePaths=, a tmpfs over it)
+    kPrivateTmp,  ///< the service's own, empty at its start (PrivateTmp=yes)
+    kReadOnly,    ///< ProtectSystem=, ProtectHome=read-only, ReadOnlyPaths=
+    kWritable,    ///< ReadWritePaths=, the API file systems: as the file modes allow
+    kOwn,         ///< StateDirectory= and the like: made the service user's own by systemd
+  };
+  struct Rule {
+    std::string path;
+    Access access;
+    std::string why;  ///< the setting, e.g. "ProtectHome=yes" or "ReadWritePaths= in <file>"
+  };
+  /// Hidden and private rules hold for everything below them; of the others,
+  /// the deepest over a path decides (an own directory before another rule
+  /// on the same path).
+  std::vector<Rule> rules = {{"/", Access::kReadOnly, "ProtectSystem=strict"},
+                             {"/dev", Access::kWritable, "an API file system"},
+                             {"/proc", Access::kWritable, "an API file system"},
+                             {"/sys", Access::kWritable, "an API file system"},
+                             {"/home", Access::kHidden, "ProtectHome=yes"},
+                             {"/root", Access::kHidden, "ProtectHome=yes"},
+                             {"/run/user", Access::kHidden, "ProtectHome=yes"},
+                             {"/tmp", Access::kPrivateTmp, "PrivateTmp=yes"},
+                             {"/var/tmp", Access::kPrivateTmp, "PrivateTmp=yes"},
+                             {"/var/lib/covor", Access::kOwn, "StateDirectory=covor"}};
+
+  /// Whom it runs as.
+  enum class User { kDynamic, kStatic, kRoot };
+  User user = User::kDynamic;
+  std::string user_name;  ///< kStatic: the user's name
+  uid_t uid = 0;          ///< kStatic
+  gid_t gid = 0;          ///< kStatic: the primary group
+  std::vector<std::string> groups = {"dialout", "video"};  ///< SupplementaryGroups= (and kStatic's own)
+  std::string working_dir = "/";  ///< WorkingDirectory=: where relative paths start
+  bool private_devices = false;   ///< PrivateDevices=yes: no physical device in /dev
+
+  /// A credential the unit hands over (LoadCredential=, SetCredential= …).
+  struct Credential {
+    std::string id;
+    std::string setting;  ///< LoadCredential, LoadCredentialEncrypted, SetCredential, SetCredentialEncrypted
+    std::string source;   ///< Load*: the path or name it is loaded from (the id when none is given)
+    std::string file;     ///< the unit file that sets it
+  };
+  std::string unit = "covor-agent.service";
+  std::vector<Credential> credentials;
+  std::vector<std::string> imported;  ///< ImportCredential= globs
+  /// Settings that change what the service sees but that this check does not
+  /// follow (BindPaths=, RootDirectory= …): "<setting> in <file>".
+  std::vector<std::string> not_judged;
+  /// What fails every start of the unit, whatever the configuration (a User=
+  /// that does not exist): one line each.
+  std::vector<std::string> problems;
 };
+
+/// The sandbox of `unit`, with the user and groups looked up in this host's
+/// user database. What DynamicUser=yes implies (ProtectSystem=strict,
+/// ProtectHome=read-only unless stricter, PrivateTmp=yes) is applied; an
+/// ExecStart= with "+" runs without any of it, one with "!" as root.
+ServiceSandbox sandboxOf(const ServiceUnit& unit);
+
+/// The configuration that the unit's ExecStart= gives covor-agent (--config
+/// or -c), absolute; nullopt when it names none.
+std::optional<std::string> unitConfigPath(const ServiceUnit& unit);
 
 /// One path that the agent uses.
 struct ServicePath {
@@ -45,5 +110,40 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
 /// the file this process sees. Paths that do not exist are left to the other
 /// checks.
 std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, const ServiceSandbox& box = {});
+
+/// How the unit hands over each systemd credential that the configuration
+/// names (AgentConfig::systemd_credentials), one line each, and whether that
+/// fails the start.
+struct CredentialCheck {
+  std::string text;
+  bool start_fails = false;
+};
+std::vector<CredentialCheck> credentialChecks(const std::vector<AgentConfig::Credential>& named,
+                                              const ServiceSandbox& box,
+                                              const std::vector<std::string>& credstores = {
+                                                  "/etc/credstore", "/run/credstore", "/usr/lib/credstore"});
+
+/// Where --check looks for the unit, and what it was built to run.
+struct ServiceSetup {
+  std::string name = "covor-agent.service";
+  std::vector<std::string> unit_path;  ///< systemd's load path (systemUnitPath())
+  std::string installed_unit;          ///< where `cmake --install` puts the unit
+  std::string installed_config;        ///< the configuration that unit runs as shipped
+  std::vector<std::string> credstores = {"/etc/credstore", "/run/credstore", "/usr/lib/credstore"};
+};
+
+/// --check's "service:" lines for the configuration `config_path`, when it is
+/// the one the unit runs (its ExecStart= --config, or installed_config when
+/// the unit is not on the load path): which files make the unit, what its
+/// sandbox keeps out of reach (serviceProblems), how it hands over the
+/// credentials the configuration names (credentialChecks), and the settings
+/// not followed. Empty for another configuration. start_fails: no start of
+/// the unit can work (a credential it does not hand over, a User= that does
+/// not exist, the unit masked).
+struct ServiceReport {
+  std::string text;
+  bool start_fails = false;
+};
+ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path, const ServiceSetup& setup);
 
 }  // namespace covor::agent
