@@ -129,6 +129,20 @@ TEST(Fuzz, PeersStatusesAndClocks) {
   fuzzCorpus(covor::fuzz::peerClocks, randomSeeds(kSeed + 3, 3000), 3000);
 }
 
+TEST(Fuzz, ServiceUnitFiles) {
+  const std::string src = covor::test::sourceDir();
+  const std::vector<Bytes> seeds = {
+      "",
+      readFile(src + "/config/covor-agent.service.in"),
+      readFile(src + "/config/covor-agent.service.in") + std::string(1, '\0') +
+          "[Service]\nReadWritePaths=-/srv/covor +/data\nUser=nobody\nDynamicUser=no\nLoadCredential=agent.key:/k\n",
+      "[Service]\nExecStart=+/usr/bin/covor-agent -c rel.json\nStateDirectory=../x /abs %S/y\nProtectHome=tmpfs\n"
+      "ProtectSystem=full\nWorkingDirectory=~\nSupplementaryGroups=\nInaccessiblePaths=- %h\n",
+      "[Service]\nExecStart=/usr/bin/covor-agent \\\n  --config '/etc/a b.json'\n# c\n=x\n[Install]\nUser=root\n",
+  };
+  fuzzCorpus(covor::fuzz::serviceUnit, seeds, 3000);
+}
+
 TEST(Fuzz, AgentConfigFiles) {
   const std::string src = covor::test::sourceDir();
   const std::vector<Bytes> seeds = {

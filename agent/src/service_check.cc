@@ -307,13 +307,20 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
   for (const auto& s : u.list("ImportCredential"))
     for (const auto& w : unitWords(s.value)) b.imported.push_back(w);
 
-  // WorkingDirectory=: "-" (may be missing) and "~" (the user's home).
+  // WorkingDirectory=: "-" (may be missing) and "~" (the user's home); one
+  // that is not absolute systemd ignores.
   std::string wd = value("WorkingDirectory", "/");
   if (!wd.empty() && wd[0] == '-') wd.erase(0, 1);
+  auto workingDir = [&](const std::string& home) {
+    const std::string d = wd == "~" ? home : resolveSpecifiers(wd, u.name).value_or(wd);
+    if (fs::path(d).is_absolute()) return d;
+    b.not_judged.push_back("WorkingDirectory=" + wd + " (not an absolute path, or a specifier only the manager resolves)");
+    return std::string("/");
+  };
 
   if (prefixes.find('+') != std::string::npos) {  // full privileges: no sandbox, root
     b.user = ServiceSandbox::User::kRoot;
-    b.working_dir = wd == "~" ? "/root" : resolveSpecifiers(wd, u.name).value_or(wd);
+    b.working_dir = workingDir("/root");
     return b;
   }
 
@@ -351,7 +358,7 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
       if (!groupId(g)) b.problems.push_back("SupplementaryGroups=" + g + " in " + s.file + ": no such group: every start fails");
       if (std::find(b.groups.begin(), b.groups.end(), g) == b.groups.end()) b.groups.push_back(g);
     }
-  b.working_dir = wd == "~" ? home : resolveSpecifiers(wd, u.name).value_or(wd);
+  b.working_dir = workingDir(home);
 
   // The file system: what DynamicUser=yes implies first.
   std::string protect_system = lower(value("ProtectSystem", "no")), protect_home = lower(value("ProtectHome", "no"));
@@ -397,7 +404,11 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
       for (std::string w : unitWords(s.value)) {
         if (std::string(key) == "TemporaryFileSystem") w = w.substr(0, w.find(':'));
         while (!w.empty() && (w[0] == '-' || w[0] == '+')) w.erase(0, 1);
-        if (const auto p = path(w, s)) add(*p, access, std::string(key) + "= in " + s.file);
+        const auto p = path(w, s);
+        if (p && !fs::path(*p).is_absolute())  // systemd ignores it, with a warning
+          b.not_judged.push_back(std::string(key) + "=" + w + " in " + s.file + " (not an absolute path: ignored)");
+        else if (p)
+          add(fs::path(*p).lexically_normal().string(), access, std::string(key) + "= in " + s.file);
       }
   const std::pair<const char*, const char*> dirs[] = {{"StateDirectory", "/var/lib/"},
                                                       {"CacheDirectory", "/var/cache/"},
@@ -407,7 +418,13 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
     for (const auto& s : u.list(key))
       for (const auto& w : unitWords(s.value)) {
         const std::string name = w.substr(0, w.find(':'));
-        if (const auto p = path(name, s)) add(base + *p, Access::kOwn, std::string(key) + "=" + *p);
+        const auto p = path(name, s);
+        const fs::path rel = p ? fs::path(*p).lexically_normal() : fs::path();
+        if (p && (rel.empty() || rel.is_absolute() || *rel.begin() == ".." || rel == "."))
+          b.not_judged.push_back(std::string(key) + "=" + name + " in " + s.file +
+                                 " (not a relative directory name: systemd refuses it)");
+        else if (p)
+          add(base + rel.string(), Access::kOwn, std::string(key) + "=" + *p);
       }
   b.private_devices = flag("PrivateDevices");
   for (const char* key : {"BindPaths", "BindReadOnlyPaths", "RootDirectory", "RootImage", "MountImages",

@@ -121,12 +121,13 @@ void parseUnitText(const std::string& text, const std::string& file, ServiceUnit
       line += next;
     }
     if (!line.empty() && line.back() == '\\') line.pop_back();
+    if (line.empty()) continue;
     if (line[0] == '[') {
       section = line.back() == ']' ? line.substr(1, line.size() - 2) : "";
       continue;
     }
     const auto eq = line.find('=');
-    if (section != "Service" || eq == std::string::npos) continue;
+    if (section != "Service" || eq == std::string::npos || eq == 0) continue;
     unit.settings.push_back({trim(line.substr(0, eq)), trim(line.substr(eq + 1)), file, first});
   }
 }

@@ -1,5 +1,5 @@
 // Fuzz targets: UWB device lines, configuration files, trajectory files,
-// image folders' lists and calibrations.
+// image folders' lists and calibrations, systemd unit files.
 #include <unistd.h>
 
 #include <algorithm>
@@ -12,6 +12,8 @@
 
 #include "covor/agent/agent_config.h"
 #include "covor/agent/journal.h"
+#include "covor/agent/service_check.h"
+#include "covor/agent/service_unit.h"
 #include "covor/fusion/swarm_graph.h"
 #include "covor/ranging/line_protocols.h"
 #include "covor/ranging/range_source.h"
@@ -311,6 +313,35 @@ void rangeLog(const std::uint8_t* data, std::size_t size) {
     FUZZ_CHECK(std::isfinite(s.sigma) && s.sigma > 0);
     last = s.t;
   }
+}
+
+void serviceUnit(const std::uint8_t* data, std::size_t size) {
+  // A unit file and a drop-in (split at the first NUL), as systemd would load
+  // them, into the sandbox and --check's judgement of a few fixed paths.
+  const std::string bytes(reinterpret_cast<const char*>(data), size);
+  const auto nul = bytes.find('\0');
+  agent::ServiceUnit u;
+  u.name = "covor-agent.service";
+  agent::parseUnitText(bytes.substr(0, nul), "unit", u);
+  if (nul != std::string::npos) agent::parseUnitText(bytes.substr(nul + 1), "drop-in", u);
+  for (const auto& st : u.settings) {
+    FUZZ_CHECK(!st.key.empty() && st.line >= 1);
+    FUZZ_CHECK(st.value.find('\n') == std::string::npos && st.key.find('\n') == std::string::npos);
+  }
+  const agent::ServiceSandbox box = agent::sandboxOf(u);
+  for (const auto& r : box.rules) FUZZ_CHECK(std::filesystem::path(r.path).is_absolute());
+  if (const auto c = agent::unitConfigPath(u)) FUZZ_CHECK(std::filesystem::path(*c).is_absolute());
+  using Need = agent::ServicePath::Need;
+  const std::vector<agent::ServicePath> paths = {{"/scenario/gt", "/etc/covor/gt.txt", Need::kRead},
+                                                 {"/output_dir", "/var/lib/covor/out", Need::kWriteDir},
+                                                 {"/ranging/device", "/dev/null", Need::kReadWrite},
+                                                 {"/odometry/trajectory", "rel/poses.txt", Need::kRead}};
+  for (const auto& line : agent::serviceProblems(paths, box)) FUZZ_CHECK(line.rfind("/", 0) == 0);
+  const std::vector<agent::AgentConfig::Credential> named = {
+      {"/dds_security/private_key", "/run/credentials/covor-agent.service/agent.key"},
+      {"/dds_security/crl", "/run/credentials/other.service/crl.pem"}};
+  const auto checks = agent::credentialChecks(named, box, {});
+  FUZZ_CHECK(checks.size() == named.size() && checks[1].start_fails);
 }
 
 }  // namespace covor::fuzz

@@ -1,6 +1,7 @@
 // Fuzz targets: each takes arbitrary bytes and drives one input boundary of
 // CoVOR (UWB device lines, peers' samples into the swarm graph and solver,
-// configuration files, trajectory files, another VO's poses, peers' statuses).
+// configuration files, trajectory files, another VO's poses, peers' statuses,
+// systemd unit files).
 // They return normally for every
 // input; a broken invariant aborts (FUZZ_CHECK), so that libFuzzer
 // (tests/fuzz/libfuzzer_main.cc, -DCOVOR_FUZZ=ON with clang) and the
@@ -44,6 +45,10 @@ void externalOdometry(const std::uint8_t* data, std::size_t size);
 /// samples, silences and own statuses -> net::exchangeFor, EchoScheduler,
 /// ClockOffsetEstimator and PeerLiveness, as the swarm link drives them.
 void peerClocks(const std::uint8_t* data, std::size_t size);
+/// Bytes -> a systemd unit file and a drop-in -> the unit's [Service]
+/// settings, its sandbox (agent::sandboxOf) and --check's judgement of a few
+/// paths and credentials under it.
+void serviceUnit(const std::uint8_t* data, std::size_t size);
 
 [[noreturn]] inline void fuzzFail(const char* what, const char* file, int line) {
   std::fprintf(stderr, "%s:%d: fuzz invariant broken: %s\n", file, line, what);
