@@ -150,6 +150,10 @@ set_tests_properties(swarm_3_agents swarm_kill_restart swarm_late_join swarm_bad
 add_test(NAME swarm_two_hosts COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/two_hosts_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(swarm_two_hosts PROPERTIES TIMEOUT 480 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
 add_test(NAME systemd_unit_verifies COMMAND systemd-analyze verify ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
+# The unit's sandbox, as systemd-analyze rates it (0 safe .. 10 exposed): at
+# most 2.5 (2.2 with the hardening of 0.2.11; 8.3 before).
+add_test(NAME systemd_unit_exposure COMMAND systemd-analyze security --offline=yes --threshold=25
+         ${PROJECT_BINARY_DIR}/config/test/covor-agent.service)
 
 # Fuzz targets (tests/fuzz): on a deterministic corpus in the suite, and under
 # libFuzzer with -DCOVOR_FUZZ=ON (clang; combine with -DCOVOR_SANITIZE=address,undefined).

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <grp.h>
 #include <pwd.h>
+#include <sys/stat.h>
 #include <sys/xattr.h>
 #include <unistd.h>
 #include <cerrno>
@@ -576,6 +577,33 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
   EXPECT_TRUE(has(r.text, "is masked (" + (etc / "covor-agent.service").string() + ")")) << r.text;
   EXPECT_TRUE(r.start_fails);
   fs::remove_all(d, ec);
+}
+
+TEST(ServiceCheck, DeviceRulesCanCloseTheUwbDevice) {
+  // ProtectClock=yes implies DeviceAllow=char-rtc r, and with any DeviceAllow=
+  // the policy auto closes every other device but the pseudo ones: a UWB
+  // device would no longer open. /dev/tty (char-/dev/tty, mode 666) stands
+  // in for it; /dev/null for a pseudo device.
+  struct stat st {};
+  if (::stat("/dev/tty", &st) != 0 || !S_ISCHR(st.st_mode)) GTEST_SKIP() << "no /dev/tty here";
+  auto judge = [](const std::string& service, const std::string& dev) {
+    agent::ServiceUnit u;
+    u.name = "covor-agent.service";
+    agent::parseUnitText(shippedUnit("/etc/covor/agent.json") + "\n[Service]\n" + service, "unit", u);
+    const auto p = agent::serviceProblems({{"/ranging/device", dev, agent::ServicePath::Need::kReadWrite}},
+                                          agent::sandboxOf(u));
+    return p.empty() ? std::string() : p[0];
+  };
+  EXPECT_EQ(judge("", "/dev/tty"), "");
+  const std::string closed = judge("ProtectClock=yes\n", "/dev/tty");
+  EXPECT_TRUE(has(closed, "/ranging/device /dev/tty: a device (char-/dev/tty) that the unit's device rules keep "
+                          "closed to it (DevicePolicy=auto; DeviceAllow= lets it open only char-rtc r (ProtectClock=yes))"))
+      << closed;
+  EXPECT_EQ(judge("ProtectClock=yes\n", "/dev/null"), "");  // a pseudo device
+  EXPECT_EQ(judge("ProtectClock=yes\nDeviceAllow=char-/dev/tty rw\n", "/dev/tty"), "");
+  EXPECT_EQ(judge("ProtectClock=yes\nDeviceAllow=/dev/tty rw\n", "/dev/tty"), "");
+  EXPECT_TRUE(has(judge("DeviceAllow=/dev/tty r\n", "/dev/tty"), "keep closed"));  // read only
+  EXPECT_TRUE(has(judge("DevicePolicy=strict\n", "/dev/null"), "DevicePolicy=strict; DeviceAllow= lists none"));
 }
 
 TEST(ServiceCheck, CredentialsAreHandedOverOrTheStartFails) {

@@ -4,6 +4,7 @@
 #include <grp.h>
 #include <pwd.h>
 #include <sys/stat.h>
+#include <sys/sysmacros.h>
 #include <sys/xattr.h>
 
 #include <algorithm>
@@ -195,6 +196,52 @@ struct Rules {
   }
 };
 
+// The group of a device's major number in /proc/devices ("ttyACM", "mem").
+std::optional<std::string> deviceGroup(bool is_char, unsigned major) {
+  std::ifstream in("/proc/devices");
+  bool in_section = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line == "Character devices:" || line == "Block devices:") {
+      in_section = (line[0] == 'C') == is_char;
+      continue;
+    }
+    std::istringstream f(line);
+    unsigned m = 0;
+    std::string name;
+    if (in_section && (f >> m >> name) && m == major) return name;
+  }
+  return std::nullopt;
+}
+
+// Why the unit's device rules keep it from opening `dev` for reading and
+// writing, or nothing.
+std::optional<std::string> deviceDenied(const fs::path& dev, const ServiceSandbox& box) {
+  const bool restricted = box.device_policy != "auto" || !box.device_allow.empty();
+  struct stat st {};
+  if (!restricted || ::stat(dev.c_str(), &st) != 0 || !(S_ISCHR(st.st_mode) || S_ISBLK(st.st_mode)))
+    return std::nullopt;
+  static constexpr const char* kPseudo[] = {"/dev/null", "/dev/zero", "/dev/full", "/dev/random", "/dev/urandom"};
+  if (box.device_policy != "strict" && std::find(std::begin(kPseudo), std::end(kPseudo), dev.string()) != std::end(kPseudo))
+    return std::nullopt;
+  const bool is_char = S_ISCHR(st.st_mode);
+  const auto group = deviceGroup(is_char, major(st.st_rdev));
+  std::string listed;
+  for (const auto& e : box.device_allow) {
+    listed += (listed.empty() ? "" : ", ") + e.spec + " " + e.perms + " (" + e.why + ")";
+    const std::string kind = is_char ? "char-" : "block-";
+    std::error_code ec;
+    const bool match =
+        e.spec.rfind(kind, 0) == 0
+            ? group && ::fnmatch(e.spec.substr(kind.size()).c_str(), group->c_str(), 0) == 0
+            : fs::weakly_canonical(e.spec, ec) == dev;
+    if (match && e.perms.find('r') != std::string::npos && e.perms.find('w') != std::string::npos)
+      return std::nullopt;
+  }
+  return "a device (" + std::string(is_char ? "char-" : "block-") + group.value_or("?") +
+         ") that the unit's device rules keep closed to it (DevicePolicy=" + box.device_policy + "; DeviceAllow= " +
+         (listed.empty() ? "lists none" : "lets it open only " + listed) + ")";
+}
+
 // Why the service cannot use `path` as `need` says, or nothing.
 std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need need, const Rules& rules,
                                       const Who& who) {
@@ -209,6 +256,8 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
            (need == Need::kWriteDir ? "what it writes there is gone when it stops" : "it does not see this file");
   if (need == Need::kReadWrite && box.private_devices && under(p[1], "/dev"))
     return std::string("a device, and the service has a /dev of its own without physical devices (PrivateDevices=yes)");
+  if (need == Need::kReadWrite)
+    if (auto why = deviceDenied(p[1], box)) return why;
   if (a == Access::kOwn) return std::nullopt;  // systemd makes it the service user's
   std::error_code ec;
   if (need == Need::kWriteDir) {
@@ -427,11 +476,21 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
           add(base + rel.string(), Access::kOwn, std::string(key) + "=" + *p);
       }
   b.private_devices = flag("PrivateDevices");
+  for (const auto& s : u.list("DeviceAllow")) {
+    const auto w = unitWords(s.value);
+    if (!w.empty()) b.device_allow.push_back({w[0], w.size() > 1 ? w[1] : "rwm", "DeviceAllow= in " + s.file});
+  }
+  if (flag("ProtectClock")) b.device_allow.push_back({"char-rtc", "r", "ProtectClock=yes"});
+  if (const auto s = u.last("DevicePolicy")) {
+    b.device_policy = lower(s->value);
+    if (b.device_policy != "auto" && b.device_policy != "closed" && b.device_policy != "strict") {
+      b.not_judged.push_back("DevicePolicy=" + s->value + " in " + s->file + " (not a policy systemd knows)");
+      b.device_policy = "auto";
+    }
+  }
   for (const char* key : {"BindPaths", "BindReadOnlyPaths", "RootDirectory", "RootImage", "MountImages",
-                          "ExtensionImages", "ExtensionDirectories", "DeviceAllow"})
+                          "ExtensionImages", "ExtensionDirectories"})
     for (const auto& s : u.list(key)) b.not_judged.push_back(std::string(key) + "= in " + s.file);
-  if (const auto s = u.last("DevicePolicy"); s && lower(s->value) != "auto")
-    b.not_judged.push_back("DevicePolicy=" + s->value + " in " + s->file);
   return b;
 }
 

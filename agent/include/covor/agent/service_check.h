@@ -61,6 +61,18 @@ struct ServiceSandbox {
   std::vector<std::string> groups = {"dialout", "video"};  ///< SupplementaryGroups= (and kStatic's own)
   std::string working_dir = "/";  ///< WorkingDirectory=: where relative paths start
   bool private_devices = false;   ///< PrivateDevices=yes: no physical device in /dev
+  /// Device access by the unit's cgroup: restricted when DevicePolicy= is
+  /// strict or closed, or auto with any DeviceAllow= entry (ProtectClock=yes
+  /// implies "char-rtc r"). A restricted device is then open to the service
+  /// only by an entry of its path or of its driver's group in /proc/devices
+  /// (char-ttyACM), or, but under strict, as one of the pseudo devices.
+  struct DeviceEntry {
+    std::string spec;   ///< a path, or char-GROUP / block-GROUP
+    std::string perms;  ///< of r, w, m
+    std::string why;    ///< "DeviceAllow= in <file>", "ProtectClock=yes"
+  };
+  std::vector<DeviceEntry> device_allow;
+  std::string device_policy = "auto";
 
   /// A credential the unit hands over (LoadCredential=, SetCredential= …).
   struct Credential {
