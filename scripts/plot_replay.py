@@ -12,17 +12,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from plot_common import load_tum, run  # noqa: E402
 
-def load_tum(path):
-    xs, zs = [], []
-    with open(path) as f:
-        for line in f:
-            if not line.strip() or line.startswith("#"):
-                continue
-            v = line.split()
-            xs.append(float(v[1]))
-            zs.append(float(v[3]))  # KITTI cam0: x right, z forward -> top view x-z
-    return xs, zs
 
 
 def load_rows(path):
@@ -103,9 +94,4 @@ def main():
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        sys.exit("usage: %s OUTPUT_DIR" % sys.argv[0])
-    try:
-        main()
-    except (OSError, ValueError, KeyError) as e:  # a missing or damaged report
-        sys.exit("%s: %s: %s" % (os.path.basename(sys.argv[0]), sys.argv[1], e))
+    run(main)
