@@ -316,7 +316,8 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
     EXPECT_TRUE(agent::serviceProblems(dev, box).empty()) << agent::serviceProblems(dev, box).at(0);
   }
 
-  // A file whose ACL may grant what its mode does not is said to have one.
+  // A file with an ACL is judged by it: one that grants only another user
+  // leaves it out of reach, one that grants a group of the service's lets it.
   {
     const std::string acl_file = file("etc/acl.key", P::owner_read | P::owner_write);
     // POSIX ACL xattr: version 2, then (tag, perm, id) entries sorted by tag:
@@ -330,13 +331,31 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
     entry(0x01, 6, 0xffffffffu);
     entry(0x02, 4, 12345);
     entry(0x04, 0, 0xffffffffu);
+    const std::vector<std::uint8_t> head = acl;
     entry(0x10, 4, 0xffffffffu);
     entry(0x20, 0, 0xffffffffu);
     const std::vector<agent::ServicePath> acl_key = {{"/dds_security/private_key", acl_file, Need::kRead}};
     if (::setxattr(acl_file.c_str(), "system.posix_acl_access", acl.data(), acl.size(), 0) == 0) {
       const auto p = agent::serviceProblems(acl_key, box);
       ASSERT_EQ(p.size(), 1u);
-      EXPECT_TRUE(has(p[0], "; it has an ACL too, which may let it (getfacl " + acl_file + ")")) << p[0];
+      EXPECT_TRUE(has(p[0], "; nor does its ACL let it (getfacl " + acl_file + ")")) << p[0];
+      // group:dialout:r-- (under the mask r--): in reach.
+      const struct group* dialout_group = ::getgrnam("dialout");  // single-threaded here
+      if (dialout_group) {
+        acl = head;
+        entry(0x08, 4, dialout_group->gr_gid);
+        entry(0x10, 4, 0xffffffffu);
+        entry(0x20, 0, 0xffffffffu);
+        ASSERT_EQ(::setxattr(acl_file.c_str(), "system.posix_acl_access", acl.data(), acl.size(), 0), 0);
+        EXPECT_TRUE(agent::serviceProblems(acl_key, box).empty()) << agent::serviceProblems(acl_key, box).at(0);
+        // The same entry masked to nothing: out of reach again.
+        acl = head;
+        entry(0x08, 4, dialout_group->gr_gid);
+        entry(0x10, 0, 0xffffffffu);
+        entry(0x20, 0, 0xffffffffu);
+        ASSERT_EQ(::setxattr(acl_file.c_str(), "system.posix_acl_access", acl.data(), acl.size(), 0), 0);
+        EXPECT_EQ(agent::serviceProblems(acl_key, box).size(), 1u);
+      }
     } else {
       std::cout << "no POSIX ACLs on " << d << " (errno " << errno << "): the ACL case not run\n";
     }

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdint>
 #include <cctype>
 #include <filesystem>
 #include <fstream>
@@ -136,7 +137,7 @@ Who whoOf(const ServiceSandbox& box) {
   return w;
 }
 
-// The permission bits (r = 4, w = 2, x = 1) of `st` for `w`.
+// The permission bits (r = 4, w = 2, x = 1) of `st` for `w`, by the mode.
 unsigned bitsFor(const struct stat& st, const Who& w) {
   if (w.kind == ServiceSandbox::User::kRoot) return 7u;
   const unsigned mode = static_cast<unsigned>(st.st_mode);
@@ -149,11 +150,65 @@ std::string modeText(const struct stat& st) {
                      ownerName(st.st_uid), groupName(st.st_gid));
 }
 
-// A POSIX ACL on it, which may grant what the mode bits do not.
-bool hasAcl(const fs::path& p) { return ::getxattr(p.c_str(), "system.posix_acl_access", nullptr, 0) > 0; }
+// A POSIX access ACL (the system.posix_acl_access xattr: version 2, then
+// entries of tag u16, permissions u16, id u32, little-endian).
+struct AclEntry {
+  std::uint16_t tag, perm;
+  std::uint32_t id;
+};
+constexpr std::uint16_t kUserObj = 0x01, kUser = 0x02, kGroupObj = 0x04, kGroup = 0x08, kMask = 0x10, kOther = 0x20;
 
+std::optional<std::vector<AclEntry>> accessAcl(const fs::path& p) {
+  std::array<std::uint8_t, 4096> buf{};
+  const ssize_t n = ::getxattr(p.c_str(), "system.posix_acl_access", buf.data(), buf.size());
+  if (n < 4) return std::nullopt;
+  auto u16 = [&](std::size_t at) { return static_cast<std::uint16_t>(buf[at] | (buf[at + 1] << 8)); };
+  if (u16(0) != 2 || (static_cast<std::size_t>(n) - 4) % 8 != 0) return std::nullopt;
+  std::vector<AclEntry> out;
+  for (std::size_t at = 4; at + 8 <= static_cast<std::size_t>(n); at += 8)
+    out.push_back({u16(at), u16(at + 2),
+                   static_cast<std::uint32_t>(u16(at + 4)) | (static_cast<std::uint32_t>(u16(at + 6)) << 16)});
+  return out;
+}
+
+// Whether `w` may access the file as `want` asks: by its ACL when it has one
+// (acl(5): the owner's entry, a named user's, the group class, other; named
+// entries and the owning group through the mask), else by its mode.
+bool allowed(const struct stat& st, const std::optional<std::vector<AclEntry>>& acl, const Who& w, unsigned want) {
+  if (!acl) return (bitsFor(st, w) & want) == want;
+  if (w.kind == ServiceSandbox::User::kRoot) return true;
+  const bool is_static = w.kind == ServiceSandbox::User::kStatic;
+  unsigned mask = 7u;
+  for (const auto& e : *acl)
+    if (e.tag == kMask) mask = e.perm;
+  auto has = [&](unsigned perm) { return (perm & want) == want; };
+  if (is_static && st.st_uid == w.uid) {
+    for (const auto& e : *acl)
+      if (e.tag == kUserObj) return has(e.perm);
+    return false;
+  }
+  for (const auto& e : *acl)
+    if (is_static && e.tag == kUser && e.id == w.uid) return has(e.perm & mask);
+  bool in_group_class = false;
+  for (const auto& e : *acl) {
+    const bool match = (e.tag == kGroupObj && w.gids.count(st.st_gid)) || (e.tag == kGroup && w.gids.count(e.id));
+    if (!match) continue;
+    in_group_class = true;
+    if (has(e.perm & mask)) return true;
+  }
+  if (in_group_class) return false;
+  for (const auto& e : *acl)
+    if (e.tag == kOther) return has(e.perm);
+  return false;
+}
+
+bool allowed(const fs::path& p, const struct stat& st, const Who& w, unsigned want) {
+  return allowed(st, accessAcl(p), w, want);
+}
+
+// For a refusal: the ACL, when the file has one.
 std::string aclText(const fs::path& p) {
-  return hasAcl(p) ? "; it has an ACL too, which may let it (getfacl " + p.string() + ")" : "";
+  return accessAcl(p) ? "; nor does its ACL let it (getfacl " + p.string() + ")" : "";
 }
 
 // ---- the rules over a path -------------------------------------------------
@@ -267,7 +322,7 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
     fs::path dir = p[1];
     while (!fs::exists(dir, ec) && dir.has_relative_path()) dir = dir.parent_path();
     struct stat st {};
-    if (::stat(dir.c_str(), &st) != 0 || (bitsFor(st, who) & 3u) == 3u) return std::nullopt;
+    if (::stat(dir.c_str(), &st) != 0 || allowed(dir, st, who, 3u)) return std::nullopt;
     return who.text + " may not write in " + dir.string() + " (" + modeText(st) + "; it is in " + who.groups_text +
            " only" + aclText(dir) + ")";
   }
@@ -276,7 +331,7 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
   // readable (and writable, for a device).
   for (fs::path dir = p[1].parent_path();; dir = dir.parent_path()) {
     struct stat st {};
-    if (::stat(dir.c_str(), &st) == 0 && (bitsFor(st, who) & 1u) == 0)
+    if (::stat(dir.c_str(), &st) == 0 && !allowed(dir, st, who, 1u))
       return "the directory " + dir.string() + " (" + modeText(st) + ") does not let " + who.text + " through (it is in " +
              who.groups_text + " only" + aclText(dir) + ")";
     if (dir == dir.root_path() || dir.empty()) break;
@@ -284,7 +339,7 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
   struct stat st {};
   if (::stat(p[1].c_str(), &st) != 0) return std::nullopt;
   const unsigned want = need == Need::kReadWrite ? 6u : S_ISDIR(st.st_mode) ? 5u : 4u;
-  if ((bitsFor(st, who) & want) == want) return std::nullopt;
+  if (allowed(p[1], st, who, want)) return std::nullopt;
   return who.text + " may not " + (need == Need::kReadWrite ? "read and write it" : "read it") + " (" + modeText(st) +
          "; it is in " + who.groups_text + " only" + aclText(p[1]) + ")";
 }
