@@ -195,7 +195,7 @@ mkcfg 2 /root/a2s "$epoch" | sed "1a $(security 2 "$certs/agent_2.key" | tr '\n'
 # The unit as shipped hands over no key: --check says a start of it is refused.
 covor-agent --config "$etc/agent.json" --check > /root/check_nocred.txt 2>&1
 rc=$?
-[ $rc = 2 ] && grep -q "^service: covor-agent.service credential /dds_security/private_key /run/credentials/covor-agent.service/agent.key: covor-agent.service hands over no credential agent.key" /root/check_nocred.txt
+[ $rc = 2 ] && grep -q "^service: covor-agent.service credential [^ ]*:/dds_security/private_key /run/credentials/covor-agent.service/agent.key: covor-agent.service hands over no credential agent.key" /root/check_nocred.txt
 check $? "--check says the unit hands over no key yet (exit $rc)"
 mkdir -p /run/systemd/system/covor-agent.service.d
 printf '[Service]\nLoadCredential=agent.key:%s/agent_1.key\n' "$certs" > /run/systemd/system/covor-agent.service.d/key.conf
@@ -203,8 +203,8 @@ systemctl daemon-reload
 covor-agent --config "$etc/agent.json" --check > /root/check_cred.txt 2>&1
 [ $? = 0 ] && grep -q "private_key: /run/credentials/covor-agent.service/agent.key: a systemd credential" /root/check_cred.txt &&
   grep -q "^service: covor-agent.service as systemd loads it: /usr/local/lib/systemd/system/covor-agent.service; drop-ins /run/systemd/system/covor-agent.service.d/key.conf" /root/check_cred.txt &&
-  grep -q "credential /dds_security/private_key .*: LoadCredential= in /run/systemd/system/covor-agent.service.d/key.conf loads it from $certs/agent_1.key" /root/check_cred.txt
-check $? "--check follows the drop-in that hands the key over as a credential: $(grep -h 'credential /dds' /root/check_cred.txt | cut -c1-60)..."
+  grep -q "credential [^ ]*:/dds_security/private_key .*: LoadCredential= in /run/systemd/system/covor-agent.service.d/key.conf loads it from $certs/agent_1.key" /root/check_cred.txt
+check $? "--check follows the drop-in that hands the key over as a credential: $(grep -h 'LoadCredential= in' /root/check_cred.txt | sed 's/.*: LoadCredential=/LoadCredential=/' | cut -c1-90)..."
 grep -q "^service: covor-agent.service reaches every file" /root/check_cred.txt
 check $? "the secure unit's certificates (mode 644) are in the sandbox's reach"
 systemctl start covor-agent
