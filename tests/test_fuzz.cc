@@ -1,7 +1,7 @@
 // The fuzz targets (tests/fuzz/fuzz_targets.h) on a deterministic corpus:
 // hand-written cases, the repository's own files and mutations of both. The
 // same targets run under libFuzzer with -DCOVOR_FUZZ=ON (clang); inputs it
-// finds are added to kRegressions below.
+// finds are added to the seeds of its test below.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -139,6 +139,7 @@ TEST(Fuzz, ServiceUnitFiles) {
       "[Service]\nExecStart=+/usr/bin/covor-agent -c rel.json\nStateDirectory=../x /abs %S/y\nProtectHome=tmpfs\n"
       "ProtectSystem=full\nWorkingDirectory=~\nSupplementaryGroups=\nInaccessiblePaths=- %h\n",
       "[Service]\nExecStart=/usr/bin/covor-agent \\\n  --config '/etc/a b.json'\n# c\n=x\n[Install]\nUser=root\n",
+      "[Service]\n\\\n=x\n",  // libFuzzer, 2026-12-24: a "\" alone, continued by "=x", gave an empty key
   };
   fuzzCorpus(covor::fuzz::serviceUnit, seeds, 3000);
 }

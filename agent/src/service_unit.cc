@@ -121,6 +121,7 @@ void parseUnitText(const std::string& text, const std::string& file, ServiceUnit
       line += next;
     }
     if (!line.empty() && line.back() == '\\') line.pop_back();
+    line = trim(line);  // a continued "\" alone leaves only what follows
     if (line.empty()) continue;
     if (line[0] == '[') {
       section = line.back() == ']' ? line.substr(1, line.size() - 2) : "";
