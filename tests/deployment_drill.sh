@@ -254,5 +254,29 @@ check $? "with /srv/covor writable for it, the drop-in's directory is in reach"
 rm -r /etc/systemd/system/covor-agent.service.d /srv/covor
 systemctl daemon-reload
 
+# The built-in VO under the hardened unit (OpenCV's threads and image decoder
+# under SystemCallFilter=@system-service, no capabilities): the real KITTI-06
+# clip, which check-deployment binds read-only at /work/shared.
+clip=/work/shared/data/kitti_odometry_06_frames000-050_gray
+if [ -f "$clip/calib.txt" ]; then
+  cat > "$etc/agent.json" <<J
+{"agent_id": 1, "domain_id": $domain, "output_dir": "$state/vo", "rate": 2.0, "linger_s": 1,
+ "epoch_unix": $(( $(date +%s) + 2 )),
+ "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}]},
+ "odometry": {"source": "images", "kitti": "$clip"}, "ranging": {"source": "none"}}
+J
+  covor-agent --config "$etc/agent.json" --check > /root/check_vo.txt 2>&1
+  rc=$?
+  [ $rc = 0 ] && grep -q "^service: covor-agent.service reaches every file this configuration names" /root/check_vo.txt
+  check $? "--check finds the KITTI-06 clip in the sandbox's reach (exit $rc)"
+  systemctl start covor-agent
+  await_end
+  n=$(grep -vc '^#' "$state/vo/agent_1.tum" 2>/dev/null)
+  [ "$(prop Result)" = success ] && [ "${n:-0}" -ge 20 ] && grep -q '"final": true' "$state/vo/status.json"
+  check $? "the built-in VO ran the real KITTI-06 clip under the hardened unit (result $(prop Result), ${n:-0} keyframes)"
+else
+  echo "SKIP the built-in VO under the unit: no KITTI-06 clip at $clip"
+fi
+
 cp /root/agent.json.sample "$etc/agent.json"
 exit $fail
