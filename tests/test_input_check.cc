@@ -625,6 +625,38 @@ TEST(ServiceCheck, DeviceRulesCanCloseTheUwbDevice) {
   EXPECT_TRUE(has(judge("DevicePolicy=strict\n", "/dev/null"), "DevicePolicy=strict; DeviceAllow= lists none"));
 }
 
+TEST(ServiceCheck, TheUnitsRestrictionsOnCycloneAreNamed) {
+  // Raw Ethernet needs AF_PACKET, which the shipped unit's
+  // RestrictAddressFamilies= leaves out; a real-time thread class is refused
+  // under RestrictRealtime=yes. A drop-in that allows them clears the lines.
+  const fs::path d = scratch();
+  write(d / "agent.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
+    "dds_config": "<CycloneDDS><Domain id=\"any\"><General><Transport>raweth</Transport></General><Threads><Thread name=\"recv\"><Scheduling><Class>Realtime</Class></Scheduling></Thread></Threads></Domain></CycloneDDS>",
+    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4}})");
+  const auto cfg = agent::parseAgentConfig((d / "agent.json").string());
+  agent::ServiceUnit u;
+  u.name = "covor-agent.service";
+  agent::parseUnitText(shippedUnit("/etc/covor/agent.json"), "covor-agent.service", u);
+  const auto p = agent::ddsProblems(cfg, agent::sandboxOf(u));
+  std::cout << joined(p);
+  ASSERT_EQ(p.size(), 2u);
+  EXPECT_TRUE(has(p[0], "/dds_config: Cyclone's raw Ethernet transport (raweth) needs AF_PACKET, which "
+                        "RestrictAddressFamilies= (covor-agent.service) leaves out"))
+      << p[0];
+  EXPECT_TRUE(has(p[1], "/dds_config: a thread of the real-time scheduling class, which RestrictRealtime=yes refuses"));
+  agent::parseUnitText("[Service]\nRestrictAddressFamilies=AF_PACKET\nRestrictRealtime=no\n", "override.conf", u);
+  EXPECT_TRUE(agent::ddsProblems(cfg, agent::sandboxOf(u)).empty());
+  // A deny list without AF_PACKET allows it.
+  agent::ServiceUnit deny;
+  deny.name = u.name;
+  agent::parseUnitText("[Service]\nRestrictAddressFamilies=~AF_PACKET\n", "a.conf", deny);
+  EXPECT_EQ(agent::ddsProblems(cfg, agent::sandboxOf(deny)).size(), 1u);
+  agent::ServiceUnit other;
+  other.name = u.name;
+  agent::parseUnitText("[Service]\nRestrictAddressFamilies=~AF_BLUETOOTH\n", "a.conf", other);
+  EXPECT_TRUE(agent::ddsProblems(cfg, agent::sandboxOf(other)).empty());
+}
+
 TEST(ServiceCheck, CredentialsAreHandedOverOrTheStartFails) {
   // How the unit hands over each credential the configuration names: a
   // missing LoadCredential=, or one whose file is not there, fails the start.

@@ -543,6 +543,28 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
       b.device_policy = "auto";
     }
   }
+  // RestrictAddressFamilies=: an allow list, or a deny list when the first
+  // assignment starts with "~"; "none" allows none.
+  if (const auto families = u.list("RestrictAddressFamilies"); !families.empty()) {
+    const bool deny = families.front().value.rfind('~', 0) == 0;
+    std::set<std::string> listed;
+    for (const auto& s : families) {
+      std::string v = s.value;
+      if (!v.empty() && v[0] == '~') v.erase(0, 1);
+      for (const auto& w : unitWords(v))
+        if (w != "none") listed.insert(w);
+      b.address_families_file = s.file;
+    }
+    if (deny) {
+      std::vector<std::string> all = {"AF_UNIX", "AF_INET", "AF_INET6", "AF_NETLINK", "AF_PACKET"};
+      all.erase(std::remove_if(all.begin(), all.end(), [&](const std::string& f) { return listed.count(f) > 0; }),
+                all.end());
+      b.address_families = all;  // of the families that matter here
+    } else {
+      b.address_families = std::vector<std::string>(listed.begin(), listed.end());
+    }
+  }
+  b.restrict_realtime = flag("RestrictRealtime");
   for (const char* key : {"BindPaths", "BindReadOnlyPaths", "RootDirectory", "RootImage", "MountImages",
                           "ExtensionImages", "ExtensionDirectories"})
     for (const auto& s : u.list(key)) b.not_judged.push_back(std::string(key) + "= in " + s.file);
@@ -629,6 +651,56 @@ std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, 
                          : ""));
     else if (moved)
       out.push_back(head + (fs::exists(path) ? "not the file that a start from here takes" : "there is no such file"));
+  }
+  return out;
+}
+
+std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox& box) {
+  std::vector<std::string> out;
+  // Each Cyclone configuration as text: inline XML, or the files of a
+  // comma-separated list of file:// URIs.
+  auto texts = [](const std::string& list) {
+    std::vector<std::string> t;
+    std::stringstream in(list);
+    for (std::string part; std::getline(in, part, ',');) {
+      if (part.rfind("file://", 0) != 0) {
+        t.push_back(part);
+        continue;
+      }
+      std::ifstream f(part.substr(7));
+      std::ostringstream s;
+      s << f.rdbuf();
+      t.push_back(s.str());
+    }
+    return t;
+  };
+  auto lowered = [](std::string s) {
+    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+    return s;
+  };
+  std::vector<std::pair<std::string, std::string>> configs = {{"/dds_config", ddsXml(c)}};
+  if (c.pose_output.enabled) configs.emplace_back("/pose_output/dds_config", c.pose_output.dds_config);
+  if (c.tf_output.enabled) configs.emplace_back("/tf_output/dds_config", c.tf_output.dds_config);
+  if (c.odometry_source == "ros2") configs.emplace_back("/odometry/ros2/dds_config", c.ros2.dds_config);
+  for (const auto& [key, list] : configs) {
+    bool raweth = false, realtime = false;
+    for (const auto& t : texts(list)) {
+      const std::string l = lowered(t);
+      raweth = raweth || l.find("raweth") != std::string::npos;
+      for (auto at = l.find("<class>"); at != std::string::npos; at = l.find("<class>", at + 1)) {
+        const auto end = l.find("</class>", at);
+        const std::string v = l.substr(at + 7, end == std::string::npos ? std::string::npos : end - at - 7);
+        realtime = realtime || v.find("realtime") != std::string::npos;
+      }
+    }
+    const auto& af = box.address_families;
+    if (raweth && af && std::find(af->begin(), af->end(), "AF_PACKET") == af->end())
+      out.push_back(key + ": Cyclone's raw Ethernet transport (raweth) needs AF_PACKET, which RestrictAddressFamilies= (" +
+                    box.address_families_file + ") leaves out: the swarm's network would not open (add AF_PACKET in a "
+                    "drop-in)");
+    if (realtime && box.restrict_realtime)
+      out.push_back(key + ": a thread of the real-time scheduling class, which RestrictRealtime=yes refuses (set "
+                          "RestrictRealtime=no in a drop-in, or use the default class)");
   }
   return out;
 }
@@ -772,6 +844,7 @@ ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path
   const auto problems = serviceProblems(servicePaths(c, config_path), box);
   if (problems.empty()) line(head + " reaches every file this configuration names");
   for (const auto& p : problems) line(head + " cannot use " + p);
+  for (const auto& p : ddsProblems(c, box)) line(head + ": " + p);
   for (const auto& cc : credentialChecks(c.systemd_credentials, box, setup.credstores)) {
     line(head + " credential " + cc.text);
     r.start_fails = r.start_fails || cc.start_fails;

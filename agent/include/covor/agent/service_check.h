@@ -81,6 +81,11 @@ struct ServiceSandbox {
     std::string source;   ///< Load*: the path or name it is loaded from (the id when none is given)
     std::string file;     ///< the unit file that sets it
   };
+  /// RestrictAddressFamilies=: the socket families the service may open
+  /// (nullopt: any), and where that was set.
+  std::optional<std::vector<std::string>> address_families;
+  std::string address_families_file;
+  bool restrict_realtime = false;  ///< RestrictRealtime=yes
   std::string unit = "covor-agent.service";
   std::vector<Credential> credentials;
   std::vector<std::string> imported;  ///< ImportCredential= globs
@@ -122,6 +127,13 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
 /// the file this process sees. Paths that do not exist are left to the other
 /// checks.
 std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, const ServiceSandbox& box = {});
+
+/// What the unit keeps from the configuration's Cyclone DDS set-ups (the
+/// swarm's, and the pose output's, transforms' and odometry topic's): raw
+/// Ethernet (raweth) without AF_PACKET among RestrictAddressFamilies=, a
+/// real-time scheduling class under RestrictRealtime=yes. One line each,
+/// "<key path>: <why>".
+std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox& box);
 
 /// How the unit hands over each systemd credential that the configuration
 /// names (AgentConfig::systemd_credentials), one line each, and whether that
