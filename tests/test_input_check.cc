@@ -596,6 +596,7 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
   EXPECT_TRUE(has(r.text, "is masked (" + (etc / "covor-agent.service").string() + ")")) << r.text;
   EXPECT_TRUE(r.start_fails);
   fs::remove_all(d, ec);
+  fs::remove(d.parent_path(), ec);  // /var/lib/covor-test, when no other run uses it
 }
 
 TEST(ServiceCheck, DeviceRulesCanCloseTheUwbDevice) {
