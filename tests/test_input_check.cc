@@ -561,7 +561,9 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
     const auto p = agent::serviceProblems({gt}, nobody);
     ASSERT_EQ(p.size(), 1u);
     EXPECT_TRUE(has(p[0], "the service's user nobody may not read it (mode 600, owner root")) << p[0];
-    EXPECT_EQ(joined(nobody.not_judged), "BindPaths= in " + over.string() + "\n");
+    EXPECT_TRUE(nobody.not_judged.empty()) << joined(nobody.not_judged);
+    ASSERT_EQ(nobody.binds.size(), 1u);
+    EXPECT_EQ(nobody.binds[0].source + " " + nobody.binds[0].dest, "/srv /mnt");
     // With DynamicUser=no, ProtectSystem=full leaves the state directory's
     // parent to the modes: /var/lib is root's.
     bool etc_ro = false;
@@ -597,6 +599,51 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
   EXPECT_TRUE(r.start_fails);
   fs::remove_all(d, ec);
   fs::remove(d.parent_path(), ec);  // /var/lib/covor-test, when no other run uses it
+}
+
+TEST(ServiceCheck, BindsShowTheHostsFilesWhereTheServiceLooks) {
+  // ProtectHome=tmpfs with BindPaths= into it, as systemd.exec(5) suggests
+  // for a service that needs one directory of a home: the host's file behind
+  // the bind is judged; the rest of the home stays hidden, and so does a bind
+  // under an inaccessible path.
+  const fs::path d = scratch();
+  fs::create_directories(d / "data");
+  fs::create_directories(d / "ro");
+  write(d / "data" / "gt.txt", "x\n");
+  auto judge = [&](const std::string& service, const std::vector<agent::ServicePath>& paths) {
+    agent::ServiceUnit u;
+    u.name = "covor-agent.service";
+    agent::parseUnitText(shippedUnit("/etc/covor/agent.json") + "\n[Service]\n" + service, "override.conf", u);
+    return agent::serviceProblems(paths, agent::sandboxOf(u));
+  };
+  using Need = agent::ServicePath::Need;
+  const std::string unit = "ProtectHome=tmpfs\nBindPaths=" + (d / "data").string() + ":/home/robot/data\n"
+                           "BindReadOnlyPaths=-" + (d / "ro").string() + ":/srv/covor-ro:rbind\n"
+                           "InaccessiblePaths=/mnt\nBindPaths=" + (d / "data").string() + ":/mnt/data\n";
+  const auto p = judge(unit, {{"/scenario/gt", "/home/robot/data/gt.txt", Need::kRead},
+                              {"/scenario/times", "/home/robot/times.txt", Need::kRead},
+                              {"/output_dir", "/home/robot/data/out", Need::kWriteDir},
+                              {"/journal/path", "/srv/covor-ro/out", Need::kWriteDir},
+                              {"/odometry/trajectory", "/mnt/data/gt.txt", Need::kRead}});
+  std::cout << joined(p);
+  ASSERT_EQ(p.size(), 4u) << joined(p);
+  EXPECT_TRUE(has(p[0], "/scenario/times /home/robot/times.txt: under /home, which the service does not see "
+                        "(ProtectHome=tmpfs)"))
+      << p[0];
+  // The bind is writable, but the host's directory is root's 755.
+  EXPECT_TRUE(has(p[1], "/output_dir /home/robot/data/out: the service's dynamic user may not write in " +
+                            (d / "data").string() + " (mode 755"))
+      << p[1];
+  EXPECT_TRUE(has(p[2], "/journal/path /srv/covor-ro/out: read-only for the service (BindReadOnlyPaths= in "
+                        "override.conf, from " + (d / "ro" / "out").string() + ")"))
+      << p[2];
+  EXPECT_TRUE(has(p[3], "/odometry/trajectory /mnt/data/gt.txt: under /mnt, which the service does not see "
+                        "(InaccessiblePaths= in override.conf)"))
+      << p[3];
+  // Without the bind the data is hidden too.
+  const auto hidden = judge("ProtectHome=tmpfs\n", {{"/scenario/gt", "/home/robot/data/gt.txt", Need::kRead}});
+  ASSERT_EQ(hidden.size(), 1u);
+  EXPECT_TRUE(has(hidden[0], "(ProtectHome=tmpfs)"));
 }
 
 TEST(ServiceCheck, DeviceRulesCanCloseTheUwbDevice) {

@@ -223,9 +223,26 @@ struct Rules {
   bool covers(std::size_t i, const std::array<fs::path, 2>& p) const {
     return under(p[0], paths[i][0]) || under(p[1], paths[i][1]) || under(p[1], paths[i][0]);
   }
+  // The deepest bind whose destination holds `p` (as the service names it).
+  const ServiceSandbox::Bind* bindOver(const std::array<fs::path, 2>& p) const {
+    const ServiceSandbox::Bind* best = nullptr;
+    for (const auto& b : box.binds)
+      if (under(p[0], b.dest) && (!best || depth(b.dest) > depth(best->dest))) best = &b;
+    return best;
+  }
+  // What hides `p` though a bind at depth `bound` shows it: an inaccessible
+  // path anywhere above it, a tmpfs below the bind's destination.
+  const Rule* hiddenOver(const std::array<fs::path, 2>& p, std::size_t bound) const {
+    for (std::size_t i = 0; i < box.rules.size(); ++i) {
+      const Rule& r = box.rules[i];
+      if (covers(i, p) && (r.access == Access::kHidden || (r.access == Access::kTmpfs && depth(paths[i][0]) > bound)))
+        return &r;
+    }
+    return nullptr;
+  }
   // A hidden or private rule over `p`, or else the deepest other one.
   const Rule* over(const std::array<fs::path, 2>& p) const {
-    for (const Access a : {Access::kHidden, Access::kPrivateTmp})
+    for (const Access a : {Access::kHidden, Access::kTmpfs, Access::kPrivateTmp})
       for (std::size_t i = 0; i < box.rules.size(); ++i)
         if (box.rules[i].access == a && covers(i, p)) return &box.rules[i];
     const Rule* best = nullptr;
@@ -247,6 +264,8 @@ struct Rules {
     for (const auto& r : box.rules)
       if (r.access == Access::kOwn || (r.access == Access::kWritable && r.why != "an API file system"))
         s += (s.empty() ? "" : ", ") + r.path + " (" + r.why + ")";
+    for (const auto& b : box.binds)
+      if (!b.read_only) s += (s.empty() ? "" : ", ") + b.dest + " (" + b.why + ")";
     return s.empty() ? "no directory" : s;
   }
 };
@@ -302,10 +321,22 @@ std::optional<std::string> outOfReach(const std::string& path, ServicePath::Need
                                       const Who& who) {
   using Need = ServicePath::Need;
   const ServiceSandbox& box = rules.box;
-  const auto p = forms(path);
-  const Rule* r = rules.over(p);
+  auto p = forms(path);
+  const Rule* r = nullptr;
+  Rule bound;  // a bind's: the host's file behind it is judged
+  if (const auto* bd = rules.bindOver(p)) {
+    if (const Rule* h = rules.hiddenOver(p, depth(bd->dest)))
+      return "under " + h->path + ", which the service does not see (" + h->why + ")";
+    const fs::path host = (fs::path(bd->source) / p[0].lexically_relative(bd->dest)).lexically_normal();
+    bound = {bd->dest, bd->read_only ? Access::kReadOnly : Access::kWritable, bd->why + ", from " + host.string()};
+    p = forms(host.string());
+    r = &bound;
+  } else {
+    r = rules.over(p);
+  }
   const Access a = r ? r->access : Access::kWritable;
-  if (a == Access::kHidden) return "under " + r->path + ", which the service does not see (" + r->why + ")";
+  if (a == Access::kHidden || a == Access::kTmpfs)
+    return "under " + r->path + ", which the service does not see (" + r->why + ")";
   if (a == Access::kPrivateTmp)
     return "under " + r->path + ", of which the service has its own (" + r->why + "): " +
            (need == Need::kWriteDir ? "what it writes there is gone when it stops" : "it does not see this file");
@@ -492,7 +523,7 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
   const bool home_hidden = protect_home == "tmpfs" || unitBool(protect_home) == std::optional<bool>(true);
   if (home_hidden || protect_home == "read-only")
     for (const char* d : {"/home", "/root", "/run/user"})
-      add(d, home_hidden ? Access::kHidden : Access::kReadOnly,
+      add(d, protect_home == "tmpfs" ? Access::kTmpfs : home_hidden ? Access::kHidden : Access::kReadOnly,
           "ProtectHome=" + protect_home + implied);
   else if (unitBool(protect_home) != std::optional<bool>(false))
     b.not_judged.push_back("ProtectHome=" + protect_home + " (not a value systemd 252 knows)");
@@ -502,7 +533,7 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
   const std::pair<const char*, Access> lists[] = {{"ReadOnlyPaths", Access::kReadOnly},
                                                   {"ReadWritePaths", Access::kWritable},
                                                   {"InaccessiblePaths", Access::kHidden},
-                                                  {"TemporaryFileSystem", Access::kHidden}};
+                                                  {"TemporaryFileSystem", Access::kTmpfs}};
   for (const auto& [key, access] : lists)
     for (const auto& s : u.list(key))
       for (std::string w : unitWords(s.value)) {
@@ -565,8 +596,25 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
     }
   }
   b.restrict_realtime = flag("RestrictRealtime");
-  for (const char* key : {"BindPaths", "BindReadOnlyPaths", "RootDirectory", "RootImage", "MountImages",
-                          "ExtensionImages", "ExtensionDirectories"})
+  // BindPaths=[-]SOURCE[:DEST[:OPTIONS]], and the read-only kind.
+  for (const char* key : {"BindPaths", "BindReadOnlyPaths"})
+    for (const auto& s : u.list(key))
+      for (std::string w : unitWords(s.value)) {
+        if (!w.empty() && w[0] == '-') w.erase(0, 1);
+        const auto colon = w.find(':');
+        const std::string src = w.substr(0, colon);
+        std::string dest = colon == std::string::npos ? src : w.substr(colon + 1);
+        dest = dest.substr(0, dest.find(':'));
+        const auto ps = path(src, s), pd = path(dest, s);
+        if (!ps || !pd) continue;
+        if (!fs::path(*ps).is_absolute() || !fs::path(*pd).is_absolute()) {
+          b.not_judged.push_back(std::string(key) + "=" + w + " in " + s.file + " (not absolute paths: ignored)");
+          continue;
+        }
+        b.binds.push_back({fs::path(*ps).lexically_normal().string(), fs::path(*pd).lexically_normal().string(),
+                           std::string(key) == "BindReadOnlyPaths", std::string(key) + "= in " + s.file});
+      }
+  for (const char* key : {"RootDirectory", "RootImage", "MountImages", "ExtensionImages", "ExtensionDirectories"})
     for (const auto& s : u.list(key)) b.not_judged.push_back(std::string(key) + "= in " + s.file);
   return b;
 }

@@ -330,6 +330,8 @@ void serviceUnit(const std::uint8_t* data, std::size_t size) {
   }
   const agent::ServiceSandbox box = agent::sandboxOf(u);
   for (const auto& r : box.rules) FUZZ_CHECK(std::filesystem::path(r.path).is_absolute());
+  for (const auto& b : box.binds)
+    FUZZ_CHECK(std::filesystem::path(b.source).is_absolute() && std::filesystem::path(b.dest).is_absolute());
   if (const auto c = agent::unitConfigPath(u)) FUZZ_CHECK(std::filesystem::path(*c).is_absolute());
   using Need = agent::ServicePath::Need;
   const std::vector<agent::ServicePath> paths = {{"/scenario/gt", "/etc/covor/gt.txt", Need::kRead},

@@ -27,7 +27,8 @@ namespace covor::agent {
 /// credentials.
 struct ServiceSandbox {
   enum class Access {
-    kHidden,      ///< not there for the service (ProtectHome=yes, InaccessiblePaths=, a tmpfs over it)
+    kHidden,      ///< not there for the service (ProtectHome=yes, InaccessiblePaths=)
+    kTmpfs,       ///< an empty tmpfs over it (ProtectHome=tmpfs, TemporaryFileSystem=): hidden but for binds
     kPrivateTmp,  ///< the service's own, empty at its start (PrivateTmp=yes)
     kReadOnly,    ///< ProtectSystem=, ProtectHome=read-only, ReadOnlyPaths=
     kWritable,    ///< ReadWritePaths=, the API file systems: as the file modes allow
@@ -51,6 +52,16 @@ struct ServiceSandbox {
                              {"/tmp", Access::kPrivateTmp, "PrivateTmp=yes"},
                              {"/var/tmp", Access::kPrivateTmp, "PrivateTmp=yes"},
                              {"/var/lib/covor", Access::kOwn, "StateDirectory=covor"}};
+
+  /// BindPaths= and BindReadOnlyPaths=: `source` on the host is what the
+  /// service sees at `dest`, through a tmpfs over it but not through an
+  /// inaccessible path.
+  struct Bind {
+    std::string source, dest;
+    bool read_only = false;
+    std::string why;  ///< "BindPaths= in <file>"
+  };
+  std::vector<Bind> binds;
 
   /// Whom it runs as.
   enum class User { kDynamic, kStatic, kRoot };
