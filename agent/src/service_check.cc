@@ -9,14 +9,15 @@
 
 #include <algorithm>
 #include <array>
-#include <cstdint>
 #include <cctype>
+#include <cstdint>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <optional>
 #include <set>
 #include <system_error>
+#include <utility>
 
 #include <fmt/format.h>
 
@@ -57,27 +58,29 @@ std::array<fs::path, 2> forms(const std::string& path) {
 
 // ---- the user database ----------------------------------------------------
 
-std::string ownerName(uid_t uid) {
-  struct passwd pw {};
-  struct passwd* res = nullptr;
+// One lookup in the user database through a reentrant getter (getpwuid_r,
+// getgrnam_r, …): `take` of the entry found, or nothing.
+template <typename Entry, typename Key, typename Get, typename Take>
+auto lookup(Get get, Key key, Take take) -> std::optional<decltype(take(std::declval<const Entry&>()))> {
+  Entry e{};
+  Entry* res = nullptr;
   std::array<char, 4096> buf{};
-  if (getpwuid_r(uid, &pw, buf.data(), buf.size(), &res) == 0 && res) return res->pw_name;
-  return std::to_string(uid);
+  if (get(key, &e, buf.data(), buf.size(), &res) == 0 && res) return take(*res);
+  return std::nullopt;
+}
+
+std::string ownerName(uid_t uid) {
+  return lookup<passwd>(getpwuid_r, uid, [](const passwd& p) { return std::string(p.pw_name); })
+      .value_or(std::to_string(uid));
 }
 
 std::string groupName(gid_t gid) {
-  struct group gr {};
-  struct group* res = nullptr;
-  std::array<char, 4096> buf{};
-  if (getgrgid_r(gid, &gr, buf.data(), buf.size(), &res) == 0 && res) return res->gr_name;
-  return std::to_string(gid);
+  return lookup<group>(getgrgid_r, gid, [](const group& g) { return std::string(g.gr_name); })
+      .value_or(std::to_string(gid));
 }
 
 std::optional<gid_t> groupId(const std::string& name) {
-  struct group gr {};
-  struct group* res = nullptr;
-  std::array<char, 4096> buf{};
-  if (getgrnam_r(name.c_str(), &gr, buf.data(), buf.size(), &res) == 0 && res) return res->gr_gid;
+  if (auto g = lookup<group>(getgrnam_r, name.c_str(), [](const group& e) { return e.gr_gid; })) return g;
   if (!name.empty() && std::all_of(name.begin(), name.end(), [](unsigned char c) { return std::isdigit(c); }))
     return static_cast<gid_t>(std::stoul(name));
   return std::nullopt;
@@ -91,12 +94,8 @@ struct Account {
 };
 
 std::optional<Account> account(const std::string& name) {
-  struct passwd pw {};
-  struct passwd* res = nullptr;
-  std::array<char, 4096> buf{};
-  if (getpwnam_r(name.c_str(), &pw, buf.data(), buf.size(), &res) == 0 && res)
-    return Account{res->pw_name, res->pw_uid, res->pw_gid, res->pw_dir};
-  return std::nullopt;
+  return lookup<passwd>(getpwnam_r, name.c_str(),
+                        [](const passwd& p) { return Account{p.pw_name, p.pw_uid, p.pw_gid, p.pw_dir}; });
 }
 
 // The groups of the user database that `a` is in, by name.
@@ -386,7 +385,6 @@ std::string lower(std::string s) {
 struct Exec {
   std::vector<std::string> argv;
   std::string prefixes;
-  std::string file;
 };
 
 std::optional<Exec> execStart(const ServiceUnit& u) {
@@ -394,7 +392,6 @@ std::optional<Exec> execStart(const ServiceUnit& u) {
   if (all.empty()) return std::nullopt;
   Exec e;
   e.argv = unitWords(all.back().value);
-  e.file = all.back().file;
   if (e.argv.empty()) return std::nullopt;
   std::string& first = e.argv.front();
   const auto n = first.find_first_not_of("@-:+!");
@@ -722,10 +719,6 @@ std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox&
     }
     return t;
   };
-  auto lowered = [](std::string s) {
-    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
-    return s;
-  };
   std::vector<std::pair<std::string, std::string>> configs = {{"/dds_config", ddsXml(c)}};
   if (c.pose_output.enabled) configs.emplace_back("/pose_output/dds_config", c.pose_output.dds_config);
   if (c.tf_output.enabled) configs.emplace_back("/tf_output/dds_config", c.tf_output.dds_config);
@@ -733,7 +726,7 @@ std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox&
   for (const auto& [key, list] : configs) {
     bool raweth = false, realtime = false;
     for (const auto& t : texts(list)) {
-      const std::string l = lowered(t);
+      const std::string l = lower(t);
       raweth = raweth || l.find("raweth") != std::string::npos;
       for (auto at = l.find("<class>"); at != std::string::npos; at = l.find("<class>", at + 1)) {
         const auto end = l.find("</class>", at);
@@ -852,17 +845,14 @@ ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path
   if (lookup.outcome == UnitLookup::Outcome::kNotFound) {
     if (!installed_config) return r;
     std::error_code ec;
-    ServiceUnit shipped;
-    std::string why;
     if (!setup.installed_unit.empty() && fs::is_regular_file(setup.installed_unit, ec)) {
       line(head + " is installed as " + setup.installed_unit +
            ", which is not on systemd's unit path: systemd does not know it (systemctl link " + setup.installed_unit +
            ", or install with the prefix /usr/local or /usr)");
+      ServiceUnit shipped;
       shipped.name = setup.name;
-      std::ifstream in(setup.installed_unit);
-      std::ostringstream text;
-      text << in.rdbuf();
-      parseUnitText(text.str(), setup.installed_unit, shipped);
+      addUnitFile(setup.installed_unit, shipped);
+      for (const auto& f : shipped.unreadable) line(head + ": cannot read " + f + ": judged without it");
       box = sandboxOf(shipped);
     } else {
       line(head + " is not installed (not on systemd's unit path): judged as config/covor-agent.service.in sets it");

@@ -167,16 +167,18 @@ UnitLookup loadServiceUnit(const std::string& name, const std::vector<std::strin
   std::vector<fs::path> files = {unit_file};
   for (const auto& [base, p] : dropins)
     if (!masks(p)) files.push_back(p);
-  for (const auto& f : files) {
-    std::string why;
-    if (const auto text = slurp(f, why)) {
-      u.files.push_back(f.string());
-      parseUnitText(*text, f.string(), u);
-    } else {
-      u.unreadable.push_back(f.string() + ": " + why);
-    }
-  }
+  for (const auto& f : files) addUnitFile(f.string(), u);
   return r;
+}
+
+void addUnitFile(const std::string& file, ServiceUnit& unit) {
+  std::string why;
+  if (const auto text = slurp(file, why)) {
+    unit.files.push_back(file);
+    parseUnitText(*text, file, unit);
+  } else {
+    unit.unreadable.push_back(file + ": " + why);
+  }
 }
 
 std::vector<std::string> unitWords(const std::string& value) {

@@ -58,6 +58,11 @@ std::vector<std::string> systemUnitPath();
 /// are applied in the order of their names. A unit file or drop-in linked to /dev/null or empty masks.
 UnitLookup loadServiceUnit(const std::string& name, const std::vector<std::string>& path);
 
+/// Adds one unit file or drop-in to `unit`: its name to unit.files and its
+/// [Service] assignments, or, when it cannot be read, a line to
+/// unit.unreadable.
+void addUnitFile(const std::string& file, ServiceUnit& unit);
+
 /// Adds the [Service] assignments of one unit file's text to `unit`
 /// (comments, sections, "\" continuation lines and "Key = value" spacing as
 /// systemd reads them).
