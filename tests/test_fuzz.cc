@@ -141,6 +141,7 @@ TEST(Fuzz, ServiceUnitFiles) {
       "[Service]\nExecStart=/usr/bin/covor-agent \\\n  --config '/etc/a b.json'\n# c\n=x\n[Install]\nUser=root\n",
       "[Service]\nProtectHome=tmpfs\nBindPaths=/srv/data:/home/r/data -/a /b:/c:rbind rel:/x\n"
       "BindReadOnlyPaths=/etc/covor:/home/r/etc\nInaccessiblePaths=/mnt\nBindPaths=/srv:/mnt/srv\n",
+      "[Service]\nSupplementaryGroups=99999999999999999999 4294967296\nGroup=99999999999999999999\nUser=nobody\n",
       "[Service]\n\\\n=x\n",  // libFuzzer, 2026-12-24: a "\" alone, continued by "=x", gave an empty key
   };
   fuzzCorpus(covor::fuzz::serviceUnit, seeds, 3000);

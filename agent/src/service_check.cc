@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <array>
 #include <cctype>
+#include <charconv>
 #include <cstdint>
 #include <filesystem>
 #include <fstream>
@@ -81,8 +82,9 @@ std::string groupName(gid_t gid) {
 
 std::optional<gid_t> groupId(const std::string& name) {
   if (auto g = lookup<group>(getgrnam_r, name.c_str(), [](const group& e) { return e.gr_gid; })) return g;
-  if (!name.empty() && std::all_of(name.begin(), name.end(), [](unsigned char c) { return std::isdigit(c); }))
-    return static_cast<gid_t>(std::stoul(name));
+  gid_t id = 0;  // a numeric group, within gid_t
+  const auto [end, ec] = std::from_chars(name.data(), name.data() + name.size(), id);
+  if (ec == std::errc() && end == name.data() + name.size() && !name.empty()) return id;
   return std::nullopt;
 }
 
