@@ -14,10 +14,8 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
-#include <filesystem>
 #include <iostream>
 #include <optional>
-#include <system_error>
 #include <thread>
 
 #include <opencv2/core/utils/logger.hpp>
