@@ -570,6 +570,13 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
     for (const auto& rule : nobody.rules) etc_ro = etc_ro || (rule.path == "/etc" && rule.why == "ProtectSystem=full");
     EXPECT_TRUE(etc_ro);
   }
+  // A numeric User= is a UID, with or without an entry.
+  write(over, "[Service]\nDynamicUser=no\nUser=54321\n");
+  u = agent::loadServiceUnit("covor-agent.service", setup.unit_path).unit;
+  const agent::ServiceSandbox by_uid = agent::sandboxOf(u);
+  EXPECT_TRUE(by_uid.problems.empty()) << joined(by_uid.problems);
+  EXPECT_EQ(by_uid.user, agent::ServiceSandbox::User::kStatic);
+  EXPECT_EQ(by_uid.uid, 54321u);
   write(over, "[Service]\nDynamicUser=no\nUser=no-such-user-here\n");
   r = report();
   EXPECT_TRUE(has(r.text, "User=no-such-user-here in " + over.string() + ": no such user on this host")) << r.text;

@@ -95,9 +95,16 @@ struct Account {
   std::string home;
 };
 
+// A user by name, or by a numeric UID (User=1234), as systemd takes either;
+// a UID without an entry is a user of that UID and the group of that GID.
 std::optional<Account> account(const std::string& name) {
-  return lookup<passwd>(getpwnam_r, name.c_str(),
-                        [](const passwd& p) { return Account{p.pw_name, p.pw_uid, p.pw_gid, p.pw_dir}; });
+  auto take = [](const passwd& p) { return Account{p.pw_name, p.pw_uid, p.pw_gid, p.pw_dir}; };
+  if (auto a = lookup<passwd>(getpwnam_r, name.c_str(), take)) return a;
+  uid_t uid = 0;
+  const auto [end, ec] = std::from_chars(name.data(), name.data() + name.size(), uid);
+  if (ec != std::errc() || end != name.data() + name.size() || name.empty()) return std::nullopt;
+  if (auto a = lookup<passwd>(getpwuid_r, uid, take)) return a;
+  return Account{name, uid, static_cast<gid_t>(uid), "/"};
 }
 
 // The groups of the user database that `a` is in, by name.
