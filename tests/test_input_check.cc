@@ -462,9 +462,91 @@ TEST(ServiceUnit, IsReadAsSystemdLoadsIt) {
   EXPECT_EQ(agent::unitBool("On"), std::optional<bool>(true));
   EXPECT_EQ(agent::unitBool("0"), std::optional<bool>(false));
   EXPECT_EQ(agent::unitBool("maybe"), std::nullopt);
-  EXPECT_EQ(agent::resolveSpecifiers("%S/%N/100%%", "covor-agent.service"),
-            std::optional<std::string>("/var/lib/covor-agent/100%"));
-  EXPECT_EQ(agent::resolveSpecifiers("%h/x", "covor-agent.service"), std::nullopt);
+  EXPECT_EQ(agent::unitWordFields(R"(-/a\:b:/c:rbind "/d:e" /f)"),
+            (std::vector<std::vector<std::string>>{{"-/a:b", "/c", "rbind"}, {"/d:e"}, {"/f"}}));
+}
+
+TEST(ServiceUnit, SpecifiersResolveAsTheSystemManagerHasThem) {
+  agent::ServiceUnit u;
+  u.name = "covor-agent@rover\\x2d1-front.service";  // an instance "rover\x2d1-front"
+  u.files = {"/lib/systemd/system/covor-agent@.service"};
+  auto r = [&](const std::string& v) { return agent::resolveSpecifiers(v, u); };
+  EXPECT_EQ(r("%S/%N/100%%"), std::optional<std::string>("/var/lib/covor-agent@rover\\x2d1-front/100%"));
+  EXPECT_EQ(r("%p|%P|%i|%I|%j|%J|%f"),
+            std::optional<std::string>("covor-agent|covor/agent|rover\\x2d1-front|rover-1/front|agent|agent|/rover-1/front"));
+  // The manager's user, not User=: root's.
+  EXPECT_EQ(r("%h/%u/%U/%g/%G"), std::optional<std::string>("/root/root/0/root/0"));
+  EXPECT_EQ(r("%d/key"), std::optional<std::string>("/run/credentials/covor-agent@rover\\x2d1-front.service/key"));
+  EXPECT_EQ(r("%Y|%y"), std::optional<std::string>("/lib/systemd/system|/lib/systemd/system/covor-agent@.service"));
+  // The host's values: unknown until filled in.
+  EXPECT_EQ(r("/srv/%H"), std::nullopt);
+  EXPECT_EQ(r("%o"), std::nullopt);
+  u.host.known = true;
+  u.host.hostname = "rover1.swarm.lan";
+  u.host.machine_id = "0123456789abcdef0123456789abcdef";
+  u.host.os_release = {{"ID", "debian"}, {"VERSION_ID", "12"}};
+  EXPECT_EQ(r("/srv/%H/%l/%q/%m/%o%w%W"),
+            std::optional<std::string>("/srv/rover1.swarm.lan/rover1/rover1/0123456789abcdef0123456789abcdef/debian12"));
+  EXPECT_EQ(r("%s"), std::nullopt);  // the manager's shell: not known here
+  EXPECT_EQ(r("%Z"), std::nullopt);
+  EXPECT_EQ(r("x%"), std::nullopt);
+  // This host's values are read.
+  const agent::SpecifierHost here = agent::hostSpecifiers();
+  EXPECT_TRUE(here.known);
+  EXPECT_FALSE(here.hostname.empty());
+  EXPECT_FALSE(here.kernel_release.empty());
+  EXPECT_EQ(here.boot_id.size(), 32u) << here.boot_id;
+}
+
+TEST(ServiceUnit, TheCommandGetsTheUnitsEnvironment) {
+  // EnvironmentFile= as systemd.exec(5) parses it.
+  const auto parsed = agent::parseEnvironmentFile(
+      "# a comment\n; another\nA=plain value  \nB = 'single $x \\n'\nC=\"double \\\" \\$ \\q\"\n"
+      "D=con\\\ntinued\nnot an assignment\n1BAD=x\nE=x\"y\"  # kept\nF='multi\nline'\nG=\n");
+  const std::vector<std::pair<std::string, std::string>> want = {
+      {"A", "plain value"}, {"B", "single $x \\n"},   {"C", "double \" $ \\q"}, {"D", "continued"},
+      {"E", "x\"y\"  # kept"}, {"F", "multi\nline"}, {"G", ""}};
+  EXPECT_EQ(parsed, want);
+
+  // The substitution of systemd.service(5)'s example.
+  std::vector<std::string> unset;
+  const std::map<std::string, std::string> env = {{"ONE", "one"}, {"TWO", "two two"}};
+  EXPECT_EQ(agent::expandCommand({"echo", "$ONE", "$TWO", "${TWO}", "a${ONE}b", "$$HOME", "$NONE", "${GONE}x"}, env,
+                                 unset),
+            (std::vector<std::string>{"echo", "one", "two", "two", "two two", "aoneb", "$HOME", "x"}));
+  EXPECT_EQ(unset, (std::vector<std::string>{"NONE", "GONE"}));
+
+  // A unit whose ExecStart= names its configuration through the environment:
+  // EnvironmentFile= wins over Environment=, the manager sets $STATE_DIRECTORY.
+  const fs::path d = scratch();
+  write(d / "covor.env", "COVOR_CONFIG=" + (d / "from-file.json").string() + "\n");
+  agent::ServiceUnit u;
+  u.name = "covor-agent.service";
+  agent::parseUnitText("[Service]\nDynamicUser=yes\nStateDirectory=covor\nEnvironment=COVOR_CONFIG=/etc/covor/env.json "
+                       "\"ARGS=--epoch 0\"\nEnvironmentFile=" + (d / "covor.env").string() +
+                           "\nEnvironmentFile=-/no/such/file\nExecStart=/usr/bin/covor-agent --config ${COVOR_CONFIG} "
+                           "$ARGS\n",
+                       "covor-agent.service", u);
+  const auto e = agent::unitEnvironment(u);
+  EXPECT_EQ(e.vars.at("STATE_DIRECTORY"), "/var/lib/covor");
+  EXPECT_EQ(e.vars.at("USER"), "covor-agent");
+  EXPECT_EQ(e.vars.at("ARGS"), "--epoch 0");
+  EXPECT_TRUE(e.problems.empty()) << joined(e.problems);
+  EXPECT_EQ(agent::unitConfigPath(u), std::optional<std::string>((d / "from-file.json").string()));
+  EXPECT_TRUE(agent::sandboxOf(u).notes.empty()) << joined(agent::sandboxOf(u).notes);
+  // A variable the unit does not set is named; a missing file without "-"
+  // fails every start.
+  agent::parseUnitText("[Service]\nExecStart=\nExecStart=/usr/bin/covor-agent --config ${STATE_DIRECTORY}/a.json "
+                       "$EXTRA\nEnvironmentFile=/no/such/covor.env\n",
+                       "override.conf", u);
+  EXPECT_EQ(agent::unitConfigPath(u), std::optional<std::string>("/var/lib/covor/a.json"));
+  const auto b = agent::sandboxOf(u);
+  ASSERT_EQ(b.notes.size(), 1u) << joined(b.notes);
+  EXPECT_TRUE(has(b.notes[0], "$EXTRA in ExecStart= (override.conf): the unit does not set it")) << b.notes[0];
+  ASSERT_EQ(b.problems.size(), 1u) << joined(b.problems);
+  EXPECT_TRUE(has(b.problems[0], "EnvironmentFile=/no/such/covor.env in override.conf: there is no such file: every "
+                                 "start fails"))
+      << b.problems[0];
 }
 
 TEST(ServiceCheck, TheShippedUnitIsTheSandboxAssumedWithoutOne) {

@@ -390,22 +390,42 @@ std::string lower(std::string s) {
   return s;
 }
 
-// ExecStart='s words, and its prefixes ("@-:+!") taken off the first.
+// ExecStart='s words as the command gets them (specifiers resolved, the
+// unit's environment substituted), and its prefixes ("@-:+!") taken off the
+// first; what the environment leaves unknown goes to `notes`, what fails
+// every start to `problems`.
 struct Exec {
   std::vector<std::string> argv;
   std::string prefixes;
 };
 
-std::optional<Exec> execStart(const ServiceUnit& u) {
+std::optional<Exec> execStart(const ServiceUnit& u, std::vector<std::string>* notes = nullptr,
+                              std::vector<std::string>* problems = nullptr) {
   const auto all = u.list("ExecStart");
   if (all.empty()) return std::nullopt;
   Exec e;
-  e.argv = unitWords(all.back().value);
-  if (e.argv.empty()) return std::nullopt;
-  std::string& first = e.argv.front();
+  std::vector<std::string> words = unitWords(all.back().value);
+  if (words.empty()) return std::nullopt;
+  std::string& first = words.front();
   const auto n = first.find_first_not_of("@-:+!");
   e.prefixes = first.substr(0, n == std::string::npos ? first.size() : n);
   first.erase(0, e.prefixes.size());
+  for (auto& w : words) w = resolveSpecifiers(w, u).value_or(w);
+  const UnitEnvironment env = unitEnvironment(u);
+  std::vector<std::string> unset;
+  // ":" runs the command without substitution.
+  e.argv = e.prefixes.find(':') != std::string::npos ? words : expandCommand(words, env.vars, unset);
+  if (e.argv.empty()) return std::nullopt;
+  if (notes) {
+    for (const auto& v : unset) {
+      const bool passed = std::find(env.passed.begin(), env.passed.end(), v) != env.passed.end();
+      notes->push_back("$" + v + " in ExecStart= (" + all.back().file + "): " +
+                       (passed ? "passed from the manager's environment (PassEnvironment=)"
+                               : "the unit does not set it (it is empty unless the manager's environment has it)"));
+    }
+    notes->insert(notes->end(), env.ignored.begin(), env.ignored.end());
+  }
+  if (problems) problems->insert(problems->end(), env.problems.begin(), env.problems.end());
   return e;
 }
 
@@ -428,11 +448,11 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
     return v.value_or(false);
   };
   auto path = [&](const std::string& w, const UnitSetting& s) -> std::optional<std::string> {
-    auto r = resolveSpecifiers(w, u.name);
-    if (!r) b.not_judged.push_back(s.key + "=" + w + " in " + s.file + " (a specifier only the manager resolves)");
+    auto r = resolveSpecifiers(w, u);
+    if (!r) b.not_judged.push_back(s.key + "=" + w + " in " + s.file + " (a specifier not resolved here)");
     return r;
   };
-  const auto exec = execStart(u);
+  const auto exec = execStart(u, &b.notes, &b.problems);
   const std::string prefixes = exec ? exec->prefixes : "";
   const bool dynamic = flag("DynamicUser");
 
@@ -443,7 +463,7 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
       const std::string id = s.value.substr(0, colon);
       const bool load = std::string(key).rfind("Load", 0) == 0;
       const std::string source = !load ? "" : colon == std::string::npos ? id : s.value.substr(colon + 1);
-      b.credentials.push_back({id, key, load ? resolveSpecifiers(source, u.name).value_or(source) : "", s.file});
+      b.credentials.push_back({id, key, load ? resolveSpecifiers(source, u).value_or(source) : "", s.file});
     }
   for (const auto& s : u.list("ImportCredential"))
     for (const auto& w : unitWords(s.value)) b.imported.push_back(w);
@@ -453,9 +473,9 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
   std::string wd = value("WorkingDirectory", "/");
   if (!wd.empty() && wd[0] == '-') wd.erase(0, 1);
   auto workingDir = [&](const std::string& home) {
-    const std::string d = wd == "~" ? home : resolveSpecifiers(wd, u.name).value_or(wd);
+    const std::string d = wd == "~" ? home : resolveSpecifiers(wd, u).value_or(wd);
     if (fs::path(d).is_absolute()) return d;
-    b.not_judged.push_back("WorkingDirectory=" + wd + " (not an absolute path, or a specifier only the manager resolves)");
+    b.not_judged.push_back("WorkingDirectory=" + wd + " (not an absolute path, or a specifier not resolved here)");
     return std::string("/");
   };
 
@@ -542,8 +562,12 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
                                                   {"TemporaryFileSystem", Access::kTmpfs}};
   for (const auto& [key, access] : lists)
     for (const auto& s : u.list(key))
-      for (std::string w : unitWords(s.value)) {
-        if (std::string(key) == "TemporaryFileSystem") w = w.substr(0, w.find(':'));
+      for (const auto& fields : unitWordFields(s.value)) {
+        // Only TemporaryFileSystem=PATH:OPTIONS has fields; in the others a
+        // ":" is part of the path.
+        std::string w = fields.front();
+        if (std::string(key) != "TemporaryFileSystem")
+          for (std::size_t k = 1; k < fields.size(); ++k) w += ":" + fields[k];
         while (!w.empty() && (w[0] == '-' || w[0] == '+')) w.erase(0, 1);
         const auto p = path(w, s);
         if (p && !fs::path(*p).is_absolute())  // systemd ignores it, with a warning
@@ -557,8 +581,8 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
                                                       {"RuntimeDirectory", "/run/"}};
   for (const auto& [key, base] : dirs)
     for (const auto& s : u.list(key))
-      for (const auto& w : unitWords(s.value)) {
-        const std::string name = w.substr(0, w.find(':'));
+      for (const auto& fields : unitWordFields(s.value)) {
+        const std::string& name = fields.front();  // NAME[:SYMLINK]
         const auto p = path(name, s);
         const fs::path rel = p ? fs::path(*p).lexically_normal() : fs::path();
         if (p && (rel.empty() || rel.is_absolute() || *rel.begin() == ".." || rel == "."))
@@ -605,12 +629,11 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
   // BindPaths=[-]SOURCE[:DEST[:OPTIONS]], and the read-only kind.
   for (const char* key : {"BindPaths", "BindReadOnlyPaths"})
     for (const auto& s : u.list(key))
-      for (std::string w : unitWords(s.value)) {
-        if (!w.empty() && w[0] == '-') w.erase(0, 1);
-        const auto colon = w.find(':');
-        const std::string src = w.substr(0, colon);
-        std::string dest = colon == std::string::npos ? src : w.substr(colon + 1);
-        dest = dest.substr(0, dest.find(':'));
+      for (const auto& fields : unitWordFields(s.value)) {
+        std::string src = fields.front();  // "\:" is a ":" of a path
+        if (!src.empty() && src[0] == '-') src.erase(0, 1);
+        const std::string dest = fields.size() > 1 ? fields[1] : src;
+        const std::string w = fields.size() > 1 ? src + ":" + dest : src;
         const auto ps = path(src, s), pd = path(dest, s);
         if (!ps || !pd) continue;
         if (!fs::path(*ps).is_absolute() || !fs::path(*pd).is_absolute()) {
@@ -631,7 +654,7 @@ std::optional<std::string> unitConfigPath(const ServiceUnit& u) {
   const auto& argv = exec->argv;
   for (std::size_t i = 1; i + 1 < argv.size(); ++i) {
     if (argv[i] != "--config" && argv[i] != "-c") continue;
-    const std::string p = resolveSpecifiers(argv[i + 1], u.name).value_or(argv[i + 1]);
+    const std::string& p = argv[i + 1];
     if (fs::path(p).is_absolute()) return p;
     return (fs::path(sandboxOf(u).working_dir) / p).lexically_normal().string();
   }
@@ -878,6 +901,7 @@ ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path
     std::string files;
     for (std::size_t i = 0; i < u.files.size(); ++i)
       files += (i == 0 ? "" : i == 1 ? "; drop-ins " : ", ") + u.files[i];
+    for (const auto& f : unitEnvironment(u).files) files += "; environment " + f;
     line(head + " as systemd loads it: " + files);
     for (const auto& f : u.unreadable) line(head + ": cannot read " + f + ": judged without it");
     box = sandboxOf(u);
@@ -886,6 +910,7 @@ ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path
     line(head + ": " + p);
     r.start_fails = true;
   }
+  for (const auto& n : box.notes) line(head + ": " + n);
   for (const auto& n : box.not_judged)
     line(head + " sets " + n + ": not followed here; the paths are judged as this host sees them");
   const auto problems = serviceProblems(servicePaths(c, config_path), box);

@@ -1,14 +1,21 @@
 #include "covor/agent/service_unit.h"
 
+#include <glob.h>
+#include <sys/utsname.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <system_error>
+#include <tuple>
 
 namespace covor::agent {
 
@@ -48,8 +55,20 @@ std::vector<std::string> dropinDirs(const std::string& name) {
   return out;
 }
 
-// Reads a whole file, or says why it cannot.
+// Reads a whole file, or says why it cannot: a regular file of up to 4 MiB
+// (a device or a pipe could be read for ever).
 std::optional<std::string> slurp(const fs::path& p, std::string& why) {
+  constexpr std::uintmax_t kMaxBytes = 4u << 20;
+  std::error_code ec;
+  const auto st = fs::status(p, ec);
+  if (!ec && fs::exists(st) && !fs::is_regular_file(st)) {
+    why = "not a regular file";
+    return std::nullopt;
+  }
+  if (!ec && fs::exists(st) && fs::file_size(p, ec) > kMaxBytes && !ec) {
+    why = "larger than 4 MiB";
+    return std::nullopt;
+  }
   std::ifstream in(p, std::ios::binary);
   if (!in) {
     why = std::system_category().message(errno);
@@ -152,6 +171,7 @@ UnitLookup loadServiceUnit(const std::string& name, const std::vector<std::strin
   r.outcome = UnitLookup::Outcome::kFound;
   ServiceUnit& u = r.unit;
   u.name = name;
+  u.host = hostSpecifiers();
   // Drop-ins by file name: the most specific drop-in directory, then the
   // earliest directory of the load path, that holds a name gives it.
   std::map<std::string, fs::path> dropins;
@@ -181,8 +201,13 @@ void addUnitFile(const std::string& file, ServiceUnit& unit) {
   }
 }
 
-std::vector<std::string> unitWords(const std::string& value) {
-  std::vector<std::string> out;
+namespace {
+
+// Words of `value` (whitespace separates, quotes group, "\" escapes); with
+// `sep`, each word split into fields at a `sep` that is not quoted or escaped.
+std::vector<std::vector<std::string>> tokens(const std::string& value, char sep) {
+  std::vector<std::vector<std::string>> out;
+  std::vector<std::string> fields;
   std::string w;
   bool in_word = false;
   char quote = 0;
@@ -200,17 +225,38 @@ std::vector<std::string> unitWords(const std::string& value) {
       quote = c;
       in_word = true;
     } else if (c == ' ' || c == '\t') {
-      if (in_word) out.push_back(w);
+      if (in_word) {
+        fields.push_back(w);
+        out.push_back(fields);
+      }
+      fields.clear();
       w.clear();
       in_word = false;
+    } else if (sep && c == sep) {
+      fields.push_back(w);
+      w.clear();
+      in_word = true;
     } else {
       w += c;
       in_word = true;
     }
   }
-  if (in_word) out.push_back(w);
+  if (in_word) {
+    fields.push_back(w);
+    out.push_back(fields);
+  }
   return out;
 }
+
+}  // namespace
+
+std::vector<std::string> unitWords(const std::string& value) {
+  std::vector<std::string> out;
+  for (auto& f : tokens(value, 0)) out.push_back(f.front());
+  return out;
+}
+
+std::vector<std::vector<std::string>> unitWordFields(const std::string& value) { return tokens(value, ':'); }
 
 std::optional<bool> unitBool(const std::string& value) {
   const std::string v = lower(trim(value));
@@ -219,15 +265,120 @@ std::optional<bool> unitBool(const std::string& value) {
   return std::nullopt;
 }
 
-std::optional<std::string> resolveSpecifiers(const std::string& value, const std::string& unit_name) {
+namespace {
+
+// systemd's unit_name_unescape: "-" is "/", "\xNN" the byte NN.
+std::string unitUnescape(const std::string& s) {
+  std::string out;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '-') {
+      out += '/';
+    } else if (s[i] == '\\' && i + 3 < s.size() && s[i + 1] == 'x' && std::isxdigit(static_cast<unsigned char>(s[i + 2])) &&
+               std::isxdigit(static_cast<unsigned char>(s[i + 3]))) {
+      out += static_cast<char>(std::stoi(s.substr(i + 2, 2), nullptr, 16));
+      i += 3;
+    } else {
+      out += s[i];
+    }
+  }
+  return out;
+}
+
+// The first line of a file, trimmed; empty when it cannot be read.
+std::string firstLine(const char* path) {
+  std::ifstream in(path);
+  std::string l;
+  std::getline(in, l);
+  return trim(l);
+}
+
+// KEY=VALUE lines of os-release(5) and machine-info(5), quotes taken off.
+std::map<std::string, std::string> keyValues(const char* path) {
+  std::map<std::string, std::string> out;
+  std::ifstream in(path);
+  for (std::string l; std::getline(in, l);) {
+    const auto eq = l.find('=');
+    if (l.empty() || l[0] == '#' || eq == std::string::npos) continue;
+    auto w = unitWords(l.substr(eq + 1));
+    out[trim(l.substr(0, eq))] = w.empty() ? "" : w.front();
+  }
+  return out;
+}
+
+}  // namespace
+
+SpecifierHost hostSpecifiers() {
+  SpecifierHost h;
+  h.known = true;
+  char name[256] = {};
+  if (::gethostname(name, sizeof name - 1) == 0) h.hostname = name;
+  h.pretty_hostname = keyValues("/etc/machine-info")["PRETTY_HOSTNAME"];
+  h.machine_id = firstLine("/etc/machine-id");
+  h.boot_id = firstLine("/proc/sys/kernel/random/boot_id");
+  h.boot_id.erase(std::remove(h.boot_id.begin(), h.boot_id.end(), '-'), h.boot_id.end());
+  struct utsname u {};
+  if (::uname(&u) == 0) {
+    h.kernel_release = u.release;
+    // systemd's names of the common machines (its architecture.h).
+    const std::map<std::string, std::string> arch = {
+        {"x86_64", "x86-64"}, {"i386", "x86"},   {"i486", "x86"},     {"i586", "x86"},     {"i686", "x86"},
+        {"aarch64", "arm64"}, {"armv7l", "arm"}, {"armv6l", "arm"},   {"riscv64", "riscv64"},
+        {"ppc64le", "ppc64-le"}, {"ppc64", "ppc64"}, {"s390x", "s390x"}};
+    if (const auto a = arch.find(u.machine); a != arch.end()) h.architecture = a->second;
+  }
+  auto os = keyValues("/etc/os-release");
+  if (os.empty()) os = keyValues("/usr/lib/os-release");
+  for (const char* k : {"ID", "VERSION_ID", "VARIANT_ID", "BUILD_ID", "IMAGE_ID", "IMAGE_VERSION"})
+    if (os.count(k)) h.os_release[k] = os[k];
+  return h;
+}
+
+std::optional<std::string> resolveSpecifiers(const std::string& value, const ServiceUnit& unit) {
+  const std::string& unit_name = unit.name;
   const auto dot = unit_name.rfind('.');
   const std::string stem = unit_name.substr(0, dot);
   const auto at = stem.find('@');
   const std::string prefix = stem.substr(0, at), instance = at == std::string::npos ? "" : stem.substr(at + 1);
-  const std::map<char, std::string> known = {{'n', unit_name}, {'N', stem},          {'p', prefix},
-                                             {'i', instance},  {'S', "/var/lib"},    {'C', "/var/cache"},
-                                             {'L', "/var/log"}, {'t', "/run"},        {'T', "/tmp"},
-                                             {'V', "/var/tmp"}, {'E', "/etc"},        {'%', "%"}};
+  const auto dash = prefix.rfind('-');
+  const std::string final_part = dash == std::string::npos ? prefix : prefix.substr(dash + 1);
+  const std::string path_of = at == std::string::npos ? prefix : instance;  // %f
+  std::map<char, std::string> known = {
+      {'n', unit_name}, {'N', stem}, {'p', prefix}, {'P', unitUnescape(prefix)}, {'i', instance},
+      {'I', unitUnescape(instance)}, {'j', final_part}, {'J', unitUnescape(final_part)},
+      {'f', path_of == "-" ? "/" : "/" + unitUnescape(path_of)},
+      {'S', "/var/lib"}, {'C', "/var/cache"}, {'L', "/var/log"}, {'t', "/run"}, {'T', "/tmp"}, {'V', "/var/tmp"},
+      {'E', "/etc"}, {'d', "/run/credentials/" + unit_name},
+      // The manager's own user, not User= (systemd.unit(5)).
+      {'h', "/root"}, {'u', "root"}, {'U', "0"}, {'g', "root"}, {'G', "0"}, {'%', "%"}};
+  if (!unit.files.empty()) {
+    // A unit file linked from the load path is taken where it really is.
+    std::error_code ec;
+    fs::path y = unit.files.front();
+    if (fs::is_symlink(y, ec)) {
+      const fs::path real = fs::canonical(y, ec);
+      if (!ec) y = real;
+    }
+    known['y'] = y.string();
+    known['Y'] = y.parent_path().string();
+  }
+  const SpecifierHost& h = unit.host;
+  auto host = [&](char k, const std::string& v) {
+    if (!v.empty()) known[k] = v;
+  };
+  host('H', h.hostname);
+  host('l', h.hostname.substr(0, h.hostname.find('.')));
+  host('q', h.pretty_hostname.empty() ? h.hostname.substr(0, h.hostname.find('.')) : h.pretty_hostname);
+  host('m', h.machine_id);
+  host('b', h.boot_id);
+  host('v', h.kernel_release);
+  host('a', h.architecture);
+  if (h.known)
+    for (const auto& [k, field] : std::map<char, const char*>{{'o', "ID"},       {'w', "VERSION_ID"},
+                                                               {'W', "VARIANT_ID"}, {'B', "BUILD_ID"},
+                                                               {'M', "IMAGE_ID"},   {'A', "IMAGE_VERSION"}}) {
+      const auto f = h.os_release.find(field);
+      known[k] = f == h.os_release.end() ? "" : f->second;
+    }
   std::string out;
   for (std::size_t i = 0; i < value.size(); ++i) {
     if (value[i] != '%') {
@@ -238,6 +389,182 @@ std::optional<std::string> resolveSpecifiers(const std::string& value, const std
     const auto k = known.find(value[++i]);
     if (k == known.end()) return std::nullopt;
     out += k->second;
+  }
+  return out;
+}
+
+namespace {
+
+bool isVariableName(const std::string& n) {
+  if (n.empty() || std::isdigit(static_cast<unsigned char>(n[0]))) return false;
+  return std::all_of(n.begin(), n.end(), [](unsigned char c) { return std::isalnum(c) || c == '_'; });
+}
+
+}  // namespace
+
+std::vector<std::pair<std::string, std::string>> parseEnvironmentFile(const std::string& text) {
+  // systemd's states: before a value (whitespace skipped), in an unquoted
+  // part, in a single- or double-quoted part; parts run together until an
+  // unquoted newline. Quotes within an unquoted part are kept.
+  std::vector<std::pair<std::string, std::string>> out;
+  const auto ws = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
+  const std::size_t n = text.size();
+  std::size_t i = 0;
+  while (i < n) {
+    while (i < n && (ws(text[i]) || text[i] == '\n')) ++i;
+    if (i == n) break;
+    if (text[i] == '#' || text[i] == ';') {  // a comment, to the end of its line
+      while (i < n && text[i] != '\n') ++i;
+      continue;
+    }
+    std::string key;
+    while (i < n && text[i] != '=' && text[i] != '\n') key += text[i++];
+    if (i == n || text[i] == '\n') continue;  // no "=": ignored
+    ++i;
+    enum { kPre, kValue, kSingle, kDouble } state = kPre;
+    std::string value;
+    std::size_t keep = 0;  // the value up to its last character that is not trailing whitespace
+    for (; i < n; ++i) {
+      const char c = text[i];
+      if (state == kSingle) {
+        if (c == '\'') state = kPre; else value += c;
+        keep = value.size();
+      } else if (state == kDouble) {
+        if (c == '"') {
+          state = kPre;
+        } else if (c == '\\' && i + 1 < n) {
+          const char e = text[++i];
+          if (e != '\n') {
+            if (std::string("\"\\`$").find(e) == std::string::npos) value += '\\';
+            value += e;
+          }
+        } else {
+          value += c;
+        }
+        keep = value.size();
+      } else if (c == '\n') {
+        break;
+      } else if (state == kPre && ws(c)) {
+      } else if (state == kPre && (c == '\'' || c == '"')) {
+        state = c == '\'' ? kSingle : kDouble;
+      } else if (c == '\\' && i + 1 < n) {
+        state = kValue;
+        if (text[++i] != '\n') value += text[i];
+        keep = value.size();
+      } else {
+        state = kValue;
+        value += c;
+        if (!ws(c)) keep = value.size();
+      }
+    }
+    value.resize(keep);
+    key = trim(key);
+    if (isVariableName(key)) out.emplace_back(key, value);
+  }
+  return out;
+}
+
+UnitEnvironment unitEnvironment(const ServiceUnit& unit) {
+  UnitEnvironment env;
+  auto resolved = [&](const std::string& w) { return resolveSpecifiers(w, unit).value_or(w); };
+  const std::tuple<const char*, const char*, const char*> dirs[] = {
+      {"StateDirectory", "/var/lib/", "STATE_DIRECTORY"},
+      {"CacheDirectory", "/var/cache/", "CACHE_DIRECTORY"},
+      {"LogsDirectory", "/var/log/", "LOGS_DIRECTORY"},
+      {"RuntimeDirectory", "/run/", "RUNTIME_DIRECTORY"},
+      {"ConfigurationDirectory", "/etc/", "CONFIGURATION_DIRECTORY"}};
+  for (const auto& [key, base, var] : dirs) {
+    std::string joined;
+    for (const auto& s : unit.list(key))
+      for (const auto& f : unitWordFields(s.value)) joined += (joined.empty() ? "" : ":") + (base + resolved(f.front()));
+    if (!joined.empty()) env.vars[var] = joined;
+  }
+  bool credentials = false;
+  for (const char* key : {"LoadCredential", "LoadCredentialEncrypted", "SetCredential", "SetCredentialEncrypted",
+                          "ImportCredential"})
+    credentials = credentials || !unit.list(key).empty();
+  if (credentials) env.vars["CREDENTIALS_DIRECTORY"] = "/run/credentials/" + unit.name;
+  const auto user = unit.last("User");
+  const auto dynamic = unit.last("DynamicUser");
+  const std::string user_name =
+      user ? resolved(user->value)
+           : dynamic && unitBool(dynamic->value) == std::optional<bool>(true) ? unit.name.substr(0, unit.name.rfind('.'))
+                                                                              : "";
+  if (!user_name.empty()) env.vars["USER"] = env.vars["LOGNAME"] = user_name;
+  for (const auto& s : unit.list("Environment"))
+    for (const auto& w : unitWords(s.value)) {
+      const auto eq = w.find('=');
+      const std::string name = w.substr(0, eq);
+      if (eq == std::string::npos || !isVariableName(name)) {
+        env.ignored.push_back("Environment=" + w + " in " + s.file + " (not an assignment to a variable)");
+        continue;
+      }
+      env.vars[name] = resolved(w.substr(eq + 1));
+    }
+  for (const auto& s : unit.list("EnvironmentFile")) {
+    std::string pattern = s.value;
+    const bool optional = !pattern.empty() && pattern[0] == '-';
+    if (optional) pattern.erase(0, 1);
+    pattern = resolved(pattern);
+    if (!fs::path(pattern).is_absolute()) {
+      env.ignored.push_back("EnvironmentFile=" + s.value + " in " + s.file + " (not an absolute path)");
+      continue;
+    }
+    glob_t g{};
+    const int rc = ::glob(pattern.c_str(), GLOB_NOSORT | GLOB_BRACE, nullptr, &g);
+    std::vector<std::string> found;
+    if (rc == 0)
+      for (std::size_t k = 0; k < g.gl_pathc; ++k) found.emplace_back(g.gl_pathv[k]);
+    ::globfree(&g);
+    std::sort(found.begin(), found.end());
+    if (found.empty() && !optional)
+      env.problems.push_back("EnvironmentFile=" + pattern + " in " + s.file +
+                             ": there is no such file: every start fails (prefix it with \"-\" if it may be missing)");
+    for (const auto& f : found) {
+      std::string why;
+      const auto text = slurp(f, why);
+      if (!text) {
+        if (!optional) env.problems.push_back("EnvironmentFile=" + f + " in " + s.file + ": " + why + ": every start fails");
+        continue;
+      }
+      env.files.push_back(f);
+      for (auto& [k, v] : parseEnvironmentFile(*text)) env.vars[k] = v;
+    }
+  }
+  for (const auto& s : unit.list("PassEnvironment"))
+    for (const auto& w : unitWords(s.value)) env.passed.push_back(w);
+  return env;
+}
+
+std::vector<std::string> expandCommand(const std::vector<std::string>& words,
+                                       const std::map<std::string, std::string>& env,
+                                       std::vector<std::string>& unset) {
+  auto lookup = [&](const std::string& name) -> std::string {
+    const auto v = env.find(name);
+    if (v != env.end()) return v->second;
+    if (std::find(unset.begin(), unset.end(), name) == unset.end()) unset.push_back(name);
+    return "";
+  };
+  std::vector<std::string> out;
+  for (const auto& w : words) {
+    if (w.size() > 1 && w[0] == '$' && w[1] != '{' && w[1] != '$') {  // "$FOO": zero or more words
+      for (auto& x : unitWords(lookup(w.substr(1)))) out.push_back(x);
+      continue;
+    }
+    std::string r;
+    for (std::size_t i = 0; i < w.size(); ++i) {
+      if (w[i] == '$' && i + 1 < w.size() && w[i + 1] == '$') {
+        r += '$';
+        ++i;
+      } else if (w[i] == '$' && i + 1 < w.size() && w[i + 1] == '{' && w.find('}', i) != std::string::npos) {
+        const auto close = w.find('}', i);
+        r += lookup(w.substr(i + 2, close - i - 2));
+        i = close;
+      } else {
+        r += w[i];
+      }
+    }
+    out.push_back(r);
   }
   return out;
 }

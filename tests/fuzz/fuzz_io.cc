@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -344,6 +345,17 @@ void serviceUnit(const std::uint8_t* data, std::size_t size) {
       {"/dds_security/crl", "/run/credentials/other.service/crl.pem"}};
   const auto checks = agent::credentialChecks(named, box, {});
   FUZZ_CHECK(checks.size() == named.size() && checks[1].start_fails);
+  // The same bytes as an EnvironmentFile=, and substituted into a command.
+  const auto env = agent::parseEnvironmentFile(bytes);
+  std::map<std::string, std::string> vars;
+  for (const auto& [k, v] : env) {
+    FUZZ_CHECK(!k.empty() && k.find_first_of("= \t\n") == std::string::npos);
+    vars[k] = v;
+  }
+  std::vector<std::string> unset;
+  const auto argv = agent::expandCommand(agent::unitWords(bytes.substr(0, nul)), vars, unset);
+  for (const auto& n : unset) FUZZ_CHECK(vars.count(n) == 0);
+  (void)argv;
 }
 
 }  // namespace covor::fuzz

@@ -104,8 +104,11 @@ struct ServiceSandbox {
   /// follow (BindPaths=, RootDirectory= …): "<setting> in <file>".
   std::vector<std::string> not_judged;
   /// What fails every start of the unit, whatever the configuration (a User=
-  /// that does not exist): one line each.
+  /// that does not exist, an EnvironmentFile= that is missing): one line each.
   std::vector<std::string> problems;
+  /// What the unit leaves to the manager, so that the check cannot know it
+  /// (a variable in ExecStart= that the unit does not set): one line each.
+  std::vector<std::string> notes;
 };
 
 /// The sandbox of `unit`, with the user and groups looked up in this host's

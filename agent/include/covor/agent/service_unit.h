@@ -8,8 +8,10 @@
 // not ask a running manager (there may be none, as in a container or chroot).
 #pragma once
 
+#include <map>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace covor::agent {
@@ -22,12 +24,34 @@ struct UnitSetting {
   int line = 0;
 };
 
+/// What the specifiers that depend on the host resolve to for the system
+/// manager (systemd.unit(5), "SPECIFIERS"). An empty field is unknown, and its
+/// specifier stays unresolved; with `known`, an os-release field that is not
+/// set resolves to "", as systemd has it.
+struct SpecifierHost {
+  bool known = false;           ///< read from a host (hostSpecifiers())
+  std::string hostname;         ///< %H; %l is it up to the first dot
+  std::string pretty_hostname;  ///< %q (/etc/machine-info); empty: the short host name
+  std::string machine_id;       ///< %m
+  std::string boot_id;          ///< %b, 32 hex digits
+  std::string kernel_release;   ///< %v
+  std::string architecture;     ///< %a, systemd's name (x86-64, arm64 …)
+  /// /etc/os-release: ID (%o), VERSION_ID (%w), VARIANT_ID (%W), BUILD_ID
+  /// (%B), IMAGE_ID (%M), IMAGE_VERSION (%A).
+  std::map<std::string, std::string> os_release;
+};
+
+/// This host's values (gethostname, uname, /etc/machine-id, the boot id,
+/// /etc/os-release or /usr/lib/os-release, /etc/machine-info).
+SpecifierHost hostSpecifiers();
+
 /// A service unit as systemd loads it.
 struct ServiceUnit {
   std::string name;                   ///< e.g. covor-agent.service
   std::vector<std::string> files;     ///< the unit file, then its drop-ins in the order applied
   std::vector<UnitSetting> settings;  ///< the [Service] assignments, in that order
   std::vector<std::string> unreadable;  ///< "<file>: <why>": files of it that could not be read
+  SpecifierHost host;  ///< what its host-dependent specifiers resolve to (loadServiceUnit: this host's)
 
   /// The assignments of a list setting that count: those after its last
   /// empty assignment (which resets it), empty ones left out.
@@ -50,7 +74,7 @@ struct UnitLookup {
 /// usual path).
 std::vector<std::string> systemUnitPath();
 
-/// Loads the service `name` from `path`: the first directory that holds
+/// Loads the service `name` from `path`, with this host's specifiers: the first directory that holds
 /// `name` gives the unit file; drop-ins (*.conf) come from `name`.d/, the
 /// dash-prefix directories (covor-.service.d/) and service.d/ in every
 /// directory of `path`; of the files of one name, the one in the most specific
@@ -72,12 +96,49 @@ void parseUnitText(const std::string& text, const std::string& file, ServiceUnit
 /// or single quotes group, a backslash escapes the next character.
 std::vector<std::string> unitWords(const std::string& value);
 
+/// The same words, each split into its fields at ":" that is neither quoted
+/// nor escaped ("\:"), as BindPaths=SOURCE:DEST:OPTIONS and the like are.
+std::vector<std::vector<std::string>> unitWordFields(const std::string& value);
+
 /// systemd's boolean: 1/yes/y/true/t/on and 0/no/n/false/f/off, any case.
 std::optional<bool> unitBool(const std::string& value);
 
-/// Replaces the specifiers that a path of this unit may hold and that do not
-/// depend on the running system (%n %N %p %i %S %C %L %t %T %V %E %%).
-/// nullopt when it holds another (%h, %H, …), which only the manager knows.
-std::optional<std::string> resolveSpecifiers(const std::string& value, const std::string& unit_name);
+/// Replaces the specifiers of `value` as the system manager does when it
+/// loads `unit`: the unit's names (%n %N %p %P %i %I %j %J %f), the manager's
+/// directories and user (%S %C %L %t %T %V %E %d %h %u %U %g %G), the unit
+/// file (%y %Y), and the host's (%H %l %q %m %b %v %a %o %w %W %B %M %A, from
+/// unit.host). nullopt when it holds one that stays unknown here (%s, a
+/// host value not filled in) or one that is none ("%Z", a "%" at the end).
+std::optional<std::string> resolveSpecifiers(const std::string& value, const ServiceUnit& unit);
+
+/// The environment that the unit gives its commands, as far as the unit
+/// sets it: what the manager sets for its settings ($STATE_DIRECTORY,
+/// $CACHE_DIRECTORY, $LOGS_DIRECTORY, $RUNTIME_DIRECTORY,
+/// $CONFIGURATION_DIRECTORY, $CREDENTIALS_DIRECTORY, $USER and $LOGNAME for a
+/// User=), then Environment=, then the files of EnvironmentFile= (read from
+/// this host, later ones winning), as systemd.exec(5) orders them.
+struct UnitEnvironment {
+  std::map<std::string, std::string> vars;
+  std::vector<std::string> files;     ///< the EnvironmentFile= files read
+  std::vector<std::string> passed;    ///< PassEnvironment=: from the manager, not known here
+  std::vector<std::string> problems;  ///< a file without "-" that is missing or unreadable: every start fails
+  std::vector<std::string> ignored;   ///< assignments systemd ignores (a name that is not a variable's)
+};
+UnitEnvironment unitEnvironment(const ServiceUnit& unit);
+
+/// The assignments of an EnvironmentFile= text, in order, quoted and escaped
+/// as systemd.exec(5) describes (comments, "\" continuations, single and
+/// double quotes that may span lines). Assignments of a name that is not a
+/// variable's are left out.
+std::vector<std::pair<std::string, std::string>> parseEnvironmentFile(const std::string& text);
+
+/// A command line's words with the environment substituted as
+/// systemd.service(5) has it: a word "$FOO" becomes FOO's value split into
+/// words (zero or more), "${FOO}" anywhere in a word is replaced by the value
+/// as it is, "$$" is "$". Each name used that `env` does not hold is added to
+/// `unset` (it expands to nothing).
+std::vector<std::string> expandCommand(const std::vector<std::string>& words,
+                                       const std::map<std::string, std::string>& env,
+                                       std::vector<std::string>& unset);
 
 }  // namespace covor::agent
