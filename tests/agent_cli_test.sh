@@ -4,11 +4,9 @@
 # --help exits 0.
 set -uo pipefail
 root="$1"; build="$2"
-agent="$build/agent/covor-agent"
-out="$build/agent_cli_test"; rm -rf "$out"; mkdir -p "$out"
-fails=0
-cli="$agent"
 . "$(dirname "$0")/cli_expect.sh"
+cli_test "$build/agent/covor-agent" agent_cli_test
+agent="$cli"
 echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/run", "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/ok.json"
 echo '{"agent_id": 1, "domain_id": 117, "fusion": {"solver": {"window": "eight"}},
       "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/bad_key.json"

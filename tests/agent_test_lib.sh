@@ -1,5 +1,19 @@
 # Sourced by the shell tests that drive one covor-agent (full_disk_test.sh,
-# sync_failure_test.sh, sigterm_test.sh). Needs $root (the repository).
+# sync_failure_test.sh, sigterm_test.sh, the VO tests). Needs $root (the
+# repository) and $build.
+
+# scratch_dir NAME: $out, the test's own directory under $build, emptied.
+scratch_dir() {
+  out="$build/$1"; rm -rf "$out"; mkdir -p "$out"
+}
+
+# kitti06_clip: $clip, the real KITTI-06 clip of the shared data
+# ($COVOR_SHARED_DATA, or ../shared/data next to the repository); the test
+# fails when it is not there.
+kitti06_clip() {
+  clip="${COVOR_SHARED_DATA:-$root/../shared/data}/kitti_odometry_06_frames000-050_gray"
+  [ -f "$clip/calib.txt" ] || { echo "no KITTI-06 clip at $clip"; exit 1; }
+}
 
 # one_agent_config FILE DOMAIN OUTPUT_DIR RATE [EXTRA]: a one-robot mission on
 # the bundled KITTI-00 (seed 1, ranges at 20 Hz) that ends by itself; EXTRA is

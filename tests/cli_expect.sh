@@ -1,5 +1,11 @@
 # Sourced by the command-line tests (agent_cli_test.sh, replay_cli_test.sh).
-# Needs $cli (the program), $out (a scratch directory) and $fails (a count).
+# Needs $build.
+
+# cli_test PROGRAM NAME: $cli, the program that expect runs; $out, the test's
+# own directory under $build, emptied; $fails, the count of failures, 0.
+cli_test() {
+  cli="$1"; out="$build/$2"; rm -rf "$out"; mkdir -p "$out"; fails=0
+}
 
 # expect RC PATTERN ARGS...: runs "$cli ARGS..."; a PASS when it exits RC and
 # its output (stdout or stderr) matches PATTERN (grep), else a FAIL that shows

@@ -7,9 +7,9 @@
 # domain 189. The fused trajectory must come out metric, in G, with no alignment.
 set -euo pipefail
 root="$1"; build="$2"
-clip="${COVOR_SHARED_DATA:-$root/../shared/data}/kitti_odometry_06_frames000-050_gray"
-[ -f "$clip/calib.txt" ] || { echo "no KITTI-06 clip at $clip"; exit 1; }
-out="$build/real_vo_topic_test"; rm -rf "$out"; mkdir -p "$out"
+. "$(dirname "$0")/agent_test_lib.sh"
+kitti06_clip
+scratch_dir real_vo_topic_test
 echo "DDS domain 189, seed 189"
 "$build/vo/covor-vo" --kitti "$clip" --out "$out/vo06.tum" | tee "$out/vo.txt"
 /usr/bin/python3 - "$clip" "$out" <<'PY'

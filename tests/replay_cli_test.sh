@@ -7,11 +7,9 @@
 # gives the same report.
 set -uo pipefail
 root="$1"; build="$2"
-replay="$build/agent/covor-replay"
-out="$build/replay_cli_test"; rm -rf "$out"; mkdir -p "$out"
-fails=0
-cli="$replay"
 . "$(dirname "$0")/cli_expect.sh"
+cli_test "$build/agent/covor-replay" replay_cli_test
+replay="$cli"
 # The first 800 frames of KITTI-00 (2 agents of 400 frames, about 40 s each).
 head -n 800 "$root/data/kitti00/00.txt" > "$out/gt.txt"
 head -n 800 "$root/data/kitti00/times.txt" > "$out/times.txt"

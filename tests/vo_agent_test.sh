@@ -5,9 +5,9 @@
 # (docs/pose_output.md), read here by covor-pose-echo.
 set -euo pipefail
 root="$1"; build="$2"
-clip="${COVOR_SHARED_DATA:-$root/../shared/data}/kitti_odometry_06_frames000-050_gray"
-[ -f "$clip/calib.txt" ] || { echo "no KITTI-06 clip at $clip"; exit 1; }
-out="$build/vo_agent_test"; rm -rf "$out"; mkdir -p "$out"
+. "$(dirname "$0")/agent_test_lib.sh"
+kitti06_clip
+scratch_dir vo_agent_test
 cat > "$out/agent.json" <<JSON
 {
   "agent_id": 1, "domain_id": 109, "output_dir": "$out/agent_1", "rate": 2.0, "linger_s": 2,

@@ -5,9 +5,9 @@
 # trajectory continues where it was instead of starting again at the origin.
 set -euo pipefail
 root="$1"; build="$2"
-clip="${COVOR_SHARED_DATA:-$root/../shared/data}/kitti_odometry_06_frames000-050_gray"
-[ -f "$clip/calib.txt" ] || { echo "no KITTI-06 clip at $clip"; exit 1; }
-out="$build/vo_restart_test"; rm -rf "$out"; mkdir -p "$out"
+. "$(dirname "$0")/agent_test_lib.sh"
+kitti06_clip
+scratch_dir vo_restart_test
 cat > "$out/agent.json" <<JSON
 {
   "agent_id": 1, "domain_id": 112, "output_dir": "$out/agent_1", "rate": 1.0, "linger_s": 1,
