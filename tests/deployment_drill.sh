@@ -254,6 +254,55 @@ check $? "with /srv/covor writable for it, the drop-in's directory is in reach"
 rm -r /etc/systemd/system/covor-agent.service.d /srv/covor
 systemctl daemon-reload
 
+# What systemd itself loads, against --check. (a) The drop-ins that it
+# applies (DropInPaths) when one name is in several directories: /etc against
+# /run and /usr/local/lib, the unit's own directory against covor-.service.d
+# and service.d.
+for d in /etc/systemd/system /run/systemd/system /usr/local/lib/systemd/system; do
+  mkdir -p "$d/covor-agent.service.d" "$d/covor-.service.d" "$d/service.d"
+done
+dropins=(/run/systemd/system/covor-agent.service.d/50-a.conf /etc/systemd/system/covor-.service.d/50-a.conf
+         /usr/local/lib/systemd/system/covor-agent.service.d/40-b.conf /etc/systemd/system/service.d/40-b.conf
+         /etc/systemd/system/covor-agent.service.d/45-c.conf /run/systemd/system/covor-agent.service.d/45-c.conf
+         /usr/local/lib/systemd/system/covor-.service.d/55-d.conf /run/systemd/system/service.d/55-d.conf)
+for f in "${dropins[@]}"; do printf '[Service]\nEnvironment=DRILL=%s\n' "$f" > "$f"; done
+systemctl daemon-reload
+mkcfg 1 "$state" "$(( $(date +%s) + 2 ))" > "$etc/agent.json"
+theirs=$(prop DropInPaths | tr ' ' '\n' | grep -v '^$')
+ours=$(covor-agent --config "$etc/agent.json" --check 2>&1 |
+       sed -n 's/^service: covor-agent.service as systemd loads it: [^;]*; drop-ins \([^;]*\).*/\1/p' | sed 's/, /\n/g')
+echo "systemd's drop-ins: $(echo $theirs)"
+echo "--check's drop-ins: $(echo $ours)"
+[ -n "$ours" ] && [ "$theirs" = "$ours" ]
+check $? "--check applies the drop-ins that systemd applies, in its order ($(echo "$theirs" | wc -l) of ${#dropins[@]} files)"
+rm -f "${dropins[@]}"
+
+# (b) A configuration that ExecStart= names through EnvironmentFile=, and an
+#     output directory that ReadWritePaths= names with a specifier (%l, the
+#     short host name): --check finds both, and the unit runs that
+#     configuration and writes there.
+short=$(/usr/bin/python3 -c 'import socket; print(socket.gethostname().split(".")[0])')
+bin=$(sed -n 's/^ExecStart=\([^ ]*\) .*/\1/p' /usr/local/lib/systemd/system/covor-agent.service)
+mkdir -p "/srv/covor-$short" && chmod 1777 "/srv/covor-$short"
+mkcfg 1 "/srv/covor-$short/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
+echo "COVOR_CONFIG='$etc/env-agent.json'  # the drill's" > /etc/default/covor-agent
+printf '[Service]\nEnvironmentFile=/etc/default/covor-agent\nReadWritePaths=/srv/covor-%%l\nExecStart=\nExecStart=%s --config ${COVOR_CONFIG}\n' \
+  "$bin" > /etc/systemd/system/covor-agent.service.d/env.conf
+systemctl daemon-reload
+covor-agent --config "$etc/env-agent.json" --check > /root/check_env.txt 2>&1
+rc=$?
+[ $rc = 0 ] && grep -q "^service: covor-agent.service as systemd loads it: .*; drop-ins /etc/systemd/system/covor-agent.service.d/env.conf; environment /etc/default/covor-agent$" /root/check_env.txt &&
+  grep -q "^service: covor-agent.service reaches every file this configuration names" /root/check_env.txt
+check $? "--check takes the configuration from EnvironmentFile= and resolves ReadWritePaths=/srv/covor-%l (exit $rc): $(grep -c '^service:' /root/check_env.txt) service lines"
+systemctl start covor-agent
+sleep 8
+[ "$(prop ActiveState)" = active ] && [ -f "/srv/covor-$short/out/status.json" ]
+check $? "the unit runs the configuration of \${COVOR_CONFIG} and writes in /srv/covor-$short ($(prop ActiveState))"
+systemctl stop covor-agent
+systemctl reset-failed covor-agent 2>/dev/null
+rm -rf /etc/systemd/system/covor-agent.service.d /etc/default/covor-agent "$etc/env-agent.json" "/srv/covor-$short"
+systemctl daemon-reload
+
 # The built-in VO under the hardened unit (OpenCV's threads and image decoder
 # under SystemCallFilter=@system-service, no capabilities): the real KITTI-06
 # clip, which check-deployment binds read-only at /work/shared.
