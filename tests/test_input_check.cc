@@ -547,6 +547,12 @@ TEST(ServiceUnit, TheCommandGetsTheUnitsEnvironment) {
   EXPECT_TRUE(has(b.problems[0], "EnvironmentFile=/no/such/covor.env in override.conf: there is no such file: every "
                                  "start fails"))
       << b.problems[0];
+  // A device is not read (it could be read for ever).
+  agent::parseUnitText("[Service]\nEnvironmentFile=\nEnvironmentFile=/dev/zero\n", "zero.conf", u);
+  const auto zero = agent::unitEnvironment(u);
+  ASSERT_EQ(zero.problems.size(), 1u) << joined(zero.problems);
+  EXPECT_TRUE(has(zero.problems[0], "EnvironmentFile=/dev/zero in zero.conf: not a regular file: every start fails"))
+      << zero.problems[0];
 }
 
 TEST(ServiceCheck, TheShippedUnitIsTheSandboxAssumedWithoutOne) {

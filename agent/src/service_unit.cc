@@ -58,15 +58,11 @@ std::vector<std::string> dropinDirs(const std::string& name) {
 // Reads a whole file, or says why it cannot: a regular file of up to 4 MiB
 // (a device or a pipe could be read for ever).
 std::optional<std::string> slurp(const fs::path& p, std::string& why) {
-  constexpr std::uintmax_t kMaxBytes = 4u << 20;
+  constexpr std::size_t kMaxBytes = 4u << 20;
   std::error_code ec;
   const auto st = fs::status(p, ec);
   if (!ec && fs::exists(st) && !fs::is_regular_file(st)) {
     why = "not a regular file";
-    return std::nullopt;
-  }
-  if (!ec && fs::exists(st) && fs::file_size(p, ec) > kMaxBytes && !ec) {
-    why = "larger than 4 MiB";
     return std::nullopt;
   }
   std::ifstream in(p, std::ios::binary);
@@ -74,13 +70,19 @@ std::optional<std::string> slurp(const fs::path& p, std::string& why) {
     why = std::system_category().message(errno);
     return std::nullopt;
   }
-  std::ostringstream s;
-  s << in.rdbuf();
+  // Read up to the limit whatever size the file claims (/proc files say 0).
+  std::string text(kMaxBytes + 1, '\0');
+  in.read(text.data(), static_cast<std::streamsize>(text.size()));
   if (in.bad()) {
     why = "read error";
     return std::nullopt;
   }
-  return s.str();
+  text.resize(static_cast<std::size_t>(in.gcount()));
+  if (text.size() > kMaxBytes) {
+    why = "larger than 4 MiB";
+    return std::nullopt;
+  }
+  return text;
 }
 
 }  // namespace
