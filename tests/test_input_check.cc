@@ -547,12 +547,13 @@ TEST(ServiceUnit, TheCommandGetsTheUnitsEnvironment) {
   EXPECT_TRUE(has(b.problems[0], "EnvironmentFile=/no/such/covor.env in override.conf: there is no such file: every "
                                  "start fails"))
       << b.problems[0];
-  // A device is not read (it could be read for ever).
+  // A device is not read here (it could be read for ever), and named.
   agent::parseUnitText("[Service]\nEnvironmentFile=\nEnvironmentFile=/dev/zero\n", "zero.conf", u);
   const auto zero = agent::unitEnvironment(u);
-  ASSERT_EQ(zero.problems.size(), 1u) << joined(zero.problems);
-  EXPECT_TRUE(has(zero.problems[0], "EnvironmentFile=/dev/zero in zero.conf: not a regular file: every start fails"))
-      << zero.problems[0];
+  EXPECT_TRUE(zero.problems.empty()) << joined(zero.problems);
+  ASSERT_EQ(zero.ignored.size(), 1u) << joined(zero.ignored);
+  EXPECT_TRUE(has(zero.ignored[0], "EnvironmentFile=/dev/zero in zero.conf (not a regular file: not read here)"))
+      << zero.ignored[0];
 }
 
 TEST(ServiceCheck, TheShippedUnitIsTheSandboxAssumedWithoutOne) {

@@ -525,6 +525,10 @@ UnitEnvironment unitEnvironment(const ServiceUnit& unit) {
     for (const auto& f : found) {
       std::string why;
       const auto text = slurp(f, why);
+      if (!text && why == "not a regular file") {  // a pipe, say: systemd may read it, this check does not
+        env.ignored.push_back("EnvironmentFile=" + f + " in " + s.file + " (not a regular file: not read here)");
+        continue;
+      }
       if (!text) {
         if (!optional) env.problems.push_back("EnvironmentFile=" + f + " in " + s.file + ": " + why + ": every start fails");
         continue;

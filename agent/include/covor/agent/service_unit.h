@@ -122,7 +122,7 @@ struct UnitEnvironment {
   std::vector<std::string> files;     ///< the EnvironmentFile= files read
   std::vector<std::string> passed;    ///< PassEnvironment=: from the manager, not known here
   std::vector<std::string> problems;  ///< a file without "-" that is missing or unreadable: every start fails
-  std::vector<std::string> ignored;   ///< assignments systemd ignores (a name that is not a variable's)
+  std::vector<std::string> ignored;   ///< assignments systemd ignores (a name that is not a variable's), files not read here (a pipe)
 };
 UnitEnvironment unitEnvironment(const ServiceUnit& unit);
 
