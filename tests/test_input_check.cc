@@ -799,6 +799,16 @@ TEST(ServiceCheck, TheUnitsRestrictionsOnCycloneAreNamed) {
   other.name = u.name;
   agent::parseUnitText("[Service]\nRestrictAddressFamilies=~AF_BLUETOOTH\n", "a.conf", other);
   EXPECT_TRUE(agent::ddsProblems(cfg, agent::sandboxOf(other)).empty());
+  // What a comment holds is not the configuration.
+  write(d / "commented.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
+    "dds_config": "<CycloneDDS><Domain id=\"any\"><General><!-- <Transport>raweth</Transport> --><Transport>udp</Transport></General><Threads><Thread name=\"recv\"><Scheduling><Class>default</Class><!-- realtime: <Class>realtime</Class> --></Scheduling></Thread></Threads></Domain></CycloneDDS>",
+    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4}})");
+  const auto commented = agent::parseAgentConfig((d / "commented.json").string());
+  agent::ServiceUnit shipped;
+  shipped.name = u.name;
+  agent::parseUnitText(shippedUnit("/etc/covor/agent.json"), "covor-agent.service", shipped);
+  EXPECT_TRUE(agent::ddsProblems(commented, agent::sandboxOf(shipped)).empty())
+      << joined(agent::ddsProblems(commented, agent::sandboxOf(shipped)));
 }
 
 TEST(ServiceCheck, CredentialsAreHandedOverOrTheStartFails) {

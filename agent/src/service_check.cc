@@ -755,16 +755,27 @@ std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox&
   if (c.pose_output.enabled) configs.emplace_back("/pose_output/dds_config", c.pose_output.dds_config);
   if (c.tf_output.enabled) configs.emplace_back("/tf_output/dds_config", c.tf_output.dds_config);
   if (c.odometry_source == "ros2") configs.emplace_back("/odometry/ros2/dds_config", c.ros2.dds_config);
+  // The contents of each <element> (lower case) of an XML text, comments
+  // left out (a configuration keeps the alternatives it does not use there).
+  auto contents = [](std::string l, const std::string& element) {
+    for (auto at = l.find("<!--"); at != std::string::npos; at = l.find("<!--", at)) {
+      const auto end = l.find("-->", at + 4);
+      l.erase(at, end == std::string::npos ? std::string::npos : end + 3 - at);
+    }
+    std::vector<std::string> found;
+    const std::string open = "<" + element + ">", close = "</" + element + ">";
+    for (auto at = l.find(open); at != std::string::npos; at = l.find(open, at + 1)) {
+      const auto end = l.find(close, at);
+      found.push_back(l.substr(at + open.size(), end == std::string::npos ? std::string::npos : end - at - open.size()));
+    }
+    return found;
+  };
   for (const auto& [key, list] : configs) {
     bool raweth = false, realtime = false;
     for (const auto& t : texts(list)) {
       const std::string l = lower(t);
-      raweth = raweth || l.find("raweth") != std::string::npos;
-      for (auto at = l.find("<class>"); at != std::string::npos; at = l.find("<class>", at + 1)) {
-        const auto end = l.find("</class>", at);
-        const std::string v = l.substr(at + 7, end == std::string::npos ? std::string::npos : end - at - 7);
-        realtime = realtime || v.find("realtime") != std::string::npos;
-      }
+      for (const auto& v : contents(l, "transport")) raweth = raweth || v.find("raweth") != std::string::npos;
+      for (const auto& v : contents(l, "class")) realtime = realtime || v.find("realtime") != std::string::npos;
     }
     const auto& af = box.address_families;
     if (raweth && af && std::find(af->begin(), af->end(), "AF_PACKET") == af->end())
