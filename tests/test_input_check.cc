@@ -547,6 +547,12 @@ TEST(ServiceUnit, TheCommandGetsTheUnitsEnvironment) {
   EXPECT_TRUE(has(b.problems[0], "EnvironmentFile=/no/such/covor.env in override.conf: there is no such file: every "
                                  "start fails"))
       << b.problems[0];
+  // ExecStartPre= may write it: then it is named, not a failed start.
+  agent::parseUnitText("[Service]\nExecStartPre=/usr/local/bin/make-env\n", "pre.conf", u);
+  const auto pre = agent::unitEnvironment(u);
+  EXPECT_TRUE(pre.problems.empty()) << joined(pre.problems);
+  ASSERT_EQ(pre.ignored.size(), 1u) << joined(pre.ignored);
+  EXPECT_TRUE(has(pre.ignored[0], "an ExecStartPre= may write it")) << pre.ignored[0];
   // A device is not read here (it could be read for ever), and named.
   agent::parseUnitText("[Service]\nEnvironmentFile=\nEnvironmentFile=/dev/zero\n", "zero.conf", u);
   const auto zero = agent::unitEnvironment(u);

@@ -519,9 +519,14 @@ UnitEnvironment unitEnvironment(const ServiceUnit& unit) {
       for (std::size_t k = 0; k < g.gl_pathc; ++k) found.emplace_back(g.gl_pathv[k]);
     ::globfree(&g);
     std::sort(found.begin(), found.end());
-    if (found.empty() && !optional)
+    // The files are read at the start, after ExecStartPre= (which may write
+    // them): without that, a missing one fails every start.
+    if (found.empty() && !optional && unit.list("ExecStartPre").empty())
       env.problems.push_back("EnvironmentFile=" + pattern + " in " + s.file +
                              ": there is no such file: every start fails (prefix it with \"-\" if it may be missing)");
+    else if (found.empty() && !optional)
+      env.ignored.push_back("EnvironmentFile=" + pattern + " in " + s.file +
+                            " (no such file now: an ExecStartPre= may write it before the start reads it)");
     for (const auto& f : found) {
       std::string why;
       const auto text = slurp(f, why);
