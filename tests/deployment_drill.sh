@@ -285,10 +285,23 @@ short=$(/usr/bin/python3 -c 'import socket; print(socket.gethostname().split("."
 bin=$(sed -n 's/^ExecStart=\([^ ]*\) .*/\1/p' /usr/local/lib/systemd/system/covor-agent.service)
 mkdir -p "/srv/covor-$short" && chmod 1777 "/srv/covor-$short"
 mkcfg 1 "/srv/covor-$short/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
-echo "COVOR_CONFIG='$etc/env-agent.json'  # the drill's" > /etc/default/covor-agent
 printf '[Service]\nEnvironmentFile=/etc/default/covor-agent\nReadWritePaths=/srv/covor-%%l\nExecStart=\nExecStart=%s --config ${COVOR_CONFIG}\n' \
   "$bin" > /etc/systemd/system/covor-agent.service.d/env.conf
 systemctl daemon-reload
+# What follows a quoted value is part of it, for systemd as for --check: the
+# unit then names a file that is not there, and its start fails.
+echo "COVOR_CONFIG='$etc/env-agent.json'  # a note" > /etc/default/covor-agent
+covor-agent --config "$etc/env-agent.json" --check > /root/check_env.txt 2>&1
+grep -q "^service: covor-agent.service runs covor-agent --config '$etc/env-agent.json# a note' (its ExecStart=, as systemd substitutes it), and there is no such file: every start fails" /root/check_env.txt
+check $? "--check substitutes an EnvironmentFile= value with a note after its quotes as systemd does, and says the start fails"
+since=$(date '+%Y-%m-%d %H:%M:%S')
+systemctl start covor-agent 2> /dev/null
+sleep 3
+journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: $etc/env-agent.json# a note: cannot open config file"
+check $? "and systemd's start fails on that very path ($(prop ActiveState))"
+systemctl reset-failed covor-agent 2>/dev/null
+echo "COVOR_CONFIG='$etc/env-agent.json'" > /etc/default/covor-agent
+mkcfg 1 "/srv/covor-$short/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
 covor-agent --config "$etc/env-agent.json" --check > /root/check_env.txt 2>&1
 rc=$?
 [ $rc = 0 ] && grep -q "^service: covor-agent.service as systemd loads it: .*; drop-ins /etc/systemd/system/covor-agent.service.d/env.conf; environment /etc/default/covor-agent$" /root/check_env.txt &&

@@ -437,13 +437,24 @@ TEST(ServiceUnit, IsReadAsSystemdLoadsIt) {
   write(lib / "covor-agent.service.d/30-gone.conf", "[Service]\nUser=gone\n");
   fs::create_symlink("/dev/null", etc / "covor-agent.service.d/30-gone.conf");
   write(etc / "covor-agent.service.d/40-other.txt", "[Service]\nUser=not-a-conf\n");
+  // One name in the earlier directory's prefix drop-ins and the later one's
+  // own: the earlier directory gives it; in service.d/ of the earlier
+  // directory and the later one's own: the unit's own gives it (as
+  // systemd 252's DropInPaths has them, tests/deployment_drill.sh).
+  fs::create_directories(etc / "service.d");
+  write(etc / "covor-.service.d/50-a.conf", "[Service]\nReadOnlyPaths=/etc-prefix\n");
+  write(lib / "covor-agent.service.d/50-a.conf", "[Service]\nReadOnlyPaths=/lib-own\n");
+  write(etc / "service.d/60-b.conf", "[Service]\nReadOnlyPaths=/etc-type\n");
+  write(lib / "covor-agent.service.d/60-b.conf", "[Service]\nReadOnlyPaths=/lib-own-b\n");
   const auto r = agent::loadServiceUnit("covor-agent.service", {etc.string(), lib.string()});
   ASSERT_EQ(r.outcome, agent::UnitLookup::Outcome::kFound);
   const auto& u = r.unit;
   EXPECT_EQ(u.files, (std::vector<std::string>{(lib / "covor-agent.service").string(),
                                                (lib / "service.d/05-all.conf").string(),
                                                (etc / "covor-agent.service.d/10-rw.conf").string(),
-                                               (etc / "covor-.service.d/20-groups.conf").string()}));
+                                               (etc / "covor-.service.d/20-groups.conf").string(),
+                                               (etc / "covor-.service.d/50-a.conf").string(),
+                                               (lib / "covor-agent.service.d/60-b.conf").string()}));
   ASSERT_TRUE(u.last("User"));
   EXPECT_EQ(u.last("User")->value, "covor");  // [Unit]'s is not the service's; the masked one is gone
   EXPECT_EQ(u.last("User")->line, 8);
@@ -639,11 +650,30 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
   fs::permissions(data, fs::perms::all);
   r = report();
   EXPECT_TRUE(has(r.text, "reaches every file this configuration names")) << r.text;
-  // ExecStart= replaced with another configuration: this one is not the unit's.
+  // ExecStart= replaced with another configuration: this one is not the unit's,
+  // and that one is not there.
   write(over, "[Service]\nExecStart=\nExecStart=/usr/bin/covor-agent -c /etc/covor/other.json\n");
   r = report();
   EXPECT_TRUE(has(r.text, "runs covor-agent --config /etc/covor/other.json (its ExecStart=), not this file")) << r.text;
+  EXPECT_TRUE(has(r.text, "runs covor-agent --config '/etc/covor/other.json' (its ExecStart=, as systemd substitutes "
+                          "it), and there is no such file: every start fails"))
+      << r.text;
+  EXPECT_TRUE(r.start_fails);
   EXPECT_FALSE(has(r.text, "reaches"));
+  // Through an EnvironmentFile= whose value keeps what follows its quotes
+  // (systemd passes "…/agent.json# note" too: tests/deployment_drill.sh).
+  write(d / "covor.env", "COVOR_CONFIG='" + conf + "'  # note\n");
+  write(over, "[Service]\nEnvironmentFile=" + (d / "covor.env").string() +
+                  "\nExecStart=\nExecStart=/usr/bin/covor-agent --config ${COVOR_CONFIG}\n");
+  r = report();
+  EXPECT_TRUE(has(r.text, "runs covor-agent --config '" + conf + "# note' (its ExecStart=, as systemd substitutes it), "
+                          "and there is no such file"))
+      << r.text;
+  write(d / "covor.env", "COVOR_CONFIG='" + conf + "'\n");
+  r = report();
+  EXPECT_TRUE(has(r.text, "; environment " + (d / "covor.env").string())) << r.text;
+  EXPECT_TRUE(has(r.text, "cannot use /output_dir")) << r.text;  // judged: this is the unit's configuration
+  EXPECT_FALSE(has(r.text, "no such file")) << r.text;
   // A static user: its own files are in reach, others' by their modes.
   write(over, "[Service]\nDynamicUser=no\nUser=nobody\nProtectSystem=full\nProtectHome=no\nPrivateTmp=no\n"
               "BindPaths=/srv:/mnt\n");

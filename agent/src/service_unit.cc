@@ -174,18 +174,33 @@ UnitLookup loadServiceUnit(const std::string& name, const std::vector<std::strin
   ServiceUnit& u = r.unit;
   u.name = name;
   u.host = hostSpecifiers();
-  // Drop-ins by file name: the most specific drop-in directory, then the
-  // earliest directory of the load path, that holds a name gives it.
+  // Drop-ins by file name: of the unit's own and its dash-prefix directories,
+  // the earliest directory of the load path, and in it the most specific, that
+  // holds a name gives it; only then the type's (service.d). This is the
+  // order of systemd 252's DropInPaths (tests/deployment_drill.sh compares
+  // them): /etc/systemd/system/covor-.service.d/x.conf wins over
+  // /run/systemd/system/covor-agent.service.d/x.conf, and
+  // /usr/lib/systemd/system/covor-agent.service.d/x.conf over
+  // /etc/systemd/system/service.d/x.conf.
+  std::vector<std::string> subs = dropinDirs(name);
+  std::string type_dir;
+  if (name.rfind('.') != std::string::npos) {
+    type_dir = subs.back();
+    subs.pop_back();
+  }
+  std::vector<fs::path> dirs;
+  for (const auto& d : path)
+    for (const auto& sub : subs) dirs.push_back(fs::path(d) / sub);
+  if (!type_dir.empty())
+    for (const auto& d : path) dirs.push_back(fs::path(d) / type_dir);
   std::map<std::string, fs::path> dropins;
-  for (const auto& sub : dropinDirs(name))
-    for (const auto& d : path) {
-      const fs::path dir = fs::path(d) / sub;
-      if (!fs::is_directory(dir, ec)) continue;
-      for (const auto& e : fs::directory_iterator(dir, ec)) {
-        const std::string base = e.path().filename().string();
-        if (e.path().extension() == ".conf") dropins.emplace(base, e.path());
-      }
+  for (const auto& dir : dirs) {
+    if (!fs::is_directory(dir, ec)) continue;
+    for (const auto& e : fs::directory_iterator(dir, ec)) {
+      const std::string base = e.path().filename().string();
+      if (e.path().extension() == ".conf") dropins.emplace(base, e.path());
     }
+  }
   std::vector<fs::path> files = {unit_file};
   for (const auto& [base, p] : dropins)
     if (!masks(p)) files.push_back(p);

@@ -77,9 +77,11 @@ std::vector<std::string> systemUnitPath();
 /// Loads the service `name` from `path`, with this host's specifiers: the first directory that holds
 /// `name` gives the unit file; drop-ins (*.conf) come from `name`.d/, the
 /// dash-prefix directories (covor-.service.d/) and service.d/ in every
-/// directory of `path`; of the files of one name, the one in the most specific
-/// drop-in directory, then in the earliest directory of `path`, counts. They
-/// are applied in the order of their names. A unit file or drop-in linked to /dev/null or empty masks.
+/// directory of `path`. Of the files of one name, the one in the earliest
+/// directory of `path` counts, and in it the one in the most specific of the
+/// unit's own and dash-prefix directories; one in service.d/ only when no
+/// such directory holds the name (systemd 252's DropInPaths). They are
+/// applied in the order of their names. A unit file or drop-in linked to /dev/null or empty masks.
 UnitLookup loadServiceUnit(const std::string& name, const std::vector<std::string>& path);
 
 /// Adds one unit file or drop-in to `unit`: its name to unit.files and its
