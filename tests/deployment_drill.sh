@@ -278,16 +278,20 @@ check $? "--check applies the drop-ins that systemd applies, in its order ($(ech
 rm -f "${dropins[@]}"
 
 # (b) A configuration that ExecStart= names through EnvironmentFile=, and an
-#     output directory that ReadWritePaths= names with a specifier (%l, the
-#     short host name): --check finds both, and the unit runs that
-#     configuration and writes there.
-short=$(/usr/bin/python3 -c 'import socket; print(socket.gethostname().split(".")[0])')
+#     output directory that ReadWritePaths= names with specifiers of the
+#     host, the manager and the unit: --check resolves them to the directory
+#     that systemd does (its ReadWritePaths), finds both, and the unit runs
+#     that configuration and writes there.
 bin=$(sed -n 's/^ExecStart=\([^ ]*\) .*/\1/p' /usr/local/lib/systemd/system/covor-agent.service)
-mkdir -p "/srv/covor-$short" && chmod 1777 "/srv/covor-$short"
-mkcfg 1 "/srv/covor-$short/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
-printf '[Service]\nEnvironmentFile=/etc/default/covor-agent\nReadWritePaths=/srv/covor-%%l\nExecStart=\nExecStart=%s --config ${COVOR_CONFIG}\n' \
-  "$bin" > /etc/systemd/system/covor-agent.service.d/env.conf
+spec='/srv/covor-%l/%H-%a-%b-%m-%v-%o-%w-%u-%U-%g-%G-%N-%j-%J%h%Y'
+printf '[Service]\nEnvironmentFile=/etc/default/covor-agent\nReadWritePaths=%s\nExecStart=\nExecStart=%s --config ${COVOR_CONFIG}\n' \
+  "$spec" "$bin" > /etc/systemd/system/covor-agent.service.d/env.conf
 systemctl daemon-reload
+rw=$(prop ReadWritePaths)
+echo "systemd resolves ReadWritePaths=$spec to $rw"
+[ -n "$rw" ] && [ "${rw#*%}" = "$rw" ] && mkdir -p "$rw" && chmod 1777 "$rw"
+check $? "systemd resolved every specifier of ReadWritePaths=$spec"
+mkcfg 1 "$rw/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
 # What follows a quoted value is part of it, for systemd as for --check: the
 # unit then names a file that is not there, and its start fails.
 echo "COVOR_CONFIG='$etc/env-agent.json'  # a note" > /etc/default/covor-agent
@@ -301,19 +305,20 @@ journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: $
 check $? "and systemd's start fails on that very path ($(prop ActiveState))"
 systemctl reset-failed covor-agent 2>/dev/null
 echo "COVOR_CONFIG='$etc/env-agent.json'" > /etc/default/covor-agent
-mkcfg 1 "/srv/covor-$short/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
+mkcfg 1 "$rw/out" "$(( $(date +%s) + 3 ))" > "$etc/env-agent.json"
 covor-agent --config "$etc/env-agent.json" --check > /root/check_env.txt 2>&1
 rc=$?
 [ $rc = 0 ] && grep -q "^service: covor-agent.service as systemd loads it: .*; drop-ins /etc/systemd/system/covor-agent.service.d/env.conf; environment /etc/default/covor-agent$" /root/check_env.txt &&
   grep -q "^service: covor-agent.service reaches every file this configuration names" /root/check_env.txt
-check $? "--check takes the configuration from EnvironmentFile= and resolves ReadWritePaths=/srv/covor-%l (exit $rc): $(grep -c '^service:' /root/check_env.txt) service lines"
+check $? "--check takes the configuration from EnvironmentFile= and resolves the specifiers to systemd's directory (exit $rc): $(grep -c '^service:' /root/check_env.txt) service lines"
+grep '^service:' /root/check_env.txt | grep -v "as systemd loads it" | head -3
 systemctl start covor-agent
 sleep 8
-[ "$(prop ActiveState)" = active ] && [ -f "/srv/covor-$short/out/status.json" ]
-check $? "the unit runs the configuration of \${COVOR_CONFIG} and writes in /srv/covor-$short ($(prop ActiveState))"
+[ "$(prop ActiveState)" = active ] && [ -f "$rw/out/status.json" ]
+check $? "the unit runs the configuration of \${COVOR_CONFIG} and writes in $rw ($(prop ActiveState))"
 systemctl stop covor-agent
 systemctl reset-failed covor-agent 2>/dev/null
-rm -rf /etc/systemd/system/covor-agent.service.d /etc/default/covor-agent "$etc/env-agent.json" "/srv/covor-$short"
+rm -rf /etc/systemd/system/covor-agent.service.d /etc/default/covor-agent "$etc/env-agent.json" /srv/covor-*
 systemctl daemon-reload
 
 # The built-in VO under the hardened unit (OpenCV's threads and image decoder
