@@ -235,7 +235,47 @@ rc=$?
   grep -q "cannot use /scenario/times /etc/covor-times.txt: the service's dynamic user may not read it (mode 600" /root/check_box.txt &&
   grep -q "cannot use /output_dir /tmp/covor-out: under /tmp, of which the service has its own (PrivateTmp=yes)" /root/check_box.txt
 check $? "--check says what the unit's sandbox keeps out of reach (exit $rc): $(grep -c '^service: covor-agent.service cannot use' /root/check_box.txt) paths"
+# The same predictions against real starts: a start of the unit on each of
+# the two inputs fails on that path (the output in /tmp would only vanish).
+for bad in "s|$share/kitti00/00.txt|/root/gt00.txt|" "s|$share/kitti00/times.txt|/etc/covor-times.txt|"; do
+  path=$(sed 's/^s|[^|]*|\([^|]*\)|$/\1/' <<< "$bad")
+  mkcfg 1 "$state" "$(( $(date +%s) + 3 ))" | sed "$bad" > "$etc/agent.json"
+  covor-agent --config "$etc/agent.json" --check > /root/check_one.txt 2>&1
+  said=$(grep -c "^service: covor-agent.service cannot use [^ ]* $path:" /root/check_one.txt)
+  since=$(date '+%Y-%m-%d %H:%M:%S')
+  systemctl start covor-agent 2> /dev/null
+  sleep 3
+  journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: .*$path"
+  failed=$?
+  [ "$said" = 1 ] && [ $failed = 0 ] && [ "$(prop ActiveState)" = failed ]
+  check $? "--check's $path is the path a start of the unit fails on ($(prop ActiveState): $(journalctl -u covor-agent --since "$since" --no-pager | grep -o 'config error: .*' | tail -1 | cut -c1-80))"
+  systemctl reset-failed covor-agent 2>/dev/null
+done
 rm -f /root/gt00.txt /etc/covor-times.txt
+
+# A bind through a tmpfs (ProtectHome=tmpfs, BindReadOnlyPaths= into /home,
+# as systemd.exec(5) suggests): --check says it is in reach, and the unit
+# runs on the files behind it. On the host /home/robot/data links there.
+mkdir -p /srv/robot-data /home/robot
+cp "$share/kitti00/00.txt" "$share/kitti00/times.txt" /srv/robot-data/
+ln -sfn /srv/robot-data /home/robot/data
+mkdir -p /etc/systemd/system/covor-agent.service.d
+printf '[Service]\nProtectHome=tmpfs\nBindReadOnlyPaths=/srv/robot-data:/home/robot/data\n' > /etc/systemd/system/covor-agent.service.d/home.conf
+systemctl daemon-reload
+mkcfg 1 "$state/home" "$(( $(date +%s) + 3 ))" | sed "s|$share/kitti00|/home/robot/data|g" > "$etc/agent.json"
+covor-agent --config "$etc/agent.json" --check > /root/check_home.txt 2>&1
+rc=$?
+[ $rc = 0 ] && grep -q "^service: covor-agent.service reaches every file this configuration names" /root/check_home.txt
+check $? "--check finds the inputs behind BindReadOnlyPaths= into ProtectHome=tmpfs in reach (exit $rc)"
+systemctl start covor-agent
+sleep 8
+kfs=$(status "$state/home" "s['counters']['keyframes']" 2>/dev/null)
+[ "$(prop ActiveState)" = active ] && [ "${kfs:-0}" -gt 0 ]
+check $? "and the unit runs on them ($(prop ActiveState), ${kfs:-0} keyframes so far)"
+systemctl stop covor-agent
+systemctl reset-failed covor-agent 2>/dev/null
+rm -rf /etc/systemd/system/covor-agent.service.d /srv/robot-data /home/robot "$state/home"
+systemctl daemon-reload
 
 # A drop-in that lets it write elsewhere (ReadWritePaths=): the file modes
 # still hold for the dynamic user, and --check says so until they let it.
