@@ -245,7 +245,7 @@ for bad in "s|$share/kitti00/00.txt|/root/gt00.txt|" "s|$share/kitti00/times.txt
   since=$(date '+%Y-%m-%d %H:%M:%S')
   systemctl start covor-agent 2> /dev/null
   sleep 3
-  journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: .*$path"
+  journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: $etc/agent.json:/scenario/[a-z]*: .*$path"
   failed=$?
   [ "$said" = 1 ] && [ $failed = 0 ] && [ "$(prop ActiveState)" = failed ]
   check $? "--check's $path is the path a start of the unit fails on ($(prop ActiveState): $(journalctl -u covor-agent --since "$since" --no-pager | grep -o 'config error: .*' | tail -1 | cut -c1-80))"

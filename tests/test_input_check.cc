@@ -92,6 +92,41 @@ TEST(AgentInputs, TheScenarioIsCountedAsTheAgentTakesIt) {
       << r.text;
 }
 
+TEST(AgentInputs, AnInputThisUserCannotReachIsNamedWithItsKey) {
+  // As a service's dynamic user meets /root (ProtectHome=yes) or a directory
+  // of mode 700: the start names the key and the reason, not a bare
+  // "filesystem error: status: Permission denied". Run as nobody in a child.
+  if (::geteuid() != 0) GTEST_SKIP() << "needs root, to become another user";
+  const fs::path d = scratch();
+  fs::permissions(d, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec | fs::perms::others_read |
+                         fs::perms::others_exec);
+  fs::create_directories(d / "locked" / "kitti");
+  fs::copy_file(test::sourceDir() + "/data/kitti00/00.txt", d / "locked" / "00.txt");
+  fs::permissions(d / "locked", fs::perms::owner_all);
+  write(d / "gt.json", R"({"agent_id": 1, "output_dir": "/tmp/x", "scenario": {"gt": ")" + (d / "locked/00.txt").string() +
+                           R"(", "agents": 4}})");
+  write(d / "kitti.json", R"({"agent_id": 1, "output_dir": "/tmp/x",
+    "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}}]},
+    "odometry": {"source": "images", "kitti": ")" + (d / "locked/kitti").string() + R"("}, "ranging": {"source": "none"}})");
+  for (const auto& f : {d / "gt.json", d / "kitti.json"})
+    fs::permissions(f, fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read | fs::perms::others_read);
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto asNobody = [](const std::string& config) {
+    if (::setgid(65534) != 0 || ::setuid(65534) != 0) std::_Exit(3);
+    try {
+      agent::parseAgentConfig(config);
+      std::cerr << "parsed\n";
+    } catch (const std::exception& e) {
+      std::cerr << e.what() << "\n";
+    }
+    std::_Exit(0);
+  };
+  EXPECT_EXIT(asNobody((d / "gt.json").string()), ::testing::ExitedWithCode(0),
+              "gt.json:/scenario/gt: cannot reach .*locked/00.txt \\(Permission denied\\)");
+  EXPECT_EXIT(asNobody((d / "kitti.json").string()), ::testing::ExitedWithCode(0),
+              "kitti.json:/odometry/kitti: cannot reach .*locked/kitti/calib.txt \\(Permission denied\\)");
+}
+
 TEST(AgentInputs, ATrajectoryIsKeyframedWhateverItsFirstTime) {
   // KITTI-06 frames 0-50 (times from 0) and the same poses as a TUM file
   // stamped in Unix time: the same keyframes, at the same swarm times.

@@ -32,9 +32,14 @@ fusion::Sim3d parsePose(const Node& n) {
 }
 
 void requireFile(const Node& n, const std::string& key, const std::string& path) {
-  if (!std::filesystem::exists(path)) throw ConfigError(n.pathOf(key), "file not found: " + path);
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  if (st.type() == std::filesystem::file_type::not_found) throw ConfigError(n.pathOf(key), "file not found: " + path);
+  // A directory on the way that this user may not search (/root, as a
+  // service's dynamic user).
+  if (ec) throw ConfigError(n.pathOf(key), "cannot reach " + path + " (" + ec.message() + ")");
   // Each is read whole (a device or a pipe, such as /dev/zero, could be read for ever).
-  if (!std::filesystem::is_regular_file(path)) throw ConfigError(n.pathOf(key), "not a regular file: " + path);
+  if (!std::filesystem::is_regular_file(st)) throw ConfigError(n.pathOf(key), "not a regular file: " + path);
 }
 
 // A real camera's calibration: the raw image's intrinsics, its distortion

@@ -48,7 +48,7 @@ class ImageListSource final : public FrameSource {
 class VideoSource final : public FrameSource {
  public:
   VideoSource(const std::string& path, CameraCalibration calib) {
-    if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": no such video file");
+    if (text::fileType(path) != fs::file_type::regular) throw std::runtime_error(path + ": no such video file");
     if (!cap_.open(path)) throw std::runtime_error(path + ": cannot open video (no backend decodes it)");
     if (calib.width <= 0) {  // the file's own size
       calib.width = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH));
@@ -96,7 +96,7 @@ std::unique_ptr<FrameSource> openKitti(const std::string& dir, bool stereo) {
 
 std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera& camera) {
   const std::string list = (fs::path(dir) / "rgb.txt").string();
-  if (!fs::is_regular_file(list)) throw std::runtime_error(dir + ": no rgb.txt");
+  if (text::fileType(list) != fs::file_type::regular) throw std::runtime_error(dir + ": no rgb.txt");
   std::vector<std::string> files;
   std::vector<double> times;
   text::forEachLine(list, [&](std::size_t n, const std::string& line) {
@@ -110,14 +110,14 @@ std::unique_ptr<FrameSource> openTum(const std::string& dir, const PinholeCamera
   if (files.empty()) throw std::runtime_error(list + ": no images listed");
   auto src = std::make_unique<ImageListSource>(files, times, camera);
   const fs::path gt = fs::path(dir) / "groundtruth.txt";
-  if (fs::exists(gt)) src->setGroundTruth(readTum(gt.string()));
+  if (text::fileType(gt.string()) != fs::file_type::not_found) src->setGroundTruth(readTum(gt.string()));
   return src;
 }
 
 std::unique_ptr<FrameSource> openEuroc(const std::string& dir, const PinholeCamera& camera) {
   const fs::path cam0 = fs::path(dir) / "mav0" / "cam0";
   const std::string list = (cam0 / "data.csv").string();
-  if (!fs::is_regular_file(list)) throw std::runtime_error(dir + ": no mav0/cam0/data.csv");
+  if (text::fileType(list) != fs::file_type::regular) throw std::runtime_error(dir + ": no mav0/cam0/data.csv");
   std::vector<std::string> files;
   std::vector<double> times;
   text::forEachLine(list, [&](std::size_t n, const std::string& line) {

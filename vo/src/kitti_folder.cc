@@ -36,17 +36,17 @@ PinholeCamera readKittiCalib(const std::string& path) {
 }
 
 KittiFolder readKittiFolder(const std::string& dir, bool stereo) {
-  if (!fs::is_directory(dir)) throw std::runtime_error(dir + ": not a directory");
+  if (text::fileType(dir) != fs::file_type::directory) throw std::runtime_error(dir + ": not a directory");
   const fs::path img = fs::path(dir) / "image_0";
-  if (!fs::is_directory(img)) throw std::runtime_error(dir + ": no image_0/ folder");
+  if (text::fileType(img.string()) != fs::file_type::directory) throw std::runtime_error(dir + ": no image_0/ folder");
   KittiFolder k;
   k.camera = readKittiCalib((fs::path(dir) / "calib.txt").string());
-  for (const auto& e : fs::directory_iterator(img))
-    if (e.path().extension() == ".png") k.left.push_back(e.path().string());
+  for (const auto& e : text::directoryEntries(img.string()))
+    if (e.extension() == ".png") k.left.push_back(e.string());
   std::sort(k.left.begin(), k.left.end());
   if (k.left.empty()) throw std::runtime_error(img.string() + ": no .png images");
   const fs::path tp = fs::path(dir) / "times.txt";
-  if (fs::exists(tp)) {
+  if (text::fileType(tp.string()) != fs::file_type::not_found) {
     k.times_path = tp.string();
     k.times = readTimes(k.times_path);
     if (k.times.size() < k.left.size())
@@ -56,11 +56,11 @@ KittiFolder readKittiFolder(const std::string& dir, bool stereo) {
   }
   if (stereo) {
     const fs::path img1 = fs::path(dir) / "image_1";
-    if (!fs::is_directory(img1)) throw std::runtime_error(dir + ": stereo needs image_1/ (right images)");
+    if (text::fileType(img1.string()) != fs::file_type::directory) throw std::runtime_error(dir + ": stereo needs image_1/ (right images)");
     if (!(k.camera.baseline > 0)) throw std::runtime_error(dir + "/calib.txt: stereo needs P1 with a baseline");
     for (const auto& f : k.left) k.right.push_back((img1 / fs::path(f).filename()).string());
   }
-  if (const fs::path pp = fs::path(dir) / "poses.txt"; fs::exists(pp)) k.poses_path = pp.string();
+  if (const fs::path pp = fs::path(dir) / "poses.txt"; text::fileType(pp.string()) != fs::file_type::not_found) k.poses_path = pp.string();
   return k;
 }
 

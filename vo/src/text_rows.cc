@@ -1,6 +1,7 @@
 #include "text_rows.h"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -37,6 +38,23 @@ bool isBlankOrComment(const std::string& line) {
   return p == std::string::npos || line[p] == '#';
 }
 
+std::filesystem::file_type fileType(const std::string& path) {
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  if (st.type() == std::filesystem::file_type::not_found) return st.type();
+  if (ec) throw std::runtime_error(path + ": cannot reach it (" + ec.message() + ")");
+  return st.type();
+}
+
+std::vector<std::filesystem::path> directoryEntries(const std::string& dir) {
+  std::error_code ec;
+  std::vector<std::filesystem::path> out;
+  for (std::filesystem::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec))
+    out.push_back(it->path());
+  if (ec) throw std::runtime_error(dir + ": cannot read the directory (" + ec.message() + ")");
+  return out;
+}
+
 void forEachLine(const std::string& path, const std::function<bool(std::size_t, const std::string&)>& line) {
   // A file or a pipe. A directory reads as nothing, and a device (/dev/zero)
   // as one endless line.
@@ -46,7 +64,7 @@ void forEachLine(const std::string& path, const std::function<bool(std::size_t, 
   if (!ec && (std::filesystem::is_character_file(st) || std::filesystem::is_block_file(st)))
     throw std::runtime_error(path + ": a device, not a file");
   std::ifstream f(path);
-  if (!f) throw std::runtime_error(path + ": cannot open");
+  if (!f) throw std::runtime_error(path + ": cannot open (" + std::generic_category().message(errno) + ")");
   std::string text;
   std::size_t n = 0;
   while (std::getline(f, text)) {

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstddef>
+#include <filesystem>
 #include <functional>
 #include <stdexcept>
 #include <string>
@@ -23,6 +24,14 @@ double parseNumber(const std::string& path, std::size_t lineno, const std::strin
 std::vector<double> parseNumbers(const std::string& path, std::size_t lineno, std::string line);
 
 bool isBlankOrComment(const std::string& line);
+
+/// What `path` is: file_type::not_found when there is nothing there; throws
+/// "<path>: cannot reach it (<why>)" when it cannot be told (a directory on
+/// the way that this user may not search).
+std::filesystem::file_type fileType(const std::string& path);
+
+/// The entries of a directory; throws naming it when it cannot be read.
+std::vector<std::filesystem::path> directoryEntries(const std::string& dir);
 
 /// Calls line(line number, text) for every data line of a text file (blank
 /// and '#' lines skipped, a trailing '\r' dropped); stops early when it
