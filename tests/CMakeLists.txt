@@ -71,6 +71,9 @@ target_link_libraries(test_agent PRIVATE covor::agent)
 
 covor_test(test_input_check test_input_check.cc)
 target_link_libraries(test_input_check PRIVATE covor::agent)
+if(COVOR_SANITIZE)
+  target_sources(test_input_check PRIVATE asan_slow_unwind.cc)  # it opens videos too
+endif()
 
 covor_test(test_stages test_stages.cc)
 target_link_libraries(test_stages PRIVATE covor::agent)

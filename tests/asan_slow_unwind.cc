@@ -1,4 +1,4 @@
-// Built into test_vo in sanitizer builds: libgphoto2 (loaded by OpenCV's
+// Built into test_vo and test_input_check in sanitizer builds: libgphoto2 (loaded by OpenCV's
 // camera probing) allocates through a plugin that is unloaded before the leak
 // check, and only the slow unwinder records the frames that name it for
 // lsan_suppressions.cc.
