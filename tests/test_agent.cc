@@ -724,6 +724,12 @@ TEST(AgentNode, ThreeAgentsInOneProcessAgree) {
     EXPECT_LE(f.at("solves").get<std::uint64_t>(), f.at("updates").get<std::uint64_t>());
     EXPECT_GT(f.at("fusion_ms").get<double>(), 0.0);
     for (const char* a : {"1", "2", "3"}) EXPECT_TRUE(f.at("scale_observed").at(a).get<bool>()) << a;
+    // The process's memory (three agents share it here).
+    const auto& mem = st.at("process");
+    std::printf("agent %d: process %s\n", k, mem.dump().c_str());
+    EXPECT_GT(mem.at("rss_mb").get<double>(), 5.0);
+    EXPECT_GE(mem.at("peak_rss_mb").get<double>(), mem.at("rss_mb").get<double>());
+    EXPECT_LT(mem.at("peak_rss_mb").get<double>(), 4096.0);
   }
 }
 

@@ -47,6 +47,23 @@ double unixNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
+// The process's resident memory and its peak so far [MB] (/proc/self/status
+// VmRSS, VmHWM), for status.json: what a long mission's graph costs. Null
+// where there is no /proc.
+nlohmann::json processMemory() {
+  std::ifstream in("/proc/self/status");
+  nlohmann::json j = {{"rss_mb", nullptr}, {"peak_rss_mb", nullptr}};
+  for (std::string line; std::getline(in, line);) {
+    const char* key = line.rfind("VmRSS:", 0) == 0 ? "rss_mb" : line.rfind("VmHWM:", 0) == 0 ? "peak_rss_mb" : nullptr;
+    if (!key) continue;
+    try {
+      j[key] = std::stod(line.substr(6)) / 1024.0;  // kB
+    } catch (const std::exception&) {
+    }
+  }
+  return j;
+}
+
 }  // namespace
 
 struct AgentNode::Impl {
@@ -761,6 +778,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                       {"idle_s", mission_end.idle_s},
                       {"left", mission_end.left}};
   j["swarm_time"] = swarmNow();
+  j["process"] = processMemory();
   nlohmann::json kfs = nlohmann::json::object(), rej = nlohmann::json::object();
   for (fusion::AgentId a : g.agentIds()) kfs[std::to_string(a)] = g.numActive(a);
   j["keyframes"] = kfs;
