@@ -548,7 +548,8 @@ TEST(ServiceUnit, TheCommandGetsTheUnitsEnvironment) {
   // EnvironmentFile= as systemd.exec(5) parses it.
   const auto parsed = agent::parseEnvironmentFile(
       "# a comment\n; another\nA=plain value  \nB = 'single $x \\n'\nC=\"double \\\" \\$ \\q\"\n"
-      "D=con\\\ntinued\nnot an assignment\n1BAD=x\nE=x\"y\"  # kept\nF='multi\nline'\nG=\n");
+      "D=con\\\ntinued\nnot an assignment\n1BAD=x\nE=x\"y\"  # kept\nF='multi\nline'\nG=\n"
+      "# a comment continued \\\nH=in the comment\n");
   const std::vector<std::pair<std::string, std::string>> want = {
       {"A", "plain value"}, {"B", "single $x \\n"},   {"C", "double \" $ \\q"}, {"D", "continued"},
       {"E", "x\"y\"  # kept"}, {"F", "multi\nline"}, {"G", ""}};

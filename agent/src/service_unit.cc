@@ -430,8 +430,9 @@ std::vector<std::pair<std::string, std::string>> parseEnvironmentFile(const std:
   while (i < n) {
     while (i < n && (ws(text[i]) || text[i] == '\n')) ++i;
     if (i == n) break;
-    if (text[i] == '#' || text[i] == ';') {  // a comment, to the end of its line
-      while (i < n && text[i] != '\n') ++i;
+    if (text[i] == '#' || text[i] == ';') {  // a comment, to the end of its line ("\" continues it)
+      for (; i < n && text[i] != '\n'; ++i)
+        if (text[i] == '\\') ++i;
       continue;
     }
     std::string key;
