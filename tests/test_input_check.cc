@@ -533,7 +533,7 @@ TEST(ServiceUnit, SpecifiersResolveAsTheSystemManagerHasThem) {
   u.host.os_release = {{"ID", "debian"}, {"VERSION_ID", "12"}};
   EXPECT_EQ(r("/srv/%H/%l/%q/%m/%o%w%W"),
             std::optional<std::string>("/srv/rover1.swarm.lan/rover1/rover1/0123456789abcdef0123456789abcdef/debian12"));
-  EXPECT_EQ(r("%s"), std::nullopt);  // the manager's shell: not known here
+  EXPECT_EQ(r("%s"), std::optional<std::string>("/bin/sh"));  // root's, as systemd 252 has it
   EXPECT_EQ(r("%Z"), std::nullopt);
   EXPECT_EQ(r("x%"), std::nullopt);
   // This host's values are read.

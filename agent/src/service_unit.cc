@@ -365,8 +365,9 @@ std::optional<std::string> resolveSpecifiers(const std::string& value, const Ser
       {'f', path_of == "-" ? "/" : "/" + unitUnescape(path_of)},
       {'S', "/var/lib"}, {'C', "/var/cache"}, {'L', "/var/log"}, {'t', "/run"}, {'T', "/tmp"}, {'V', "/var/tmp"},
       {'E', "/etc"}, {'d', "/run/credentials/" + unit_name},
-      // The manager's own user, not User= (systemd.unit(5)).
-      {'h', "/root"}, {'u', "root"}, {'U', "0"}, {'g', "root"}, {'G', "0"}, {'%', "%"}};
+      // The manager's own user, not User= (systemd.unit(5)); systemd 252 takes
+      // root's shell as /bin/sh, without the user database.
+      {'h', "/root"}, {'u', "root"}, {'U', "0"}, {'g', "root"}, {'G', "0"}, {'s', "/bin/sh"}, {'%', "%"}};
   if (!unit.files.empty()) {
     // A unit file linked from the load path is taken where it really is.
     std::error_code ec;

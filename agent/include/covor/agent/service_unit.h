@@ -107,10 +107,10 @@ std::optional<bool> unitBool(const std::string& value);
 
 /// Replaces the specifiers of `value` as the system manager does when it
 /// loads `unit`: the unit's names (%n %N %p %P %i %I %j %J %f), the manager's
-/// directories and user (%S %C %L %t %T %V %E %d %h %u %U %g %G), the unit
-/// file (%y %Y), and the host's (%H %l %q %m %b %v %a %o %w %W %B %M %A, from
-/// unit.host). nullopt when it holds one that stays unknown here (%s, a
-/// host value not filled in) or one that is none ("%Z", a "%" at the end).
+/// directories and user (%S %C %L %t %T %V %E %d %h %u %U %g %G %s), the
+/// unit file (%y %Y), and the host's (%H %l %q %m %b %v %a %o %w %W %B %M %A,
+/// from unit.host). nullopt when it holds one that stays unknown here (a host
+/// value not filled in) or one that is none ("%Z", a "%" at the end).
 std::optional<std::string> resolveSpecifiers(const std::string& value, const ServiceUnit& unit);
 
 /// The environment that the unit gives its commands, as far as the unit
