@@ -323,7 +323,7 @@ rm -f "${dropins[@]}"
 #     that systemd does (its ReadWritePaths), finds both, and the unit runs
 #     that configuration and writes there.
 bin=$(sed -n 's/^ExecStart=\([^ ]*\) .*/\1/p' /usr/local/lib/systemd/system/covor-agent.service)
-spec='/srv/covor-%l/%H-%a-%b-%m-%v-%o-%w-%u-%U-%g-%G-%N-%j-%J%h%Y'
+spec='/srv/covor-%l/%H-%a-%b-%m-%v-%o-%w-%u-%U-%g-%G-%N-%j-%J%h%Y%s'
 printf '[Service]\nEnvironmentFile=/etc/default/covor-agent\nReadWritePaths=%s\nExecStart=\nExecStart=%s --config ${COVOR_CONFIG}\n' \
   "$spec" "$bin" > /etc/systemd/system/covor-agent.service.d/env.conf
 systemctl daemon-reload
