@@ -196,10 +196,9 @@ UnitLookup loadServiceUnit(const std::string& name, const std::vector<std::strin
   std::map<std::string, fs::path> dropins;
   for (const auto& dir : dirs) {
     if (!fs::is_directory(dir, ec)) continue;
-    for (const auto& e : fs::directory_iterator(dir, ec)) {
-      const std::string base = e.path().filename().string();
-      if (e.path().extension() == ".conf") dropins.emplace(base, e.path());
-    }
+    // increment(ec): a directory that cannot be read further ends its list (operator++ would throw).
+    for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec))
+      if (it->path().extension() == ".conf") dropins.emplace(it->path().filename().string(), it->path());
   }
   std::vector<fs::path> files = {unit_file};
   for (const auto& [base, p] : dropins)
