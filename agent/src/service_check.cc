@@ -904,10 +904,10 @@ ServiceReport serviceReport(const AgentConfig& c, const std::string& config_path
     const ServiceUnit& u = lookup.unit;
     const auto runs = unitConfigPath(u);
     std::error_code ec;
-    if (runs && !fs::exists(*runs, ec)) {  // whichever configuration is checked: the unit cannot start
+    if (runs && !fs::exists(*runs, ec) && !ec) {  // whichever configuration is checked: the unit cannot start
       line(head + " runs covor-agent --config '" + *runs +
            "' (its ExecStart=, as systemd substitutes it), and there is no such file: every start fails");
-      r.start_fails = installed_config;
+      r.start_fails = r.start_fails || installed_config;
     }
     if (!runs || !sameFile(config_path, *runs)) {
       if (installed_config)
