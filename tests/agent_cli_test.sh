@@ -32,13 +32,18 @@ expect 0 "configuration /dev/fd/[0-9]* is valid" --config <(cat "$out/ok.json") 
 expect 2 "/fusion/solver/window: expected an integer" --config "$out/bad_key.json"
 expect 2 "invalid JSON" --config "$out/truncated.json"
 expect 2 "no_source.json:/: exactly one of" --config "$out/no_source.json"
-expect 0 "is valid" --config "$root/config/rover.json" --check
-expect 0 "network wlan0 (1 peer)" --config "$root/config/rover.json" --check
-expect 0 "pose output /covor/agent_1/pose on domain 0" --config "$root/config/rover.json" --check
-expect 0 "announced every 5 s to 21 ports of each peer (about 12.1 kbit/s" --config "$root/config/rover.json" --check
-expect 2 "--rate 10: a live camera runs in real time; the rate must be 1" --config "$root/config/rover.json" --check --rate 10
-expect 0 "odometry: ros2 /vio/odometry (nav_msgs/msg/Odometry, domain 0)" --config "$root/config/rover_vio.json" --check
-expect 2 "--rate 10: a live odometry topic runs in real time; the rate must be 1" --config "$root/config/rover_vio.json" --check --rate 10
+# The rover samples as shipped but for their output directory: /var/lib/covor
+# may hold a deployed agent's journal, which --check rightly refuses (exit 2).
+for sample in rover rover_vio; do
+  sed "s|\"/var/lib/covor\"|\"$out/state_$sample\"|" "$root/config/$sample.json" > "$out/$sample.json"
+done
+expect 0 "is valid" --config "$out/rover.json" --check
+expect 0 "network wlan0 (1 peer)" --config "$out/rover.json" --check
+expect 0 "pose output /covor/agent_1/pose on domain 0" --config "$out/rover.json" --check
+expect 0 "announced every 5 s to 21 ports of each peer (about 12.1 kbit/s" --config "$out/rover.json" --check
+expect 2 "--rate 10: a live camera runs in real time; the rate must be 1" --config "$out/rover.json" --check --rate 10
+expect 0 "odometry: ros2 /vio/odometry (nav_msgs/msg/Odometry, domain 0)" --config "$out/rover_vio.json" --check
+expect 2 "--rate 10: a live odometry topic runs in real time; the rate must be 1" --config "$out/rover_vio.json" --check --rate 10
 expect 0 "swarm: simulated scenario, 4 agents" --config "$out/ok.json" --check
 # A private key handed over as a systemd credential (docs/security.md) is there
 # only inside the service: --check notes it, a start outside is refused.
