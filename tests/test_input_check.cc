@@ -533,7 +533,9 @@ TEST(ServiceUnit, SpecifiersResolveAsTheSystemManagerHasThem) {
   u.host.os_release = {{"ID", "debian"}, {"VERSION_ID", "12"}};
   EXPECT_EQ(r("/srv/%H/%l/%q/%m/%o%w%W"),
             std::optional<std::string>("/srv/rover1.swarm.lan/rover1/rover1/0123456789abcdef0123456789abcdef/debian12"));
-  EXPECT_EQ(r("%s"), std::optional<std::string>("/bin/sh"));  // root's, as systemd 252 has it
+  EXPECT_EQ(r("%s"), std::nullopt);  // root's shell: a host value
+  u.host.root_shell = "/bin/bash";
+  EXPECT_EQ(r("%s"), std::optional<std::string>("/bin/bash"));
   EXPECT_EQ(r("%Z"), std::nullopt);
   EXPECT_EQ(r("x%"), std::nullopt);
   // This host's values are read.
@@ -542,6 +544,7 @@ TEST(ServiceUnit, SpecifiersResolveAsTheSystemManagerHasThem) {
   EXPECT_FALSE(here.hostname.empty());
   EXPECT_FALSE(here.kernel_release.empty());
   EXPECT_EQ(here.boot_id.size(), 32u) << here.boot_id;
+  EXPECT_EQ(here.root_shell.front(), '/') << here.root_shell;
 }
 
 TEST(ServiceUnit, TheCommandGetsTheUnitsEnvironment) {

@@ -1,6 +1,7 @@
 #include "covor/agent/service_unit.h"
 
 #include <glob.h>
+#include <pwd.h>
 #include <sys/utsname.h>
 #include <unistd.h>
 
@@ -329,6 +330,15 @@ SpecifierHost hostSpecifiers() {
   char name[256] = {};
   if (::gethostname(name, sizeof name - 1) == 0) h.hostname = name;
   h.pretty_hostname = keyValues("/etc/machine-info")["PRETTY_HOSTNAME"];
+  // root's login shell from the user database, as systemd 252 takes %s
+  // (/bin/bash on Debian: the deployment drill compares them).
+  struct passwd pw {};
+  struct passwd* found = nullptr;
+  std::vector<char> buf(16384);
+  if (::getpwuid_r(0, &pw, buf.data(), buf.size(), &found) == 0 && found && found->pw_shell && *found->pw_shell)
+    h.root_shell = found->pw_shell;
+  else
+    h.root_shell = "/bin/sh";
   h.machine_id = firstLine("/etc/machine-id");
   h.boot_id = firstLine("/proc/sys/kernel/random/boot_id");
   h.boot_id.erase(std::remove(h.boot_id.begin(), h.boot_id.end(), '-'), h.boot_id.end());
@@ -364,9 +374,8 @@ std::optional<std::string> resolveSpecifiers(const std::string& value, const Ser
       {'f', path_of == "-" ? "/" : "/" + unitUnescape(path_of)},
       {'S', "/var/lib"}, {'C', "/var/cache"}, {'L', "/var/log"}, {'t', "/run"}, {'T', "/tmp"}, {'V', "/var/tmp"},
       {'E', "/etc"}, {'d', "/run/credentials/" + unit_name},
-      // The manager's own user, not User= (systemd.unit(5)); systemd 252 takes
-      // root's shell as /bin/sh, without the user database.
-      {'h', "/root"}, {'u', "root"}, {'U', "0"}, {'g', "root"}, {'G', "0"}, {'s', "/bin/sh"}, {'%', "%"}};
+      // The manager's own user, not User= (systemd.unit(5)).
+      {'h', "/root"}, {'u', "root"}, {'U', "0"}, {'g', "root"}, {'G', "0"}, {'%', "%"}};
   if (!unit.files.empty()) {
     // A unit file linked from the load path is taken where it really is.
     std::error_code ec;
@@ -389,6 +398,7 @@ std::optional<std::string> resolveSpecifiers(const std::string& value, const Ser
   host('b', h.boot_id);
   host('v', h.kernel_release);
   host('a', h.architecture);
+  host('s', h.root_shell);
   if (h.known)
     for (const auto& [k, field] : std::map<char, const char*>{{'o', "ID"},       {'w', "VERSION_ID"},
                                                                {'W', "VARIANT_ID"}, {'B', "BUILD_ID"},

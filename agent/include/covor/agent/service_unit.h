@@ -36,13 +36,15 @@ struct SpecifierHost {
   std::string boot_id;          ///< %b, 32 hex digits
   std::string kernel_release;   ///< %v
   std::string architecture;     ///< %a, systemd's name (x86-64, arm64 …)
+  std::string root_shell;       ///< %s: root's login shell in the user database (/bin/sh without one)
   /// /etc/os-release: ID (%o), VERSION_ID (%w), VARIANT_ID (%W), BUILD_ID
   /// (%B), IMAGE_ID (%M), IMAGE_VERSION (%A).
   std::map<std::string, std::string> os_release;
 };
 
 /// This host's values (gethostname, uname, /etc/machine-id, the boot id,
-/// /etc/os-release or /usr/lib/os-release, /etc/machine-info).
+/// /etc/os-release or /usr/lib/os-release, /etc/machine-info, root's passwd
+/// entry).
 SpecifierHost hostSpecifiers();
 
 /// A service unit as systemd loads it.
@@ -107,8 +109,8 @@ std::optional<bool> unitBool(const std::string& value);
 
 /// Replaces the specifiers of `value` as the system manager does when it
 /// loads `unit`: the unit's names (%n %N %p %P %i %I %j %J %f), the manager's
-/// directories and user (%S %C %L %t %T %V %E %d %h %u %U %g %G %s), the
-/// unit file (%y %Y), and the host's (%H %l %q %m %b %v %a %o %w %W %B %M %A,
+/// directories and user (%S %C %L %t %T %V %E %d %h %u %U %g %G), the unit
+/// file (%y %Y), and the host's (%H %l %q %m %b %v %a %s %o %w %W %B %M %A,
 /// from unit.host). nullopt when it holds one that stays unknown here (a host
 /// value not filled in) or one that is none ("%Z", a "%" at the end).
 std::optional<std::string> resolveSpecifiers(const std::string& value, const ServiceUnit& unit);
