@@ -22,6 +22,8 @@
 
 #include <fmt/format.h>
 
+#include "user_db.h"
+
 namespace covor::agent {
 
 namespace fs = std::filesystem;
@@ -59,16 +61,7 @@ std::array<fs::path, 2> forms(const std::string& path) {
 
 // ---- the user database ----------------------------------------------------
 
-// One lookup in the user database through a reentrant getter (getpwuid_r,
-// getgrnam_r, …): `take` of the entry found, or nothing.
-template <typename Entry, typename Key, typename Get, typename Take>
-auto lookup(Get get, Key key, Take take) -> std::optional<decltype(take(std::declval<const Entry&>()))> {
-  Entry e{};
-  Entry* res = nullptr;
-  std::array<char, 4096> buf{};
-  if (get(key, &e, buf.data(), buf.size(), &res) == 0 && res) return take(*res);
-  return std::nullopt;
-}
+using userdb::lookup;
 
 std::string ownerName(uid_t uid) {
   return lookup<passwd>(getpwuid_r, uid, [](const passwd& p) { return std::string(p.pw_name); })
@@ -575,22 +568,21 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
         else if (p)
           add(fs::path(*p).lexically_normal().string(), access, std::string(key) + "= in " + s.file);
       }
-  const std::pair<const char*, const char*> dirs[] = {{"StateDirectory", "/var/lib/"},
-                                                      {"CacheDirectory", "/var/cache/"},
-                                                      {"LogsDirectory", "/var/log/"},
-                                                      {"RuntimeDirectory", "/run/"}};
-  for (const auto& [key, base] : dirs)
+  for (const auto& d : kUnitDirectorySettings) {
+    if (!d.own) continue;
+    const std::string key = d.key, base = d.base;
     for (const auto& s : u.list(key))
       for (const auto& fields : unitWordFields(s.value)) {
         const std::string& name = fields.front();  // NAME[:SYMLINK]
         const auto p = path(name, s);
         const fs::path rel = p ? fs::path(*p).lexically_normal() : fs::path();
         if (p && (rel.empty() || rel.is_absolute() || *rel.begin() == ".." || rel == "."))
-          b.not_judged.push_back(std::string(key) + "=" + name + " in " + s.file +
+          b.not_judged.push_back(key + "=" + name + " in " + s.file +
                                  " (not a relative directory name: systemd refuses it)");
         else if (p)
-          add(base + rel.string(), Access::kOwn, std::string(key) + "=" + *p);
+          add(base + rel.string(), Access::kOwn, key + "=" + *p);
       }
+  }
   b.private_devices = flag("PrivateDevices");
   for (const auto& s : u.list("DeviceAllow")) {
     const auto w = unitWords(s.value);
@@ -661,6 +653,21 @@ std::optional<std::string> unitConfigPath(const ServiceUnit& u) {
   return std::nullopt;
 }
 
+namespace {
+
+// The Cyclone configurations that a start of `c` uses, by key path: the
+// swarm's (`swarm`: as written, or as merged), then those of the pose output,
+// the transforms and the odometry topic when they are on.
+std::vector<std::pair<std::string, std::string>> ddsConfigs(const AgentConfig& c, const std::string& swarm) {
+  std::vector<std::pair<std::string, std::string>> out = {{"/dds_config", swarm}};
+  if (c.pose_output.enabled) out.emplace_back("/pose_output/dds_config", c.pose_output.dds_config);
+  if (c.tf_output.enabled) out.emplace_back("/tf_output/dds_config", c.tf_output.dds_config);
+  if (c.odometry_source == "ros2") out.emplace_back("/odometry/ros2/dds_config", c.ros2.dds_config);
+  return out;
+}
+
+}  // namespace
+
 std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& config_path) {
   using Need = ServicePath::Need;
   std::vector<ServicePath> out;
@@ -683,13 +690,8 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
   if (c.ranging_source == "csv") add("/ranging/csv", c.csv_path);
   if (c.ranging_source == "serial") add("/ranging/device", c.serial.device, Need::kReadWrite);
   // Cyclone configurations given as files (file://PATH; others are inline XML).
-  auto ddsConfig = [&](const std::string& what, const std::string& cfg) {
+  for (const auto& [what, cfg] : ddsConfigs(c, c.dds_config))
     if (cfg.rfind("file://", 0) == 0) add(what, cfg.substr(7));
-  };
-  ddsConfig("/dds_config", c.dds_config);
-  if (c.pose_output.enabled) ddsConfig("/pose_output/dds_config", c.pose_output.dds_config);
-  if (c.tf_output.enabled) ddsConfig("/tf_output/dds_config", c.tf_output.dds_config);
-  if (c.odometry_source == "ros2") ddsConfig("/odometry/ros2/dds_config", c.ros2.dds_config);
   const net::SecurityFiles& s = c.dds_security;
   for (const auto& [key, file] : {std::pair<const char*, const std::string&>{"identity_ca", s.identity_ca},
                                   {"identity_certificate", s.identity_certificate},
@@ -751,10 +753,7 @@ std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox&
     }
     return t;
   };
-  std::vector<std::pair<std::string, std::string>> configs = {{"/dds_config", ddsXml(c)}};
-  if (c.pose_output.enabled) configs.emplace_back("/pose_output/dds_config", c.pose_output.dds_config);
-  if (c.tf_output.enabled) configs.emplace_back("/tf_output/dds_config", c.tf_output.dds_config);
-  if (c.odometry_source == "ros2") configs.emplace_back("/odometry/ros2/dds_config", c.ros2.dds_config);
+  const auto configs = ddsConfigs(c, ddsXml(c));
   // The contents of each <element> (lower case) of an XML text, comments
   // left out (a configuration keeps the alternatives it does not use there).
   auto contents = [](std::string l, const std::string& element) {

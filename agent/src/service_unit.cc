@@ -8,15 +8,14 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
-#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <set>
 #include <sstream>
 #include <system_error>
-#include <tuple>
+
+#include "user_db.h"
 
 namespace covor::agent {
 
@@ -332,13 +331,10 @@ SpecifierHost hostSpecifiers() {
   h.pretty_hostname = keyValues("/etc/machine-info")["PRETTY_HOSTNAME"];
   // root's login shell from the user database, as systemd 252 takes %s
   // (/bin/bash on Debian: the deployment drill compares them).
-  struct passwd pw {};
-  struct passwd* found = nullptr;
-  std::vector<char> buf(16384);
-  if (::getpwuid_r(0, &pw, buf.data(), buf.size(), &found) == 0 && found && found->pw_shell && *found->pw_shell)
-    h.root_shell = found->pw_shell;
-  else
-    h.root_shell = "/bin/sh";
+  h.root_shell = userdb::lookup<passwd>(getpwuid_r, uid_t{0}, [](const passwd& p) {
+                   return std::string(p.pw_shell ? p.pw_shell : "");
+                 }).value_or("");
+  if (h.root_shell.empty()) h.root_shell = "/bin/sh";
   h.machine_id = firstLine("/etc/machine-id");
   h.boot_id = firstLine("/proc/sys/kernel/random/boot_id");
   h.boot_id.erase(std::remove(h.boot_id.begin(), h.boot_id.end(), '-'), h.boot_id.end());
@@ -391,9 +387,10 @@ std::optional<std::string> resolveSpecifiers(const std::string& value, const Ser
   auto host = [&](char k, const std::string& v) {
     if (!v.empty()) known[k] = v;
   };
+  const std::string short_host = h.hostname.substr(0, h.hostname.find('.'));
   host('H', h.hostname);
-  host('l', h.hostname.substr(0, h.hostname.find('.')));
-  host('q', h.pretty_hostname.empty() ? h.hostname.substr(0, h.hostname.find('.')) : h.pretty_hostname);
+  host('l', short_host);
+  host('q', h.pretty_hostname.empty() ? short_host : h.pretty_hostname);
   host('m', h.machine_id);
   host('b', h.boot_id);
   host('v', h.kernel_release);
@@ -495,17 +492,11 @@ std::vector<std::pair<std::string, std::string>> parseEnvironmentFile(const std:
 UnitEnvironment unitEnvironment(const ServiceUnit& unit) {
   UnitEnvironment env;
   auto resolved = [&](const std::string& w) { return resolveSpecifiers(w, unit).value_or(w); };
-  const std::tuple<const char*, const char*, const char*> dirs[] = {
-      {"StateDirectory", "/var/lib/", "STATE_DIRECTORY"},
-      {"CacheDirectory", "/var/cache/", "CACHE_DIRECTORY"},
-      {"LogsDirectory", "/var/log/", "LOGS_DIRECTORY"},
-      {"RuntimeDirectory", "/run/", "RUNTIME_DIRECTORY"},
-      {"ConfigurationDirectory", "/etc/", "CONFIGURATION_DIRECTORY"}};
-  for (const auto& [key, base, var] : dirs) {
+  for (const auto& d : kUnitDirectorySettings) {
     std::string joined;
-    for (const auto& s : unit.list(key))
-      for (const auto& f : unitWordFields(s.value)) joined += (joined.empty() ? "" : ":") + (base + resolved(f.front()));
-    if (!joined.empty()) env.vars[var] = joined;
+    for (const auto& s : unit.list(d.key))
+      for (const auto& f : unitWordFields(s.value)) joined += (joined.empty() ? "" : ":") + (d.base + resolved(f.front()));
+    if (!joined.empty()) env.vars[d.variable] = joined;
   }
   bool credentials = false;
   for (const char* key : {"LoadCredential", "LoadCredentialEncrypted", "SetCredential", "SetCredentialEncrypted",

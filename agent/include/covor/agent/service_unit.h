@@ -115,6 +115,22 @@ std::optional<bool> unitBool(const std::string& value);
 /// value not filled in) or one that is none ("%Z", a "%" at the end).
 std::optional<std::string> resolveSpecifiers(const std::string& value, const ServiceUnit& unit);
 
+/// The *Directory= settings of a system service (systemd.exec(5)): where
+/// systemd makes each directory, the variable that names them, and whether it
+/// is made the service user's own (all but ConfigurationDirectory=).
+struct UnitDirectorySetting {
+  const char* key;
+  const char* base;
+  const char* variable;
+  bool own;
+};
+inline constexpr UnitDirectorySetting kUnitDirectorySettings[] = {
+    {"StateDirectory", "/var/lib/", "STATE_DIRECTORY", true},
+    {"CacheDirectory", "/var/cache/", "CACHE_DIRECTORY", true},
+    {"LogsDirectory", "/var/log/", "LOGS_DIRECTORY", true},
+    {"RuntimeDirectory", "/run/", "RUNTIME_DIRECTORY", true},
+    {"ConfigurationDirectory", "/etc/", "CONFIGURATION_DIRECTORY", false}};
+
 /// The environment that the unit gives its commands, as far as the unit
 /// sets it: what the manager sets for its settings ($STATE_DIRECTORY,
 /// $CACHE_DIRECTORY, $LOGS_DIRECTORY, $RUNTIME_DIRECTORY,
