@@ -11,6 +11,7 @@ add_library(covor_agent
   src/output_files.cc
   src/ceres_log.cc
   src/dds_log.cc
+  src/dds_check.cc
   src/watchdog.cc
   src/device_probe.cc
   src/input_check.cc

@@ -1,5 +1,5 @@
 # net: RAII over the Cyclone DDS C API, message conversions.
-add_library(covor_net src/clock_sync.cc src/dds.cc src/messages.cc src/peer_liveness.cc src/pose_output.cc
+add_library(covor_net src/clock_sync.cc src/cyclone_config.cc src/dds.cc src/messages.cc src/peer_liveness.cc src/pose_output.cc
   src/ros_odometry.cc src/tf_output.cc
   src/radio_budget.cc)
 add_library(covor::net ALIAS covor_net)

@@ -137,6 +137,26 @@ expect 1 "indices 0-2 are all taken on this host, raise dds_network.max_particip
 sed 's|"domain_id": 194,|"domain_id": 195, "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry", "domain_id": 199}}, "tf_output": {"domain_id": 194},|; s|/index"|/index_tf"|; s|"agents": 4|"agents": 4, "monocular": false|' "$out/index.json" > "$out/index_tf.json"
 expect 1 "indices 0-2 are all taken on this host, raise dds_network.max_participants on every robot, or stop another DDS program on domain 194" --config "$out/index_tf.json"
 kill "${holders[@]}" 2> /dev/null; wait "${holders[@]}" 2> /dev/null
+# Cyclone's own reading of a configuration (DDS domain 204, no participant):
+# --check opens and deletes the domain and says what Cyclone made of it; a
+# start with a configuration Cyclone refuses exits 2, so that systemd does not
+# restart it for ever. A file of the list that is not there, or one written
+# for another domain (which Cyclone would ignore without a word), is a
+# configuration error.
+expect 0 "dds: the swarm's domain 117 (the loopback default): Cyclone opens it on this host" --config "$out/ok.json" --check
+echo '<CycloneDDS><Domain id="any"><General><AllowMulticast>flase</AllowMulticast></General></Domain></CycloneDDS>' > "$out/flase.xml"
+echo '<CycloneDDS><Domain id="7"><General><AllowMulticast>false</AllowMulticast></General></Domain></CycloneDDS>' > "$out/seven.xml"
+cyclone_json() {
+  echo '{"agent_id": 1, "domain_id": 204, "output_dir": "'"$out"'/cyclone", "dds_config": "'"$1"'",
+        "scenario": {"gt": "'"$root"'/data/kitti00/00.txt", "agents": 4}}' > "$out/cyclone.json"
+}
+cyclone_json "file://$out/flase.xml"
+expect 2 "dds: the swarm's domain 204 (/dds_config): Cyclone refuses the configuration: config: //CycloneDDS/Domain/General/AllowMulticast/#text: 'flase' in 'flase' undefined .*: every start fails (exit 2)" --config "$out/cyclone.json" --check
+expect 2 "Cyclone refuses the DDS configuration (see above); every start would fail" --config "$out/cyclone.json"
+cyclone_json "<CycloneDDS/>,file://$out/none.xml"
+expect 2 "cyclone.json:/dds_config: file not found: $out/none.xml" --config "$out/cyclone.json" --check
+cyclone_json "$out/seven.xml"
+expect 2 "cyclone.json:/dds_config: its <Domain> elements are for domain 7, none for domain 204 (the swarm's): Cyclone would ignore them" --config "$out/cyclone.json" --check
 # --check says what a start would meet on the disk, and changes nothing.
 expect 2 "belongs to agent 1: a start is refused (exit 2)" --config "$out/agent2.json" --check
 expect 0 "measurements of the mission of epoch .*; a start continues it" --config "$out/agent1.json" --check

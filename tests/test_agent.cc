@@ -25,6 +25,7 @@
 #include "covor/agent/scenario.h"
 #include "covor/agent/watchdog.h"
 #include "covor/fusion/metrics.h"
+#include "covor/net/cyclone_config.h"
 #include "covor/net/dds.h"
 #include "covor/net/pose_output.h"
 #include "covor/vo/trajectory_io.h"
@@ -595,8 +596,11 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(poseError("\"domain_id\": 233"), "/pose_output/domain_id");
   EXPECT_EQ(poseError("\"covariance_period_s\": 0"), "/pose_output/covariance_period_s");
   EXPECT_EQ(poseError("\"rate_hz\": 10"), "/pose_output/rate_hz");
-  EXPECT_EQ(poseError("\"dds_config\": \"file:///etc/cyclonedds.xml\""), "/pose_output/dds_config");  // swarm's domain
-  EXPECT_EQ(poseError("\"domain_id\": 5, \"dds_config\": \"file:///etc/cyclonedds.xml\""), "(no error)");
+  const std::string pose_xml = writeConfig("pose_xml", "<CycloneDDS/>");
+  EXPECT_EQ(poseError("\"dds_config\": \"file://" + pose_xml + "\""), "/pose_output/dds_config");  // swarm's domain
+  EXPECT_EQ(poseError("\"domain_id\": 5, \"dds_config\": \"file://" + pose_xml + "\""), "(no error)");
+  EXPECT_EQ(poseError("\"domain_id\": 5, \"dds_config\": \"file:///nonexistent/cyclonedds.xml\""),
+            "/pose_output/dds_config");
   // In a secure swarm the (unsecured) pose output must be on another domain.
   // The credential files are only checked to exist here.
   const std::string f = "\"" + root + "/README.md\"";
@@ -944,6 +948,62 @@ TEST(Dds, ANetworkConfigurationIsOneCycloneTakes) {
   n.announce_period_s = 1.5;
   EXPECT_FALSE(net::checkNetworkConfig(n));
   EXPECT_NE(net::networkConfig(n).find("<SPDPInterval>1500 ms</SPDPInterval>"), std::string::npos);
+}
+
+TEST(AgentConfig, CycloneConfigurationsAreReadAsCycloneReadsThem) {
+  // net/cyclone_config.h: a list split at ',', blanks before an element
+  // skipped, '<' for XML, any other a file (file:// optional).
+  const auto parts = net::cycloneConfigParts(" <CycloneDDS/>, file:///etc/a.xml,,\t/etc/b.xml ,");
+  ASSERT_EQ(parts.size(), 3u);
+  EXPECT_TRUE(parts[0].is_xml);
+  EXPECT_EQ(parts[0].text, "<CycloneDDS/>");
+  EXPECT_FALSE(parts[1].is_xml);
+  EXPECT_EQ(parts[1].text, "/etc/a.xml");
+  EXPECT_EQ(parts[2].text, "/etc/b.xml ");  // Cyclone keeps what follows the name
+  EXPECT_TRUE(net::cycloneConfigParts("").empty());
+  // The <Domain> elements, their Id in any case and quoting, comments left out.
+  EXPECT_EQ(net::cycloneDomainIds("<CycloneDDS><Domain Id = '7'><General/></Domain><!-- <Domain id=\"3\"> -->"
+                                  "<Domain><Tracing/></Domain><DomainX id=\"9\"/></CycloneDDS>"),
+            (std::vector<std::string>{"7", "any"}));
+  EXPECT_TRUE(net::cycloneDomainApplies("any", 42));
+  EXPECT_TRUE(net::cycloneDomainApplies("ANY", 42));
+  EXPECT_TRUE(net::cycloneDomainApplies("042", 42));
+  EXPECT_FALSE(net::cycloneDomainApplies("7", 42));
+  EXPECT_FALSE(net::cycloneDomainApplies("4294967338", 42));
+  EXPECT_TRUE(net::cycloneConfigRefusal("config: //CycloneDDS/Domain/General: Bogus: unknown element (line 1)"));
+  EXPECT_TRUE(net::cycloneConfigRefusal("can't open configuration file file:///x.xml"));
+  EXPECT_FALSE(net::cycloneConfigRefusal("wlan7: does not match an available interface."));
+
+  // At load: each file of a list must be there; one of the <Domain> elements
+  // must apply to each domain that is opened with it, or Cyclone would run
+  // that domain on its defaults without a word.
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  const std::string root = src ? src : ".";
+  const std::string scen = "\"scenario\": {\"gt\": \"" + root + "/data/kitti00/00.txt\"}";
+  const std::string any = writeConfig("cyc_any", "<CycloneDDS><Domain id=\"any\"/></CycloneDDS>");
+  const std::string seven = writeConfig("cyc_7", "<CycloneDDS><Domain id=\"7\"><General/></Domain></CycloneDDS>");
+  auto swarm = [&](const std::string& domain, const std::string& list, const std::string& more = "") {
+    return errorPath("{\"agent_id\": 1, \"domain_id\": " + domain + ", \"dds_config\": \"" + list + "\", " + scen +
+                     more + "}");
+  };
+  EXPECT_EQ(swarm("7", "file://" + any + "," + seven), "(no error)");
+  EXPECT_EQ(swarm("7", seven), "(no error)");
+  EXPECT_EQ(swarm("42", "file://" + seven), "/dds_config");
+  EXPECT_EQ(swarm("42", "file://" + seven + ",<CycloneDDS><Domain id='42'/></CycloneDDS>"), "(no error)");
+  EXPECT_EQ(swarm("42", "<CycloneDDS/>, file://" + any + ",/nonexistent/b.xml"), "/dds_config");
+  EXPECT_EQ(swarm("42", "file://" + root), "/dds_config");  // a directory
+  // An output without a configuration of its own takes the swarm's, on its
+  // own domain.
+  EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0}"), "/dds_config");
+  EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0, \"dds_config\": \"" + any + "\"}"),
+            "(no error)");
+  EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0, \"dds_config\": \"file://" + seven + "\"}"),
+            "/pose_output/dds_config");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"domain_id\": 9, \"dds_config_extra\": \"<CycloneDDS><Domain id='7'/>"
+                      "</CycloneDDS>\", " + scen + "}"),
+            "/dds_config_extra");
+  // A configuration with no <Domain> at all configures nothing to ignore.
+  EXPECT_EQ(swarm("42", "<CycloneDDS/>"), "(no error)");
 }
 
 // ---- The pose output (docs/pose_output.md) ----

@@ -5,8 +5,11 @@
 #include <spdlog/sinks/ostream_sink.h>
 
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <sstream>
 
+#include "covor/agent/dds_check.h"
 #include "covor/agent/dds_log.h"
 #include "covor/net/dds.h"
 
@@ -20,6 +23,7 @@ TEST(DdsLogRoute, CycloneErrorsGoToTheInjectedLogger) {
     const std::string xml =
         "<CycloneDDS><Domain id=\"any\"><General><NoSuchSetting>1</NoSuchSetting></General></Domain></CycloneDDS>";
     EXPECT_THROW(covor::net::Participant(113, xml, {}), covor::net::DdsError);
+    EXPECT_TRUE(route.configRefused()) << "an unknown element: no start with it can work";
   }
   const std::string err = testing::internal::GetCapturedStderr();
   covor::net::shutdownDds();
@@ -98,4 +102,67 @@ TEST(DdsDrops, CountsTheSamplesCycloneCouldNotDeserializeByTopic) {
     for (int i = 0; i < 5; ++i) route.route(DDS_LC_WARNING, line.c_str(), line.size());
   }
   EXPECT_EQ(counted->counts().at("rt/vio/odometry"), 5u);
+}
+
+// --check's trial of a configuration (dds_check.h), with Cyclone itself: the
+// domain is opened and deleted on DDS domain 202, no participant in it.
+TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
+  namespace agent = covor::agent;
+  const auto dir = std::filesystem::temp_directory_path() / "covor_dds_check";
+  std::filesystem::create_directories(dir);
+  const auto trial = [](std::uint32_t domain, const std::string& xml) {
+    std::ostringstream said;
+    auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
+    sink->set_pattern("%v");
+    agent::DdsTrial t;
+    {
+      const agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
+      t.opened = covor::net::tryDomain(domain, xml) == DDS_RETCODE_OK;
+    }
+    std::istringstream lines(said.str());
+    for (std::string l; std::getline(lines, l);) t.messages.push_back(l);
+    return t;
+  };
+  const std::string lo =
+      "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>"
+      "<AllowMulticast>false</AllowMulticast></General></Domain></CycloneDDS>";
+  agent::AgentConfig c;
+  c.domain_id = 202;
+  c.dds_config = lo;
+  auto check = agent::checkDdsDomains(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_EQ(check.text, "dds: the swarm's domain 202 (/dds_config): Cyclone opens it on this host\n");
+  EXPECT_FALSE(check.start_fails);
+  // A value Cyclone does not take, in a file of the list: every start fails.
+  std::ofstream(dir / "flase.xml") << "<CycloneDDS><Domain id=\"any\"><General><AllowMulticast>flase</AllowMulticast>"
+                                      "</General></Domain></CycloneDDS>";
+  c.dds_config = lo + ",file://" + (dir / "flase.xml").string();
+  check = agent::checkDdsDomains(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_TRUE(check.start_fails);
+  EXPECT_NE(check.text.find("Cyclone refuses the configuration: config: //CycloneDDS/Domain/General/AllowMulticast/"
+                            "#text: 'flase' in 'flase' undefined"),
+            std::string::npos);
+  EXPECT_NE(check.text.find("every start fails (exit 2)"), std::string::npos);
+  // An interface this host does not have: said, but it may come up.
+  c.dds_config = "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"covor_none0\"/>"
+                 "</Interfaces></General></Domain></CycloneDDS>";
+  check = agent::checkDdsDomains(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_FALSE(check.start_fails);
+  EXPECT_NE(check.text.find("Cyclone cannot open it on this host now: covor_none0: does not match an available "
+                            "interface: a start fails until it can (exit 1, and systemd restarts it)"),
+            std::string::npos);
+  // The pose output on another domain with the swarm's configuration: each
+  // domain tried once, said by its owner.
+  c.dds_config = lo;
+  c.pose_output.enabled = true;
+  c.pose_output.domain_id = 203;
+  check = agent::checkDdsDomains(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_NE(check.text.find("dds: the pose output's domain 203 (the swarm's configuration: /dds_config): Cyclone "
+                            "opens it on this host"),
+            std::string::npos);
+  covor::net::shutdownDds();
+  std::filesystem::remove_all(dir);
 }

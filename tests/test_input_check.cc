@@ -430,6 +430,18 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   for (const auto& p : agent::servicePaths(pose_cfg, (d / "pose.json").string()))
     listed = listed || (p.what == "/pose_output/dds_config" && p.path == (d / "cyclone.xml").string());
   EXPECT_TRUE(listed);
+  // Each file of the swarm's list (Cyclone's: file:// or a bare path), once,
+  // though the pose output on its own domain takes the same list.
+  write(d / "more.xml", "<CycloneDDS/>\n");
+  write(d / "list.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
+    "dds_config": "file://)" + (d / "cyclone.xml").string() + ",<CycloneDDS/>, " + (d / "more.xml").string() + R"(",
+    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4},
+    "pose_output": {"domain_id": 5}})");
+  std::vector<std::string> files;
+  for (const auto& p : agent::servicePaths(agent::parseAgentConfig((d / "list.json").string()),
+                                           (d / "list.json").string()))
+    if (p.what == "/dds_config") files.push_back(p.path);
+  EXPECT_EQ(files, (std::vector<std::string>{(d / "cyclone.xml").string(), (d / "more.xml").string()}));
 }
 
 namespace {

@@ -10,6 +10,7 @@
 #include <fstream>
 
 #include "covor/config/json_config.h"
+#include "covor/net/cyclone_config.h"
 #include "covor/net/pose_output.h"
 #include "covor/net/ros_odometry.h"
 #include "covor/vo/kitti_folder.h"
@@ -31,15 +32,52 @@ fusion::Sim3d parsePose(const Node& n) {
   return fusion::Sim3d(qq.normalized(), Eigen::Vector3d(t[0], t[1], t[2]), std::log(s));
 }
 
-void requireFile(const Node& n, const std::string& key, const std::string& path) {
+void requireFileAt(const std::string& key_path, const std::string& path) {
   std::error_code ec;
   const auto st = std::filesystem::status(path, ec);
-  if (st.type() == std::filesystem::file_type::not_found) throw ConfigError(n.pathOf(key), "file not found: " + path);
+  if (st.type() == std::filesystem::file_type::not_found) throw ConfigError(key_path, "file not found: " + path);
   // A directory on the way that this user may not search (/root, as a
   // service's dynamic user).
-  if (ec) throw ConfigError(n.pathOf(key), "cannot reach " + path + " (" + ec.message() + ")");
+  if (ec) throw ConfigError(key_path, "cannot reach " + path + " (" + ec.message() + ")");
   // Each is read whole (a device or a pipe, such as /dev/zero, could be read for ever).
-  if (!std::filesystem::is_regular_file(st)) throw ConfigError(n.pathOf(key), "not a regular file: " + path);
+  if (!std::filesystem::is_regular_file(st)) throw ConfigError(key_path, "not a regular file: " + path);
+}
+
+void requireFile(const Node& n, const std::string& key, const std::string& path) {
+  requireFileAt(n.pathOf(key), path);
+}
+
+// A Cyclone configuration list (net/cyclone_config.h) that `who` opens DDS
+// domain `domain` with: each file of it must be there, and when it has
+// <Domain> elements, one must apply to that domain. Otherwise Cyclone fails
+// the start (a file it cannot open), or ignores the configuration without a
+// word and runs the domain on its defaults (multicast on an interface of its
+// choice).
+void checkCycloneConfig(const std::string& key_path, const std::string& list, std::uint32_t domain,
+                        const std::string& who) {
+  std::vector<std::string> ids;
+  for (const auto& part : net::cycloneConfigParts(list)) {
+    std::string xml = part.text;
+    if (!part.is_xml) {
+      requireFileAt(key_path, part.text);
+      std::ifstream in(part.text, std::ios::binary);
+      std::string text(4u << 20, '\0');
+      in.read(text.data(), static_cast<std::streamsize>(text.size()));
+      if (in.bad()) throw ConfigError(key_path, "cannot read " + part.text);
+      text.resize(static_cast<std::size_t>(in.gcount()));
+      xml = std::move(text);
+    }
+    for (auto& id : net::cycloneDomainIds(xml)) ids.push_back(std::move(id));
+  }
+  if (ids.empty()) return;
+  for (const auto& id : ids)
+    if (net::cycloneDomainApplies(id, domain)) return;
+  std::string list_ids;
+  for (const auto& id : ids) list_ids += (list_ids.empty() ? "" : ", ") + id;
+  throw ConfigError(key_path, "its <Domain> elements are for domain " + list_ids + ", none for domain " +
+                                  std::to_string(domain) + " (" + who + "): Cyclone would ignore them and run " +
+                                  "that domain on its defaults; give <Domain id=\"any\"> or id=\"" +
+                                  std::to_string(domain) + "\"");
 }
 
 // A real camera's calibration: the raw image's intrinsics, its distortion
@@ -521,6 +559,24 @@ AgentConfig parseAgentConfig(const std::string& file) {
     c.graph = config::parseGraphConfig(f.child("graph"));
     c.solver = config::parseSolverConfig(f.child("solver"));
   }
+  // Each DDS domain with the Cyclone configuration it is opened with
+  // (AgentNode's openDds): an output or input without its own takes the
+  // swarm's, with dds_config_extra.
+  auto cyclone = [&](const std::string& own_key, const std::string& own, std::uint32_t domain, const char* who) {
+    if (!own.empty()) return checkCycloneConfig(own_key, own, domain, who);
+    checkCycloneConfig(root.pathOf("dds_config"), c.dds_config, domain, who);
+    checkCycloneConfig(root.pathOf("dds_config_extra"), c.dds_config_extra, domain, who);
+  };
+  cyclone("", "", c.domain_id, "the swarm's");
+  if (c.pose_output.enabled)
+    cyclone(root.pathOf("pose_output") + "/dds_config", c.pose_output.dds_config, c.pose_output.domain_id,
+            "the pose output's");
+  if (c.tf_output.enabled)
+    cyclone(root.pathOf("tf_output") + "/dds_config", c.tf_output.dds_config, c.tf_output.domain_id,
+            "the transforms'");
+  if (c.odometry_source == "ros2")
+    cyclone(root.pathOf("odometry") + "/ros2/dds_config", c.ros2.dds_config, c.ros2.domain_id,
+            "the odometry topic's");
   return c;
 }
 
@@ -593,6 +649,23 @@ std::string ddsXml(const AgentConfig& c) {
   if (c.sparse_dds_timing) xml += "," + net::narrowRadioConfig();
   if (!c.dds_config_extra.empty()) xml += "," + c.dds_config_extra;
   return xml;
+}
+
+std::vector<DdsDomain> ddsDomains(const AgentConfig& c) {
+  const std::string swarm = ddsXml(c);
+  std::vector<DdsDomain> out = {{"/dds_config", "the swarm's", c.domain_id, swarm}};
+  auto add = [&](const char* key, const char* who, std::uint32_t domain, const std::string& own) {
+    if (own.empty())
+      out.push_back({"/dds_config", who, domain, swarm});
+    else
+      out.push_back({key, who, domain, own});
+  };
+  if (c.pose_output.enabled)
+    add("/pose_output/dds_config", "the pose output's", c.pose_output.domain_id, c.pose_output.dds_config);
+  if (c.tf_output.enabled) add("/tf_output/dds_config", "the transforms'", c.tf_output.domain_id, c.tf_output.dds_config);
+  if (c.odometry_source == "ros2")
+    add("/odometry/ros2/dds_config", "the odometry topic's", c.ros2.domain_id, c.ros2.dds_config);
+  return out;
 }
 
 namespace {

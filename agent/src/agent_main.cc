@@ -1,6 +1,7 @@
 // covor-agent: one robot's daemon. Clean exit (0) on SIGINT/SIGTERM with
 // outputs flushed; systemd notification (Type=notify) when run as a service.
 #include <signal.h>
+#include <spdlog/sinks/ostream_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <dds/version.h>
@@ -16,12 +17,14 @@
 #include <cstdlib>
 #include <iostream>
 #include <optional>
+#include <sstream>
 #include <thread>
 
 #include <opencv2/core/utils/logger.hpp>
 
 #include "covor/agent/agent_node.h"
 #include "covor/agent/ceres_log.h"
+#include "covor/agent/dds_check.h"
 #include "covor/agent/dds_log.h"
 #include "covor/agent/device_probe.h"
 #include "covor/agent/input_check.h"
@@ -39,6 +42,22 @@ std::optional<double> positiveNumber(const char* text) {
   const auto v = covor::config::parseNumber(text);
   if (!v || *v <= 0) return std::nullopt;
   return v;
+}
+
+// Opens and deletes one DDS domain, with Cyclone's messages meanwhile.
+covor::agent::DdsTrial tryDdsDomain(std::uint32_t domain_id, const std::string& xml) {
+  std::ostringstream said;
+  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
+  sink->set_pattern("%v");
+  covor::agent::DdsTrial t;
+  {
+    const covor::agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
+    t.opened = covor::net::tryDomain(domain_id, xml) == DDS_RETCODE_OK;
+  }
+  std::istringstream lines(said.str());
+  for (std::string l; std::getline(lines, l);)
+    if (!l.empty()) t.messages.push_back(l);
+  return t;
 }
 
 // What a start would meet on this robot's disk (--check): the recorded
@@ -62,6 +81,16 @@ int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_pa
               << agent::credentialUnit(cr.file).value_or("?")
               << " runs (LoadCredential=); a start outside that service is refused\n";
   int rc = inputs.start_fails || service.start_fails ? 2 : 0;
+  // Cyclone's own reading of each DDS configuration, unless an agent of
+  // these outputs runs (a participant index of its configuration could be
+  // the one that agent holds).
+  if (const auto holder = agent::lockHolder(agent::outputLockPath(cfg))) {
+    std::cout << "dds: not tried: covor-agent pid " << *holder << " runs this configuration\n";
+  } else {
+    const agent::DdsCheck dds = agent::checkDdsDomains(cfg, tryDdsDomain);
+    std::cout << dds.text;
+    if (dds.start_fails) rc = 2;
+  }
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
     std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";
     rc = 2;
@@ -291,6 +320,12 @@ int main(int argc, char** argv) {
     // restarting does not mend it (the unit's RestartPreventExitStatus=2).
     return e.kind() == covor::agent::JournalError::Kind::kRefused ? 2 : 1;
   } catch (const std::exception& e) {
+    // Cyclone refused a DDS configuration (its reason is logged above): no
+    // restart mends that, unlike an interface that is not up yet.
+    if (dds_log.configRefused()) {
+      log->error("{}: Cyclone refuses the DDS configuration (see above); every start would fail", e.what());
+      return 2;
+    }
     log->error("{}", e.what());
     return 1;
   }

@@ -5,6 +5,8 @@
 
 #include <cctype>
 
+#include "covor/net/cyclone_config.h"
+
 namespace covor::agent {
 namespace {
 
@@ -103,6 +105,7 @@ void DdsLogRoute::route(std::uint32_t priority, const char* message, std::size_t
   const std::string t = text(message, size);
   if (drops_)
     if (const auto topic = DdsDrops::undeserializedTopic(t)) drops_->add(*topic);
+  if (net::cycloneConfigRefusal(t)) config_refused_ = true;
   const auto lvl = level(priority);
   std::lock_guard<std::mutex> lk(m_);
   const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();

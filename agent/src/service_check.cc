@@ -22,6 +22,7 @@
 
 #include <fmt/format.h>
 
+#include "covor/net/cyclone_config.h"
 #include "user_db.h"
 
 namespace covor::agent {
@@ -653,21 +654,6 @@ std::optional<std::string> unitConfigPath(const ServiceUnit& u) {
   return std::nullopt;
 }
 
-namespace {
-
-// The Cyclone configurations that a start of `c` uses, by key path: the
-// swarm's (`swarm`: as written, or as merged), then those of the pose output,
-// the transforms and the odometry topic when they are on.
-std::vector<std::pair<std::string, std::string>> ddsConfigs(const AgentConfig& c, const std::string& swarm) {
-  std::vector<std::pair<std::string, std::string>> out = {{"/dds_config", swarm}};
-  if (c.pose_output.enabled) out.emplace_back("/pose_output/dds_config", c.pose_output.dds_config);
-  if (c.tf_output.enabled) out.emplace_back("/tf_output/dds_config", c.tf_output.dds_config);
-  if (c.odometry_source == "ros2") out.emplace_back("/odometry/ros2/dds_config", c.ros2.dds_config);
-  return out;
-}
-
-}  // namespace
-
 std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& config_path) {
   using Need = ServicePath::Need;
   std::vector<ServicePath> out;
@@ -689,9 +675,11 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
     add("/odometry/camera/device", c.camera.device, Need::kReadWrite);
   if (c.ranging_source == "csv") add("/ranging/csv", c.csv_path);
   if (c.ranging_source == "serial") add("/ranging/device", c.serial.device, Need::kReadWrite);
-  // Cyclone configurations given as files (file://PATH; others are inline XML).
-  for (const auto& [what, cfg] : ddsConfigs(c, c.dds_config))
-    if (cfg.rfind("file://", 0) == 0) add(what, cfg.substr(7));
+  // The files of the Cyclone configurations (net/cyclone_config.h), once each.
+  std::set<std::string> cyclone_files;
+  for (const auto& d : ddsDomains(c))
+    for (const auto& part : net::cycloneConfigParts(d.xml))
+      if (!part.is_xml && cyclone_files.insert(part.text).second) add(d.key, part.text);
   const net::SecurityFiles& s = c.dds_security;
   for (const auto& [key, file] : {std::pair<const char*, const std::string&>{"identity_ca", s.identity_ca},
                                   {"identity_certificate", s.identity_certificate},
@@ -736,24 +724,27 @@ std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, 
 
 std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox& box) {
   std::vector<std::string> out;
-  // Each Cyclone configuration as text: inline XML, or the files of a
-  // comma-separated list of file:// URIs.
+  // Each Cyclone configuration as text: its XML, and its files' (a file that
+  // cannot be read is the configuration's error, found before this).
   auto texts = [](const std::string& list) {
     std::vector<std::string> t;
-    std::stringstream in(list);
-    for (std::string part; std::getline(in, part, ',');) {
-      if (part.rfind("file://", 0) != 0) {
-        t.push_back(part);
+    for (const auto& part : net::cycloneConfigParts(list)) {
+      if (part.is_xml) {
+        t.push_back(part.text);
         continue;
       }
-      std::ifstream f(part.substr(7));
-      std::ostringstream s;
-      s << f.rdbuf();
-      t.push_back(s.str());
+      std::ifstream f(part.text, std::ios::binary);
+      std::ostringstream text;
+      text << f.rdbuf();
+      t.push_back(text.str());
     }
     return t;
   };
-  const auto configs = ddsConfigs(c, ddsXml(c));
+  // Each configuration once, under the key of the first domain that takes it.
+  std::vector<std::pair<std::string, std::string>> configs;
+  for (const auto& d : ddsDomains(c))
+    if (std::none_of(configs.begin(), configs.end(), [&](const auto& k) { return k.second == d.xml; }))
+      configs.emplace_back(d.key, d.xml);
   // The contents of each <element> (lower case) of an XML text, comments
   // left out (a configuration keeps the alternatives it does not use there).
   auto contents = [](std::string l, const std::string& element) {

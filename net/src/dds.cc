@@ -123,6 +123,13 @@ std::unique_ptr<Qos> Qos::ros(int depth, bool reliable) {
 
 Qos::~Qos() { dds_delete_qos(q_); }
 
+dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config) {
+  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
+  if (d < 0) return d;
+  dds_delete(d);
+  return DDS_RETCODE_OK;
+}
+
 Participant::Participant(std::uint32_t domain_id, const std::string& xml_config, const SecurityFiles& security)
     : domain_(domain_id) {
   // The domain may already exist in this process (several agents in one

@@ -166,6 +166,17 @@ std::string describe(const AgentConfig& c);
 /// or the loopback default; then DDS's sparse timing if it is on, then
 /// dds_config_extra (Cyclone merges the comma-separated list, later ones winning).
 std::string ddsXml(const AgentConfig& c);
+/// A DDS domain that a start opens, and the Cyclone configuration it opens it
+/// with: the swarm's (ddsXml), then those of the pose output, the transforms
+/// and the odometry topic when they are on (their own dds_config, or the
+/// swarm's).
+struct DdsDomain {
+  std::string key;  ///< the key path of the configuration ("/dds_config" for the swarm's)
+  std::string who;  ///< "the swarm's", "the pose output's" …
+  std::uint32_t domain_id = 0;
+  std::string xml;
+};
+std::vector<DdsDomain> ddsDomains(const AgentConfig& c);
 /// How often the swarm participant announces itself (SPDP) [s], as ddsXml
 /// sets it: dds_network's announce_period_s, else 30 s on a narrow radio,
 /// else 5 s (net::kAnnouncePeriodS); 0 with

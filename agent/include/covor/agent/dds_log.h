@@ -6,6 +6,7 @@
 
 #include <spdlog/logger.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <map>
@@ -93,12 +94,18 @@ class DdsLogRoute {
   /// What the sink does with one message (Cyclone calls it from its threads).
   void route(std::uint32_t priority, const char* message, std::size_t size);
 
+  /// Whether Cyclone has said that it refuses a configuration
+  /// (net::cycloneConfigRefusal): a DDS domain that failed to open then
+  /// fails at every start.
+  bool configRefused() const { return config_refused_.load(); }
+
  private:
   std::shared_ptr<spdlog::logger> log_;
   std::shared_ptr<DdsDrops> drops_;
   std::mutex m_;
   RepeatFilter filter_;
   std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
+  std::atomic<bool> config_refused_{false};
 };
 
 }  // namespace covor::agent

@@ -99,6 +99,13 @@ struct NetworkConfigError {
 };
 std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n);
 
+/// Creates the DDS domain `domain_id` with `xml_config` and deletes it again,
+/// as a start would create it (no participant: nothing is sent). What Cyclone
+/// returned: DDS_RETCODE_OK when it starts with that configuration on this
+/// host; otherwise its log has said why (an unknown element, a file it cannot
+/// open, an interface that is not there). For `covor-agent --check`.
+dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config);
+
 /// Deletes every DDS entity of the process and stops Cyclone's threads. For
 /// the end of main(), once no Participant is left: without it, Cyclone's
 /// receive threads still run while the process exits, and with DDS Security

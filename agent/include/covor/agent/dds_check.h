@@ -1,0 +1,37 @@
+// Whether Cyclone DDS takes each configuration that a start opens a DDS domain
+// with (`covor-agent --check`): the domain is created and deleted again, on
+// this host, as the start would create it, and what Cyclone logs meanwhile is
+// what it says of the configuration. Cyclone's log sink is the process's:
+// the caller opens the domain and collects its messages (DdsTrialFn), so that
+// the lines can be tested without DDS.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "covor/agent/agent_config.h"
+
+namespace covor::agent {
+
+/// One domain opened and deleted: whether it opened, and Cyclone's error and
+/// warning messages meanwhile.
+struct DdsTrial {
+  bool opened = false;
+  std::vector<std::string> messages;
+};
+using DdsTrialFn = std::function<DdsTrial(std::uint32_t domain_id, const std::string& xml)>;
+
+/// "dds:" lines, one per configuration (each once, by the first domain that
+/// takes it). start_fails: Cyclone refuses one (net::cycloneConfigRefusal),
+/// so that every start fails (exit 2). A domain that does not open for
+/// another reason (an interface that is not there) is said, but may open
+/// later on this host: a start then fails with exit 1 and systemd restarts it.
+struct DdsCheck {
+  std::string text;
+  bool start_fails = false;
+};
+DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial);
+
+}  // namespace covor::agent

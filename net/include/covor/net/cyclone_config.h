@@ -1,0 +1,38 @@
+// What a Cyclone DDS configuration string is made of, as dds_create_domain()
+// reads it (Cyclone 0.10): a list split at every ',', blanks before each
+// element skipped, empty elements ignored. An element that starts with '<' is
+// XML; any other names a file, with or without "file://" (no environment
+// variables are expanded). Later elements win. Of the <Domain> elements of
+// all of them, only those whose Id is "any" (the default) or the domain's id
+// apply: a configuration written for another domain is ignored without a
+// word, and that domain runs on Cyclone's defaults. Pure: it reads no file.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace covor::net {
+
+struct CycloneConfigPart {
+  bool is_xml = false;  ///< text is XML; otherwise the path of a file
+  std::string text;
+};
+
+/// The elements of a configuration list, in order.
+std::vector<CycloneConfigPart> cycloneConfigParts(const std::string& list);
+
+/// The Id of each <Domain> element of an XML text (comments left out), in
+/// lower case; "any" for one without an Id.
+std::vector<std::string> cycloneDomainIds(const std::string& xml);
+
+/// Whether a <Domain> of that Id applies to `domain_id`.
+bool cycloneDomainApplies(const std::string& id, std::uint32_t domain_id);
+
+/// Whether a message of Cyclone's log says that it refuses its configuration
+/// ("config: ..." of an element or value it does not take, "can't open
+/// configuration file ..."): a start with it can never work, unlike one on an
+/// interface that is not up yet.
+bool cycloneConfigRefusal(const std::string& message);
+
+}  // namespace covor::net
