@@ -111,7 +111,9 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # (the odometry topic's domain, which it never opens), 200 and 201
 # SwarmLink.ALeaveEndsOnceEveryPeerThatHearsUsAnsweredTheLastStatus, 202 and
 # 203 DdsCheck.CycloneSaysWhatItMakesOfEachConfiguration, 204 agent_cli_test.sh
-# (a configuration Cyclone refuses). `covor-agent --check` opens each domain of
+# (a configuration Cyclone refuses), 205
+# DdsCheck.TheSecurityPluginsSayWhatTheyMakeOfTheCredentials (a participant that
+# reaches no one). `covor-agent --check` opens each domain of
 # its configuration without a participant (nothing is sent), and deletes it.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}

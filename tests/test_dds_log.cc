@@ -5,6 +5,7 @@
 #include <spdlog/sinks/ostream_sink.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -104,6 +105,25 @@ TEST(DdsDrops, CountsTheSamplesCycloneCouldNotDeserializeByTopic) {
   EXPECT_EQ(counted->counts().at("rt/vio/odometry"), 5u);
 }
 
+namespace {
+// What `attempt` returns, and what Cyclone logs meanwhile (as covor-agent
+// --check collects it).
+template <class F>
+covor::agent::DdsTrial withDdsMessages(F attempt) {
+  std::ostringstream said;
+  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
+  sink->set_pattern("%v");
+  covor::agent::DdsTrial t;
+  {
+    const covor::agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
+    t.opened = attempt();
+  }
+  std::istringstream lines(said.str());
+  for (std::string l; std::getline(lines, l);) t.messages.push_back(l);
+  return t;
+}
+}  // namespace
+
 // --check's trial of a configuration (dds_check.h), with Cyclone itself: the
 // domain is opened and deleted on DDS domain 202, no participant in it.
 TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
@@ -111,17 +131,7 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   const auto dir = std::filesystem::temp_directory_path() / "covor_dds_check";
   std::filesystem::create_directories(dir);
   const auto trial = [](std::uint32_t domain, const std::string& xml) {
-    std::ostringstream said;
-    auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
-    sink->set_pattern("%v");
-    agent::DdsTrial t;
-    {
-      const agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
-      t.opened = covor::net::tryDomain(domain, xml) == DDS_RETCODE_OK;
-    }
-    std::istringstream lines(said.str());
-    for (std::string l; std::getline(lines, l);) t.messages.push_back(l);
-    return t;
+    return withDdsMessages([&] { return covor::net::tryDomain(domain, xml) == DDS_RETCODE_OK; });
   };
   const std::string lo =
       "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>"
@@ -163,6 +173,49 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   EXPECT_NE(check.text.find("dds: the pose output's domain 203 (the swarm's configuration: /dds_config): Cyclone "
                             "opens it on this host"),
             std::string::npos);
+  covor::net::shutdownDds();
+  std::filesystem::remove_all(dir);
+}
+
+// --check's trial of a secure swarm's credentials: a secured participant in a
+// domain of its own that reaches no one (DDS domain 205), created and
+// deleted. The security plugins take robot 1's own credentials and refuse
+// robot 2's permissions, and a certificate the CRL revokes.
+TEST(DdsCheck, TheSecurityPluginsSayWhatTheyMakeOfTheCredentials) {
+  namespace agent = covor::agent;
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  const std::string root = src ? src : ".";
+  const auto dir = std::filesystem::temp_directory_path() / "covor_dds_check_certs";
+  std::filesystem::remove_all(dir);
+  ASSERT_EQ(std::system((root + "/scripts/swarm-certs " + dir.string() + " 1 2 > /dev/null").c_str()), 0);
+  const std::string d = dir.string() + "/";
+  agent::AgentConfig c;
+  c.domain_id = 205;
+  c.dds_security = {d + "ca.pem", d + "agent_1.pem", d + "agent_1.key", d + "ca.pem", d + "governance.p7s",
+                    d + "permissions_1.p7s", d + "crl.pem"};
+  const auto trial = [](std::uint32_t domain, const covor::net::SecurityFiles& files) {
+    return withDdsMessages([&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
+  };
+  auto check = agent::checkDdsSecurity(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_EQ(check.text, "security: DDS Security takes the credentials on domain 205 (certificate, key, permissions "
+                        "and governance, CRL)\n");
+  EXPECT_FALSE(check.start_fails);
+  c.dds_security.permissions = d + "permissions_2.p7s";
+  check = agent::checkDdsSecurity(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_TRUE(check.start_fails);
+  EXPECT_NE(check.text.find("security: DDS Security refuses the credentials on domain 205: Error occurred while "
+                            "validating local permissions: Subject name is invalid"),
+            std::string::npos);
+  c.dds_security.permissions = d + "permissions_1.p7s";
+  ASSERT_EQ(std::system((root + "/scripts/swarm-certs " + dir.string() + " --revoke 1 > /dev/null").c_str()), 0);
+  check = agent::checkDdsSecurity(c, trial);
+  std::printf("%s", check.text.c_str());
+  EXPECT_TRUE(check.start_fails);
+  EXPECT_NE(check.text.find("revoked"), std::string::npos);
+  // Not secured: no line.
+  EXPECT_EQ(agent::checkDdsSecurity(agent::AgentConfig{}, trial).text, "");
   covor::net::shutdownDds();
   std::filesystem::remove_all(dir);
 }

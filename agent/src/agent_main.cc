@@ -44,20 +44,26 @@ std::optional<double> positiveNumber(const char* text) {
   return v;
 }
 
-// Opens and deletes one DDS domain, with Cyclone's messages meanwhile.
-covor::agent::DdsTrial tryDdsDomain(std::uint32_t domain_id, const std::string& xml) {
+// What `attempt` returns, and what Cyclone logs while it runs.
+template <class F>
+covor::agent::DdsTrial withDdsMessages(F attempt) {
   std::ostringstream said;
   auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
   sink->set_pattern("%v");
   covor::agent::DdsTrial t;
   {
     const covor::agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
-    t.opened = covor::net::tryDomain(domain_id, xml) == DDS_RETCODE_OK;
+    t.opened = attempt();
   }
   std::istringstream lines(said.str());
   for (std::string l; std::getline(lines, l);)
     if (!l.empty()) t.messages.push_back(l);
   return t;
+}
+
+// Opens and deletes one DDS domain, with Cyclone's messages meanwhile.
+covor::agent::DdsTrial tryDdsDomain(std::uint32_t domain_id, const std::string& xml) {
+  return withDdsMessages([&] { return covor::net::tryDomain(domain_id, xml) == DDS_RETCODE_OK; });
 }
 
 // What a start would meet on this robot's disk (--check): the recorded
@@ -90,6 +96,11 @@ int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_pa
     const agent::DdsCheck dds = agent::checkDdsDomains(cfg, tryDdsDomain);
     std::cout << dds.text;
     if (dds.start_fails) rc = 2;
+    const agent::DdsCheck sec = agent::checkDdsSecurity(cfg, [](std::uint32_t domain, const auto& files) {
+      return withDdsMessages([&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
+    });
+    std::cout << sec.text;
+    if (sec.start_fails) rc = 2;
   }
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {
     std::cout << "outputs: " << *why << ": a start fails (exit 2)\n";

@@ -1,10 +1,24 @@
 #include "covor/agent/dds_check.h"
 
 #include <algorithm>
+#include <filesystem>
 
 #include "covor/net/cyclone_config.h"
 
 namespace covor::agent {
+
+namespace {
+// Cyclone's messages in one line, without the full stops some end with.
+std::string joined(const std::vector<std::string>& messages) {
+  std::string said;
+  for (std::string m : messages) {
+    while (!m.empty() && (m.back() == '.' || m.back() == ' ')) m.pop_back();
+    if (m.empty()) continue;
+    said += (said.empty() ? "" : "; ") + m;
+  }
+  return said;
+}
+}  // namespace
 
 DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
   DdsCheck out;
@@ -14,14 +28,8 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     if (std::find(tried.begin(), tried.end(), key) != tried.end()) continue;
     tried.push_back(key);
     const DdsTrial t = trial(d.domain_id, d.xml);
-    std::string said;
-    bool refused = false;
-    for (std::string m : t.messages) {
-      while (!m.empty() && (m.back() == '.' || m.back() == ' ')) m.pop_back();  // Cyclone ends some with '.'
-      if (m.empty()) continue;
-      said += (said.empty() ? "" : "; ") + m;
-      refused = refused || net::cycloneConfigRefusal(m);
-    }
+    const std::string said = joined(t.messages);
+    const bool refused = std::any_of(t.messages.begin(), t.messages.end(), net::cycloneConfigRefusal);
     std::string from = d.key;  // where the configuration comes from
     if (d.key == "/dds_config") {
       from = !c.dds_config.empty() ? "/dds_config" : c.dds_network ? "/dds_network" : "the loopback default";
@@ -40,6 +48,29 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
               ": a start fails until it can (exit 1, and systemd restarts it)";
     }
     out.text += line + "\n";
+  }
+  return out;
+}
+
+DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial) {
+  DdsCheck out;
+  if (!c.dds_security.enabled()) return out;
+  for (const auto& cr : c.systemd_credentials)
+    if (!std::filesystem::exists(cr.file)) {
+      out.text = "security: the credentials not tried: " + cr.file + " is there only inside the service\n";
+      return out;
+    }
+  const DdsTrial t = trial(c.domain_id, c.dds_security);
+  const std::string said = joined(t.messages);
+  if (t.opened) {
+    out.text = "security: DDS Security takes the credentials on domain " + std::to_string(c.domain_id) +
+               " (certificate, key, permissions and governance" + (c.dds_security.crl.empty() ? "" : ", CRL") +
+               (said.empty() ? ")" : "), and says: " + said) + "\n";
+  } else {
+    out.text = "security: DDS Security refuses the credentials on domain " + std::to_string(c.domain_id) +
+               (said.empty() ? std::string() : ": " + said) +
+               ": every start fails while they are refused (exit 1; docs/security.md)\n";
+    out.start_fails = true;
   }
   return out;
 }

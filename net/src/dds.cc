@@ -123,23 +123,13 @@ std::unique_ptr<Qos> Qos::ros(int depth, bool reliable) {
 
 Qos::~Qos() { dds_delete_qos(q_); }
 
-dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config) {
-  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
-  if (d < 0) return d;
-  dds_delete(d);
-  return DDS_RETCODE_OK;
-}
-
-Participant::Participant(std::uint32_t domain_id, const std::string& xml_config, const SecurityFiles& security)
-    : domain_(domain_id) {
-  // The domain may already exist in this process (several agents in one
-  // test); then its configuration is the one already in force.
-  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
-  if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET)
-    throw DdsError("cannot create DDS domain " + std::to_string(domain_id), d);
-  dds_qos_t* qos = nullptr;
-  if (security.enabled()) {
-    qos = dds_create_qos();
+namespace {
+// The participant QoS that loads the DDS Security plugins with `security`'s
+// files; nullptr when it is not enabled. The caller deletes it.
+dds_qos_t* securityQos(const SecurityFiles& security) {
+  if (!security.enabled()) return nullptr;
+  dds_qos_t* qos = dds_create_qos();
+  {
     const std::string lib = COVOR_DDS_SECURITY_DIR;
     const std::pair<const char*, std::string> props[] = {
         {"dds.sec.auth.library.path", lib + "/libdds_security_auth.so"},
@@ -162,6 +152,41 @@ Participant::Participant(std::uint32_t domain_id, const std::string& xml_config,
     if (!security.crl.empty())
       dds_qset_prop(qos, "org.eclipse.cyclonedds.sec.auth.crl", ("file:" + security.crl).c_str());
   }
+  return qos;
+}
+}  // namespace
+
+dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config) {
+  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
+  if (d < 0) return d;
+  dds_delete(d);
+  return DDS_RETCODE_OK;
+}
+
+dds_return_t trySecureParticipant(std::uint32_t domain_id, const SecurityFiles& security) {
+  // Loopback only, no multicast, no peers and no participant index: the
+  // participant's announcements have no address to go to.
+  const std::string isolated =
+      "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>"
+      "<AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>none</ParticipantIndex>"
+      "</Discovery></Domain></CycloneDDS>";
+  const dds_entity_t d = dds_create_domain(domain_id, isolated.c_str());
+  if (d < 0) return d;
+  dds_qos_t* qos = securityQos(security);
+  const dds_entity_t pp = dds_create_participant(domain_id, qos, nullptr);
+  if (qos != nullptr) dds_delete_qos(qos);
+  dds_delete(d);
+  return pp < 0 ? pp : DDS_RETCODE_OK;
+}
+
+Participant::Participant(std::uint32_t domain_id, const std::string& xml_config, const SecurityFiles& security)
+    : domain_(domain_id) {
+  // The domain may already exist in this process (several agents in one
+  // test); then its configuration is the one already in force.
+  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
+  if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET)
+    throw DdsError("cannot create DDS domain " + std::to_string(domain_id), d);
+  dds_qos_t* qos = securityQos(security);
   const dds_entity_t pp = dds_create_participant(domain_id, qos, nullptr);
   if (qos != nullptr) dds_delete_qos(qos);
   if (pp < 0)

@@ -34,4 +34,18 @@ struct DdsCheck {
 };
 DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial);
 
+/// A secured participant created and deleted on the swarm's domain, as the
+/// security plugins take or refuse the configuration's credentials (the
+/// certificate against the identity CA and the CRL, the key, the
+/// permissions and governance against the permissions CA, the subject and
+/// the domain in the permissions, their validity now).
+using SecureTrialFn = std::function<DdsTrial(std::uint32_t domain_id, const net::SecurityFiles& security)>;
+
+/// The "security:" line of a secured swarm (empty when it is not secured):
+/// what the plugins say of the credentials. Not tried while a systemd
+/// credential is missing (--check runs outside the service). start_fails:
+/// they are refused, so that every start fails until they are replaced (or,
+/// for credentials not yet valid, until the clock is right).
+DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial);
+
 }  // namespace covor::agent

@@ -106,6 +106,15 @@ std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n);
 /// open, an interface that is not there). For `covor-agent --check`.
 dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config);
 
+struct SecurityFiles;
+/// Creates a participant secured with `security` on DDS domain `domain_id`,
+/// in a domain of its own that reaches no one (loopback, no multicast, no
+/// peers, no participant index: its announcements go nowhere), and deletes
+/// both again. DDS_RETCODE_OK when the security plugins take the
+/// credentials; otherwise their reason is in Cyclone's log. The domain must
+/// not be open in this process. For `covor-agent --check`.
+dds_return_t trySecureParticipant(std::uint32_t domain_id, const SecurityFiles& security);
+
 /// Deletes every DDS entity of the process and stops Cyclone's threads. For
 /// the end of main(), once no Participant is left: without it, Cyclone's
 /// receive threads still run while the process exits, and with DDS Security
