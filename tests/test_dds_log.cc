@@ -163,6 +163,16 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   EXPECT_NE(check.text.find("Cyclone cannot open it on this host now: covor_none0: does not match an available "
                             "interface: a start fails until it can (exit 1, and systemd restarts it)"),
             std::string::npos);
+  // A trace file of the configuration is left as it is (Cyclone would
+  // truncate it when the domain opens).
+  std::ofstream(dir / "trace.log") << "an earlier run's trace\n";
+  c.dds_config = lo + ",<CycloneDDS><Domain id=\"any\"><Tracing><Verbosity>config</Verbosity><OutputFile>" +
+                 (dir / "trace.log").string() + "</OutputFile></Tracing></Domain></CycloneDDS>";
+  EXPECT_FALSE(agent::checkDdsDomains(c, trial).start_fails);
+  std::ifstream trace(dir / "trace.log");
+  std::string first;
+  std::getline(trace, first);
+  EXPECT_EQ(first, "an earlier run's trace");
   // The pose output on another domain with the swarm's configuration: each
   // domain tried once, said by its owner.
   c.dds_config = lo;

@@ -157,7 +157,13 @@ dds_qos_t* securityQos(const SecurityFiles& security) {
 }  // namespace
 
 dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config) {
-  const dds_entity_t d = dds_create_domain(domain_id, xml_config.c_str());
+  // Cyclone opens a configuration's trace file (Tracing/OutputFile) for
+  // writing when the domain is created, truncating it: the trial writes to
+  // /dev/null instead (the last element of the list wins).
+  const std::string no_trace =
+      xml_config + ",<CycloneDDS><Domain id=\"any\"><Tracing><OutputFile>/dev/null</OutputFile></Tracing></Domain>"
+                   "</CycloneDDS>";
+  const dds_entity_t d = dds_create_domain(domain_id, no_trace.c_str());
   if (d < 0) return d;
   dds_delete(d);
   return DDS_RETCODE_OK;
@@ -169,7 +175,7 @@ dds_return_t trySecureParticipant(std::uint32_t domain_id, const SecurityFiles& 
   const std::string isolated =
       "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>"
       "<AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>none</ParticipantIndex>"
-      "</Discovery></Domain></CycloneDDS>";
+      "</Discovery><Tracing><OutputFile>/dev/null</OutputFile></Tracing></Domain></CycloneDDS>";
   const dds_entity_t d = dds_create_domain(domain_id, isolated.c_str());
   if (d < 0) return d;
   dds_qos_t* qos = securityQos(security);

@@ -103,7 +103,8 @@ std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n);
 /// as a start would create it (no participant: nothing is sent). What Cyclone
 /// returned: DDS_RETCODE_OK when it starts with that configuration on this
 /// host; otherwise its log has said why (an unknown element, a file it cannot
-/// open, an interface that is not there). For `covor-agent --check`.
+/// open, an interface that is not there). Its trace file (Tracing/OutputFile)
+/// is not touched: the trial traces to /dev/null. For `covor-agent --check`.
 dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config);
 
 struct SecurityFiles;
