@@ -155,6 +155,12 @@ expect 2 "dds: the swarm's domain 204 (/dds_config): Cyclone refuses the configu
 expect 2 "Cyclone refuses the DDS configuration (see above); every start would fail" --config "$out/cyclone.json"
 cyclone_json "<CycloneDDS/>,file://$out/none.xml"
 expect 2 "cyclone.json:/dds_config: file not found: $out/none.xml" --config "$out/cyclone.json" --check
+# Tracing makes Cyclone write its OutputFile when the domain opens: one that
+# cannot be written fails every start; --check judges it without opening it.
+echo '<CycloneDDS><Domain id="any"><Tracing><Verbosity>fine</Verbosity><OutputFile>'"$out"'/none/trace.log</OutputFile></Tracing></Domain></CycloneDDS>' > "$out/trace.xml"
+cyclone_json "file://$out/trace.xml"
+expect 2 "Cyclone refuses the configuration: $out/none/trace.log: cannot open for writing: every start fails (exit 2)" --config "$out/cyclone.json" --check
+expect 2 "none/trace.log: cannot open for writing" --config "$out/cyclone.json"
 cyclone_json "$out/seven.xml"
 expect 2 "cyclone.json:/dds_config: its <Domain> elements are for domain 7, none for domain 204 (the swarm's): Cyclone would ignore them" --config "$out/cyclone.json" --check
 # --check says what a start would meet on the disk, and changes nothing.

@@ -973,6 +973,34 @@ TEST(AgentConfig, CycloneConfigurationsAreReadAsCycloneReadsThem) {
   EXPECT_TRUE(net::cycloneConfigRefusal("config: //CycloneDDS/Domain/General: Bogus: unknown element (line 1)"));
   EXPECT_TRUE(net::cycloneConfigRefusal("can't open configuration file file:///x.xml"));
   EXPECT_FALSE(net::cycloneConfigRefusal("wlan7: does not match an available interface."));
+  EXPECT_TRUE(net::cycloneConfigRefusal("/var/log/cyclonedds.log: cannot open for writing"));
+  // The trace file: only when tracing is on; the last setting of the
+  // <Domain> elements that apply wins; cyclonedds.log by default.
+  EXPECT_FALSE(net::cycloneTraceFile({"<CycloneDDS><Domain><Tracing><OutputFile>/x.log</OutputFile></Tracing>"
+                                      "</Domain></CycloneDDS>"},
+                                     7));
+  EXPECT_EQ(net::cycloneTraceFile({"<CycloneDDS><Domain id='any'><Tracing><Verbosity>fine</Verbosity></Tracing>"
+                                   "</Domain></CycloneDDS>"},
+                                  7),
+            "cyclonedds.log");
+  EXPECT_EQ(net::cycloneTraceFile({"<CycloneDDS><Domain><Tracing><Category>discovery</Category><OutputFile> /a.log "
+                                   "</OutputFile></Tracing></Domain><Domain id='3'><Tracing><OutputFile>/b.log"
+                                   "</OutputFile></Tracing></Domain></CycloneDDS>",
+                                   "<!-- <CycloneDDS><Domain><Tracing><OutputFile>/c.log</OutputFile></Tracing>"
+                                   "</Domain></CycloneDDS> -->"},
+                                  7),
+            "/a.log");
+  EXPECT_EQ(net::cycloneTraceFile({"<CycloneDDS><Domain><Tracing><Verbosity>finest</Verbosity></Tracing></Domain>"
+                                   "</CycloneDDS>",
+                                   "<CycloneDDS><Domain id=\"7\"><Tracing><OutputFile>/Var/B.log</OutputFile>"
+                                   "</Tracing></Domain></CycloneDDS>"},
+                                  7),
+            "/Var/B.log");
+  EXPECT_FALSE(net::cycloneTraceFile({"<CycloneDDS><Domain><Tracing><Verbosity>fine</Verbosity></Tracing></Domain>"
+                                      "</CycloneDDS>",
+                                      "<CycloneDDS><Domain><Tracing><Verbosity>none</Verbosity></Tracing></Domain>"
+                                      "</CycloneDDS>"},
+                                     7));
 
   // At load: each file of a list must be there; one of the <Domain> elements
   // must apply to each domain that is opened with it, or Cyclone would run

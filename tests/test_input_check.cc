@@ -442,6 +442,24 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
                                            (d / "list.json").string()))
     if (p.what == "/dds_config") files.push_back(p.path);
   EXPECT_EQ(files, (std::vector<std::string>{(d / "cyclone.xml").string(), (d / "more.xml").string()}));
+  // The trace file Cyclone writes when a configuration traces: by default
+  // cyclonedds.log in the working directory, which is / for the service, read-only.
+  write(d / "trace.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
+    "dds_config": "<CycloneDDS><Domain id='any'><Tracing><Verbosity>fine</Verbosity></Tracing></Domain></CycloneDDS>",
+    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4}})");
+  const auto trace_paths = agent::servicePaths(agent::parseAgentConfig((d / "trace.json").string()),
+                                               (d / "trace.json").string());
+  const auto traced = std::find_if(trace_paths.begin(), trace_paths.end(),
+                                   [](const auto& p) { return p.what == "/dds_config (Tracing/OutputFile)"; });
+  ASSERT_NE(traced, trace_paths.end());
+  EXPECT_EQ(traced->path, ".");
+  EXPECT_EQ(traced->need, Need::kWriteDir);
+  bool said = false;
+  for (const auto& line : agent::serviceProblems({*traced}, agent::ServiceSandbox{})) {
+    std::cout << line << "\n";
+    said = said || has(line, "/dds_config (Tracing/OutputFile) .: relative, so the service (in /) takes /; read-only");
+  }
+  EXPECT_TRUE(said);
 }
 
 namespace {

@@ -53,6 +53,16 @@ void requireFile(const Node& n, const std::string& key, const std::string& path)
 // the start (a file it cannot open), or ignores the configuration without a
 // word and runs the domain on its defaults (multicast on an interface of its
 // choice).
+std::optional<std::string> readUpTo4MiB(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return std::nullopt;
+  std::string text(4u << 20, '\0');
+  in.read(text.data(), static_cast<std::streamsize>(text.size()));
+  if (in.bad()) return std::nullopt;
+  text.resize(static_cast<std::size_t>(in.gcount()));
+  return text;
+}
+
 void checkCycloneConfig(const std::string& key_path, const std::string& list, std::uint32_t domain,
                         const std::string& who) {
   std::vector<std::string> ids;
@@ -60,12 +70,9 @@ void checkCycloneConfig(const std::string& key_path, const std::string& list, st
     std::string xml = part.text;
     if (!part.is_xml) {
       requireFileAt(key_path, part.text);
-      std::ifstream in(part.text, std::ios::binary);
-      std::string text(4u << 20, '\0');
-      in.read(text.data(), static_cast<std::streamsize>(text.size()));
-      if (in.bad()) throw ConfigError(key_path, "cannot read " + part.text);
-      text.resize(static_cast<std::size_t>(in.gcount()));
-      xml = std::move(text);
+      auto text = readUpTo4MiB(part.text);
+      if (!text) throw ConfigError(key_path, "cannot read " + part.text);
+      xml = std::move(*text);
     }
     for (auto& id : net::cycloneDomainIds(xml)) ids.push_back(std::move(id));
   }
@@ -649,6 +656,17 @@ std::string ddsXml(const AgentConfig& c) {
   if (c.sparse_dds_timing) xml += "," + net::narrowRadioConfig();
   if (!c.dds_config_extra.empty()) xml += "," + c.dds_config_extra;
   return xml;
+}
+
+std::vector<std::string> cycloneTexts(const std::string& list) {
+  std::vector<std::string> out;
+  for (const auto& part : net::cycloneConfigParts(list)) {
+    if (part.is_xml)
+      out.push_back(part.text);
+    else if (auto text = readUpTo4MiB(part.text))
+      out.push_back(std::move(*text));
+  }
+  return out;
 }
 
 std::vector<DdsDomain> ddsDomains(const AgentConfig& c) {

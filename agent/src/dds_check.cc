@@ -1,5 +1,7 @@
 #include "covor/agent/dds_check.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <filesystem>
 
@@ -27,7 +29,21 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     const std::pair<std::uint32_t, std::string> key{d.domain_id, d.xml};
     if (std::find(tried.begin(), tried.end(), key) != tried.end()) continue;
     tried.push_back(key);
-    const DdsTrial t = trial(d.domain_id, d.xml);
+    DdsTrial t = trial(d.domain_id, d.xml);
+    // The trial traces to /dev/null (net::tryDomain), so the trace file is
+    // judged here: Cyclone opens it for writing when the domain is created.
+    const auto trace = net::cycloneTraceFile(cycloneTexts(d.xml), d.domain_id);
+    const bool stream = trace && (*trace == "stdout" || *trace == "stderr");
+    if (trace && !stream && t.opened) {
+      std::error_code ec;
+      const std::filesystem::path f(*trace);
+      const bool exists = std::filesystem::exists(f, ec);
+      const std::string dir = f.has_parent_path() ? f.parent_path().string() : ".";
+      if (exists ? ::access(f.c_str(), W_OK) != 0 : ::access(dir.c_str(), W_OK | X_OK) != 0) {
+        t.opened = false;
+        t.messages.push_back(*trace + ": cannot open for writing");
+      }
+    }
     const std::string said = joined(t.messages);
     const bool refused = std::any_of(t.messages.begin(), t.messages.end(), net::cycloneConfigRefusal);
     std::string from = d.key;  // where the configuration comes from
@@ -39,6 +55,7 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     std::string line = "dds: " + d.who + " domain " + std::to_string(d.domain_id) + " (" + from + "): ";
     if (t.opened) {
       line += "Cyclone opens it on this host";
+      if (trace) line += ", tracing to " + *trace;
       if (!said.empty()) line += ", and says: " + said;
     } else if (refused) {
       line += "Cyclone refuses the configuration: " + said + ": every start fails (exit 2)";

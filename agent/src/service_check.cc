@@ -675,11 +675,21 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
     add("/odometry/camera/device", c.camera.device, Need::kReadWrite);
   if (c.ranging_source == "csv") add("/ranging/csv", c.csv_path);
   if (c.ranging_source == "serial") add("/ranging/device", c.serial.device, Need::kReadWrite);
-  // The files of the Cyclone configurations (net/cyclone_config.h), once each.
+  // The files of the Cyclone configurations (net/cyclone_config.h), and the
+  // trace files they write, once each.
   std::set<std::string> cyclone_files;
-  for (const auto& d : ddsDomains(c))
+  for (const auto& d : ddsDomains(c)) {
     for (const auto& part : net::cycloneConfigParts(d.xml))
       if (!part.is_xml && cyclone_files.insert(part.text).second) add(d.key, part.text);
+    const auto trace = net::cycloneTraceFile(cycloneTexts(d.xml), d.domain_id);
+    if (!trace || *trace == "stdout" || *trace == "stderr" || !cyclone_files.insert(*trace).second) continue;
+    std::error_code trace_ec;
+    if (fs::exists(*trace, trace_ec))
+      add(d.key + " (Tracing/OutputFile)", *trace, Need::kReadWrite);
+    else
+      add(d.key + " (Tracing/OutputFile)", fs::path(*trace).has_parent_path() ? fs::path(*trace).parent_path().string() : ".",
+          Need::kWriteDir);
+  }
   const net::SecurityFiles& s = c.dds_security;
   for (const auto& [key, file] : {std::pair<const char*, const std::string&>{"identity_ca", s.identity_ca},
                                   {"identity_certificate", s.identity_certificate},
@@ -724,22 +734,6 @@ std::vector<std::string> serviceProblems(const std::vector<ServicePath>& paths, 
 
 std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox& box) {
   std::vector<std::string> out;
-  // Each Cyclone configuration as text: its XML, and its files' (a file that
-  // cannot be read is the configuration's error, found before this).
-  auto texts = [](const std::string& list) {
-    std::vector<std::string> t;
-    for (const auto& part : net::cycloneConfigParts(list)) {
-      if (part.is_xml) {
-        t.push_back(part.text);
-        continue;
-      }
-      std::ifstream f(part.text, std::ios::binary);
-      std::ostringstream text;
-      text << f.rdbuf();
-      t.push_back(text.str());
-    }
-    return t;
-  };
   // Each configuration once, under the key of the first domain that takes it.
   std::vector<std::pair<std::string, std::string>> configs;
   for (const auto& d : ddsDomains(c))
@@ -762,7 +756,7 @@ std::vector<std::string> ddsProblems(const AgentConfig& c, const ServiceSandbox&
   };
   for (const auto& [key, list] : configs) {
     bool raweth = false, realtime = false;
-    for (const auto& t : texts(list)) {
+    for (const auto& t : cycloneTexts(list)) {
       const std::string l = lower(t);
       for (const auto& v : contents(l, "transport")) raweth = raweth || v.find("raweth") != std::string::npos;
       for (const auto& v : contents(l, "class")) realtime = realtime || v.find("realtime") != std::string::npos;

@@ -33,18 +33,80 @@ std::vector<CycloneConfigPart> cycloneConfigParts(const std::string& list) {
   return out;
 }
 
-std::vector<std::string> cycloneDomainIds(const std::string& xml) {
-  std::string l = lower(xml);
-  for (auto at = l.find("<!--"); at != std::string::npos; at = l.find("<!--", at)) {
-    const auto end = l.find("-->", at + 4);
-    l.erase(at, end == std::string::npos ? std::string::npos : end + 3 - at);
+namespace {
+std::string withoutComments(std::string xml) {
+  for (auto at = xml.find("<!--"); at != std::string::npos; at = xml.find("<!--", at)) {
+    const auto end = xml.find("-->", at + 4);
+    xml.erase(at, end == std::string::npos ? std::string::npos : end + 3 - at);
   }
-  std::vector<std::string> ids;
+  return xml;
+}
+
+// One <Domain> element: its attributes and its contents (lower-case copies
+// `l` of the text keep the offsets of `text`).
+struct DomainElement {
+  std::string attrs;  // lower case
+  std::size_t body = 0, body_end = 0;
+};
+std::vector<DomainElement> domainElements(const std::string& l) {
+  std::vector<DomainElement> out;
   for (auto at = l.find("<domain"); at != std::string::npos; at = l.find("<domain", at + 7)) {
     const std::size_t name_end = at + 7;
     if (name_end < l.size() && !blank(l[name_end]) && l[name_end] != '>' && l[name_end] != '/') continue;  // <DomainX
     const auto close = l.find('>', name_end);
-    const std::string attrs = l.substr(name_end, close == std::string::npos ? std::string::npos : close - name_end);
+    DomainElement e;
+    e.attrs = l.substr(name_end, close == std::string::npos ? std::string::npos : close - name_end);
+    if (close == std::string::npos || (close > 0 && l[close - 1] == '/')) {
+      e.body = e.body_end = close == std::string::npos ? l.size() : close + 1;
+    } else {
+      e.body = close + 1;
+      const auto end = l.find("</domain>", e.body);
+      e.body_end = end == std::string::npos ? l.size() : end;
+    }
+    out.push_back(e);
+  }
+  return out;
+}
+
+// The text of each <name>…</name> in [from, to) of `text` (found in its
+// lower-case copy `l`), trimmed.
+std::vector<std::string> elementTexts(const std::string& text, const std::string& l, const std::string& name,
+                                      std::size_t from, std::size_t to) {
+  std::vector<std::string> out;
+  const std::string open = "<" + name + ">", close = "</" + name + ">";
+  for (auto at = l.find(open, from); at != std::string::npos && at < to; at = l.find(open, at + 1)) {
+    const std::size_t b = at + open.size();
+    const auto e = l.find(close, b);
+    std::string v = text.substr(b, (e == std::string::npos || e > to ? to : e) - b);
+    while (!v.empty() && blank(v.back())) v.pop_back();
+    while (!v.empty() && blank(v.front())) v.erase(0, 1);
+    out.push_back(v);
+  }
+  return out;
+}
+}  // namespace
+
+std::optional<std::string> cycloneTraceFile(const std::vector<std::string>& texts, std::uint32_t domain_id) {
+  std::string verbosity = "none", category, file = "cyclonedds.log";
+  for (const auto& raw : texts) {
+    const std::string text = withoutComments(raw), l = lower(text);
+    for (const auto& d : domainElements(l)) {
+      const auto ids = cycloneDomainIds("<domain" + d.attrs + ">");
+      if (ids.empty() || !cycloneDomainApplies(ids.front(), domain_id)) continue;
+      for (const auto& v : elementTexts(text, l, "verbosity", d.body, d.body_end)) verbosity = lower(v);
+      for (const auto& v : elementTexts(text, l, "category", d.body, d.body_end)) category = v;
+      for (const auto& v : elementTexts(text, l, "outputfile", d.body, d.body_end)) file = v;
+    }
+  }
+  if (verbosity == "none" && category.empty()) return std::nullopt;
+  return file;
+}
+
+std::vector<std::string> cycloneDomainIds(const std::string& xml) {
+  const std::string l = lower(withoutComments(xml));
+  std::vector<std::string> ids;
+  for (const auto& d : domainElements(l)) {
+    const std::string& attrs = d.attrs;
     std::string id = "any";
     for (std::size_t p = attrs.find("id"); p != std::string::npos; p = attrs.find("id", p + 2)) {
       if (p > 0 && !blank(attrs[p - 1])) continue;  // e.g. "xid"
@@ -72,7 +134,10 @@ bool cycloneDomainApplies(const std::string& id, std::uint32_t domain_id) {
 }
 
 bool cycloneConfigRefusal(const std::string& message) {
-  return message.rfind("config: ", 0) == 0 || message.rfind("can't open configuration file", 0) == 0;
+  static constexpr const char kTrace[] = ": cannot open for writing";
+  const bool trace = message.size() >= sizeof kTrace - 1 &&
+                     message.compare(message.size() - (sizeof kTrace - 1), sizeof kTrace - 1, kTrace) == 0;
+  return trace || message.rfind("config: ", 0) == 0 || message.rfind("can't open configuration file", 0) == 0;
 }
 
 }  // namespace covor::net

@@ -177,6 +177,10 @@ struct DdsDomain {
   std::string xml;
 };
 std::vector<DdsDomain> ddsDomains(const AgentConfig& c);
+/// The XML texts of a Cyclone configuration list (net::cycloneConfigParts),
+/// its files read (up to 4 MiB each; one that cannot be read is left out: the
+/// configuration's load has refused it already).
+std::vector<std::string> cycloneTexts(const std::string& list);
 /// How often the swarm participant announces itself (SPDP) [s], as ddsXml
 /// sets it: dds_network's announce_period_s, else 30 s on a narrow radio,
 /// else 5 s (net::kAnnouncePeriodS); 0 with

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -29,10 +30,21 @@ std::vector<std::string> cycloneDomainIds(const std::string& xml);
 /// Whether a <Domain> of that Id applies to `domain_id`.
 bool cycloneDomainApplies(const std::string& id, std::uint32_t domain_id);
 
+/// The file Cyclone traces `domain_id` to, given the XML texts of a
+/// configuration list in order (files read by the caller): nullopt when
+/// tracing is off (Tracing/Verbosity "none" and no Tracing/Category, the
+/// default). Of the <Domain> elements that apply, the last Verbosity,
+/// Category and OutputFile set win; OutputFile defaults to "cyclonedds.log",
+/// relative to the working directory. Cyclone opens it for writing when the
+/// domain is created (truncating it), and the domain fails to open when it
+/// cannot ("<file>: cannot open for writing"); "stdout" and "stderr" are
+/// those streams.
+std::optional<std::string> cycloneTraceFile(const std::vector<std::string>& texts, std::uint32_t domain_id);
+
 /// Whether a message of Cyclone's log says that it refuses its configuration
 /// ("config: ..." of an element or value it does not take, "can't open
-/// configuration file ..."): a start with it can never work, unlike one on an
-/// interface that is not up yet.
+/// configuration file ...", "<trace file>: cannot open for writing"): a start
+/// with it can never work, unlike one on an interface that is not up yet.
 bool cycloneConfigRefusal(const std::string& message);
 
 }  // namespace covor::net
