@@ -12,6 +12,7 @@ add_library(covor_agent
   src/ceres_log.cc
   src/dds_log.cc
   src/dds_check.cc
+  src/credential_dates.cc
   src/watchdog.cc
   src/device_probe.cc
   src/input_check.cc

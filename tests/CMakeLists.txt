@@ -174,7 +174,7 @@ target_link_libraries(test_fuzz PRIVATE covor_fuzz_targets)
 option(COVOR_FUZZ "Build libFuzzer executables fuzz_<target> (needs clang)" OFF)
 if(COVOR_FUZZ)
   foreach(t uwbLines swarmGraph wireSamples agentConfig trajectoryFile journalFile externalOdometry imageFolders rangeLog
-          peerClocks serviceUnit)
+          peerClocks serviceUnit configTexts)
     add_executable(fuzz_${t} fuzz/libfuzzer_main.cc)
     target_compile_definitions(fuzz_${t} PRIVATE COVOR_FUZZ_TARGET=${t})
     target_compile_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)

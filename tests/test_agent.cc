@@ -1020,6 +1020,7 @@ TEST(AgentConfig, CycloneConfigurationsAreReadAsCycloneReadsThem) {
   EXPECT_EQ(swarm("42", "file://" + seven + ",<CycloneDDS><Domain id='42'/></CycloneDDS>"), "(no error)");
   EXPECT_EQ(swarm("42", "<CycloneDDS/>, file://" + any + ",/nonexistent/b.xml"), "/dds_config");
   EXPECT_EQ(swarm("42", "file://" + root), "/dds_config");  // a directory
+  EXPECT_EQ(swarm("42", "<CycloneDDS/>,file://"), "/dds_config");  // no file named
   // An output without a configuration of its own takes the swarm's, on its
   // own domain.
   EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0}"), "/dds_config");

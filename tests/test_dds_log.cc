@@ -6,10 +6,12 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
+#include "covor/agent/credential_dates.h"
 #include "covor/agent/dds_check.h"
 #include "covor/agent/dds_log.h"
 #include "covor/net/dds.h"
@@ -226,6 +228,75 @@ TEST(DdsCheck, TheSecurityPluginsSayWhatTheyMakeOfTheCredentials) {
   EXPECT_NE(check.text.find("revoked"), std::string::npos);
   // Not secured: no line.
   EXPECT_EQ(agent::checkDdsSecurity(agent::AgentConfig{}, trial).text, "");
+
+  // How long they stay valid (credential_dates.h), against OpenSSL's reading
+  // of the same certificate.
+  const std::string dates = (dir / "dates.txt").string();
+  ASSERT_EQ(std::system(("openssl x509 -in " + d + "agent_1.pem -noout -startdate -enddate -dateopt iso_8601 > " +
+                         dates).c_str()),
+            0);
+  std::ifstream in(dates);
+  auto isoTime = [](const std::string& line) {  // notAfter=2036-12-22 01:20:09Z
+    std::tm tm{};
+    const std::string v = line.substr(line.find('=') + 1);
+    tm.tm_year = std::stoi(v.substr(0, 4)) - 1900;
+    tm.tm_mon = std::stoi(v.substr(5, 2)) - 1;
+    tm.tm_mday = std::stoi(v.substr(8, 2));
+    tm.tm_hour = std::stoi(v.substr(11, 2));
+    tm.tm_min = std::stoi(v.substr(14, 2));
+    tm.tm_sec = std::stoi(v.substr(17, 2));
+    return static_cast<std::int64_t>(timegm(&tm));
+  };
+  std::string start_line, end_line;
+  std::getline(in, start_line);
+  std::getline(in, end_line);
+  std::ifstream pem(d + "agent_1.pem");
+  std::ostringstream pem_text;
+  pem_text << pem.rdbuf();
+  const auto v = agent::pemCertificateValidity(pem_text.str());
+  ASSERT_EQ(v.size(), 1u);
+  EXPECT_EQ(v[0].not_before, isoTime(start_line)) << start_line;
+  EXPECT_EQ(v[0].not_after, isoTime(end_line)) << end_line;
+  const std::int64_t end = *v[0].not_after;
+  std::ifstream crl(d + "crl.pem");
+  std::ostringstream crl_text;
+  crl_text << crl.rdbuf();
+  ASSERT_TRUE(agent::pemCrlNextUpdate(crl_text.str()));
+  EXPECT_NEAR(static_cast<double>(*agent::pemCrlNextUpdate(crl_text.str()) - end), 0.0, 3600.0);  // both 3650 days
+  std::ifstream perm(d + "permissions_1.p7s");
+  std::ostringstream perm_text;
+  perm_text << perm.rdbuf();
+  EXPECT_EQ(agent::utcDate(*agent::permissionsValidity(perm_text.str()).not_after), "2040-01-01");
+  EXPECT_EQ(agent::utcDate(*agent::permissionsValidity(perm_text.str()).not_before), "2020-01-01");
+  EXPECT_FALSE(agent::pemCrlNextUpdate(pem_text.str()));
+  // A zone offset: 02:00 at +02:00 and 00:30 at -01:00 are 00:00 and 01:30 UTC.
+  const auto zoned = agent::permissionsValidity(
+      "<validity><not_before>2030-06-01T02:00:00+02:00</not_before><not_after>2030-06-01T00:30:00-01:00</not_after>"
+      "</validity>");
+  ASSERT_TRUE(zoned.not_before && zoned.not_after);
+  EXPECT_EQ(*zoned.not_after - *zoned.not_before, 5400);
+  EXPECT_EQ(agent::utcDate(*zoned.not_before), "2030-06-01");
+  EXPECT_FALSE(agent::permissionsValidity("<not_after>2030-13-01T00:00:00</not_after>").not_after);
+  EXPECT_TRUE(agent::pemCertificateValidity("-----BEGIN CERTIFICATE-----\nAAAA\n-----END CERTIFICATE-----\n").empty());
+
+  const std::int64_t now = *v[0].not_before + 60;
+  std::string line = agent::credentialValidity(c, now);
+  std::printf("%s", line.c_str());
+  EXPECT_NE(line.find("security: valid until " + agent::utcDate(end)), std::string::npos);
+  EXPECT_NE(line.find("in 3649 days"), std::string::npos);
+  EXPECT_NE(line.find("the permissions 2040-01-01"), std::string::npos);
+  line = agent::credentialValidity(c, end - 5 * 86400 + 3600);
+  std::printf("%s", line.c_str());
+  EXPECT_NE(line.find("ends on " + agent::utcDate(end) + ", in 4 days: renew it before then"), std::string::npos);
+  line = agent::credentialValidity(c, end + 86400);
+  std::printf("%s", line.c_str());
+  EXPECT_NE(line.find("ended on " + agent::utcDate(end)), std::string::npos);
+  line = agent::credentialValidity(c, *v[0].not_before - 86400);  // a clock that is not set
+  std::printf("%s", line.c_str());
+  EXPECT_NE(line.find("the identity certificate is valid only from " + agent::utcDate(*v[0].not_before) +
+                      ": until this robot's clock is past it"),
+            std::string::npos);
+  EXPECT_EQ(agent::credentialValidity(agent::AgentConfig{}, now), "");
   covor::net::shutdownDds();
   std::filesystem::remove_all(dir);
 }

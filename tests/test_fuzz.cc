@@ -147,6 +147,21 @@ TEST(Fuzz, ServiceUnitFiles) {
   fuzzCorpus(covor::fuzz::serviceUnit, seeds, 3000);
 }
 
+TEST(Fuzz, CycloneConfigurationsAndCredentialTexts) {
+  const std::string src = covor::test::sourceDir();
+  const std::vector<Bytes> seeds = {
+      "", "<", ",,,", "file://", "<CycloneDDS><Domain id='7'/></CycloneDDS>",
+      "<CycloneDDS><Domain Id=\"any\"><Tracing><Verbosity>fine</Verbosity><OutputFile>/x.log</OutputFile></Tracing>"
+      "</Domain></CycloneDDS>,file:///etc/a.xml",
+      "<Domain id=\"", "<!-- <Domain id='3'>", "config: x", "x: cannot open for writing",
+      "-----BEGIN CERTIFICATE-----\nMIIBAAAAAAAA\n-----END CERTIFICATE-----\n",
+      "-----BEGIN X509 CRL-----\nMAMwAQ==\n-----END X509 CRL-----\n",
+      "<validity><not_before>2020-01-01T00:00:00</not_before><not_after>9999-12-31T23:59:59</not_after></validity>",
+      "<not_after>0000-00-00T99:99:99</not_after>", "<not_after>9999-12-31T23:59:60-14:00</not_after>",
+  };
+  fuzzCorpus(covor::fuzz::configTexts, seeds, 3000);
+}
+
 TEST(Fuzz, AgentConfigFiles) {
   const std::string src = covor::test::sourceDir();
   const std::vector<Bytes> seeds = {

@@ -764,6 +764,13 @@ TEST(ServiceCheck, DropInsChangeWhatTheServiceReaches) {
     for (const auto& rule : nobody.rules) etc_ro = etc_ro || (rule.path == "/etc" && rule.why == "ProtectSystem=full");
     EXPECT_TRUE(etc_ro);
   }
+  // Specifiers in User=, Group= and SupplementaryGroups= resolve: %u is the
+  // manager's user (root), %g its group.
+  write(over, "[Service]\nDynamicUser=no\nUser=%u\nGroup=%g\nSupplementaryGroups=%g\n");
+  u = agent::loadServiceUnit("covor-agent.service", setup.unit_path).unit;
+  const agent::ServiceSandbox by_specifier = agent::sandboxOf(u);
+  EXPECT_TRUE(by_specifier.problems.empty()) << joined(by_specifier.problems);
+  EXPECT_EQ(by_specifier.user, agent::ServiceSandbox::User::kRoot);
   // A numeric User= is a UID, with or without an entry.
   write(over, "[Service]\nDynamicUser=no\nUser=54321\n");
   u = agent::loadServiceUnit("covor-agent.service", setup.unit_path).unit;

@@ -69,6 +69,7 @@ void checkCycloneConfig(const std::string& key_path, const std::string& list, st
   for (const auto& part : net::cycloneConfigParts(list)) {
     std::string xml = part.text;
     if (!part.is_xml) {
+      if (part.text.empty()) throw ConfigError(key_path, "\"file://\" names no file");
       requireFileAt(key_path, part.text);
       auto text = readUpTo4MiB(part.text);
       if (!text) throw ConfigError(key_path, "cannot read " + part.text);

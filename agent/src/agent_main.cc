@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <iostream>
 #include <optional>
 #include <sstream>
@@ -99,7 +100,7 @@ int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_pa
     const agent::DdsCheck sec = agent::checkDdsSecurity(cfg, [](std::uint32_t domain, const auto& files) {
       return withDdsMessages([&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
     });
-    std::cout << sec.text;
+    std::cout << sec.text << agent::credentialValidity(cfg, static_cast<std::int64_t>(std::time(nullptr)));
     if (sec.start_fails) rc = 2;
   }
   if (const auto why = agent::unwritableDirProbe(cfg.output_dir)) {

@@ -3,8 +3,12 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 
+#include "covor/agent/credential_dates.h"
 #include "covor/net/cyclone_config.h"
 
 namespace covor::agent {
@@ -89,6 +93,62 @@ DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial) {
                ": every start fails while they are refused (exit 1; docs/security.md)\n";
     out.start_fails = true;
   }
+  return out;
+}
+
+std::string credentialValidity(const AgentConfig& c, std::int64_t now_s, int warn_days) {
+  if (!c.dds_security.enabled()) return "";
+  for (const auto& cr : c.systemd_credentials)
+    if (!std::filesystem::exists(cr.file)) return "";
+  auto text = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::ostringstream s;
+    s << in.rdbuf();
+    return s.str();
+  };
+  auto firstCert = [&](const std::string& path) {
+    const auto v = pemCertificateValidity(text(path));
+    return v.empty() ? Validity{} : v.front();
+  };
+  const net::SecurityFiles& f = c.dds_security;
+  std::vector<std::pair<std::string, Validity>> parts = {{"the identity certificate", firstCert(f.identity_certificate)},
+                                                         {"the identity CA", firstCert(f.identity_ca)},
+                                                         {"the permissions CA", firstCert(f.permissions_ca)},
+                                                         {"the permissions", permissionsValidity(text(f.permissions))}};
+  if (!f.crl.empty()) parts.push_back({"the CRL's next update", {std::nullopt, pemCrlNextUpdate(text(f.crl))}});
+  std::string unread, ends;
+  const std::pair<std::string, Validity>* first = nullptr;
+  for (const auto& p : parts) {
+    if (!p.second.not_after) {
+      if (p.first != "the CRL's next update") unread += (unread.empty() ? "" : ", ") + p.first;
+      continue;
+    }
+    if (!first || *p.second.not_after < *first->second.not_after) first = &p;
+  }
+  for (const auto& p : parts)
+    if (p.second.not_after && &p != first)
+      ends += (ends.empty() ? "" : ", ") + p.first + " " + utcDate(*p.second.not_after);
+  const std::string others = ends.empty() ? "" : " (the others: " + ends + ")";
+  std::string out;
+  for (const auto& p : parts)
+    if (p.second.not_before && *p.second.not_before > now_s)
+      out += "security: " + p.first + " is valid only from " + utcDate(*p.second.not_before) +
+             ": until this robot's clock is past it, the plugins refuse the credentials (is the clock set?)\n";
+  if (first) {
+    const std::int64_t end = *first->second.not_after;
+    const double days = static_cast<double>(end - now_s) / 86400.0;
+    if (end <= now_s)
+      out += "security: " + first->first + " ended on " + utcDate(end) +
+             ": the plugins refuse the credentials, or peers refuse the handshake, until it is renewed" + others + "\n";
+    else if (days < warn_days)
+      out += "security: " + first->first + " ends on " + utcDate(end) + ", in " +
+             std::to_string(static_cast<long>(std::floor(days))) +
+             " days: renew it before then, or every start fails after it" + others + "\n";
+    else
+      out += "security: valid until " + utcDate(end) + " (" + first->first + ", in " +
+             std::to_string(static_cast<long>(std::floor(days))) + " days" + (ends.empty() ? "" : "; " + ends) + ")\n";
+  }
+  if (!unread.empty()) out += "security: no validity read from " + unread + "\n";
   return out;
 }
 

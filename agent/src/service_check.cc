@@ -482,7 +482,9 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
   // Whom it runs as.
   const std::string stem = u.name.substr(0, u.name.rfind('.'));
   const auto user = u.last("User");
-  const std::string user_name = user ? user->value : dynamic ? stem : "";
+  // User=, Group= and SupplementaryGroups= may hold specifiers (User=%p).
+  auto resolved = [&](const std::string& v) { return resolveSpecifiers(v, u).value_or(v); };
+  const std::string user_name = user ? resolved(user->value) : dynamic ? stem : "";
   std::string home = "/";
   if (prefixes.find('!') != std::string::npos || (!dynamic && user_name.empty()) || user_name == "root" ||
       user_name == "0") {
@@ -495,7 +497,7 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
     b.gid = a->gid;
     home = a->home;
     if (const auto g = u.last("Group")) {
-      if (const auto gid = groupId(g->value))
+      if (const auto gid = groupId(resolved(g->value)))
         b.gid = *gid;
       else
         b.problems.push_back("Group=" + g->value + " in " + g->file + ": no such group: every start fails");
@@ -509,8 +511,9 @@ ServiceSandbox sandboxOf(const ServiceUnit& u) {
                          ": no such user on this host: every start fails (or set DynamicUser=yes)");
   }
   for (const auto& s : u.list("SupplementaryGroups"))
-    for (const auto& g : unitWords(s.value)) {
-      if (!groupId(g)) b.problems.push_back("SupplementaryGroups=" + g + " in " + s.file + ": no such group: every start fails");
+    for (const auto& word : unitWords(s.value)) {
+      const std::string g = resolved(word);
+      if (!groupId(g)) b.problems.push_back("SupplementaryGroups=" + word + " in " + s.file + ": no such group: every start fails");
       if (std::find(b.groups.begin(), b.groups.end(), g) == b.groups.end()) b.groups.push_back(g);
     }
   b.working_dir = workingDir(home);

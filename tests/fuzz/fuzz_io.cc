@@ -12,10 +12,12 @@
 #include <vector>
 
 #include "covor/agent/agent_config.h"
+#include "covor/agent/credential_dates.h"
 #include "covor/agent/journal.h"
 #include "covor/agent/service_check.h"
 #include "covor/agent/service_unit.h"
 #include "covor/fusion/swarm_graph.h"
+#include "covor/net/cyclone_config.h"
 #include "covor/ranging/line_protocols.h"
 #include "covor/ranging/range_source.h"
 #include "covor/vo/frame_source.h"
@@ -314,6 +316,35 @@ void rangeLog(const std::uint8_t* data, std::size_t size) {
     FUZZ_CHECK(std::isfinite(s.sigma) && s.sigma > 0);
     last = s.t;
   }
+}
+
+void configTexts(const std::uint8_t* data, std::size_t size) {
+  const std::string bytes(reinterpret_cast<const char*>(data), size);
+  std::vector<std::string> xml;
+  for (const auto& part : net::cycloneConfigParts(bytes)) {
+    FUZZ_CHECK(part.text.find(',') == std::string::npos);
+    if (part.is_xml) FUZZ_CHECK(part.text[0] == '<');  // a file's name may be anything (file://<x)
+    if (part.is_xml) xml.push_back(part.text);
+  }
+  xml.push_back(bytes);  // and the whole as one text
+  for (const auto& t : xml)
+    for (const auto& id : net::cycloneDomainIds(t)) FUZZ_CHECK(net::cycloneDomainApplies(id, 7) || id != "any");
+  for (const std::uint32_t d : {0u, 7u, 232u}) {
+    const auto trace = net::cycloneTraceFile(xml, d);
+    FUZZ_CHECK(!trace || trace->size() <= bytes.size() + 14);  // at most "cyclonedds.log"
+  }
+  (void)net::cycloneConfigRefusal(bytes);
+  // The PEM and permissions readers: a validity never before 1900 or
+  // beyond 9999 (the DER and XML forms cannot say more), give or take a
+  // zone offset of up to 14 h.
+  auto plausible = [](std::optional<std::int64_t> t) {
+    return !t || (*t >= -2208988800LL - 50400 && *t <= 253402300800LL + 50400);
+  };
+  for (const auto& v : agent::pemCertificateValidity(bytes)) FUZZ_CHECK(plausible(v.not_before) && plausible(v.not_after));
+  FUZZ_CHECK(plausible(agent::pemCrlNextUpdate(bytes)));
+  const auto p = agent::permissionsValidity(bytes);
+  FUZZ_CHECK(plausible(p.not_before) && plausible(p.not_after));
+  if (p.not_after) FUZZ_CHECK(agent::utcDate(*p.not_after).size() >= 10);
 }
 
 void serviceUnit(const std::uint8_t* data, std::size_t size) {

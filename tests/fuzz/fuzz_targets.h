@@ -49,6 +49,9 @@ void peerClocks(const std::uint8_t* data, std::size_t size);
 /// settings, its sandbox (agent::sandboxOf) and --check's judgement of a few
 /// paths and credentials under it.
 void serviceUnit(const std::uint8_t* data, std::size_t size);
+/// Bytes -> a Cyclone configuration list and its XML (net/cyclone_config.h),
+/// and the credentials' PEM and permissions texts (agent/credential_dates.h).
+void configTexts(const std::uint8_t* data, std::size_t size);
 
 [[noreturn]] inline void fuzzFail(const char* what, const char* file, int line) {
   std::fprintf(stderr, "%s:%d: fuzz invariant broken: %s\n", file, line, what);

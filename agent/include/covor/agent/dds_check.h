@@ -48,4 +48,12 @@ using SecureTrialFn = std::function<DdsTrial(std::uint32_t domain_id, const net:
 /// for credentials not yet valid, until the clock is right).
 DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial);
 
+/// The "security:" line on how long the credentials stay valid at `now_s`
+/// [s since the epoch]: the identity certificate, the two CAs, the
+/// permissions' <validity> and the CRL's next update, the earliest end
+/// first (credential_dates.h). Within `warn_days` of it, or past it, or
+/// before a start of validity (a clock that is not set yet), it says so.
+/// Empty when the swarm is not secured or a systemd credential is missing.
+std::string credentialValidity(const AgentConfig& c, std::int64_t now_s, int warn_days = 30);
+
 }  // namespace covor::agent
