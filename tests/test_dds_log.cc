@@ -107,25 +107,6 @@ TEST(DdsDrops, CountsTheSamplesCycloneCouldNotDeserializeByTopic) {
   EXPECT_EQ(counted->counts().at("rt/vio/odometry"), 5u);
 }
 
-namespace {
-// What `attempt` returns, and what Cyclone logs meanwhile (as covor-agent
-// --check collects it).
-template <class F>
-covor::agent::DdsTrial withDdsMessages(F attempt) {
-  std::ostringstream said;
-  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
-  sink->set_pattern("%v");
-  covor::agent::DdsTrial t;
-  {
-    const covor::agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
-    t.opened = attempt();
-  }
-  std::istringstream lines(said.str());
-  for (std::string l; std::getline(lines, l);) t.messages.push_back(l);
-  return t;
-}
-}  // namespace
-
 // --check's trial of a configuration (dds_check.h), with Cyclone itself: the
 // domain is opened and deleted on DDS domain 202, no participant in it.
 TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
@@ -133,7 +114,7 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   const auto dir = std::filesystem::temp_directory_path() / "covor_dds_check";
   std::filesystem::create_directories(dir);
   const auto trial = [](std::uint32_t domain, const std::string& xml) {
-    return withDdsMessages([&] { return covor::net::tryDomain(domain, xml) == DDS_RETCODE_OK; });
+    return agent::collectDdsMessages([&] { return covor::net::tryDomain(domain, xml) == DDS_RETCODE_OK; });
   };
   const std::string lo =
       "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>"
@@ -141,16 +122,19 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   agent::AgentConfig c;
   c.domain_id = 202;
   c.dds_config = lo;
-  auto check = agent::checkDdsDomains(c, trial);
-  std::printf("%s", check.text.c_str());
+  const auto run = [&] {
+    auto r = agent::checkDdsDomains(c, trial);
+    std::printf("%s", r.text.c_str());
+    return r;
+  };
+  auto check = run();
   EXPECT_EQ(check.text, "dds: the swarm's domain 202 (/dds_config): Cyclone opens it on this host\n");
   EXPECT_FALSE(check.start_fails);
   // A value Cyclone does not take, in a file of the list: every start fails.
   std::ofstream(dir / "flase.xml") << "<CycloneDDS><Domain id=\"any\"><General><AllowMulticast>flase</AllowMulticast>"
                                       "</General></Domain></CycloneDDS>";
   c.dds_config = lo + ",file://" + (dir / "flase.xml").string();
-  check = agent::checkDdsDomains(c, trial);
-  std::printf("%s", check.text.c_str());
+  check = run();
   EXPECT_TRUE(check.start_fails);
   EXPECT_NE(check.text.find("Cyclone refuses the configuration: config: //CycloneDDS/Domain/General/AllowMulticast/"
                             "#text: 'flase' in 'flase' undefined"),
@@ -159,8 +143,7 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   // An interface this host does not have: said, but it may come up.
   c.dds_config = "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"covor_none0\"/>"
                  "</Interfaces></General></Domain></CycloneDDS>";
-  check = agent::checkDdsDomains(c, trial);
-  std::printf("%s", check.text.c_str());
+  check = run();
   EXPECT_FALSE(check.start_fails);
   EXPECT_NE(check.text.find("Cyclone cannot open it on this host now: covor_none0: does not match an available "
                             "interface: a start fails until it can (exit 1, and systemd restarts it)"),
@@ -175,13 +158,19 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   std::string first;
   std::getline(trace, first);
   EXPECT_EQ(first, "an earlier run's trace");
+  // Cyclone expands ${VAR} in the values: such a trace file is not judged.
+  c.dds_config = lo + ",<CycloneDDS><Domain id=\"any\"><Tracing><Verbosity>config</Verbosity><OutputFile>" +
+                 "/nonexistent/${CYCLONEDDS_PID}.log</OutputFile></Tracing></Domain></CycloneDDS>";
+  check = run();
+  EXPECT_FALSE(check.start_fails);
+  EXPECT_NE(check.text.find("tracing to /nonexistent/${CYCLONEDDS_PID}.log (its variables not judged here)"),
+            std::string::npos);
   // The pose output on another domain with the swarm's configuration: each
   // domain tried once, said by its owner.
   c.dds_config = lo;
   c.pose_output.enabled = true;
   c.pose_output.domain_id = 203;
-  check = agent::checkDdsDomains(c, trial);
-  std::printf("%s", check.text.c_str());
+  check = run();
   EXPECT_NE(check.text.find("dds: the pose output's domain 203 (the swarm's configuration: /dds_config): Cyclone "
                             "opens it on this host"),
             std::string::npos);
@@ -206,24 +195,26 @@ TEST(DdsCheck, TheSecurityPluginsSayWhatTheyMakeOfTheCredentials) {
   c.dds_security = {d + "ca.pem", d + "agent_1.pem", d + "agent_1.key", d + "ca.pem", d + "governance.p7s",
                     d + "permissions_1.p7s", d + "crl.pem"};
   const auto trial = [](std::uint32_t domain, const covor::net::SecurityFiles& files) {
-    return withDdsMessages([&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
+    return agent::collectDdsMessages([&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
   };
-  auto check = agent::checkDdsSecurity(c, trial);
-  std::printf("%s", check.text.c_str());
+  const auto run = [&] {
+    auto r = agent::checkDdsSecurity(c, trial);
+    std::printf("%s", r.text.c_str());
+    return r;
+  };
+  auto check = run();
   EXPECT_EQ(check.text, "security: DDS Security takes the credentials on domain 205 (certificate, key, permissions "
                         "and governance, CRL)\n");
   EXPECT_FALSE(check.start_fails);
   c.dds_security.permissions = d + "permissions_2.p7s";
-  check = agent::checkDdsSecurity(c, trial);
-  std::printf("%s", check.text.c_str());
+  check = run();
   EXPECT_TRUE(check.start_fails);
   EXPECT_NE(check.text.find("security: DDS Security refuses the credentials on domain 205: Error occurred while "
                             "validating local permissions: Subject name is invalid"),
             std::string::npos);
   c.dds_security.permissions = d + "permissions_1.p7s";
   ASSERT_EQ(std::system((root + "/scripts/swarm-certs " + dir.string() + " --revoke 1 > /dev/null").c_str()), 0);
-  check = agent::checkDdsSecurity(c, trial);
-  std::printf("%s", check.text.c_str());
+  check = run();
   EXPECT_TRUE(check.start_fails);
   EXPECT_NE(check.text.find("revoked"), std::string::npos);
   // Not secured: no line.

@@ -1,7 +1,6 @@
 // covor-agent: one robot's daemon. Clean exit (0) on SIGINT/SIGTERM with
 // outputs flushed; systemd notification (Type=notify) when run as a service.
 #include <signal.h>
-#include <spdlog/sinks/ostream_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <dds/version.h>
@@ -18,7 +17,6 @@
 #include <ctime>
 #include <iostream>
 #include <optional>
-#include <sstream>
 #include <thread>
 
 #include <opencv2/core/utils/logger.hpp>
@@ -45,26 +43,9 @@ std::optional<double> positiveNumber(const char* text) {
   return v;
 }
 
-// What `attempt` returns, and what Cyclone logs while it runs.
-template <class F>
-covor::agent::DdsTrial withDdsMessages(F attempt) {
-  std::ostringstream said;
-  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
-  sink->set_pattern("%v");
-  covor::agent::DdsTrial t;
-  {
-    const covor::agent::DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
-    t.opened = attempt();
-  }
-  std::istringstream lines(said.str());
-  for (std::string l; std::getline(lines, l);)
-    if (!l.empty()) t.messages.push_back(l);
-  return t;
-}
-
 // Opens and deletes one DDS domain, with Cyclone's messages meanwhile.
 covor::agent::DdsTrial tryDdsDomain(std::uint32_t domain_id, const std::string& xml) {
-  return withDdsMessages([&] { return covor::net::tryDomain(domain_id, xml) == DDS_RETCODE_OK; });
+  return covor::agent::collectDdsMessages([&] { return covor::net::tryDomain(domain_id, xml) == DDS_RETCODE_OK; });
 }
 
 // What a start would meet on this robot's disk (--check): the recorded
@@ -98,7 +79,8 @@ int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_pa
     std::cout << dds.text;
     if (dds.start_fails) rc = 2;
     const agent::DdsCheck sec = agent::checkDdsSecurity(cfg, [](std::uint32_t domain, const auto& files) {
-      return withDdsMessages([&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
+      return agent::collectDdsMessages(
+          [&] { return covor::net::trySecureParticipant(domain, files) == DDS_RETCODE_OK; });
     });
     std::cout << sec.text << agent::credentialValidity(cfg, static_cast<std::int64_t>(std::time(nullptr)));
     if (sec.start_fails) rc = 2;

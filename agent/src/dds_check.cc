@@ -6,9 +6,14 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
+#include <spdlog/logger.h>
+#include <spdlog/sinks/ostream_sink.h>
+
 #include "covor/agent/credential_dates.h"
+#include "covor/agent/dds_log.h"
 #include "covor/net/cyclone_config.h"
 
 namespace covor::agent {
@@ -24,7 +29,30 @@ std::string joined(const std::vector<std::string>& messages) {
   }
   return said;
 }
+
+// A systemd credential of the configuration that is not there (--check runs
+// outside the service that loads it).
+std::optional<std::string> absentCredential(const AgentConfig& c) {
+  for (const auto& cr : c.systemd_credentials)
+    if (!std::filesystem::exists(cr.file)) return cr.file;
+  return std::nullopt;
+}
 }  // namespace
+
+DdsTrial collectDdsMessages(const std::function<bool()>& attempt) {
+  std::ostringstream said;
+  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(said);
+  sink->set_pattern("%v");
+  DdsTrial t;
+  {
+    const DdsLogRoute route(std::make_shared<spdlog::logger>("dds", sink), 0.0);
+    t.opened = attempt();
+  }
+  std::istringstream lines(said.str());
+  for (std::string l; std::getline(lines, l);)
+    if (!l.empty()) t.messages.push_back(l);
+  return t;
+}
 
 DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
   DdsCheck out;
@@ -38,7 +66,10 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     // judged here: Cyclone opens it for writing when the domain is created.
     const auto trace = net::cycloneTraceFile(cycloneTexts(d.xml), d.domain_id);
     const bool stream = trace && (*trace == "stdout" || *trace == "stderr");
-    if (trace && !stream && t.opened) {
+    // Cyclone expands ${VAR} in the values (cyclonedds.log.${CYCLONEDDS_PID}):
+    // such a name is not judged.
+    const bool variable = trace && trace->find('$') != std::string::npos;
+    if (trace && !stream && !variable && t.opened) {
       std::error_code ec;
       const std::filesystem::path f(*trace);
       const bool exists = std::filesystem::exists(f, ec);
@@ -59,7 +90,7 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     std::string line = "dds: " + d.who + " domain " + std::to_string(d.domain_id) + " (" + from + "): ";
     if (t.opened) {
       line += "Cyclone opens it on this host";
-      if (trace) line += ", tracing to " + *trace;
+      if (trace) line += ", tracing to " + *trace + (variable ? " (its variables not judged here)" : "");
       if (!said.empty()) line += ", and says: " + said;
     } else if (refused) {
       line += "Cyclone refuses the configuration: " + said + ": every start fails (exit 2)";
@@ -76,11 +107,10 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
 DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial) {
   DdsCheck out;
   if (!c.dds_security.enabled()) return out;
-  for (const auto& cr : c.systemd_credentials)
-    if (!std::filesystem::exists(cr.file)) {
-      out.text = "security: the credentials not tried: " + cr.file + " is there only inside the service\n";
-      return out;
-    }
+  if (const auto absent = absentCredential(c)) {
+    out.text = "security: the credentials not tried: " + *absent + " is there only inside the service\n";
+    return out;
+  }
   const DdsTrial t = trial(c.domain_id, c.dds_security);
   const std::string said = joined(t.messages);
   if (t.opened) {
@@ -97,9 +127,7 @@ DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial) {
 }
 
 std::string credentialValidity(const AgentConfig& c, std::int64_t now_s, int warn_days) {
-  if (!c.dds_security.enabled()) return "";
-  for (const auto& cr : c.systemd_credentials)
-    if (!std::filesystem::exists(cr.file)) return "";
+  if (!c.dds_security.enabled() || absentCredential(c)) return "";
   auto text = [](const std::string& path) {
     std::ifstream in(path, std::ios::binary);
     std::ostringstream s;

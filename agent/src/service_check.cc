@@ -685,7 +685,9 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
     for (const auto& part : net::cycloneConfigParts(d.xml))
       if (!part.is_xml && cyclone_files.insert(part.text).second) add(d.key, part.text);
     const auto trace = net::cycloneTraceFile(cycloneTexts(d.xml), d.domain_id);
-    if (!trace || *trace == "stdout" || *trace == "stderr" || !cyclone_files.insert(*trace).second) continue;
+    if (!trace || *trace == "stdout" || *trace == "stderr" || trace->find('$') != std::string::npos ||
+        !cyclone_files.insert(*trace).second)
+      continue;  // a stream, a name with variables that Cyclone expands, or one listed already
     std::error_code trace_ec;
     if (fs::exists(*trace, trace_ec))
       add(d.key + " (Tracing/OutputFile)", *trace, Need::kReadWrite);

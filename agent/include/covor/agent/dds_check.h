@@ -23,6 +23,12 @@ struct DdsTrial {
 };
 using DdsTrialFn = std::function<DdsTrial(std::uint32_t domain_id, const std::string& xml)>;
 
+/// What `attempt` returns (whether it opened), and what Cyclone logs while it
+/// runs, one message each: the body of a trial. It holds Cyclone's
+/// process-wide log sink (a DdsLogRoute) meanwhile, so it is for where no
+/// other route is in place: --check before its probe, and tests.
+DdsTrial collectDdsMessages(const std::function<bool()>& attempt);
+
 /// "dds:" lines, one per configuration (each once, by the first domain that
 /// takes it). start_fails: Cyclone refuses one (net::cycloneConfigRefusal),
 /// so that every start fails (exit 2). A domain that does not open for
