@@ -670,6 +670,16 @@ TEST(AgentNode, RefusedCredentialsFailTheStart) {
     agent::AgentNode node(cfgWith("permissions_1.p7s", "crl.pem"), log);  // its own: accepted
     EXPECT_NO_THROW(node.start());
     node.requestStop();
+    node.wait();
+    // status.json says until when the credentials are valid: the first to
+    // end of scripts/swarm-certs' 10-year certificates and CRL.
+    std::ifstream in(dir / "out" / "status.json");
+    const auto st = nlohmann::json::parse(in, nullptr, false);
+    ASSERT_TRUE(st.contains("security")) << st.dump();
+    const double days = st["security"]["days_left"].get<double>();
+    EXPECT_GE(days, 3640);
+    EXPECT_LE(days, 3653);
+    EXPECT_EQ(st["security"]["valid_until"].get<std::string>().size(), 10u);
   }
   // Once the CA revoked robot 1's certificate, a node that has the new CRL
   // refuses it (peers with the CRL refuse its handshake the same way).

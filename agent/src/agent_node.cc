@@ -15,6 +15,7 @@
 #include <thread>
 #include <utility>
 
+#include "covor/agent/credential_dates.h"
 #include "covor/agent/journal.h"
 #include "covor/agent/linger.h"
 #include "covor/agent/odometry_segment.h"
@@ -173,6 +174,10 @@ struct AgentNode::Impl {
   JournalLoad journal_load;
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
+  /// A secure swarm's credential that ends first, and when [s since the
+  /// epoch] (credential_dates.h): read at the start, for status.json
+  /// "security" (written before the threads run, only read after).
+  std::optional<std::pair<std::string, std::int64_t>> credentials_end;
   /// The end of the mission (status.json "mission_end"; fusion thread).
   struct MissionEnd {
     bool own_sources_ended = false;
@@ -656,7 +661,24 @@ void AgentNode::Impl::openDds() {
   };
   pp = open([&] { return std::make_unique<net::Participant>(cfg.domain_id, xml, cfg.dds_security); }, cfg.domain_id,
             true);
-  if (cfg.dds_security.enabled()) log->info("DDS Security: authenticated, access-controlled, encrypted");
+  if (cfg.dds_security.enabled()) {
+    log->info("DDS Security: authenticated, access-controlled, encrypted");
+    // Once a credential ends, this robot's handshakes and starts fail: say
+    // when, and warn within 30 days.
+    const auto validities = credentialValidities(cfg.dds_security);
+    if (const auto* first = firstToEnd(validities)) {
+      const std::int64_t end = *first->second.not_after;
+      credentials_end = std::make_pair(first->first, end);
+      const double days = (static_cast<double>(end) - unixNow()) / 86400.0;
+      if (days < 30)
+        log->warn("DDS Security: {} ends on {}, in {:.1f} days: renew it before then; once it ends, this robot's "
+                  "handshakes and starts fail",
+                  first->first, utcDate(end), days);
+      else
+        log->info("DDS Security: the credentials are valid until {} ({}, in {:.0f} days)", utcDate(end), first->first,
+                  std::floor(days));
+    }
+  }
   // What the hellos compare; its parts are logged so that two robots whose
   // fingerprints differ can be compared by their logs.
   setup_parts = setupParts(setups, anchors, cfg.rate, fusionSettings(cfg));
@@ -779,6 +801,11 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                       {"left", mission_end.left}};
   j["swarm_time"] = swarmNow();
   j["process"] = processMemory();
+  if (credentials_end)
+    j["security"] = {{"ends_first", credentials_end->first},
+                     {"valid_until", utcDate(credentials_end->second)},
+                     {"valid_until_unix", credentials_end->second},
+                     {"days_left", std::floor((static_cast<double>(credentials_end->second) - unixNow()) / 86400.0)}};
   nlohmann::json kfs = nlohmann::json::object(), rej = nlohmann::json::object();
   for (fusion::AgentId a : g.agentIds()) kfs[std::to_string(a)] = g.numActive(a);
   j["keyframes"] = kfs;

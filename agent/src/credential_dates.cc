@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cctype>
 #include <ctime>
+#include <fstream>
+#include <sstream>
 
 namespace covor::agent {
 
@@ -178,6 +180,32 @@ Validity permissionsValidity(const std::string& text) {
   each("not_after", [&](std::int64_t t) { v.not_after = v.not_after ? std::min(*v.not_after, t) : t; });
   each("not_before", [&](std::int64_t t) { v.not_before = v.not_before ? std::max(*v.not_before, t) : t; });
   return v;
+}
+
+std::vector<std::pair<std::string, Validity>> credentialValidities(const net::SecurityFiles& f) {
+  auto text = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::ostringstream s;
+    s << in.rdbuf();
+    return s.str();
+  };
+  auto firstCert = [&](const std::string& path) {
+    const auto v = pemCertificateValidity(text(path));
+    return v.empty() ? Validity{} : v.front();
+  };
+  std::vector<std::pair<std::string, Validity>> out = {{"the identity certificate", firstCert(f.identity_certificate)},
+                                                       {"the identity CA", firstCert(f.identity_ca)},
+                                                       {"the permissions CA", firstCert(f.permissions_ca)},
+                                                       {"the permissions", permissionsValidity(text(f.permissions))}};
+  if (!f.crl.empty()) out.push_back({"the CRL's next update", {std::nullopt, pemCrlNextUpdate(text(f.crl))}});
+  return out;
+}
+
+const std::pair<std::string, Validity>* firstToEnd(const std::vector<std::pair<std::string, Validity>>& v) {
+  const std::pair<std::string, Validity>* first = nullptr;
+  for (const auto& p : v)
+    if (p.second.not_after && (!first || *p.second.not_after < *first->second.not_after)) first = &p;
+  return first;
 }
 
 std::string utcDate(std::int64_t t) {

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <optional>
 #include <sstream>
 
@@ -128,31 +127,11 @@ DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial) {
 
 std::string credentialValidity(const AgentConfig& c, std::int64_t now_s, int warn_days) {
   if (!c.dds_security.enabled() || absentCredential(c)) return "";
-  auto text = [](const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-  };
-  auto firstCert = [&](const std::string& path) {
-    const auto v = pemCertificateValidity(text(path));
-    return v.empty() ? Validity{} : v.front();
-  };
-  const net::SecurityFiles& f = c.dds_security;
-  std::vector<std::pair<std::string, Validity>> parts = {{"the identity certificate", firstCert(f.identity_certificate)},
-                                                         {"the identity CA", firstCert(f.identity_ca)},
-                                                         {"the permissions CA", firstCert(f.permissions_ca)},
-                                                         {"the permissions", permissionsValidity(text(f.permissions))}};
-  if (!f.crl.empty()) parts.push_back({"the CRL's next update", {std::nullopt, pemCrlNextUpdate(text(f.crl))}});
+  const auto parts = credentialValidities(c.dds_security);
   std::string unread, ends;
-  const std::pair<std::string, Validity>* first = nullptr;
-  for (const auto& p : parts) {
-    if (!p.second.not_after) {
-      if (p.first != "the CRL's next update") unread += (unread.empty() ? "" : ", ") + p.first;
-      continue;
-    }
-    if (!first || *p.second.not_after < *first->second.not_after) first = &p;
-  }
+  const auto* first = firstToEnd(parts);
+  for (const auto& p : parts)
+    if (!p.second.not_after && p.first != "the CRL's next update") unread += (unread.empty() ? "" : ", ") + p.first;
   for (const auto& p : parts)
     if (p.second.not_after && &p != first)
       ends += (ends.empty() ? "" : ", ") + p.first + " " + utcDate(*p.second.not_after);

@@ -10,7 +10,10 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
+
+#include "covor/net/dds.h"
 
 namespace covor::agent {
 
@@ -31,6 +34,15 @@ std::optional<std::int64_t> pemCrlNextUpdate(const std::string& pem);
 /// permissions document's grants (the XML as text, e.g. a clear-signed .p7s);
 /// empty when none can be read.
 Validity permissionsValidity(const std::string& text);
+
+/// The validity of each of a secure swarm's credential files, read from
+/// them, by name: "the identity certificate", "the identity CA", "the
+/// permissions CA", "the permissions", and with a CRL "the CRL's next
+/// update" (as its not_after). A file that cannot be read has an empty one.
+std::vector<std::pair<std::string, Validity>> credentialValidities(const net::SecurityFiles& files);
+
+/// Of those, the one that ends first; nullptr when none has an end.
+const std::pair<std::string, Validity>* firstToEnd(const std::vector<std::pair<std::string, Validity>>& v);
 
 /// "2036-12-22" for a time [s since the epoch, UTC].
 std::string utcDate(std::int64_t t);
