@@ -1032,8 +1032,9 @@ TEST(AgentConfig, CycloneConfigurationsAreReadAsCycloneReadsThem) {
   EXPECT_EQ(swarm("42", "file://" + root), "/dds_config");  // a directory
   EXPECT_EQ(swarm("42", "<CycloneDDS/>,file://"), "/dds_config");  // no file named
   // An output without a configuration of its own takes the swarm's, on its
-  // own domain.
-  EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0}"), "/dds_config");
+  // own domain, where one for the swarm's domain does not apply: not an
+  // error (--check says it runs on Cyclone's defaults).
+  EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0}"), "(no error)");
   EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0, \"dds_config\": \"" + any + "\"}"),
             "(no error)");
   EXPECT_EQ(swarm("7", seven, ", \"pose_output\": {\"domain_id\": 0, \"dds_config\": \"file://" + seven + "\"}"),

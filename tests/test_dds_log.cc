@@ -174,6 +174,18 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   EXPECT_NE(check.text.find("dds: the pose output's domain 203 (the swarm's configuration: /dds_config): Cyclone "
                             "opens it on this host"),
             std::string::npos);
+  // The swarm's configuration for its own domain only: the pose output's
+  // domain runs on Cyclone's defaults (said; not opened here, where Cyclone's
+  // defaults would join multicast groups off this host).
+  c.dds_config = "<CycloneDDS><Domain id=\"202\"/></CycloneDDS>";
+  const auto fake = [](std::uint32_t, const std::string&) { return agent::DdsTrial{true, {}}; };
+  const auto said = agent::checkDdsDomains(c, fake).text;
+  std::printf("%s", said.c_str());
+  EXPECT_NE(said.find("dds: the pose output's domain 203 (the swarm's configuration: /dds_config): Cyclone opens it "
+                      "on this host, on its defaults: none of the configuration's <Domain> elements is for this "
+                      "domain"),
+            std::string::npos);
+  EXPECT_EQ(said.find("domain 202 (/dds_config): Cyclone opens it on this host, on its defaults"), std::string::npos);
   covor::net::shutdownDds();
   std::filesystem::remove_all(dir);
 }

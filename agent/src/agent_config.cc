@@ -567,24 +567,21 @@ AgentConfig parseAgentConfig(const std::string& file) {
     c.graph = config::parseGraphConfig(f.child("graph"));
     c.solver = config::parseSolverConfig(f.child("solver"));
   }
-  // Each DDS domain with the Cyclone configuration it is opened with
-  // (AgentNode's openDds): an output or input without its own takes the
-  // swarm's, with dds_config_extra.
-  auto cyclone = [&](const std::string& own_key, const std::string& own, std::uint32_t domain, const char* who) {
-    if (!own.empty()) return checkCycloneConfig(own_key, own, domain, who);
-    checkCycloneConfig(root.pathOf("dds_config"), c.dds_config, domain, who);
-    checkCycloneConfig(root.pathOf("dds_config_extra"), c.dds_config_extra, domain, who);
-  };
-  cyclone("", "", c.domain_id, "the swarm's");
+  // Each Cyclone configuration on the domain it is written for: the swarm's
+  // (dds_config, dds_config_extra), and an output's or input's own. An
+  // output without one takes the swarm's on its own domain, where a <Domain>
+  // for the swarm's id does not apply; --check says so (dds_check.h).
+  checkCycloneConfig(root.pathOf("dds_config"), c.dds_config, c.domain_id, "the swarm's");
+  checkCycloneConfig(root.pathOf("dds_config_extra"), c.dds_config_extra, c.domain_id, "the swarm's");
   if (c.pose_output.enabled)
-    cyclone(root.pathOf("pose_output") + "/dds_config", c.pose_output.dds_config, c.pose_output.domain_id,
-            "the pose output's");
+    checkCycloneConfig(root.pathOf("pose_output") + "/dds_config", c.pose_output.dds_config, c.pose_output.domain_id,
+                       "the pose output's");
   if (c.tf_output.enabled)
-    cyclone(root.pathOf("tf_output") + "/dds_config", c.tf_output.dds_config, c.tf_output.domain_id,
-            "the transforms'");
+    checkCycloneConfig(root.pathOf("tf_output") + "/dds_config", c.tf_output.dds_config, c.tf_output.domain_id,
+                       "the transforms'");
   if (c.odometry_source == "ros2")
-    cyclone(root.pathOf("odometry") + "/ros2/dds_config", c.ros2.dds_config, c.ros2.domain_id,
-            "the odometry topic's");
+    checkCycloneConfig(root.pathOf("odometry") + "/ros2/dds_config", c.ros2.dds_config, c.ros2.domain_id,
+                       "the odometry topic's");
   return c;
 }
 

@@ -87,8 +87,17 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
       if (d.who != std::string("the swarm's")) from = "the swarm's configuration: " + from;
     }
     std::string line = "dds: " + d.who + " domain " + std::to_string(d.domain_id) + " (" + from + "): ";
+    // The swarm's configuration on another domain: of its <Domain> elements,
+    // those for the swarm's id do not apply there.
+    std::vector<std::string> ids;
+    for (const auto& text : cycloneTexts(d.xml))
+      for (auto& id : net::cycloneDomainIds(text)) ids.push_back(std::move(id));
+    const bool defaults = !ids.empty() && std::none_of(ids.begin(), ids.end(), [&](const std::string& id) {
+      return net::cycloneDomainApplies(id, d.domain_id);
+    });
     if (t.opened) {
       line += "Cyclone opens it on this host";
+      if (defaults) line += ", on its defaults: none of the configuration's <Domain> elements is for this domain";
       if (trace) line += ", tracing to " + *trace + (variable ? " (its variables not judged here)" : "");
       if (!said.empty()) line += ", and says: " + said;
     } else if (refused) {
