@@ -361,6 +361,39 @@ systemctl reset-failed covor-agent 2>/dev/null
 rm -rf /etc/systemd/system/covor-agent.service.d /etc/default/covor-agent "$etc/env-agent.json" /srv/covor-*
 systemctl daemon-reload
 
+# A Cyclone configuration that traces: Cyclone writes its OutputFile when the
+# domain opens, by default cyclonedds.log in the working directory, which is
+# / for the service and read-only (ProtectSystem=strict). --check says so; a
+# start of the unit fails on it with exit 2, which systemd does not restart
+# (RestartPreventExitStatus=2). With the file in the state directory the unit
+# runs and traces there.
+loop_xml='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><Peers><Peer address="127.0.0.1"/></Peers><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>50</MaxAutoParticipantIndex></Discovery>'
+echo "<CycloneDDS><Domain id=\"any\">$loop_xml<Tracing><Verbosity>config</Verbosity></Tracing></Domain></CycloneDDS>" > "$etc/trace.xml"
+mkcfg 1 "$state/trace" "$(( $(date +%s) + 3 ))" | sed "1s|{|{\"dds_config\": \"file://$etc/trace.xml\", |" > "$etc/agent.json"
+covor-agent --config "$etc/agent.json" --check > /root/check_trace.txt 2>&1
+grep -q "^service: covor-agent.service cannot use /dds_config (Tracing/OutputFile) \.: relative, so the service (in /) takes /; read-only" /root/check_trace.txt
+check $? "--check says the unit cannot write Cyclone's trace file: $(grep -h 'Tracing/OutputFile' /root/check_trace.txt | cut -c1-110)..."
+since=$(date '+%Y-%m-%d %H:%M:%S')
+systemctl start covor-agent 2> /dev/null
+sleep 5
+journalctl -u covor-agent --since "$since" --no-pager | grep -q "cyclonedds.log: cannot open for writing" &&
+  [ "$(prop ActiveState)" = failed ] && [ "$(prop ExecMainStatus)" = 2 ]
+check $? "and a start of the unit fails on it with exit $(prop ExecMainStatus), not restarted ($(prop ActiveState))"
+systemctl reset-failed covor-agent 2>/dev/null
+echo "<CycloneDDS><Domain id=\"any\">$loop_xml<Tracing><Verbosity>config</Verbosity><OutputFile>$state/cyclonedds.log</OutputFile></Tracing></Domain></CycloneDDS>" > "$etc/trace.xml"
+covor-agent --config "$etc/agent.json" --check > /root/check_trace.txt 2>&1
+rc=$?
+[ $rc = 0 ] && grep -q "^service: covor-agent.service reaches every file this configuration names" /root/check_trace.txt &&
+  grep -q "^dds: the swarm's domain $domain (/dds_config): Cyclone opens it on this host, tracing to $state/cyclonedds.log" /root/check_trace.txt
+check $? "with the trace file in the state directory --check finds it in reach (exit $rc)"
+systemctl start covor-agent
+sleep 5
+[ "$(prop ActiveState)" = active ] && grep -q "config: Domain/Tracing/OutputFile" "$state/cyclonedds.log"
+check $? "and the unit runs, tracing there ($(prop ActiveState), $(wc -l < "$state/cyclonedds.log" 2>/dev/null) lines)"
+systemctl stop covor-agent
+systemctl reset-failed covor-agent 2>/dev/null
+rm -rf "$etc/trace.xml" "$state/trace" "$state/cyclonedds.log"
+
 # The built-in VO under the hardened unit (OpenCV's threads and image decoder
 # under SystemCallFilter=@system-service, no capabilities): the real KITTI-06
 # clip, which check-deployment binds read-only at /work/shared.
