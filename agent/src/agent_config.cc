@@ -47,12 +47,7 @@ void requireFile(const Node& n, const std::string& key, const std::string& path)
   requireFileAt(n.pathOf(key), path);
 }
 
-// A Cyclone configuration list (net/cyclone_config.h) that `who` opens DDS
-// domain `domain` with: each file of it must be there, and when it has
-// <Domain> elements, one must apply to that domain. Otherwise Cyclone fails
-// the start (a file it cannot open), or ignores the configuration without a
-// word and runs the domain on its defaults (multicast on an interface of its
-// choice).
+// A text file, up to its first 4 MiB.
 std::optional<std::string> readUpTo4MiB(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return std::nullopt;
@@ -63,6 +58,12 @@ std::optional<std::string> readUpTo4MiB(const std::string& path) {
   return text;
 }
 
+// A Cyclone configuration list (net/cyclone_config.h) that `who` opens DDS
+// domain `domain` with: each file of it must be there, and when it has
+// <Domain> elements, one must apply to that domain. Otherwise Cyclone fails
+// the start (a file it cannot open), or ignores the configuration without a
+// word and runs the domain on its defaults (multicast on an interface of its
+// choice).
 void checkCycloneConfig(const std::string& key_path, const std::string& list, std::uint32_t domain,
                         const std::string& who) {
   std::vector<std::string> ids;
