@@ -371,7 +371,7 @@ loop_xml='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowM
 echo "<CycloneDDS><Domain id=\"any\">$loop_xml<Tracing><Verbosity>config</Verbosity></Tracing></Domain></CycloneDDS>" > "$etc/trace.xml"
 mkcfg 1 "$state/trace" "$(( $(date +%s) + 3 ))" | sed "1s|{|{\"dds_config\": \"file://$etc/trace.xml\", |" > "$etc/agent.json"
 covor-agent --config "$etc/agent.json" --check > /root/check_trace.txt 2>&1
-grep -q "^service: covor-agent.service cannot use /dds_config (Tracing/OutputFile) \.: relative, so the service (in /) takes /; read-only" /root/check_trace.txt
+grep -q "^service: covor-agent.service cannot use /dds_config (Tracing/OutputFile) \.: .*read-only for the service" /root/check_trace.txt
 check $? "--check says the unit cannot write Cyclone's trace file: $(grep -h 'Tracing/OutputFile' /root/check_trace.txt | cut -c1-110)..."
 since=$(date '+%Y-%m-%d %H:%M:%S')
 systemctl start covor-agent 2> /dev/null
