@@ -35,6 +35,15 @@ for j in (1, 2):
 print("%.6f" % worst)
 PY
 }
+# failed_start SECONDS: starts the unit (a start expected to fail: no
+# message), waits, and keeps in $unit_log what the unit logged meanwhile.
+failed_start() {
+  local since
+  since=$(date '+%Y-%m-%d %H:%M:%S')
+  systemctl start covor-agent 2> /dev/null
+  sleep "$1"
+  unit_log=$(journalctl -u covor-agent --since "$since" --no-pager)
+}
 status() { /usr/bin/python3 -c "import json; s = json.load(open('$1/status.json')); print($2)"; }  # DIR EXPR(s)
 below() { /usr/bin/python3 -c "import sys; sys.exit(0 if float('$1') <= float('$2') else 1)"; }   # X LIMIT
 
@@ -242,13 +251,11 @@ for bad in "s|$share/kitti00/00.txt|/root/gt00.txt|" "s|$share/kitti00/times.txt
   mkcfg 1 "$state" "$(( $(date +%s) + 3 ))" | sed "$bad" > "$etc/agent.json"
   covor-agent --config "$etc/agent.json" --check > /root/check_one.txt 2>&1
   said=$(grep -c "^service: covor-agent.service cannot use [^ ]* $path:" /root/check_one.txt)
-  since=$(date '+%Y-%m-%d %H:%M:%S')
-  systemctl start covor-agent 2> /dev/null
-  sleep 3
-  journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: $etc/agent.json:/scenario/[a-z]*: .*$path"
+  failed_start 3
+  grep -q "config error: $etc/agent.json:/scenario/[a-z]*: .*$path" <<< "$unit_log"
   failed=$?
   [ "$said" = 1 ] && [ $failed = 0 ] && [ "$(prop ActiveState)" = failed ]
-  check $? "--check's $path is the path a start of the unit fails on ($(prop ActiveState): $(journalctl -u covor-agent --since "$since" --no-pager | grep -o 'config error: .*' | tail -1 | cut -c1-80))"
+  check $? "--check's $path is the path a start of the unit fails on ($(prop ActiveState): $(grep -o 'config error: .*' <<< "$unit_log" | tail -1 | cut -c1-80))"
   systemctl reset-failed covor-agent 2>/dev/null
 done
 rm -f /root/gt00.txt /etc/covor-times.txt
@@ -338,10 +345,8 @@ echo "COVOR_CONFIG='$etc/env-agent.json'  # a note" > /etc/default/covor-agent
 covor-agent --config "$etc/env-agent.json" --check > /root/check_env.txt 2>&1
 grep -q "^service: covor-agent.service runs covor-agent --config '$etc/env-agent.json# a note' (its ExecStart=, as systemd substitutes it), and there is no such file: every start fails" /root/check_env.txt
 check $? "--check substitutes an EnvironmentFile= value with a note after its quotes as systemd does, and says the start fails"
-since=$(date '+%Y-%m-%d %H:%M:%S')
-systemctl start covor-agent 2> /dev/null
-sleep 3
-journalctl -u covor-agent --since "$since" --no-pager | grep -q "config error: $etc/env-agent.json# a note: cannot open config file"
+failed_start 3
+grep -q "config error: $etc/env-agent.json# a note: cannot open config file" <<< "$unit_log"
 check $? "and systemd's start fails on that very path ($(prop ActiveState))"
 systemctl reset-failed covor-agent 2>/dev/null
 echo "COVOR_CONFIG='$etc/env-agent.json'" > /etc/default/covor-agent
@@ -373,10 +378,8 @@ mkcfg 1 "$state/trace" "$(( $(date +%s) + 3 ))" | sed "1s|{|{\"dds_config\": \"f
 covor-agent --config "$etc/agent.json" --check > /root/check_trace.txt 2>&1
 grep -q "^service: covor-agent.service cannot use /dds_config (Tracing/OutputFile) \.: .*read-only for the service" /root/check_trace.txt
 check $? "--check says the unit cannot write Cyclone's trace file: $(grep -h 'Tracing/OutputFile' /root/check_trace.txt | cut -c1-110)..."
-since=$(date '+%Y-%m-%d %H:%M:%S')
-systemctl start covor-agent 2> /dev/null
-sleep 5
-journalctl -u covor-agent --since "$since" --no-pager | grep -q "cyclonedds.log: cannot open for writing" &&
+failed_start 5
+grep -q "cyclonedds.log: cannot open for writing" <<< "$unit_log" &&
   [ "$(prop ActiveState)" = failed ] && [ "$(prop ExecMainStatus)" = 2 ]
 check $? "and a start of the unit fails on it with exit $(prop ExecMainStatus), not restarted ($(prop ActiveState))"
 systemctl reset-failed covor-agent 2>/dev/null
