@@ -300,6 +300,18 @@ TEST(DdsCheck, TheSecurityPluginsSayWhatTheyMakeOfTheCredentials) {
                       ": until this robot's clock is past it"),
             std::string::npos);
   EXPECT_EQ(agent::credentialValidity(agent::AgentConfig{}, now), "");
+  // A systemd credential that is there only inside the service: not tried.
+  c.systemd_credentials = {{"agent.json:/dds_security/private_key", "/run/credentials/covor-agent.service/none.key"}};
+  bool tried = false;
+  const auto outside = agent::checkDdsSecurity(c, [&](std::uint32_t, const covor::net::SecurityFiles&) {
+    tried = true;
+    return agent::DdsTrial{};
+  });
+  EXPECT_FALSE(tried);
+  EXPECT_FALSE(outside.start_fails);
+  EXPECT_EQ(outside.text, "security: the credentials not tried: /run/credentials/covor-agent.service/none.key is "
+                          "there only inside the service\n");
+  EXPECT_EQ(agent::credentialValidity(c, now), "");
   covor::net::shutdownDds();
   std::filesystem::remove_all(dir);
 }

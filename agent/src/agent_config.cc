@@ -15,6 +15,7 @@
 #include "covor/net/ros_odometry.h"
 #include "covor/vo/kitti_folder.h"
 #include "covor/vo/trajectory_io.h"
+#include "text_file.h"
 
 namespace covor::agent {
 
@@ -47,17 +48,6 @@ void requireFile(const Node& n, const std::string& key, const std::string& path)
   requireFileAt(n.pathOf(key), path);
 }
 
-// A text file, up to its first 4 MiB.
-std::optional<std::string> readUpTo4MiB(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return std::nullopt;
-  std::string text(4u << 20, '\0');
-  in.read(text.data(), static_cast<std::streamsize>(text.size()));
-  if (in.bad()) return std::nullopt;
-  text.resize(static_cast<std::size_t>(in.gcount()));
-  return text;
-}
-
 // A Cyclone configuration list (net/cyclone_config.h) that `who` opens DDS
 // domain `domain` with: each file of it must be there, and when it has
 // <Domain> elements, one must apply to that domain. Otherwise Cyclone fails
@@ -66,21 +56,21 @@ std::optional<std::string> readUpTo4MiB(const std::string& path) {
 // choice).
 void checkCycloneConfig(const std::string& key_path, const std::string& list, std::uint32_t domain,
                         const std::string& who) {
-  std::vector<std::string> ids;
+  std::vector<std::string> texts;
   for (const auto& part : net::cycloneConfigParts(list)) {
     std::string xml = part.text;
     if (!part.is_xml) {
       if (part.text.empty()) throw ConfigError(key_path, "\"file://\" names no file");
       requireFileAt(key_path, part.text);
-      auto text = readUpTo4MiB(part.text);
-      if (!text) throw ConfigError(key_path, "cannot read " + part.text);
+      std::string why;
+      auto text = slurp(part.text, why);
+      if (!text) throw ConfigError(key_path, "cannot read " + part.text + " (" + why + ")");
       xml = std::move(*text);
     }
-    for (auto& id : net::cycloneDomainIds(xml)) ids.push_back(std::move(id));
+    texts.push_back(std::move(xml));
   }
-  if (ids.empty()) return;
-  for (const auto& id : ids)
-    if (net::cycloneDomainApplies(id, domain)) return;
+  const auto ids = net::cycloneDomainIds(texts);
+  if (net::cycloneConfigApplies(ids, domain)) return;
   std::string list_ids;
   for (const auto& id : ids) list_ids += (list_ids.empty() ? "" : ", ") + id;
   throw ConfigError(key_path, "its <Domain> elements are for domain " + list_ids + ", none for domain " +
@@ -662,7 +652,7 @@ std::vector<std::string> cycloneTexts(const std::string& list) {
   for (const auto& part : net::cycloneConfigParts(list)) {
     if (part.is_xml)
       out.push_back(part.text);
-    else if (auto text = readUpTo4MiB(part.text))
+    else if (std::string why; auto text = slurp(part.text, why))
       out.push_back(std::move(*text));
   }
   return out;
@@ -709,15 +699,19 @@ std::optional<std::string> credentialUnit(const std::string& path) {
   return rest.substr(0, slash);
 }
 
+const AgentConfig::Credential* absentCredential(const AgentConfig& c) {
+  for (const auto& cr : c.systemd_credentials)
+    if (!std::filesystem::exists(cr.file)) return &cr;
+  return nullptr;
+}
+
 std::optional<config::ConfigError> missingCredential(const AgentConfig& c) {
-  for (const auto& cr : c.systemd_credentials) {
-    if (std::filesystem::exists(cr.file)) continue;
-    return config::ConfigError(cr.key, cr.file + " is not there: a systemd credential exists only inside the service "
-                                       "that loads it (" + credentialUnit(cr.file).value_or("?") +
-                                       ", LoadCredential=NAME:FILE; docs/security.md). Start the agent as that "
-                                       "service, or name the file itself");
-  }
-  return std::nullopt;
+  const auto* cr = absentCredential(c);
+  if (!cr) return std::nullopt;
+  return config::ConfigError(cr->key, cr->file + " is not there: a systemd credential exists only inside the service "
+                                      "that loads it (" + credentialUnit(cr->file).value_or("?") +
+                                      ", LoadCredential=NAME:FILE; docs/security.md). Start the agent as that "
+                                      "service, or name the file itself");
 }
 
 std::string journalPath(const AgentConfig& c) {

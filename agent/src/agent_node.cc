@@ -664,13 +664,13 @@ void AgentNode::Impl::openDds() {
   if (cfg.dds_security.enabled()) {
     log->info("DDS Security: authenticated, access-controlled, encrypted");
     // Once a credential ends, this robot's handshakes and starts fail: say
-    // when, and warn within 30 days.
+    // when, and warn within kCredentialWarnDays.
     const auto validities = credentialValidities(cfg.dds_security);
     if (const auto* first = firstToEnd(validities)) {
       const std::int64_t end = *first->second.not_after;
       credentials_end = std::make_pair(first->first, end);
       const double days = (static_cast<double>(end) - unixNow()) / 86400.0;
-      if (days < 30)
+      if (days < kCredentialWarnDays)
         log->warn("DDS Security: {} ends on {}, in {:.1f} days: renew it before then; once it ends, this robot's "
                   "handshakes and starts fail",
                   first->first, utcDate(end), days);

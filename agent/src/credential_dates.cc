@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <cctype>
 #include <ctime>
-#include <fstream>
-#include <sstream>
+
+#include "text_file.h"
 
 namespace covor::agent {
 
@@ -184,10 +184,8 @@ Validity permissionsValidity(const std::string& text) {
 
 std::vector<std::pair<std::string, Validity>> credentialValidities(const net::SecurityFiles& f) {
   auto text = [](const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
+    std::string why;
+    return slurp(path, why).value_or("");
   };
   auto firstCert = [&](const std::string& path) {
     const auto v = pemCertificateValidity(text(path));

@@ -28,14 +28,6 @@ std::string joined(const std::vector<std::string>& messages) {
   }
   return said;
 }
-
-// A systemd credential of the configuration that is not there (--check runs
-// outside the service that loads it).
-std::optional<std::string> absentCredential(const AgentConfig& c) {
-  for (const auto& cr : c.systemd_credentials)
-    if (!std::filesystem::exists(cr.file)) return cr.file;
-  return std::nullopt;
-}
 }  // namespace
 
 DdsTrial collectDdsMessages(const std::function<bool()>& attempt) {
@@ -63,7 +55,8 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     DdsTrial t = trial(d.domain_id, d.xml);
     // The trial traces to /dev/null (net::tryDomain), so the trace file is
     // judged here: Cyclone opens it for writing when the domain is created.
-    const auto trace = net::cycloneTraceFile(cycloneTexts(d.xml), d.domain_id);
+    const auto texts = cycloneTexts(d.xml);
+    const auto trace = net::cycloneTraceFile(texts, d.domain_id);
     const bool stream = trace && (*trace == "stdout" || *trace == "stderr");
     // Cyclone expands ${VAR} in the values (cyclonedds.log.${CYCLONEDDS_PID}):
     // such a name is not judged.
@@ -89,12 +82,7 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     std::string line = "dds: " + d.who + " domain " + std::to_string(d.domain_id) + " (" + from + "): ";
     // The swarm's configuration on another domain: of its <Domain> elements,
     // those for the swarm's id do not apply there.
-    std::vector<std::string> ids;
-    for (const auto& text : cycloneTexts(d.xml))
-      for (auto& id : net::cycloneDomainIds(text)) ids.push_back(std::move(id));
-    const bool defaults = !ids.empty() && std::none_of(ids.begin(), ids.end(), [&](const std::string& id) {
-      return net::cycloneDomainApplies(id, d.domain_id);
-    });
+    const bool defaults = !net::cycloneConfigApplies(net::cycloneDomainIds(texts), d.domain_id);
     if (t.opened) {
       line += "Cyclone opens it on this host";
       if (defaults) line += ", on its defaults: none of the configuration's <Domain> elements is for this domain";
@@ -115,8 +103,8 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
 DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial) {
   DdsCheck out;
   if (!c.dds_security.enabled()) return out;
-  if (const auto absent = absentCredential(c)) {
-    out.text = "security: the credentials not tried: " + *absent + " is there only inside the service\n";
+  if (const auto* absent = absentCredential(c)) {  // --check runs outside the service that loads it
+    out.text = "security: the credentials not tried: " + absent->file + " is there only inside the service\n";
     return out;
   }
   const DdsTrial t = trial(c.domain_id, c.dds_security);

@@ -15,6 +15,7 @@
 #include <sstream>
 #include <system_error>
 
+#include "text_file.h"
 #include "user_db.h"
 
 namespace covor::agent {
@@ -53,36 +54,6 @@ std::vector<std::string> dropinDirs(const std::string& name) {
     out.push_back(stem.substr(0, dash + 1) + "." + type + ".d");
   if (!type.empty()) out.push_back(type + ".d");
   return out;
-}
-
-// Reads a whole file, or says why it cannot: a regular file of up to 4 MiB
-// (a device or a pipe could be read for ever).
-std::optional<std::string> slurp(const fs::path& p, std::string& why) {
-  constexpr std::size_t kMaxBytes = 4u << 20;
-  std::error_code ec;
-  const auto st = fs::status(p, ec);
-  if (!ec && fs::exists(st) && !fs::is_regular_file(st)) {
-    why = "not a regular file";
-    return std::nullopt;
-  }
-  std::ifstream in(p, std::ios::binary);
-  if (!in) {
-    why = std::system_category().message(errno);
-    return std::nullopt;
-  }
-  // Read up to the limit whatever size the file claims (/proc files say 0).
-  std::string text(kMaxBytes + 1, '\0');
-  in.read(text.data(), static_cast<std::streamsize>(text.size()));
-  if (in.bad()) {
-    why = "read error";
-    return std::nullopt;
-  }
-  text.resize(static_cast<std::size_t>(in.gcount()));
-  if (text.size() > kMaxBytes) {
-    why = "larger than 4 MiB";
-    return std::nullopt;
-  }
-  return text;
 }
 
 }  // namespace

@@ -127,6 +127,20 @@ std::vector<std::string> cycloneDomainIds(const std::string& xml) {
   return ids;
 }
 
+std::vector<std::string> cycloneDomainIds(const std::vector<std::string>& xml_texts) {
+  std::vector<std::string> ids;
+  for (const auto& text : xml_texts)
+    for (auto& id : cycloneDomainIds(text)) ids.push_back(std::move(id));
+  return ids;
+}
+
+bool cycloneConfigApplies(const std::vector<std::string>& ids, std::uint32_t domain_id) {
+  if (ids.empty()) return true;
+  for (const auto& id : ids)
+    if (cycloneDomainApplies(id, domain_id)) return true;
+  return false;
+}
+
 bool cycloneDomainApplies(const std::string& id, std::uint32_t domain_id) {
   if (lower(id) == "any") return true;
   if (id.empty() || id.size() > 9 || id.find_first_not_of("0123456789") != std::string::npos) return false;

@@ -129,29 +129,27 @@ namespace {
 dds_qos_t* securityQos(const SecurityFiles& security) {
   if (!security.enabled()) return nullptr;
   dds_qos_t* qos = dds_create_qos();
-  {
-    const std::string lib = COVOR_DDS_SECURITY_DIR;
-    const std::pair<const char*, std::string> props[] = {
-        {"dds.sec.auth.library.path", lib + "/libdds_security_auth.so"},
-        {"dds.sec.auth.library.init", "init_authentication"},
-        {"dds.sec.auth.library.finalize", "finalize_authentication"},
-        {"dds.sec.crypto.library.path", lib + "/libdds_security_crypto.so"},
-        {"dds.sec.crypto.library.init", "init_crypto"},
-        {"dds.sec.crypto.library.finalize", "finalize_crypto"},
-        {"dds.sec.access.library.path", lib + "/libdds_security_ac.so"},
-        {"dds.sec.access.library.init", "init_access_control"},
-        {"dds.sec.access.library.finalize", "finalize_access_control"},
-        {"dds.sec.auth.identity_ca", "file:" + security.identity_ca},
-        {"dds.sec.auth.identity_certificate", "file:" + security.identity_certificate},
-        {"dds.sec.auth.private_key", "file:" + security.private_key},
-        {"dds.sec.access.permissions_ca", "file:" + security.permissions_ca},
-        {"dds.sec.access.governance", "file:" + security.governance},
-        {"dds.sec.access.permissions", "file:" + security.permissions},
-    };
-    for (const auto& [name, value] : props) dds_qset_prop(qos, name, value.c_str());
-    if (!security.crl.empty())
-      dds_qset_prop(qos, "org.eclipse.cyclonedds.sec.auth.crl", ("file:" + security.crl).c_str());
-  }
+  const std::string lib = COVOR_DDS_SECURITY_DIR;
+  const std::pair<const char*, std::string> props[] = {
+      {"dds.sec.auth.library.path", lib + "/libdds_security_auth.so"},
+      {"dds.sec.auth.library.init", "init_authentication"},
+      {"dds.sec.auth.library.finalize", "finalize_authentication"},
+      {"dds.sec.crypto.library.path", lib + "/libdds_security_crypto.so"},
+      {"dds.sec.crypto.library.init", "init_crypto"},
+      {"dds.sec.crypto.library.finalize", "finalize_crypto"},
+      {"dds.sec.access.library.path", lib + "/libdds_security_ac.so"},
+      {"dds.sec.access.library.init", "init_access_control"},
+      {"dds.sec.access.library.finalize", "finalize_access_control"},
+      {"dds.sec.auth.identity_ca", "file:" + security.identity_ca},
+      {"dds.sec.auth.identity_certificate", "file:" + security.identity_certificate},
+      {"dds.sec.auth.private_key", "file:" + security.private_key},
+      {"dds.sec.access.permissions_ca", "file:" + security.permissions_ca},
+      {"dds.sec.access.governance", "file:" + security.governance},
+      {"dds.sec.access.permissions", "file:" + security.permissions},
+  };
+  for (const auto& [name, value] : props) dds_qset_prop(qos, name, value.c_str());
+  if (!security.crl.empty())
+    dds_qset_prop(qos, "org.eclipse.cyclonedds.sec.auth.crl", ("file:" + security.crl).c_str());
   return qos;
 }
 }  // namespace

@@ -205,9 +205,11 @@ std::string journalPath(const AgentConfig& c);
 /// Whether `path` names a systemd credential (/run/credentials/<unit>/<name>);
 /// the unit's name when it does.
 std::optional<std::string> credentialUnit(const std::string& path);
-/// A systemd credential of the configuration that is not there now (a start
-/// outside its service): the configuration error that the start throws,
-/// naming the key. None when every one is there.
+/// The first systemd credential of the configuration that is not there now
+/// (outside its service); nullptr when every one is there.
+const AgentConfig::Credential* absentCredential(const AgentConfig& c);
+/// The configuration error that a start throws for absentCredential, naming
+/// the key. None when every one is there.
 std::optional<config::ConfigError> missingCredential(const AgentConfig& c);
 /// The scenario's ground truth: as the configuration read it, or read from
 /// gt_path and times_path (a configuration made in code). Throws

@@ -17,6 +17,9 @@
 
 namespace covor::agent {
 
+/// How many days before a credential ends --check and a start warn of it.
+inline constexpr int kCredentialWarnDays = 30;
+
 /// A validity window [s since the Unix epoch, UTC].
 struct Validity {
   std::optional<std::int64_t> not_before, not_after;

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "covor/agent/agent_config.h"
+#include "covor/agent/credential_dates.h"
 
 namespace covor::agent {
 
@@ -60,6 +61,6 @@ DdsCheck checkDdsSecurity(const AgentConfig& c, const SecureTrialFn& trial);
 /// first (credential_dates.h). Within `warn_days` of it, or past it, or
 /// before a start of validity (a clock that is not set yet), it says so.
 /// Empty when the swarm is not secured or a systemd credential is missing.
-std::string credentialValidity(const AgentConfig& c, std::int64_t now_s, int warn_days = 30);
+std::string credentialValidity(const AgentConfig& c, std::int64_t now_s, int warn_days = kCredentialWarnDays);
 
 }  // namespace covor::agent

@@ -30,6 +30,13 @@ std::vector<std::string> cycloneDomainIds(const std::string& xml);
 /// Whether a <Domain> of that Id applies to `domain_id`.
 bool cycloneDomainApplies(const std::string& id, std::uint32_t domain_id);
 
+/// The Ids of the <Domain> elements of several XML texts, in order.
+std::vector<std::string> cycloneDomainIds(const std::vector<std::string>& xml_texts);
+
+/// Whether a configuration with <Domain> elements of these Ids applies to
+/// `domain_id`: one of them does, or there are none (nothing to ignore).
+bool cycloneConfigApplies(const std::vector<std::string>& ids, std::uint32_t domain_id);
+
 /// The file Cyclone traces `domain_id` to, given the XML texts of a
 /// configuration list in order (files read by the caller): nullopt when
 /// tracing is off (Tracing/Verbosity "none" and no Tracing/Category, the
