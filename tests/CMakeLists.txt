@@ -21,11 +21,12 @@ if(NOT EXISTS "${COVOR_SHARED_DATA_DIR}")
 endif()
 
 function(covor_test name)
-  add_executable(${name} ${ARGN})
+  # test_main.cc: a temporary directory of its own for each test process.
+  add_executable(${name} ${ARGN} test_main.cc)
   if(COVOR_SANITIZE)
     target_sources(${name} PRIVATE lsan_suppressions.cc)
   endif()
-  target_link_libraries(${name} PRIVATE GTest::gtest GTest::gmock GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE GTest::gtest GTest::gmock)
   covor_warnings(${name})
   # One variable only: gtest_discover_tests splits a ;-list of them into
   # separate properties. The shared data directory is compiled in (test_data.h).

@@ -256,6 +256,15 @@ TEST(Messages, SecureSwarmAcceptsOnlySamplesAboutTheirPublisher) {
   EXPECT_FALSE(net::isAbout(rp, 2));
 }
 
+// ctest runs the test cases in processes of their own, several at once, and
+// they name their scratch files under the temporary directory: each process
+// has one of its own (test_main.cc), so that two never write the same file.
+TEST(TestMain, EachTestProcessHasATemporaryDirectoryOfItsOwn) {
+  const auto tmp = std::filesystem::temp_directory_path();
+  EXPECT_EQ(tmp.filename().string().rfind("covor-test-", 0), 0u) << tmp;
+  EXPECT_TRUE(std::filesystem::is_directory(tmp));
+}
+
 namespace {
 std::string writeConfig(const std::string& name, const std::string& text) {
   const auto p = std::filesystem::temp_directory_path() / ("covor_cfg_" + name + ".json");

@@ -1121,6 +1121,25 @@ TEST(DeviceProbe, ReadsAnOdometryTopicAndNamesStampsOnAnotherClock) {
         << camera << "\"" << ros2 << "}}, \"ranging\": {\"source\": \"none\"}}";
     return agent::parseAgentConfig((dir / "agent.json").string());
   };
+  // First, while this process has not created the domain (a later
+  // configuration would find it in force): a configuration that traces. The
+  // probe leaves the trace file of the agent that ran before it as it is
+  // (Cyclone truncates it on opening).
+  {
+    std::ofstream(dir / "trace.log") << "the agent's trace\n";
+    std::ofstream(dir / "traced.json")
+        << R"({"agent_id": 1, "domain_id": )" << kProbeDomain << R"(, "output_dir": ")" << (dir / "out").string()
+        << R"(", "dds_config_extra": "<CycloneDDS><Domain id='any'><Tracing><Verbosity>config</Verbosity><OutputFile>)"
+        << (dir / "trace.log").string() << R"(</OutputFile></Tracing></Domain></CycloneDDS>",
+        "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}}]},
+        "odometry": {"source": "ros2", "ros2": {"topic": "/vio/odometry"}}, "ranging": {"source": "none"}})";
+    const auto r = agent::probeOdometry(agent::parseAgentConfig((dir / "traced.json").string()), 0.5);
+    EXPECT_NE(r.text.find("no publisher in"), std::string::npos) << r.text;
+    std::ifstream trace(dir / "trace.log");
+    std::string first;
+    std::getline(trace, first);
+    EXPECT_EQ(first, "the agent's trace");
+  }
   // Nobody publishes.
   {
     const auto r = agent::probeOdometry(configWith(""), 1.0);

@@ -10,6 +10,7 @@
 
 #include <spdlog/fmt/fmt.h>
 
+#include "covor/net/cyclone_config.h"
 #include "covor/net/ros_odometry.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/external_odometry.h"
@@ -160,8 +161,11 @@ ProbeReport probeOdometry(const AgentConfig& cfg, double seconds) {
   const auto& rc = cfg.ros2;
   std::unique_ptr<net::RosPoseInput> in;
   try {
-    in = std::make_unique<net::RosPoseInput>(rc.domain_id, rc.dds_config.empty() ? ddsXml(cfg) : rc.dds_config,
-                                             rc.topic, *net::rosPoseTypeFromName(rc.type));
+    // Traced to /dev/null: the probe must not truncate the trace file of
+    // the agent that ran before it.
+    in = std::make_unique<net::RosPoseInput>(
+        rc.domain_id, net::cycloneWithoutTrace(rc.dds_config.empty() ? ddsXml(cfg) : rc.dds_config), rc.topic,
+        *net::rosPoseTypeFromName(rc.type));
   } catch (const std::exception& e) {
     r.text = fmt::format("odometry: {}: cannot read the topic: {}\n", rc.topic, e.what());
     return r;

@@ -147,6 +147,12 @@ bool cycloneDomainApplies(const std::string& id, std::uint32_t domain_id) {
   return std::stoul(id) == domain_id;
 }
 
+std::string cycloneWithoutTrace(const std::string& list) {
+  static constexpr const char kNoTrace[] =
+      "<CycloneDDS><Domain id=\"any\"><Tracing><OutputFile>/dev/null</OutputFile></Tracing></Domain></CycloneDDS>";
+  return list.empty() ? std::string(kNoTrace) : list + "," + kNoTrace;
+}
+
 bool cycloneConfigRefusal(const std::string& message) {
   static constexpr const char kTrace[] = ": cannot open for writing";
   const bool trace = message.size() >= sizeof kTrace - 1 &&

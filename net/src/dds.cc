@@ -7,6 +7,8 @@
 #include <string>
 #include <utility>
 
+#include "covor/net/cyclone_config.h"
+
 namespace covor::net {
 
 namespace {
@@ -156,11 +158,9 @@ dds_qos_t* securityQos(const SecurityFiles& security) {
 
 dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config) {
   // Cyclone opens a configuration's trace file (Tracing/OutputFile) for
-  // writing when the domain is created, truncating it: the trial writes to
-  // /dev/null instead (the last element of the list wins).
-  const std::string no_trace =
-      xml_config + ",<CycloneDDS><Domain id=\"any\"><Tracing><OutputFile>/dev/null</OutputFile></Tracing></Domain>"
-                   "</CycloneDDS>";
+  // writing when the domain is created, truncating it: the trial traces to
+  // /dev/null instead.
+  const std::string no_trace = cycloneWithoutTrace(xml_config);
   const dds_entity_t d = dds_create_domain(domain_id, no_trace.c_str());
   if (d < 0) return d;
   dds_delete(d);

@@ -48,6 +48,12 @@ bool cycloneConfigApplies(const std::vector<std::string>& ids, std::uint32_t dom
 /// those streams.
 std::optional<std::string> cycloneTraceFile(const std::vector<std::string>& texts, std::uint32_t domain_id);
 
+/// The configuration list `list` with tracing sent to /dev/null: one more
+/// element at its end, which wins over the list's own Tracing/OutputFile.
+/// For a trial or a probe that opens the domain beside (or instead of) the
+/// agent: Cyclone would truncate the agent's trace file when it creates it.
+std::string cycloneWithoutTrace(const std::string& list);
+
 /// Whether a message of Cyclone's log says that it refuses its configuration
 /// ("config: ..." of an element or value it does not take, "can't open
 /// configuration file ...", "<trace file>: cannot open for writing"): a start
