@@ -7,23 +7,33 @@
 // processes from writing the same file, whatever names the tests choose.
 #include <gtest/gtest.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <string>
 #include <system_error>
 
 int main(int argc, char** argv) {
   testing::InitGoogleTest(&argc, argv);
-  const char* base = std::getenv("TMPDIR");
-  std::string tmpl = std::string(base && *base ? base : "/tmp") + "/covor-test-XXXXXX";
+  // A death test's child runs this main again: it keeps its parent's
+  // directory, in which the test has put its files.
+  const char* inherited = std::getenv("COVOR_TEST_TMPDIR");
+  const char* tmpdir = std::getenv("TMPDIR");
+  if (inherited && tmpdir && std::strcmp(inherited, tmpdir) == 0) return RUN_ALL_TESTS();
+
+  std::string tmpl = std::string(tmpdir && *tmpdir ? tmpdir : "/tmp") + "/covor-test-XXXXXX";
   const char* dir = ::mkdtemp(tmpl.data());
-  if (!dir) {
-    std::perror("covor tests: mkdtemp");
+  // Open to everyone, sticky, as /tmp is: tests run parts of themselves as
+  // another user (nobody, a service's dynamic user) and judge its access.
+  if (!dir || ::chmod(dir, 01777) != 0) {
+    std::perror("covor tests: a temporary directory");
     return 1;
   }
   ::setenv("TMPDIR", dir, 1);
+  ::setenv("COVOR_TEST_TMPDIR", dir, 1);
   const bool keep = std::getenv("COVOR_KEEP_TEST_TMP") != nullptr;
   if (keep) std::printf("temporary directory: %s (kept: COVOR_KEEP_TEST_TMP)\n", dir);
   const int rc = RUN_ALL_TESTS();
