@@ -158,13 +158,30 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
   std::string first;
   std::getline(trace, first);
   EXPECT_EQ(first, "an earlier run's trace");
-  // Cyclone expands ${VAR} in the values: such a trace file is not judged.
-  c.dds_config = lo + ",<CycloneDDS><Domain id=\"any\"><Tracing><Verbosity>config</Verbosity><OutputFile>" +
-                 "/nonexistent/${CYCLONEDDS_PID}.log</OutputFile></Tracing></Domain></CycloneDDS>";
-  check = run();
+  // Cyclone expands ${VAR} in the values: a name with them is a new file
+  // each time, judged by its directory; a directory with them is not judged.
+  auto traced = [&](const std::string& file) {
+    c.dds_config = lo + ",<CycloneDDS><Domain id=\"any\"><Tracing><Verbosity>config</Verbosity><OutputFile>" +
+                   file + "</OutputFile></Tracing></Domain></CycloneDDS>";
+    return run();
+  };
+  check = traced("/nonexistent/cyclonedds.${CYCLONEDDS_PID}.log");
+  EXPECT_TRUE(check.start_fails);
+  EXPECT_NE(check.text.find("Cyclone refuses the configuration: /nonexistent/cyclonedds.${CYCLONEDDS_PID}.log: "
+                            "cannot open for writing: every start fails (exit 2)"),
+            std::string::npos)
+      << check.text;
+  check = traced((dir / "cyclonedds.${CYCLONEDDS_PID}.log").string());
   EXPECT_FALSE(check.start_fails);
-  EXPECT_NE(check.text.find("tracing to /nonexistent/${CYCLONEDDS_PID}.log (its variables not judged here)"),
-            std::string::npos);
+  EXPECT_NE(check.text.find("cyclonedds.${CYCLONEDDS_PID}.log (a name that Cyclone makes: its directory judged)"),
+            std::string::npos)
+      << check.text;
+  check = traced("/nonexistent/${CYCLONEDDS_DOMAIN_ID}/cyclonedds.log");
+  EXPECT_FALSE(check.start_fails);
+  EXPECT_NE(check.text.find("tracing to /nonexistent/${CYCLONEDDS_DOMAIN_ID}/cyclonedds.log (its directory's "
+                            "variables not judged here)"),
+            std::string::npos)
+      << check.text;
   // The pose output on another domain with the swarm's configuration: each
   // domain tried once, said by its owner.
   c.dds_config = lo;

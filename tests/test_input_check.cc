@@ -460,6 +460,18 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
     said = said || has(line, "/dds_config (Tracing/OutputFile) .: relative, so the service (in /) takes /; read-only");
   }
   EXPECT_TRUE(said);
+  // A name that Cyclone makes from variables (a new file at each start): its
+  // directory, which the service must be able to write in.
+  write(d / "pid_trace.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
+    "dds_config": "<CycloneDDS><Domain id='any'><Tracing><Verbosity>fine</Verbosity><OutputFile>/var/log/covor/dds.${CYCLONEDDS_PID}.log</OutputFile></Tracing></Domain></CycloneDDS>",
+    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4}})");
+  const auto pid_paths = agent::servicePaths(agent::parseAgentConfig((d / "pid_trace.json").string()),
+                                             (d / "pid_trace.json").string());
+  const auto pid_traced = std::find_if(pid_paths.begin(), pid_paths.end(),
+                                       [](const auto& p) { return p.what == "/dds_config (Tracing/OutputFile)"; });
+  ASSERT_NE(pid_traced, pid_paths.end());
+  EXPECT_EQ(pid_traced->path, "/var/log/covor");
+  EXPECT_EQ(pid_traced->need, Need::kWriteDir);
 }
 
 namespace {

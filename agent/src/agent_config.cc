@@ -658,6 +658,16 @@ std::vector<std::string> cycloneTexts(const std::string& list) {
   return out;
 }
 
+std::optional<TraceTarget> traceTarget(const std::string& trace) {
+  if (trace == "stdout" || trace == "stderr") return std::nullopt;
+  const std::filesystem::path f(trace);
+  const std::string dir = f.has_parent_path() ? f.parent_path().string() : ".";
+  if (dir.find('$') != std::string::npos) return std::nullopt;
+  std::error_code ec;
+  if (trace.find('$') == std::string::npos && std::filesystem::exists(f, ec)) return TraceTarget{trace, false};
+  return TraceTarget{dir, true};
+}
+
 std::vector<DdsDomain> ddsDomains(const AgentConfig& c) {
   const std::string swarm = ddsXml(c);
   std::vector<DdsDomain> out = {{"/dds_config", "the swarm's", c.domain_id, swarm}};

@@ -57,19 +57,13 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     // judged here: Cyclone opens it for writing when the domain is created.
     const auto texts = cycloneTexts(d.xml);
     const auto trace = net::cycloneTraceFile(texts, d.domain_id);
-    const bool stream = trace && (*trace == "stdout" || *trace == "stderr");
-    // Cyclone expands ${VAR} in the values (cyclonedds.log.${CYCLONEDDS_PID}):
-    // such a name is not judged.
+    const auto target = trace ? traceTarget(*trace) : std::nullopt;
+    // Cyclone expands ${VAR} in the values (cyclonedds.${CYCLONEDDS_PID}.log):
+    // such a file is judged by its directory, unless that has variables too.
     const bool variable = trace && trace->find('$') != std::string::npos;
-    if (trace && !stream && !variable && t.opened) {
-      std::error_code ec;
-      const std::filesystem::path f(*trace);
-      const bool exists = std::filesystem::exists(f, ec);
-      const std::string dir = f.has_parent_path() ? f.parent_path().string() : ".";
-      if (exists ? ::access(f.c_str(), W_OK) != 0 : ::access(dir.c_str(), W_OK | X_OK) != 0) {
-        t.opened = false;
-        t.messages.push_back(*trace + ": cannot open for writing");
-      }
+    if (target && t.opened && ::access(target->path.c_str(), target->directory ? W_OK | X_OK : W_OK) != 0) {
+      t.opened = false;
+      t.messages.push_back(*trace + ": cannot open for writing");
     }
     const std::string said = joined(t.messages);
     const bool refused = std::any_of(t.messages.begin(), t.messages.end(), net::cycloneConfigRefusal);
@@ -86,7 +80,11 @@ DdsCheck checkDdsDomains(const AgentConfig& c, const DdsTrialFn& trial) {
     if (t.opened) {
       line += "Cyclone opens it on this host";
       if (defaults) line += ", on its defaults: none of the configuration's <Domain> elements is for this domain";
-      if (trace) line += ", tracing to " + *trace + (variable ? " (its variables not judged here)" : "");
+      if (trace)
+        line += ", tracing to " + *trace +
+                (!variable  ? ""
+                 : target   ? " (a name that Cyclone makes: its directory judged)"
+                            : " (its directory's variables not judged here)");
       if (!said.empty()) line += ", and says: " + said;
     } else if (refused) {
       line += "Cyclone refuses the configuration: " + said + ": every start fails (exit 2)";

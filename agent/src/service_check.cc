@@ -685,15 +685,9 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
     for (const auto& part : net::cycloneConfigParts(d.xml))
       if (!part.is_xml && cyclone_files.insert(part.text).second) add(d.key, part.text);
     const auto trace = net::cycloneTraceFile(cycloneTexts(d.xml), d.domain_id);
-    if (!trace || *trace == "stdout" || *trace == "stderr" || trace->find('$') != std::string::npos ||
-        !cyclone_files.insert(*trace).second)
-      continue;  // a stream, a name with variables that Cyclone expands, or one listed already
-    std::error_code trace_ec;
-    if (fs::exists(*trace, trace_ec))
-      add(d.key + " (Tracing/OutputFile)", *trace, Need::kReadWrite);
-    else
-      add(d.key + " (Tracing/OutputFile)", fs::path(*trace).has_parent_path() ? fs::path(*trace).parent_path().string() : ".",
-          Need::kWriteDir);
+    const auto target = trace ? traceTarget(*trace) : std::nullopt;
+    if (target && cyclone_files.insert(target->path).second)
+      add(d.key + " (Tracing/OutputFile)", target->path, target->directory ? Need::kWriteDir : Need::kReadWrite);
   }
   const net::SecurityFiles& s = c.dds_security;
   for (const auto& [key, file] : {std::pair<const char*, const std::string&>{"identity_ca", s.identity_ca},

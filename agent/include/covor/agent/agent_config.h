@@ -181,6 +181,18 @@ std::vector<DdsDomain> ddsDomains(const AgentConfig& c);
 /// its files read (up to 4 MiB each; one that cannot be read is left out: the
 /// configuration's load has refused it already).
 std::vector<std::string> cycloneTexts(const std::string& list);
+/// What a Cyclone trace file (net::cycloneTraceFile) asks of the file
+/// system, which Cyclone opens for writing when the domain is created (it
+/// fails to open when it cannot): the file itself when it is there (written
+/// over), else its directory (a file created in it). A name whose last part
+/// holds variables that Cyclone expands (cyclonedds.${CYCLONEDDS_PID}.log)
+/// is a new file each time: its directory. nullopt for "stdout" and
+/// "stderr", and for a directory whose name holds variables (not judged).
+struct TraceTarget {
+  std::string path;
+  bool directory = false;  ///< path is the directory the file is created in
+};
+std::optional<TraceTarget> traceTarget(const std::string& trace);
 /// How often the swarm participant announces itself (SPDP) [s], as ddsXml
 /// sets it: dds_network's announce_period_s, else 30 s on a narrow radio,
 /// else 5 s (net::kAnnouncePeriodS); 0 with

@@ -209,7 +209,10 @@ class Participant {
   /// Creates (or joins, if this process already has it) the domain with the
   /// given Cyclone XML configuration, and a participant on it, secured with
   /// `security` if it is enabled (throws DdsError when the credentials are
-  /// refused, e.g. a certificate the CA did not sign).
+  /// refused, e.g. a certificate the CA did not sign). The domain outlives
+  /// the participant (other participants of the process may be on it), so
+  /// the first configuration given for a domain id holds in this process
+  /// until it ends.
   Participant(std::uint32_t domain_id, const std::string& xml_config, const SecurityFiles& security = {});
   dds_entity_t get() const { return pp_.get(); }
   std::uint32_t domain() const { return domain_; }
