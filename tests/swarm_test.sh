@@ -183,6 +183,12 @@ for f in sorted(glob.glob(out + "/agent_*/status.json")):
               "%s: agent %d's clock %+.2f ms +- %.2f ms (truth %+.0f ms)" % (f, peer, p["offset_ms"], p["uncertainty_ms"], truth))
         check(p["beyond_limit"] == (shifted is not None and shifted in (me, peer)),
               "%s: agent %d beyond max_clock_offset_s: %s" % (f, peer, p["beyond_limit"]))
+# The report: how far apart the clocks certainly are is at most the truth
+# (each pair's offset lies within its uncertainty), and with a shifted clock
+# close to it.
+certain = r["clocks"]["max_certain_offset_ms"]
+check(certain <= abs(shift_s) * 1e3 + 0.01 and (shifted is None or certain >= abs(shift_s) * 1e3 - 50.0),
+      "the report: the clocks apart by at least %.2f ms (truth %.0f ms)" % (certain, abs(shift_s) * 1e3))
 if shifted is not None:
     for k in range(1, n_agents + 1):
         log = open(out + "/logs/agent_%d.log" % k).read()

@@ -16,6 +16,7 @@ using covor::net::ClockExchange;
 using covor::net::ClockOffsetEstimator;
 using covor::net::ClockSyncConfig;
 using covor::net::EchoScheduler;
+using covor::net::OwnStatusStamps;
 
 namespace {
 /// An exchange with a peer whose clock is `offset_us` ahead of ours: our
@@ -167,6 +168,27 @@ TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
   EXPECT_FALSE(e.beyond(0.04));  // could be 30 ms
   e.offset_s = 0.03;
   EXPECT_FALSE(e.beyond(0.02));  // could be 10 ms
+}
+
+TEST(ClockSync, OnlyTheStampsOfTheOwnRecentStatusesAreOurs) {
+  OwnStatusStamps own(10'000'000, 4);  // 10 s, 4 stamps
+  EXPECT_FALSE(own.contains(0));            // nothing sent yet
+  own.sent(1'000'000);
+  own.sent(2'000'000);
+  EXPECT_TRUE(own.contains(1'000'000));
+  EXPECT_TRUE(own.contains(2'000'000));
+  EXPECT_FALSE(own.contains(1'500'000));  // a stamp never sent (a run before a restart, a forgery)
+  own.sent(11'500'000);                   // 10.5 s after the first: that one is beyond the horizon
+  EXPECT_FALSE(own.contains(1'000'000));
+  EXPECT_TRUE(own.contains(2'000'000));
+  for (std::int64_t t = 12'000'000; t < 16'000'000; t += 1'000'000) own.sent(t);  // 4 more: the capacity
+  EXPECT_FALSE(own.contains(11'500'000));
+  EXPECT_TRUE(own.contains(12'000'000));
+  EXPECT_TRUE(own.contains(15'000'000));
+  // The host clock stepped back: the new stamps are ours as well.
+  own.sent(5'000'000);
+  EXPECT_TRUE(own.contains(5'000'000));
+  EXPECT_TRUE(own.contains(15'000'000));
 }
 
 TEST(ClockSync, EachPeersLatestStatusIsAnsweredInTurn) {

@@ -786,6 +786,57 @@ TEST(SwarmLink, ALeaveEndsOnceEveryPeerThatHearsUsAnsweredTheLastStatus) {
   EXPECT_LT(took, 0.5 * SwarmLink::kLeaveAckWaitEndS);
 }
 
+// A restarted agent hears its peers answer the last status of its run before
+// (each peer answers a status until it hears a newer one): no clock exchange,
+// whose round trip would span the restart, and no sign that the peer hears
+// the new run. Before, the first exchanges of a restarted agent could take
+// those, and give an offset of seconds within seconds (domain 206).
+TEST(SwarmLink, AnAnswerToAStatusOfTheRunBeforeARestartIsNoClockExchange) {
+  constexpr std::uint32_t kDomain = 206;
+  std::printf("DDS domain %u\n", kDomain);
+  TwoLinks w(kDomain);
+  const auto none = [](FusionItem) {};
+  ASSERT_TRUE(w.pump(none, none, [&] { return w.l1.snapshot().clocks.count(2) && w.l2.snapshot().clocks.count(1); },
+                     20s));
+  // The new run of agent 2 listens while the old one still sends: agent 1's
+  // statuses answer the old run's, which the new run never sent.
+  net::Participant p2b(kDomain, net::loopbackConfig());
+  LinkLedger l2b;
+  SwarmLink a2b(p2b, w.c2, w.s.setups, l2b, unixNow, quietLog(), 0);
+  const auto end = std::chrono::steady_clock::now() + 20s;
+  while (std::chrono::steady_clock::now() < end && l2b.snapshot().clock_not_ours < 3) {
+    w.a1.flushIfDue({false, false});
+    w.a2.flushIfDue({false, false});
+    w.a1.receive(0.01, none);
+    w.a2.receive(0.01, none);
+    a2b.receive(0.01, none);
+  }
+  const auto heard = l2b.snapshot();
+  std::printf("the new run took %llu answers as not to its statuses\n",
+              static_cast<unsigned long long>(heard.clock_not_ours));
+  ASSERT_GE(heard.clock_not_ours, 3u);
+  EXPECT_EQ(heard.clocks.count(1), 0u) << "an answer to the old run's status is no exchange";
+  EXPECT_EQ(heard.clock_rejected, 0u);
+  // The old run has ended; the new one sends its statuses, and agent 1
+  // answers them: exchanges of its own, with the loopback's round trips.
+  const auto end2 = std::chrono::steady_clock::now() + 20s;
+  while (std::chrono::steady_clock::now() < end2 &&
+         !(l2b.snapshot().clocks.count(1) && l2b.snapshot().clocks.at(1).exchanges >= 3)) {
+    w.a1.flushIfDue({false, false});
+    a2b.flushIfDue({false, false});
+    w.a1.receive(0.01, none);
+    a2b.receive(0.01, none);
+  }
+  const auto now = l2b.snapshot();
+  ASSERT_TRUE(now.clocks.count(1));
+  const auto& c = now.clocks.at(1);
+  std::printf("the new run: agent 1's clock %+.3f ms +- %.3f ms (%zu exchanges)\n", c.offset_s * 1e3,
+              c.uncertainty_s * 1e3, c.exchanges);
+  EXPECT_GE(c.exchanges, 3u);
+  EXPECT_LE(std::abs(c.offset_s), c.uncertainty_s + 1e-6);
+  EXPECT_LT(c.longest_round_trip_s, 1.0) << "no round trip that spans the restart";
+}
+
 TEST(SwarmLink, ARadioBudgetHoldsTheOwnSamplesBackInOrderAndLosesNone) {
   // 64 kbit/s: 4000 B/s for the own samples; on the loopback's unicast each
   // sample goes to both peers of the three-agent swarm (2 copies).

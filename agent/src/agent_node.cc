@@ -979,7 +979,8 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                                {"answers", e.answers},
                                {"beyond_limit", e.beyond(cfg.max_clock_offset_s)}};
     j["clocks"] = {{"max_offset_ms", cfg.max_clock_offset_s * 1e3}, {"peers", cj},
-                   {"rejected_exchanges", traffic.clock_rejected}};
+                   {"rejected_exchanges", traffic.clock_rejected},
+                   {"answers_not_ours", traffic.clock_not_ours}};
   }
   {
     std::lock_guard<std::mutex> lk(status_mutex);

@@ -96,6 +96,11 @@ void LinkLedger::clock(fusion::AgentId peer, const std::optional<net::ClockEstim
   if (e) s_.clocks[peer] = *e;
 }
 
+void LinkLedger::countAnswerNotOurs() {
+  std::lock_guard<std::mutex> lk(m_);
+  ++s_.clock_not_ours;
+}
+
 void LinkLedger::published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor) {
   std::lock_guard<std::mutex> lk(m_);
   s_.published_keyframes = keyframes;
@@ -388,6 +393,7 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.complete = a.complete;
   s.t_us = net::toMicros(swarm_now_());
   last_status_t_us_ = s.t_us;
+  own_stamps_.sent(s.t_us);
   std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
   std::uint32_t n = 0;
   for (const auto& e : echoes_.next(answers.size()))
@@ -423,6 +429,10 @@ void SwarmLink::clockExchange(const covor_msg_StatusMsg& m, std::int64_t rx_us) 
   echoes_.received(m.agent, m.t_us, rx_us);
   const auto x = net::exchangeFor(m, me_, rx_us);
   if (!x) return;
+  if (!own_stamps_.contains(x->t1_us)) {  // not to a status of this run: of the run before a restart
+    ledger_.countAnswerNotOurs();
+    return;
+  }
   // It heard the status of ours stamped t1: sent that long ago, on the wall
   // (the stamps are swarm time, `rate` times the wall's). t1 comes from the
   // network: in doubles, so that no stamp overflows the difference.

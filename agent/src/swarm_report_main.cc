@@ -5,6 +5,7 @@
 #include <spdlog/fmt/fmt.h>
 
 #include <algorithm>
+#include <optional>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -227,7 +228,16 @@ int main(int argc, char** argv) {
     // (docs/clocks.md). On one host the truth is 0 unless a drill shifted one.
     {
       nlohmann::json pairs = nlohmann::json::array();
-      double worst = 0, worst_unc = 0;
+      // A measurement says that the clocks are at least |offset| - uncertainty
+      // apart: the largest of that is the offset that is certain. One of a
+      // long round trip (while discovery settles, on a congested radio)
+      // may be seconds with an uncertainty of seconds: the loosest is named.
+      struct Pair {
+        int agent = 0, peer = 0;
+        double offset_ms = 0, uncertainty_ms = 0;
+      };
+      std::optional<Pair> largest, loosest;
+      double max_abs = 0;
       int beyond = 0;
       for (const auto& [k, st] : statuses) {
         if (!st.contains("clocks")) continue;
@@ -237,13 +247,30 @@ int main(int argc, char** argv) {
           pairs.push_back({{"agent", k}, {"peer", std::stoi(peer)}, {"offset_ms", off}, {"uncertainty_ms", unc},
                            {"beyond_limit", out_of_limit}});
           beyond += out_of_limit ? 1 : 0;
-          if (std::abs(off) >= std::abs(worst)) worst = off, worst_unc = unc;
+          max_abs = std::max(max_abs, std::abs(off));
+          const Pair p{k, std::stoi(peer), off, unc};
+          const auto certain = [](const Pair& q) { return std::max(0.0, std::abs(q.offset_ms) - q.uncertainty_ms); };
+          if (!largest || certain(p) > certain(*largest) ||
+              (certain(p) == certain(*largest) && unc < largest->uncertainty_ms))
+            largest = p;
+          if (!loosest || unc > loosest->uncertainty_ms) loosest = p;
         }
       }
-      report["clocks"] = {{"pairs", pairs}, {"max_abs_offset_ms", std::abs(worst)}, {"beyond_limit", beyond}};
-      std::printf("clocks: %zu agent pairs measured, largest offset %+.2f ms (+- %.2f ms, swarm time), %d beyond "
-                  "max_clock_offset_s\n",
-                  pairs.size(), worst, worst_unc, beyond);
+      const double certain_ms = largest ? std::max(0.0, std::abs(largest->offset_ms) - largest->uncertainty_ms) : 0.0;
+      report["clocks"] = {{"pairs", pairs},
+                          {"max_abs_offset_ms", max_abs},
+                          {"max_certain_offset_ms", certain_ms},
+                          {"max_uncertainty_ms", loosest ? loosest->uncertainty_ms : 0.0},
+                          {"beyond_limit", beyond}};
+      if (largest)
+        std::printf("clocks: %zu agent pairs measured, %d beyond max_clock_offset_s; apart by at least %.2f ms "
+                    "(agent %d of agent %d: %+.2f ms +- %.2f ms); the loosest: agent %d of agent %d, %+.2f ms +- "
+                    "%.2f ms (swarm time)\n",
+                    pairs.size(), beyond, certain_ms, largest->peer, largest->agent, largest->offset_ms,
+                    largest->uncertainty_ms, loosest->peer, loosest->agent, loosest->offset_ms,
+                    loosest->uncertainty_ms);
+      else
+        std::printf("clocks: no agent pair measured\n");
     }
 
     // What each agent runs and the set-up it fingerprints (the hellos,

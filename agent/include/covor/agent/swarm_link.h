@@ -49,6 +49,10 @@ class LinkLedger {
     /// Each peer's clock against ours, from the status exchanges.
     std::map<fusion::AgentId, net::ClockEstimate> clocks;
     std::uint64_t clock_rejected = 0;  ///< exchanges that cannot be, of all peers
+    /// Answers to a status that this run did not send (the run before a
+    /// restart, or a forgery): neither a clock exchange nor a sign that the
+    /// peer hears us.
+    std::uint64_t clock_not_ours = 0;
     /// What each peer said it runs (its hello; net::kSwarmProtocol).
     struct Hello {
       std::uint16_t protocol = 0;
@@ -87,6 +91,7 @@ class LinkLedger {
   void countForeign();
   void countNewRepair();
   void clock(fusion::AgentId peer, const std::optional<net::ClockEstimate>& e, std::size_t newly_rejected);
+  void countAnswerNotOurs();
   void published(std::uint32_t keyframes, std::uint32_t inter, std::uint32_t anchor);
   void hello(fusion::AgentId peer, const Snapshot::Hello& h);
   void links(const net::PeerLiveness& l, double now_s);
@@ -263,6 +268,7 @@ class SwarmLink {
   // give each peer's offset (net/clock_sync.h).
   net::EchoScheduler echoes_;
   std::int64_t last_status_t_us_ = 0;                         ///< the stamp of our latest status
+  net::OwnStatusStamps own_stamps_;                           ///< of our statuses lately: what answers may be to
   std::map<fusion::AgentId, std::int64_t> answered_t_us_;      ///< the newest status of ours each peer answered
   std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;
   std::set<fusion::AgentId> clock_warned_;

@@ -81,6 +81,27 @@ class ClockOffsetEstimator {
   std::size_t accepted_ = 0, answers_ = 0, rejected_ = 0;
 };
 
+/// The stamps of the statuses this agent sent lately: an answer counts only
+/// when it is to one of them. An answer to another stamp is to a status this
+/// run never sent: the run before a restart (the peers answer its last
+/// status until they hear a newer one, and the restarted agent hears those
+/// answers), or a forgery. Its round trip would span the restart, and the
+/// peer's having heard it says nothing of whether it hears this run. Stamps
+/// are kept while they are within `horizon_us` of the newest (an answer to
+/// an older one is beyond any round trip the estimate takes), and at most
+/// `capacity` of them.
+class OwnStatusStamps {
+ public:
+  explicit OwnStatusStamps(std::int64_t horizon_us = 120'000'000, std::size_t capacity = 8192);
+  void sent(std::int64_t t_us);
+  bool contains(std::int64_t t_us) const;
+
+ private:
+  std::int64_t horizon_us_;
+  std::size_t capacity_;
+  std::deque<std::int64_t> stamps_;  ///< in the order sent
+};
+
 /// How many own statuses answer one status of a peer, at most: until a newer
 /// status of that peer arrives, each own status answers the latest again.
 inline constexpr std::size_t kAnswersPerStatus = 3;
