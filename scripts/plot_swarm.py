@@ -30,11 +30,15 @@ def main():
     ax.set_xlabel("x [m]")
     ax.set_ylabel("z [m]")
     ax.set_title("swarm-sim: each agent's own replica (gray: ground truth)")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     ax.grid(True, lw=0.3)
     fig.tight_layout()
     fig.savefig(os.path.join(d, "trajectories.png"), dpi=110)
 
+    if not (r.get("bandwidth") or {}).get("vs_visual_cslam"):
+        print("no bandwidth plot: no agent published a keyframe; wrote", os.path.join(d, "trajectories.png"))
+        return
     bw = r["bandwidth"]["vs_visual_cslam"]
     n = [c["keyframes"] for c in bw]
     fig, ax = plt.subplots(figsize=(6, 4.5))

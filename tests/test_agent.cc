@@ -670,6 +670,25 @@ TEST(AgentNode, RefusedCredentialsFailTheStart) {
                    "agent_1.key\", \"permissions_ca\": \"" + d + "ca.pem\", \"governance\": \"" + d +
                    "governance.p7s\", \"permissions\": \"" + d + permissions + "\"" + crl_key + "}}"));
   };
+  // Cyclone's access control parses no governance that names a domain beyond
+  // 230: such a secure swarm is a configuration error, with its key.
+  {
+    try {
+      const std::string d = dir.string() + "/";
+      agent::parseAgentConfig(writeConfig(
+          "sec231", "{\"agent_id\": 1, \"domain_id\": 231, \"output_dir\": \"" + d + "out\", \"scenario\": {\"gt\": \"" +
+                        root + "/data/kitti00/00.txt\", \"agents\": 2}, \"dds_security\": {\"identity_ca\": \"" + d +
+                        "ca.pem\", \"identity_certificate\": \"" + d + "agent_1.pem\", \"private_key\": \"" + d +
+                        "agent_1.key\", \"permissions_ca\": \"" + d + "ca.pem\", \"governance\": \"" + d +
+                        "governance.p7s\", \"permissions\": \"" + d + "permissions_1.p7s\"}}"));
+      ADD_FAILURE() << "a secure swarm on domain 231 was taken";
+    } catch (const config::ConfigError& e) {
+      std::printf("  %s\n", e.what());
+      EXPECT_NE(std::string(e.what()).find(":/domain_id: 231: DDS Security (Cyclone's governance and permissions) "
+                                           "takes domain ids 0 to 230 only"),
+                std::string::npos);
+    }
+  }
   auto log = std::make_shared<spdlog::logger>("a1", std::make_shared<spdlog::sinks::null_sink_mt>());
   {
     agent::AgentNode node(cfgWith("permissions_2.p7s"), log);

@@ -273,6 +273,14 @@ AgentConfig parseAgentConfig(const std::string& file) {
     f.governance = existingFile("governance");
     f.permissions = existingFile("permissions");
     if (sec.has("crl")) f.crl = existingFile("crl");  // optional: the CA's revocations
+    // Cyclone's access control cannot parse a governance or permissions
+    // document that names a domain id beyond 230 ("Can not parse governance
+    // file" at the start, for <max>231</max> as for 232).
+    if (c.domain_id > net::kMaxSecureDomainId)
+      throw ConfigError(root.pathOf("domain_id"),
+                        fmt::format("{}: DDS Security (Cyclone's governance and permissions) takes domain ids 0 to {} "
+                                    "only; give a secure swarm one of those",
+                                    c.domain_id, net::kMaxSecureDomainId));
   }
   c.output_dir = root.string("output_dir", "out/agent_" + std::to_string(c.agent_id));
   c.rate = root.number("rate", 1.0, 1e-3, 1e4);

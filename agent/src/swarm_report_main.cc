@@ -304,9 +304,12 @@ int main(int argc, char** argv) {
       const std::string how = setups.size() == 1 ? ""
                               : differ.empty()    ? " (they differ)"
                                                   : " (they differ in: " + joined(differ) + ")";
-      std::printf("set-up: CoVOR %s; swarm set-up fingerprint%s %s%s; %d peers heard of with another\n",
-                  joined(versions).c_str(), setups.size() == 1 ? "" : "s", joined(setups).c_str(), how.c_str(),
-                  mismatches);
+      if (statuses.empty())
+        std::printf("set-up: unknown (no agent wrote a status.json)\n");
+      else
+        std::printf("set-up: CoVOR %s; swarm set-up fingerprint%s %s%s; %d peers heard of with another\n",
+                    joined(versions).c_str(), setups.size() == 1 ? "" : "s", joined(setups).c_str(), how.c_str(),
+                    mismatches);
     }
 
     // How each agent left (status.json "mission_end"; agent/linger.h): with

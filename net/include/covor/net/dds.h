@@ -108,6 +108,11 @@ std::optional<NetworkConfigError> checkNetworkConfig(const NetworkConfig& n);
 dds_return_t tryDomain(std::uint32_t domain_id, const std::string& xml_config);
 
 struct SecurityFiles;
+
+/// The largest domain id that DDS Security takes here: Cyclone 0.10's access
+/// control does not parse a governance or permissions document whose
+/// domains name 231 or 232 (measured: "Can not parse governance file").
+inline constexpr std::uint32_t kMaxSecureDomainId = 230;
 /// Creates a participant secured with `security` on DDS domain `domain_id`,
 /// in a domain of its own that reaches no one (loopback, no multicast, no
 /// peers, no participant index: its announcements go nowhere), and deletes
