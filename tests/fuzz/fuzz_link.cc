@@ -106,6 +106,11 @@ void peerClocks(const std::uint8_t* data, std::size_t size) {
     sp.honest = std::abs(sp.offset_s) < 1e3;
   }
   std::vector<std::int64_t> sent;                // stamps of our statuses
+  // What SwarmLink remembers of them: fewer than `sent` holds, so that echoes
+  // of statuses it forgot (a run before a restart, say) come too.
+  constexpr std::size_t kOwnCapacity = 32;
+  constexpr std::int64_t kOwnHorizonUs = 120'000'000;
+  net::OwnStatusStamps own(kOwnHorizonUs, kOwnCapacity);
   std::map<std::uint16_t, std::size_t> given;    // answers given to each peer's latest status
   std::map<std::uint16_t, std::int64_t> latest;  // each peer's latest status stamp, as the scheduler got it
 
@@ -184,7 +189,17 @@ void peerClocks(const std::uint8_t* data, std::size_t size) {
         echoes.received(peer, m.t_us, rx_us);
         latest[peer] = m.t_us;
         given[peer] = 0;
-        const auto x = net::exchangeFor(m, kMe, rx_us);
+        auto x = net::exchangeFor(m, kMe, rx_us);
+        if (x) {
+          // Ours only when it is one of the last kOwnCapacity statuses within
+          // the horizon of the newest (time only goes on here); SwarmLink
+          // takes any other neither as an exchange nor as heard.
+          bool recent = false;
+          for (std::size_t i = sent.size() > kOwnCapacity ? sent.size() - kOwnCapacity : 0; i < sent.size(); ++i)
+            recent = recent || (sent[i] == x->t1_us && sent.back() - sent[i] <= kOwnHorizonUs);
+          FUZZ_CHECK(own.contains(x->t1_us) == recent);
+          if (!recent) x.reset();
+        }
         if (x) {
           FUZZ_CHECK(x->t4_us == rx_us && x->t3_us == m.t_us);
           const double age_s = (static_cast<double>(rx_us) - static_cast<double>(x->t1_us)) * 1e-6;
@@ -253,6 +268,8 @@ void peerClocks(const std::uint8_t* data, std::size_t size) {
       case 4: {  // an own status: its stamp, and the answers it carries
         sent.push_back(ourUs());
         if (sent.size() > 64) sent.erase(sent.begin());
+        own.sent(sent.back());
+        FUZZ_CHECK(own.contains(sent.back()));
         const std::size_t max = in.u8() % 6;
         const auto out = echoes.next(max);
         FUZZ_CHECK(out.size() <= max);
