@@ -165,23 +165,24 @@ TEST(DdsCheck, CycloneSaysWhatItMakesOfEachConfiguration) {
                    file + "</OutputFile></Tracing></Domain></CycloneDDS>";
     return run();
   };
-  check = traced("/nonexistent/cyclonedds.${CYCLONEDDS_PID}.log");
-  EXPECT_TRUE(check.start_fails);
-  EXPECT_NE(check.text.find("Cyclone refuses the configuration: /nonexistent/cyclonedds.${CYCLONEDDS_PID}.log: "
-                            "cannot open for writing: every start fails (exit 2)"),
-            std::string::npos)
-      << check.text;
-  check = traced((dir / "cyclonedds.${CYCLONEDDS_PID}.log").string());
-  EXPECT_FALSE(check.start_fails);
-  EXPECT_NE(check.text.find("cyclonedds.${CYCLONEDDS_PID}.log (a name that Cyclone makes: its directory judged)"),
-            std::string::npos)
-      << check.text;
-  check = traced("/nonexistent/${CYCLONEDDS_DOMAIN_ID}/cyclonedds.log");
-  EXPECT_FALSE(check.start_fails);
-  EXPECT_NE(check.text.find("tracing to /nonexistent/${CYCLONEDDS_DOMAIN_ID}/cyclonedds.log (its directory's "
-                            "variables not judged here)"),
-            std::string::npos)
-      << check.text;
+  const struct {
+    std::string file;
+    bool start_fails;
+    std::string said;
+  } variables[] = {
+      {"/nonexistent/cyclonedds.${CYCLONEDDS_PID}.log", true,
+       "Cyclone refuses the configuration: /nonexistent/cyclonedds.${CYCLONEDDS_PID}.log: cannot open for writing: "
+       "every start fails (exit 2)"},
+      {(dir / "cyclonedds.${CYCLONEDDS_PID}.log").string(), false,
+       "cyclonedds.${CYCLONEDDS_PID}.log (a name that Cyclone makes: its directory judged)"},
+      {"/nonexistent/${CYCLONEDDS_DOMAIN_ID}/cyclonedds.log", false,
+       "tracing to /nonexistent/${CYCLONEDDS_DOMAIN_ID}/cyclonedds.log (its directory's variables not judged here)"},
+  };
+  for (const auto& v : variables) {
+    check = traced(v.file);
+    EXPECT_EQ(check.start_fails, v.start_fails) << v.file;
+    EXPECT_NE(check.text.find(v.said), std::string::npos) << check.text;
+  }
   // The pose output on another domain with the swarm's configuration: each
   // domain tried once, said by its owner.
   c.dds_config = lo;

@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <string>
@@ -444,14 +445,19 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   EXPECT_EQ(files, (std::vector<std::string>{(d / "cyclone.xml").string(), (d / "more.xml").string()}));
   // The trace file Cyclone writes when a configuration traces: by default
   // cyclonedds.log in the working directory, which is / for the service, read-only.
-  write(d / "trace.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
-    "dds_config": "<CycloneDDS><Domain id='any'><Tracing><Verbosity>fine</Verbosity></Tracing></Domain></CycloneDDS>",
-    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4}})");
-  const auto trace_paths = agent::servicePaths(agent::parseAgentConfig((d / "trace.json").string()),
-                                               (d / "trace.json").string());
-  const auto traced = std::find_if(trace_paths.begin(), trace_paths.end(),
-                                   [](const auto& p) { return p.what == "/dds_config (Tracing/OutputFile)"; });
-  ASSERT_NE(traced, trace_paths.end());
+  // The path that the service check judges for a configuration's trace file.
+  auto tracePath = [&](const std::string& name, const std::string& tracing) {
+    write(d / name, R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() +
+                        R"(", "dds_config": "<CycloneDDS><Domain id='any'><Tracing><Verbosity>fine</Verbosity>)" +
+                        tracing + R"(</Tracing></Domain></CycloneDDS>", "scenario": {"gt": ")" + test::sourceDir() +
+                        R"(/data/kitti00/00.txt", "agents": 4}})");
+    const auto service_paths = agent::servicePaths(agent::parseAgentConfig((d / name).string()), (d / name).string());
+    const auto it = std::find_if(service_paths.begin(), service_paths.end(),
+                                 [](const auto& p) { return p.what == "/dds_config (Tracing/OutputFile)"; });
+    return it == service_paths.end() ? std::optional<agent::ServicePath>() : std::optional<agent::ServicePath>(*it);
+  };
+  const auto traced = tracePath("trace.json", "");
+  ASSERT_TRUE(traced);
   EXPECT_EQ(traced->path, ".");
   EXPECT_EQ(traced->need, Need::kWriteDir);
   bool said = false;
@@ -462,14 +468,8 @@ TEST(ServiceCheck, SaysWhatTheUnitsSandboxKeepsOutOfReach) {
   EXPECT_TRUE(said);
   // A name that Cyclone makes from variables (a new file at each start): its
   // directory, which the service must be able to write in.
-  write(d / "pid_trace.json", R"({"agent_id": 1, "output_dir": ")" + (d / "out").string() + R"(",
-    "dds_config": "<CycloneDDS><Domain id='any'><Tracing><Verbosity>fine</Verbosity><OutputFile>/var/log/covor/dds.${CYCLONEDDS_PID}.log</OutputFile></Tracing></Domain></CycloneDDS>",
-    "scenario": {"gt": ")" + test::sourceDir() + R"(/data/kitti00/00.txt", "agents": 4}})");
-  const auto pid_paths = agent::servicePaths(agent::parseAgentConfig((d / "pid_trace.json").string()),
-                                             (d / "pid_trace.json").string());
-  const auto pid_traced = std::find_if(pid_paths.begin(), pid_paths.end(),
-                                       [](const auto& p) { return p.what == "/dds_config (Tracing/OutputFile)"; });
-  ASSERT_NE(pid_traced, pid_paths.end());
+  const auto pid_traced = tracePath("pid_trace.json", "<OutputFile>/var/log/covor/dds.${CYCLONEDDS_PID}.log</OutputFile>");
+  ASSERT_TRUE(pid_traced);
   EXPECT_EQ(pid_traced->path, "/var/log/covor");
   EXPECT_EQ(pid_traced->need, Need::kWriteDir);
 }
