@@ -17,6 +17,15 @@ mkdir -p "$out/short"  # (a times.txt next to --gt is its times)
 head -n 5 "$root/data/kitti00/00.txt" > "$out/short/short.txt"
 echo '{"graph": {"colour": 1}}' > "$out/bad_key.json"
 expect 0 "usage: covor-replay" --help
+# Every tool says how it is used, with exit 0 (covor-swarm-report and
+# covor-lias-fuse took --help for an option without its value).
+for tool in agent/covor-agent agent/covor-lias-fuse agent/covor-odom-publish agent/covor-pose-echo \
+            agent/covor-swarm-report ranging/covor-uwb-fit vo/covor-vo; do
+  cli="$build/$tool"
+  expect 0 "usage: $(basename "$tool")" --help
+  expect 0 "usage: $(basename "$tool")" -h
+done
+cli="$replay"
 expect 2 "unknown option\|--frobnicate" --frobnicate
 expect 2 "--agents: expected a whole number in \[1, 64\], got '0'" --agents 0
 expect 2 "--agents: expected a whole number in \[1, 64\], got '2.5'" --agents 2.5

@@ -114,9 +114,22 @@ int main(int argc, char** argv) {
   double rate = 10.0;
   for (int i = 1; i < argc; i += 2) {
     const std::string a = argv[i];
+    if (a == "-h" || a == "--help") {
+      std::printf(
+          "usage: covor-lias-fuse [--lias DIR] [--run fast|mid] [--seed N] [--rate HZ]\n"
+          "Fuses the real UWB anchor ranges of the LIAS CUHK-SZ planar data set with an\n"
+          "odometry made from its motion capture plus drift, each of its tags in turn as\n"
+          "the antenna, and reports the position error against the motion capture, with\n"
+          "and without a bias state per anchor.\n\n"
+          "  --lias DIR  the data set (default ../shared/data/uwb_lias_cuhksz_planar)\n"
+          "  --run       the dynamic run: fast or mid (default fast)\n"
+          "  --seed N    the odometry noise's seed (default 1)\n"
+          "  --rate HZ   ranges taken per second (default 10)\n");
+      return 0;
+    }
     if (i + 1 >= argc) {
       std::fprintf(stderr, "covor-lias-fuse: %s needs a value (usage: covor-lias-fuse [--lias DIR] [--run fast|mid] "
-                           "[--seed N] [--rate HZ])\n", a.c_str());
+                           "[--seed N] [--rate HZ]; --help)\n", a.c_str());
       return 2;
     }
     if (a == "--lias") dir = argv[i + 1];

@@ -58,8 +58,25 @@ int main(int argc, char** argv) {
       {"--wire-packets", {0, 1e15, false, &wire_packets}}, {"--duration", {0, 1e9, false, &duration}}};
   for (int i = 1; i < argc; i += 2) {
     const std::string a = argv[i];
+    if (a == "-h" || a == "--help") {
+      std::printf(
+          "usage: covor-swarm-report --out DIR --gt FILE [--times FILE] [--agents K] [--seed N]\n"
+          "                          [--uwb-rate HZ] [--wire-bytes B --wire-packets P --duration S]\n"
+          "Reports on a swarm run's output directory (scripts/swarm-sim writes one): each\n"
+          "agent's ATE in its own replica and in every other, the agreement with the\n"
+          "offline replay on the same seed, the replicas' agreement, the clocks, how each\n"
+          "agent left, and the bandwidth against visual collaborative SLAM. Writes\n"
+          "DIR/report.json; exits 1 when an output is missing or incomplete.\n\n"
+          "  --out DIR        the run's directory (agent_<k>/, gt/)\n"
+          "  --gt FILE        the ground truth (KITTI poses or TUM), --times its times.txt\n"
+          "  --agents K       agents of the scenario (default 4), --seed its seed (default 1)\n"
+          "  --uwb-rate HZ    ranging epochs per second (default 1)\n"
+          "  --wire-bytes B, --wire-packets P, --duration S\n"
+          "                   what the network carried (IP packets and bytes in S seconds)\n");
+      return 0;
+    }
     if (i + 1 >= argc) {
-      std::fprintf(stderr, "covor-swarm-report: %s needs a value\n", a.c_str());
+      std::fprintf(stderr, "covor-swarm-report: %s needs a value (--help)\n", a.c_str());
       return 2;
     }
     const std::string v = argv[i + 1];
