@@ -777,7 +777,8 @@ std::string describe(const AgentConfig& c) {
     s += "swarm: simulated scenario, " + std::to_string(c.scenario.agents) + " agents, seed " +
          std::to_string(c.scenario.seed) + ", ground truth " + c.gt_path + "\n";
   else
-    s += "swarm: " + std::to_string(c.agents.size()) + " agents, " + std::to_string(c.anchors.size()) + " anchors\n";
+    s += "swarm: " + std::to_string(c.agents.size()) + " agents, " + std::to_string(c.anchors.size()) +
+         (c.anchors.size() == 1 ? " anchor\n" : " anchors\n");
   s += "odometry: " + c.odometry_source;
   if (c.odometry_source == "camera") s += " " + c.camera.device;
   if (c.odometry_source == "video") s += " " + c.video_path;
