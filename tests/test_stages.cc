@@ -166,12 +166,15 @@ TEST(Replica, HoldsEverythingOnlyOnceEveryPeerIsDoneAndWhatItAnnouncedIsHere) {
   }
   ASSERT_TRUE(last_kf3 && range2);
   EXPECT_FALSE(rep.holdsEverything()) << "no peer has announced anything yet";
+  using Lines = std::vector<std::string>;
+  EXPECT_EQ(rep.waitingFor(), (Lines{"agent 2: not heard from since this start", "agent 3: not heard from since this start"}));
   PeerStatus st2 = ann.at(2), st3 = ann.at(3);
   rep.apply({st2, false, 2});
   rep.apply({st3, false, 3});
   rep.apply({PeerStatus{9, 5, 0, 0, true, true}, false, 9});  // not of this swarm: ignored
   EXPECT_EQ(rep.peers().size(), 2u);
   EXPECT_FALSE(rep.holdsEverything()) << "a keyframe and a range are missing";
+  EXPECT_EQ(rep.waitingFor(), (Lines{"agent 2: 1 announced range not here", "agent 3: 1 announced keyframe not here"}));
   rep.apply(item(*last_kf3, 1));
   EXPECT_FALSE(rep.holdsEverything()) << "a range is missing";
   rep.apply(item(*range2, 1));
@@ -181,6 +184,7 @@ TEST(Replica, HoldsEverythingOnlyOnceEveryPeerIsDoneAndWhatItAnnouncedIsHere) {
   st2.done = false;  // agent 2 still has data to send
   rep.apply({st2, false, 2});
   EXPECT_FALSE(rep.holdsEverything());
+  EXPECT_EQ(rep.waitingFor().at(0), "agent 2: not done yet");
   st2.done = true;
   rep.apply({st2, false, 2});
   EXPECT_TRUE(rep.holdsEverything());
@@ -189,9 +193,11 @@ TEST(Replica, HoldsEverythingOnlyOnceEveryPeerIsDoneAndWhatItAnnouncedIsHere) {
   st2.complete = true;
   rep.apply({st2, false, 2});
   EXPECT_FALSE(rep.peersComplete()) << "agent 3 has not said it holds everything";
+  EXPECT_EQ(rep.waitingFor(), (Lines{"agent 3: has not said it holds everything"}));
   st3.complete = true;
   rep.apply({st3, false, 3});
   EXPECT_TRUE(rep.peersComplete());
+  EXPECT_TRUE(rep.waitingFor().empty());
 }
 
 TEST(Replica, CountsTheSwarmsProgressFromPeersOnly) {

@@ -183,6 +183,7 @@ struct AgentNode::Impl {
     bool own_sources_ended = false;
     double waited_s = 0, idle_s = 0;  ///< since they ended; since the swarm last progressed (agent/linger.h)
     std::string left;  ///< "complete", "linger_s", "linger_max_s" or "stopped"; empty while running
+    std::vector<std::string> waiting_for;  ///< Replica::waitingFor when a linger ended it
   } mission_end;
   OutputHealth output_health;         ///< fusion thread
   std::string thread_failure;         ///< the first thread that ended by an exception (status_mutex)
@@ -798,7 +799,8 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   j["mission_end"] = {{"own_sources_ended", mission_end.own_sources_ended},
                       {"waited_s", mission_end.waited_s},
                       {"idle_s", mission_end.idle_s},
-                      {"left", mission_end.left}};
+                      {"left", mission_end.left},
+                      {"waiting_for", mission_end.waiting_for}};
   j["swarm_time"] = swarmNow();
   j["process"] = processMemory();
   if (credentials_end)
@@ -1137,12 +1139,15 @@ void AgentNode::Impl::fusionLoop() {
       }
       if (v != Linger::Verdict::kStay) {
         const bool idle = v == Linger::Verdict::kIdle;
-        log->warn("{}{}; finishing with what arrived, {:.0f} s after the own sources ended",
+        mission_end.waiting_for = rep.waitingFor();
+        std::string waiting;
+        for (const auto& w : mission_end.waiting_for) waiting += (waiting.empty() ? "" : "; ") + w;
+        log->warn("{}{}; finishing with what arrived, {:.0f} s after the own sources ended{}",
                   complete ? "peers incomplete" : "incomplete (peers' data missing here)",
                   idle ? fmt::format(": nothing progressed for linger_s ({} s)", cfg.linger_s)
                        : fmt::format(" after linger_max_s ({} s), although the swarm still progressed (last {:.1f} s ago)",
                                      cfg.linger_max_s, linger.idleS(now)),
-                  linger.waitedS(now));
+                  linger.waitedS(now), waiting.empty() ? "" : " (waiting for " + waiting + ")");
         mission_end.left = idle ? "linger_s" : "linger_max_s";
         break;
       }

@@ -235,6 +235,38 @@ bool Replica::peersComplete() const {
   return true;
 }
 
+std::vector<std::string> Replica::waitingFor() const {
+  std::vector<std::string> out;
+  for (const auto& s : setups_) {
+    if (s.id == cfg_.agent_id) continue;
+    const std::string who = "agent " + std::to_string(s.id) + ": ";
+    const auto it = peers_.find(s.id);
+    if (it == peers_.end()) {
+      out.push_back(who + "not heard from since this start");
+      continue;
+    }
+    const PeerStatus& p = it->second;
+    const std::size_t kfs = graph_.numActive(s.id);
+    const auto r = ranges_from_.find(s.id);
+    const std::size_t ranges = r == ranges_from_.end() ? 0 : r->second.size();
+    const std::size_t announced_ranges = std::size_t{p.inter_ranges} + p.anchor_ranges;
+    const auto count = [](std::size_t n, const char* what) {
+      return std::to_string(n) + " announced " + what + (n == 1 ? "" : "s");
+    };
+    std::string missing;
+    if (kfs < p.keyframes) missing = count(p.keyframes - kfs, "keyframe");
+    if (ranges < announced_ranges)
+      missing += (missing.empty() ? "" : " and ") + count(announced_ranges - ranges, "range");
+    if (!missing.empty())
+      out.push_back(who + missing + " not here");
+    else if (!p.done)
+      out.push_back(who + "not done yet");
+    else if (!p.complete)
+      out.push_back(who + "has not said it holds everything");
+  }
+  return out;
+}
+
 std::string Replica::finish(bool stopped, const std::string& why) {
   flushJournal(true);
   if (stopped && !solver_.wholeGraphAffordable()) {

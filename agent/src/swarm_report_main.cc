@@ -335,15 +335,18 @@ int main(int argc, char** argv) {
     {
       nlohmann::json ends = nlohmann::json::array();
       std::map<std::string, std::vector<int>> by;
+      std::vector<std::string> waiting;  // what held a linger that ended it
       double longest = 0;
       for (const auto& [k, st] : statuses) {
         if (!st.contains("mission_end")) continue;  // a version before 0.2.10
         const auto& e = st.at("mission_end");
         const std::string left = e.value("left", std::string());
         const double waited = e.value("waited_s", 0.0);
-        ends.push_back({{"agent", k}, {"left", left}, {"waited_s", waited}});
+        const auto waiting_for = e.value("waiting_for", std::vector<std::string>());
+        ends.push_back({{"agent", k}, {"left", left}, {"waited_s", waited}, {"waiting_for", waiting_for}});
         by[left.empty() ? "running" : left].push_back(k);
         longest = std::max(longest, waited);
+        for (const auto& w : waiting_for) waiting.push_back("agent " + std::to_string(k) + " waited for " + w);
       }
       report["mission_end"] = ends;
       std::string text;
@@ -355,6 +358,7 @@ int main(int argc, char** argv) {
       if (!ends.empty())
         std::printf("mission end: %s (the longest wait for the peers %.1f s after the own sources ended)\n",
                     text.c_str(), longest);
+      for (const auto& w : waiting) std::printf("  %s\n", w.c_str());
     }
 
     // Loss and its remedies (docs/messages.md, "Loss"): repairs asked, keyframes

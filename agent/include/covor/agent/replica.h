@@ -103,6 +103,11 @@ class Replica {
   bool holdsEverything() const;
   /// Every peer has said that it holds everything (its `complete`).
   bool peersComplete() const;
+  /// What holds the end of the mission back, a line per peer that does:
+  /// "agent 2: not heard from since this start", "agent 3: not done yet",
+  /// "agent 3: 4 announced keyframes and 2 ranges not here", "agent 5: has
+  /// not said it holds everything". Empty when nothing does.
+  std::vector<std::string> waitingFor() const;
   /// A count that grows as the swarm gets closer to complete, from here: a
   /// peer's measurement that the graph took (not a duplicate, not rejected),
   /// a peer's first status, and a peer newly saying done or complete. The
