@@ -171,24 +171,25 @@ TEST(ClockSync, BeyondTheLimitOnlyWhenCertain) {
 }
 
 TEST(ClockSync, OnlyTheStampsOfTheOwnRecentStatusesAreOurs) {
-  OwnStatusStamps own(10'000'000, 4);  // 10 s, 4 stamps
-  EXPECT_FALSE(own.contains(0));            // nothing sent yet
+  OwnStatusStamps own(4);
+  EXPECT_FALSE(own.contains(0));  // nothing sent yet
   own.sent(1'000'000);
   own.sent(2'000'000);
   EXPECT_TRUE(own.contains(1'000'000));
   EXPECT_TRUE(own.contains(2'000'000));
   EXPECT_FALSE(own.contains(1'500'000));  // a stamp never sent (a run before a restart, a forgery)
-  own.sent(11'500'000);                   // 10.5 s after the first: that one is beyond the horizon
+  // By count, not by time: at rate 40 statuses every 2 s are 80 s of swarm
+  // time apart, and an answer to one three statuses old is still ours.
+  own.sent(82'000'000);
+  own.sent(162'000'000);
+  EXPECT_TRUE(own.contains(1'000'000));
+  own.sent(242'000'000);  // the fifth: the first goes
   EXPECT_FALSE(own.contains(1'000'000));
   EXPECT_TRUE(own.contains(2'000'000));
-  for (std::int64_t t = 12'000'000; t < 16'000'000; t += 1'000'000) own.sent(t);  // 4 more: the capacity
-  EXPECT_FALSE(own.contains(11'500'000));
-  EXPECT_TRUE(own.contains(12'000'000));
-  EXPECT_TRUE(own.contains(15'000'000));
   // The host clock stepped back: the new stamps are ours as well.
   own.sent(5'000'000);
   EXPECT_TRUE(own.contains(5'000'000));
-  EXPECT_TRUE(own.contains(15'000'000));
+  EXPECT_TRUE(own.contains(242'000'000));
 }
 
 TEST(ClockSync, EachPeersLatestStatusIsAnsweredInTurn) {

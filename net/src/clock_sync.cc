@@ -65,17 +65,11 @@ std::optional<ClockEstimate> ClockOffsetEstimator::estimate() const {
   return e;
 }
 
-OwnStatusStamps::OwnStatusStamps(std::int64_t horizon_us, std::size_t capacity)
-    : horizon_us_(horizon_us), capacity_(capacity) {
-  assert(horizon_us_ > 0 && capacity_ >= 1);
-}
+OwnStatusStamps::OwnStatusStamps(std::size_t capacity) : capacity_(capacity) { assert(capacity_ >= 1); }
 
 void OwnStatusStamps::sent(std::int64_t t_us) {
   stamps_.push_back(t_us);
-  // Stamps are swarm time from this host's clock: a step back leaves the
-  // older ones to the capacity bound.
-  while (stamps_.size() > capacity_ || (stamps_.front() < t_us && t_us - stamps_.front() > horizon_us_))
-    stamps_.pop_front();
+  if (stamps_.size() > capacity_) stamps_.pop_front();
 }
 
 bool OwnStatusStamps::contains(std::int64_t t_us) const {

@@ -109,8 +109,7 @@ void peerClocks(const std::uint8_t* data, std::size_t size) {
   // What SwarmLink remembers of them: fewer than `sent` holds, so that echoes
   // of statuses it forgot (a run before a restart, say) come too.
   constexpr std::size_t kOwnCapacity = 32;
-  constexpr std::int64_t kOwnHorizonUs = 120'000'000;
-  net::OwnStatusStamps own(kOwnHorizonUs, kOwnCapacity);
+  net::OwnStatusStamps own(kOwnCapacity);
   std::map<std::uint16_t, std::size_t> given;    // answers given to each peer's latest status
   std::map<std::uint16_t, std::int64_t> latest;  // each peer's latest status stamp, as the scheduler got it
 
@@ -191,12 +190,11 @@ void peerClocks(const std::uint8_t* data, std::size_t size) {
         given[peer] = 0;
         auto x = net::exchangeFor(m, kMe, rx_us);
         if (x) {
-          // Ours only when it is one of the last kOwnCapacity statuses within
-          // the horizon of the newest (time only goes on here); SwarmLink
-          // takes any other neither as an exchange nor as heard.
+          // Ours only when it is one of the last kOwnCapacity statuses;
+          // SwarmLink takes any other neither as an exchange nor as heard.
           bool recent = false;
           for (std::size_t i = sent.size() > kOwnCapacity ? sent.size() - kOwnCapacity : 0; i < sent.size(); ++i)
-            recent = recent || (sent[i] == x->t1_us && sent.back() - sent[i] <= kOwnHorizonUs);
+            recent = recent || sent[i] == x->t1_us;
           FUZZ_CHECK(own.contains(x->t1_us) == recent);
           if (!recent) x.reset();
         }

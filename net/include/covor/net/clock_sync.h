@@ -86,18 +86,17 @@ class ClockOffsetEstimator {
 /// run never sent: the run before a restart (the peers answer its last
 /// status until they hear a newer one, and the restarted agent hears those
 /// answers), or a forgery. Its round trip would span the restart, and the
-/// peer's having heard it says nothing of whether it hears this run. Stamps
-/// are kept while they are within `horizon_us` of the newest (an answer to
-/// an older one is beyond any round trip the estimate takes), and at most
-/// `capacity` of them.
+/// peer's having heard it says nothing of whether it hears this run. The
+/// last `capacity` stamps are kept, by count and not by time: the stamps are
+/// swarm time, `rate` times the wall's, and a peer may answer a status that
+/// is several statuses old (the newer ones lost), however long ago that is.
 class OwnStatusStamps {
  public:
-  explicit OwnStatusStamps(std::int64_t horizon_us = 120'000'000, std::size_t capacity = 8192);
+  explicit OwnStatusStamps(std::size_t capacity = 1024);
   void sent(std::int64_t t_us);
   bool contains(std::int64_t t_us) const;
 
  private:
-  std::int64_t horizon_us_;
   std::size_t capacity_;
   std::deque<std::int64_t> stamps_;  ///< in the order sent
 };
