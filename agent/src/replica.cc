@@ -214,14 +214,21 @@ std::vector<RepairRequest> Replica::gaps(Clock::time_point now, Clock::duration 
   return out;
 }
 
+std::pair<std::size_t, std::size_t> Replica::notHere(fusion::AgentId peer, const PeerStatus& announced) const {
+  const std::size_t kfs = graph_.numActive(peer);
+  const auto r = ranges_from_.find(peer);
+  const std::size_t ranges = r == ranges_from_.end() ? 0 : r->second.size();
+  const std::size_t announced_ranges = std::size_t{announced.inter_ranges} + announced.anchor_ranges;
+  return {kfs < announced.keyframes ? announced.keyframes - kfs : 0,
+          ranges < announced_ranges ? announced_ranges - ranges : 0};
+}
+
 bool Replica::holdsEverything() const {
   for (const auto& s : setups_) {
     if (s.id == cfg_.agent_id) continue;
     const auto it = peers_.find(s.id);
-    if (it == peers_.end() || !it->second.done || graph_.numActive(s.id) < it->second.keyframes) return false;
-    const auto r = ranges_from_.find(s.id);
-    const std::size_t ranges = r == ranges_from_.end() ? 0 : r->second.size();
-    if (ranges < std::size_t{it->second.inter_ranges} + it->second.anchor_ranges) return false;
+    if (it == peers_.end() || !it->second.done || notHere(s.id, it->second) != std::pair<std::size_t, std::size_t>{})
+      return false;
   }
   return true;
 }
@@ -246,17 +253,13 @@ std::vector<std::string> Replica::waitingFor() const {
       continue;
     }
     const PeerStatus& p = it->second;
-    const std::size_t kfs = graph_.numActive(s.id);
-    const auto r = ranges_from_.find(s.id);
-    const std::size_t ranges = r == ranges_from_.end() ? 0 : r->second.size();
-    const std::size_t announced_ranges = std::size_t{p.inter_ranges} + p.anchor_ranges;
+    const auto [kfs, ranges] = notHere(s.id, p);
     const auto count = [](std::size_t n, const char* what) {
       return std::to_string(n) + " announced " + what + (n == 1 ? "" : "s");
     };
     std::string missing;
-    if (kfs < p.keyframes) missing = count(p.keyframes - kfs, "keyframe");
-    if (ranges < announced_ranges)
-      missing += (missing.empty() ? "" : " and ") + count(announced_ranges - ranges, "range");
+    if (kfs > 0) missing = count(kfs, "keyframe");
+    if (ranges > 0) missing += (missing.empty() ? "" : " and ") + count(ranges, "range");
     if (!missing.empty())
       out.push_back(who + missing + " not here");
     else if (!p.done)

@@ -253,6 +253,7 @@ int main(int argc, char** argv) {
         int agent = 0, peer = 0;
         double offset_ms = 0, uncertainty_ms = 0;
       };
+      const auto certain = [](const Pair& q) { return std::max(0.0, std::abs(q.offset_ms) - q.uncertainty_ms); };
       std::optional<Pair> largest, loosest;
       double max_abs = 0;
       int beyond = 0;
@@ -266,14 +267,13 @@ int main(int argc, char** argv) {
           beyond += out_of_limit ? 1 : 0;
           max_abs = std::max(max_abs, std::abs(off));
           const Pair p{k, std::stoi(peer), off, unc};
-          const auto certain = [](const Pair& q) { return std::max(0.0, std::abs(q.offset_ms) - q.uncertainty_ms); };
           if (!largest || certain(p) > certain(*largest) ||
               (certain(p) == certain(*largest) && unc < largest->uncertainty_ms))
             largest = p;
           if (!loosest || unc > loosest->uncertainty_ms) loosest = p;
         }
       }
-      const double certain_ms = largest ? std::max(0.0, std::abs(largest->offset_ms) - largest->uncertainty_ms) : 0.0;
+      const double certain_ms = largest ? certain(*largest) : 0.0;
       report["clocks"] = {{"pairs", pairs},
                           {"max_abs_offset_ms", max_abs},
                           {"max_certain_offset_ms", certain_ms},

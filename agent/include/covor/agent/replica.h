@@ -133,6 +133,8 @@ class Replica {
 
  private:
   void keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled);
+  /// What a peer announced that is not here: keyframes, ranges.
+  std::pair<std::size_t, std::size_t> notHere(fusion::AgentId peer, const PeerStatus& announced) const;
 
   const AgentConfig& cfg_;
   std::vector<fusion::AgentSetup> setups_;
