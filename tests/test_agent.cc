@@ -826,19 +826,31 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   EXPECT_EQ(second.at("counters").at("inter_ranges"), first.at("counters").at("inter_ranges"));
   EXPECT_EQ(second.at("counters").at("anchor_ranges"), first.at("counters").at("anchor_ranges"));
   EXPECT_EQ(second.at("counters").at("rejected"), first.at("counters").at("rejected"));
-  // Nothing new went to the journal: its own sources only sent duplicates.
+  // Nothing new went to the journal: its own sources only sent duplicates,
+  // and they ended with the counts of the first run.
   EXPECT_EQ(second.at("journal").at("records_written").get<std::uint64_t>(), 0u);
+  EXPECT_EQ(second.at("journal").at("statuses_written").get<std::uint64_t>(), 0u);
+  // The first run journalled agent 1's done and complete statuses and its own
+  // counts when its sources ended (journal format 2).
+  EXPECT_EQ(first.at("journal").at("format"), 2);
+  EXPECT_GE(first.at("journal").at("statuses_written").get<std::uint64_t>(), 3u);
+  EXPECT_EQ(second.at("journal").at("restored_statuses"), first.at("journal").at("statuses_written"));
   // How each run ended (status.json "mission_end"): the first with its peer
-  // complete; the second alone, once nothing had progressed for linger_s (1 s)
-  // (nothing came from the peer, and the journal is no progress of the swarm).
+  // complete; the second, alone, complete too, as soon as its own sources
+  // had ended: the journal says that agent 1 held all of agent 2's data and
+  // what agent 1 announced is here. Before 0.2.12 it waited out linger_s and
+  // said it was incomplete.
   std::printf("mission end: first run %s, second %s\n", first.at("mission_end").dump().c_str(),
               second.at("mission_end").dump().c_str());
   EXPECT_EQ(first.at("mission_end").at("left"), "complete");
   EXPECT_TRUE(first.at("peers").at("1").at("complete").get<bool>()) << "what agent 2 waited for";
-  EXPECT_EQ(second.at("mission_end").at("left"), "linger_s");
+  EXPECT_FALSE(first.at("peers").at("1").at("heard_before_start").get<bool>());
+  EXPECT_EQ(second.at("mission_end").at("left"), "complete");
   EXPECT_TRUE(second.at("mission_end").at("own_sources_ended").get<bool>());
-  EXPECT_GE(second.at("mission_end").at("idle_s").get<double>(), 1.0);
-  EXPECT_LT(second.at("mission_end").at("waited_s").get<double>(), 5.0);
+  EXPECT_LT(second.at("mission_end").at("waited_s").get<double>(), 0.5);
+  EXPECT_TRUE(second.at("peers").at("1").at("heard_before_start").get<bool>());
+  EXPECT_TRUE(second.at("peers").at("1").at("complete").get<bool>());
+  EXPECT_FALSE(second.at("peers").at("1").at("heard").get<bool>()) << "agent 1 is gone";
   for (int a = 0; a < 2; ++a) {
     ASSERT_EQ(after[a].size(), before[a].size()) << "agent " << a + 1;
     double d = 0;

@@ -229,11 +229,18 @@ TEST(Fuzz, JournalFiles) {
   covor::agent::encodeEntry(j, {kf, 2});
   covor::agent::encodeEntry(j, {covor::fusion::InterRangeMeasurement{1, 2, 0.25, 4.0, 0.1}, 1});
   covor::agent::encodeEntry(j, {covor::fusion::AnchorRangeMeasurement{2, 0, 0.3, 40.0, 0.1}, 2});
+  covor::agent::encodeStatus(j, {covor::agent::PeerStatus{1, 3, 1, 0, true, true}, 0});
+  covor::agent::encodeStatus(j, {covor::agent::PeerStatus{2, 2, 1, 1, true, false}, 0});
   const Bytes full(j.begin(), j.end());
+  // The same records in a format-1 journal: its statuses are damage.
+  std::vector<std::uint8_t> j1;
+  covor::agent::encodeHeader(j1, 2, 0x1234, 1.7e9, 1);
+  j1.insert(j1.end(), j.begin() + covor::agent::kJournalHeaderBytes, j.end());
   // The first byte: 0 as it is, 1 with the checksums made valid after the mutations.
   std::vector<Bytes> seeds;
   for (const char* how : {"\x00", "\x01"})
-    for (const Bytes& b : {Bytes(), Bytes("COVORJNL"), full, full.substr(0, 36), full.substr(0, full.size() - 3)})
+    for (const Bytes& b : {Bytes(), Bytes("COVORJNL"), full, full.substr(0, 36), full.substr(0, full.size() - 3),
+                           Bytes(j1.begin(), j1.end())})
       seeds.push_back(Bytes(how, 1) + b);
   // Found by libFuzzer: a header with a NaN epoch and a valid checksum.
   Bytes nan_epoch = full.substr(0, 36);

@@ -175,6 +175,85 @@ TEST(JournalCodec, HeadersThatAreNotOursAreRecognised) {
   }
 }
 
+std::vector<JournalStatus> sampleStatuses() {
+  std::vector<JournalStatus> v;
+  for (std::uint32_t i = 0; i < 4; ++i)
+    v.push_back({PeerStatus{1 + i % 3, 100 + i, 7 * i, 3 * i, true, i % 2 == 1}, 0});
+  return v;
+}
+
+// Measurements with a peer status after every third, as a journal holds them.
+std::vector<std::uint8_t> encodeMixed(const std::vector<JournalEntry>& es, std::vector<JournalStatus>& sts,
+                                      std::uint32_t version = kJournalVersion) {
+  std::vector<std::uint8_t> b;
+  encodeHeader(b, 2, 77, 1.5e9, version);
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < es.size(); ++i) {
+    encodeEntry(b, es[i]);
+    if (i % 3 == 2 && k < sts.size()) {
+      sts[k].entries_before = i + 1;
+      encodeStatus(b, sts[k++]);
+    }
+  }
+  sts.resize(k);
+  return b;
+}
+
+TEST(JournalCodec, PeerStatusesRoundTripInTheirPlaceAndAFlippedBitNeverGivesAWrongOne) {
+  const auto es = sampleEntries(16, 12);
+  auto sts = sampleStatuses();
+  const auto b = encodeMixed(es, sts);
+  ASSERT_EQ(sts.size(), 4u);
+  const JournalDecode d = decodeJournal(b.data(), b.size());
+  ASSERT_EQ(d.header, JournalDecode::Header::kOk);
+  EXPECT_EQ(d.version, kJournalVersion);
+  EXPECT_EQ(d.good_bytes, b.size());
+  ASSERT_EQ(d.entries.size(), es.size());
+  ASSERT_EQ(d.statuses.size(), sts.size());
+  for (std::size_t i = 0; i < sts.size(); ++i) {
+    EXPECT_TRUE(d.statuses[i] == sts[i]) << i;
+    EXPECT_EQ(d.statuses[i].entries_before, sts[i].entries_before) << i;
+  }
+  std::size_t damaged = 0;
+  for (std::size_t i = kJournalHeaderBytes; i < b.size(); ++i) {
+    for (int bit : {0, 6}) {
+      auto c = b;
+      c[i] ^= static_cast<std::uint8_t>(1u << bit);
+      const JournalDecode f = decodeJournal(c.data(), c.size());
+      ASSERT_EQ(f.header, JournalDecode::Header::kOk);
+      ASSERT_LT(f.entries.size() + f.statuses.size(), es.size() + sts.size()) << "byte " << i;
+      for (std::size_t k = 0; k < f.entries.size(); ++k) expectSame(es[k], f.entries[k]);
+      for (std::size_t k = 0; k < f.statuses.size(); ++k) ASSERT_TRUE(f.statuses[k] == sts[k]) << "byte " << i;
+      damaged += !f.damage.empty();
+    }
+  }
+  EXPECT_GT(damaged, 0u);
+}
+
+TEST(JournalCodec, AFormat1JournalIsReadAndHasNoPlaceForAPeerStatus) {
+  const auto es = sampleEntries(17, 6);
+  std::vector<std::uint8_t> b;
+  encodeHeader(b, 2, 77, 1.5e9, 1);
+  for (const auto& e : es) encodeEntry(b, e);
+  JournalDecode d = decodeJournal(b.data(), b.size());
+  ASSERT_EQ(d.header, JournalDecode::Header::kOk);
+  EXPECT_EQ(d.version, 1u);
+  EXPECT_EQ(d.entries.size(), es.size());
+  // A status record in a format-1 file is no record of that format: damage.
+  encodeStatus(b, sampleStatuses().front());
+  d = decodeJournal(b.data(), b.size());
+  EXPECT_EQ(d.entries.size(), es.size());
+  EXPECT_TRUE(d.statuses.empty());
+  EXPECT_NE(d.damage.find("unknown kind 4"), std::string::npos) << d.damage;
+  // A newer format than this build's is refused, not guessed at.
+  std::vector<std::uint8_t> h;
+  encodeHeader(h, 2, 77, 1.5e9, kJournalVersion + 1);
+  EXPECT_EQ(decodeJournal(h.data(), h.size()).header, JournalDecode::Header::kBadVersion);
+  h.clear();
+  encodeHeader(h, 2, 77, 1.5e9, 0);
+  EXPECT_EQ(decodeJournal(h.data(), h.size()).header, JournalDecode::Header::kBadVersion);
+}
+
 TEST(JournalCodec, FingerprintSeesTheSetUp) {
   fusion::AgentSetup a, b;
   a.id = 1;
@@ -251,6 +330,53 @@ TEST_F(JournalFile, RestartRestoresEverythingAndAppends) {
     for (std::size_t i = 20; i < es.size(); ++i) w.append(es[i]);
   }  // the destructor flushes
   expectJournalHolds(es);
+}
+
+TEST_F(JournalFile, PeerStatusesAreRestoredAndAFormat1JournalIsContinuedAsFormat1) {
+  const auto es = sampleEntries(18, 6);
+  const auto sts = sampleStatuses();
+  {
+    JournalLoad l;
+    JournalWriter w(path_, 3, 99, 1.5e9, &l);
+    EXPECT_EQ(w.version(), kJournalVersion);
+    w.append(es[0]);
+    EXPECT_TRUE(w.appendStatus(sts[0]));
+    w.append(es[1]);
+    EXPECT_TRUE(w.appendStatus(sts[1]));
+  }
+  {
+    JournalLoad l;
+    JournalWriter w(path_, 3, 99, 1.5e9, &l);
+    EXPECT_EQ(l.version, kJournalVersion);
+    ASSERT_EQ(l.entries.size(), 2u);
+    ASSERT_EQ(l.statuses.size(), 2u);
+    EXPECT_TRUE(l.statuses[0] == sts[0] && l.statuses[1] == sts[1]);
+    EXPECT_EQ(l.statuses[1].entries_before, 2u);
+  }
+  // The journal of an older daemon (format 1), continued by this one.
+  fs::remove(path_);
+  {
+    std::vector<std::uint8_t> b;
+    encodeHeader(b, 3, 99, 1.5e9, 1);
+    encodeEntry(b, es[0]);
+    std::ofstream(path_, std::ios::binary).write(reinterpret_cast<const char*>(b.data()),
+                                                 static_cast<std::streamsize>(b.size()));
+  }
+  {
+    JournalLoad l;
+    JournalWriter w(path_, 3, 99, 1.5e9, &l);
+    EXPECT_EQ(l.version, 1u);
+    EXPECT_EQ(w.version(), 1u);
+    EXPECT_EQ(l.entries.size(), 1u);
+    EXPECT_FALSE(w.appendStatus(sts[0])) << "format 1 has no place for it";
+    w.append(es[1]);
+  }
+  JournalLoad l;
+  JournalWriter w(path_, 3, 99, 1.5e9, &l);
+  EXPECT_EQ(l.version, 1u);
+  EXPECT_EQ(l.entries.size(), 2u);
+  EXPECT_TRUE(l.statuses.empty());
+  EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u) << "still a whole format-1 journal";
 }
 
 TEST_F(JournalFile, ATornTailIsDroppedAndTheJournalGoesOn) {

@@ -511,7 +511,7 @@ TEST(Replica, JournalsWhatItTakesAndARestartEndsWhereAnUninterruptedRunDoes) {
   for (std::size_t i = cut; i < s.events.size(); ++i) rest.push_back(item(s.events[i], 1));
   const std::size_t n_rest = rest.size();
   Replica again(cfg, s.setups, s.anchors, &jw, quietLog());
-  const Replica::Restored r = again.restore(load.entries, [&]() -> std::optional<FusionItem> {
+  const Replica::Restored r = again.restore(load.entries, load.statuses, [&]() -> std::optional<FusionItem> {
     if (rest.empty()) return std::nullopt;
     FusionItem it = rest.front();
     rest.pop_front();
@@ -537,6 +537,114 @@ TEST(Replica, JournalsWhatItTakesAndARestartEndsWhereAnUninterruptedRunDoes) {
     for (const auto& e : third.entries)
       check.apply({std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from});
     EXPECT_EQ(check.graph().numActiveTotal(), whole.graph().numActiveTotal());
+  }
+  fs::remove_all(dir);
+}
+
+TEST(Replica, ARestartAfterTheSwarmLeftKnowsFromItsJournalThatItHoldsEverything) {
+  const Scenario s = threeAgents();
+  const AgentConfig cfg = agentOne();
+  const fs::path dir = fs::temp_directory_path() / "covor_replica_statuses";
+  fs::remove_all(dir);
+  const std::string path = (dir / "journal.covor").string();
+  const std::uint64_t fp = journalFingerprint(1, s.setups, s.anchors, "replica test");
+  const auto ann = announcements(s);
+  std::optional<Event> own_range;  // an own measurement that only the restart's source produces
+  {
+    JournalLoad load;
+    JournalWriter jw(path, 1, fp, 100.0, &load);
+    Replica first(cfg, s.setups, s.anchors, &jw, quietLog());
+    for (const auto& e : s.events) {
+      if (!own_range && e.kind == Event::Kind::kAnchorRange && e.range.agent == 1) {
+        own_range = e;
+        continue;
+      }
+      first.apply(item(e, 1));
+    }
+    ASSERT_TRUE(own_range);
+    first.flushJournal(true);
+    const std::uint64_t measurements = jw.recordsWritten();
+    PeerStatus st2 = ann.at(2), st3 = ann.at(3);
+    st2.done = false;
+    first.apply({st2, false, 2});  // not done: its counts still grow, no record
+    st2.done = true;
+    for (int i = 0; i < 3; ++i) first.apply({st2, false, 2});  // the same status again: one record
+    first.apply({st3, false, 3});
+    first.ownSourcesEnded();
+    st2.complete = st3.complete = true;
+    first.apply({st2, false, 2});
+    first.apply({st3, false, 3});
+    EXPECT_TRUE(first.holdsEverything());
+    EXPECT_TRUE(first.peersComplete());
+    first.flushJournal(true);
+    EXPECT_EQ(jw.recordsWritten(), measurements) << "statuses are no measurements";
+    EXPECT_EQ(jw.statusesWritten(), 5u)
+        << "each done peer's done status, the own counts when the own sources ended, each peer's complete status";
+  }
+
+  // The swarm has left; this agent starts again with its journal.
+  const auto restart = [&](Replica& rep) {
+    JournalLoad load;
+    JournalWriter jw(path, 1, fp, 100.0, &load);
+    EXPECT_EQ(load.version, kJournalVersion);
+    EXPECT_EQ(load.statuses.size(), 5u);
+    rep.restore(load.entries, load.statuses, [] { return std::optional<FusionItem>(); });
+  };
+  using Lines = std::vector<std::string>;
+  {
+    Replica again(cfg, s.setups, s.anchors, nullptr, quietLog());
+    restart(again);
+    EXPECT_TRUE(again.heardBeforeStart(2) && again.heardBeforeStart(3));
+    EXPECT_TRUE(again.holdsEverything()) << "the done peers' final counts are the journal's";
+    EXPECT_FALSE(again.peersComplete()) << "not before the own sources have ended";
+    again.ownSourcesEnded();
+    EXPECT_TRUE(again.peersComplete()) << "they said so of what this agent still has";
+    EXPECT_TRUE(again.waitingFor().empty());
+    EXPECT_TRUE(again.gaps(Replica::Clock::now() + 1h).empty());
+  }
+  {
+    // This start's own source measured one more range: the peers' earlier
+    // word does not cover it.
+    Replica again(cfg, s.setups, s.anchors, nullptr, quietLog());
+    restart(again);
+    again.apply(item(*own_range, 1));
+    again.ownSourcesEnded();
+    EXPECT_TRUE(again.holdsEverything());
+    EXPECT_FALSE(again.peersComplete());
+    EXPECT_EQ(again.waitingFor(),
+              (Lines{"agent 2: has not said it holds everything since this start (before it, it held less of ours)",
+                     "agent 3: has not said it holds everything since this start (before it, it held less of ours)"}));
+    PeerStatus st2 = ann.at(2);
+    st2.complete = true;
+    again.apply({st2, false, 2});  // agent 2 is back and says so
+    EXPECT_FALSE(again.heardBeforeStart(2));
+    EXPECT_EQ(again.waitingFor().size(), 1u);
+    PeerStatus st3 = ann.at(3);
+    st3.complete = true;
+    again.apply({st3, false, 3});
+    EXPECT_TRUE(again.peersComplete());
+  }
+  {
+    // A peer's announced keyframe that the journal lacks is named, with where the word came from.
+    Replica partial(cfg, s.setups, s.anchors, nullptr, quietLog());
+    JournalLoad load;
+    JournalWriter jw(path, 1, fp, 100.0, &load);
+    std::vector<JournalEntry> fewer;
+    bool dropped = false;
+    for (const auto& e : load.entries) {
+      const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&e.value);
+      if (!dropped && kf && kf->agent == 3 && kf->id + 1 == ann.at(3).keyframes) {
+        dropped = true;
+        continue;
+      }
+      fewer.push_back(e);
+    }
+    ASSERT_TRUE(dropped);
+    partial.restore(fewer, load.statuses, [] { return std::optional<FusionItem>(); });
+    partial.ownSourcesEnded();
+    EXPECT_FALSE(partial.holdsEverything());
+    EXPECT_EQ(partial.waitingFor(),
+              (Lines{"agent 3: 1 announced keyframe not here (its status from before this start)"}));
   }
   fs::remove_all(dir);
 }

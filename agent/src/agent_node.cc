@@ -173,6 +173,7 @@ struct AgentNode::Impl {
   std::unique_ptr<JournalWriter> journal;  ///< fusion thread after start()
   JournalLoad journal_load;
   std::size_t journal_restored = 0;  ///< measurements the journal held at the start
+  std::size_t journal_restored_statuses = 0;  ///< and done peers' statuses
   std::string final_solve;  ///< how the last estimate was solved (status.json "final_solve")
   /// A secure swarm's credential that ends first, and when [s since the
   /// epoch] (credential_dates.h): read at the start, for status.json
@@ -594,6 +595,7 @@ void AgentNode::Impl::openJournal() {
   if (adopted) log->info("journal: continuing the mission of epoch {:.3f} (no epoch given)", epoch);
   const auto& L = journal_load;
   journal_restored = L.entries.size();
+  journal_restored_statuses = L.statuses.size();
   if (L.created) {
     log->info("journal: new, {}", path);
     if (!journal->error().empty())
@@ -601,7 +603,9 @@ void AgentNode::Impl::openJournal() {
                  "every {} s; the fusion goes on",
                  journal->error(), cfg.journal.retry_period_s);
   } else {
-    log->info("journal: {} measurements restored from {}", L.entries.size(), path);
+    log->info("journal: {} measurements{} restored from {}{}", L.entries.size(),
+              L.statuses.empty() ? std::string() : fmt::format(" and {} done peers' statuses", L.statuses.size()),
+              path, L.version < kJournalVersion ? fmt::format(" (format {}: it keeps no peer status)", L.version) : "");
   }
   if (L.torn_bytes) log->warn("journal: a cut-off last record ({} bytes) dropped", L.torn_bytes);
   if (L.damaged_bytes)
@@ -821,7 +825,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   for (const auto& [a, p] : rep.peers())
     pj[std::to_string(a)] = {{"keyframes", p.keyframes}, {"inter_ranges", p.inter_ranges},
                              {"anchor_ranges", p.anchor_ranges}, {"done", p.done},
-                             {"complete", p.complete}};
+                             {"complete", p.complete}, {"heard_before_start", rep.heardBeforeStart(a)}};
   // Whether each peer is heard from (net/peer_liveness.h): a peer never heard
   // from appears here too.
   for (const auto& [a, l] : traffic.links) {
@@ -861,10 +865,13 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   if (journal)
     j["journal"] = {{"path", journal->path()},
                     {"records_written", journal->recordsWritten()},
+                    {"statuses_written", journal->statusesWritten()},
                     {"records_synced", journal->recordsSynced()},
                     {"records_lost", journal->recordsLost()},
                     {"bytes", journal->bytes()},
+                    {"format", journal->version()},
                     {"restored", journal_restored},
+                    {"restored_statuses", journal_restored_statuses},
                     {"restore_solve", restored.solve},
                     {"restore_ms", restored.ms},
                     {"restore_arrivals", restored.arrivals},
@@ -1073,10 +1080,11 @@ void AgentNode::Impl::fusionLoop() {
   };
   // A restart: what the journal holds first (openJournal queued our own for
   // publishing again); what arrives during its solve is journalled at once.
-  if (!journal_load.entries.empty()) {
-    restored = rep.restore(journal_load.entries, [this] { return fusion_q.pop(0ms); });
+  if (!journal_load.entries.empty() || !journal_load.statuses.empty()) {
+    restored = rep.restore(journal_load.entries, journal_load.statuses, [this] { return fusion_q.pop(0ms); });
     journal_load.entries.clear();
     journal_load.entries.shrink_to_fit();
+    journal_load.statuses.clear();
   }
   auto last_output = Clock::now(), last_trajectories = Clock::now(), last_delays = Clock::now();
   Linger linger(cfg.linger_s, cfg.linger_max_s);
@@ -1120,6 +1128,7 @@ void AgentNode::Impl::fusionLoop() {
       const Linger::Verdict v = linger.check(now, rep.progress() + repairs_new);
       if (!mission_end.own_sources_ended) {
         mission_end.own_sources_ended = true;
+        rep.ownSourcesEnded();
         log->info("own sources ended; waiting for the peers while they progress (linger_s {} s without progress, "
                   "linger_max_s {} s at most)", cfg.linger_s, cfg.linger_max_s);
       }
@@ -1133,7 +1142,11 @@ void AgentNode::Impl::fusionLoop() {
       // Leave once every peer holds everything too (they may still need our
       // data, e.g. after a restart), or when the linger ends.
       if (complete && rep.peersComplete()) {
-        log->info("every peer complete, {:.1f} s after the own sources ended", linger.waitedS(now));
+        std::size_t before = 0;
+        for (const auto& [a, p] : rep.peers()) before += rep.heardBeforeStart(a) ? 1 : 0;
+        log->info("every peer complete, {:.1f} s after the own sources ended{}", linger.waitedS(now),
+                  before == 0 ? std::string()
+                              : fmt::format(" ({} of them as they said before this start, in the journal)", before));
         mission_end.left = "complete";
         break;
       }

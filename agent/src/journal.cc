@@ -19,11 +19,13 @@ namespace covor::agent {
 namespace {
 
 constexpr char kMagic[8] = {'C', 'O', 'V', 'O', 'R', 'J', 'N', 'L'};
-constexpr std::uint32_t kVersion = 1;
-enum Kind : std::uint8_t { kKeyframe = 1, kInter = 2, kAnchor = 3 };
+enum Kind : std::uint8_t { kKeyframe = 1, kInter = 2, kAnchor = 3, kStatus = 4 };
 constexpr std::size_t kRecordOverhead = 1 + 4 + 4 + 4;  // kind, from, length, crc
 constexpr std::size_t kKeyframePayload = 4 + 4 + 8 + 8 * 8 + 49 * 8 + 2;
 constexpr std::size_t kRangePayload = 4 + 4 + 8 + 8 + 8;
+constexpr std::size_t kStatusPayload = 3 * 4 + 1;  // counts, flags
+
+constexpr std::uint8_t kDone = 1, kComplete = 2;
 
 constexpr std::array<std::uint32_t, 256> makeCrcTable() {
   std::array<std::uint32_t, 256> t{};
@@ -171,10 +173,11 @@ std::uint64_t journalFingerprint(fusion::AgentId agent, const std::vector<fusion
   return h;
 }
 
-void encodeHeader(std::vector<std::uint8_t>& out, fusion::AgentId agent, std::uint64_t fingerprint, double epoch) {
+void encodeHeader(std::vector<std::uint8_t>& out, fusion::AgentId agent, std::uint64_t fingerprint, double epoch,
+                  std::uint32_t version) {
   const std::size_t start = out.size();
   out.insert(out.end(), std::begin(kMagic), std::end(kMagic));
-  putU32(out, kVersion);
+  putU32(out, version);
   putU32(out, agent);
   putU64(out, fingerprint);
   putF64(out, epoch);
@@ -203,6 +206,18 @@ void encodeEntry(std::vector<std::uint8_t>& out, const JournalEntry& e) {
   putU32(out, crc32(out.data() + start, out.size() - start));
 }
 
+void encodeStatus(std::vector<std::uint8_t>& out, const JournalStatus& s) {
+  const std::size_t start = out.size();
+  putU8(out, kStatus);
+  putU32(out, s.status.agent);
+  putU32(out, static_cast<std::uint32_t>(kStatusPayload));
+  putU32(out, s.status.keyframes);
+  putU32(out, s.status.inter_ranges);
+  putU32(out, s.status.anchor_ranges);
+  putU8(out, static_cast<std::uint8_t>((s.status.done ? kDone : 0) | (s.status.complete ? kComplete : 0)));
+  putU32(out, crc32(out.data() + start, out.size() - start));
+}
+
 JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n) {
   JournalDecode d;
   if (n < kJournalHeaderBytes) {
@@ -214,7 +229,7 @@ JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n) {
     return d;
   }
   Cursor h{data + sizeof kMagic};
-  const std::uint32_t version = h.u32();
+  const std::uint32_t version = d.version = h.u32();
   d.agent = h.u32();
   d.fingerprint = h.u(8);
   d.epoch = h.f64();
@@ -222,7 +237,7 @@ JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n) {
     d.header = JournalDecode::Header::kBadCrc;
     return d;
   }
-  if (version != kVersion) {
+  if (version < 1 || version > kJournalVersion) {
     d.header = JournalDecode::Header::kBadVersion;
     return d;
   }
@@ -242,8 +257,9 @@ JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n) {
     const auto kind = static_cast<std::uint8_t>(c.u(1));
     const std::uint32_t from = c.u32();
     const std::uint32_t len = c.u32();
-    const std::size_t expect = kind == kKeyframe ? kKeyframePayload : kRangePayload;
-    if ((kind != kKeyframe && kind != kInter && kind != kAnchor) || len != expect) {
+    const bool known = kind == kKeyframe || kind == kInter || kind == kAnchor || (kind == kStatus && version >= 2);
+    const std::size_t expect = kind == kKeyframe ? kKeyframePayload : kind == kStatus ? kStatusPayload : kRangePayload;
+    if (!known || len != expect) {
       d.damage = "record at byte " + std::to_string(off) + ": unknown kind " + std::to_string(kind) +
                  " or payload length " + std::to_string(len);
       break;
@@ -257,9 +273,28 @@ JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n) {
       d.damage = "record at byte " + std::to_string(off) + ": checksum mismatch";
       break;
     }
+    Cursor p{data + off + 9};
+    if (kind == kStatus) {
+      JournalStatus s;
+      s.status.agent = from;
+      s.status.keyframes = p.u32();
+      s.status.inter_ranges = p.u32();
+      s.status.anchor_ranges = p.u32();
+      const auto flags = static_cast<std::uint8_t>(p.u(1));
+      if ((flags & ~(kDone | kComplete)) != 0) {  // it would encode to other bytes: damage
+        d.damage = "record at byte " + std::to_string(off) + ": a status with unknown flags";
+        break;
+      }
+      s.status.done = (flags & kDone) != 0;
+      s.status.complete = (flags & kComplete) != 0;
+      s.entries_before = d.entries.size();
+      d.statuses.push_back(s);
+      off += kRecordOverhead + len;
+      d.good_bytes = off;
+      continue;
+    }
     JournalEntry e;
     e.from = from;
-    Cursor p{data + off + 9};
     if (kind == kKeyframe) {
       e.value = decodeKeyframe(p);
     } else {
@@ -351,8 +386,9 @@ JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, st
   const JournalDecode d = decodeJournal(bytes.data(), bytes.size());
   char epoch[32];
   std::snprintf(epoch, sizeof epoch, "%.3f", h->epoch);
-  std::string holds = "journal " + path + ": " + std::to_string(d.entries.size()) +
-                      " measurements of the mission of epoch " + epoch;
+  std::string holds = "journal " + path + ": " + std::to_string(d.entries.size()) + " measurements" +
+                      (d.statuses.empty() ? std::string() : " and " + std::to_string(d.statuses.size()) + " peer statuses") +
+                      " of the mission of epoch " + epoch + (d.version < kJournalVersion ? " (format 1)" : "");
   if (d.torn) holds += ", a cut-off last record (dropped at the start)";
   if (!d.damage.empty()) holds += ", damage after byte " + std::to_string(d.good_bytes) + " (" + d.damage + ")";
   if (planMission(h, explicit_epoch, 0.0).set_aside)
@@ -399,6 +435,8 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
                          JournalError::Kind::kRefused);
     } else {
       load.entries = std::move(d.entries);
+      load.statuses = std::move(d.statuses);
+      load.version = version_ = d.version;
       const std::uint64_t rest = bytes.size() - d.good_bytes;
       if (!d.damage.empty()) {
         load.damaged_bytes = rest;
@@ -437,27 +475,38 @@ JournalWriter::~JournalWriter() {
   }
 }
 
-void JournalWriter::append(const JournalEntry& e) {
+bool JournalWriter::buffer(bool status, const std::function<void(std::vector<std::uint8_t>&)>& encode) {
   if (stopped_) {
-    ++lost_;
-    return;
+    lost_ += status ? 0 : 1;
+    return false;
   }
   const std::size_t before = buf_.size();
-  encodeEntry(buf_, e);
+  encode(buf_);
   if (!error_.empty() && buf_.size() > limits_.max_pending_bytes) {  // the disk has been failing for long
     buf_.resize(before);
-    ++lost_;
-    return;
+    lost_ += status ? 0 : 1;
+    return false;
   }
   ++buffered_records_;
+  buffered_statuses_ += status ? 1 : 0;
+  return true;
+}
+
+void JournalWriter::append(const JournalEntry& e) {
+  buffer(false, [&](std::vector<std::uint8_t>& b) { encodeEntry(b, e); });
+}
+
+bool JournalWriter::appendStatus(const JournalStatus& s) {
+  if (version_ < 2) return false;
+  return buffer(true, [&](std::vector<std::uint8_t>& b) { encodeStatus(b, s); });
 }
 
 void JournalWriter::stop(const std::string& why) {
   error_ = why;
   stopped_ = true;
-  lost_ += buffered_records_;
+  lost_ += buffered_records_ - buffered_statuses_;
   buf_.clear();
-  buffered_records_ = 0;
+  buffered_records_ = buffered_statuses_ = 0;
 }
 
 bool JournalWriter::writeBuffer() {
@@ -478,9 +527,10 @@ bool JournalWriter::writeBuffer() {
     done += static_cast<std::size_t>(w);
   }
   bytes_ += buf_.size();
-  written_ += buffered_records_;
+  written_ += buffered_records_ - buffered_statuses_;
+  statuses_written_ += buffered_statuses_;
   buf_.clear();
-  buffered_records_ = 0;
+  buffered_records_ = buffered_statuses_ = 0;
   error_.clear();
   return true;
 }

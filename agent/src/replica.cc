@@ -47,6 +47,7 @@ bool powerOfTen(std::uint64_t n) {
   while (n >= 10 && n % 10 == 0) n /= 10;
   return n == 1;
 }
+bool samePeerStatus(const PeerStatus& a, const PeerStatus& b) { return JournalStatus{a, 0} == JournalStatus{b, 0}; }
 }  // namespace
 
 void Replica::keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled) {
@@ -65,6 +66,8 @@ bool Replica::apply(const FusionItem& item, bool journalled) {
     const auto it = peers_.find(st->agent);
     if (it == peers_.end() || (st->done && !it->second.done) || (st->complete && !it->second.complete)) ++progress_;
     peers_[st->agent] = *st;
+    heard_before_.erase(st->agent);
+    journalStatus(*st);
     return false;
   }
   const JournalValue v = *wireForm(item);
@@ -135,9 +138,51 @@ fusion::UpdateStats Replica::fuse(Clock::time_point now) {
   return st;
 }
 
+PeerStatus Replica::ownCounts() const {
+  PeerStatus own;
+  own.agent = cfg_.agent_id;
+  own.keyframes = static_cast<std::uint32_t>(graph_.numActive(cfg_.agent_id));
+  if (const auto r = ranges_from_.find(cfg_.agent_id); r != ranges_from_.end())
+    for (const auto& key : r->second) ++(std::get<0>(key) == 0 ? own.inter_ranges : own.anchor_ranges);
+  own.done = own_done_;
+  return own;
+}
+
+void Replica::journalStatus(const PeerStatus& st) {
+  // Only a done agent's status is worth a record: its counts are final.
+  if (!journal_ || !st.done || !graph_.hasAgent(st.agent)) return;
+  const auto it = journalled_.find(st.agent);
+  if (it != journalled_.end() && samePeerStatus(it->second, st)) return;
+  if (journal_->appendStatus({st, 0})) journalled_[st.agent] = st;
+}
+
+void Replica::ownSourcesEnded() {
+  own_done_ = true;
+  journalStatus(ownCounts());
+}
+
+bool Replica::stillComplete(const PeerStatus& before) const {
+  if (!before.complete || !own_done_ || !own_before_) return false;
+  const PeerStatus now = ownCounts();
+  return now.keyframes == own_before_->keyframes && now.inter_ranges == own_before_->inter_ranges &&
+         now.anchor_ranges == own_before_->anchor_ranges;
+}
+
 Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,
+                                   const std::vector<JournalStatus>& statuses,
                                    const std::function<std::optional<FusionItem>()>& arrival) {
   Restored out;
+  for (const auto& js : statuses) {  // an agent's last one is its latest
+    const PeerStatus& st = js.status;
+    if (!graph_.hasAgent(st.agent)) continue;
+    journalled_[st.agent] = st;
+    if (st.agent == cfg_.agent_id) {
+      own_before_ = st;
+    } else {
+      peers_[st.agent] = st;
+      heard_before_[st.agent] = st;
+    }
+  }
   if (entries.empty()) return out;
   for (const auto& e : entries) {
     beat_();
@@ -238,6 +283,7 @@ bool Replica::peersComplete() const {
     if (s.id == cfg_.agent_id) continue;
     const auto it = peers_.find(s.id);
     if (it == peers_.end() || !it->second.complete) return false;
+    if (const auto b = heard_before_.find(s.id); b != heard_before_.end() && !stillComplete(b->second)) return false;
   }
   return true;
 }
@@ -253,6 +299,8 @@ std::vector<std::string> Replica::waitingFor() const {
       continue;
     }
     const PeerStatus& p = it->second;
+    const auto before = heard_before_.find(s.id);
+    const std::string when = before == heard_before_.end() ? "" : " (its status from before this start)";
     const auto [kfs, ranges] = notHere(s.id, p);
     const auto count = [](std::size_t n, const char* what) {
       return std::to_string(n) + " announced " + what + (n == 1 ? "" : "s");
@@ -261,11 +309,13 @@ std::vector<std::string> Replica::waitingFor() const {
     if (kfs > 0) missing = count(kfs, "keyframe");
     if (ranges > 0) missing += (missing.empty() ? "" : " and ") + count(ranges, "range");
     if (!missing.empty())
-      out.push_back(who + missing + " not here");
+      out.push_back(who + missing + " not here" + when);
     else if (!p.done)
-      out.push_back(who + "not done yet");
+      out.push_back(who + "not done yet" + when);
     else if (!p.complete)
-      out.push_back(who + "has not said it holds everything");
+      out.push_back(who + "has not said it holds everything" + when);
+    else if (before != heard_before_.end() && !stillComplete(before->second))
+      out.push_back(who + "has not said it holds everything since this start (before it, it held less of ours)");
   }
   return out;
 }

@@ -202,13 +202,24 @@ void journalFile(const std::uint8_t* raw, std::size_t raw_size) {
   const agent::JournalDecode d = agent::decodeJournal(data, size);
   FUZZ_CHECK(d.good_bytes <= size);
   if (d.header != agent::JournalDecode::Header::kOk) {
-    FUZZ_CHECK(d.entries.empty());
+    FUZZ_CHECK(d.entries.empty() && d.statuses.empty());
   } else {
     // What decodes is exactly the prefix it came from: encoding it again gives
     // the same bytes.
     std::vector<std::uint8_t> again;
-    agent::encodeHeader(again, d.agent, d.fingerprint, d.epoch);
-    for (const auto& e : d.entries) agent::encodeEntry(again, e);
+    agent::encodeHeader(again, d.agent, d.fingerprint, d.epoch, d.version);
+    std::size_t next_status = 0;
+    const auto statusesBefore = [&](std::size_t entries) {
+      while (next_status < d.statuses.size() && d.statuses[next_status].entries_before == entries)
+        agent::encodeStatus(again, d.statuses[next_status++]);
+    };
+    for (std::size_t i = 0; i < d.entries.size(); ++i) {
+      statusesBefore(i);
+      agent::encodeEntry(again, d.entries[i]);
+    }
+    statusesBefore(d.entries.size());
+    FUZZ_CHECK(next_status == d.statuses.size());
+    FUZZ_CHECK(d.version >= 2 || d.statuses.empty());
     FUZZ_CHECK(again.size() == d.good_bytes);
     FUZZ_CHECK(std::equal(again.begin(), again.end(), data));
     FUZZ_CHECK(d.good_bytes == size || d.torn || !d.damage.empty());
@@ -221,6 +232,7 @@ void journalFile(const std::uint8_t* raw, std::size_t raw_size) {
       {
         agent::JournalWriter w(f.path(), d.agent, d.fingerprint, d.epoch, &load);
         FUZZ_CHECK(load.entries.size() == d.entries.size());
+        FUZZ_CHECK(load.statuses.size() == d.statuses.size() && load.version == d.version);
         FUZZ_CHECK(load.damaged_bytes == (d.damage.empty() ? 0 : size - d.good_bytes));
         if (!d.entries.empty()) w.append(d.entries.front());
       }

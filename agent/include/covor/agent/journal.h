@@ -4,13 +4,16 @@
 // it had received, even from peers that are gone by then. docs/journal.md.
 //
 // File format (little-endian, independent of the host):
-//   header  "COVORJNL" | u32 version (1) | u32 agent | u64 swarm fingerprint | f64 epoch (unix time of
-//           swarm time 0: the mission) | u32 crc32 of the previous 32 bytes
-//   record  u8 kind (1 keyframe, 2 inter range, 3 anchor range) | u32 from (publishing agent) |
-//           u32 payload bytes | payload | u32 crc32 of kind..payload
+//   header  "COVORJNL" | u32 version (2; 1 is read too) | u32 agent | u64 swarm fingerprint | f64 epoch
+//           (unix time of swarm time 0: the mission) | u32 crc32 of the previous 32 bytes
+//   record  u8 kind (1 keyframe, 2 inter range, 3 anchor range, 4 peer status: version 2 only) |
+//           u32 from (publishing agent) | u32 payload bytes | payload | u32 crc32 of kind..payload
 // Payloads hold the measurement exactly as the graph received it (doubles bit
 // for bit), so a restored measurement equals the one a source or a peer sends
-// again, and the graph treats the second copy as a duplicate.
+// again, and the graph treats the second copy as a duplicate. A status record
+// (JournalStatus) is what a done peer last announced, or the own counts when
+// the own sources ended, so that a restart after the swarm has left knows
+// that it holds everything and that its peers did (docs/journal.md).
 //
 // Failure model: a kill or power loss can leave a torn last record (cut off
 // at the end of the file); it is dropped and the file truncated to the last
@@ -24,12 +27,14 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <stdexcept>
 #include <string>
 #include <variant>
 #include <vector>
 
+#include "covor/agent/pipeline.h"
 #include "covor/fusion/types.h"
 
 namespace covor::agent {
@@ -40,6 +45,24 @@ using JournalValue =
 struct JournalEntry {
   JournalValue value;
   fusion::AgentId from = 0;  ///< the agent that published it (for completeness counts)
+};
+
+/// An agent's status as this agent knew it (format 2, record kind 4): a done
+/// peer's last announcement (its counts are final), or, with this agent's
+/// id, what this agent held of its own when its sources ended. A peer's
+/// `complete` was said of this agent's data as it was then, so a restart
+/// takes it only while its own counts are still those (Replica::peersComplete).
+struct JournalStatus {
+  PeerStatus status;
+  /// Decoding: how many measurement records came before it in the file.
+  std::size_t entries_before = 0;
+
+  friend bool operator==(const JournalStatus& a, const JournalStatus& b) {
+    return a.status.agent == b.status.agent && a.status.keyframes == b.status.keyframes &&
+           a.status.inter_ranges == b.status.inter_ranges && a.status.anchor_ranges == b.status.anchor_ranges &&
+           a.status.done == b.status.done && a.status.complete == b.status.complete;
+  }
+  friend bool operator!=(const JournalStatus& a, const JournalStatus& b) { return !(a == b); }
 };
 
 /// The journal's file cannot be used: I/O (which a retry may mend), or a
@@ -63,16 +86,24 @@ std::uint64_t journalFingerprint(fusion::AgentId agent, const std::vector<fusion
 
 // ---- the pure codec (tests and fuzzing call these directly) ----
 constexpr std::size_t kJournalHeaderBytes = 36;
+/// The format a new journal is written in. Version 1 (0.2.11 and before: no
+/// statuses) is read, and continued as version 1.
+constexpr std::uint32_t kJournalVersion = 2;
 std::uint32_t crc32(const std::uint8_t* data, std::size_t n);
-void encodeHeader(std::vector<std::uint8_t>& out, fusion::AgentId agent, std::uint64_t fingerprint, double epoch);
+void encodeHeader(std::vector<std::uint8_t>& out, fusion::AgentId agent, std::uint64_t fingerprint, double epoch,
+                  std::uint32_t version = kJournalVersion);
 void encodeEntry(std::vector<std::uint8_t>& out, const JournalEntry& e);
+/// `s.status.agent` is the record's `from`; entries_before is not encoded.
+void encodeStatus(std::vector<std::uint8_t>& out, const JournalStatus& s);
 
 struct JournalDecode {
   enum class Header { kOk, kTooShort, kNotAJournal, kBadVersion, kBadCrc, kBadEpoch } header = Header::kOk;
+  std::uint32_t version = 0;
   fusion::AgentId agent = 0;
   std::uint64_t fingerprint = 0;
   double epoch = 0.0;
   std::vector<JournalEntry> entries;
+  std::vector<JournalStatus> statuses;  ///< in file order, each with its place among the entries
   std::size_t good_bytes = 0;  ///< header plus the whole, valid records before the first bad byte
   bool torn = false;           ///< the bytes after good_bytes are a record cut off by the end of the file
   std::string damage;          ///< why the bytes after good_bytes do not decode (empty: clean or torn)
@@ -111,6 +142,8 @@ JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, st
 
 struct JournalLoad {
   std::vector<JournalEntry> entries;
+  std::vector<JournalStatus> statuses;  ///< in file order: an agent's last one is its latest
+  std::uint32_t version = kJournalVersion;  ///< of the file (a new one: kJournalVersion)
   bool created = false;            ///< there was no journal: a new one was started
   std::uint64_t torn_bytes = 0;    ///< a cut-off last record, dropped
   std::uint64_t damaged_bytes = 0; ///< undecodable bytes, dropped (the file kept as <path>.damaged)
@@ -149,19 +182,25 @@ class JournalWriter {
   JournalWriter& operator=(const JournalWriter&) = delete;
 
   void append(const JournalEntry& e);
+  /// A peer's status; a version-1 journal (continued from an older daemon)
+  /// has no place for it: false, and nothing is written.
+  bool appendStatus(const JournalStatus& s);
+  std::uint32_t version() const { return version_; }
   /// Writes the buffer; false (and `error()` says why) when it is not all
   /// written, or when the journal has stopped. The daemon keeps running on its
   /// in-memory graph either way.
   bool flush(bool sync = false);
   const std::string& path() const { return path_; }
+  /// Measurement records (the statuses are counted apart).
   std::uint64_t recordsWritten() const { return written_; }
+  std::uint64_t statusesWritten() const { return statuses_written_; }
   /// Of those, the records the last successful flush(true) put on the disk.
   /// After a failed sync the rest may be lost to the page cache.
   std::uint64_t recordsSynced() const { return synced_; }
   /// Records that will never reach the file (the pending limit, or a stop).
   std::uint64_t recordsLost() const { return lost_; }
   /// Records held in memory because writes fail.
-  std::size_t recordsPending() const { return error_.empty() ? 0 : buffered_records_; }
+  std::size_t recordsPending() const { return error_.empty() ? 0 : buffered_records_ - buffered_statuses_; }
   /// The file's size: the header and the whole records written.
   std::uint64_t bytes() const { return bytes_; }
   /// Why writing fails now; empty while the journal writes.
@@ -174,11 +213,15 @@ class JournalWriter {
   bool writeBuffer();
   void stop(const std::string& why);
 
+  bool buffer(bool status, const std::function<void(std::vector<std::uint8_t>&)>& encode);
+
   std::string path_;
+  std::uint32_t version_ = kJournalVersion;
   JournalLimits limits_;
   int fd_ = -1;
   std::vector<std::uint8_t> buf_;
-  std::size_t buffered_records_ = 0;
+  std::size_t buffered_records_ = 0, buffered_statuses_ = 0;  ///< all records, and the statuses of them
+  std::uint64_t statuses_written_ = 0;
   std::uint64_t written_ = 0, synced_ = 0, lost_ = 0, bytes_ = 0, failures_ = 0;
   std::string error_;
   bool stopped_ = false;

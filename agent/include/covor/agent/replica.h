@@ -75,7 +75,10 @@ class Replica {
     double ms = 0.0;
     std::size_t arrivals = 0;  ///< samples that arrived during the solve
   };
-  Restored restore(const std::vector<JournalEntry>& entries,
+  /// The journal's peer statuses (`statuses`, in file order) are taken
+  /// first: what each done peer last announced before this start, so that a
+  /// restart after the swarm has left knows what it holds (heardBeforeStart).
+  Restored restore(const std::vector<JournalEntry>& entries, const std::vector<JournalStatus>& statuses,
                    const std::function<std::optional<FusionItem>()>& arrival);
 
   /// Keyframes that a peer announced and that are not connected here, while
@@ -99,10 +102,23 @@ class Replica {
     round_trip_s_[peer] = swarm_round_trip_s / cfg_.rate;
   }
 
+  /// This agent's own sources have ended (the daemon says so once, when
+  /// what they measured is all here): the own counts are journalled, since a
+  /// peer's `complete` covers only what it had of ours (JournalStatus).
+  void ownSourcesEnded();
+
   /// Every peer has said it is done, and everything it announced is here.
+  /// A status from before this start (the journal's) counts: a done peer's
+  /// counts are final.
   bool holdsEverything() const;
-  /// Every peer has said that it holds everything (its `complete`).
+  /// Every peer has said that it holds everything (its `complete`). A
+  /// `complete` from before this start counts only once the own sources have
+  /// ended with the own counts it was said of: a restart whose sources
+  /// produced more must hear it again.
   bool peersComplete() const;
+  /// Whether what we know of `peer` is its status from before this start
+  /// (the journal's), not yet heard again.
+  bool heardBeforeStart(fusion::AgentId peer) const { return heard_before_.count(peer) > 0; }
   /// What holds the end of the mission back, a line per peer that does:
   /// "agent 2: not heard from since this start", "agent 3: not done yet",
   /// "agent 3: 4 announced keyframes and 2 ranges not here", "agent 5: has
@@ -135,6 +151,13 @@ class Replica {
   void keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled);
   /// What a peer announced that is not here: keyframes, ranges.
   std::pair<std::size_t, std::size_t> notHere(fusion::AgentId peer, const PeerStatus& announced) const;
+  /// This agent's own keyframes and distinct ranges here, as a status.
+  PeerStatus ownCounts() const;
+  /// A done agent's status, journalled when it says something new.
+  void journalStatus(const PeerStatus& st);
+  /// A peer's `complete` from before this start still covers the own data:
+  /// the own sources have ended again with what they had then.
+  bool stillComplete(const PeerStatus& before) const;
 
   const AgentConfig& cfg_;
   std::vector<fusion::AgentSetup> setups_;
@@ -144,6 +167,10 @@ class Replica {
   fusion::SwarmGraph graph_;
   fusion::FusionSolver solver_;
   std::map<fusion::AgentId, PeerStatus> peers_;
+  std::map<fusion::AgentId, PeerStatus> heard_before_;  ///< the journal's, until the peer is heard again
+  std::map<fusion::AgentId, PeerStatus> journalled_;    ///< the last status journalled of each agent
+  std::optional<PeerStatus> own_before_;  ///< the own counts when the own sources last ended before this start
+  bool own_done_ = false;
   /// Distinct ranges received from each publisher (against its announced counts).
   std::map<fusion::AgentId, std::set<std::tuple<int, std::uint32_t, std::uint32_t, std::int64_t>>> ranges_from_;
   struct Gap {
