@@ -603,9 +603,10 @@ void AgentNode::Impl::openJournal() {
                  "every {} s; the fusion goes on",
                  journal->error(), cfg.journal.retry_period_s);
   } else {
-    log->info("journal: {} measurements{} restored from {}{}", L.entries.size(),
-              L.statuses.empty() ? std::string() : fmt::format(" and {} done peers' statuses", L.statuses.size()),
-              path, L.version < kJournalVersion ? fmt::format(" (format {}: it keeps no peer status)", L.version) : "");
+    log->info("journal: {} measurements restored from {}{}{}", L.entries.size(), path,
+              L.statuses.empty() ? std::string()
+                                 : fmt::format(", with {} status{}", L.statuses.size(), L.statuses.size() == 1 ? "" : "es"),
+              L.version < kJournalVersion ? fmt::format(" (format {}, which keeps no status)", L.version) : "");
   }
   if (L.torn_bytes) log->warn("journal: a cut-off last record ({} bytes) dropped", L.torn_bytes);
   if (L.damaged_bytes)

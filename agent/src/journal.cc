@@ -386,9 +386,12 @@ JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, st
   const JournalDecode d = decodeJournal(bytes.data(), bytes.size());
   char epoch[32];
   std::snprintf(epoch, sizeof epoch, "%.3f", h->epoch);
-  std::string holds = "journal " + path + ": " + std::to_string(d.entries.size()) + " measurements" +
-                      (d.statuses.empty() ? std::string() : " and " + std::to_string(d.statuses.size()) + " peer statuses") +
-                      " of the mission of epoch " + epoch + (d.version < kJournalVersion ? " (format 1)" : "");
+  const std::size_t n_st = d.statuses.size();
+  std::string holds = "journal " + path + ": " + std::to_string(d.entries.size()) +
+                      " measurements of the mission of epoch " + epoch +
+                      (n_st == 0 ? std::string()
+                                 : ", with " + std::to_string(n_st) + (n_st == 1 ? " status" : " statuses")) +
+                      (d.version < kJournalVersion ? " (format 1, which keeps no status)" : "");
   if (d.torn) holds += ", a cut-off last record (dropped at the start)";
   if (!d.damage.empty()) holds += ", damage after byte " + std::to_string(d.good_bytes) + " (" + d.damage + ")";
   if (planMission(h, explicit_epoch, 0.0).set_aside)
