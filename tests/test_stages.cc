@@ -659,20 +659,21 @@ double unixNow() {
 struct TwoLinks {
   /// `dds_extra`: a Cyclone fragment over the loopback configuration.
   explicit TwoLinks(std::uint32_t domain, double radio_kbit_s = 0, const std::string& dds_extra = "",
-                    std::shared_ptr<spdlog::logger> log1 = quietLog(), std::uint64_t setup = 0)
-      : c1(fast(1, radio_kbit_s)),
-        c2(fast(2, 0)),
+                    std::shared_ptr<spdlog::logger> log1 = quietLog(), std::uint64_t setup = 0,
+                    double peer_silence_s = 0.5)
+      : c1(fast(1, radio_kbit_s, peer_silence_s)),
+        c2(fast(2, 0, peer_silence_s)),
         p1(domain, net::loopbackConfig() + (dds_extra.empty() ? "" : "," + dds_extra)),
         p2(domain, net::loopbackConfig()),
         a1(p1, c1, s.setups, l1, unixNow, std::move(log1), setup),
         a2(p2, c2, s.setups, l2, unixNow, quietLog(), setup) {}
-  static AgentConfig fast(fusion::AgentId id, double radio_kbit_s) {
+  static AgentConfig fast(fusion::AgentId id, double radio_kbit_s, double peer_silence_s = 0.5) {
     AgentConfig c = agentOne();
     c.agent_id = id;
     c.radio_kbit_s = radio_kbit_s;
     c.flush_period_s = 0.01;
     c.status_period_s = 0.05;
-    c.peer_silence_s = 0.5;
+    c.peer_silence_s = peer_silence_s;
     return c;
   }
   /// Flushes and receives on both (agent 1 done, neither complete) until
@@ -898,6 +899,45 @@ TEST(SwarmLink, ALeaveEndsOnceEveryPeerThatHearsUsAnsweredTheLastStatus) {
   g_acks_never = false;
   std::printf("with no peer that hears us, the leave took %.3f s\n", took);
   EXPECT_LT(took, 0.5 * SwarmLink::kLeaveAckWaitEndS);
+}
+
+// A peer that left just before us answered our statuses until it went, and
+// answers none of ours any more: it has our last word (done, complete, the
+// same counts), so the leave does not wait for it to fall silent. Before
+// 0.2.12 it waited for an answer to the very last status, i.e. until the
+// peer was silent for peer_silence_s (docs/messages.md, "The leave's wait").
+// Domain 207.
+TEST(SwarmLink, ALeaveDoesNotWaitForAPeerThatHasOurLastWordAndLeft) {
+  constexpr std::uint32_t kDomain = 207;
+  std::printf("DDS domain %u\n", kDomain);
+  TwoLinks w(kDomain, 0, "", quietLog(), 0, /*peer_silence_s=*/8.0);
+  const auto none = [](FusionItem) {};
+  // Both done and complete, until agent 2 has answered agent 1's word.
+  const auto end = std::chrono::steady_clock::now() + 20s;
+  while (std::chrono::steady_clock::now() < end && !w.l1.snapshot().clocks.count(2)) {
+    w.a1.flushIfDue({true, true});
+    w.a2.flushIfDue({true, true});
+    w.a1.receive(0.01, none);
+    w.a2.receive(0.01, none);
+  }
+  ASSERT_TRUE(w.l1.snapshot().clocks.count(2)) << "agent 2 answered agent 1's statuses";
+  // Agent 2 has gone quiet (it left; its readers stay matched, as a process
+  // that is gone stays matched until the DDS lease ends).
+  g_acks_never = true;
+  const auto t0 = std::chrono::steady_clock::now();
+  w.a1.leave({true, true}, SwarmLink::kLeaveAckWaitEndS);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  g_acks_never = false;
+  std::printf("the leave took %.3f s (peer_silence_s 8 s, ack wait %.0f s)\n", took, SwarmLink::kLeaveAckWaitEndS);
+  EXPECT_LT(took, 1.0);
+  // A word agent 2 has not answered yet is still waited for.
+  g_acks_never = true;
+  const auto t1 = std::chrono::steady_clock::now();
+  w.a1.leave({true, false}, 2.0);  // another word: not complete
+  const double took2 = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+  g_acks_never = false;
+  std::printf("with a new word that nobody answers, the leave took %.3f s (its limit 2 s)\n", took2);
+  EXPECT_GE(took2, 1.9);
 }
 
 // A restarted agent hears its peers answer the last status of its run before

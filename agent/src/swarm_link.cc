@@ -393,6 +393,12 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.complete = a.complete;
   s.t_us = net::toMicros(swarm_now_());
   last_status_t_us_ = s.t_us;
+  const auto word = std::make_tuple(s.keyframes, s.inter_ranges, s.anchor_ranges, static_cast<bool>(s.done),
+                                    static_cast<bool>(s.complete));
+  if (last_word_ != word) {
+    last_word_ = word;
+    same_word_since_t_us_ = s.t_us;
+  }
   own_stamps_.sent(s.t_us);
   std::array<covor_msg_StatusEcho, net::kMaxStatusEchoes> answers{};
   std::uint32_t n = 0;
@@ -614,10 +620,12 @@ void SwarmLink::leave(const Announcement& a, double ack_wait_s) {
   // DDS waits for every matched reader, and one whose robot is out of reach
   // or does not hear us never acknowledges: a dead robot's readers stay
   // matched for the DDS lease (60 s). So the wait also ends once every peer
-  // that hears us has answered this last status in one of its own (the
-  // clock exchange's echo): it has it. Meanwhile the link goes on receiving,
-  // so that those answers arrive, a peer falls silent, and repairs are served.
-  const std::int64_t last = last_status_t_us_;
+  // that hears us has answered this last status, or an earlier one that said
+  // the same, in one of its own (the clock exchange's echo): it has our last
+  // word. A peer that left just before us answered such an earlier one, and
+  // will answer nothing more. Meanwhile the link goes on receiving, so that
+  // those answers arrive, a peer falls silent, and repairs are served.
+  const std::int64_t last = same_word_since_t_us_;
   const auto end = Clock::now() + std::chrono::duration<double>(ack_wait_s);
   for (;;) {
     if (!liveness_.anyHearsUs()) {
@@ -631,7 +639,7 @@ void SwarmLink::leave(const Announcement& a, double ack_wait_s) {
         unanswered = true;
     }
     if (!unanswered) {
-      log_->info("leaving: every peer that hears us answered the last status");
+      log_->info("leaving: every peer that hears us answered the last status, or one that said the same");
       return;
     }
     if (dds_wait_for_acks(w_st_.get(), DDS_MSECS(50)) == DDS_RETCODE_OK || Clock::now() >= end) return;

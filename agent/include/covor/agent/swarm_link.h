@@ -181,8 +181,9 @@ class SwarmLink {
   /// several retransmissions): kLeaveAckWaitEndS at the end of a mission,
   /// kLeaveAckWaitStopS on a stop, which must end within the service's stop
   /// timeout. The wait ends earlier once every peer that hears us has
-  /// answered the last status (a dead peer's readers stay matched for the DDS
-  /// lease and never acknowledge), and at once when no peer hears us.
+  /// answered the last status, or an earlier one that said the same (a dead
+  /// peer's readers stay matched for the DDS lease and never acknowledge; a
+  /// peer that has left answers nothing more), and at once when no peer hears us.
   void leave(const Announcement& a, double ack_wait_s = kLeaveAckWaitStopS);
   static constexpr double kLeaveAckWaitStopS = 5.0;
   /// At 40 % loss each way, 5 s left a peer without the last status in 1 of 8
@@ -268,6 +269,10 @@ class SwarmLink {
   // give each peer's offset (net/clock_sync.h).
   net::EchoScheduler echoes_;
   std::int64_t last_status_t_us_ = 0;                         ///< the stamp of our latest status
+  /// The stamp of the first of our statuses that said what the latest says
+  /// (counts, done, complete): a peer that answered one since has its word.
+  std::int64_t same_word_since_t_us_ = 0;
+  std::optional<std::tuple<std::uint32_t, std::uint32_t, std::uint32_t, bool, bool>> last_word_;
   net::OwnStatusStamps own_stamps_;                           ///< of our statuses lately: what answers may be to
   std::map<fusion::AgentId, std::int64_t> answered_t_us_;      ///< the newest status of ours each peer answered
   std::map<fusion::AgentId, net::ClockOffsetEstimator> clock_of_;
