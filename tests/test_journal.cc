@@ -136,25 +136,37 @@ TEST(JournalCodec, EveryCutIsATornTailThatKeepsTheWholeRecords) {
   }
 }
 
-TEST(JournalCodec, AFlippedBitIsDamageNeverAWrongValue) {
-  const auto es = sampleEntries(13, 9);
-  const auto b = encodeAll(es);
+struct FlipTally {
   std::size_t damaged = 0, torn = 0;
+};
+
+// Flips bit 0, then bit `high`, of each byte after the header of `b`, one at
+// a time: what decodes must be exactly a prefix of what was written (`es`
+// and `sts`), never all of it, and never a wrong value.
+void flipEachByte(const std::vector<std::uint8_t>& b, int high, const std::vector<JournalEntry>& es,
+                  const std::vector<JournalStatus>& sts, FlipTally& tally) {
   for (std::size_t i = kJournalHeaderBytes; i < b.size(); ++i) {
-    for (int bit : {0, 5}) {
+    for (int bit : {0, high}) {
       auto c = b;
       c[i] ^= static_cast<std::uint8_t>(1u << bit);
       const JournalDecode d = decodeJournal(c.data(), c.size());
       ASSERT_EQ(d.header, JournalDecode::Header::kOk);
-      // What decodes is exactly a prefix of what was written.
-      ASSERT_LT(d.entries.size(), es.size()) << "byte " << i;
+      ASSERT_LT(d.entries.size() + d.statuses.size(), es.size() + sts.size()) << "byte " << i;
+      ASSERT_LE(d.statuses.size(), sts.size()) << "byte " << i;
       for (std::size_t k = 0; k < d.entries.size(); ++k) expectSame(es[k], d.entries[k]);
-      damaged += !d.damage.empty();
-      torn += d.torn;
+      for (std::size_t k = 0; k < d.statuses.size(); ++k) ASSERT_TRUE(d.statuses[k] == sts[k]) << "byte " << i;
+      tally.damaged += !d.damage.empty();
+      tally.torn += d.torn;
     }
   }
-  std::printf("flipped bits: %zu damage, %zu read as a torn tail (a length field made longer)\n", damaged, torn);
-  EXPECT_GT(damaged, 0u);
+}
+
+TEST(JournalCodec, AFlippedBitIsDamageNeverAWrongValue) {
+  const auto es = sampleEntries(13, 9);
+  FlipTally t;
+  flipEachByte(encodeAll(es), 5, es, {}, t);
+  std::printf("flipped bits: %zu damage, %zu read as a torn tail (a length field made longer)\n", t.damaged, t.torn);
+  EXPECT_GT(t.damaged, 0u);
 }
 
 TEST(JournalCodec, HeadersThatAreNotOursAreRecognised) {
@@ -214,20 +226,9 @@ TEST(JournalCodec, PeerStatusesRoundTripInTheirPlaceAndAFlippedBitNeverGivesAWro
     EXPECT_TRUE(d.statuses[i] == sts[i]) << i;
     EXPECT_EQ(d.statuses[i].entries_before, sts[i].entries_before) << i;
   }
-  std::size_t damaged = 0;
-  for (std::size_t i = kJournalHeaderBytes; i < b.size(); ++i) {
-    for (int bit : {0, 6}) {
-      auto c = b;
-      c[i] ^= static_cast<std::uint8_t>(1u << bit);
-      const JournalDecode f = decodeJournal(c.data(), c.size());
-      ASSERT_EQ(f.header, JournalDecode::Header::kOk);
-      ASSERT_LT(f.entries.size() + f.statuses.size(), es.size() + sts.size()) << "byte " << i;
-      for (std::size_t k = 0; k < f.entries.size(); ++k) expectSame(es[k], f.entries[k]);
-      for (std::size_t k = 0; k < f.statuses.size(); ++k) ASSERT_TRUE(f.statuses[k] == sts[k]) << "byte " << i;
-      damaged += !f.damage.empty();
-    }
-  }
-  EXPECT_GT(damaged, 0u);
+  FlipTally t;
+  flipEachByte(b, 6, es, sts, t);
+  EXPECT_GT(t.damaged, 0u);
 }
 
 TEST(JournalCodec, AFormat1JournalIsReadAndHasNoPlaceForAPeerStatus) {
