@@ -147,6 +147,9 @@ if "--kill-restart" in args:
     j = s["journal"]
     check(j["restored"] > 100 and j["damaged_bytes"] == 0 and j["records_lost"] == 0,
           "agent %d restored %d measurements from its journal (%d torn bytes dropped)" % (k, j["restored"], j["torn_bytes"]))
+    check(ends[k]["restored"] == j["restored"] and ends[k]["restored_statuses"] == j["restored_statuses"],
+          "the swarm report says agent %d started from its journal (%d measurements, %d statuses)"
+          % (k, ends[k]["restored"], ends[k]["restored_statuses"]))
 # Every measurement has one value: a sample sent again (a restarted agent's
 # journal, a repair) must be the very same, or each peer rejects it as a
 # conflict and a replica that saw only the second copy would differ. A rogue

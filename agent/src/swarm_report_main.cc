@@ -336,6 +336,7 @@ int main(int argc, char** argv) {
       nlohmann::json ends = nlohmann::json::array();
       std::map<std::string, std::vector<int>> by;
       std::vector<std::string> waiting;  // what held a linger that ended it
+      std::vector<std::string> restarts;  // the agents that started from their journals
       double longest = 0;
       for (const auto& [k, st] : statuses) {
         if (!st.contains("mission_end")) continue;  // a version before 0.2.10
@@ -343,7 +344,15 @@ int main(int argc, char** argv) {
         const std::string left = e.value("left", std::string());
         const double waited = e.value("waited_s", 0.0);
         const auto waiting_for = e.value("waiting_for", std::vector<std::string>());
-        ends.push_back({{"agent", k}, {"left", left}, {"waited_s", waited}, {"waiting_for", waiting_for}});
+        const nlohmann::json journal = st.value("journal", nlohmann::json::object());
+        const auto restored = journal.value("restored", std::uint64_t{0});
+        const auto restored_statuses = journal.value("restored_statuses", std::uint64_t{0});
+        if (restored + restored_statuses > 0)
+          restarts.push_back("agent " + std::to_string(k) + " started from its journal: " + std::to_string(restored) +
+                             " measurements, " + std::to_string(restored_statuses) +
+                             (restored_statuses == 1 ? " status" : " statuses"));
+        ends.push_back({{"agent", k}, {"left", left}, {"waited_s", waited}, {"waiting_for", waiting_for},
+                        {"restored", restored}, {"restored_statuses", restored_statuses}});
         by[left.empty() ? "running" : left].push_back(k);
         longest = std::max(longest, waited);
         for (const auto& w : waiting_for) waiting.push_back("agent " + std::to_string(k) + " waited for " + w);
@@ -359,6 +368,7 @@ int main(int argc, char** argv) {
         std::printf("mission end: %s (the longest wait for the peers %.1f s after the own sources ended)\n",
                     text.c_str(), longest);
       for (const auto& w : waiting) std::printf("  %s\n", w.c_str());
+      for (const auto& r : restarts) std::printf("  %s\n", r.c_str());
     }
 
     // Loss and its remedies (docs/messages.md, "Loss"): repairs asked, keyframes
