@@ -373,6 +373,10 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   // The wait for the peers: linger_max_s bounds it, so it is not shorter than linger_s.
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"linger_s\": 60, \"linger_max_s\": 30, " + scen + "}"), "/linger_max_s");
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"linger_max_s\": -1, " + scen + "}"), "/linger_max_s");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"journal\": {\"keep_missions\": -1}, " + scen + "}"),
+            "/journal/keep_missions");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, \"journal\": {\"keep_missions\": 2.5}, " + scen + "}"),
+            "/journal/keep_missions");
   {
     const auto c = agent::parseAgentConfig(writeConfig("x", "{\"agent_id\": 1, \"linger_s\": 900, " + scen + "}"));
     EXPECT_EQ(c.linger_max_s, 900) << "a linger_s beyond the default maximum raises it";

@@ -380,6 +380,32 @@ TEST_F(JournalFile, PeerStatusesAreRestoredAndAFormat1JournalIsContinuedAsFormat
   EXPECT_EQ(l.torn_bytes + l.damaged_bytes, 0u) << "still a whole format-1 journal";
 }
 
+TEST_F(JournalFile, TheJournalsOfEarlierMissionsBeyondKeepMissionsAreRemovedOldestFirst) {
+  fs::create_directories(fs::path(path_).parent_path());
+  const auto touch = [](const std::string& f) { std::ofstream(f) << "x"; };
+  for (const char* e : {"1798181128.245", "2.500", "30.000", "abc", "1e400", ""}) touch(path_ + ".epoch-" + e);
+  touch(path_ + ".damaged");
+  touch(path_);
+  fs::create_directories(path_ + ".epoch-7.000");  // not a file
+  const auto all = setAsideJournals(path_);
+  ASSERT_EQ(all.size(), 3u);
+  EXPECT_EQ(all[0].second, path_ + ".epoch-2.500");
+  EXPECT_EQ(all[1].first, 30.0);
+  EXPECT_EQ(all[2].second, path_ + ".epoch-1798181128.245");
+  EXPECT_TRUE(pruneSetAsideJournals(path_, 3).empty());
+  const auto removed = pruneSetAsideJournals(path_, 1);
+  ASSERT_EQ(removed.size(), 2u);
+  EXPECT_EQ(removed[0].first, 2.5);
+  EXPECT_EQ(removed[1].first, 30.0);
+  for (const char* kept : {".epoch-1798181128.245", ".epoch-abc", ".epoch-1e400", ".epoch-", ".damaged", ""})
+    EXPECT_TRUE(fs::exists(path_ + kept)) << kept;
+  EXPECT_FALSE(fs::exists(path_ + ".epoch-2.500"));
+  EXPECT_FALSE(fs::exists(path_ + ".epoch-30.000"));
+  EXPECT_EQ(pruneSetAsideJournals(path_, 0).size(), 1u) << "0 keeps none";
+  EXPECT_TRUE(setAsideJournals(path_).empty());
+  EXPECT_TRUE(setAsideJournals((dir_ / "none" / "journal.covor").string()).empty()) << "no directory: none";
+}
+
 TEST_F(JournalFile, ATornTailIsDroppedAndTheJournalGoesOn) {
   const auto es = sampleEntries(15, 6);
   {

@@ -315,13 +315,14 @@ AgentConfig parseAgentConfig(const std::string& file) {
   c.max_clock_offset_s = root.number("max_clock_offset_s", c.max_clock_offset_s, 1e-6, 1e6);
   {
     const Node jn = root.child("journal");
-    jn.allowOnly({"enabled", "path", "sync_period_s", "retry_period_s", "max_pending_mb"});
+    jn.allowOnly({"enabled", "path", "sync_period_s", "retry_period_s", "max_pending_mb", "keep_missions"});
     c.journal.enabled = jn.boolean("enabled", c.journal.enabled);
     c.journal.path = jn.string("path", "");  // empty: <output_dir>/journal.covor
     if (jn.has("path") && c.journal.path.empty()) throw ConfigError(jn.pathOf("path"), "must not be empty");
     c.journal.sync_period_s = jn.number("sync_period_s", c.journal.sync_period_s, 0.0, 3600);
     c.journal.retry_period_s = jn.number("retry_period_s", c.journal.retry_period_s, 0.0, 3600);
     c.journal.max_pending_mb = jn.number("max_pending_mb", c.journal.max_pending_mb, 0.0, 65536);
+    c.journal.keep_missions = jn.integer("keep_missions", c.journal.keep_missions, 0, 100000);
   }
   {
     const Node pn = root.child("pose_output");

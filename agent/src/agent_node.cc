@@ -585,6 +585,9 @@ void AgentNode::Impl::openJournal() {
     std::filesystem::rename(path, aside, ec);
     if (ec) throw JournalError("journal: cannot set " + path + " aside: " + ec.message());
     log->info("journal: a new mission (epoch {:.3f}); the previous one's journal kept as {}", plan.epoch, aside);
+    for (const auto& [old_epoch, file] : pruneSetAsideJournals(path, static_cast<std::size_t>(cfg.journal.keep_missions)))
+      log->info("journal: removed {}, the journal of the mission of epoch {:.3f} (journal/keep_missions {})", file,
+                old_epoch, cfg.journal.keep_missions);
   }
   const bool adopted = !(plan.epoch == epoch);
   epoch = plan.epoch;

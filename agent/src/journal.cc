@@ -363,6 +363,38 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
   return {start_time, false};
 }
 
+std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::vector<std::pair<double, std::string>> out;
+  const fs::path p(path);
+  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  const std::string prefix = p.filename().string() + ".epoch-";
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.compare(0, prefix.size(), prefix) != 0 || !it->is_regular_file(ec)) continue;
+    const std::string tail = name.substr(prefix.size());
+    char* stop = nullptr;
+    const double epoch = std::strtod(tail.c_str(), &stop);
+    if (tail.empty() || stop != tail.c_str() + tail.size() || !std::isfinite(epoch)) continue;
+    out.emplace_back(epoch, (p.has_parent_path() ? dir / name : fs::path(name)).string());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+std::vector<std::pair<double, std::string>> pruneSetAsideJournals(const std::string& path, std::size_t keep) {
+  auto all = setAsideJournals(path);
+  if (all.size() <= keep) return {};
+  all.resize(all.size() - keep);  // the oldest
+  for (const auto& [epoch, file] : all) {
+    std::error_code ec;
+    std::filesystem::remove(file, ec);
+    if (ec) throw JournalError("journal: cannot remove " + file + " (journal/keep_missions): " + ec.message());
+  }
+  return all;
+}
+
 JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint,
                               double explicit_epoch) {
   using O = JournalPreview::Outcome;

@@ -85,6 +85,9 @@ struct AgentConfig {
     double sync_period_s = 1.0;  ///< fdatasync at most this often (written every fusion cycle)
     double retry_period_s = 1.0; ///< after a failed write (a full disk), try again this often
     double max_pending_mb = 16;  ///< held in memory while writes fail; beyond, counted as lost
+    /// Journals of earlier missions kept beside it (a new mission sets the
+    /// last one aside as <path>.epoch-<epoch>); the oldest beyond are removed.
+    int keep_missions = 10;
   } journal;
   /// The fused pose for the robot's own consumers (docs/pose_output.md):
   /// geometry_msgs/msg/PoseWithCovarianceStamped in ROS 2's DDS mapping.

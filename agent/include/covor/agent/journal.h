@@ -31,6 +31,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <variant>
 #include <vector>
 
@@ -129,6 +130,14 @@ struct MissionPlan {
   bool set_aside = false;  ///< move the existing journal away first
 };
 MissionPlan planMission(const std::optional<JournalHeader>& existing, double explicit_epoch, double start_time);
+
+/// The journals of earlier missions beside `path`, which a new mission set
+/// aside as `<path>.epoch-<its epoch>`: (epoch, path), oldest first. Other
+/// files (`.damaged`, `.lock`, names whose epoch does not parse) are not.
+std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path);
+/// Removes the oldest of them beyond the `keep` newest (journal/keep_missions),
+/// and says which it removed. Throws JournalError when one cannot be removed.
+std::vector<std::pair<double, std::string>> pruneSetAsideJournals(const std::string& path, std::size_t keep);
 
 /// What a start would do with the journal at `path` (covor-agent --check):
 /// it reads the file and changes nothing.
