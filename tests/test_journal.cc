@@ -784,6 +784,17 @@ TEST_F(JournalFile, APreviewSaysWhatAStartWouldDoAndChangesNothing) {
       << same.text;
   EXPECT_EQ(previewJournal(path_, 3, 99, 1.5e9).outcome, O::kContinue);
   EXPECT_EQ(previewJournal(path_, 3, 99, 1.6e9).outcome, O::kNewMission);
+  {  // Two earlier missions' journals beside it: with this one set aside, keep_missions 1 removes two.
+    std::ofstream(path_ + ".epoch-1.000") << "x";
+    std::ofstream(path_ + ".epoch-2.000") << "x";
+    const JournalPreview again = previewJournal(path_, 3, 99, 1.6e9, 1);
+    EXPECT_NE(again.text.find("removes the 2 oldest of the earlier missions' 3 journals (journal/keep_missions 1)"),
+              std::string::npos)
+        << again.text;
+    EXPECT_EQ(previewJournal(path_, 3, 99, 1.6e9, 3).text.find("removes"), std::string::npos);
+    fs::remove(path_ + ".epoch-1.000");
+    fs::remove(path_ + ".epoch-2.000");
+  }
   const JournalPreview other_agent = previewJournal(path_, 4, 99, 0);
   EXPECT_EQ(other_agent.outcome, O::kRefused);
   EXPECT_NE(other_agent.text.find("belongs to agent 3"), std::string::npos) << other_agent.text;

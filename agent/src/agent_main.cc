@@ -103,7 +103,8 @@ int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_pa
     return 2;
   }
   const auto fp = agent::journalFingerprint(cfg.agent_id, *inputs.setups, *inputs.anchors, agent::journalDataTag(cfg));
-  const agent::JournalPreview p = agent::previewJournal(agent::journalPath(cfg), cfg.agent_id, fp, cfg.epoch_unix);
+  const agent::JournalPreview p = agent::previewJournal(agent::journalPath(cfg), cfg.agent_id, fp, cfg.epoch_unix,
+                                                         static_cast<std::size_t>(cfg.journal.keep_missions));
   std::cout << p.text << "\n";
   return p.outcome == agent::JournalPreview::Outcome::kRefused ? 2 : rc;
 }

@@ -396,7 +396,7 @@ std::vector<std::pair<double, std::string>> pruneSetAsideJournals(const std::str
 }
 
 JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint,
-                              double explicit_epoch) {
+                              double explicit_epoch, std::size_t keep_missions) {
   using O = JournalPreview::Outcome;
   std::optional<JournalHeader> h;
   try {
@@ -426,8 +426,17 @@ JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, st
                       (d.version < kJournalVersion ? " (format 1, which keeps no status)" : "");
   if (d.torn) holds += ", a cut-off last record (dropped at the start)";
   if (!d.damage.empty()) holds += ", damage after byte " + std::to_string(d.good_bytes) + " (" + d.damage + ")";
-  if (planMission(h, explicit_epoch, 0.0).set_aside)
-    return {O::kNewMission, holds + "; the epoch given is another: a start sets it aside and begins a new mission"};
+  if (planMission(h, explicit_epoch, 0.0).set_aside) {
+    // The set-aside journals after this one joins them, and what keep_missions removes.
+    const std::size_t kept = setAsideJournals(path).size() + 1;
+    const std::size_t removed = kept > keep_missions ? kept - keep_missions : 0;
+    return {O::kNewMission,
+            holds + "; the epoch given is another: a start sets it aside and begins a new mission" +
+                (removed == 0 ? std::string()
+                              : ", and removes the " + std::to_string(removed) + " oldest of the earlier missions' " +
+                                    std::to_string(kept) + " journals (journal/keep_missions " +
+                                    std::to_string(keep_missions) + ")")};
+  }
   return {O::kContinue, holds + "; a start continues it"};
 }
 

@@ -147,7 +147,7 @@ struct JournalPreview {
   std::string text;  ///< one line for the operator: what the file holds and what a start does
 };
 JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint,
-                              double explicit_epoch);
+                              double explicit_epoch, std::size_t keep_missions = 10);
 
 struct JournalLoad {
   std::vector<JournalEntry> entries;
