@@ -52,6 +52,11 @@ target_compile_definitions(covor-agent PRIVATE COVOR_UNIT_CONFIG="${CMAKE_INSTAL
 covor_warnings(covor-agent)
 install(TARGETS covor-agent RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
+add_executable(covor-journal src/journal_main.cc)
+target_link_libraries(covor-journal PRIVATE covor::agent)
+covor_warnings(covor-journal)
+install(TARGETS covor-journal RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
 add_executable(covor-swarm-report src/swarm_report_main.cc)
 target_link_libraries(covor-swarm-report PRIVATE covor::agent)
 covor_warnings(covor-swarm-report)

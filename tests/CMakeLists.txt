@@ -226,6 +226,8 @@ add_test(NAME swarm_report_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_rep
 set_tests_properties(swarm_report_outputs PROPERTIES TIMEOUT 120)
 add_test(NAME agent_command_line COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/agent_cli_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_command_line PROPERTIES TIMEOUT 60)
+add_test(NAME journal_tool COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/journal_tool_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(journal_tool PROPERTIES TIMEOUT 120)
 add_test(NAME replay_command_line COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/replay_cli_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(replay_command_line PROPERTIES TIMEOUT 120)
 add_test(NAME agent_device_probe COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/device_probe_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})

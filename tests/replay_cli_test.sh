@@ -19,7 +19,7 @@ echo '{"graph": {"colour": 1}}' > "$out/bad_key.json"
 expect 0 "usage: covor-replay" --help
 # Every tool says how it is used, with exit 0 (covor-swarm-report and
 # covor-lias-fuse took --help for an option without its value).
-for tool in agent/covor-agent agent/covor-lias-fuse agent/covor-odom-publish agent/covor-pose-echo \
+for tool in agent/covor-agent agent/covor-journal agent/covor-lias-fuse agent/covor-odom-publish agent/covor-pose-echo \
             agent/covor-swarm-report ranging/covor-uwb-fit vo/covor-vo; do
   cli="$build/$tool"
   expect 0 "usage: $(basename "$tool")" --help

@@ -341,6 +341,18 @@ std::vector<std::uint8_t> readPrefix(const std::string& path, std::size_t n) {
 }
 }  // namespace
 
+JournalDecode readJournal(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec))
+    throw JournalError("journal " + path + ": " + (std::filesystem::exists(path, ec) ? "not a regular file" : "no such file"),
+                       JournalError::Kind::kRefused);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw JournalError(errnoText("journal: cannot read", path));
+  const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw JournalError(errnoText("journal: cannot read", path));
+  return decodeJournal(bytes.data(), bytes.size());
+}
+
 std::optional<JournalHeader> readJournalHeader(const std::string& path) {
   namespace fs = std::filesystem;
   std::error_code ec;
@@ -413,9 +425,12 @@ JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, st
     return {O::kRefused, "journal " + path +
                              " belongs to another swarm set-up (agents, anchors, sources or scenario): a start is "
                              "refused (exit 2); move it away, or point \"journal/path\" elsewhere"};
-  std::ifstream in(path, std::ios::binary);
-  const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  const JournalDecode d = decodeJournal(bytes.data(), bytes.size());
+  JournalDecode d;
+  try {
+    d = readJournal(path);
+  } catch (const JournalError& e) {
+    return {O::kNew, e.what()};  // it was there a moment ago: I/O, which a start meets too
+  }
   char epoch[32];
   std::snprintf(epoch, sizeof epoch, "%.3f", h->epoch);
   const std::size_t n_st = d.statuses.size();

@@ -112,6 +112,10 @@ struct JournalDecode {
 JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n);
 
 // ---- the file ----
+/// The whole journal at `path`, decoded; the file is not changed. Throws
+/// JournalError when it cannot be read or is not a regular file.
+JournalDecode readJournal(const std::string& path);
+
 struct JournalHeader {
   fusion::AgentId agent = 0;
   std::uint64_t fingerprint = 0;

@@ -1,0 +1,237 @@
+// covor-journal: what a robot's measurement journal holds (`info`), and the
+// swarm's estimate solved again from it offline (`solve`), as the daemon's
+// end of mission solves it. Neither changes the journal. docs/journal.md.
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <cinttypes>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "covor/agent/agent_config.h"
+#include "covor/agent/journal.h"
+#include "covor/agent/output_files.h"
+#include "covor/agent/replica.h"
+#include "covor/agent/scenario.h"
+#include "covor/vo/trajectory_io.h"
+
+using namespace covor;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kUsage =
+    "usage: covor-journal info FILE\n"
+    "       covor-journal solve --config AGENT.json [--journal FILE] --out DIR [--final-solve canonical|warm]\n"
+    "\n"
+    "info   what a journal holds: its header (format, agent, swarm set-up fingerprint,\n"
+    "       mission epoch), the measurements by publishing agent, the statuses, and\n"
+    "       whether it ends cleanly, with a cut-off last record, or with damage.\n"
+    "solve  the swarm's estimate from the journal's measurements alone, solved as the\n"
+    "       daemon's end of mission does (canonical by default), written as\n"
+    "       DIR/agent_<k>.tum in G. AGENT.json is the robot's configuration (the\n"
+    "       swarm's set-up); a journal of another set-up is refused. The journal\n"
+    "       defaults to the configuration's (journal/path, or <output_dir>/journal.covor).\n"
+    "\n"
+    "Neither changes the journal. Exit 0; 1 when info finds damage or a solve\n"
+    "cannot write its outputs; 2 for a usage error, a file that is no journal, or\n"
+    "a journal of another set-up.\n";
+
+int usage(const std::string& why) {
+  std::fprintf(stderr, "covor-journal: %s\n%s", why.c_str(), kUsage);
+  return 2;
+}
+
+std::string utc(double unix_s) {
+  const auto t = static_cast<std::time_t>(unix_s);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char b[32];
+  std::strftime(b, sizeof b, "%Y-%m-%d %H:%M:%S UTC", &tm);
+  return b;
+}
+
+const char* headerProblem(agent::JournalDecode::Header h) {
+  using H = agent::JournalDecode::Header;
+  return h == H::kTooShort     ? "too short for a journal header"
+         : h == H::kNotAJournal ? "not a CoVOR journal"
+         : h == H::kBadVersion  ? "a journal format this build does not read"
+         : h == H::kBadEpoch    ? "a journal header with an impossible epoch"
+                                : "a damaged journal header";
+}
+
+std::string statusText(const agent::PeerStatus& s) {
+  return std::to_string(s.keyframes) + " keyframes, " + std::to_string(s.inter_ranges) + " inter-agent and " +
+         std::to_string(s.anchor_ranges) + " anchor ranges" + (s.done ? ", done" : "") +
+         (s.complete ? ", holding everything" : "");
+}
+
+int info(const std::string& path) {
+  const agent::JournalDecode d = agent::readJournal(path);
+  if (d.header != agent::JournalDecode::Header::kOk) {
+    std::fprintf(stderr, "covor-journal: %s: %s\n", path.c_str(), headerProblem(d.header));
+    return 2;
+  }
+  std::printf("journal %s: format %u, agent %u, swarm set-up fingerprint %016" PRIx64 ", mission epoch %.3f (%s)\n",
+              path.c_str(), d.version, d.agent, d.fingerprint, d.epoch, utc(d.epoch).c_str());
+  struct Tally {
+    std::size_t keyframes = 0, inter = 0, anchor = 0;
+    double t0 = 0, t1 = 0;
+    bool any = false;
+  };
+  std::map<fusion::AgentId, Tally> by;  // by publishing agent
+  std::size_t kfs = 0, inter = 0, anchor = 0;
+  for (const auto& e : d.entries) {
+    Tally& t = by[e.from];
+    double time = 0;
+    if (const auto* kf = std::get_if<fusion::KeyframeMeasurement>(&e.value)) {
+      ++t.keyframes, ++kfs, time = kf->t;
+    } else if (const auto* ir = std::get_if<fusion::InterRangeMeasurement>(&e.value)) {
+      ++t.inter, ++inter, time = ir->t;
+    } else {
+      ++t.anchor, ++anchor, time = std::get<fusion::AnchorRangeMeasurement>(e.value).t;
+    }
+    if (!t.any || time < t.t0) t.t0 = time;
+    if (!t.any || time > t.t1) t.t1 = time;
+    t.any = true;
+  }
+  std::printf("measurements: %zu (%zu keyframes, %zu inter-agent ranges, %zu anchor ranges)\n", d.entries.size(), kfs,
+              inter, anchor);
+  for (const auto& [a, t] : by)
+    std::printf("  from agent %u%s: %zu keyframes, %zu inter-agent and %zu anchor ranges, swarm time %.3f to %.3f s\n",
+                a, a == d.agent ? " (its own)" : "", t.keyframes, t.inter, t.anchor, t.t0, t.t1);
+  // An agent's last status is its latest.
+  std::map<fusion::AgentId, agent::PeerStatus> last;
+  for (const auto& s : d.statuses) last[s.status.agent] = s.status;
+  if (d.version < 2)
+    std::printf("statuses: none (format 1 keeps none)\n");
+  else
+    std::printf("statuses: %zu records\n", d.statuses.size());
+  for (const auto& [a, s] : last) {
+    if (a == d.agent)
+      std::printf("  its own sources ended with %s\n", statusText(s).c_str());
+    else
+      std::printf("  agent %u last said: %s\n", a, statusText(s).c_str());
+  }
+  if (!d.damage.empty()) {
+    std::printf("end: damage after byte %zu (%s); a start keeps the file as %s.damaged and goes on with what is before\n",
+                d.good_bytes, d.damage.c_str(), path.c_str());
+    return 1;
+  }
+  std::printf(d.torn ? "end: a cut-off last record after byte %zu (a start drops it)\n" : "end: clean (%zu bytes)\n",
+              d.good_bytes);
+  return 0;
+}
+
+int solve(const std::string& config_path, std::string journal_path, const std::string& out,
+          const std::string& final_solve) {
+  agent::AgentConfig cfg = agent::parseAgentConfig(config_path);
+  cfg.final_solve = final_solve;
+  if (journal_path.empty()) journal_path = agent::journalPath(cfg);
+  const agent::JournalDecode d = agent::readJournal(journal_path);
+  if (d.header != agent::JournalDecode::Header::kOk) {
+    std::fprintf(stderr, "covor-journal: %s: %s\n", journal_path.c_str(), headerProblem(d.header));
+    return 2;
+  }
+  // The swarm's set-up, as the daemon derives it from the configuration.
+  std::vector<fusion::AgentSetup> setups = cfg.agents;
+  std::vector<fusion::Anchor> anchors = cfg.anchors;
+  if (cfg.use_scenario) {
+    const agent::Scenario s = agent::buildScenario(*agent::scenarioTruth(cfg), cfg.scenario);
+    setups = s.setups;
+    anchors = s.anchors;
+  }
+  if (d.agent != cfg.agent_id ||
+      d.fingerprint != agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg))) {
+    std::fprintf(stderr,
+                 "covor-journal: %s is agent %u's journal of %s than %s describes: its measurements would not fit\n",
+                 journal_path.c_str(), d.agent,
+                 d.agent != cfg.agent_id ? "another agent" : "another swarm set-up (agents, anchors, sources or scenario)",
+                 config_path.c_str());
+    return 2;
+  }
+  if (!d.damage.empty() || d.torn)
+    std::fprintf(stderr, "covor-journal: %s: %s; solving the %zu measurements before it\n", journal_path.c_str(),
+                 d.torn ? "a cut-off last record" : d.damage.c_str(), d.entries.size());
+  auto log = std::make_shared<spdlog::logger>("a" + std::to_string(cfg.agent_id) + ".fusion",
+                                              std::make_shared<spdlog::sinks::stderr_color_sink_mt>());
+  log->set_level(spdlog::level::warn);
+  agent::Replica rep(cfg, setups, anchors, nullptr, log);
+  const auto restored = rep.restore(d.entries, d.statuses, [] { return std::optional<agent::FusionItem>(); });
+  const std::string how = rep.finish(false, "covor-journal solve");
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) {
+    std::fprintf(stderr, "covor-journal: cannot create %s: %s\n", out.c_str(), ec.message().c_str());
+    return 1;
+  }
+  const fusion::SwarmGraph& g = rep.graph();
+  int failed = 0;
+  for (fusion::AgentId a : g.agentIds()) {
+    vo::Trajectory t;
+    for (const auto& [time, S] : g.trajectory(a)) t.push_back({time, S});
+    const std::string file = (fs::path(out) / ("agent_" + std::to_string(a) + ".tum")).string();
+    if (const auto e = agent::replaceFile(file, [&t](const std::string& tmp) { vo::writeTum(tmp, t); })) {
+      std::fprintf(stderr, "covor-journal: %s\n", e->c_str());
+      failed = 1;
+    } else {
+      std::printf("agent %u: %zu keyframes -> %s\n", a, t.size(), file.c_str());
+    }
+  }
+  std::printf("solved %zu measurements of agent %u's journal (%zu keyframes, %zu waiting for theirs): %s solution "
+              "(restore %.0f ms)\n",
+              d.entries.size(), d.agent, g.numActiveTotal(), g.numPending(), how.c_str(), restored.ms);
+  return failed;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty()) return usage("a command: info or solve");
+  if (args[0] == "-h" || args[0] == "--help") {
+    std::fputs(kUsage, stdout);
+    return 0;
+  }
+  try {
+    if (args[0] == "info") {
+      if (args.size() != 2) return usage("info takes one journal file");
+      return info(args[1]);
+    }
+    if (args[0] == "solve") {
+      std::string config, journal, out, final_solve = "canonical";
+      for (std::size_t i = 1; i < args.size(); ++i) {
+        const std::string& a = args[i];
+        if (a == "-h" || a == "--help") {
+          std::fputs(kUsage, stdout);
+          return 0;
+        }
+        if (a != "--config" && a != "--journal" && a != "--out" && a != "--final-solve")
+          return usage("unknown option '" + a + "'");
+        if (i + 1 >= args.size()) return usage(a + " wants a value");
+        const std::string& v = args[++i];
+        (a == "--config" ? config : a == "--journal" ? journal : a == "--out" ? out : final_solve) = v;
+      }
+      if (config.empty()) return usage("solve wants --config AGENT.json");
+      if (out.empty()) return usage("solve wants --out DIR");
+      if (final_solve != "canonical" && final_solve != "warm")
+        return usage("--final-solve is canonical or warm, not '" + final_solve + "'");
+      return solve(config, journal, out, final_solve);
+    }
+    return usage("unknown command '" + args[0] + "'");
+  } catch (const agent::JournalError& e) {
+    std::fprintf(stderr, "covor-journal: %s\n", e.what());
+    return e.kind() == agent::JournalError::Kind::kRefused ? 2 : 1;
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "covor-journal: config error: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covor-journal: %s\n", e.what());
+    return 1;
+  }
+}

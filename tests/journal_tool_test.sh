@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# covor-journal on the journals of a real two-agent mission (two covor-agent
+# processes on DDS domain 208): `info` says what agent 2's journal holds, and
+# `solve` gives, from the journal alone, agent 2's final estimate of both
+# agents to the trajectory files' last digit. Neither changes the journal.
+# Cut, damaged, foreign and missing journals, and usage errors, each get
+# their exit code and reason.
+set -euo pipefail
+root="$1"; build="$2"
+source "$root/tests/agent_test_lib.sh"
+scratch_dir journal_tool_test
+tool="$build/agent/covor-journal"
+fail() { echo "FAIL: $*"; exit 1; }
+
+head -1000 "$root/data/kitti00/00.txt" > "$out/gt.txt"
+head -1000 "$root/data/kitti00/times.txt" > "$out/times.txt"
+for k in 1 2; do
+  cat > "$out/agent_$k.json" <<JSON
+{"agent_id": $k, "domain_id": 208, "output_dir": "$out/agent_$k", "rate": 40, "linger_s": 20, "output_period_s": 0.5,
+ "scenario": {"gt": "$out/gt.txt", "times": "$out/times.txt", "agents": 2, "seed": 3}}
+JSON
+done
+echo "DDS domain 208, scenario seed 3"
+epoch=$(( $(date +%s) + 2 ))
+"$build/agent/covor-agent" --config "$out/agent_1.json" --epoch "$epoch" > "$out/agent_1.log" 2>&1 & a1=$!
+"$build/agent/covor-agent" --config "$out/agent_2.json" --epoch "$epoch" > "$out/agent_2.log" 2>&1 & a2=$!
+wait "$a1" || fail "agent 1: exit $?"; wait "$a2" || fail "agent 2: exit $?"
+journal="$out/agent_2/journal.covor"
+sum=$(sha256sum "$journal" | cut -d' ' -f1)
+
+# info
+"$tool" info "$journal" > "$out/info.txt" || fail "info on a whole journal: exit $?"
+cat "$out/info.txt"
+grep -q "format 2, agent 2, swarm set-up fingerprint " "$out/info.txt" || fail "info: the header"
+grep -q "from agent 1: [1-9][0-9]* keyframes" "$out/info.txt" || fail "info: agent 1's measurements"
+grep -q "from agent 2 (its own): [1-9][0-9]* keyframes" "$out/info.txt" || fail "info: the own measurements"
+grep -q "agent 1 last said: .*, done, holding everything" "$out/info.txt" || fail "info: agent 1's last status"
+grep -q "its own sources ended with [1-9][0-9]* keyframes" "$out/info.txt" || fail "info: the own counts"
+grep -q "^end: clean" "$out/info.txt" || fail "info: a clean end"
+
+# solve: the daemon's final estimate, from the journal alone
+"$tool" solve --config "$out/agent_2.json" --out "$out/solved" > "$out/solve.txt" || fail "solve: exit $?"
+cat "$out/solve.txt"
+grep -q "canonical solution" "$out/solve.txt" || fail "solve: canonical"
+for a in 1 2; do
+  cmp -s "$out/agent_2/agent_$a.tum" "$out/solved/agent_$a.tum" ||
+    fail "agent $a's trajectory solved from the journal differs from the daemon's"
+done
+echo "PASS: solved from the journal, both agents' trajectories equal the daemon's byte for byte"
+[ "$(sha256sum "$journal" | cut -d' ' -f1)" = "$sum" ] || fail "info or solve changed the journal"
+echo "PASS: the journal is unchanged"
+
+expect() {  # expect CODE PATTERN ARGS...: exit code and a line of the output
+  local want="$1" pattern="$2"; shift 2
+  set +e; "$tool" "$@" > "$out/o.txt" 2>&1; local rc=$?; set -e
+  [ "$rc" -eq "$want" ] && grep -q -- "$pattern" "$out/o.txt" ||
+    { cat "$out/o.txt"; fail "covor-journal $* -> exit $rc (want $want), no '$pattern'"; }
+  echo "PASS: covor-journal $* -> exit $rc: $(grep -m1 -- "$pattern" "$out/o.txt")"
+}
+size=$(stat -c %s "$journal")
+head -c $((size - 5)) "$journal" > "$out/torn.covor"
+expect 0 "^end: a cut-off last record" info "$out/torn.covor"
+cp "$journal" "$out/damaged.covor"
+printf '\xff' | dd of="$out/damaged.covor" bs=1 seek=$((size / 2)) conv=notrunc status=none
+expect 1 "^end: damage after byte" info "$out/damaged.covor"
+expect 0 "solving the [0-9]* measurements before it" solve --config "$out/agent_2.json" --journal "$out/damaged.covor" --out "$out/solved_damaged"
+expect 2 "not a CoVOR journal" info "$out/gt.txt"
+expect 2 "no such file" info "$out/none.covor"
+expect 2 "not a regular file" info "$out"
+expect 2 "agent 1's journal of another agent" solve --config "$out/agent_2.json" --journal "$out/agent_1/journal.covor" --out "$out/x"
+sed 's/"seed": 3/"seed": 4/' "$out/agent_2.json" > "$out/other_seed.json"
+expect 2 "another swarm set-up" solve --config "$out/other_seed.json" --journal "$journal" --out "$out/x"
+expect 2 "config error" solve --config "$out/gt.txt" --out "$out/x"
+expect 2 "a command: info or solve" 
+expect 2 "unknown command 'dump'" dump "$journal"
+expect 2 "solve wants --out DIR" solve --config "$out/agent_2.json"
+expect 2 "--final-solve is canonical or warm" solve --config "$out/agent_2.json" --out "$out/x" --final-solve best
+expect 0 "usage: covor-journal info FILE" --help
+echo "PASS: covor-journal"
