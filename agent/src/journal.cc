@@ -311,15 +311,16 @@ JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n) {
   return d;
 }
 
-namespace {
 const char* headerProblem(JournalDecode::Header h) {
   using H = JournalDecode::Header;
   return h == H::kTooShort     ? "too short for a journal header"
          : h == H::kNotAJournal ? "not a CoVOR journal"
-         : h == H::kBadVersion  ? "a journal version this build does not read"
+         : h == H::kBadVersion  ? "a journal format this build does not read"
          : h == H::kBadEpoch    ? "a journal header with an impossible epoch"
                                 : "a damaged journal header";
 }
+
+namespace {
 
 // The header goes to a new file in one write() and a sync, before any record.
 // A file no longer than a header that is a cut-off or zero-filled header (a

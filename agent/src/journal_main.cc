@@ -56,15 +56,6 @@ std::string utc(double unix_s) {
   return b;
 }
 
-const char* headerProblem(agent::JournalDecode::Header h) {
-  using H = agent::JournalDecode::Header;
-  return h == H::kTooShort     ? "too short for a journal header"
-         : h == H::kNotAJournal ? "not a CoVOR journal"
-         : h == H::kBadVersion  ? "a journal format this build does not read"
-         : h == H::kBadEpoch    ? "a journal header with an impossible epoch"
-                                : "a damaged journal header";
-}
-
 std::string statusText(const agent::PeerStatus& s) {
   return std::to_string(s.keyframes) + " keyframes, " + std::to_string(s.inter_ranges) + " inter-agent and " +
          std::to_string(s.anchor_ranges) + " anchor ranges" + (s.done ? ", done" : "") +
@@ -74,7 +65,7 @@ std::string statusText(const agent::PeerStatus& s) {
 int info(const std::string& path) {
   const agent::JournalDecode d = agent::readJournal(path);
   if (d.header != agent::JournalDecode::Header::kOk) {
-    std::fprintf(stderr, "covor-journal: %s: %s\n", path.c_str(), headerProblem(d.header));
+    std::fprintf(stderr, "covor-journal: %s: %s\n", path.c_str(), agent::headerProblem(d.header));
     return 2;
   }
   std::printf("journal %s: format %u, agent %u, swarm set-up fingerprint %016" PRIx64 ", mission epoch %.3f (%s)\n",
@@ -135,7 +126,7 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
   if (journal_path.empty()) journal_path = agent::journalPath(cfg);
   const agent::JournalDecode d = agent::readJournal(journal_path);
   if (d.header != agent::JournalDecode::Header::kOk) {
-    std::fprintf(stderr, "covor-journal: %s: %s\n", journal_path.c_str(), headerProblem(d.header));
+    std::fprintf(stderr, "covor-journal: %s: %s\n", journal_path.c_str(), agent::headerProblem(d.header));
     return 2;
   }
   // The swarm's set-up, as the daemon derives it from the configuration.

@@ -110,6 +110,8 @@ struct JournalDecode {
   std::string damage;          ///< why the bytes after good_bytes do not decode (empty: clean or torn)
 };
 JournalDecode decodeJournal(const std::uint8_t* data, std::size_t n);
+/// Why a header is not one this build reads, for the operator ("not a CoVOR journal", ...).
+const char* headerProblem(JournalDecode::Header h);
 
 // ---- the file ----
 /// The whole journal at `path`, decoded; the file is not changed. Throws
