@@ -37,6 +37,17 @@ grep -q "from agent 2 (its own): [1-9][0-9]* keyframes" "$out/info.txt" || fail 
 grep -q "agent 1 last said: .*, done, holding everything" "$out/info.txt" || fail "info: agent 1's last status"
 grep -q "its own sources ended with [1-9][0-9]* keyframes" "$out/info.txt" || fail "info: the own counts"
 grep -q "^end: clean" "$out/info.txt" || fail "info: a clean end"
+"$tool" info --json "$journal" > "$out/info.json" || fail "info --json: exit $?"
+/usr/bin/python3 - "$out/info.json" "$out/agent_2/status.json" <<'PY' || fail "info --json"
+import json, sys
+j, s = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
+assert j["format"] == 2 and j["agent"] == 2 and j["end"] == "clean", j
+assert j["measurements"] == s["journal"]["records_written"] == j["keyframes"] + j["inter_ranges"] + j["anchor_ranges"], j
+assert j["status_records"] == s["journal"]["statuses_written"] == 3, j
+assert j["statuses"]["1"]["done"] and j["statuses"]["1"]["complete"] and j["statuses"]["2"]["done"], j
+assert j["from"]["1"]["keyframes"] == s["keyframes"]["1"] and j["from"]["2"]["keyframes"] == s["keyframes"]["2"], j
+print("PASS: info --json: %d measurements, %d statuses, as status.json counted them" % (j["measurements"], j["status_records"]))
+PY
 
 # solve: the daemon's final estimate, from the journal alone
 "$tool" solve --config "$out/agent_2.json" --out "$out/solved" > "$out/solve.txt" || fail "solve: exit $?"
@@ -75,5 +86,6 @@ expect 2 "a command: info or solve"
 expect 2 "unknown command 'dump'" dump "$journal"
 expect 2 "solve wants --out DIR" solve --config "$out/agent_2.json"
 expect 2 "--final-solve is canonical or warm" solve --config "$out/agent_2.json" --out "$out/x" --final-solve best
-expect 0 "usage: covor-journal info FILE" --help
+expect 0 "usage: covor-journal info \[--json\] FILE" --help
+expect 2 "info takes one journal file" info --json
 echo "PASS: covor-journal"

@@ -1,9 +1,12 @@
 // covor-journal: what a robot's measurement journal holds (`info`), and the
 // swarm's estimate solved again from it offline (`solve`), as the daemon's
 // end of mission solves it. Neither changes the journal. docs/journal.md.
+#include <nlohmann/json.hpp>
+#include <spdlog/fmt/fmt.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cinttypes>
 #include <cstdio>
 #include <ctime>
@@ -26,12 +29,13 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr const char* kUsage =
-    "usage: covor-journal info FILE\n"
+    "usage: covor-journal info [--json] FILE\n"
     "       covor-journal solve --config AGENT.json [--journal FILE] --out DIR [--final-solve canonical|warm]\n"
     "\n"
     "info   what a journal holds: its header (format, agent, swarm set-up fingerprint,\n"
     "       mission epoch), the measurements by publishing agent, the statuses, and\n"
-    "       whether it ends cleanly, with a cut-off last record, or with damage.\n"
+    "       whether it ends cleanly, with a cut-off last record, or with damage;\n"
+    "       --json: the same as one JSON object.\n"
     "solve  the swarm's estimate from the journal's measurements alone, solved as the\n"
     "       daemon's end of mission does (canonical by default), written as\n"
     "       DIR/agent_<k>.tum in G. AGENT.json is the robot's configuration (the\n"
@@ -62,14 +66,12 @@ std::string statusText(const agent::PeerStatus& s) {
          (s.complete ? ", holding everything" : "");
 }
 
-int info(const std::string& path) {
+int info(const std::string& path, bool as_json) {
   const agent::JournalDecode d = agent::readJournal(path);
   if (d.header != agent::JournalDecode::Header::kOk) {
     std::fprintf(stderr, "covor-journal: %s: %s\n", path.c_str(), agent::headerProblem(d.header));
     return 2;
   }
-  std::printf("journal %s: format %u, agent %u, swarm set-up fingerprint %016" PRIx64 ", mission epoch %.3f (%s)\n",
-              path.c_str(), d.version, d.agent, d.fingerprint, d.epoch, utc(d.epoch).c_str());
   struct Tally {
     std::size_t keyframes = 0, inter = 0, anchor = 0;
     double t0 = 0, t1 = 0;
@@ -91,25 +93,55 @@ int info(const std::string& path) {
     if (!t.any || time > t.t1) t.t1 = time;
     t.any = true;
   }
+  std::map<fusion::AgentId, agent::PeerStatus> last;  // an agent's last status is its latest
+  for (const auto& st : d.statuses) last[st.status.agent] = st.status;
+  const std::string end = !d.damage.empty() ? "damaged" : d.torn ? "cut_off" : "clean";
+  if (as_json) {
+    nlohmann::json j = {{"path", path},
+                        {"format", d.version},
+                        {"agent", d.agent},
+                        {"setup_fingerprint", fmt::format("{:016x}", d.fingerprint)},
+                        {"epoch", d.epoch},
+                        {"epoch_utc", utc(d.epoch)},
+                        {"measurements", d.entries.size()},
+                        {"keyframes", kfs},
+                        {"inter_ranges", inter},
+                        {"anchor_ranges", anchor},
+                        {"status_records", d.statuses.size()},
+                        {"end", end},
+                        {"good_bytes", d.good_bytes},
+                        {"damage", d.damage}};
+    nlohmann::json from = nlohmann::json::object(), statuses = nlohmann::json::object();
+    for (const auto& [a, t] : by)
+      from[std::to_string(a)] = {{"keyframes", t.keyframes}, {"inter_ranges", t.inter}, {"anchor_ranges", t.anchor},
+                                 {"t_first", t.t0},          {"t_last", t.t1}};
+    for (const auto& [a, st] : last)
+      statuses[std::to_string(a)] = {{"keyframes", st.keyframes}, {"inter_ranges", st.inter_ranges},
+                                     {"anchor_ranges", st.anchor_ranges}, {"done", st.done},
+                                     {"complete", st.complete}};
+    j["from"] = from;
+    j["statuses"] = statuses;
+    std::printf("%s\n", j.dump(2).c_str());
+    return end == "damaged" ? 1 : 0;
+  }
+  std::printf("journal %s: format %u, agent %u, swarm set-up fingerprint %016" PRIx64 ", mission epoch %.3f (%s)\n",
+              path.c_str(), d.version, d.agent, d.fingerprint, d.epoch, utc(d.epoch).c_str());
   std::printf("measurements: %zu (%zu keyframes, %zu inter-agent ranges, %zu anchor ranges)\n", d.entries.size(), kfs,
               inter, anchor);
   for (const auto& [a, t] : by)
     std::printf("  from agent %u%s: %zu keyframes, %zu inter-agent and %zu anchor ranges, swarm time %.3f to %.3f s\n",
                 a, a == d.agent ? " (its own)" : "", t.keyframes, t.inter, t.anchor, t.t0, t.t1);
-  // An agent's last status is its latest.
-  std::map<fusion::AgentId, agent::PeerStatus> last;
-  for (const auto& s : d.statuses) last[s.status.agent] = s.status;
   if (d.version < 2)
     std::printf("statuses: none (format 1 keeps none)\n");
   else
     std::printf("statuses: %zu records\n", d.statuses.size());
-  for (const auto& [a, s] : last) {
+  for (const auto& [a, st] : last) {
     if (a == d.agent)
-      std::printf("  its own sources ended with %s\n", statusText(s).c_str());
+      std::printf("  its own sources ended with %s\n", statusText(st).c_str());
     else
-      std::printf("  agent %u last said: %s\n", a, statusText(s).c_str());
+      std::printf("  agent %u last said: %s\n", a, statusText(st).c_str());
   }
-  if (!d.damage.empty()) {
+  if (end == "damaged") {
     std::printf("end: damage after byte %zu (%s); a start keeps the file as %s.damaged and goes on with what is before\n",
                 d.good_bytes, d.damage.c_str(), path.c_str());
     return 1;
@@ -191,8 +223,12 @@ int main(int argc, char** argv) {
   }
   try {
     if (args[0] == "info") {
-      if (args.size() != 2) return usage("info takes one journal file");
-      return info(args[1]);
+      std::vector<std::string> rest(args.begin() + 1, args.end());
+      const auto json = std::find(rest.begin(), rest.end(), "--json");
+      const bool as_json = json != rest.end();
+      if (as_json) rest.erase(json);
+      if (rest.size() != 1 || rest[0].rfind("--", 0) == 0) return usage("info takes one journal file (and --json)");
+      return info(rest[0], as_json);
     }
     if (args[0] == "solve") {
       std::string config, journal, out, final_solve = "canonical";
