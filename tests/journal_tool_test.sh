@@ -53,6 +53,8 @@ PY
 "$tool" solve --config "$out/agent_2.json" --out "$out/solved" > "$out/solve.txt" || fail "solve: exit $?"
 cat "$out/solve.txt"
 grep -q "canonical solution" "$out/solve.txt" || fail "solve: canonical"
+[ "$(grep -c "ATE [0-9.]* m against the scenario's ground truth" "$out/solve.txt")" -eq 2 ] ||
+  fail "solve: each agent's ATE against the scenario's ground truth"
 for a in 1 2; do
   cmp -s "$out/agent_2/agent_$a.tum" "$out/solved/agent_$a.tum" ||
     fail "agent $a's trajectory solved from the journal differs from the daemon's"

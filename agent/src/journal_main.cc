@@ -21,6 +21,7 @@
 #include "covor/agent/output_files.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/scenario.h"
+#include "covor/fusion/metrics.h"
 #include "covor/vo/trajectory_io.h"
 
 using namespace covor;
@@ -41,6 +42,7 @@ constexpr const char* kUsage =
     "       DIR/agent_<k>.tum in G. AGENT.json is the robot's configuration (the\n"
     "       swarm's set-up); a journal of another set-up is refused. The journal\n"
     "       defaults to the configuration's (journal/path, or <output_dir>/journal.covor).\n"
+    "       With a simulated scenario, each agent's ATE against its ground truth.\n"
     "\n"
     "Neither changes the journal. Exit 0; 1 when info finds damage or a solve\n"
     "cannot write its outputs; 2 for a usage error, a file that is no journal, or\n"
@@ -151,6 +153,21 @@ int info(const std::string& path, bool as_json) {
   return 0;
 }
 
+// The ATE (in G, no alignment) of `t` against the scenario's true positions
+// of the keyframes at the same times (the wire's microseconds apart at most);
+// empty without a truth for every keyframe (odometry of another source).
+std::string ateText(const vo::Trajectory& t, const std::map<double, Eigen::Vector3d>& truth) {
+  if (t.empty() || truth.empty()) return "";
+  std::vector<Eigen::Vector3d> est, gt;
+  for (const auto& p : t) {
+    const auto it = truth.lower_bound(p.t - 1e-5);
+    if (it == truth.end() || it->first > p.t + 1e-5) return "";
+    est.push_back(p.S_W_C.translation());
+    gt.push_back(it->second);
+  }
+  return fmt::format(", ATE {:.3f} m against the scenario's ground truth", fusion::ateRmse(est, gt));
+}
+
 int solve(const std::string& config_path, std::string journal_path, const std::string& out,
           const std::string& final_solve) {
   agent::AgentConfig cfg = agent::parseAgentConfig(config_path);
@@ -164,10 +181,14 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
   // The swarm's set-up, as the daemon derives it from the configuration.
   std::vector<fusion::AgentSetup> setups = cfg.agents;
   std::vector<fusion::Anchor> anchors = cfg.anchors;
+  // A simulated scenario also gives each keyframe's true position (by time).
+  std::map<fusion::AgentId, std::map<double, Eigen::Vector3d>> truth;
   if (cfg.use_scenario) {
     const agent::Scenario s = agent::buildScenario(*agent::scenarioTruth(cfg), cfg.scenario);
     setups = s.setups;
     anchors = s.anchors;
+    for (const auto& e : s.events)
+      if (e.kind == agent::Event::Kind::kKeyframe) truth[e.kf.agent][e.kf.t] = e.S_G_C_true.translation();
   }
   if (d.agent != cfg.agent_id ||
       d.fingerprint != agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg))) {
@@ -203,7 +224,7 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
       std::fprintf(stderr, "covor-journal: %s\n", e->c_str());
       failed = 1;
     } else {
-      std::printf("agent %u: %zu keyframes -> %s\n", a, t.size(), file.c_str());
+      std::printf("agent %u: %zu keyframes -> %s%s\n", a, t.size(), file.c_str(), ateText(t, truth[a]).c_str());
     }
   }
   std::printf("solved %zu measurements of agent %u's journal (%zu keyframes, %zu waiting for theirs): %s solution "
