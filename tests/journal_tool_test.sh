@@ -43,7 +43,9 @@ import json, sys
 j, s = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
 assert j["format"] == 2 and j["agent"] == 2 and j["end"] == "clean", j
 assert j["measurements"] == s["journal"]["records_written"] == j["keyframes"] + j["inter_ranges"] + j["anchor_ranges"], j
-assert j["status_records"] == s["journal"]["statuses_written"] == 3, j
+# Agent 1's done status, then its complete one (one record when the first it
+# was heard to say was both), and the own counts when the own sources ended.
+assert j["status_records"] == s["journal"]["statuses_written"] and 2 <= j["status_records"] <= 3, j
 assert j["statuses"]["1"]["done"] and j["statuses"]["1"]["complete"] and j["statuses"]["2"]["done"], j
 assert j["from"]["1"]["keyframes"] == s["keyframes"]["1"] and j["from"]["2"]["keyframes"] == s["keyframes"]["2"], j
 print("PASS: info --json: %d measurements, %d statuses, as status.json counted them" % (j["measurements"], j["status_records"]))
