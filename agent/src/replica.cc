@@ -47,7 +47,6 @@ bool powerOfTen(std::uint64_t n) {
   while (n >= 10 && n % 10 == 0) n /= 10;
   return n == 1;
 }
-bool samePeerStatus(const PeerStatus& a, const PeerStatus& b) { return JournalStatus{a, 0} == JournalStatus{b, 0}; }
 }  // namespace
 
 void Replica::keep(const fusion::AddResult& r, const JournalValue& v, fusion::AgentId from, bool journalled) {
@@ -152,7 +151,7 @@ void Replica::journalStatus(const PeerStatus& st) {
   // Only a done agent's status is worth a record: its counts are final.
   if (!journal_ || !st.done || !graph_.hasAgent(st.agent)) return;
   const auto it = journalled_.find(st.agent);
-  if (it != journalled_.end() && samePeerStatus(it->second, st)) return;
+  if (it != journalled_.end() && it->second == st) return;
   if (journal_->appendStatus({st, 0})) journalled_[st.agent] = st;
 }
 
@@ -162,10 +161,9 @@ void Replica::ownSourcesEnded() {
 }
 
 bool Replica::stillComplete(const PeerStatus& before) const {
-  if (!before.complete || !own_done_ || !own_before_) return false;
-  const PeerStatus now = ownCounts();
-  return now.keyframes == own_before_->keyframes && now.inter_ranges == own_before_->inter_ranges &&
-         now.anchor_ranges == own_before_->anchor_ranges;
+  // The own record is written as the own sources end (done, not complete):
+  // with them ended again, the same record means the same own counts.
+  return before.complete && own_done_ && own_before_ && ownCounts() == *own_before_;
 }
 
 Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,

@@ -392,7 +392,6 @@ void SwarmLink::sendStatus(const Announcement& a) {
   s.done = a.done && backlog_.empty();  // not done while a refused (or unpaid) write waits
   s.complete = a.complete;
   s.t_us = net::toMicros(swarm_now_());
-  last_status_t_us_ = s.t_us;
   const auto word = std::make_tuple(s.keyframes, s.inter_ranges, s.anchor_ranges, static_cast<bool>(s.done),
                                     static_cast<bool>(s.complete));
   if (last_word_ != word) {

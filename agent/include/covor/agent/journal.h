@@ -58,11 +58,8 @@ struct JournalStatus {
   /// Decoding: how many measurement records came before it in the file.
   std::size_t entries_before = 0;
 
-  friend bool operator==(const JournalStatus& a, const JournalStatus& b) {
-    return a.status.agent == b.status.agent && a.status.keyframes == b.status.keyframes &&
-           a.status.inter_ranges == b.status.inter_ranges && a.status.anchor_ranges == b.status.anchor_ranges &&
-           a.status.done == b.status.done && a.status.complete == b.status.complete;
-  }
+  /// The same status (where it stood in the file aside).
+  friend bool operator==(const JournalStatus& a, const JournalStatus& b) { return a.status == b.status; }
   friend bool operator!=(const JournalStatus& a, const JournalStatus& b) { return !(a == b); }
 };
 

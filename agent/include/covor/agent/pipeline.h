@@ -17,6 +17,12 @@ struct PeerStatus {
   std::uint32_t keyframes = 0, inter_ranges = 0, anchor_ranges = 0;
   bool done = false;
   bool complete = false;
+
+  friend bool operator==(const PeerStatus& a, const PeerStatus& b) {
+    return a.agent == b.agent && a.keyframes == b.keyframes && a.inter_ranges == b.inter_ranges &&
+           a.anchor_ranges == b.anchor_ranges && a.done == b.done && a.complete == b.complete;
+  }
+  friend bool operator!=(const PeerStatus& a, const PeerStatus& b) { return !(a == b); }
 };
 
 /// What the replica consumes. `own` marks this agent's measurements.

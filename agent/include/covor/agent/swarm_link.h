@@ -268,7 +268,6 @@ class SwarmLink {
   // Clock offsets: each status answers up to net::kMaxStatusEchoes peers', and the answers to ours
   // give each peer's offset (net/clock_sync.h).
   net::EchoScheduler echoes_;
-  std::int64_t last_status_t_us_ = 0;                         ///< the stamp of our latest status
   /// The stamp of the first of our statuses that said what the latest says
   /// (counts, done, complete): a peer that answered one since has its word.
   std::int64_t same_word_since_t_us_ = 0;
