@@ -709,6 +709,20 @@ std::shared_ptr<const vo::Trajectory> odometryTrajectory(const AgentConfig& c) {
   return keptOrRead(c.trajectory_poses, c.trajectory_path);
 }
 
+SwarmLayout swarmLayout(const AgentConfig& c) {
+  SwarmLayout l;
+  if (!c.use_scenario) {
+    l.setups = c.agents;
+    l.anchors = c.anchors;
+    return l;
+  }
+  l.truth = scenarioTruth(c);
+  l.scenario = buildScenario(*l.truth, c.scenario);
+  l.setups = l.scenario->setups;
+  l.anchors = l.scenario->anchors;
+  return l;
+}
+
 std::optional<std::string> credentialUnit(const std::string& path) {
   static constexpr const char kDir[] = "/run/credentials/";
   if (path.rfind(kDir, 0) != 0) return std::nullopt;

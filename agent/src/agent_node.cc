@@ -227,19 +227,16 @@ struct AgentNode::Impl {
 
 void AgentNode::Impl::setUp() {
   epoch = cfg.epoch_unix > 0 ? cfg.epoch_unix : unixNow();
-  if (cfg.use_scenario) {
-    const Scenario s = buildScenario(*scenarioTruth(cfg), cfg.scenario);
-    setups = s.setups;
-    anchors = s.anchors;
-    for (const auto& e : s.events) {
+  SwarmLayout layout = swarmLayout(cfg);
+  setups = std::move(layout.setups);
+  anchors = std::move(layout.anchors);
+  if (layout.scenario) {
+    for (const auto& e : layout.scenario->events) {
       if (e.kind == Event::Kind::kKeyframe && e.kf.agent == cfg.agent_id) own_keyframes.push_back(e);
       if (e.kind != Event::Kind::kKeyframe && e.range.agent == cfg.agent_id) own_ranges.push_back(e);
     }
     log->info("scenario: {} agents, seed {}, {} own keyframes, {} own ranges", setups.size(), cfg.scenario.seed,
               own_keyframes.size(), own_ranges.size());
-  } else {
-    setups = cfg.agents;
-    anchors = cfg.anchors;
   }
   if (cfg.odometry_source == "trajectory")  // a VO trajectory of this agent, keyframes by the policy
     own_keyframes = trajectoryKeyframes(*odometryTrajectory(cfg), cfg.agent_id);

@@ -25,13 +25,14 @@ std::string idList(const std::set<unsigned>& ids) {
   return s;
 }
 
-// The scenario's numbers for this agent, and the swarm it sets up.
-void checkScenario(const AgentConfig& cfg, InputReport& r) {
-  const std::shared_ptr<const vo::Trajectory> truth = scenarioTruth(cfg);
-  const vo::Trajectory& gt = *truth;
-  const Scenario sc = buildScenario(gt, cfg.scenario);
-  r.setups = sc.setups;
-  r.anchors = sc.anchors;
+// The swarm's set-up (swarmLayout), and a scenario's numbers for this agent.
+void checkLayout(const AgentConfig& cfg, InputReport& r) {
+  const SwarmLayout layout = swarmLayout(cfg);
+  r.setups = layout.setups;
+  r.anchors = layout.anchors;
+  if (!layout.scenario) return;
+  const vo::Trajectory& gt = *layout.truth;
+  const Scenario& sc = *layout.scenario;
   std::size_t kfs = 0, inter = 0, anchor = 0;
   for (const auto& e : sc.events) {
     if (e.kind == Event::Kind::kKeyframe) kfs += e.kf.agent == cfg.agent_id;
@@ -185,12 +186,7 @@ void checkDevice(const char* section, const std::string& what, const std::string
 
 InputReport checkInputs(const AgentConfig& cfg) {
   InputReport r;
-  if (cfg.use_scenario) {
-    guarded("scenario", r, [&] { checkScenario(cfg, r); });
-  } else {
-    r.setups = cfg.agents;
-    r.anchors = cfg.anchors;
-  }
+  guarded("scenario", r, [&] { checkLayout(cfg, r); });  // throws only for a scenario
   if (cfg.odometry_source == "trajectory") guarded("odometry", r, [&] { checkTrajectory(cfg, r); });
   if (cfg.odometry_source == "images") guarded("odometry", r, [&] { checkImages(cfg, r); });
   if (cfg.odometry_source == "video") guarded("odometry", r, [&] { checkVideo(cfg, r); });

@@ -179,17 +179,14 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
     return 2;
   }
   // The swarm's set-up, as the daemon derives it from the configuration.
-  std::vector<fusion::AgentSetup> setups = cfg.agents;
-  std::vector<fusion::Anchor> anchors = cfg.anchors;
+  const agent::SwarmLayout layout = agent::swarmLayout(cfg);
+  const std::vector<fusion::AgentSetup>& setups = layout.setups;
+  const std::vector<fusion::Anchor>& anchors = layout.anchors;
   // A simulated scenario also gives each keyframe's true position (by time).
   std::map<fusion::AgentId, std::map<double, Eigen::Vector3d>> truth;
-  if (cfg.use_scenario) {
-    const agent::Scenario s = agent::buildScenario(*agent::scenarioTruth(cfg), cfg.scenario);
-    setups = s.setups;
-    anchors = s.anchors;
-    for (const auto& e : s.events)
+  if (layout.scenario)
+    for (const auto& e : layout.scenario->events)
       if (e.kind == agent::Event::Kind::kKeyframe) truth[e.kf.agent][e.kf.t] = e.S_G_C_true.translation();
-  }
   if (d.agent != cfg.agent_id ||
       d.fingerprint != agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg))) {
     std::fprintf(stderr,

@@ -233,6 +233,19 @@ std::shared_ptr<const vo::Trajectory> scenarioTruth(const AgentConfig& c);
 /// The odometry source "trajectory"'s poses, the same way (trajectory_poses,
 /// or trajectory_path read).
 std::shared_ptr<const vo::Trajectory> odometryTrajectory(const AgentConfig& c);
+/// The swarm's set-up as an agent derives it from its configuration: the
+/// configuration's agents and anchors, or, with a simulated scenario, the
+/// scenario's (and the scenario, whose events are the simulated sources and
+/// hold the ground truth). The daemon, `--check` and `covor-journal` take it
+/// from here, so that they agree on it (and on the journal's fingerprint).
+/// Throws std::runtime_error when the scenario's ground truth cannot be read.
+struct SwarmLayout {
+  std::vector<fusion::AgentSetup> setups;
+  std::vector<fusion::Anchor> anchors;
+  std::optional<Scenario> scenario;  ///< when use_scenario
+  std::shared_ptr<const vo::Trajectory> truth;  ///< the scenario's ground truth (scenarioTruth)
+};
+SwarmLayout swarmLayout(const AgentConfig& c);
 /// The lock that one agent at a time holds on its output directory.
 std::string outputLockPath(const AgentConfig& c);
 /// What determines an agent's measurements beyond the swarm's set-up (its
