@@ -84,7 +84,7 @@ else
   echo "FAIL: swarm set-up fingerprints: robot 1 '$fp1', robot 2 '$fp2', defaults '$fpd', another window '$fpw'"
   fails=$((fails + 1))
 fi
-expect 0 "swarm set-up fingerprint: from the scenario" --config "$out/ok.json" --check
+expect 0 "swarm set-up fingerprint [0-9a-f]\{16\} (agents [0-9a-f]\{16\} from the scenario" --config "$out/ok.json" --check
 [ ! -e "$out/run" ] || { echo "FAIL: a refused command line started the agent"; fails=$((fails + 1)); }
 # An output directory that cannot take files for good is a set-up error (exit
 # 2); a full disk is not (tests/full_disk_test.sh).
@@ -99,6 +99,15 @@ echo '{"agent_id": 1, "domain_id": 117, "output_dir": "'"$out"'/busy", "rate": 1
 for _ in $(seq 100); do grep -q "running on DDS domain" "$out/busy.log" && break; sleep 0.1; done
 expect 1 "busy/.covor-agent.lock is held by another covor-agent (pid $busy)" --config "$out/busy.json"
 expect 0 "outputs: $out/busy is in use by covor-agent pid $busy" --config "$out/busy.json" --check
+# A simulated scenario's fingerprint, that --check prints, is the one the agent runs with.
+fpc=$(fp "$out/busy.json")
+fpr=$(sed -n 's/.*swarm set-up fingerprint \([0-9a-f]\{16\}\):.*/\1/p' "$out/busy.log" | head -n1)
+if [ -n "$fpc" ] && [ "$fpc" = "$fpr" ]; then
+  echo "PASS: a scenario's swarm set-up fingerprint: --check $fpc, the running agent $fpr"
+else
+  echo "FAIL: a scenario's swarm set-up fingerprint: --check '$fpc', the running agent '$fpr'"
+  fails=$((fails + 1))
+fi
 kill -0 "$busy" 2>/dev/null || { echo "FAIL: the first agent did not run on"; fails=$((fails + 1)); }
 kill -TERM "$busy"; wait "$busy" || { echo "FAIL: the first agent's exit"; fails=$((fails + 1)); }
 # A journal that is refused stays refused: exit 2, as for a configuration

@@ -194,16 +194,21 @@ int main(int argc, char** argv) {
     std::cout << "configuration " << config_path << " is valid\n" << covor::agent::describe(cfg);
     // What the hellos compare: every robot of a swarm must print the same.
     const std::string fusion = covor::agent::fusionSettings(cfg);
-    if (cfg.use_scenario)
-      std::cout << "swarm set-up fingerprint: from the scenario, at start-up (fusion settings "
+    std::optional<covor::agent::SwarmLayout> layout;
+    try {
+      layout = covor::agent::swarmLayout(cfg);
+    } catch (const std::exception&) {  // the scenario's ground truth: the preflight below says why
+    }
+    if (!layout) {
+      std::cout << "swarm set-up fingerprint: from the scenario, which does not build (below) (fusion settings "
                 << fmt::format("{:016x}", covor::agent::settingsFingerprint(fusion)) << ")\n";
-    else {
-      const auto parts = covor::agent::setupParts(cfg.agents, cfg.anchors, cfg.rate, fusion);
-      std::cout << fmt::format("swarm set-up fingerprint {:016x} (agents {:016x}, anchors {:016x}, rate {:g}, fusion "
-                               "settings {:016x}): the same on every robot of the swarm, or their replicas will not "
-                               "agree\n",
-                               covor::agent::swarmFingerprint(parts), parts.agents, parts.anchors, parts.rate,
-                               parts.fusion);
+    } else {
+      const auto parts = covor::agent::setupParts(layout->setups, layout->anchors, cfg.rate, fusion);
+      std::cout << fmt::format("swarm set-up fingerprint {:016x} (agents {:016x}{}, anchors {:016x}, rate {:g}, "
+                               "fusion settings {:016x}): the same on every robot of the swarm, or their replicas "
+                               "will not agree\n",
+                               covor::agent::swarmFingerprint(parts), parts.agents,
+                               cfg.use_scenario ? " from the scenario" : "", parts.anchors, parts.rate, parts.fusion);
     }
     int rc = preflight(cfg, config_path);
     if (probe > 0 && rc != 2) {
