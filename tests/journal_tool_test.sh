@@ -82,7 +82,7 @@ expect 0 "solving the [0-9]* measurements before it" solve --config "$out/agent_
 expect 2 "not a CoVOR journal" info "$out/gt.txt"
 expect 2 "no such file" info "$out/none.covor"
 expect 2 "not a regular file" info "$out"
-expect 2 "agent 1's journal of another agent" solve --config "$out/agent_2.json" --journal "$out/agent_1/journal.covor" --out "$out/x"
+expect 2 "is agent 1's journal, and .*agent_2.json is agent 2's configuration" solve --config "$out/agent_2.json" --journal "$out/agent_1/journal.covor" --out "$out/x"
 sed 's/"seed": 3/"seed": 4/' "$out/agent_2.json" > "$out/other_seed.json"
 expect 2 "another swarm set-up" solve --config "$out/other_seed.json" --journal "$journal" --out "$out/x"
 expect 2 "config error" solve --config "$out/gt.txt" --out "$out/x"

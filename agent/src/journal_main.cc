@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cinttypes>
 #include <cstdio>
 #include <ctime>
@@ -187,13 +188,16 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
   if (layout.scenario)
     for (const auto& e : layout.scenario->events)
       if (e.kind == agent::Event::Kind::kKeyframe) truth[e.kf.agent][e.kf.t] = e.S_G_C_true.translation();
-  if (d.agent != cfg.agent_id ||
-      d.fingerprint != agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg))) {
+  if (d.agent != cfg.agent_id) {
+    std::fprintf(stderr, "covor-journal: %s is agent %u's journal, and %s is agent %u's configuration: its "
+                 "measurements would not fit\n", journal_path.c_str(), d.agent, config_path.c_str(), cfg.agent_id);
+    return 2;
+  }
+  if (d.fingerprint != agent::journalFingerprint(cfg.agent_id, setups, anchors, agent::journalDataTag(cfg))) {
     std::fprintf(stderr,
-                 "covor-journal: %s is agent %u's journal of %s than %s describes: its measurements would not fit\n",
-                 journal_path.c_str(), d.agent,
-                 d.agent != cfg.agent_id ? "another agent" : "another swarm set-up (agents, anchors, sources or scenario)",
-                 config_path.c_str());
+                 "covor-journal: %s is agent %u's journal of another swarm set-up (agents, anchors, sources or "
+                 "scenario) than %s describes: its measurements would not fit\n",
+                 journal_path.c_str(), d.agent, config_path.c_str());
     return 2;
   }
   if (!d.damage.empty() || d.torn)
@@ -203,8 +207,16 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
                                               std::make_shared<spdlog::sinks::stderr_color_sink_mt>());
   log->set_level(spdlog::level::warn);
   agent::Replica rep(cfg, setups, anchors, nullptr, log);
-  const auto restored = rep.restore(d.entries, d.statuses, [] { return std::optional<agent::FusionItem>(); });
+  // The canonical solution depends on the measurements alone: the restart's
+  // solve before it would be spent for nothing. A warm one starts from the
+  // estimate that the restart's solve gives, as a restarted daemon's does.
+  const auto t0 = std::chrono::steady_clock::now();
+  if (cfg.final_solve == "canonical")
+    rep.load(d.entries, d.statuses);
+  else
+    rep.restore(d.entries, d.statuses, [] { return std::optional<agent::FusionItem>(); });
   const std::string how = rep.finish(false, "covor-journal solve");
+  const double solve_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   std::error_code ec;
   fs::create_directories(out, ec);
   if (ec) {
@@ -225,8 +237,8 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
     }
   }
   std::printf("solved %zu measurements of agent %u's journal (%zu keyframes, %zu waiting for theirs): %s solution "
-              "(restore %.0f ms)\n",
-              d.entries.size(), d.agent, g.numActiveTotal(), g.numPending(), how.c_str(), restored.ms);
+              "in %.0f ms\n",
+              d.entries.size(), d.agent, g.numActiveTotal(), g.numPending(), how.c_str(), solve_ms);
   return failed;
 }
 

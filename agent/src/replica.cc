@@ -166,10 +166,7 @@ bool Replica::stillComplete(const PeerStatus& before) const {
   return before.complete && own_done_ && own_before_ && ownCounts() == *own_before_;
 }
 
-Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,
-                                   const std::vector<JournalStatus>& statuses,
-                                   const std::function<std::optional<FusionItem>()>& arrival) {
-  Restored out;
+void Replica::load(const std::vector<JournalEntry>& entries, const std::vector<JournalStatus>& statuses) {
   for (const auto& js : statuses) {  // an agent's last one is its latest
     const PeerStatus& st = js.status;
     if (!graph_.hasAgent(st.agent)) continue;
@@ -181,11 +178,18 @@ Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,
       heard_before_[st.agent] = st;
     }
   }
-  if (entries.empty()) return out;
   for (const auto& e : entries) {
     beat_();
     apply(FusionItem{std::visit([](const auto& v) { return FusionInput(v); }, e.value), false, e.from}, true);
   }
+}
+
+Replica::Restored Replica::restore(const std::vector<JournalEntry>& entries,
+                                   const std::vector<JournalStatus>& statuses,
+                                   const std::function<std::optional<FusionItem>()>& arrival) {
+  Restored out;
+  load(entries, statuses);
+  if (entries.empty()) return out;
   std::vector<std::pair<FusionItem, bool>> arrived;  // (item, journalled)
   auto last_intake_flush = Clock::now();
   solver_.setProgressCallback([&] {

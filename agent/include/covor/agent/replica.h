@@ -80,6 +80,9 @@ class Replica {
   /// restart after the swarm has left knows what it holds (heardBeforeStart).
   Restored restore(const std::vector<JournalEntry>& entries, const std::vector<JournalStatus>& statuses,
                    const std::function<std::optional<FusionItem>()>& arrival);
+  /// What restore takes in, without its solve: for a tool whose finish()
+  /// solves the whole graph anyway (covor-journal solve, canonically).
+  void load(const std::vector<JournalEntry>& entries, const std::vector<JournalStatus>& statuses);
 
   /// Keyframes that a peer announced and that are not connected here, while
   /// none has connected for more than `after`: one request per peer for the
