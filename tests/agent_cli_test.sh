@@ -177,6 +177,19 @@ expect 2 "belongs to agent 1: a start is refused (exit 2)" --config "$out/agent2
 expect 0 "measurements of the mission of epoch .*; a start continues it" --config "$out/agent1.json" --check
 expect 0 "the epoch given is another: a start sets it aside" --config "$out/agent1.json" --check --epoch 1000
 expect 0 "journal .*/fresh/journal.covor: none yet; a start begins a new one" --config "$out/agent1.json" --check --out "$out/fresh"
+# Three missions with journal/keep_missions 1, the second's epoch older than
+# the first's (a rover whose clock was wrong): the journal set aside last is
+# the one kept, whatever its epoch.
+sed 's|"linger_s": 0,|"linger_s": 0, "journal": {"keep_missions": 1},|; s|/refused"|/missions"|' "$out/agent1.json" > "$out/missions.json"
+for e in 1000 500 2000; do
+  timeout 60 "$agent" --config "$out/missions.json" --rate 1000 --epoch $e > "$out/missions_$e.log" 2>&1 || true
+done
+if [ "$(cd "$out/missions" && ls journal.covor.epoch-* 2>/dev/null)" = "journal.covor.epoch-500.000" ] &&
+   grep -q "journal: removed .*/missions/journal.covor.epoch-1000.000, the journal of the mission of epoch 1000.000 (journal/keep_missions 1)" "$out/missions_2000.log"; then
+  echo "PASS: keep_missions 1: the mission before the last (epoch 500) kept, the one of epoch 1000 removed"
+else
+  echo "FAIL: keep_missions 1: $(ls "$out/missions")"; cat "$out/missions_2000.log"; fails=$((fails + 1))
+fi
 [ ! -e "$out/fresh" ] || { echo "FAIL: --check created the output directory"; fails=$((fails + 1)); }
 expect 2 "outputs: $out/in_the_way is not a directory: a start fails (exit 2)" --config "$out/ok.json" --check --out "$out/in_the_way/run"
 # The other tools' numbers: refused with exit 2 and the option named (they

@@ -395,8 +395,9 @@ TEST_F(JournalFile, TheJournalsOfEarlierMissionsBeyondKeepMissionsAreRemovedOlde
   EXPECT_TRUE(pruneSetAsideJournals(path_, 3).empty());
   const auto removed = pruneSetAsideJournals(path_, 1);
   ASSERT_EQ(removed.size(), 2u);
-  EXPECT_EQ(removed[0].first, 2.5);
-  EXPECT_EQ(removed[1].first, 30.0);
+  EXPECT_EQ(removed[0].epoch, 2.5);
+  EXPECT_EQ(removed[1].epoch, 30.0);
+  EXPECT_TRUE(removed[0].error.empty() && removed[1].error.empty());
   for (const char* kept : {".epoch-1798181128.245", ".epoch-abc", ".epoch-1e400", ".epoch-", ".damaged", ""})
     EXPECT_TRUE(fs::exists(path_ + kept)) << kept;
   EXPECT_FALSE(fs::exists(path_ + ".epoch-2.500"));
@@ -404,6 +405,33 @@ TEST_F(JournalFile, TheJournalsOfEarlierMissionsBeyondKeepMissionsAreRemovedOlde
   EXPECT_EQ(pruneSetAsideJournals(path_, 0).size(), 1u) << "0 keeps none";
   EXPECT_TRUE(setAsideJournals(path_).empty());
   EXPECT_TRUE(setAsideJournals((dir_ / "none" / "journal.covor").string()).empty()) << "no directory: none";
+}
+
+TEST_F(JournalFile, AJournalSetAsideReplacesNoneAndStaysWhateverTheClockSaid) {
+  fs::create_directories(fs::path(path_).parent_path());
+  const auto touch = [](const std::string& f) { std::ofstream(f) << "x"; };
+  // A mission's epoch given again later: its name is taken, the next ~n is not.
+  EXPECT_EQ(setAsideName(path_, 1798181128.2454), path_ + ".epoch-1798181128.245");
+  touch(path_ + ".epoch-1798181128.245");
+  EXPECT_EQ(setAsideName(path_, 1798181128.245), path_ + ".epoch-1798181128.245~2");
+  touch(path_ + ".epoch-1798181128.245~2");
+  EXPECT_EQ(setAsideName(path_, 1798181128.245), path_ + ".epoch-1798181128.245~3");
+  for (const char* bad : {"~", "~1", "~x", "~-2", "~2x", "~+3"}) touch(path_ + ".epoch-5.000" + bad);
+  auto all = setAsideJournals(path_);
+  ASSERT_EQ(all.size(), 2u) << "~n with n >= 2 only";
+  EXPECT_EQ(all[0].second, path_ + ".epoch-1798181128.245");
+  EXPECT_EQ(all[1].second, path_ + ".epoch-1798181128.245~2");
+  // A mission whose rover clock said 1970 (no real-time clock): set aside
+  // last, its epoch is the oldest, and it stays with keep_missions 1.
+  touch(path_ + ".epoch-0.500");
+  auto removed = pruneSetAsideJournals(path_, 1, path_ + ".epoch-0.500");
+  ASSERT_EQ(removed.size(), 2u);
+  EXPECT_EQ(removed[0].file, path_ + ".epoch-1798181128.245");
+  EXPECT_EQ(removed[1].file, path_ + ".epoch-1798181128.245~2");
+  all = setAsideJournals(path_);
+  ASSERT_EQ(all.size(), 1u);
+  EXPECT_EQ(all[0].second, path_ + ".epoch-0.500");
+  EXPECT_EQ(pruneSetAsideJournals(path_, 0, path_ + ".epoch-0.500").size(), 1u) << "0 keeps none, not even it";
 }
 
 TEST_F(JournalFile, ATornTailIsDroppedAndTheJournalGoesOn) {

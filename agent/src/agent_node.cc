@@ -577,14 +577,20 @@ void AgentNode::Impl::openJournal() {
   const auto header = readJournalHeader(path);
   const MissionPlan plan = planMission(header, cfg.epoch_unix, epoch);
   if (plan.set_aside && header->agent == cfg.agent_id && header->fingerprint == fp) {
-    const std::string aside = fmt::format("{}.epoch-{:.3f}", path, header->epoch);
+    const std::string aside = setAsideName(path, header->epoch);
     std::error_code ec;
     std::filesystem::rename(path, aside, ec);
     if (ec) throw JournalError("journal: cannot set " + path + " aside: " + ec.message());
     log->info("journal: a new mission (epoch {:.3f}); the previous one's journal kept as {}", plan.epoch, aside);
-    for (const auto& [old_epoch, file] : pruneSetAsideJournals(path, static_cast<std::size_t>(cfg.journal.keep_missions)))
-      log->info("journal: removed {}, the journal of the mission of epoch {:.3f} (journal/keep_missions {})", file,
-                old_epoch, cfg.journal.keep_missions);
+    for (const auto& r : pruneSetAsideJournals(path, static_cast<std::size_t>(cfg.journal.keep_missions), aside)) {
+      if (r.error.empty())
+        log->info("journal: removed {}, the journal of the mission of epoch {:.3f} (journal/keep_missions {})",
+                  r.file, r.epoch, cfg.journal.keep_missions);
+      else  // an old file in the way is no reason to give up this mission
+        log->warn("journal: cannot remove {}, the journal of the mission of epoch {:.3f} (journal/keep_missions "
+                  "{}): {}; it stays",
+                  r.file, r.epoch, cfg.journal.keep_missions, r.error);
+    }
   }
   const bool adopted = !(plan.epoch == epoch);
   epoch = plan.epoch;

@@ -14,6 +14,7 @@
 #include <fstream>
 #include <iterator>
 #include <system_error>
+#include <tuple>
 
 namespace covor::agent {
 namespace {
@@ -378,7 +379,7 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
 
 std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path) {
   namespace fs = std::filesystem;
-  std::vector<std::pair<double, std::string>> out;
+  std::vector<std::tuple<double, unsigned long, std::string>> found;  // (epoch, ~n, path)
   const fs::path p(path);
   const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
   const std::string prefix = p.filename().string() + ".epoch-";
@@ -386,26 +387,58 @@ std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& 
   for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
     const std::string name = it->path().filename().string();
     if (name.compare(0, prefix.size(), prefix) != 0 || !it->is_regular_file(ec)) continue;
-    const std::string tail = name.substr(prefix.size());
+    std::string tail = name.substr(prefix.size());
+    unsigned long n = 1;
+    if (const auto tilde = tail.find('~'); tilde != std::string::npos) {
+      const std::string count = tail.substr(tilde + 1);
+      char* stop = nullptr;
+      n = std::strtoul(count.c_str(), &stop, 10);
+      if (count.empty() || count[0] < '0' || count[0] > '9' || stop != count.c_str() + count.size() || n < 2)
+        continue;
+      tail.resize(tilde);
+    }
     char* stop = nullptr;
     const double epoch = std::strtod(tail.c_str(), &stop);
     if (tail.empty() || stop != tail.c_str() + tail.size() || !std::isfinite(epoch)) continue;
-    out.emplace_back(epoch, (p.has_parent_path() ? dir / name : fs::path(name)).string());
+    found.emplace_back(epoch, n, (p.has_parent_path() ? dir / name : fs::path(name)).string());
   }
-  std::sort(out.begin(), out.end());
+  std::sort(found.begin(), found.end());
+  std::vector<std::pair<double, std::string>> out;
+  for (auto& [epoch, n, file] : found) out.emplace_back(epoch, std::move(file));
   return out;
 }
 
-std::vector<std::pair<double, std::string>> pruneSetAsideJournals(const std::string& path, std::size_t keep) {
+std::string setAsideName(const std::string& path, double epoch) {
+  char e[48];
+  std::snprintf(e, sizeof e, "%.3f", epoch);
+  const std::string base = path + ".epoch-" + e;
+  std::string name = base;
+  std::error_code ec;
+  for (unsigned n = 2; std::filesystem::symlink_status(name, ec).type() != std::filesystem::file_type::not_found;
+       ++n)
+    name = base + "~" + std::to_string(n);
+  return name;
+}
+
+std::vector<SetAsideRemoval> pruneSetAsideJournals(const std::string& path, std::size_t keep,
+                                                   const std::string& newest) {
   auto all = setAsideJournals(path);
-  if (all.size() <= keep) return {};
+  if (keep > 0) {  // the newest stays, whatever its epoch: one place fewer for the others
+    const auto it = std::find_if(all.begin(), all.end(), [&](const auto& e) { return e.second == newest; });
+    if (it != all.end()) {
+      all.erase(it);
+      --keep;
+    }
+  }
+  std::vector<SetAsideRemoval> out;
+  if (all.size() <= keep) return out;
   all.resize(all.size() - keep);  // the oldest
   for (const auto& [epoch, file] : all) {
     std::error_code ec;
     std::filesystem::remove(file, ec);
-    if (ec) throw JournalError("journal: cannot remove " + file + " (journal/keep_missions): " + ec.message());
+    out.push_back({epoch, file, ec ? ec.message() : std::string()});
   }
-  return all;
+  return out;
 }
 
 JournalPreview previewJournal(const std::string& path, fusion::AgentId agent, std::uint64_t fingerprint,

@@ -135,12 +135,26 @@ struct MissionPlan {
 MissionPlan planMission(const std::optional<JournalHeader>& existing, double explicit_epoch, double start_time);
 
 /// The journals of earlier missions beside `path`, which a new mission set
-/// aside as `<path>.epoch-<its epoch>`: (epoch, path), oldest first. Other
-/// files (`.damaged`, `.lock`, names whose epoch does not parse) are not.
+/// aside as `<path>.epoch-<its epoch>` (`~<n>` after it, n >= 2, when that
+/// name was taken: setAsideName): (epoch, path), oldest first. Other files
+/// (`.damaged`, `.lock`, names whose epoch does not parse) are not.
 std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path);
+/// The name to set the journal of the mission of `epoch` aside as: the first
+/// of `<path>.epoch-<epoch>`, then `~2`, `~3`, ... that is not there, so that
+/// no earlier journal is replaced (a mission's epoch given again, later).
+std::string setAsideName(const std::string& path, double epoch);
+/// One journal that pruneSetAsideJournals removed, or could not (`error`).
+struct SetAsideRemoval {
+  double epoch = 0.0;
+  std::string file;
+  std::string error;  ///< empty: removed
+};
 /// Removes the oldest of them beyond the `keep` newest (journal/keep_missions),
-/// and says which it removed. Throws JournalError when one cannot be removed.
-std::vector<std::pair<double, std::string>> pruneSetAsideJournals(const std::string& path, std::size_t keep);
+/// and says which it removed or could not. `newest`, the journal just set
+/// aside, counts as the newest whatever its epoch (a rover's clock may have
+/// been wrong in a mission, or is now): with keep >= 1 it stays.
+std::vector<SetAsideRemoval> pruneSetAsideJournals(const std::string& path, std::size_t keep,
+                                                   const std::string& newest = "");
 
 /// What a start would do with the journal at `path` (covor-agent --check):
 /// it reads the file and changes nothing.
