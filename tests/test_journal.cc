@@ -475,6 +475,22 @@ TEST_F(JournalFile, DamageKeepsTheFileAndThePrefix) {
   EXPECT_GT(l.damaged_bytes, 0u);
   EXPECT_NE(l.damage.find("checksum"), std::string::npos) << l.damage;
   EXPECT_EQ(fs::file_size(path_ + ".damaged"), b.size());
+  EXPECT_EQ(l.damaged_copy, path_ + ".damaged");
+  // Damage again, later: the first copy stays, the second is ~2.
+  w.append(es.back());
+  w.flush(true);
+  auto b2 = bytes();
+  b2[b2.size() - 10] ^= 0x10;
+  {
+    std::ofstream out(path_, std::ios::binary | std::ios::trunc);
+    out.write(reinterpret_cast<const char*>(b2.data()), static_cast<std::streamsize>(b2.size()));
+  }
+  JournalLoad l2;
+  JournalWriter w2(path_, 3, 99, 1.5e9, &l2);
+  EXPECT_EQ(l2.entries.size(), es.size() - 1);
+  EXPECT_EQ(l2.damaged_copy, path_ + ".damaged~2");
+  EXPECT_EQ(fs::file_size(path_ + ".damaged"), b.size()) << "the first copy replaced";
+  EXPECT_EQ(fs::file_size(path_ + ".damaged~2"), b2.size());
 }
 
 TEST_F(JournalFile, AJournalOfAnotherSetUpIsRefused) {
@@ -511,6 +527,7 @@ TEST_F(JournalFile, ACutOffHeaderIsSetAsideAndANewJournalStarted) {
   // A whole header with nothing after it is a journal (of no measurement yet).
   ASSERT_TRUE(readJournalHeader(path_));
   EXPECT_EQ(readJournalHeader(path_)->epoch, 1.5e9);
+  int copies = 0;
   for (const std::size_t n : {std::size_t{1}, std::size_t{7}, std::size_t{20}, kJournalHeaderBytes - 1}) {
     {
       std::ofstream out(path_, std::ios::binary | std::ios::trunc);
@@ -525,7 +542,9 @@ TEST_F(JournalFile, ACutOffHeaderIsSetAsideAndANewJournalStarted) {
     EXPECT_TRUE(l.created) << n;
     EXPECT_EQ(l.damaged_bytes, n);
     EXPECT_NE(l.damage.find("cut-off journal header"), std::string::npos) << l.damage;
-    EXPECT_EQ(fs::file_size(path_ + ".damaged"), n);
+    ++copies;  // each kept, none replaced
+    EXPECT_EQ(l.damaged_copy, path_ + ".damaged" + (copies == 1 ? std::string() : "~" + std::to_string(copies)));
+    EXPECT_EQ(fs::file_size(l.damaged_copy), n);
     JournalLoad again;
     JournalWriter w(path_, 3, 99, 1.6e9, &again);
     EXPECT_EQ(again.entries.size(), 1u) << n;

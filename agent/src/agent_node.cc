@@ -616,7 +616,8 @@ void AgentNode::Impl::openJournal() {
   }
   if (L.torn_bytes) log->warn("journal: a cut-off last record ({} bytes) dropped", L.torn_bytes);
   if (L.damaged_bytes)
-    log->error("journal: {}; {} bytes after it dropped, the file kept as {}.damaged", L.damage, L.damaged_bytes, path);
+    log->error("journal: {}; {} bytes after it dropped, the file kept as {}", L.damage, L.damaged_bytes,
+               L.damaged_copy);
   // Our own measurements go out again, first (before any source runs), since
   // peers may have missed them; the network thread sends each key once.
   for (const auto& e : L.entries)
@@ -884,6 +885,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                     {"restore_arrivals", restored.arrivals},
                     {"torn_bytes", journal_load.torn_bytes},
                     {"damaged_bytes", journal_load.damaged_bytes},
+                    {"damaged_copy", journal_load.damaged_copy},
                     {"records_pending", journal->recordsPending()},
                     {"write_failures", journal->writeFailures()},
                     {"stopped", journal->stopped()},

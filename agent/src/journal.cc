@@ -408,16 +408,19 @@ std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& 
   return out;
 }
 
-std::string setAsideName(const std::string& path, double epoch) {
-  char e[48];
-  std::snprintf(e, sizeof e, "%.3f", epoch);
-  const std::string base = path + ".epoch-" + e;
+std::string unusedName(const std::string& base) {
   std::string name = base;
   std::error_code ec;
   for (unsigned n = 2; std::filesystem::symlink_status(name, ec).type() != std::filesystem::file_type::not_found;
        ++n)
     name = base + "~" + std::to_string(n);
   return name;
+}
+
+std::string setAsideName(const std::string& path, double epoch) {
+  char e[48];
+  std::snprintf(e, sizeof e, "%.3f", epoch);
+  return unusedName(path + ".epoch-" + e);
 }
 
 std::vector<SetAsideRemoval> pruneSetAsideJournals(const std::string& path, std::size_t keep,
@@ -512,8 +515,9 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
       load.damaged_bytes = bytes.size();
       load.damage = "a cut-off journal header (" + std::to_string(bytes.size()) +
                     " bytes, no measurement), from a start that was interrupted; a new journal started";
-      fs::copy_file(p, path + ".damaged", fs::copy_options::overwrite_existing, ec);
-      if (ec) throw JournalError("journal: cannot keep " + path + ".damaged: " + ec.message());
+      load.damaged_copy = unusedName(path + ".damaged");
+      fs::copy_file(p, load.damaged_copy, ec);
+      if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
       fs::resize_file(p, 0, ec);
       if (ec) throw JournalError("journal: cannot truncate " + path + ": " + ec.message());
     } else if (d.header != H::kOk) {
@@ -535,8 +539,9 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
         load.damaged_bytes = rest;
         load.damage = d.damage;
         // Keep the damaged file for inspection; continue with its good prefix.
-        fs::copy_file(p, path + ".damaged", fs::copy_options::overwrite_existing, ec);
-        if (ec) throw JournalError("journal: cannot keep " + path + ".damaged: " + ec.message());
+        load.damaged_copy = unusedName(path + ".damaged");
+        fs::copy_file(p, load.damaged_copy, ec);
+        if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
       } else if (d.torn) {
         load.torn_bytes = rest;
       }

@@ -145,8 +145,8 @@ int info(const std::string& path, bool as_json) {
       std::printf("  agent %u last said: %s\n", a, statusText(st).c_str());
   }
   if (end == "damaged") {
-    std::printf("end: damage after byte %zu (%s); a start keeps the file as %s.damaged and goes on with what is before\n",
-                d.good_bytes, d.damage.c_str(), path.c_str());
+    std::printf("end: damage after byte %zu (%s); a start keeps the file as %s and goes on with what is before\n",
+                d.good_bytes, d.damage.c_str(), agent::unusedName(path + ".damaged").c_str());
     return 1;
   }
   std::printf(d.torn ? "end: a cut-off last record after byte %zu (a start drops it)\n" : "end: clean (%zu bytes)\n",

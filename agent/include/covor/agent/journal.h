@@ -139,9 +139,11 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
 /// name was taken: setAsideName): (epoch, path), oldest first. Other files
 /// (`.damaged`, `.lock`, names whose epoch does not parse) are not.
 std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path);
-/// The name to set the journal of the mission of `epoch` aside as: the first
-/// of `<path>.epoch-<epoch>`, then `~2`, `~3`, ... that is not there, so that
-/// no earlier journal is replaced (a mission's epoch given again, later).
+/// The first of `base`, `base~2`, `base~3`, ... that is not there: a file
+/// kept (a journal set aside, a damaged one's copy) replaces none kept before.
+std::string unusedName(const std::string& base);
+/// The name to set the journal of the mission of `epoch` aside as:
+/// unusedName(`<path>.epoch-<epoch>`) (a mission's epoch given again, later).
 std::string setAsideName(const std::string& path, double epoch);
 /// One journal that pruneSetAsideJournals removed, or could not (`error`).
 struct SetAsideRemoval {
@@ -172,8 +174,9 @@ struct JournalLoad {
   std::uint32_t version = kJournalVersion;  ///< of the file (a new one: kJournalVersion)
   bool created = false;            ///< there was no journal: a new one was started
   std::uint64_t torn_bytes = 0;    ///< a cut-off last record, dropped
-  std::uint64_t damaged_bytes = 0; ///< undecodable bytes, dropped (the file kept as <path>.damaged)
+  std::uint64_t damaged_bytes = 0; ///< undecodable bytes, dropped (the file kept as damaged_copy)
   std::string damage;
+  std::string damaged_copy;  ///< <path>.damaged (unusedName: ~2, ~3, ... after an earlier one)
 };
 
 /// How a journal rides out a failing disk (a full one, most often).
