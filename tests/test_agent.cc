@@ -834,10 +834,11 @@ TEST(AgentNode, ARestartAfterThePeersLeftLosesNothing) {
   // and they ended with the counts of the first run.
   EXPECT_EQ(second.at("journal").at("records_written").get<std::uint64_t>(), 0u);
   EXPECT_EQ(second.at("journal").at("statuses_written").get<std::uint64_t>(), 0u);
-  // The first run journalled agent 1's done and complete statuses and its own
-  // counts when its sources ended (journal format 2).
+  // The first run journalled agent 1's done and complete statuses (one
+  // record when the first status heard said both) and its own counts when its
+  // sources ended (journal format 2).
   EXPECT_EQ(first.at("journal").at("format"), 2);
-  EXPECT_GE(first.at("journal").at("statuses_written").get<std::uint64_t>(), 3u);
+  EXPECT_GE(first.at("journal").at("statuses_written").get<std::uint64_t>(), 2u);
   EXPECT_EQ(second.at("journal").at("restored_statuses"), first.at("journal").at("statuses_written"));
   // How each run ended (status.json "mission_end"): the first with its peer
   // complete; the second, alone, complete too, as soon as its own sources
