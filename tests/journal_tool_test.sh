@@ -62,6 +62,32 @@ for a in 1 2; do
     fail "agent $a's trajectory solved from the journal differs from the daemon's"
 done
 echo "PASS: solved from the journal, both agents' trajectories equal the daemon's byte for byte"
+# The ranges at that estimate: one CSV row per fused range, and per link the
+# table's count is the CSV's; the spread is about the simulated noise (0.10 m).
+/usr/bin/python3 - "$out/solved/ranges.csv" "$out/solve.txt" "$out/agent_2/status.json" <<'PY' || fail "solve: the ranges"
+import csv, re, statistics, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+status = __import__("json").load(open(sys.argv[3]))
+taken = status["counters"]["inter_ranges"] + status["counters"]["anchor_ranges"]
+assert 0 < len(rows) <= taken, (len(rows), taken)
+table = {}
+for line in open(sys.argv[2]):
+    m = re.match(r"(agents \d+-\d+|agent \d+, anchor \d+) +(\d+) +(\d+) +([-+]\d+\.\d+) +(\d+\.\d+)", line)
+    if m: table[m.group(1)] = (int(m.group(2)), int(m.group(3)), float(m.group(4)), float(m.group(5)))
+links = {}
+for r in rows:
+    name = "agents %s-%s" % (r["a"], r["b"]) if r["kind"] == "agent" else "agent %s, anchor %s" % (r["a"], r["b"])
+    links.setdefault(name, []).append(r)
+    assert abs(float(r["range"]) - float(r["predicted"]) - float(r["innovation"])) < 2e-4, r
+assert set(links) == set(table) and len(links) >= 2, (sorted(links), sorted(table))
+for name, rs in links.items():
+    used = [float(r["innovation"]) for r in rs if r["gated"] == "0"]
+    n, gated, mean, std = table[name]
+    assert n == len(rs) and gated == len(rs) - len(used), (name, table[name], len(rs))
+    assert abs(statistics.mean(used) - mean) < 2e-3, (name, mean)
+    if len(used) >= 10: assert 0.03 < std < 0.3, (name, std)
+print("PASS: ranges.csv: %d ranges in %d links, each link's count, mean and spread as the table says" % (len(rows), len(links)))
+PY
 [ "$(sha256sum "$journal" | cut -d' ' -f1)" = "$sum" ] || fail "info or solve changed the journal"
 echo "PASS: the journal is unchanged"
 

@@ -14,6 +14,7 @@
 
 #include "covor/agent/scenario.h"
 #include "covor/fusion/metrics.h"
+#include "covor/fusion/range_residuals.h"
 #include "covor/fusion/solver.h"
 #include "covor/fusion/swarm_graph.h"
 #include "synthetic_drive.h"
@@ -696,4 +697,93 @@ TEST(SwarmGraph, AStormOfBadSamplesChangesNothing) {
   const auto fin_c = allEstimates(clean), fin_s = allEstimates(storm);
   for (std::size_t i = 0; i < fin_c.size(); ++i)
     ASSERT_EQ((fin_c[i].matrix() - fin_s[i].matrix()).cwiseAbs().maxCoeff(), 0.0) << "keyframe " << i;
+}
+
+// The ranges at the estimate (fusion/range_residuals.h): the dead-reckoned
+// estimate of exact odometry is the truth, so each predicted range is the
+// distance of the antennas, worked out by hand here.
+TEST(RangeResiduals, PredictedRangesAreTheAntennasDistancesAtTheEstimate) {
+  AgentSetup s1 = setup(1), s2 = setup(2);
+  s1.l_C_ant = Eigen::Vector3d(0, -0.5, 0);  // 0.5 m above the camera (y down)
+  s2.S_G_L = Sim3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, 10), 0.0);
+  Anchor anc;
+  anc.id = 4;
+  anc.p_G_anc = Eigen::Vector3d(3, 0, 4);
+  anc.cov_p = Eigen::Matrix3d::Identity() * 0.01;
+  SwarmGraph g({}, {s1, s2}, {anc});
+  for (AgentId a : {1u, 2u}) {
+    ASSERT_TRUE(g.addKeyframe(kf(a, 0, 0.0, 0.0)).ok());
+    ASSERT_TRUE(g.addKeyframe(kf(a, 1, 1.0, 2.0)).ok());
+  }
+  ASSERT_EQ(g.addInterRange({2, 1, 0.5, 10.3, 0.1}).status, AddResult::Status::kAccepted);
+  ASSERT_EQ(g.addAnchorRange({2, 4, 0.25, 6.4, 0.1}).status, AddResult::Status::kAccepted);
+  ASSERT_EQ(g.addAnchorRange({1, 4, 3.0, 6.0, 0.1}).status, AddResult::Status::kPending);  // not fused: not listed
+  const auto r = rangeResiduals(g);
+  ASSERT_EQ(r.size(), 2u);
+  // At t = 0.5 agent 1's antenna is at (1, -0.5, 0), agent 2's at (1, 0, 10).
+  EXPECT_EQ(r[0].kind, FactorKind::kInterRange);
+  EXPECT_EQ(r[0].a, 1u);
+  EXPECT_EQ(r[0].b, 2u);
+  EXPECT_DOUBLE_EQ(r[0].t, 0.5);
+  EXPECT_NEAR(r[0].predicted, std::sqrt(0.25 + 100.0), 1e-9);
+  EXPECT_NEAR(r[0].innovation(), 10.3 - std::sqrt(100.25), 1e-9);
+  EXPECT_NEAR(r[0].normalised(), (10.3 - std::sqrt(100.25)) / 0.1, 1e-7);
+  EXPECT_EQ(r[0].bias, 0.0);
+  // At t = 0.25 agent 2 is at (0.5, 0, 10): 6.5 m from the anchor; the sigma
+  // takes the anchor's position variance (0.01 m^2 on each axis).
+  EXPECT_EQ(r[1].kind, FactorKind::kAnchorRange);
+  EXPECT_EQ(r[1].a, 2u);
+  EXPECT_EQ(r[1].b, 4u);
+  EXPECT_NEAR(r[1].predicted, 6.5, 1e-9);
+  EXPECT_NEAR(r[1].sigma, std::sqrt(0.02), 1e-12);
+  EXPECT_NEAR(r[1].normalised(), -0.1 / std::sqrt(0.02), 1e-7);
+  const auto links = linkResiduals(r);
+  ASSERT_EQ(links.size(), 2u);
+  EXPECT_EQ(links[0].ranges, 1u);
+  EXPECT_EQ(links[0].used, 1u);
+  EXPECT_NEAR(links[0].mean, r[0].innovation(), 1e-12);
+  EXPECT_NEAR(links[0].median, r[0].innovation(), 1e-12);
+  EXPECT_EQ(links[0].std_dev, 0.0);
+  EXPECT_NEAR(links[1].rms_normalised, std::abs(r[1].normalised()), 1e-12);
+}
+
+// On a simulated swarm whose UWB has a constant bias of 0.30 m and white
+// noise of 0.05 m, the solved links say so: innovations of mean 0.30 m, an
+// estimated bias of 0.30 m, and normalised residuals of RMS about 1.
+TEST(RangeResiduals, ASimulatedBiasIsWhatTheLinksShowAfterTheSolve) {
+  agent::ScenarioConfig sc;
+  sc.agents = 3;
+  sc.seed = kSeed;
+  sc.anchors = {agent::defaultAnchor()};
+  sc.anchors[0].p_G_anc = Eigen::Vector3d(60, -10, 0);
+  sc.uwb.b0 = 0.30;
+  sc.uwb.b_dist = sc.uwb.b_angle = sc.uwb.multipath_sigma = 0;
+  sc.uwb.nlos_rate = sc.uwb.dropout = 0;
+  sc.uwb.sigma = sc.uwb.reported_sigma = 0.05;
+  sc.uwb.rate_hz = 2.0;
+  const auto s = agent::buildScenario(test::syntheticDrive(), sc);
+  std::printf("seed %llu\n", static_cast<unsigned long long>(kSeed));
+  GraphConfig gc;
+  gc.estimate_bias = true;
+  SwarmGraph g(gc, s.setups, s.anchors);
+  FusionSolver solver(g, {});
+  replayIncrementally(s, g, solver);
+  solver.finish();
+  const auto r = rangeResiduals(g);
+  EXPECT_EQ(r.size(), g.counters().inter_ranges + g.counters().anchor_ranges - g.numPending());
+  std::size_t checked = 0;
+  for (const auto& l : linkResiduals(r)) {
+    std::printf("link %u-%u%s: %zu ranges, %zu gated, innovation mean %+.3f m, std %.3f m, median %+.3f m; bias "
+                "%+.3f m; RMS normalised %.2f\n",
+                l.a, l.b, l.kind == FactorKind::kAnchorRange ? " (anchor)" : "", l.ranges, l.gated, l.mean, l.std_dev,
+                l.median, l.bias, l.rms_normalised);
+    if (l.used < 20) continue;
+    EXPECT_NEAR(l.mean, 0.30, 0.05) << l.a << "-" << l.b;
+    EXPECT_NEAR(l.bias, 0.30, 0.05) << l.a << "-" << l.b;
+    EXPECT_LT(l.std_dev, 0.10) << l.a << "-" << l.b;
+    EXPECT_GT(l.rms_normalised, 0.5);
+    EXPECT_LT(l.rms_normalised, 2.0);
+    ++checked;
+  }
+  EXPECT_GE(checked, 3u);
 }

@@ -328,6 +328,27 @@ TEST(Replay, FusionBeatsVoAndRecoversScaleOnShortKitti00) {
   EXPECT_GT(report["agents"][0]["ate_bound_m"]["vo_inter_anchor"].get<double>(), 0.0);
   EXPECT_GT(report["agents"][0]["kitti_relative_error"]["t_pct"]["vo"].get<double>(), 0.0);
   EXPECT_LT(fused_sum, 0.7 * vo_sum);
+  // The ranges per link at the fused estimate: every fused range in one link,
+  // 3 agent pairs and 3 anchor links, and a spread of the innovations of about
+  // the simulated noise (sigma 0.10 m; the multipath random walk adds a little).
+  const auto& links = report["range_residuals"]["vo_inter_anchor"];
+  ASSERT_EQ(links.size(), 6u) << links.dump();
+  std::uint64_t in_links = 0;
+  for (const auto& l : links) {
+    in_links += l["ranges"].get<std::uint64_t>();
+    std::printf("%s: %s ranges, %s gated, innovation mean %+.3f m, std %.3f m, RMS normalised %.2f\n",
+                l["link"].get<std::string>().c_str(), l["ranges"].dump().c_str(), l["gated"].dump().c_str(),
+                l["mean_m"].get<double>(), l["std_m"].get<double>(), l["rms_normalised"].get<double>());
+    if (l["ranges"].get<std::size_t>() - l["gated"].get<std::size_t>() < 20) continue;
+    EXPECT_GT(l["std_m"].get<double>(), 0.06) << l["link"];
+    EXPECT_LT(l["std_m"].get<double>(), 0.25) << l["link"];
+  }
+  // All the graph took but those that still wait for a keyframe after their
+  // time (a few at the end of each agent's segment).
+  const auto& c = report["counters"]["vo_inter_anchor"];
+  const auto taken = c["inter_ranges"].get<std::uint64_t>() + c["anchor_ranges"].get<std::uint64_t>();
+  EXPECT_LE(in_links, taken);
+  EXPECT_GE(in_links + 10, taken);
 }
 
 TEST(Replay, WrongScaleRealTrajectoryComesOutMetric) {

@@ -20,6 +20,7 @@
 #include "covor/agent/agent_config.h"
 #include "covor/agent/journal.h"
 #include "covor/agent/output_files.h"
+#include "covor/agent/range_report.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/scenario.h"
 #include "covor/fusion/metrics.h"
@@ -44,6 +45,9 @@ constexpr const char* kUsage =
     "       swarm's set-up); a journal of another set-up is refused. The journal\n"
     "       defaults to the configuration's (journal/path, or <output_dir>/journal.covor).\n"
     "       With a simulated scenario, each agent's ATE against its ground truth.\n"
+    "       Then the ranges at that estimate, per link (agents, agent and anchor):\n"
+    "       the innovations' (measured - predicted) mean, spread and median, the\n"
+    "       estimated bias, the gated ones; and each range in DIR/ranges.csv.\n"
     "\n"
     "Neither changes the journal. Exit 0; 1 when info finds damage or a solve\n"
     "cannot write its outputs; 2 for a usage error, a file that is no journal, or\n"
@@ -239,6 +243,15 @@ int solve(const std::string& config_path, std::string journal_path, const std::s
   std::printf("solved %zu measurements of agent %u's journal (%zu keyframes, %zu waiting for theirs): %s solution "
               "in %.0f ms\n",
               d.entries.size(), d.agent, g.numActiveTotal(), g.numPending(), how.c_str(), solve_ms);
+  // How the ranges sit at that estimate, per link, and each range.
+  const auto residuals = fusion::rangeResiduals(g);
+  const std::string csv = (fs::path(out) / "ranges.csv").string();
+  if (const auto e = agent::replaceFileWith(csv, agent::rangeCsv(residuals))) {
+    std::fprintf(stderr, "covor-journal: %s\n", e->c_str());
+    failed = 1;
+  }
+  std::printf("\nranges at this estimate (innovation: measured - predicted, over the ranges not gated) -> %s\n%s",
+              csv.c_str(), agent::linkTable(fusion::linkResiduals(residuals)).c_str());
   return failed;
 }
 

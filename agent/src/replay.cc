@@ -11,6 +11,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "covor/agent/range_report.h"
 #include "covor/fusion/metrics.h"
 #include "covor/fusion/swarm_graph.h"
 
@@ -118,6 +119,7 @@ ModeResult runMode(const Scenario& s, const ReplayConfig& config, Mode mode,
   for (AgentId a : graph.agentIds()) res.online[a] = toTrajectory(graph.trajectory(a));
   res.timing.finish_ms = solver.finish().fusion_ms;
   for (AgentId a : graph.agentIds()) res.incremental[a] = toTrajectory(graph.trajectory(a));
+  res.links = fusion::linkResiduals(fusion::rangeResiduals(graph));
   if (config.bound) {
     const auto t0 = std::chrono::steady_clock::now();
     const auto nodes = graph.activeNodes();
@@ -360,6 +362,11 @@ nlohmann::json toJson(const ReplayResult& r, std::uint64_t seed, const ScenarioC
                                    {"gated", c.gated},             {"rejected", rej}};
   }
   j["counters"] = counters;
+  // How the ranges sit at each fused mode's final estimate, per link.
+  json links;
+  for (const auto& mr : r.modes)
+    if (mr.mode != Mode::kVo) links[modeName(mr.mode)] = linkJson(mr.links);
+  j["range_residuals"] = links;
   return j;
 }
 

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "covor/agent/scenario.h"
+#include "covor/fusion/range_residuals.h"
 #include "covor/fusion/solver.h"
 
 namespace covor::agent {
@@ -60,6 +61,8 @@ struct ModeResult {
   /// Per realtime sample: the agent's scale was observed (FusionSolver::initialised).
   std::map<fusion::AgentId, std::vector<bool>> realtime_initialised;
   std::map<fusion::AgentId, vo::Trajectory> batch;        ///< full-batch reference
+  /// The ranges per link at the final incremental estimate (fusion/range_residuals.h).
+  std::vector<fusion::LinkResiduals> links;
   /// Per keyframe of the final estimate: position covariance in G [m^2]
   /// (ReplayConfig::bound; empty when not computed or not computable).
   std::map<fusion::AgentId, std::vector<Eigen::Matrix3d>> position_cov;
