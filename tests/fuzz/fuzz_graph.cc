@@ -5,6 +5,7 @@
 #include <variant>
 #include <vector>
 
+#include "covor/fusion/range_residuals.h"
 #include "covor/fusion/solver.h"
 #include "covor/fusion/swarm_graph.h"
 #include "fuzz_input.h"
@@ -184,6 +185,18 @@ void swarmGraph(const std::uint8_t* data, std::size_t size) {
       FUZZ_CHECK(finiteSim3(S_G_C));
     }
   }
+  // And so do the ranges set against it, one link each (range_residuals.h).
+  const auto residuals = fusion::rangeResiduals(graph);
+  FUZZ_CHECK(residuals.size() + graph.numPending() <= graph.counters().inter_ranges + graph.counters().anchor_ranges);
+  std::size_t in_links = 0;
+  for (const auto& r : residuals)
+    FUZZ_CHECK(std::isfinite(r.predicted) && r.predicted >= -1e-6 && r.sigma > 0 && std::isfinite(r.normalised()));
+  for (const auto& l : fusion::linkResiduals(residuals)) {
+    in_links += l.ranges;
+    FUZZ_CHECK(l.used + l.gated == l.ranges && std::isfinite(l.mean) && std::isfinite(l.std_dev) &&
+               std::isfinite(l.rms_normalised));
+  }
+  FUZZ_CHECK(in_links == residuals.size());
 }
 
 }  // namespace covor::fuzz
