@@ -150,6 +150,22 @@ if "--kill-restart" in args:
     check(ends[k]["restored"] == j["restored"] and ends[k]["restored_statuses"] == j["restored_statuses"],
           "the swarm report says agent %d started from its journal (%d measurements, %d statuses)"
           % (k, ends[k]["restored"], ends[k]["restored_statuses"]))
+# The ranges at the final estimate, per link: every replica holds the same
+# measurements and solved them the same (equal trajectories, above), so each
+# says the same of every link, and its ranges.csv has a row per range.
+if "--rogue" not in args and "--rogue-as" not in args:
+    seen = None
+    for f in sorted(glob.glob(out + "/agent_*/status.json")):
+        links = json.load(open(f))["range_residuals"]
+        rows = sum(1 for _ in open(f.replace("status.json", "ranges.csv"))) - 1
+        check(rows == sum(l["ranges"] for l in links), "%s: ranges.csv has a row per range (%d)" % (f, rows))
+        if seen is None:
+            seen = links
+        else:
+            same = [(l["link"], l["ranges"], l["gated"], round(l["mean_m"], 6)) for l in links] == \
+                   [(l["link"], l["ranges"], l["gated"], round(l["mean_m"], 6)) for l in seen]
+            check(same, "%s: the links' ranges as every other replica says" % f)
+    check(r["range_residuals"]["links"] == seen, "the swarm report's links are the replicas' (%d links)" % len(seen))
 # Every measurement has one value: a sample sent again (a restarted agent's
 # journal, a repair) must be the very same, or each peer rejects it as a
 # conflict and a replica that saw only the second copy would differ. A rogue

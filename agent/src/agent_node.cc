@@ -20,6 +20,7 @@
 #include "covor/agent/linger.h"
 #include "covor/agent/odometry_segment.h"
 #include "covor/agent/output_files.h"
+#include "covor/agent/range_report.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/thread_guard.h"
@@ -807,7 +808,14 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                       {"fusion_settings", fmt::format("{:016x}", setup_parts.fusion)}};
   j["final"] = final;
   j["trajectories_period_s"] = trajectoryPeriod(g);
-  if (final) j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"
+  if (final) {
+    j["final_solve"] = final_solve;  // "canonical", "warm" or "skipped"
+    // How the ranges sit at the final estimate, per link, and each range
+    // (docs/uwb_model.md, "The ranges of a solved mission").
+    const auto residuals = fusion::rangeResiduals(g);
+    j["range_residuals"] = linkJson(fusion::linkResiduals(residuals));
+    note(replaceFileWith((fs::path(cfg.output_dir) / "ranges.csv").string(), rangeCsv(residuals)));
+  }
   j["mission_end"] = {{"own_sources_ended", mission_end.own_sources_ended},
                       {"waited_s", mission_end.waited_s},
                       {"idle_s", mission_end.idle_s},

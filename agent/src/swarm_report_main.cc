@@ -371,6 +371,34 @@ int main(int argc, char** argv) {
       for (const auto& r : restarts) std::printf("  %s\n", r.c_str());
     }
 
+    // The ranges at the final estimate, per link (status.json "range_residuals",
+    // docs/uwb_model.md): the same in every replica that holds the same
+    // measurements, so the first agent's; the link most off and the noisiest.
+    for (const auto& [k, st] : statuses) {
+      if (!st.contains("range_residuals")) continue;  // not final, or a version before 0.2.12
+      const auto& links = st.at("range_residuals");
+      report["range_residuals"] = {{"agent", k}, {"links", links}};
+      const nlohmann::json* off = nullptr;
+      const nlohmann::json* noisy = nullptr;
+      std::uint64_t ranges = 0, gated = 0;
+      for (const auto& l : links) {
+        ranges += l.value("ranges", std::uint64_t{0});
+        gated += l.value("gated", std::uint64_t{0});
+        if (l.value("ranges", 0) - l.value("gated", 0) < 10) continue;  // too few to say
+        // The innovation (measured - predicted) holds the bias: its mean is the offset.
+        if (!off || std::abs(l.value("mean_m", 0.0)) > std::abs(off->value("mean_m", 0.0))) off = &l;
+        if (!noisy || l.value("std_m", 0.0) > noisy->value("std_m", 0.0)) noisy = &l;
+      }
+      std::printf("ranges at agent %d's final estimate: %zu links, %llu ranges, %llu gated", k, links.size(),
+                  static_cast<unsigned long long>(ranges), static_cast<unsigned long long>(gated));
+      if (off && noisy)
+        std::printf("; most off: %s (innovation mean %+.3f m); noisiest: %s (std %.3f m)",
+                    off->value("link", std::string()).c_str(), off->value("mean_m", 0.0),
+                    noisy->value("link", std::string()).c_str(), noisy->value("std_m", 0.0));
+      std::printf("\n");
+      break;
+    }
+
     // Loss and its remedies (docs/messages.md, "Loss"): repairs asked, keyframes
     // sent again to serve them, and writes that DDS refused (retried).
     {
