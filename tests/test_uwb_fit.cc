@@ -1,12 +1,18 @@
 // The UWB model fit: recovers known parameters from simulated ranges; fits
 // the real LIAS data (fit on "mid", validate on "fast"); and the fusion's bias
-// state recovers a known bias.
+// state recovers a known bias; the ranges set against the truth are the
+// data set's real errors.
 #include <gtest/gtest.h>
 
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
 
+#include "covor/fusion/range_residuals.h"
 #include "covor/fusion/solver.h"
 #include "covor/ranging/uwb_fit.h"
 #include "covor/ranging/uwb_simulator.h"
@@ -183,4 +189,80 @@ TEST(UwbFit, LiasTimesOutOfRangeAreRefusedWithTheirLine) {
         << bad << ": " << why;
   }
   EXPECT_NE(run("9:37:25.5", "25:99:00").find("UWB_dynamic_exp_t.csv:1: bad time"), std::string::npos);
+}
+
+// The ranges set against an estimate (fusion/range_residuals.h), on real
+// data: with the motion capture as exact odometry, the estimate is the truth,
+// so each anchor link's innovations are the real ranging errors that the
+// data set's own ground truth gives (the tag rule of its SOURCE.md, applied
+// by readLiasRun): the lever arm, the frames and the interpolation between
+// keyframes must all be right for the medians to agree.
+TEST(RangeResiduals, OnRealLiasRangesTheyAreTheErrorsTheMotionCaptureGives) {
+  const std::string dir = sharedData() + "/uwb_lias_cuhksz_planar";
+  if (!std::filesystem::exists(dir + "/anchors.csv")) {
+    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << dir;
+    FAIL() << "no LIAS data at " << dir << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
+  }
+  const auto d = readLiasRun(dir, "fast");
+  constexpr std::size_t kTag = 1;
+  const Eigen::Matrix3d flip = Eigen::Vector3d(1, -1, -1).asDiagonal();
+  fusion::AgentSetup setup;
+  setup.id = 1;
+  setup.l_C_ant = flip * Eigen::Vector3d(d.tags_L[kTag][0], d.tags_L[kTag][1], d.tags_L[kTag][2]);
+  std::vector<fusion::Anchor> anchors;
+  for (std::size_t a = 0; a < d.anchors.size(); ++a) {
+    fusion::Anchor an;
+    an.id = static_cast<fusion::AnchorId>(a);
+    an.p_G_anc = Eigen::Vector3d(d.anchors[a][0], d.anchors[a][1], d.anchors[a][2]);
+    anchors.push_back(an);
+  }
+  // Keyframes at 24 Hz (every 5th motion-capture pose), each the true pose.
+  std::vector<fusion::Sim3d> poses;
+  std::vector<double> times;
+  for (std::size_t i = 0; i < d.mocap.size(); i += 5) {
+    const auto& m = d.mocap[i];
+    poses.emplace_back(Eigen::Quaterniond(m[4], m[5], m[6], m[7]).normalized(), Eigen::Vector3d(m[1], m[2], m[3]),
+                       0.0);
+    times.push_back(m[0]);
+  }
+  setup.S_G_L = poses.front();
+  fusion::SwarmGraph g({}, {setup}, anchors);
+  for (std::size_t k = 0; k < poses.size(); ++k) {
+    fusion::KeyframeMeasurement kf;
+    kf.agent = 1;
+    kf.id = static_cast<fusion::KeyframeId>(k);
+    kf.t = times[k];
+    kf.S_L_Ck = poses.front().inverse() * poses[k];
+    kf.info_odom = fusion::makeInformation(1e-3, 1e-4, 1e-4);
+    ASSERT_TRUE(g.addKeyframe(kf).ok()) << k;
+  }
+  // Every 4th range row (25 Hz), the data set's tag 1 column of each anchor.
+  std::map<std::size_t, std::vector<double>> truth_err;  // anchor -> z - d_true, the same rows
+  std::set<double> rows;
+  for (std::size_t i = 0; i < d.uwb.size(); i += 4) {
+    const auto& u = d.uwb[i];
+    if (u[0] <= times.front() || u[0] >= times.back()) continue;
+    rows.insert(u[0]);
+    for (std::size_t a = 0; a < 8; ++a) {
+      const double z = u[1 + 3 * a + kTag];
+      if (std::isfinite(z)) g.addAnchorRange({1, static_cast<fusion::AnchorId>(a), u[0], z, 0.1});
+    }
+  }
+  for (const auto& o : d.obs) {
+    const std::string suffix = "-t" + std::to_string(kTag);
+    if (o.link.size() < suffix.size() || o.link.compare(o.link.size() - suffix.size(), suffix.size(), suffix) != 0 ||
+        rows.count(o.t) == 0)
+      continue;
+    truth_err[static_cast<std::size_t>(std::stoul(o.link.substr(1)))].push_back(o.z - o.d_true);
+  }
+  const auto residuals = fusion::rangeResiduals(g);
+  const auto links = fusion::linkResiduals(residuals);
+  ASSERT_EQ(links.size(), 8u);
+  for (const auto& l : links) {
+    const auto& e = truth_err.at(l.b);
+    std::printf("anchor %u: %zu ranges, innovation median %+.3f m, std %.3f m; motion capture: %zu errors, median %+.3f m\n",
+                l.b, l.ranges, l.median, l.std_dev, e.size(), ranging::median(e));
+    EXPECT_EQ(l.ranges, e.size()) << "anchor " << l.b;
+    EXPECT_NEAR(l.median, ranging::median(e), 0.005) << "anchor " << l.b;
+  }
 }
