@@ -23,6 +23,18 @@ using namespace covor::ranging;
 
 namespace {
 std::string sharedData() { return test::sharedDataDir(); }
+
+// The real LIAS-CUHKSZ planar data (../shared/data): a test without it fails,
+// unless COVOR_ALLOW_MISSING_DATA says to skip it.
+class LiasData : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (std::filesystem::exists(dir + "/anchors.csv")) return;
+    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << dir;
+    FAIL() << "no LIAS data at " << dir << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
+  }
+  const std::string dir = sharedData() + "/uwb_lias_cuhksz_planar";
+};
 }  // namespace
 
 TEST(UwbFit, RecoversSimulatedParameters) {
@@ -62,12 +74,7 @@ TEST(UwbFit, RecoversSimulatedParameters) {
   EXPECT_NEAR(f.multipath_tau, m.multipath_tau, 0.5 * m.multipath_tau);
 }
 
-TEST(UwbFit, LiasFitOnMidValidatesOnFast) {
-  const std::string dir = sharedData() + "/uwb_lias_cuhksz_planar";
-  if (!std::filesystem::exists(dir + "/anchors.csv")) {
-    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << dir;
-    FAIL() << "no LIAS data at " << dir << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
-  }
+TEST_F(LiasData, FitOnMidValidatesOnFast) {
   const auto mid = readLiasRun(dir, "mid");
   const auto fast = readLiasRun(dir, "fast");
   const UwbFit f = fitUwbModel(mid.obs);
@@ -154,28 +161,24 @@ TEST(UwbFit, MurpInterRobotTrialsMatchTheirSourceStatistics) {
   EXPECT_THROW(readMurpTrial(dir + "/no_such_trial"), std::runtime_error);
 }
 
-TEST(UwbFit, LiasTimesOutOfRangeAreRefusedWithTheirLine) {
+TEST_F(LiasData, TimesOutOfRangeAreRefusedWithTheirLine) {
   // The LIAS files' clock ("YYYY-MM-DD H:MM:SS.fff"): a field beyond its range
   // (an hour beyond int was undefined behaviour in sscanf) is an error that
   // names the file, the line and the time; a good one is taken.
-  const std::string src = sharedData() + "/uwb_lias_cuhksz_planar";
-  if (!std::filesystem::exists(src + "/anchors.csv")) {
-    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << src;
-    FAIL() << "no LIAS data at " << src << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
-  }
-  const auto dir = std::filesystem::temp_directory_path() / "covor_lias_times";
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir / "dynamic");
-  for (const char* f : {"anchors.csv", "tags_local.csv"}) std::filesystem::copy_file(src + "/" + f, dir / f);
+  const std::string& src = dir;
+  const auto work = std::filesystem::temp_directory_path() / "covor_lias_times";
+  std::filesystem::remove_all(work);
+  std::filesystem::create_directories(work / "dynamic");
+  for (const char* f : {"anchors.csv", "tags_local.csv"}) std::filesystem::copy_file(src + "/" + f, work / f);
   const std::string pose = ",0.29,1.86,0.96,0.006,0.9999,0.0116,-0.005\n";
   std::string uwb = "";
   for (int i = 0; i < 24; ++i) uwb += ",4.0";
   auto run = [&](const std::string& mocap_time, const std::string& uwb_time) {
-    std::ofstream(dir / "dynamic" / "motion_capture_dynamic_exp_t.csv")
+    std::ofstream(work / "dynamic" / "motion_capture_dynamic_exp_t.csv")
         << "time,x,y,z,rotation,,,\n2022-08-15 " << mocap_time << pose << "2022-08-15 9:37:26.0" << pose;
-    std::ofstream(dir / "dynamic" / "UWB_dynamic_exp_t.csv") << "2022-08-15 " << uwb_time << uwb << "\n";
+    std::ofstream(work / "dynamic" / "UWB_dynamic_exp_t.csv") << "2022-08-15 " << uwb_time << uwb << "\n";
     try {
-      readLiasRun(dir.string(), "t");
+      readLiasRun(work.string(), "t");
       return std::string("taken");
     } catch (const std::runtime_error& e) {
       return std::string(e.what());
@@ -197,12 +200,7 @@ TEST(UwbFit, LiasTimesOutOfRangeAreRefusedWithTheirLine) {
 // data set's own ground truth gives (the tag rule of its SOURCE.md, applied
 // by readLiasRun): the lever arm, the frames and the interpolation between
 // keyframes must all be right for the medians to agree.
-TEST(RangeResiduals, OnRealLiasRangesTheyAreTheErrorsTheMotionCaptureGives) {
-  const std::string dir = sharedData() + "/uwb_lias_cuhksz_planar";
-  if (!std::filesystem::exists(dir + "/anchors.csv")) {
-    if (std::getenv("COVOR_ALLOW_MISSING_DATA")) GTEST_SKIP() << "no LIAS data at " << dir;
-    FAIL() << "no LIAS data at " << dir << " (set COVOR_ALLOW_MISSING_DATA=1 to skip)";
-  }
+TEST_F(LiasData, RangeResidualsAreTheErrorsTheMotionCaptureGives) {
   const auto d = readLiasRun(dir, "fast");
   constexpr std::size_t kTag = 1;
   const Eigen::Matrix3d flip = Eigen::Vector3d(1, -1, -1).asDiagonal();
