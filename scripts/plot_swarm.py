@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """Plots a swarm-sim output directory: each agent's own replica against the
-ground truth, and the bandwidth against the number of keyframes compared with
-the CCM-SLAM and dSLAM models. Usage: plot_swarm.py DIR"""
+ground truth, the ranges at the first agent's final estimate (plot_ranges.py),
+and the bandwidth against the number of keyframes compared with the CCM-SLAM
+and dSLAM models. Usage: plot_swarm.py DIR"""
 import json
 import os
 import sys
@@ -11,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from plot_common import load_tum, run  # noqa: E402
+from plot_ranges import plot_ranges  # noqa: E402
 
 
 
@@ -35,6 +37,13 @@ def main():
     ax.grid(True, lw=0.3)
     fig.tight_layout()
     fig.savefig(os.path.join(d, "trajectories.png"), dpi=110)
+    # The ranges at the first agent's final estimate (the same in every replica).
+    for a in ids:
+        p = os.path.join(d, "agent_%d" % a, "ranges.csv")
+        if os.path.exists(p) and os.path.getsize(p) > 0:
+            plot_ranges(p, os.path.join(d, "ranges.png"),
+                        "swarm-sim: the ranges at agent %d's final estimate (measured - predicted)" % a)
+            break
 
     if not (r.get("bandwidth") or {}).get("vs_visual_cslam"):
         print("no bandwidth plot: no agent published a keyframe; wrote", os.path.join(d, "trajectories.png"))
@@ -53,7 +62,7 @@ def main():
     ax.legend()
     fig.tight_layout()
     fig.savefig(os.path.join(d, "bandwidth.png"), dpi=110)
-    print("wrote", os.path.join(d, "trajectories.png"), "and bandwidth.png")
+    print("wrote", os.path.join(d, "trajectories.png"), "ranges.png and bandwidth.png")
 
 
 if __name__ == "__main__":

@@ -166,6 +166,12 @@ if "--rogue" not in args and "--rogue-as" not in args:
                    [(l["link"], l["ranges"], l["gated"], round(l["mean_m"], 6)) for l in seen]
             check(same, "%s: the links' ranges as every other replica says" % f)
     check(r["range_residuals"]["links"] == seen, "the swarm report's links are the replicas' (%d links)" % len(seen))
+# The plots (swarm-sim runs scripts/plot_swarm.py when Debian's python3 has matplotlib).
+import os
+if os.system("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0:
+    for p in ("trajectories.png", "ranges.png"):
+        f = os.path.join(out, p)
+        check(os.path.exists(f) and open(f, "rb").read(8) == b"\x89PNG\r\n\x1a\n", "the plot is a PNG: " + f)
 # Every measurement has one value: a sample sent again (a restarted agent's
 # journal, a repair) must be the very same, or each peer rejects it as a
 # conflict and a replica that saw only the second copy would differ. A rogue

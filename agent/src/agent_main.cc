@@ -200,8 +200,8 @@ int main(int argc, char** argv) {
     } catch (const std::exception&) {  // the scenario's ground truth: the preflight below says why
     }
     if (!layout) {
-      std::cout << "swarm set-up fingerprint: from the scenario, which does not build (below) (fusion settings "
-                << fmt::format("{:016x}", covor::agent::settingsFingerprint(fusion)) << ")\n";
+      std::cout << "swarm set-up fingerprint: from the scenario, which does not build (see below); fusion settings "
+                << fmt::format("{:016x}", covor::agent::settingsFingerprint(fusion)) << "\n";
     } else {
       const auto parts = covor::agent::setupParts(layout->setups, layout->anchors, cfg.rate, fusion);
       std::cout << fmt::format("swarm set-up fingerprint {:016x} (agents {:016x}{}, anchors {:016x}, rate {:g}, "
