@@ -491,6 +491,27 @@ TEST_F(JournalFile, DamageKeepsTheFileAndThePrefix) {
   EXPECT_EQ(l2.damaged_copy, path_ + ".damaged~2");
   EXPECT_EQ(fs::file_size(path_ + ".damaged"), b.size()) << "the first copy replaced";
   EXPECT_EQ(fs::file_size(path_ + ".damaged~2"), b2.size());
+  EXPECT_TRUE(l2.damaged_removed.empty());
+  // The next name comes after the highest kept, even when an older one has
+  // gone; and beyond kKeptDamagedCopies the oldest go.
+  fs::remove(path_ + ".damaged");
+  EXPECT_EQ(unusedName(path_ + ".damaged"), path_ + ".damaged~3");
+  for (int n = 3; n <= 11; ++n) std::ofstream(path_ + ".damaged~" + std::to_string(n)) << "x";  // ~2..~11: 10
+  w2.append(es.back());
+  w2.flush(true);
+  auto b3 = bytes();
+  b3[b3.size() - 10] ^= 0x10;
+  {
+    std::ofstream out(path_, std::ios::binary | std::ios::trunc);
+    out.write(reinterpret_cast<const char*>(b3.data()), static_cast<std::streamsize>(b3.size()));
+  }
+  JournalLoad l3;
+  JournalWriter w3(path_, 3, 99, 1.5e9, &l3);
+  EXPECT_EQ(l3.damaged_copy, path_ + ".damaged~12");
+  ASSERT_EQ(l3.damaged_removed.size(), 1u);
+  EXPECT_EQ(l3.damaged_removed[0], path_ + ".damaged~2");
+  for (int n = 3; n <= 12; ++n) EXPECT_TRUE(fs::exists(path_ + ".damaged~" + std::to_string(n))) << n;
+  EXPECT_EQ(kKeptDamagedCopies, 10u);
 }
 
 TEST_F(JournalFile, AJournalOfAnotherSetUpIsRefused) {

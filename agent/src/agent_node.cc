@@ -619,6 +619,8 @@ void AgentNode::Impl::openJournal() {
   if (L.damaged_bytes)
     log->error("journal: {}; {} bytes after it dropped, the file kept as {}", L.damage, L.damaged_bytes,
                L.damaged_copy);
+  for (const auto& f : L.damaged_removed)
+    log->warn("journal: removed {}, an older damaged journal's copy (the {} newest are kept)", f, kKeptDamagedCopies);
   // Our own measurements go out again, first (before any source runs), since
   // peers may have missed them; the network thread sends each key once.
   for (const auto& e : L.entries)

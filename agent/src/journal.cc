@@ -408,13 +408,48 @@ std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& 
   return out;
 }
 
-std::string unusedName(const std::string& base) {
-  std::string name = base;
+namespace {
+// The files `base` (n = 1) and `base~<n>` (n >= 2) that are there: (n, path), by n.
+std::vector<std::pair<unsigned long, std::string>> numberedCopies(const std::string& base) {
+  namespace fs = std::filesystem;
+  std::vector<std::pair<unsigned long, std::string>> out;
+  const fs::path b(base);
+  const fs::path dir = b.has_parent_path() ? b.parent_path() : fs::path(".");
+  const std::string name0 = b.filename().string();
   std::error_code ec;
-  for (unsigned n = 2; std::filesystem::symlink_status(name, ec).type() != std::filesystem::file_type::not_found;
-       ++n)
-    name = base + "~" + std::to_string(n);
-  return name;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.compare(0, name0.size(), name0) != 0) continue;
+    unsigned long n = 1;
+    if (name.size() > name0.size()) {
+      const std::string count = name.substr(name0.size() + 1);
+      char* stop = nullptr;
+      if (name[name0.size()] != '~' || count.empty() || count[0] < '0' || count[0] > '9') continue;
+      n = std::strtoul(count.c_str(), &stop, 10);
+      if (stop != count.c_str() + count.size() || n < 2) continue;
+    }
+    out.emplace_back(n, (b.has_parent_path() ? dir / name : fs::path(name)).string());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+}  // namespace
+
+std::string unusedName(const std::string& base) {
+  const auto copies = numberedCopies(base);
+  return copies.empty() ? base : base + "~" + std::to_string(copies.back().first + 1);
+}
+
+std::vector<std::string> pruneNumberedCopies(const std::string& base, std::size_t keep) {
+  auto copies = numberedCopies(base);
+  std::vector<std::string> removed;
+  for (std::size_t i = 0; i + keep < copies.size(); ++i) {  // the oldest (lowest n) first
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(std::filesystem::symlink_status(copies[i].second, ec)) &&
+        std::filesystem::remove(copies[i].second, ec))
+      removed.push_back(copies[i].second);
+  }
+  return removed;
 }
 
 std::string setAsideName(const std::string& path, double epoch) {
@@ -518,6 +553,7 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
       load.damaged_copy = unusedName(path + ".damaged");
       fs::copy_file(p, load.damaged_copy, ec);
       if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
+      load.damaged_removed = pruneNumberedCopies(path + ".damaged", kKeptDamagedCopies);
       fs::resize_file(p, 0, ec);
       if (ec) throw JournalError("journal: cannot truncate " + path + ": " + ec.message());
     } else if (d.header != H::kOk) {
@@ -542,6 +578,7 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
         load.damaged_copy = unusedName(path + ".damaged");
         fs::copy_file(p, load.damaged_copy, ec);
         if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
+        load.damaged_removed = pruneNumberedCopies(path + ".damaged", kKeptDamagedCopies);
       } else if (d.torn) {
         load.torn_bytes = rest;
       }

@@ -139,9 +139,16 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
 /// name was taken: setAsideName): (epoch, path), oldest first. Other files
 /// (`.damaged`, `.lock`, names whose epoch does not parse) are not.
 std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path);
-/// The first of `base`, `base~2`, `base~3`, ... that is not there: a file
-/// kept (a journal set aside, a damaged one's copy) replaces none kept before.
+/// A name for one more kept file of `base` (a journal set aside, a damaged
+/// one's copy) that replaces none kept before: `base` when neither it nor a
+/// `base~<n>` is there, else `base~<n+1>` after the highest n (`base` is n = 1).
 std::string unusedName(const std::string& base);
+/// Removes the oldest (lowest n) of `base` and its `base~<n>` beyond the
+/// `keep` newest; says which it removed.
+std::vector<std::string> pruneNumberedCopies(const std::string& base, std::size_t keep);
+/// The copies of damaged journals that a start keeps: each is a whole journal,
+/// and only a disk that damages it again and again makes more than one.
+constexpr std::size_t kKeptDamagedCopies = 10;
 /// The name to set the journal of the mission of `epoch` aside as:
 /// unusedName(`<path>.epoch-<epoch>`) (a mission's epoch given again, later).
 std::string setAsideName(const std::string& path, double epoch);
@@ -177,6 +184,7 @@ struct JournalLoad {
   std::uint64_t damaged_bytes = 0; ///< undecodable bytes, dropped (the file kept as damaged_copy)
   std::string damage;
   std::string damaged_copy;  ///< <path>.damaged (unusedName: ~2, ~3, ... after an earlier one)
+  std::vector<std::string> damaged_removed;  ///< older copies beyond kKeptDamagedCopies, removed
 };
 
 /// How a journal rides out a failing disk (a full one, most often).
