@@ -463,12 +463,15 @@ TEST_F(JournalFile, DamageKeepsTheFileAndThePrefix) {
     JournalWriter w(path_, 3, 99, 1.5e9, nullptr);
     for (const auto& e : es) w.append(e);
   }
-  auto b = bytes();
-  b[b.size() - 10] ^= 0x10;  // inside the last record's payload (a 32-byte range)
-  {
+  // A flipped bit inside the last record's payload (a 32-byte range); the file's bytes after it.
+  const auto damageLast = [this] {
+    auto d = bytes();
+    d[d.size() - 10] ^= 0x10;
     std::ofstream out(path_, std::ios::binary | std::ios::trunc);
-    out.write(reinterpret_cast<const char*>(b.data()), static_cast<std::streamsize>(b.size()));
-  }
+    out.write(reinterpret_cast<const char*>(d.data()), static_cast<std::streamsize>(d.size()));
+    return d;
+  };
+  const auto b = damageLast();
   JournalLoad l;
   JournalWriter w(path_, 3, 99, 1.5e9, &l);
   EXPECT_EQ(l.entries.size(), es.size() - 1);
@@ -479,12 +482,7 @@ TEST_F(JournalFile, DamageKeepsTheFileAndThePrefix) {
   // Damage again, later: the first copy stays, the second is ~2.
   w.append(es.back());
   w.flush(true);
-  auto b2 = bytes();
-  b2[b2.size() - 10] ^= 0x10;
-  {
-    std::ofstream out(path_, std::ios::binary | std::ios::trunc);
-    out.write(reinterpret_cast<const char*>(b2.data()), static_cast<std::streamsize>(b2.size()));
-  }
+  const auto b2 = damageLast();
   JournalLoad l2;
   JournalWriter w2(path_, 3, 99, 1.5e9, &l2);
   EXPECT_EQ(l2.entries.size(), es.size() - 1);
@@ -499,12 +497,7 @@ TEST_F(JournalFile, DamageKeepsTheFileAndThePrefix) {
   for (int n = 3; n <= 11; ++n) std::ofstream(path_ + ".damaged~" + std::to_string(n)) << "x";  // ~2..~11: 10
   w2.append(es.back());
   w2.flush(true);
-  auto b3 = bytes();
-  b3[b3.size() - 10] ^= 0x10;
-  {
-    std::ofstream out(path_, std::ios::binary | std::ios::trunc);
-    out.write(reinterpret_cast<const char*>(b3.data()), static_cast<std::streamsize>(b3.size()));
-  }
+  damageLast();
   JournalLoad l3;
   JournalWriter w3(path_, 3, 99, 1.5e9, &l3);
   EXPECT_EQ(l3.damaged_copy, path_ + ".damaged~12");
