@@ -7,6 +7,7 @@ innovations' histogram per kind of link. A biased link sits off zero; a noisy
 one spreads. Usage: plot_ranges.py DIR (writes DIR/ranges.png)"""
 import csv
 import os
+import sys
 
 import matplotlib
 matplotlib.use("Agg")
@@ -67,7 +68,6 @@ def plot_ranges(csv_path, png_path, title):
 
 
 def main():
-    import sys
     d = sys.argv[1]
     plot_ranges(os.path.join(d, "ranges.csv"), os.path.join(d, "ranges.png"),
                 "ranges at the solved estimate: measured - predicted")

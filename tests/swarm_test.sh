@@ -7,7 +7,7 @@ root="$1"; build="$2"; name="$3"; shift 3
 out="$build/swarm_tests/$name"
 COVOR_BUILD_DIR="$build" "$root/scripts/swarm-sim" --out "$out" "$@"
 /usr/bin/python3 - "$out" "$@" <<'PY'
-import glob, json, math, sys
+import glob, json, math, os, sys
 out, args = sys.argv[1], sys.argv[2:]
 r = json.load(open(out + "/report.json"))
 ok = True
@@ -167,7 +167,6 @@ if "--rogue" not in args and "--rogue-as" not in args:
             check(same, "%s: the links' ranges as every other replica says" % f)
     check(r["range_residuals"]["links"] == seen, "the swarm report's links are the replicas' (%d links)" % len(seen))
 # The plots (swarm-sim runs scripts/plot_swarm.py when Debian's python3 has matplotlib).
-import os
 if os.system("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0:
     for p in ("trajectories.png", "ranges.png"):
         f = os.path.join(out, p)

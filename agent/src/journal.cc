@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <optional>
 #include <system_error>
 #include <tuple>
 
@@ -377,38 +378,18 @@ MissionPlan planMission(const std::optional<JournalHeader>& existing, double exp
   return {start_time, false};
 }
 
-std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path) {
-  namespace fs = std::filesystem;
-  std::vector<std::tuple<double, unsigned long, std::string>> found;  // (epoch, ~n, path)
-  const fs::path p(path);
-  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  const std::string prefix = p.filename().string() + ".epoch-";
-  std::error_code ec;
-  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
-    const std::string name = it->path().filename().string();
-    if (name.compare(0, prefix.size(), prefix) != 0 || !it->is_regular_file(ec)) continue;
-    std::string tail = name.substr(prefix.size());
-    unsigned long n = 1;
-    if (const auto tilde = tail.find('~'); tilde != std::string::npos) {
-      const std::string count = tail.substr(tilde + 1);
-      char* stop = nullptr;
-      n = std::strtoul(count.c_str(), &stop, 10);
-      if (count.empty() || count[0] < '0' || count[0] > '9' || stop != count.c_str() + count.size() || n < 2)
-        continue;
-      tail.resize(tilde);
-    }
-    char* stop = nullptr;
-    const double epoch = std::strtod(tail.c_str(), &stop);
-    if (tail.empty() || stop != tail.c_str() + tail.size() || !std::isfinite(epoch)) continue;
-    found.emplace_back(epoch, n, (p.has_parent_path() ? dir / name : fs::path(name)).string());
-  }
-  std::sort(found.begin(), found.end());
-  std::vector<std::pair<double, std::string>> out;
-  for (auto& [epoch, n, file] : found) out.emplace_back(epoch, std::move(file));
-  return out;
+namespace {
+// The number of a kept copy from what follows its base name: "" is 1, "~<n>"
+// is n (n >= 2, digits only); anything else is no copy.
+std::optional<unsigned long> copyNumber(const std::string& suffix) {
+  if (suffix.empty()) return 1;
+  if (suffix[0] != '~' || suffix.size() < 2 || suffix[1] < '0' || suffix[1] > '9') return std::nullopt;
+  char* stop = nullptr;
+  const unsigned long n = std::strtoul(suffix.c_str() + 1, &stop, 10);
+  if (stop != suffix.c_str() + suffix.size() || n < 2) return std::nullopt;
+  return n;
 }
 
-namespace {
 // The files `base` (n = 1) and `base~<n>` (n >= 2) that are there: (n, path), by n.
 std::vector<std::pair<unsigned long, std::string>> numberedCopies(const std::string& base) {
   namespace fs = std::filesystem;
@@ -420,20 +401,41 @@ std::vector<std::pair<unsigned long, std::string>> numberedCopies(const std::str
   for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
     const std::string name = it->path().filename().string();
     if (name.compare(0, name0.size(), name0) != 0) continue;
-    unsigned long n = 1;
-    if (name.size() > name0.size()) {
-      const std::string count = name.substr(name0.size() + 1);
-      char* stop = nullptr;
-      if (name[name0.size()] != '~' || count.empty() || count[0] < '0' || count[0] > '9') continue;
-      n = std::strtoul(count.c_str(), &stop, 10);
-      if (stop != count.c_str() + count.size() || n < 2) continue;
-    }
-    out.emplace_back(n, (b.has_parent_path() ? dir / name : fs::path(name)).string());
+    const auto n = copyNumber(name.substr(name0.size()));
+    if (!n) continue;
+    out.emplace_back(*n, (b.has_parent_path() ? dir / name : fs::path(name)).string());
   }
   std::sort(out.begin(), out.end());
   return out;
 }
 }  // namespace
+
+std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::vector<std::tuple<double, unsigned long, std::string>> found;  // (epoch, ~n, path)
+  const fs::path p(path);
+  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  const std::string prefix = p.filename().string() + ".epoch-";
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.compare(0, prefix.size(), prefix) != 0 || !it->is_regular_file(ec)) continue;
+    std::string tail = name.substr(prefix.size());
+    const auto tilde = std::min(tail.find('~'), tail.size());
+    const auto n = copyNumber(tail.substr(tilde));
+    if (!n) continue;
+    tail.resize(tilde);
+    char* stop = nullptr;
+    const double epoch = std::strtod(tail.c_str(), &stop);
+    if (tail.empty() || stop != tail.c_str() + tail.size() || !std::isfinite(epoch)) continue;
+    found.emplace_back(epoch, *n, (p.has_parent_path() ? dir / name : fs::path(name)).string());
+  }
+  std::sort(found.begin(), found.end());
+  std::vector<std::pair<double, std::string>> out;
+  for (auto& [epoch, n, file] : found) out.emplace_back(epoch, std::move(file));
+  return out;
+}
+
 
 std::string unusedName(const std::string& base) {
   const auto copies = numberedCopies(base);
@@ -543,6 +545,13 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
     const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     JournalDecode d = decodeJournal(bytes.data(), bytes.size());
     using H = JournalDecode::Header;
+    // The damaged file, kept whole beside the journal for inspection.
+    const auto keepDamagedCopy = [&] {
+      load.damaged_copy = unusedName(path + ".damaged");
+      fs::copy_file(p, load.damaged_copy, ec);
+      if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
+      load.damaged_removed = pruneNumberedCopies(path + ".damaged", kKeptDamagedCopies);
+    };
     if (d.header == H::kTooShort && bytes.empty()) {
       load.created = true;  // an empty file (e.g. created, then killed): start it
     } else if (d.header != H::kOk && cutOffHeader(bytes)) {
@@ -550,10 +559,7 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
       load.damaged_bytes = bytes.size();
       load.damage = "a cut-off journal header (" + std::to_string(bytes.size()) +
                     " bytes, no measurement), from a start that was interrupted; a new journal started";
-      load.damaged_copy = unusedName(path + ".damaged");
-      fs::copy_file(p, load.damaged_copy, ec);
-      if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
-      load.damaged_removed = pruneNumberedCopies(path + ".damaged", kKeptDamagedCopies);
+      keepDamagedCopy();
       fs::resize_file(p, 0, ec);
       if (ec) throw JournalError("journal: cannot truncate " + path + ": " + ec.message());
     } else if (d.header != H::kOk) {
@@ -575,10 +581,7 @@ JournalWriter::JournalWriter(const std::string& path, fusion::AgentId agent, std
         load.damaged_bytes = rest;
         load.damage = d.damage;
         // Keep the damaged file for inspection; continue with its good prefix.
-        load.damaged_copy = unusedName(path + ".damaged");
-        fs::copy_file(p, load.damaged_copy, ec);
-        if (ec) throw JournalError("journal: cannot keep " + load.damaged_copy + ": " + ec.message());
-        load.damaged_removed = pruneNumberedCopies(path + ".damaged", kKeptDamagedCopies);
+        keepDamagedCopy();
       } else if (d.torn) {
         load.torn_bytes = rest;
       }

@@ -3,6 +3,10 @@
 #include <spdlog/fmt/fmt.h>
 
 namespace covor::agent {
+namespace {
+// "agent" or "anchor": the kind of a range, as the range log (docs/uwb_serial.md) names it.
+const char* kindName(fusion::FactorKind k) { return k == fusion::FactorKind::kAnchorRange ? "anchor" : "agent"; }
+}  // namespace
 
 std::string linkName(const fusion::LinkResiduals& l) {
   return l.kind == fusion::FactorKind::kAnchorRange ? fmt::format("agent {}, anchor {}", l.a, l.b)
@@ -22,7 +26,7 @@ nlohmann::json linkJson(const std::vector<fusion::LinkResiduals>& links) {
   nlohmann::json j = nlohmann::json::array();
   for (const auto& l : links)
     j.push_back({{"link", linkName(l)},
-                 {"kind", l.kind == fusion::FactorKind::kAnchorRange ? "anchor" : "agent"},
+                 {"kind", kindName(l.kind)},
                  {"a", l.a},
                  {"b", l.b},
                  {"ranges", l.ranges},
@@ -39,7 +43,7 @@ std::string rangeCsv(const std::vector<fusion::RangeResidual>& residuals) {
   std::string s = "t,kind,a,b,range,predicted,bias,sigma,innovation,normalised,gated\n";
   for (const auto& r : residuals)
     s += fmt::format("{:.6f},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:+.4f},{:+.3f},{}\n", r.t,
-                     r.kind == fusion::FactorKind::kAnchorRange ? "anchor" : "agent", r.a, r.b, r.Z, r.predicted,
+                     kindName(r.kind), r.a, r.b, r.Z, r.predicted,
                      r.bias, r.sigma, r.innovation(), r.normalised(), r.gated ? 1 : 0);
   return s;
 }

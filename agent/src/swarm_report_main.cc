@@ -375,7 +375,7 @@ int main(int argc, char** argv) {
     // docs/uwb_model.md): the same in every replica that holds the same
     // measurements, so the first agent's; the link most off and the noisiest.
     for (const auto& [k, st] : statuses) {
-      if (!st.contains("range_residuals")) continue;  // not final, or a version before 0.2.12
+      if (!st.contains("range_residuals")) continue;  // not final, or a version before 0.2.13
       const auto& links = st.at("range_residuals");
       report["range_residuals"] = {{"agent", k}, {"links", links}};
       const nlohmann::json* off = nullptr;
