@@ -19,7 +19,8 @@ add_library(covor_agent
   src/service_check.cc
   src/service_unit.cc
   src/text_file.cc
-  src/range_report.cc)
+  src/range_report.cc
+  src/status_json.cc)
 add_library(covor::agent ALIAS covor_agent)
 target_include_directories(covor_agent PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(covor_agent PUBLIC covor::fusion covor::vo covor::ranging covor::config covor::net

@@ -190,6 +190,23 @@ if [ "$(cd "$out/missions" && ls journal.covor.epoch-* 2>/dev/null)" = "journal.
 else
   echo "FAIL: keep_missions 1: $(ls "$out/missions")"; cat "$out/missions_2000.log"; fails=$((fails + 1))
 fi
+# A journal that cannot be removed (immutable: not even root may) is a warning,
+# and the mission goes on.
+if chattr +i "$out/missions/journal.covor.epoch-500.000" 2>/dev/null; then
+  code=0
+  timeout 60 "$agent" --config "$out/missions.json" --rate 1000 --epoch 3000 > "$out/missions_3000.log" 2>&1 || code=$?
+  chattr -i "$out/missions/journal.covor.epoch-500.000"
+  if [ "$code" = 0 ] &&
+     grep -q "journal: cannot remove .*/missions/journal.covor.epoch-500.000, the journal of the mission of epoch 500.000 (journal/keep_missions 1): Operation not permitted; it stays" "$out/missions_3000.log" &&
+     [ "$(cd "$out/missions" && ls journal.covor.epoch-* | tr '\n' ' ')" = "journal.covor.epoch-2000.000 journal.covor.epoch-500.000 " ] &&
+     grep -q '"final": true' "$out/missions/status.json"; then
+    echo "PASS: keep_missions 1: a journal that cannot be removed is a warning, it stays, and the mission runs to its end"
+  else
+    echo "FAIL: an immutable journal set aside (exit $code): $(ls "$out/missions")"; cat "$out/missions_3000.log"; fails=$((fails + 1))
+  fi
+else
+  echo "SKIP: chattr +i is not possible here (not root, or the file system has no immutable flag)"
+fi
 [ ! -e "$out/fresh" ] || { echo "FAIL: --check created the output directory"; fails=$((fails + 1)); }
 expect 2 "outputs: $out/in_the_way is not a directory: a start fails (exit 2)" --config "$out/ok.json" --check --out "$out/in_the_way/run"
 # The other tools' numbers: refused with exit 2 and the option named (they

@@ -4,7 +4,10 @@
 # cli_test PROGRAM NAME: $cli, the program that expect runs; $out, the test's
 # own directory under $build, emptied; $fails, the count of failures, 0.
 cli_test() {
-  cli="$1"; out="$build/$2"; rm -rf "$out"; mkdir -p "$out"; fails=0
+  cli="$1"; out="$build/$2"
+  # A run cut off while a file was immutable (agent_cli_test.sh) left it so.
+  [ ! -d "$out" ] || chattr -R -i "$out" 2>/dev/null || true
+  rm -rf "$out"; mkdir -p "$out"; fails=0
 }
 
 # expect RC PATTERN ARGS...: runs "$cli ARGS..."; a PASS when it exits RC and

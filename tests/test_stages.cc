@@ -24,6 +24,7 @@
 #include "covor/agent/linger.h"
 #include "covor/agent/replica.h"
 #include "covor/agent/scenario.h"
+#include "covor/agent/status_json.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/thread_guard.h"
 #include "dds_write_shim.h"
@@ -1291,6 +1292,61 @@ TEST(SwarmLink, SaysWhichVersionEachPeerRunsAndWhenItsProtocolOrSetUpDiffers) {
   const auto end = std::chrono::steady_clock::now() + 10s;
   while (std::chrono::steady_clock::now() < end && !l3.snapshot().hellos.count(1)) late.receive(0.05, none);
   EXPECT_EQ(l3.snapshot().hellos.count(1), 1u) << "a late joiner gets agent 1's hello";
+}
+
+// The sections of status.json (agent/status_json.h), from the stages' state.
+TEST(StatusJson, NamesOnlyTheReasonsThatRejectedAndEveryAgentsKeyframes) {
+  const Scenario s = threeAgents();
+  Replica rep(agentOne(), s.setups, s.anchors, nullptr, quietLog());
+  std::size_t kf2 = 0;
+  for (const auto& e : s.events) {
+    rep.apply(item(e, 1));
+    kf2 += e.kind == Event::Kind::kKeyframe && e.kf.agent == 2;
+  }
+  fusion::InterRangeMeasurement nan{1, 2, 1.0, std::numeric_limits<double>::quiet_NaN(), 0.1};
+  rep.apply({nan, false, 1});
+  const auto counters = countersJson(rep.graph());
+  ASSERT_EQ(counters.at("rejected").size(), 1u) << counters.dump();
+  EXPECT_EQ(counters.at("rejected").begin().value(), 1);
+  EXPECT_EQ(counters.at("keyframes"), rep.graph().counters().keyframes);
+  const auto kfs = keyframesJson(rep.graph());
+  EXPECT_EQ(kfs.size(), 3u);
+  EXPECT_EQ(kfs.at("2"), kf2);
+}
+
+TEST(StatusJson, APeerNeverHeardIsListedAndAClockIsBeyondTheLimitOnlyWhenCertainly) {
+  const Scenario s = threeAgents();
+  Replica rep(agentOne(), s.setups, s.anchors, nullptr, quietLog());
+  rep.apply({PeerStatus{2, 5, 1, 0, true, false}, false, 2});
+  LinkLedger::Snapshot t;
+  t.links[2].silent_s = 0.5;
+  t.links[3] = {};  // never heard from
+  t.hellos[2] = {static_cast<std::uint16_t>(net::kSwarmProtocol + 1), "9.9.9", false, 0xabcu};
+  net::ClockEstimate near, far;
+  near.offset_s = 0.030;
+  near.uncertainty_s = 0.015;  // 15-45 ms apart: maybe within 20 ms
+  far.offset_s = -0.030;
+  far.uncertainty_s = 0.005;  // 25-35 ms apart: certainly beyond
+  t.clocks[2] = near;
+  t.clocks[3] = far;
+  const auto peers = peersJson(rep, t);
+  ASSERT_EQ(peers.size(), 2u) << peers.dump();
+  EXPECT_EQ(peers.at("2").at("keyframes"), 5);
+  EXPECT_TRUE(peers.at("2").at("heard"));
+  EXPECT_FALSE(peers.at("2").at("protocol_matches"));
+  EXPECT_FALSE(peers.at("2").at("setup_matches"));
+  EXPECT_EQ(peers.at("2").at("setup_fingerprint"), "0000000000000abc");
+  EXPECT_FALSE(peers.at("3").at("heard"));
+  EXPECT_TRUE(peers.at("3").at("silent_s").is_null());
+  EXPECT_FALSE(peers.at("3").contains("keyframes")) << "no status of it";
+  const auto clocks = clocksJson(t, 0.020);
+  EXPECT_EQ(clocks.at("max_offset_ms"), 20.0);
+  EXPECT_FALSE(clocks.at("peers").at("2").at("beyond_limit"));
+  EXPECT_TRUE(clocks.at("peers").at("3").at("beyond_limit"));
+  EXPECT_NEAR(clocks.at("peers").at("3").at("offset_ms").get<double>(), -30.0, 1e-9);
+  const auto traffic = trafficJson(t);
+  EXPECT_TRUE(traffic.at("traffic").is_object()) << "an object before any sample too";
+  EXPECT_EQ(traffic.at("radio").at("budget_kbit_s"), 0.0);
 }
 
 TEST(ThreadGuard, AThreadThatThrowsReportsWhatAndTheCallerGoesOn) {

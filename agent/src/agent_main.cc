@@ -54,9 +54,9 @@ covor::agent::DdsTrial tryDdsDomain(std::uint32_t domain_id, const std::string& 
 // of reach and how it hands over the credentials. 2 when the start would be
 // refused for good (also under the unit: a credential it does not hand over),
 // as for a configuration error.
-int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_path) {
+int preflight(const covor::agent::AgentConfig& cfg, const std::string& config_path,
+              const covor::agent::InputReport& inputs) {
   namespace agent = covor::agent;
-  const agent::InputReport inputs = agent::checkInputs(cfg);
   std::cout << inputs.text;
   agent::ServiceSetup unit;
   unit.unit_path = agent::systemUnitPath();
@@ -194,23 +194,20 @@ int main(int argc, char** argv) {
     std::cout << "configuration " << config_path << " is valid\n" << covor::agent::describe(cfg);
     // What the hellos compare: every robot of a swarm must print the same.
     const std::string fusion = covor::agent::fusionSettings(cfg);
-    std::optional<covor::agent::SwarmLayout> layout;
-    try {
-      layout = covor::agent::swarmLayout(cfg);
-    } catch (const std::exception&) {  // the scenario's ground truth: the preflight below says why
-    }
-    if (!layout) {
+    // The inputs once (a scenario is built once): its set-up is the fingerprint's.
+    const covor::agent::InputReport inputs = covor::agent::checkInputs(cfg);
+    if (!inputs.setups || !inputs.anchors) {  // the scenario's ground truth: the preflight below says why
       std::cout << "swarm set-up fingerprint: from the scenario, which does not build (see below); fusion settings "
                 << fmt::format("{:016x}", covor::agent::settingsFingerprint(fusion)) << "\n";
     } else {
-      const auto parts = covor::agent::setupParts(layout->setups, layout->anchors, cfg.rate, fusion);
+      const auto parts = covor::agent::setupParts(*inputs.setups, *inputs.anchors, cfg.rate, fusion);
       std::cout << fmt::format("swarm set-up fingerprint {:016x} (agents {:016x}{}, anchors {:016x}, rate {:g}, "
                                "fusion settings {:016x}): the same on every robot of the swarm, or their replicas "
                                "will not agree\n",
                                covor::agent::swarmFingerprint(parts), parts.agents,
                                cfg.use_scenario ? " from the scenario" : "", parts.anchors, parts.rate, parts.fusion);
     }
-    int rc = preflight(cfg, config_path);
+    int rc = preflight(cfg, config_path, inputs);
     if (probe > 0 && rc != 2) {
       // The agent that holds this robot's outputs holds its devices too: a
       // second reader would take lines from it.

@@ -22,6 +22,7 @@
 #include "covor/agent/output_files.h"
 #include "covor/agent/range_report.h"
 #include "covor/agent/replica.h"
+#include "covor/agent/status_json.h"
 #include "covor/agent/swarm_link.h"
 #include "covor/agent/thread_guard.h"
 #include "covor/config/json_config.h"
@@ -115,16 +116,8 @@ struct AgentNode::Impl {
   bool builtInVo() const { return frames || live_cam; }
   // "ros2" odometry: another VO's poses on a ROS 2 topic (docs/external_odometry.md).
   std::unique_ptr<net::RosPoseInput> ros_odo;  ///< opened by start(); then the odometry thread's
-  struct RosOdoStats {
-    vo::ExternalOdometryStats ext;
-    std::uint64_t messages = 0;
-    std::uint32_t publishers = 0;
-    std::uint32_t refused_publishers = 0;  ///< matches DDS refused for a QoS (net::RefusedPublisher)
-    std::uint64_t lost = 0;
-    std::optional<double> last_pose_t;  ///< swarm time when the last pose was taken
-  };
   mutable std::mutex odo_mutex;
-  RosOdoStats odo_stats;  ///< guarded by odo_mutex (a copy of the odometry thread's)
+  RosOdometryStats odo_stats;  ///< guarded by odo_mutex (a copy of the odometry thread's)
   /// The odometry frame's transform into G on /tf: opened by start(), then
   /// the odometry thread's, which publishes it.
   std::unique_ptr<net::TfOutput> tf_out;
@@ -830,89 +823,21 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                      {"valid_until", utcDate(credentials_end->second)},
                      {"valid_until_unix", credentials_end->second},
                      {"days_left", std::floor((static_cast<double>(credentials_end->second) - unixNow()) / 86400.0)}};
-  nlohmann::json kfs = nlohmann::json::object(), rej = nlohmann::json::object();
-  for (fusion::AgentId a : g.agentIds()) kfs[std::to_string(a)] = g.numActive(a);
-  j["keyframes"] = kfs;
-  const auto& c = g.counters();
-  for (std::size_t i = 0; i < c.rejected.size(); ++i)
-    if (c.rejected[i]) rej[fusion::toString(static_cast<fusion::Reject>(i))] = c.rejected[i];
-  j["counters"] = {{"keyframes", c.keyframes}, {"inter_ranges", c.inter_ranges}, {"anchor_ranges", c.anchor_ranges},
-                   {"duplicates", c.duplicates}, {"gated", c.gated},          {"pending", g.numPending()},
-                   {"rejected", rej}};
-  nlohmann::json pj = nlohmann::json::object();
-  for (const auto& [a, p] : rep.peers())
-    pj[std::to_string(a)] = {{"keyframes", p.keyframes}, {"inter_ranges", p.inter_ranges},
-                             {"anchor_ranges", p.anchor_ranges}, {"done", p.done},
-                             {"complete", p.complete}, {"heard_before_start", rep.heardBeforeStart(a)}};
-  // Whether each peer is heard from (net/peer_liveness.h): a peer never heard
-  // from appears here too.
-  for (const auto& [a, l] : traffic.links) {
-    auto& o = pj[std::to_string(a)];
-    o["heard"] = l.silent_s.has_value();
-    o["silent_s"] = l.silent_s ? nlohmann::json(*l.silent_s) : nlohmann::json();
-    o["out_of_reach"] = l.lost;
-    o["outages"] = l.outages;
-    o["longest_silence_s"] = l.longest_silence_s;
-    o["hears_us"] = l.hears_us;
-    o["one_way_spells"] = l.one_way_spells;
-  }
-  // What each peer said it runs (its hello).
-  for (const auto& [a, h] : traffic.hellos) {
-    auto& o = pj[std::to_string(a)];
-    o["version"] = h.version;
-    o["protocol"] = h.protocol;
-    o["protocol_matches"] = h.protocol == net::kSwarmProtocol;
-    o["setup_matches"] = h.setup_matches;
-    o["setup_fingerprint"] = fmt::format("{:016x}", h.setup);
-  }
-  j["peers"] = pj;
+  j["keyframes"] = keyframesJson(g);
+  j["counters"] = countersJson(g);
+  j["peers"] = peersJson(rep, traffic);
   j["published"] = {{"keyframes", traffic.published_keyframes},
                     {"inter_ranges", traffic.published_inter},
                     {"anchor_ranges", traffic.published_anchor}};
-  nlohmann::json scale_observed;
-  for (fusion::AgentId a : g.agentIds()) scale_observed[std::to_string(a)] = solver.initialised(a);
-  j["fusion"] = {{"scale_observed", scale_observed},
-                 {"updates", tally.updates},
-                 {"solves", tally.solves},
-                 {"full_solves", tally.full_solves},
-                 {"reacquired_agents", tally.reacquired},
-                 {"local_recoveries", tally.local_recoveries},
-                 {"canonical_recoveries", tally.canonical_recoveries},
-                 {"bounded_instead_of_whole", tally.bounded_instead_of_whole},
-                 {"fusion_ms", tally.fusion_ms}};
-  if (journal)
-    j["journal"] = {{"path", journal->path()},
-                    {"records_written", journal->recordsWritten()},
-                    {"statuses_written", journal->statusesWritten()},
-                    {"records_synced", journal->recordsSynced()},
-                    {"records_lost", journal->recordsLost()},
-                    {"bytes", journal->bytes()},
-                    {"format", journal->version()},
-                    {"restored", journal_restored},
-                    {"restored_statuses", journal_restored_statuses},
-                    {"restore_solve", restored.solve},
-                    {"restore_ms", restored.ms},
-                    {"restore_arrivals", restored.arrivals},
-                    {"torn_bytes", journal_load.torn_bytes},
-                    {"damaged_bytes", journal_load.damaged_bytes},
-                    {"damaged_copy", journal_load.damaged_copy},
-                    {"records_pending", journal->recordsPending()},
-                    {"write_failures", journal->writeFailures()},
-                    {"stopped", journal->stopped()},
-                    {"error", journal->error()}};
+  j["fusion"] = fusionJson(solver, tally, g);
+  if (journal) j["journal"] = journalJson(*journal, journal_load, {journal_restored, journal_restored_statuses, restored});
   if (pose_out)
     j["pose_output"] = {{"topic", cfg.pose_output.topic},        {"dds_topic", pose_out->ddsTopic()},
                         {"domain_id", cfg.pose_output.domain_id}, {"published", pose_published.load()},
                         {"failures", pose_failures.load()},       {"superseded", pose_q.evicted()}};
   if (live_cam) {
     std::lock_guard<std::mutex> lk(cam_mutex);
-    const auto& cs = cam_stats;
-    j["camera"] = {{"device", cfg.camera.device},     {"connected", cs.connected},
-                   {"frames", cs.frames},              {"dropped", frame_q.evicted()},
-                   {"opens", cs.opens},                {"open_failures", cs.open_failures},
-                   {"read_failures", cs.read_failures}, {"rejected_size", cs.rejected_size},
-                   {"rejected_format", cs.rejected_format}, {"rejected_time", cs.rejected_time},
-                   {"tracking_losses", vo_losses.load()}};
+    j["camera"] = cameraJson(cfg, cam_stats, frame_q.evicted(), vo_losses.load());
   } else if (frames) {
     j["vo"] = {{"tracking_losses", vo_losses.load()}};
   }
@@ -924,92 +849,19 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
                       {"failures", tf_failures.load()}};
   if (ros_odo) {
     std::lock_guard<std::mutex> lk(odo_mutex);
-    const auto& os = odo_stats;
-    nlohmann::json rj;
-    for (int k = 0; k < static_cast<int>(vo::PoseReject::kCount); ++k)
-      rj[vo::toString(static_cast<vo::PoseReject>(k))] = os.ext.rejected[static_cast<std::size_t>(k)];
-    nlohmann::json causes = nlohmann::json::object();
-    for (int k = 0; k < static_cast<int>(vo::Relink::kCount); ++k)
-      causes[vo::toString(static_cast<vo::Relink>(k))] = os.ext.relinks_by[static_cast<std::size_t>(k)];
-    j["odometry"] = {{"source", "ros2"},
-                     {"topic", cfg.ros2.topic},
-                     {"type", cfg.ros2.type},
-                     {"dds_topic", ros_odo->ddsTopic()},
-                     {"domain_id", cfg.ros2.domain_id},
-                     {"publishers", os.publishers},
-                     {"refused_publishers", os.refused_publishers},
-                     {"messages", os.messages},
-                     {"poses", os.ext.poses},
-                     {"keyframes", os.ext.keyframes},
-                     {"relinks", os.ext.relinks},
-                     {"relink_causes", causes},
-                     {"resume", !os.ext.resume_continued   ? nlohmann::json()
-                                : *os.ext.resume_continued ? nlohmann::json("continued")
-                                                           : nlohmann::json("re-linked")},
-                     {"rejected", rj},
-                     {"lost", os.lost},
-                     {"last_pose_age_s", os.last_pose_t ? nlohmann::json(swarmNow() - *os.last_pose_t) : nlohmann::json()}};
+    j["odometry"] = rosOdometryJson(cfg, odo_stats, ros_odo->ddsTopic(), swarmNow());
   }
   if (range_source) {
     std::lock_guard<std::mutex> lk(uwb_mutex);
-    const auto& us = uwb_stats;
-    const auto& d = us.decode;
-    nlohmann::json uj = {{"source", cfg.ranging_source},
-                         {"lines", d.lines},
-                         {"samples", d.samples},
-                         {"rejected",
-                          {{"garbled", d.garbled},
-                           {"bad_checksum", d.bad_checksum},
-                           {"impossible", d.impossible},
-                           {"backwards", d.backwards},
-                           {"too_long", d.too_long},
-                           {"clock_back", d.clock_back}}}};
-    if (cfg.ranging_source == "csv") uj["path"] = cfg.csv_path;
-    if (cfg.ranging_source == "serial") {
-      uj["device"] = cfg.serial.device;
-      uj["protocol"] = cfg.serial.protocol;
-      uj["connected"] = us.connected;
-      uj["error"] = us.error;
-      uj["opens"] = us.reopens;
-      uj["open_failures"] = us.open_failures;
-      uj["disconnects"] = us.disconnects;
-      uj["device_resets"] = d.device_resets;
-      uj["host_clock_steps"] = d.host_clock_steps;
-      uj["device_skew_ppm"] = us.device_skew_ppm ? nlohmann::json(*us.device_skew_ppm) : nlohmann::json();
-    }
-    j["uwb"] = std::move(uj);
+    j["uwb"] = uwbJson(cfg, uwb_stats);
   }
   j["queues"] = {{"fusion", fusion_q.size()}, {"net", net_q.size()}, {"dropped", fusion_q.dropped() + net_q.dropped()}};
-  {
-    nlohmann::json tj;
-    for (const auto& [name, t] : traffic.topics)
-      tj[name] = {{"samples_out", t.samples_out}, {"bytes_out", t.bytes_out}, {"samples_in", t.samples_in},
-                  {"bytes_in", t.bytes_in}, {"write_failures", t.write_failures}};
-    j["traffic"] = tj;
-    const auto& r = traffic.radio;
-    j["radio"] = {{"budget_kbit_s", r.budget_kbit_s},   {"waiting", r.waiting},
-                  {"waiting_repairs", r.waiting_repairs}, {"oldest_wait_s", r.oldest_wait_s},
-                  {"longest_wait_s", r.longest_wait_s}, {"waited", r.waited}};
-    j["malformed_messages"] = traffic.malformed;
-    j["repair_requests_new"] = traffic.repairs_new;  // of traffic.repair.samples_in: not a repeat of the requester's last
-    nlohmann::json dj = nlohmann::json::object();
-    if (dds_drops)
-      for (const auto& [topic, n] : dds_drops->counts()) dj[topic] = n;
-    j["dds_undeserialized"] = dj;
-    j["foreign_id_samples"] = traffic.foreign;
-    nlohmann::json cj = nlohmann::json::object();
-    for (const auto& [a, e] : traffic.clocks)
-      cj[std::to_string(a)] = {{"offset_ms", e.offset_s * 1e3},
-                               {"uncertainty_ms", e.uncertainty_s * 1e3},
-                               {"round_trip_ms", e.round_trip_s * 1e3},
-                               {"longest_round_trip_ms", e.longest_round_trip_s * 1e3},
-                               {"exchanges", e.exchanges},
-                               {"answers", e.answers},
-                               {"beyond_limit", e.beyond(cfg.max_clock_offset_s)}};
-    j["clocks"] = {{"max_offset_ms", cfg.max_clock_offset_s * 1e3}, {"peers", cj},
-                   {"rejected_exchanges", traffic.clock_rejected},
-                   {"answers_not_ours", traffic.clock_not_ours}};
-  }
+  j.update(trafficJson(traffic));
+  nlohmann::json dj = nlohmann::json::object();
+  if (dds_drops)
+    for (const auto& [topic, n] : dds_drops->counts()) dj[topic] = n;
+  j["dds_undeserialized"] = dj;
+  j["clocks"] = clocksJson(traffic, cfg.max_clock_offset_s);
   {
     std::lock_guard<std::mutex> lk(status_mutex);
     status = j;
