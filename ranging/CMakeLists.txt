@@ -1,6 +1,7 @@
 add_library(covor_ranging
   src/uwb_simulator.cc
   src/line_protocols.cc
+  src/linktrack.cc
   src/range_source.cc
   src/serial_source.cc
   src/device_clock.cc

@@ -62,6 +62,21 @@ check "uwb: $out/dwm (dwm1001 protocol, 115200 baud): opened; "
 check "uwb:   anchor 558 (short address 022E): [1-9][0-9]* ranges, 3.44-3.44 m$"
 check "uwb:   anchor 37504 (short address 9280): [1-9][0-9]* ranges, 5.68-5.68 m: not in swarm/anchors"
 
+# A Nooploop LinkTrack module (binary NodeFrame2 frames): its default baud
+# rate, the peers by their module ids and roles, the bad frame counted.
+python3 "$root/tests/fake_uwb.py" "$out/linktrack" 15 linktrack & fake3=$!
+trap 'kill $fake $fake2 $fake3 2>/dev/null' EXIT
+for _ in $(seq 50); do [ -e "$out/linktrack" ] && break; sleep 0.1; done
+config "$out/linktrack.json" "$out/linktrack" 320
+sed -i 's/"protocol": "covor"/"protocol": "linktrack"/' "$out/linktrack.json"
+probe 0 "$out/linktrack.json"
+check "uwb: $out/linktrack (linktrack protocol, 921600 baud): opened; [1-9][0-9]* frames in "
+check "uwb:   anchor 7: [1-9][0-9]* ranges, 12.0[0-9]-12.0[0-9] m$"
+check "uwb:   anchor 9: [1-9][0-9]* ranges, 3.20-3.20 m: not in swarm/anchors"
+check "uwb:   agent 2: [1-9][0-9]* ranges, 4.30-4.30 m$"
+check "uwb:   rejected: bad checksum [1-9][0-9]*$"
+check "uwb:   device clock: host time minus device time"
+
 # An agent running on this output directory holds the devices: not read.
 mkdir -p "$out/run"
 python3 - "$out/run/.covor-agent.lock" <<'PY' & holder=$!

@@ -390,6 +390,16 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
                       "\"/dev/ttyACM0\", \"baud\": 12345}}"),
             "/ranging/baud");
+  EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
+                      "\"/dev/ttyACM0\", \"protocol\": \"nooploop\"}}"),
+            "/ranging/protocol");
+  {  // A LinkTrack module's UART: 921600 baud unless given.
+    const std::string lt = ", \"ranging\": {\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"protocol\": \"linktrack\"";
+    EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + "}}")).serial.baud, 921600);
+    EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + ", \"baud\": 460800}}"))
+                  .serial.baud,
+              460800);
+  }
   EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": 4, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
                       "\"/dev/ttyACM0\"}}"),
             "/rate");  // a live UWB device runs in real time

@@ -16,6 +16,7 @@
 
 #include "covor/ranging/device_clock.h"
 #include "covor/ranging/line_protocols.h"
+#include "covor/ranging/linktrack.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
 #include "pty_util.h"
@@ -104,6 +105,176 @@ TEST(CovorProtocol, ChecksumsTimesAndResets) {
   EXPECT_EQ(st.device_resets, 1u);
   EXPECT_EQ(st.impossible, 1u);
   EXPECT_EQ(st.host_clock_steps, 0u);
+}
+
+namespace {
+// A NodeFrame2 frame of a real LinkTrack tag (id 1) ranging to anchors 0-3,
+// with the values Nooploop's parser test expects of it
+// (NooploopStudio/nlink_parser, test/test_nlink_parser.cpp, BSD-3-Clause).
+const char* kNooploopNodeFrame2 =
+    "55 04 ac 00 02 01 ba 66 1d 00 06 09 ff de 0a 00 df ff ff e8 03 00 fa ff ff 1a 00 00 00 00 00 c0 12 00 00 00 "
+    "00 00 00 00 27 ac e2 3c 56 ed 1c 3c d2 70 3b bd 32 57 66 3e 3b cb 1b 41 93 70 61 bd 25 b2 6b 41 a1 22 6c 41 "
+    "da da 6b 41 6d 23 e9 23 70 dd db f7 30 3f 5f d6 31 3f ba 81 1e 3e 47 69 e2 bd 91 9b 40 40 c5 23 00 00 40 40 "
+    "5c d5 1c 00 00 00 1d 00 6d 13 04 01 00 6b 0c 00 b1 9f a6 66 1d 00 16 45 01 01 ac 15 00 b4 a1 a6 66 1d 00 d3 "
+    "01 01 02 48 1a 00 ca 9f a6 66 1d 00 38 ba 01 03 2b 12 00 c6 a0 a6 66 1d 00 64 40 25";
+
+std::string fromHex(const char* hex) {
+  std::string out;
+  for (const char* p = hex; *p;) {
+    if (*p == ' ') {
+      ++p;
+      continue;
+    }
+    out.push_back(static_cast<char>(std::stoi(std::string(p, 2), nullptr, 16)));
+    p += 2;
+  }
+  return out;
+}
+
+std::vector<RangeSample> feed(StreamDecoder& d, const std::string& bytes, std::size_t piece, DecodeStats& st,
+                              double t_host = 1000.0) {
+  std::vector<RangeSample> out;
+  for (std::size_t at = 0; at < bytes.size(); at += piece)
+    d.process(std::string_view(bytes).substr(at, piece), t_host, out, st);
+  return out;
+}
+}  // namespace
+
+TEST(LinkTrack, DecodesNooploopsPublishedNodeFrame2) {
+  const std::string frame = fromHex(kNooploopNodeFrame2);
+  ASSERT_EQ(frame.size(), 172u);
+  for (const std::size_t piece : {std::size_t{1}, std::size_t{7}, frame.size()}) {  // as reads cut it
+    LinkTrackDecoder d({5, 200.0, 0.1, 10.0});
+    DecodeStats st;
+    const auto out = feed(d, frame, piece, st);
+    ASSERT_EQ(out.size(), 4u) << "piece " << piece;
+    const double range[] = {3.179, 5.548, 6.728, 4.651}, fp[] = {-88.5, -90.0, -101.0, -99.0},
+                 rx[] = {-79.5, -80.5, -79.5, -80.0};
+    for (std::size_t i = 0; i < 4; ++i) {
+      EXPECT_EQ(out[i].agent, 5u);
+      EXPECT_EQ(out[i].peer_kind, RangeSample::PeerKind::kAnchor);
+      EXPECT_EQ(out[i].peer, i);
+      EXPECT_NEAR(out[i].range, range[i], 1e-9);
+      EXPECT_DOUBLE_EQ(out[i].fp_power_dbm, fp[i]);
+      EXPECT_DOUBLE_EQ(out[i].rx_power_dbm, rx[i]);
+      EXPECT_DOUBLE_EQ(out[i].sigma, 0.1);
+      EXPECT_DOUBLE_EQ(out[i].t, out[0].t) << "one ranging time, 1926822 ms, for all four";
+    }
+    EXPECT_EQ(st.lines, 1u);
+    EXPECT_EQ(st.samples, 4u);
+    EXPECT_EQ(st.rejected(), 0u);
+    EXPECT_EQ(st.ignored, 0u);
+    ASSERT_NE(d.deviceClock(), nullptr);
+    EXPECT_DOUBLE_EQ(d.deviceClock()->lastDeviceTime(), 1926.822) << "the nodes' time, 20 ms before the frame's";
+  }
+}
+
+TEST(LinkTrack, FindsFramesAgainAfterJunkBadChecksumsOtherFramesAndCutOnes) {
+  const std::string good = fromHex(kNooploopNodeFrame2);
+  std::string bad = good;
+  bad[50] = static_cast<char>(bad[50] ^ 0x10);  // one bit: the checksum fails
+  std::string long_len = good.substr(0, 4);
+  long_len[2] = static_cast<char>(0xff);  // 0xffac: beyond any NodeFrame2
+  long_len[3] = static_cast<char>(0xff);
+  const std::string other = fromHex("55 05 32 00 02 01 f8 11 07 00 6f d0 6e 00 00 00 01 02 5a 13 04 01 00 22 0b 00");
+  const std::string stream = "\x01\x02junk\x55" + bad + long_len + other + good + "\x55\x55" + good;
+  for (const std::size_t piece : {std::size_t{1}, std::size_t{13}, stream.size()}) {
+    LinkTrackDecoder d({1, 200.0, 0.1, 10.0});
+    DecodeStats st;
+    const auto out = feed(d, stream, piece, st);
+    EXPECT_EQ(out.size(), 8u) << "piece " << piece << ": the two good frames";
+    EXPECT_EQ(st.bad_checksum, 1u);
+    EXPECT_EQ(st.garbled, 1u) << "the impossible length";
+    EXPECT_GE(st.ignored, 3u) << "the junk, the other frame, the stray headers";
+    EXPECT_EQ(st.lines, 4u);
+  }
+  // A frame cut by a reopened port is dropped, and the next one is whole.
+  LinkTrackDecoder d({1, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  std::vector<RangeSample> out;
+  d.process(std::string_view(good).substr(0, 100), 1000.0, out, st);
+  d.reset();
+  d.process(good, 1000.1, out, st);
+  EXPECT_EQ(out.size(), 4u);
+  EXPECT_EQ(st.rejected(), 0u);
+}
+
+TEST(LinkTrack, WhatIsEncodedDecodesAndEachRoleIsAnAnchorAnAgentOrNothing) {
+  LinkTrackDecoder d({1, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  std::vector<RangeSample> out;
+  const std::uint32_t t0 = 5'000'000;
+  const std::vector<LinkTrackNode> nodes = {
+      {1, 7, 12.345, -85.0, -80.5, t0 - 20},  // an anchor
+      {2, 3, 4.5, -90.0, -81.0, t0 - 20},     // a tag: a robot
+      {0, 4, 150.0, -95.5, -82.0, t0 - 20},   // a node (distributed ranging): a robot
+      {3, 9, 2.0, -80.0, -80.0, t0 - 20},     // a console: no range of ours
+      {1, 8, 0.0, -80.0, -80.0, t0 - 20},     // no distance
+      {1, 8, -1.0, -80.0, -80.0, t0 - 20},    // negative
+      {1, 8, 250.0, -80.0, -80.0, t0 - 20},   // beyond max_range
+      {1, 10, 6.0, -80.0, -80.0, t0 - 5000},  // a node time 5 s old: the frame's time is taken
+  };
+  d.process(encodeLinkTrackFrame(1, t0, nodes), 100.0, out, st);
+  d.process(encodeLinkTrackFrame(1, t0 + 100, {{1, 7, 12.0, -85.0, -80.0, t0 + 80}}), 100.1, out, st);
+  ASSERT_EQ(out.size(), 5u);
+  EXPECT_EQ(out[0].peer_kind, RangeSample::PeerKind::kAnchor);
+  EXPECT_EQ(out[0].peer, 7u);
+  EXPECT_NEAR(out[0].range, 12.345, 1e-9);
+  EXPECT_DOUBLE_EQ(out[0].fp_power_dbm, -85.0);
+  EXPECT_DOUBLE_EQ(out[0].rx_power_dbm, -80.5);
+  EXPECT_EQ(out[1].peer_kind, RangeSample::PeerKind::kAgent);
+  EXPECT_EQ(out[1].peer, 3u);
+  EXPECT_EQ(out[2].peer_kind, RangeSample::PeerKind::kAgent);
+  EXPECT_EQ(out[2].peer, 4u);
+  EXPECT_NEAR(out[2].range, 150.0, 1e-9);
+  EXPECT_EQ(out[3].peer, 10u);
+  // Device times mapped by the least delay (DeviceClock): the frame's time t0
+  // for anchor 10 (its own is 5 s old), and t0 + 80 ms for the next frame's
+  // ranging, which arrived 100 ms later.
+  EXPECT_NEAR(out[4].t - out[3].t, 0.080, 1e-9);
+  EXPECT_LE(out[4].t, 100.1);
+  EXPECT_DOUBLE_EQ(d.deviceClock()->lastDeviceTime(), (t0 + 80) * 1e-3);
+  EXPECT_EQ(st.impossible, 3u);
+  EXPECT_EQ(st.ignored, 1u) << "the console";
+  EXPECT_EQ(st.lines, 2u);
+  EXPECT_EQ(st.samples, 5u);
+}
+
+TEST(LinkTrack, SurvivesFuzzedBytes) {
+  std::printf("seed %u\n", kSeed);
+  std::mt19937 rng(kSeed);
+  const std::string good = fromHex(kNooploopNodeFrame2) + encodeLinkTrackFrame(2, 77, {{2, 5, 3.0, -80, -80, 70}});
+  LinkTrackDecoder d({1, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  std::vector<RangeSample> out;
+  for (int i = 0; i < 3000; ++i) {
+    std::string chunk = good;
+    const int mutations = static_cast<int>(rng() % 4);
+    for (int m = 0; m < mutations; ++m) {
+      const std::size_t pos = rng() % chunk.size();
+      switch (rng() % 3) {
+        case 0: chunk[pos] = static_cast<char>(rng() % 256); break;
+        case 1: chunk.insert(pos, 1, static_cast<char>(rng() % 256)); break;
+        default: chunk.erase(pos, 1); break;
+      }
+    }
+    if (rng() % 10 == 0) chunk = std::string(rng() % 600, static_cast<char>(rng() % 256));
+    if (rng() % 20 == 0) chunk = "\x55\x04" + std::string(rng() % 4000, '\x55');  // headers everywhere
+    for (std::size_t off = 0; off < chunk.size();) {
+      const std::size_t n = std::min<std::size_t>(chunk.size() - off, 1 + rng() % 200);
+      d.process(std::string_view(chunk).substr(off, n), 1.0 + i * 0.1, out, st);
+      off += n;
+    }
+  }
+  for (const auto& s : out) {
+    EXPECT_TRUE(std::isfinite(s.range));
+    EXPECT_GT(s.range, 0.0);
+    EXPECT_LE(s.range, 200.0);
+    EXPECT_LT(s.peer, 256u);
+  }
+  EXPECT_EQ(st.samples, out.size());
+  EXPECT_GT(st.samples, 4000u) << "most frames are whole";
+  EXPECT_GT(st.bad_checksum, 0u);
 }
 
 namespace {

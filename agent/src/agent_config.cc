@@ -547,12 +547,13 @@ AgentConfig parseAgentConfig(const std::string& file) {
       c.serial.device = r.string("device");
       if (c.rate != 1.0)
         throw ConfigError(root.pathOf("rate"), "a live UWB device runs in real time: rate must be 1");
-      c.serial.baud = r.integer("baud", 115200, 1200, 4000000);
+      c.serial.protocol = r.string("protocol", "dwm1001");
+      if (c.serial.protocol != "dwm1001" && c.serial.protocol != "covor" && c.serial.protocol != "linktrack")
+        throw ConfigError(r.pathOf("protocol"), "expected \"dwm1001\", \"covor\" or \"linktrack\"");
+      // A LinkTrack module's UART runs at 921600 baud unless set otherwise (NAssistant).
+      c.serial.baud = r.integer("baud", c.serial.protocol == "linktrack" ? 921600 : 115200, 1200, 4000000);
       if (ranging::baudConstant(c.serial.baud) < 0)
         throw ConfigError(r.pathOf("baud"), "unsupported baud rate " + std::to_string(c.serial.baud));
-      c.serial.protocol = r.string("protocol", "dwm1001");
-      if (c.serial.protocol != "dwm1001" && c.serial.protocol != "covor")
-        throw ConfigError(r.pathOf("protocol"), "expected \"dwm1001\" or \"covor\"");
       c.serial.init_command = r.string("init_command", c.serial.protocol == "dwm1001" ? "\r\rlec\r" : "");
       c.serial.latency_s = r.number("latency_s", 0.0, 0.0, 1.0);
       c.serial.decoder.agent = c.agent_id;

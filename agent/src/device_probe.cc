@@ -68,7 +68,9 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
     return r;
   }
   r.delivered = !out.empty();
-  r.text = fmt::format("{}: opened; {} lines in {:.1f} s, {} ranges ({:.1f} a second)\n", name, d.lines, took,
+  const bool frames = cfg.serial.protocol == "linktrack";  // a binary protocol: frames, not lines
+  const char* unit = frames ? "frames" : "lines";
+  r.text = fmt::format("{}: opened; {} {} in {:.1f} s, {} ranges ({:.1f} a second)\n", name, d.lines, unit, took,
                        out.size(), static_cast<double>(out.size()) / took);
   if (!st.connected) r.text += fmt::format("{}: lost: {}\n", name, st.error);
   // Per peer, and whether the swarm's configuration knows it.
@@ -107,9 +109,13 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
                                    {"too long", d.too_long},
                                    {"stamped before an earlier sample", d.clock_back}});
   if (!rej.empty()) r.text += "uwb:   rejected: " + rej + "\n";
-  if (d.lines == 0)
-    r.text += "uwb:   no lines: is it the right port and baud rate, and does init_command start the output?\n";
-  else if (out.empty() && d.ignored == d.lines)
+  if (frames && d.lines == 0 && d.ignored > 0)
+    r.text += "uwb:   bytes, but no NodeFrame2 frame: is the module's output protocol NodeFrame2 (NAssistant), and "
+              "the baud rate right?\n";
+  else if (d.lines == 0)
+    r.text += fmt::format("uwb:   no {}: is it the right port and baud rate{}?\n", unit,
+                          frames ? "" : ", and does init_command start the output");
+  else if (!frames && out.empty() && d.ignored == d.lines)
     r.text += fmt::format("uwb:   none of the {} lines is of the {} protocol: is \"protocol\" right?\n", d.lines,
                           cfg.serial.protocol);
   if (st.device_offset_s)

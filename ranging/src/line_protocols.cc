@@ -1,4 +1,5 @@
 #include "covor/ranging/line_protocols.h"
+#include "covor/ranging/linktrack.h"
 
 #include <charconv>
 #include <cmath>
@@ -169,12 +170,24 @@ void Dwm1001Decoder::process(std::string_view raw, double t_host, std::vector<Ra
   ++stats.ignored;
 }
 
-namespace {
+std::optional<double> mapDeviceTime(DeviceClock& clock, double t_dev, double t_host, DecodeStats& stats) {
+  const DeviceClock::Mapped m = clock.map(t_dev, t_host);
+  switch (m.event) {
+    case DeviceClock::Event::kBackwards:
+    case DeviceClock::Event::kInvalid: ++stats.backwards; return std::nullopt;
+    case DeviceClock::Event::kDeviceReset: ++stats.device_resets; break;
+    case DeviceClock::Event::kHostStepBack:
+    case DeviceClock::Event::kHostStepForward: ++stats.host_clock_steps; break;
+    case DeviceClock::Event::kNone:
+    case DeviceClock::Event::kStarted: break;
+  }
+  return m.t;
+}
+
 DeviceClockConfig withResetJump(DeviceClockConfig clock, double reset_jump) {
   clock.reset_jump_s = reset_jump;
   return clock;
 }
-}  // namespace
 
 CovorLineDecoder::CovorLineDecoder(DecoderConfig c, DeviceClockConfig clock)
     : c_(c), clock_(withResetJump(clock, c.reset_jump)) {}
@@ -229,20 +242,12 @@ void CovorLineDecoder::process(std::string_view raw, double t_host, std::vector<
     ++stats.impossible;
     return;
   }
-  const DeviceClock::Mapped m = clock_.map(t_ms * 1e-3, t_host);
-  switch (m.event) {
-    case DeviceClock::Event::kBackwards:
-    case DeviceClock::Event::kInvalid: ++stats.backwards; return;
-    case DeviceClock::Event::kDeviceReset: ++stats.device_resets; break;
-    case DeviceClock::Event::kHostStepBack:
-    case DeviceClock::Event::kHostStepForward: ++stats.host_clock_steps; break;
-    case DeviceClock::Event::kNone:
-    case DeviceClock::Event::kStarted: break;
-  }
+  const auto t = mapDeviceTime(clock_, t_ms * 1e-3, t_host, stats);
+  if (!t) return;
   s.agent = c_.agent;
   s.peer_kind = f[2] == "A" ? RangeSample::PeerKind::kAgent : RangeSample::PeerKind::kAnchor;
   s.peer = peer;
-  s.t = *m.t;
+  s.t = *t;
   s.range = range;
   s.sigma = c_.sigma;
   out.push_back(s);
@@ -252,7 +257,19 @@ void CovorLineDecoder::process(std::string_view raw, double t_host, std::vector<
 std::unique_ptr<LineDecoder> makeDecoder(const std::string& protocol, DecoderConfig c) {
   if (protocol == "dwm1001") return std::make_unique<Dwm1001Decoder>(c);
   if (protocol == "covor") return std::make_unique<CovorLineDecoder>(c);
-  throw std::invalid_argument("unknown UWB protocol \"" + protocol + "\" (dwm1001 or covor)");
+  throw std::invalid_argument("unknown UWB protocol \"" + protocol + "\" (dwm1001, covor or linktrack)");
+}
+
+void LineStreamDecoder::process(std::string_view bytes, double t_host, std::vector<RangeSample>& out,
+                                DecodeStats& stats) {
+  lines_.clear();
+  splitter_.process(bytes, lines_, stats);
+  for (const auto& l : lines_) decoder_->process(l, t_host, out, stats);
+}
+
+std::unique_ptr<StreamDecoder> makeStreamDecoder(const std::string& protocol, DecoderConfig c) {
+  if (protocol == "linktrack") return std::make_unique<LinkTrackDecoder>(c);
+  return std::make_unique<LineStreamDecoder>(makeDecoder(protocol, c));
 }
 
 std::string formatCovorLine(double t_ms, bool peer_is_anchor, std::uint32_t peer, double range_m,

@@ -87,7 +87,7 @@ SerialSource::SerialSource(SerialSourceConfig config, Clock clock, std::shared_p
     : config_(std::move(config)),
       clock_(std::move(clock)),
       log_(std::move(log)),
-      decoder_(makeDecoder(config_.protocol, config_.decoder)),
+      decoder_(makeStreamDecoder(config_.protocol, config_.decoder)),
       backoff_(config_.backoff_initial_s) {}
 
 void SerialSource::tryOpen(double now) {
@@ -98,7 +98,7 @@ void SerialSource::tryOpen(double now) {
     stats_.connected = true;
     stats_.error.clear();
     backoff_ = config_.backoff_initial_s;
-    splitter_.reset();
+    decoder_->reset();
     if (!config_.init_command.empty()) port_->write(config_.init_command);
     if (log_) log_->info("opened {} at {} baud ({})", config_.device, config_.baud, config_.protocol);
   } catch (const std::exception& e) {
@@ -183,12 +183,10 @@ std::size_t SerialSource::poll(std::chrono::milliseconds timeout, std::vector<Ra
     disconnect(now, "end of file");
     return 0;
   }
-  lines_.clear();
-  splitter_.process(std::string_view(buf, static_cast<std::size_t>(n)), lines_, stats_.decode);
   const std::size_t before = out.size();
   const double t = clock_();
   const std::uint64_t resets = stats_.decode.device_resets, steps = stats_.decode.host_clock_steps;
-  for (const auto& l : lines_) decoder_->process(l, t, out, stats_.decode);
+  decoder_->process(std::string_view(buf, static_cast<std::size_t>(n)), t, out, stats_.decode);
   for (std::size_t i = before; i < out.size(); ++i) out[i].t -= config_.latency_s;
   keepInOrder(out, before);
   if (const DeviceClock* dc = decoder_->deviceClock(); dc && dc->started()) {

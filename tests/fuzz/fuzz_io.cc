@@ -19,6 +19,7 @@
 #include "covor/fusion/swarm_graph.h"
 #include "covor/net/cyclone_config.h"
 #include "covor/ranging/line_protocols.h"
+#include "covor/ranging/linktrack.h"
 #include "covor/ranging/range_source.h"
 #include "covor/vo/frame_source.h"
 #include "covor/vo/trajectory_io.h"
@@ -129,6 +130,19 @@ void uwbLines(const std::uint8_t* data, std::size_t size) {
         t_host += 0.01;
         decoder->process(line, t_host, out, stats);
       }
+    }
+    checkSamples(out, c);
+    FUZZ_CHECK(stats.samples == out.size());
+  }
+  {  // the binary LinkTrack NodeFrame2, on the same reads
+    ranging::LinkTrackDecoder decoder(c);
+    ranging::DecodeStats stats;
+    std::vector<ranging::RangeSample> out;
+    double t_host = 100.0;
+    for (std::size_t i = 0; i < size; i += chunk) {
+      t_host += 0.01;
+      decoder.process(std::string_view(reinterpret_cast<const char*>(data) + i, std::min(chunk, size - i)), t_host,
+                      out, stats);
     }
     checkSamples(out, c);
     FUZZ_CHECK(stats.samples == out.size());

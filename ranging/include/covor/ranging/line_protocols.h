@@ -1,4 +1,5 @@
-// Pure decoders of UWB device output: bytes -> lines -> RangeSamples.
+// Pure decoders of UWB device output: bytes -> lines -> RangeSamples, and the
+// interface of every device protocol, line or binary (StreamDecoder).
 //
 // Protocols (docs/uwb_serial.md):
 //  * DWM1001 (Decawave/Qorvo PANS firmware) UART shell, `lec` output:
@@ -9,12 +10,15 @@
 //  * CoVOR line protocol for custom firmware (NMEA-like, XOR checksum):
 //      $CVR,<t_ms>,<A|N>,<peer>,<range_m>[,<rx_dbm>,<fp_dbm>]*<HH>
 //    A = peer is an agent, N = peer is an anchor (node).
+//  * Nooploop LinkTrack, the binary NodeFrame2 (ranging/linktrack.h).
 #pragma once
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "covor/ranging/device_clock.h"
@@ -77,6 +81,12 @@ class LineDecoder {
   virtual const DeviceClock* deviceClock() const { return nullptr; }
 };
 
+/// A device time [s] mapped to host time by `clock`, its events counted in
+/// `stats`; nullopt (counted `backwards`) when it cannot be.
+std::optional<double> mapDeviceTime(DeviceClock& clock, double t_dev, double t_host, DecodeStats& stats);
+/// `clock` with its reset jump set to the decoder's.
+DeviceClockConfig withResetJump(DeviceClockConfig clock, double reset_jump);
+
 class Dwm1001Decoder final : public LineDecoder {
  public:
   explicit Dwm1001Decoder(DecoderConfig c) : c_(c) {}
@@ -101,7 +111,39 @@ class CovorLineDecoder final : public LineDecoder {
   DeviceClock clock_;
 };
 
+/// A line protocol's decoder: "dwm1001" or "covor".
 std::unique_ptr<LineDecoder> makeDecoder(const std::string& protocol, DecoderConfig c);
+
+/// What a serial port's reader feeds: the bytes of each read, as they come.
+class StreamDecoder {
+ public:
+  virtual ~StreamDecoder() = default;
+  /// Appends the samples that the bytes complete; `t_host` is their arrival.
+  virtual void process(std::string_view bytes, double t_host, std::vector<RangeSample>& out,
+                       DecodeStats& stats) = 0;
+  /// The port was opened again: a partial line or frame is dropped.
+  virtual void reset() = 0;
+  virtual const DeviceClock* deviceClock() const { return nullptr; }
+};
+
+/// A line protocol on a byte stream: a LineSplitter, then its LineDecoder.
+class LineStreamDecoder final : public StreamDecoder {
+ public:
+  explicit LineStreamDecoder(std::unique_ptr<LineDecoder> lines, std::size_t max_line = 1024)
+      : decoder_(std::move(lines)), splitter_(max_line) {}
+  void process(std::string_view bytes, double t_host, std::vector<RangeSample>& out,
+               DecodeStats& stats) override;
+  void reset() override { splitter_.reset(); }
+  const DeviceClock* deviceClock() const override { return decoder_->deviceClock(); }
+
+ private:
+  std::unique_ptr<LineDecoder> decoder_;
+  LineSplitter splitter_;
+  std::vector<std::string> lines_;
+};
+
+/// "dwm1001", "covor" (lines) or "linktrack" (ranging/linktrack.h).
+std::unique_ptr<StreamDecoder> makeStreamDecoder(const std::string& protocol, DecoderConfig c);
 
 /// Formats a CoVOR protocol line with its checksum (for tests and simulators).
 std::string formatCovorLine(double t_ms, bool peer_is_anchor, std::uint32_t peer, double range_m,

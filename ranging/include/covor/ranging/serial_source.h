@@ -31,7 +31,7 @@ class SerialPort {
 struct SerialSourceConfig {
   std::string device = "/dev/ttyACM0";
   int baud = 115200;
-  std::string protocol = "dwm1001";  ///< "dwm1001" or "covor"
+  std::string protocol = "dwm1001";  ///< "dwm1001", "covor" or "linktrack"
   /// Sent after each open, e.g. "\r\r" then "lec\r" for the DWM1001 shell.
   std::string init_command;
   double backoff_initial_s = 0.1, backoff_max_s = 5.0;
@@ -62,13 +62,11 @@ class SerialSource final : public RangeSource {
   Clock clock_;
   std::shared_ptr<spdlog::logger> log_;
   std::unique_ptr<SerialPort> port_;
-  std::unique_ptr<LineDecoder> decoder_;
-  LineSplitter splitter_;
+  std::unique_ptr<StreamDecoder> decoder_;
   SourceStats stats_;
   double next_open_ = 0.0, backoff_ = 0.0, last_log_ = -1e9;
   double last_t_ = -1e300;  ///< the latest stamp given
   std::uint64_t suppressed_ = 0, last_rejected_ = 0;
-  std::vector<std::string> lines_;
 };
 
 int baudConstant(int baud);  ///< termios speed_t for a baud rate; -1 if unsupported
