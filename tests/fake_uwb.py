@@ -17,6 +17,7 @@ fake_uwb.py LINK SECONDS [covor|dwm1001|linktrack]: makes a pty, points LINK at 
 Then LINK is removed.
 """
 import os
+import signal
 import struct
 import sys
 import time
@@ -49,6 +50,8 @@ def node_frame2(t_ms, nodes):
 
 def main():
     link, seconds = sys.argv[1], float(sys.argv[2])
+    # A test that kills it (SIGTERM) gets LINK removed too.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     kind = sys.argv[3] if len(sys.argv) > 3 else "covor"
     dwm = kind == "dwm1001"
     master, slave = os.openpty()

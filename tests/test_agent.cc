@@ -393,6 +393,16 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
                       "\"/dev/ttyACM0\", \"protocol\": \"nooploop\"}}"),
             "/ranging/protocol");
+  {  // The weight of a device's likely-NLOS ranges.
+    const std::string csv = ", \"ranging\": {\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"nlos\": ";
+    const auto c = agent::parseAgentConfig(
+        writeConfig("nlos", "{\"agent_id\": 1, " + scen + csv + "{\"power_gap_db\": 10, \"sigma_scale\": 1}}}"));
+    EXPECT_EQ(c.nlos.power_gap_db, 10.0);
+    EXPECT_EQ(c.nlos.sigma_scale, 1.0);
+    EXPECT_EQ(agent::parseAgentConfig(writeConfig("nlos", "{\"agent_id\": 1, " + scen + "}")).nlos.sigma_scale, 3.0);
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + csv + "{\"sigma_scale\": 0.5}}}"), "/ranging/nlos/sigma_scale");
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + csv + "{\"gap\": 3}}}"), "/ranging/nlos/gap");
+  }
   {  // A LinkTrack module's UART: 921600 baud unless given.
     const std::string lt = ", \"ranging\": {\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"protocol\": \"linktrack\"";
     EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + "}}")).serial.baud, 921600);

@@ -240,6 +240,25 @@ TEST(LinkTrack, WhatIsEncodedDecodesAndEachRoleIsAnAnchorAnAgentOrNothing) {
   EXPECT_EQ(st.samples, 5u);
 }
 
+TEST(NlosWeighting, TriplesTheSigmaOfARangeWhoseReceivedPowerExceedsItsFirstPathsBy6dB) {
+  RangeSample s;
+  s.sigma = 0.1;
+  bool flagged = true;
+  const NlosWeighting w;  // DW1000 APS006: beyond 6 dB, likely NLOS
+  EXPECT_DOUBLE_EQ(w.apply(s, &flagged).sigma, 0.1) << "no power fields (a simulator, the DWM1001 shell)";
+  EXPECT_FALSE(flagged);
+  s.rx_power_dbm = -80.0;
+  s.fp_power_dbm = -85.5;  // 5.5 dB
+  EXPECT_DOUBLE_EQ(w.apply(s, &flagged).sigma, 0.1);
+  EXPECT_FALSE(flagged);
+  s.fp_power_dbm = -88.5;  // 8.5 dB
+  EXPECT_DOUBLE_EQ(w.apply(s, &flagged).sigma, 0.30000000000000004);
+  EXPECT_TRUE(flagged);
+  EXPECT_DOUBLE_EQ((NlosWeighting{10.0, 3.0}.apply(s).sigma), 0.1) << "a gap set to 10 dB";
+  EXPECT_DOUBLE_EQ((NlosWeighting{6.0, 1.0}.apply(s, &flagged).sigma), 0.1) << "scale 1: off";
+  EXPECT_TRUE(flagged) << "still said";
+}
+
 TEST(LinkTrack, SurvivesFuzzedBytes) {
   std::printf("seed %u\n", kSeed);
   std::mt19937 rng(kSeed);

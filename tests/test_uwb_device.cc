@@ -120,6 +120,7 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
   EXPECT_TRUE(said_not_connected) << "the STATUS line never said the device was away";
   EXPECT_EQ(u.at("source"), "serial");
   EXPECT_EQ(u.at("protocol"), "covor");
+  EXPECT_EQ(u.at("likely_nlos"), 0) << "received -80 dBm, first path -81 dBm: line of sight";
   EXPECT_EQ(u.at("opens").get<int>(), 2);
   EXPECT_EQ(u.at("disconnects").get<int>(), 1);
   EXPECT_EQ(u.at("error"), "") << "connected again at the end";

@@ -535,8 +535,14 @@ AgentConfig parseAgentConfig(const std::string& file) {
   }
   {
     const Node r = root.child("ranging");
-    r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s"});
+    r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s", "nlos"});
     c.ranging_source = r.string("source", "simulated");
+    {
+      const Node n = r.child("nlos");
+      n.allowOnly({"power_gap_db", "sigma_scale"});
+      c.nlos.power_gap_db = n.number("power_gap_db", c.nlos.power_gap_db, 0.0, 60.0);
+      c.nlos.sigma_scale = n.number("sigma_scale", c.nlos.sigma_scale, 1.0, 100.0);
+    }
     const double sigma = r.number("sigma", 0.15, 1e-3, 10);
     if (c.ranging_source == "simulated") {
       if (!c.use_scenario) throw ConfigError(r.pathOf("source"), "\"simulated\" ranging needs a \"scenario\"");
@@ -809,6 +815,12 @@ std::string describe(const AgentConfig& c) {
     s += " " + c.serial.device + " (" + c.serial.protocol + ", " + std::to_string(c.serial.baud) + " baud" +
          (c.serial.latency_s > 0 ? fmt::format(", latency {:g} s", c.serial.latency_s) : std::string()) + ")";
   if (c.ranging_source == "csv") s += " " + c.csv_path;
+  if (c.ranging_source == "serial" || c.ranging_source == "csv")
+    s += c.nlos.sigma_scale > 1.0
+             ? fmt::format(", a range whose received power exceeds its first path's by over {:g} dB has its sigma "
+                           "times {:g}",
+                           c.nlos.power_gap_db, c.nlos.sigma_scale)
+             : std::string(", the device's powers weight nothing");
   s += "\noutputs: " + c.output_dir + ", journal " +
        (c.journal.enabled ? journalPath(c) : std::string("off"));
   if (c.pose_output.enabled)

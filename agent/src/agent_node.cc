@@ -112,6 +112,7 @@ struct AgentNode::Impl {
   vo::LiveCameraStats cam_stats;  ///< guarded by cam_mutex (a copy of the camera thread's)
   mutable std::mutex uwb_mutex;
   ranging::SourceStats uwb_stats;  ///< guarded by uwb_mutex (a copy of the ranging thread's)
+  std::atomic<std::uint64_t> likely_nlos{0};  ///< own ranges weighted down by their powers (ranging/nlos)
   std::atomic<int> vo_losses{0};
   bool builtInVo() const { return frames || live_cam; }
   // "ros2" odometry: another VO's poses on a ROS 2 topic (docs/external_odometry.md).
@@ -523,8 +524,9 @@ void AgentNode::Impl::odometryLoop() {
 }
 
 void AgentNode::Impl::pushRange(const ranging::RangeSample& s0) {
-  ranging::RangeSample s = s0;
-  if (s.likelyNlos()) s.sigma *= 3.0;  // NLOS-aware weighting from the device's quality fields
+  bool nlos = false;
+  const ranging::RangeSample s = cfg.nlos.apply(s0, &nlos);  // the device's quality fields
+  if (nlos) ++likely_nlos;
   if (s.peer_kind == ranging::RangeSample::PeerKind::kAgent) {
     const fusion::InterRangeMeasurement m{s.agent, s.peer, s.t, s.range, s.sigma};
     fusion_q.push({m, true, cfg.agent_id});
@@ -853,7 +855,7 @@ void AgentNode::Impl::writeOutputs(Replica& rep, bool final, bool trajectories) 
   }
   if (range_source) {
     std::lock_guard<std::mutex> lk(uwb_mutex);
-    j["uwb"] = uwbJson(cfg, uwb_stats);
+    j["uwb"] = uwbJson(cfg, uwb_stats, likely_nlos.load());
   }
   j["queues"] = {{"fusion", fusion_q.size()}, {"net", net_q.size()}, {"dropped", fusion_q.dropped() + net_q.dropped()}};
   j.update(trafficJson(traffic));

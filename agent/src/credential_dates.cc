@@ -152,7 +152,7 @@ Validity permissionsValidity(const std::string& text) {
     // 2040-01-01T00:00:00, UTC unless an offset follows (DDS Security 1.1, 9.4.1.3.2.3.1)
     if (s.size() < 19 || s[4] != '-' || s[7] != '-' || s[10] != 'T' || s[13] != ':' || s[16] != ':')
       return std::nullopt;
-    for (std::size_t i : {0, 1, 2, 3, 5, 6, 8, 9, 11, 12, 14, 15, 17, 18})
+    for (const std::size_t i : {0u, 1u, 2u, 3u, 5u, 6u, 8u, 9u, 11u, 12u, 14u, 15u, 17u, 18u})
       if (!std::isdigit(static_cast<unsigned char>(s[i]))) return std::nullopt;
     auto t = utcTime(std::stoi(s.substr(0, 4)), std::stoi(s.substr(5, 2)), std::stoi(s.substr(8, 2)),
                      std::stoi(s.substr(11, 2)), std::stoi(s.substr(14, 2)), std::stoi(s.substr(17, 2)));
@@ -160,7 +160,7 @@ Validity permissionsValidity(const std::string& text) {
     if (t && s.size() >= 25 && (s[19] == '+' || s[19] == '-') && s[22] == ':' &&
         std::isdigit(static_cast<unsigned char>(s[20])) && std::isdigit(static_cast<unsigned char>(s[21])) &&
         std::isdigit(static_cast<unsigned char>(s[23])) && std::isdigit(static_cast<unsigned char>(s[24]))) {
-      const std::int64_t off = std::stoi(s.substr(20, 2)) * 3600 + std::stoi(s.substr(23, 2)) * 60;
+      const std::int64_t off = std::int64_t{std::stoi(s.substr(20, 2))} * 3600 + std::int64_t{std::stoi(s.substr(23, 2))} * 60;
       if (off > 14 * 3600) return std::nullopt;  // no zone is further off
       *t += s[19] == '+' ? -off : off;
     }

@@ -131,7 +131,7 @@ int main(int argc, char** argv) {
       std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, stamp - unixNow())));
       const covor::fusion::Sim3d S_O_B = p.S_W_C * S_C_B;
       const Eigen::Vector3d pos = scale * S_O_B.translation();
-      const Eigen::Quaterniond qb = S_O_B.quat();
+      const Eigen::Quaterniond& qb = S_O_B.quat();
       const std_msgs_msg_dds__Header_ header{covor::net::toRosTime(stamp), frame.data()};
       const geometry_msgs_msg_dds__Pose_ pose{{pos.x(), pos.y(), pos.z()}, {qb.x(), qb.y(), qb.z(), qb.w()}};
       dds_return_t w = 0;

@@ -92,7 +92,7 @@ nlohmann::json journalJson(const JournalWriter& w, const JournalLoad& load, cons
           {"error", w.error()}};
 }
 
-nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s) {
+nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s, std::uint64_t likely_nlos) {
   const auto& d = s.decode;
   nlohmann::json uj = {{"source", cfg.ranging_source},
                        {"lines", d.lines},
@@ -103,7 +103,8 @@ nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s) {
                          {"impossible", d.impossible},
                          {"backwards", d.backwards},
                          {"too_long", d.too_long},
-                         {"clock_back", d.clock_back}}}};
+                         {"clock_back", d.clock_back}}},
+                       {"likely_nlos", likely_nlos}};
   if (cfg.ranging_source == "csv") uj["path"] = cfg.csv_path;
   if (cfg.ranging_source == "serial") {
     uj["device"] = cfg.serial.device;

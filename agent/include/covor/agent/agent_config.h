@@ -151,6 +151,8 @@ struct AgentConfig {
   std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
   std::string csv_path;
   ranging::SerialSourceConfig serial;
+  /// "ranging/nlos": a device range's weight from its power fields (serial, csv).
+  ranging::NlosWeighting nlos;
 
   fusion::GraphConfig graph;
   fusion::SolverConfig solver;

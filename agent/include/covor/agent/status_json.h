@@ -47,8 +47,9 @@ struct JournalReport {
 };
 nlohmann::json journalJson(const JournalWriter& w, const JournalLoad& load, const JournalReport& r);
 
-/// "uwb": the decoder's counts, and for a serial device its connection.
-nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s);
+/// "uwb": the decoder's counts, the ranges weighted down as likely NLOS, and
+/// for a serial device its connection.
+nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s, std::uint64_t likely_nlos);
 /// "camera": a live camera's frames, drops and failures.
 nlohmann::json cameraJson(const AgentConfig& cfg, const vo::LiveCameraStats& s, std::uint64_t dropped,
                           int tracking_losses);

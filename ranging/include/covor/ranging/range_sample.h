@@ -19,9 +19,24 @@ struct RangeSample {
   double rx_power_dbm = std::numeric_limits<double>::quiet_NaN();
   double fp_power_dbm = std::numeric_limits<double>::quiet_NaN();
   /// Heuristic NLOS indicator from RX - FP power (DW1000 APS006: > 6 dB suggests NLOS).
-  bool likelyNlos() const {
+  bool likelyNlos(double power_gap_db = 6.0) const {
     return std::isfinite(rx_power_dbm) && std::isfinite(fp_power_dbm) &&
-           rx_power_dbm - fp_power_dbm > 6.0;
+           rx_power_dbm - fp_power_dbm > power_gap_db;
+  }
+};
+
+/// How a device's power fields weight its ranges (docs/uwb_serial.md, "Likely
+/// NLOS"): one whose received power exceeds its first path's by more than
+/// `power_gap_db` gets its sigma multiplied by `sigma_scale`.
+struct NlosWeighting {
+  double power_gap_db = 6.0;
+  double sigma_scale = 3.0;  ///< 1: the power fields weight nothing
+  /// `s` weighted; true in `flagged` when it was likely NLOS.
+  RangeSample apply(RangeSample s, bool* flagged = nullptr) const {
+    const bool nlos = s.likelyNlos(power_gap_db);
+    if (nlos) s.sigma *= sigma_scale;
+    if (flagged) *flagged = nlos;
+    return s;
   }
 };
 
