@@ -1,10 +1,11 @@
 #include "covor/ranging/line_protocols.h"
-#include "covor/ranging/linktrack.h"
 
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
+
+#include "covor/ranging/linktrack.h"
 
 namespace covor::ranging {
 namespace {
