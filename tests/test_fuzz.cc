@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "covor/agent/journal.h"
+#include "covor/ranging/linktrack.h"
 #include "fuzz/fuzz_targets.h"
 #include "test_data.h"
 
@@ -85,6 +86,11 @@ TEST(Fuzz, UwbDeviceLines) {
       "$CVR,1000,A,2,12.345,-80.1,-82.3*00\n$CVR,1100,N,7,101.5*00\n",
       "$CVR,1000,A,2,12.345\n$CVR,999999999999999999999,N,7,1e400*41\n",
       std::string(300, 'x') + "\n" + std::string(1000, ','),
+      // LinkTrack NodeFrame2: two whole frames, one cut, and a header claiming the longest frame.
+      covor::ranging::encodeLinkTrackFrame(1, 5000, {{1, 0, 3.5, -85, -80, 4980}, {2, 2, 12.0, -90, -81, 4980}}) +
+          covor::ranging::encodeLinkTrackFrame(1, 5100, {{1, 3, 150.0, -85, -80, 5080}}),
+      covor::ranging::encodeLinkTrackFrame(1, 6000, {{1, 0, 3.5, -85, -80, 5980}}).substr(0, 130),
+      std::string("\x55\x04\x6b\x0d", 4) + std::string(200, '\x55'),
   };
   fuzzCorpus(covor::fuzz::uwbLines, seeds, 20000);
 }
