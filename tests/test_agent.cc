@@ -405,6 +405,15 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   }
   {  // A LinkTrack module's UART: 921600 baud unless given.
     const std::string lt = ", \"ranging\": {\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"protocol\": \"linktrack\"";
+    EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + ", \"anchor_ids\": [0, 9]}}"))
+                  .serial.anchor_ids,
+              (std::vector<std::uint32_t>{0, 9}));
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + lt + ", \"anchor_ids\": [0, 256]}}"), "/ranging/anchor_ids/1");
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + lt + ", \"anchor_ids\": 3}}"), "/ranging/anchor_ids");
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
+                        "\"/dev/ttyUSB0\", \"anchor_ids\": [1]}}"),
+              "/ranging/anchor_ids")
+        << "the DWM1001 names its anchors itself";
     EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + "}}")).serial.baud, 921600);
     EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + ", \"baud\": 460800}}"))
                   .serial.baud,

@@ -236,6 +236,15 @@ TEST(LinkTrack, WhatIsEncodedDecodesAndEachRoleIsAnAnchorAnAgentOrNothing) {
   EXPECT_DOUBLE_EQ(d.deviceClock()->lastDeviceTime(), (t0 + 80) * 1e-3);
   EXPECT_EQ(st.impossible, 3u);
   EXPECT_EQ(st.ignored, 1u) << "the console";
+  // A fixed module that reports the role node is an anchor when named so.
+  LinkTrackDecoder named({1, 200.0, 0.1, 10.0}, {4});
+  DecodeStats st2;
+  std::vector<RangeSample> out2;
+  named.process(encodeLinkTrackFrame(1, t0, nodes), 100.0, out2, st2);
+  ASSERT_EQ(out2.size(), 4u);
+  EXPECT_EQ(out2[2].peer, 4u);
+  EXPECT_EQ(out2[2].peer_kind, RangeSample::PeerKind::kAnchor);
+  EXPECT_EQ(out2[1].peer_kind, RangeSample::PeerKind::kAgent) << "tag 3 is not named";
   EXPECT_EQ(st.lines, 2u);
   EXPECT_EQ(st.samples, 5u);
 }

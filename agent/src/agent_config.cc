@@ -535,8 +535,12 @@ AgentConfig parseAgentConfig(const std::string& file) {
   }
   {
     const Node r = root.child("ranging");
-    r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s", "nlos"});
+    r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s", "nlos",
+                 "anchor_ids"});
     c.ranging_source = r.string("source", "simulated");
+    if (r.has("anchor_ids") && (c.ranging_source != "serial" || r.string("protocol", "dwm1001") != "linktrack"))
+      throw ConfigError(r.pathOf("anchor_ids"), "only for a LinkTrack device (\"source\": \"serial\", \"protocol\": "
+                                                "\"linktrack\"): the modules' roles");
     {
       const Node n = r.child("nlos");
       n.allowOnly({"power_gap_db", "sigma_scale"});
@@ -561,6 +565,16 @@ AgentConfig parseAgentConfig(const std::string& file) {
       if (ranging::baudConstant(c.serial.baud) < 0)
         throw ConfigError(r.pathOf("baud"), "unsupported baud rate " + std::to_string(c.serial.baud));
       c.serial.init_command = r.string("init_command", c.serial.protocol == "dwm1001" ? "\r\rlec\r" : "");
+      if (r.has("anchor_ids")) {
+        const auto& arr = r.json().at("anchor_ids");
+        if (!arr.is_array()) throw ConfigError(r.pathOf("anchor_ids"), "expected an array of module ids");
+        for (std::size_t i = 0; i < arr.size(); ++i) {
+          if (!arr[i].is_number_integer() || arr[i].get<std::int64_t>() < 0 || arr[i].get<std::int64_t>() > 255)
+            throw ConfigError(r.pathOf("anchor_ids") + "/" + std::to_string(i),
+                              "expected a module id, a whole number in [0, 255], got " + arr[i].dump());
+          c.serial.anchor_ids.push_back(arr[i].get<std::uint32_t>());
+        }
+      }
       c.serial.latency_s = r.number("latency_s", 0.0, 0.0, 1.0);
       c.serial.decoder.agent = c.agent_id;
       c.serial.decoder.sigma = sigma;

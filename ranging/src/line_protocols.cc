@@ -268,8 +268,9 @@ void LineStreamDecoder::process(std::string_view bytes, double t_host, std::vect
   for (const auto& l : lines_) decoder_->process(l, t_host, out, stats);
 }
 
-std::unique_ptr<StreamDecoder> makeStreamDecoder(const std::string& protocol, DecoderConfig c) {
-  if (protocol == "linktrack") return std::make_unique<LinkTrackDecoder>(c);
+std::unique_ptr<StreamDecoder> makeStreamDecoder(const std::string& protocol, DecoderConfig c,
+                                                 const std::vector<std::uint32_t>& anchor_ids) {
+  if (protocol == "linktrack") return std::make_unique<LinkTrackDecoder>(c, anchor_ids);
   return std::make_unique<LineStreamDecoder>(makeDecoder(protocol, c));
 }
 

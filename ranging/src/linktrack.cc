@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 namespace covor::ranging {
 
@@ -27,8 +28,8 @@ std::uint8_t checksum(const std::uint8_t* p, std::size_t n) {
 }
 }  // namespace
 
-LinkTrackDecoder::LinkTrackDecoder(DecoderConfig c, DeviceClockConfig clock)
-    : c_(c), clock_(withResetJump(clock, c.reset_jump)) {}
+LinkTrackDecoder::LinkTrackDecoder(DecoderConfig c, std::vector<std::uint32_t> anchor_ids, DeviceClockConfig clock)
+    : c_(c), anchor_ids_(std::move(anchor_ids)), clock_(withResetJump(clock, c.reset_jump)) {}
 
 void LinkTrackDecoder::reset() {
   buf_.clear();
@@ -109,7 +110,8 @@ void LinkTrackDecoder::decodeFrame(const std::uint8_t* f, std::size_t /*n*/, dou
     if (!t) continue;
     RangeSample s;
     s.agent = c_.agent;
-    s.peer_kind = role == 1 ? RangeSample::PeerKind::kAnchor : RangeSample::PeerKind::kAgent;
+    const bool anchor = role == 1 || std::find(anchor_ids_.begin(), anchor_ids_.end(), b[1]) != anchor_ids_.end();
+    s.peer_kind = anchor ? RangeSample::PeerKind::kAnchor : RangeSample::PeerKind::kAgent;
     s.peer = b[1];
     s.t = *t;
     s.range = range;

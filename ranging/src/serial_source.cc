@@ -87,7 +87,7 @@ SerialSource::SerialSource(SerialSourceConfig config, Clock clock, std::shared_p
     : config_(std::move(config)),
       clock_(std::move(clock)),
       log_(std::move(log)),
-      decoder_(makeStreamDecoder(config_.protocol, config_.decoder)),
+      decoder_(makeStreamDecoder(config_.protocol, config_.decoder, config_.anchor_ids)),
       backoff_(config_.backoff_initial_s) {}
 
 void SerialSource::tryOpen(double now) {

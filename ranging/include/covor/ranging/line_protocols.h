@@ -142,8 +142,10 @@ class LineStreamDecoder final : public StreamDecoder {
   std::vector<std::string> lines_;
 };
 
-/// "dwm1001", "covor" (lines) or "linktrack" (ranging/linktrack.h).
-std::unique_ptr<StreamDecoder> makeStreamDecoder(const std::string& protocol, DecoderConfig c);
+/// "dwm1001", "covor" (lines) or "linktrack" (ranging/linktrack.h, with the
+/// modules that are anchors whatever role they report).
+std::unique_ptr<StreamDecoder> makeStreamDecoder(const std::string& protocol, DecoderConfig c,
+                                                 const std::vector<std::uint32_t>& anchor_ids = {});
 
 /// Formats a CoVOR protocol line with its checksum (for tests and simulators).
 std::string formatCovorLine(double t_ms, bool peer_is_anchor, std::uint32_t peer, double range_m,

@@ -14,7 +14,9 @@
 //          and u8 rx_rssi [-0.5 dBm], u32 system time of the ranging [ms], 2 reserved
 //   119+13n u8 checksum: the sum of all bytes before it, modulo 256
 // A peer of role anchor (1) is an anchor, one of role node (0) or tag (2) an
-// agent; the module id is the anchor or agent id. Other roles are ignored.
+// agent, unless its id is among `anchor_ids` (a fixed module that reports
+// the role node); the module id is the anchor or agent id. Other roles are
+// ignored.
 #pragma once
 
 #include <cstdint>
@@ -35,7 +37,8 @@ namespace covor::ranging {
 /// `lines` counts the NodeFrame2 frames found.
 class LinkTrackDecoder final : public StreamDecoder {
  public:
-  explicit LinkTrackDecoder(DecoderConfig c, DeviceClockConfig clock = {});
+  /// `anchor_ids`: modules that are anchors whatever role they report.
+  explicit LinkTrackDecoder(DecoderConfig c, std::vector<std::uint32_t> anchor_ids = {}, DeviceClockConfig clock = {});
   void process(std::string_view bytes, double t_host, std::vector<RangeSample>& out, DecodeStats& stats) override;
   void reset() override;
   const DeviceClock* deviceClock() const override { return &clock_; }
@@ -51,6 +54,7 @@ class LinkTrackDecoder final : public StreamDecoder {
                    DecodeStats& stats);
 
   DecoderConfig c_;
+  std::vector<std::uint32_t> anchor_ids_;
   DeviceClock clock_;
   std::vector<std::uint8_t> buf_;
   bool in_junk_ = false;  ///< the bytes dropped last were not a frame (counted once per run)

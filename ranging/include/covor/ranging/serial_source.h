@@ -32,6 +32,8 @@ struct SerialSourceConfig {
   std::string device = "/dev/ttyACM0";
   int baud = 115200;
   std::string protocol = "dwm1001";  ///< "dwm1001", "covor" or "linktrack"
+  /// LinkTrack: module ids that are anchors whatever role they report.
+  std::vector<std::uint32_t> anchor_ids;
   /// Sent after each open, e.g. "\r\r" then "lec\r" for the DWM1001 shell.
   std::string init_command;
   double backoff_initial_s = 0.1, backoff_max_s = 5.0;
