@@ -827,7 +827,10 @@ std::string describe(const AgentConfig& c) {
   s += "; ranging: " + c.ranging_source;
   if (c.ranging_source == "serial")
     s += " " + c.serial.device + " (" + c.serial.protocol + ", " + std::to_string(c.serial.baud) + " baud" +
-         (c.serial.latency_s > 0 ? fmt::format(", latency {:g} s", c.serial.latency_s) : std::string()) + ")";
+         (c.serial.latency_s > 0 ? fmt::format(", latency {:g} s", c.serial.latency_s) : std::string()) +
+         (c.serial.anchor_ids.empty() ? std::string()
+                                      : fmt::format(", modules {} are anchors", fmt::join(c.serial.anchor_ids, ", "))) +
+         ")";
   if (c.ranging_source == "csv") s += " " + c.csv_path;
   if (c.ranging_source == "serial" || c.ranging_source == "csv")
     s += c.nlos.sigma_scale > 1.0
