@@ -2,6 +2,7 @@ add_library(covor_ranging
   src/uwb_simulator.cc
   src/line_protocols.cc
   src/linktrack.cc
+  src/pipe_source.cc
   src/range_source.cc
   src/serial_source.cc
   src/device_clock.cc

@@ -77,6 +77,36 @@ check "uwb:   agent 2: [1-9][0-9]* ranges, 4.30-4.30 m$"
 check "uwb:   rejected: bad checksum [1-9][0-9]*$"
 check "uwb:   device clock: host time minus device time"
 
+# A range pipe: another program writes the range log's rows, stamped with
+# their Unix time (one of them another agent's).
+mkfifo "$out/pipe"
+python3 - "$out/pipe" <<'PY' & writer=$!
+import sys, time
+try:
+    with open(sys.argv[1], "w") as f:  # waits for the probe to open it
+        for i in range(60):
+            f.write("%.6f,1,anchor,7,%.4f,0.1000\n" % (time.time(), 12.0 + 0.01 * (i % 5)))
+            if i == 3:
+                f.write("%.6f,2,anchor,7,5.0,0.1\n" % time.time())
+            f.flush()
+            time.sleep(0.05)
+except BrokenPipeError:  # the probe has read enough
+    pass
+PY
+trap 'kill $fake $fake2 $fake3 $writer 2>/dev/null' EXIT
+config "$out/pipe.json" "$out/unused" 320
+sed -i 's|"ranging": {"source": "serial", "device": "[^"]*", "protocol": "covor"}|"ranging": {"source": "pipe", "pipe": "'"$out"'/pipe"}|' "$out/pipe.json"
+probe 0 "$out/pipe.json"
+check "uwb: range pipe $out/pipe: opened; [1-9][0-9]* rows in "
+check "uwb:   anchor 7: [1-9][0-9]* ranges, 12.0[0-9]-12.0[0-9] m$"
+check "uwb:   rejected: of another agent 1$"
+kill $writer 2>/dev/null
+# Not there: a probe makes nothing.
+sed -i 's|/pipe"|/no_pipe"|' "$out/pipe.json"
+probe 1 "$out/pipe.json"
+check "uwb: range pipe $out/no_pipe: not there: a start makes it"
+[ ! -e "$out/no_pipe" ] || { echo "FAIL: the probe made $out/no_pipe"; fails=$((fails + 1)); }
+
 # An agent running on this output directory holds the devices: not read.
 mkdir -p "$out/run"
 python3 - "$out/run/.covor-agent.lock" <<'PY' & holder=$!

@@ -393,6 +393,22 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"serial\", \"device\": "
                       "\"/dev/ttyACM0\", \"protocol\": \"nooploop\"}}"),
             "/ranging/protocol");
+  {  // A range pipe: a FIFO (made at the start when it is not there), in real time.
+    const auto d = std::filesystem::temp_directory_path() / "covor_cfg_pipe";
+    std::filesystem::remove_all(d);
+    std::filesystem::create_directories(d);
+    std::ofstream(d / "file") << "x";
+    const auto pipe = [&](const std::string& path) {
+      return "{\"agent_id\": 1, " + scen + ", \"ranging\": {\"source\": \"pipe\", \"pipe\": \"" + path + "\"}}";
+    };
+    EXPECT_EQ(errorPath(pipe((d / "new").string())), "(no error)");
+    EXPECT_EQ(errorPath(pipe((d / "file").string())), "/ranging/pipe") << "a regular file";
+    EXPECT_EQ(errorPath(pipe((d / "none" / "p").string())), "/ranging/pipe") << "no directory";
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, \"rate\": 2, " + scen + ", \"ranging\": {\"source\": \"pipe\", \"pipe\": \"" +
+                        (d / "new").string() + "\"}}"),
+              "/rate");
+    std::filesystem::remove_all(d);
+  }
   {  // The weight of a device's likely-NLOS ranges.
     const std::string csv = ", \"ranging\": {\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"nlos\": ";
     const auto c = agent::parseAgentConfig(

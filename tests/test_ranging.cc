@@ -17,6 +17,7 @@
 #include "covor/ranging/device_clock.h"
 #include "covor/ranging/line_protocols.h"
 #include "covor/ranging/linktrack.h"
+#include "covor/ranging/pipe_source.h"
 #include "covor/ranging/range_source.h"
 #include "covor/ranging/serial_source.h"
 #include "pty_util.h"
@@ -266,6 +267,39 @@ TEST(NlosWeighting, TriplesTheSigmaOfARangeWhoseReceivedPowerExceedsItsFirstPath
   EXPECT_DOUBLE_EQ((NlosWeighting{10.0, 3.0}.apply(s).sigma), 0.1) << "a gap set to 10 dB";
   EXPECT_DOUBLE_EQ((NlosWeighting{6.0, 1.0}.apply(s, &flagged).sigma), 0.1) << "scale 1: off";
   EXPECT_TRUE(flagged) << "still said";
+}
+
+TEST(PipeRowDecoder, TakesThisAgentsRowsOnTheSwarmClockAndCountsTheRest) {
+  PipeSourceConfig c;
+  c.agent = 3;
+  const double epoch = 1.8e9;
+  PipeRowDecoder d(c, [epoch](double unix_t) { return unix_t - epoch; });
+  DecodeStats st;
+  std::vector<RangeSample> out;
+  const double now = 100.0;  // swarm time of the arrival
+  for (const char* row : {"1800000099.5,3,anchor,7,12.5,0.1,-80.0,-81.5", "1800000099.6,3,agent,2,4.25,0.2",
+                          "# a comment", "", "1800000099.7,2,anchor,7,12.5,0.1", "1800000099.7,3,anchor,7,-1,0.1",
+                          "1800000099.7,3,anchor,7,250,0.1", "1800000102.0,3,anchor,7,12.5,0.1",
+                          "1800000099.7,3,anchor,7,12.5", "1800000099.7,3,robot,7,12.5,0.1"})
+    d.process(row, now, out, st);
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_DOUBLE_EQ(out[0].t, 99.5);
+  EXPECT_EQ(out[0].peer_kind, RangeSample::PeerKind::kAnchor);
+  EXPECT_DOUBLE_EQ(out[0].fp_power_dbm, -81.5);
+  EXPECT_EQ(out[1].peer_kind, RangeSample::PeerKind::kAgent);
+  EXPECT_EQ(out[1].peer, 2u);
+  EXPECT_DOUBLE_EQ(out[1].sigma, 0.2) << "the row's own sigma";
+  EXPECT_EQ(st.foreign, 1u);
+  EXPECT_EQ(st.impossible, 2u);
+  EXPECT_EQ(st.future, 1u) << "2 s after its arrival";
+  EXPECT_EQ(st.garbled, 2u);
+  EXPECT_EQ(st.ignored, 2u) << "the comment and the empty line";
+  c.stamp_on_arrival = true;
+  PipeRowDecoder arrival(c, [](double) { return 0.0; });
+  out.clear();
+  arrival.process("0,3,anchor,7,12.5,0.1", now, out, st);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_DOUBLE_EQ(out[0].t, now);
 }
 
 TEST(LinkTrack, SurvivesFuzzedBytes) {

@@ -3,9 +3,14 @@
 // anchor while the robot drives a monocular VO trajectory at half scale. The
 // device is unplugged for a while in the middle. Its ranges must reach the
 // graph on the mission clock and make the trajectory metric; status.json's
-// `uwb` section and the STATUS line must show the device as it was.
+// `uwb` section and the STATUS line must show the device as it was. The same
+// for ranges that another program writes to a named pipe (DDS domain 209).
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <spdlog/fmt/fmt.h>
 
 #include <atomic>
 #include <chrono>
@@ -31,6 +36,7 @@ namespace {
 
 constexpr unsigned kSeed = 137;
 constexpr int kDomain = 137;
+constexpr int kPipeDomain = 209;
 
 double unixNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -159,4 +165,118 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
               truePosition(est.back().t).norm());
   EXPECT_LT(ate, 0.5);
   EXPECT_LT((est.back().S_W_C.translation() - truePosition(est.back().t)).norm(), 1.0);
+}
+
+// Another program's ranges through a named pipe ("ranging": {"source":
+// "pipe"}): rows of the range log stamped with their Unix time, a writer that
+// closes the pipe and comes back, and rows the agent must reject.
+TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
+  std::printf("seed %u\n", kSeed);
+  const auto dir = fs::temp_directory_path() / "covor_range_pipe";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const double mission_s = 14.0;
+  const double vo_scale = 0.5;
+  {
+    vo::Trajectory traj;
+    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
+      const double t = 0.1 * i;
+      traj.push_back({t, fusion::Sim3d(Eigen::Quaterniond::Identity(), vo_scale * truePosition(t), 1.0)});
+    }
+    vo::writeTum((dir / "vo.tum").string(), traj);
+  }
+  const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
+  const fs::path pipe = dir / "ranges";  // the agent makes it
+  char text[2048];
+  std::snprintf(text, sizeof text,
+                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}],
+            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}]},
+  "odometry": {"source": "trajectory", "trajectory": "%s"},
+  "ranging": {"source": "pipe", "pipe": "%s"}})",
+                kPipeDomain, (dir / "agent_1").string().c_str(), p_G_anchor.x(), p_G_anchor.y(), p_G_anchor.z(),
+                (dir / "vo.tum").string().c_str(), pipe.string().c_str());
+  std::ofstream(dir / "agent.json") << text;
+  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  const double epoch = unixNow() + 0.5;
+  cfg.epoch_unix = epoch;
+  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  agent::AgentNode node(cfg, log);
+  node.start();
+
+  // A writer opens the pipe once the agent reads it (ENXIO until then).
+  const auto openWriter = [&] {
+    for (int k = 0; k < 200; ++k) {
+      const int fd = ::open(pipe.c_str(), O_WRONLY | O_NONBLOCK | O_CLOEXEC);
+      if (fd >= 0) return fd;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return -1;
+  };
+  const auto put = [](int fd, const std::string& s) {
+    ASSERT_EQ(::write(fd, s.data(), s.size()), static_cast<ssize_t>(s.size()));
+  };
+  int fd = openWriter();
+  ASSERT_GE(fd, 0) << "the agent never opened " << pipe;
+  std::mt19937 rng(kSeed);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  bool away = false, said_no_writer = false;
+  int written = 0;
+  for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
+    const double t = 0.1 * i;
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    if (t >= 5.0 && t < 6.5) {  // the driver restarts: its pipe closed for 1.5 s
+      if (!away) {
+        ::close(fd);
+        away = true;
+      }
+      said_no_writer = said_no_writer || node.statusLine().find("no writer on the range pipe") != std::string::npos;
+      continue;
+    }
+    if (away) {
+      fd = openWriter();
+      ASSERT_GE(fd, 0);
+      away = false;
+    }
+    const double r = (p_G_anchor - truePosition(t)).norm() + noise(rng);
+    char row[160];
+    std::snprintf(row, sizeof row, "%.6f,1,anchor,7,%.4f,0.1000,-80.00,-81.00\n", epoch + t, r);
+    std::string rows = row;
+    if (i == 20) rows += "# a comment\n" + std::string("not,a,row\n");                   // garbled
+    if (i == 21) rows += fmt::format("{:.6f},2,anchor,7,10.0,0.1\n", epoch + t);          // another agent's
+    if (i == 22) rows += fmt::format("{:.6f},1,anchor,7,10.0,0.1\n", epoch + t + 60.0);   // a minute ahead
+    put(fd, rows);
+    ++written;
+  }
+  ::close(fd);
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  node.requestStop();
+  node.wait();
+
+  std::ifstream in(dir / "agent_1" / "status.json");
+  const auto st = nlohmann::json::parse(in);
+  const auto& u = st.at("uwb");
+  std::printf("uwb status: %s\n", u.dump().c_str());
+  EXPECT_TRUE(said_no_writer) << "the STATUS line never said the pipe had no writer";
+  EXPECT_EQ(u.at("source"), "pipe");
+  EXPECT_EQ(u.at("path"), pipe.string());
+  EXPECT_EQ(u.at("writers_left").get<int>(), 2) << "the restart's and the end's";
+  EXPECT_EQ(u.at("rejected").at("garbled").get<int>(), 1);
+  EXPECT_EQ(u.at("rejected").at("foreign").get<int>(), 1);
+  EXPECT_EQ(u.at("rejected").at("future").get<int>(), 1);
+  EXPECT_EQ(u.at("rejected").at("backwards").get<int>(), 0);
+  EXPECT_EQ(u.at("samples").get<int>(), written) << "every good row, none lost while the writer was away";
+  EXPECT_EQ(u.at("likely_nlos").get<int>(), 0);
+  const auto& c = st.at("counters");
+  EXPECT_TRUE(c.at("rejected").empty()) << c.dump();
+  EXPECT_GE(c.at("anchor_ranges").get<int>(), written - 10);
+
+  const auto est = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
+  ASSERT_GE(est.size(), 10u);
+  double se = 0;
+  for (const auto& p : est) se += (p.S_W_C.translation() - truePosition(p.t)).squaredNorm();
+  const double ate = std::sqrt(se / static_cast<double>(est.size()));
+  std::printf("%zu keyframes from %d rows: fused ATE %.3f m (the VO alone is at half scale)\n", est.size(), written,
+              ate);
+  EXPECT_LT(ate, 0.5);
 }

@@ -536,7 +536,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
   {
     const Node r = root.child("ranging");
     r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s", "nlos",
-                 "anchor_ids"});
+                 "anchor_ids", "pipe", "stamp_on_arrival"});
     c.ranging_source = r.string("source", "simulated");
     if (r.has("anchor_ids") && (c.ranging_source != "serial" || r.string("protocol", "dwm1001") != "linktrack"))
       throw ConfigError(r.pathOf("anchor_ids"), "only for a LinkTrack device (\"source\": \"serial\", \"protocol\": "
@@ -578,8 +578,22 @@ AgentConfig parseAgentConfig(const std::string& file) {
       c.serial.latency_s = r.number("latency_s", 0.0, 0.0, 1.0);
       c.serial.decoder.agent = c.agent_id;
       c.serial.decoder.sigma = sigma;
+    } else if (c.ranging_source == "pipe") {
+      c.pipe.path = r.string("pipe");
+      if (c.rate != 1.0) throw ConfigError(root.pathOf("rate"), "a range pipe runs in real time: rate must be 1");
+      std::error_code ec;
+      const auto st = std::filesystem::status(c.pipe.path, ec);
+      if (std::filesystem::exists(st) && st.type() != std::filesystem::file_type::fifo)
+        throw ConfigError(r.pathOf("pipe"), c.pipe.path + " is not a named pipe (FIFO): remove it, or name another "
+                                            "path (a start makes the pipe)");
+      const auto dir = std::filesystem::absolute(c.pipe.path, ec).parent_path();
+      if (!std::filesystem::exists(st) && !std::filesystem::is_directory(dir, ec))
+        throw ConfigError(r.pathOf("pipe"), "its directory " + dir.string() + " does not exist");
+      c.pipe.latency_s = r.number("latency_s", 0.0, 0.0, 1.0);
+      c.pipe.stamp_on_arrival = r.boolean("stamp_on_arrival", false);
+      c.pipe.agent = c.agent_id;
     } else if (c.ranging_source != "none") {
-      throw ConfigError(r.pathOf("source"), "expected \"simulated\", \"csv\", \"serial\" or \"none\"");
+      throw ConfigError(r.pathOf("source"), "expected \"simulated\", \"csv\", \"serial\", \"pipe\" or \"none\"");
     }
   }
   {
@@ -832,7 +846,10 @@ std::string describe(const AgentConfig& c) {
                                       : fmt::format(", modules {} are anchors", fmt::join(c.serial.anchor_ids, ", "))) +
          ")";
   if (c.ranging_source == "csv") s += " " + c.csv_path;
-  if (c.ranging_source == "serial" || c.ranging_source == "csv")
+  if (c.ranging_source == "pipe")
+    s += " " + c.pipe.path + (c.pipe.stamp_on_arrival ? " (rows stamped on arrival" : " (rows stamped with their Unix time") +
+         (c.pipe.latency_s > 0 ? fmt::format(", latency {:g} s)", c.pipe.latency_s) : std::string(")"));
+  if (c.ranging_source == "serial" || c.ranging_source == "csv" || c.ranging_source == "pipe")
     s += c.nlos.sigma_scale > 1.0
              ? fmt::format(", a range whose received power exceeds its first path's by over {:g} dB has its sigma "
                            "times {:g}",

@@ -178,10 +178,12 @@ int main(int argc, char** argv) {
   if (epoch > 0) cfg.epoch_unix = epoch;
   if (rate > 0) cfg.rate = rate;
   if (cfg.rate != 1.0 &&
-      (cfg.odometry_source == "camera" || cfg.odometry_source == "ros2" || cfg.ranging_source == "serial")) {
+      (cfg.odometry_source == "camera" || cfg.odometry_source == "ros2" || cfg.ranging_source == "serial" ||
+       cfg.ranging_source == "pipe")) {
     std::fprintf(stderr, "covor-agent: --rate %g: a live %s runs in real time; the rate must be 1\n", cfg.rate,
                  cfg.odometry_source == "camera"   ? "camera"
                  : cfg.odometry_source == "ros2" ? "odometry topic"
+                 : cfg.ranging_source == "pipe"  ? "range pipe"
                                                  : "UWB device");
     return 2;
   }
@@ -226,7 +228,7 @@ int main(int argc, char** argv) {
         std::cout << r.text;
         if (!r.delivered) rc = std::max(rc, 1);
       }
-      if (!any) std::cout << "probe: no live device configured (a serial UWB device, a camera or an odometry topic)\n";
+      if (!any) std::cout << "probe: no live device configured (a serial UWB device, a range pipe, a camera or an odometry topic)\n";
     }
     return rc;
   }

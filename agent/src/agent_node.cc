@@ -249,6 +249,9 @@ void AgentNode::Impl::setUp() {
   } else if (cfg.ranging_source == "serial") {
     range_source = std::make_unique<ranging::SerialSource>(
         cfg.serial, [this] { return swarmNow(); }, log);
+  } else if (cfg.ranging_source == "pipe") {  // another program's rows, stamped with Unix time
+    range_source = std::make_unique<ranging::PipeSource>(
+        cfg.pipe, [this] { return swarmNow(); }, [this](double unix_t) { return (unix_t - epoch) * cfg.rate; }, log);
   }
 }
 
@@ -1185,7 +1188,7 @@ std::string AgentNode::statusLine() const {
       s += "; no odometry poses";
   }
   if (st.contains("uwb") && st["uwb"].contains("connected") && !st["uwb"]["connected"].get<bool>())
-    s += "; UWB device not connected";
+    s += impl_->cfg.ranging_source == "pipe" ? "; no writer on the range pipe" : "; UWB device not connected";
   // And a peer out of reach (not one that finished and left).
   for (const auto& [a, l] : link.links)
     if (l.lost && !l.finished)

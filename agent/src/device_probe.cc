@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
 #include <initializer_list>
 #include <map>
 #include <set>
@@ -12,6 +13,7 @@
 
 #include "covor/net/cyclone_config.h"
 #include "covor/net/ros_odometry.h"
+#include "covor/ranging/pipe_source.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/external_odometry.h"
 #include "covor/vo/live_camera.h"
@@ -52,27 +54,41 @@ std::string relinkCauses(const vo::ExternalOdometryStats& st) {
 
 ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
   ProbeReport r;
-  if (cfg.ranging_source != "serial") return r;
+  const bool pipe = cfg.ranging_source == "pipe";
+  if (cfg.ranging_source != "serial" && !pipe) return r;
   r.probed = true;
   const std::string name =
-      fmt::format("uwb: {} ({} protocol, {} baud)", cfg.serial.device, cfg.serial.protocol, cfg.serial.baud);
-  ranging::SerialSource src(cfg.serial, unixNow, nullptr);
+      pipe ? fmt::format("uwb: range pipe {}", cfg.pipe.path)
+           : fmt::format("uwb: {} ({} protocol, {} baud)", cfg.serial.device, cfg.serial.protocol, cfg.serial.baud);
+  if (pipe && !std::filesystem::exists(cfg.pipe.path)) {  // a probe makes nothing
+    r.text = name + ": not there: a start makes it (a program can then write to it)\n";
+    return r;
+  }
+  // A pipe's rows carry Unix time, which is what this clock reads.
+  std::unique_ptr<ranging::RangeSource> src;
+  if (pipe)
+    src = std::make_unique<ranging::PipeSource>(cfg.pipe, unixNow, [](double t) { return t; }, nullptr);
+  else
+    src = std::make_unique<ranging::SerialSource>(cfg.serial, unixNow, nullptr);
   std::vector<ranging::RangeSample> out;
   const double t0 = steadyNow();
-  while (steadyNow() - t0 < seconds) src.poll(std::chrono::milliseconds(100), out);
+  while (steadyNow() - t0 < seconds) src->poll(std::chrono::milliseconds(100), out);
   const double took = steadyNow() - t0;
-  const auto& st = src.stats();
+  const auto& st = src->stats();
   const auto& d = st.decode;
   if (st.reopens == 0) {
     r.text = fmt::format("{}: cannot open: {} ({} attempts in {:.1f} s)\n", name, st.error, st.open_failures, took);
     return r;
   }
   r.delivered = !out.empty();
-  const bool frames = cfg.serial.protocol == "linktrack";  // a binary protocol: frames, not lines
-  const char* unit = frames ? "frames" : "lines";
+  const bool frames = !pipe && cfg.serial.protocol == "linktrack";  // a binary protocol: frames, not lines
+  const char* unit = frames ? "frames" : pipe ? "rows" : "lines";
   r.text = fmt::format("{}: opened; {} {} in {:.1f} s, {} ranges ({:.1f} a second)\n", name, d.lines, unit, took,
                        out.size(), static_cast<double>(out.size()) / took);
-  if (!st.connected) r.text += fmt::format("{}: lost: {}\n", name, st.error);
+  if (pipe && st.decode.lines == 0)
+    r.text += fmt::format("{}: no program wrote to it in {:.1f} s\n", name, took);
+  else if (!st.connected && !pipe)
+    r.text += fmt::format("{}: lost: {}\n", name, st.error);
   // Per peer, and whether the swarm's configuration knows it.
   std::map<std::pair<int, std::uint32_t>, PeerTally> peers;  // (0 anchor | 1 agent, id)
   for (const auto& s : out) {
@@ -96,7 +112,7 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
         note = ": not in swarm/anchors: the graph would reject them (unknown anchor)";
     }
     // The DWM1001 names its anchors by their 16-bit short address in hex.
-    const std::string id = !agent && cfg.serial.protocol == "dwm1001"
+    const std::string id = !agent && !pipe && cfg.serial.protocol == "dwm1001"
                                ? fmt::format("{} (short address {:04X})", key.second, key.second)
                                : std::to_string(key.second);
     r.text += fmt::format("uwb:   {} {}: {} ranges, {:.2f}-{:.2f} m{}\n", agent ? "agent" : "anchor", id, p.n, p.min,
@@ -107,15 +123,17 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
                                    {"impossible range", d.impossible},
                                    {"device time going back", d.backwards},
                                    {"too long", d.too_long},
-                                   {"stamped before an earlier sample", d.clock_back}});
+                                   {"stamped before an earlier sample", d.clock_back},
+                                   {"of another agent", d.foreign},
+                                   {"stamped after their arrival", d.future}});
   if (!rej.empty()) r.text += "uwb:   rejected: " + rej + "\n";
   if (frames && d.lines == 0 && d.ignored > 0)
     r.text += "uwb:   bytes, but no NodeFrame2 frame: is the module's output protocol NodeFrame2 (NAssistant), and "
               "the baud rate right?\n";
-  else if (d.lines == 0)
+  else if (d.lines == 0 && !pipe)
     r.text += fmt::format("uwb:   no {}: is it the right port and baud rate{}?\n", unit,
                           frames ? "" : ", and does init_command start the output");
-  else if (!frames && out.empty() && d.ignored == d.lines)
+  else if (!frames && !pipe && out.empty() && d.ignored == d.lines)
     r.text += fmt::format("uwb:   none of the {} lines is of the {} protocol: is \"protocol\" right?\n", d.lines,
                           cfg.serial.protocol);
   if (st.device_offset_s)

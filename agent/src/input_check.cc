@@ -194,6 +194,13 @@ InputReport checkInputs(const AgentConfig& cfg) {
   if (cfg.odometry_source == "camera" && cfg.camera.device.rfind("/dev/", 0) == 0)
     checkDevice("odometry", "camera", cfg.camera.device, r);
   if (cfg.ranging_source == "serial") checkDevice("ranging", "UWB device", cfg.serial.device, r);
+  if (cfg.ranging_source == "pipe") {
+    std::error_code ec;
+    r.text += fmt::format("ranging: range pipe {}: {}\n", cfg.pipe.path,
+                          std::filesystem::exists(cfg.pipe.path, ec)
+                              ? "a named pipe (--probe SECONDS reads what its writer sends)"
+                              : "not there now: a start makes it, and reads whatever program writes to it");
+  }
   return r;
 }
 

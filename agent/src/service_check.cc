@@ -678,6 +678,12 @@ std::vector<ServicePath> servicePaths(const AgentConfig& c, const std::string& c
     add("/odometry/camera/device", c.camera.device, Need::kReadWrite);
   if (c.ranging_source == "csv") add("/ranging/csv", c.csv_path);
   if (c.ranging_source == "serial") add("/ranging/device", c.serial.device, Need::kReadWrite);
+  if (c.ranging_source == "pipe") {  // made at the start unless it is there
+    if (fs::exists(c.pipe.path, ec))
+      add("/ranging/pipe", c.pipe.path);
+    else
+      add("/ranging/pipe", fs::absolute(c.pipe.path, ec).parent_path().string(), Need::kWriteDir);
+  }
   // The files of the Cyclone configurations (net/cyclone_config.h), and the
   // trace files they write, once each.
   std::set<std::string> cyclone_files;

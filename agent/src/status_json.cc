@@ -103,9 +103,19 @@ nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s, st
                          {"impossible", d.impossible},
                          {"backwards", d.backwards},
                          {"too_long", d.too_long},
-                         {"clock_back", d.clock_back}}},
+                         {"clock_back", d.clock_back},
+                         {"foreign", d.foreign},
+                         {"future", d.future}}},
                        {"likely_nlos", likely_nlos}};
   if (cfg.ranging_source == "csv") uj["path"] = cfg.csv_path;
+  if (cfg.ranging_source == "pipe") {
+    uj["path"] = cfg.pipe.path;
+    uj["connected"] = s.connected;  // a writer has it open
+    uj["error"] = s.error;
+    uj["opens"] = s.reopens;
+    uj["open_failures"] = s.open_failures;
+    uj["writers_left"] = s.disconnects;
+  }
   if (cfg.ranging_source == "serial") {
     uj["device"] = cfg.serial.device;
     uj["protocol"] = cfg.serial.protocol;

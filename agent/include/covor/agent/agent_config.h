@@ -12,6 +12,7 @@
 #include "covor/fusion/solver.h"
 #include "covor/net/dds.h"
 #include "covor/net/ros_odometry.h"
+#include "covor/ranging/pipe_source.h"
 #include "covor/ranging/serial_source.h"
 #include "covor/vo/camera.h"
 #include "covor/vo/external_odometry.h"
@@ -148,9 +149,10 @@ struct AgentConfig {
     std::string publisher_host = "this";
     vo::ExternalOdometryConfig odometry;        ///< keyframes, noise, segments
   } ros2;
-  std::string ranging_source = "simulated";   ///< simulated | csv | serial | none
+  std::string ranging_source = "simulated";   ///< simulated | csv | serial | pipe | none
   std::string csv_path;
   ranging::SerialSourceConfig serial;
+  ranging::PipeSourceConfig pipe;  ///< "pipe": another program's rows (docs/uwb_serial.md, "A range pipe")
   /// "ranging/nlos": a device range's weight from its power fields (serial, csv).
   ranging::NlosWeighting nlos;
 

@@ -40,7 +40,11 @@ struct DecodeStats {
   /// until the clock has passed the last stamp, as the live camera does).
   std::uint64_t clock_back = 0;
   std::uint64_t host_clock_steps = 0;  ///< host clock steps the device's clock showed (not a rejection)
-  std::uint64_t rejected() const { return garbled + bad_checksum + impossible + backwards + too_long + clock_back; }
+  std::uint64_t foreign = 0;  ///< a range pipe's row of another agent than this robot
+  std::uint64_t future = 0;   ///< a range pipe's row stamped more than 1 s after it arrived
+  std::uint64_t rejected() const {
+    return garbled + bad_checksum + impossible + backwards + too_long + clock_back + foreign + future;
+  }
 };
 
 /// Splits a byte stream into lines (\n or \r\n; \r alone also ends a line, as
@@ -51,6 +55,8 @@ class LineSplitter {
   explicit LineSplitter(std::size_t max_len = 1024) : max_len_(max_len) {}
   /// Appends complete lines to `out`.
   void process(std::string_view bytes, std::vector<std::string>& out, DecodeStats& stats);
+  /// The stream ended: a last line without its end is a line too.
+  void finish(std::vector<std::string>& out, DecodeStats& stats) { process("\n", out, stats); }
   void reset() {
     partial_.clear();
     overflow_ = false;
@@ -134,6 +140,8 @@ class LineStreamDecoder final : public StreamDecoder {
   void process(std::string_view bytes, double t_host, std::vector<RangeSample>& out,
                DecodeStats& stats) override;
   void reset() override { splitter_.reset(); }
+  /// The stream ended (a pipe's writer closed it): its last line, if it had no end.
+  void finish(double t_host, std::vector<RangeSample>& out, DecodeStats& stats) { process("\n", t_host, out, stats); }
   const DeviceClock* deviceClock() const override { return decoder_->deviceClock(); }
 
  private:
