@@ -20,6 +20,7 @@
 #include "covor/net/cyclone_config.h"
 #include "covor/ranging/line_protocols.h"
 #include "covor/ranging/linktrack.h"
+#include "covor/ranging/pipe_source.h"
 #include "covor/ranging/range_source.h"
 #include "covor/vo/frame_source.h"
 #include "covor/vo/trajectory_io.h"
@@ -132,6 +133,24 @@ void uwbLines(const std::uint8_t* data, std::size_t size) {
       }
     }
     checkSamples(out, c);
+    FUZZ_CHECK(stats.samples == out.size());
+  }
+  {  // a range pipe's rows (Unix time), on the same reads
+    ranging::PipeSourceConfig pc;
+    pc.agent = c.agent;
+    ranging::LineStreamDecoder decoder(
+        std::make_unique<ranging::PipeRowDecoder>(pc, [](double unix_t) { return unix_t - 1.8e9; }), 256);
+    ranging::DecodeStats stats;
+    std::vector<ranging::RangeSample> out;
+    double t_host = 100.0;
+    for (std::size_t i = 0; i < size; i += chunk) {
+      t_host += 0.01;
+      decoder.process(std::string_view(reinterpret_cast<const char*>(data) + i, std::min(chunk, size - i)), t_host,
+                      out, stats);
+    }
+    decoder.finish(t_host, out, stats);
+    checkSamples(out, c);
+    for (const auto& s : out) FUZZ_CHECK(s.t <= t_host + 1.0);
     FUZZ_CHECK(stats.samples == out.size());
   }
   {  // the binary LinkTrack NodeFrame2, on the same reads

@@ -17,8 +17,8 @@
 
 namespace covor::fuzz {
 
-/// Bytes -> LineSplitter -> the DWM1001 and CoVOR line decoders, and the
-/// LinkTrack NodeFrame2 decoder on the same reads.
+/// Bytes -> LineSplitter -> the DWM1001 and CoVOR line decoders and a range
+/// pipe's rows, and the LinkTrack NodeFrame2 decoder, on the same reads.
 void uwbLines(const std::uint8_t* data, std::size_t size);
 /// Bytes -> a script of keyframes, ranges, duplicates and updates from three
 /// agents, with extreme and non-finite values mixed in, into a SwarmGraph and
