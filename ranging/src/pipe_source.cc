@@ -67,7 +67,11 @@ std::optional<std::string> ensureFifo(const std::string& path) {
     return path + ": not a named pipe (FIFO); remove it, or point \"ranging/pipe\" elsewhere";
   }
   if (errno != ENOENT) return path + ": " + errnoText();
-  if (::mkfifo(path.c_str(), 0660) != 0 && errno != EEXIST) return path + ": cannot make a named pipe: " + errnoText();
+  if (::mkfifo(path.c_str(), 0660) != 0) {
+    if (errno == EEXIST) return std::nullopt;  // made by another meanwhile
+    return path + ": cannot make a named pipe: " + errnoText();
+  }
+  ::chmod(path.c_str(), 0660);  // whatever the umask: a writer of the agent's group may write
   return std::nullopt;
 }
 
