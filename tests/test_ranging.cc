@@ -44,6 +44,23 @@ std::vector<RangeSample> decodeAll(LineDecoder& d, const std::string& bytes, Dec
   for (const auto& l : lines) d.process(l, t_host, out, st);
   return out;
 }
+
+// `good` with up to max_mutations - 1 bytes flipped, inserted or deleted; one
+// time in ten pure noise instead.
+std::string mutated(const std::string& good, std::mt19937& rng, unsigned max_mutations) {
+  std::string chunk = good;
+  const auto mutations = rng() % max_mutations;
+  for (decltype(rng()) m = 0; m < mutations; ++m) {
+    const std::size_t pos = rng() % chunk.size();
+    switch (rng() % 3) {
+      case 0: chunk[pos] = static_cast<char>(rng() % 256); break;
+      case 1: chunk.insert(pos, 1, static_cast<char>(rng() % 256)); break;
+      default: chunk.erase(pos, 1); break;
+    }
+  }
+  if (rng() % 10 == 0) chunk = std::string(rng() % 600, static_cast<char>(rng() % 256));
+  return chunk;
+}
 }  // namespace
 
 TEST(Dwm1001, DecodesLecAndLes) {
@@ -310,17 +327,7 @@ TEST(LinkTrack, SurvivesFuzzedBytes) {
   DecodeStats st;
   std::vector<RangeSample> out;
   for (int i = 0; i < 3000; ++i) {
-    std::string chunk = good;
-    const int mutations = static_cast<int>(rng() % 4);
-    for (int m = 0; m < mutations; ++m) {
-      const std::size_t pos = rng() % chunk.size();
-      switch (rng() % 3) {
-        case 0: chunk[pos] = static_cast<char>(rng() % 256); break;
-        case 1: chunk.insert(pos, 1, static_cast<char>(rng() % 256)); break;
-        default: chunk.erase(pos, 1); break;
-      }
-    }
-    if (rng() % 10 == 0) chunk = std::string(rng() % 600, static_cast<char>(rng() % 256));
+    std::string chunk = mutated(good, rng, 4);
     if (rng() % 20 == 0) chunk = "\x55\x04" + std::string(rng() % 4000, '\x55');  // headers everywhere
     for (std::size_t off = 0; off < chunk.size();) {
       const std::size_t n = std::min<std::size_t>(chunk.size() - off, 1 + rng() % 200);
@@ -439,18 +446,7 @@ TEST(Decoders, SurviveFuzzedBytes) {
     DecodeStats st;
     std::vector<RangeSample> out;
     for (int i = 0; i < 3000; ++i) {
-      std::string chunk = good;
-      // Mutate: flip, insert and delete bytes; sometimes pure noise.
-      const int mutations = static_cast<int>(rng() % 6);
-      for (int m = 0; m < mutations; ++m) {
-        const std::size_t pos = rng() % chunk.size();
-        switch (rng() % 3) {
-          case 0: chunk[pos] = static_cast<char>(rng() % 256); break;
-          case 1: chunk.insert(pos, 1, static_cast<char>(rng() % 256)); break;
-          default: chunk.erase(pos, 1); break;
-        }
-      }
-      if (rng() % 10 == 0) chunk = std::string(rng() % 600, static_cast<char>(rng() % 256));
+      const std::string chunk = mutated(good, rng, 6);
       // Feed in random-sized pieces (partial lines).
       std::size_t off = 0;
       while (off < chunk.size()) {

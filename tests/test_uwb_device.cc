@@ -45,6 +45,34 @@ double unixNow() {
 // The robot's true position at mission time t [s], in G.
 Eigen::Vector3d truePosition(double t) { return {8.0 * std::sin(0.1 * t), 0.0, 4.0 * t}; }
 
+// A monocular VO's poses of truePosition at `vo_scale`, 10 a second for
+// `mission_s`, as DIR/vo.tum.
+void writeScaledVo(const fs::path& dir, double mission_s, double vo_scale) {
+  vo::Trajectory traj;
+  for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
+    const double t = 0.1 * i;
+    traj.push_back({t, fusion::Sim3d(Eigen::Quaterniond::Identity(), vo_scale * truePosition(t), 1.0)});
+  }
+  vo::writeTum((dir / "vo.tum").string(), traj);
+}
+
+// Agent 1 alone with anchor 7 at p_G_anchor, on DIR/vo.tum, with `ranging`
+// (a JSON object): its configuration, written as DIR/agent.json and parsed.
+agent::AgentConfig agentConfig(const fs::path& dir, int domain, const Eigen::Vector3d& p_G_anchor,
+                               const std::string& ranging) {
+  char text[2048];
+  std::snprintf(text, sizeof text,
+                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
+  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}],
+            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}]},
+  "odometry": {"source": "trajectory", "trajectory": "%s"},
+  "ranging": %s})",
+                domain, (dir / "agent_1").string().c_str(), p_G_anchor.x(), p_G_anchor.y(), p_G_anchor.z(),
+                (dir / "vo.tum").string().c_str(), ranging.c_str());
+  std::ofstream(dir / "agent.json") << text;
+  return agent::parseAgentConfig((dir / "agent.json").string());
+}
+
 using covor::test::Pty;
 
 }  // namespace
@@ -56,30 +84,14 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
   fs::create_directories(dir);
   const double mission_s = 24.0;
   const double vo_scale = 0.5;  // the monocular VO's units are 2 m
-  {
-    vo::Trajectory traj;
-    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
-      const double t = 0.1 * i;
-      traj.push_back({t, fusion::Sim3d(Eigen::Quaterniond::Identity(), vo_scale * truePosition(t), 1.0)});
-    }
-    vo::writeTum((dir / "vo.tum").string(), traj);
-  }
+  writeScaledVo(dir, mission_s, vo_scale);
   const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
   const fs::path link = dir / "uwb";  // like /dev/serial/by-id/...
   auto pty = std::make_unique<Pty>();
   fs::create_symlink(pty->slave_name, link);
 
-  char text[2048];
-  std::snprintf(text, sizeof text,
-                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
-  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}],
-            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}]},
-  "odometry": {"source": "trajectory", "trajectory": "%s"},
-  "ranging": {"source": "serial", "device": "%s", "protocol": "covor", "sigma": 0.1}})",
-                kDomain, (dir / "agent_1").string().c_str(), p_G_anchor.x(), p_G_anchor.y(), p_G_anchor.z(),
-                (dir / "vo.tum").string().c_str(), link.string().c_str());
-  std::ofstream(dir / "agent.json") << text;
-  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  auto cfg = agentConfig(dir, kDomain, p_G_anchor,
+                         R"({"source": "serial", "device": ")" + link.string() + R"(", "protocol": "covor", "sigma": 0.1})");
   const double epoch = unixNow() + 0.5;
   cfg.epoch_unix = epoch;
   auto log = test::fileLogger("a1", (dir / "agent.log").string());
@@ -177,27 +189,10 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
   fs::create_directories(dir);
   const double mission_s = 14.0;
   const double vo_scale = 0.5;
-  {
-    vo::Trajectory traj;
-    for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
-      const double t = 0.1 * i;
-      traj.push_back({t, fusion::Sim3d(Eigen::Quaterniond::Identity(), vo_scale * truePosition(t), 1.0)});
-    }
-    vo::writeTum((dir / "vo.tum").string(), traj);
-  }
+  writeScaledVo(dir, mission_s, vo_scale);
   const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
   const fs::path pipe = dir / "ranges";  // the agent makes it
-  char text[2048];
-  std::snprintf(text, sizeof text,
-                R"({"agent_id": 1, "domain_id": %d, "output_dir": "%s", "rate": 1.0, "output_period_s": 0.5,
-  "swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "monocular": true}],
-            "anchors": [{"id": 7, "p_G": [%g, %g, %g]}]},
-  "odometry": {"source": "trajectory", "trajectory": "%s"},
-  "ranging": {"source": "pipe", "pipe": "%s"}})",
-                kPipeDomain, (dir / "agent_1").string().c_str(), p_G_anchor.x(), p_G_anchor.y(), p_G_anchor.z(),
-                (dir / "vo.tum").string().c_str(), pipe.string().c_str());
-  std::ofstream(dir / "agent.json") << text;
-  auto cfg = agent::parseAgentConfig((dir / "agent.json").string());
+  auto cfg = agentConfig(dir, kPipeDomain, p_G_anchor, R"({"source": "pipe", "pipe": ")" + pipe.string() + R"("})");
   const double epoch = unixNow() + 0.5;
   cfg.epoch_unix = epoch;
   auto log = test::fileLogger("a1", (dir / "agent.log").string());

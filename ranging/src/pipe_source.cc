@@ -158,21 +158,9 @@ std::size_t PipeSource::poll(std::chrono::milliseconds timeout, std::vector<Rang
     stats_.error.clear();
     decoder_.process(std::string_view(buf, static_cast<std::size_t>(n)), t, out, stats_.decode);
   }
-  // In time order, the latency taken off.
-  std::size_t kept = before;
-  for (std::size_t i = before; i < out.size(); ++i) {
-    RangeSample s = out[i];
-    s.t -= config_.latency_s;
-    if (s.t < last_t_ - 1e-3) {
-      ++stats_.decode.backwards;
-      --stats_.decode.samples;
-      continue;
-    }
-    s.t = std::max(s.t, last_t_);
-    last_t_ = s.t;
-    out[kept++] = s;
-  }
-  out.resize(kept);
+  // The latency taken off, in time order.
+  for (std::size_t i = before; i < out.size(); ++i) out[i].t -= config_.latency_s;
+  keepInTimeOrder(out, before, last_t_, stats_.decode.backwards, stats_.decode);
   if (stats_.decode.rejected() != last_rejected_ && t - last_log_ >= 1.0 && log_) {
     const auto& d = stats_.decode;
     log_->warn("range pipe {}: rejected rows so far: not a row {}, of another agent {}, impossible {}, stamped after "

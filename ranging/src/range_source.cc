@@ -53,6 +53,23 @@ bool parseCsvRow(const std::string& line, RangeSample* s) {
   }
 }
 
+void keepInTimeOrder(std::vector<RangeSample>& out, std::size_t from, double& last_t, std::uint64_t& dropped,
+                     DecodeStats& stats, double slack) {
+  std::size_t kept = from;
+  for (std::size_t i = from; i < out.size(); ++i) {
+    RangeSample s = out[i];
+    if (s.t < last_t - slack) {
+      ++dropped;
+      --stats.samples;
+      continue;
+    }
+    s.t = std::max(s.t, last_t);
+    last_t = s.t;
+    out[kept++] = s;
+  }
+  out.resize(kept);
+}
+
 std::string formatCsvRow(const RangeSample& s) {
   char buf[256];
   const char* kind = s.peer_kind == RangeSample::PeerKind::kAgent ? "agent" : "anchor";

@@ -119,24 +119,6 @@ void SerialSource::disconnect(double now, const char* why) {
   if (log_) log_->warn("UWB device {} lost ({}); reopening with back-off", config_.device, why);
 }
 
-void SerialSource::keepInOrder(std::vector<RangeSample>& out, std::size_t from) {
-  // A host clock set back would stamp new measurements as older ones, which
-  // the graph would place at the robot's earlier positions.
-  std::size_t kept = from;
-  for (std::size_t i = from; i < out.size(); ++i) {
-    RangeSample& s = out[i];
-    if (s.t < last_t_ - kStampSlack) {
-      ++stats_.decode.clock_back;
-      --stats_.decode.samples;
-      continue;
-    }
-    s.t = std::max(s.t, last_t_);
-    last_t_ = s.t;
-    out[kept++] = s;
-  }
-  out.resize(kept);
-}
-
 void SerialSource::logRateLimited(const char* what) {
   const double now = clock_();
   if (now - last_log_ < 1.0) {
@@ -188,7 +170,9 @@ std::size_t SerialSource::poll(std::chrono::milliseconds timeout, std::vector<Ra
   const std::uint64_t resets = stats_.decode.device_resets, steps = stats_.decode.host_clock_steps;
   decoder_->process(std::string_view(buf, static_cast<std::size_t>(n)), t, out, stats_.decode);
   for (std::size_t i = before; i < out.size(); ++i) out[i].t -= config_.latency_s;
-  keepInOrder(out, before);
+  // A host clock set back would stamp new measurements as older ones, which
+  // the graph would place at the robot's earlier positions.
+  keepInTimeOrder(out, before, last_t_, stats_.decode.clock_back, stats_.decode, kStampSlack);
   if (const DeviceClock* dc = decoder_->deviceClock(); dc && dc->started()) {
     stats_.device_offset_s = dc->offsetAt(dc->lastDeviceTime());
     if (dc->skewFitted()) stats_.device_skew_ppm = dc->skew() * 1e6;

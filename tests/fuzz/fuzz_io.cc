@@ -135,11 +135,9 @@ void uwbLines(const std::uint8_t* data, std::size_t size) {
     checkSamples(out, c);
     FUZZ_CHECK(stats.samples == out.size());
   }
-  {  // a range pipe's rows (Unix time), on the same reads
-    ranging::PipeSourceConfig pc;
-    pc.agent = c.agent;
-    ranging::LineStreamDecoder decoder(
-        std::make_unique<ranging::PipeRowDecoder>(pc, [](double unix_t) { return unix_t - 1.8e9; }), 256);
+  // A stream decoder on the same reads: a range pipe's rows (Unix time), and
+  // the binary LinkTrack NodeFrame2.
+  const auto stream = [&](ranging::StreamDecoder& decoder, bool rows) {  // rows: stamps the pipe's rule bounds
     ranging::DecodeStats stats;
     std::vector<ranging::RangeSample> out;
     double t_host = 100.0;
@@ -149,23 +147,18 @@ void uwbLines(const std::uint8_t* data, std::size_t size) {
                       out, stats);
     }
     decoder.finish(t_host, out, stats);
-    checkSamples(out, c);
-    for (const auto& s : out) FUZZ_CHECK(s.t <= t_host + 1.0);
-    FUZZ_CHECK(stats.samples == out.size());
-  }
-  {  // the binary LinkTrack NodeFrame2, on the same reads
-    ranging::LinkTrackDecoder decoder(c);
-    ranging::DecodeStats stats;
-    std::vector<ranging::RangeSample> out;
-    double t_host = 100.0;
-    for (std::size_t i = 0; i < size; i += chunk) {
-      t_host += 0.01;
-      decoder.process(std::string_view(reinterpret_cast<const char*>(data) + i, std::min(chunk, size - i)), t_host,
-                      out, stats);
-    }
+    if (rows)
+      for (const auto& s : out) FUZZ_CHECK(s.t <= t_host + 1.0);  // none from the future
     checkSamples(out, c);
     FUZZ_CHECK(stats.samples == out.size());
-  }
+  };
+  ranging::PipeSourceConfig pc;
+  pc.agent = c.agent;
+  ranging::LineStreamDecoder pipe(
+      std::make_unique<ranging::PipeRowDecoder>(pc, [](double unix_t) { return unix_t - 1.8e9; }), 256);
+  stream(pipe, true);
+  ranging::LinkTrackDecoder linktrack(c);
+  stream(linktrack, false);
 }
 
 void agentConfig(const std::uint8_t* data, std::size_t size) {

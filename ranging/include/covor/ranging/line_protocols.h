@@ -129,6 +129,9 @@ class StreamDecoder {
                        DecodeStats& stats) = 0;
   /// The port was opened again: a partial line or frame is dropped.
   virtual void reset() = 0;
+  /// The stream ended (a pipe's writer closed it): what it held, if it can
+  /// stand alone (a last line without its end; not a partial frame).
+  virtual void finish(double /*t_host*/, std::vector<RangeSample>& /*out*/, DecodeStats& /*stats*/) {}
   virtual const DeviceClock* deviceClock() const { return nullptr; }
 };
 
@@ -140,8 +143,9 @@ class LineStreamDecoder final : public StreamDecoder {
   void process(std::string_view bytes, double t_host, std::vector<RangeSample>& out,
                DecodeStats& stats) override;
   void reset() override { splitter_.reset(); }
-  /// The stream ended (a pipe's writer closed it): its last line, if it had no end.
-  void finish(double t_host, std::vector<RangeSample>& out, DecodeStats& stats) { process("\n", t_host, out, stats); }
+  void finish(double t_host, std::vector<RangeSample>& out, DecodeStats& stats) override {
+    process("\n", t_host, out, stats);
+  }
   const DeviceClock* deviceClock() const override { return decoder_->deviceClock(); }
 
  private:

@@ -66,6 +66,13 @@ class CsvReplaySource final : public ReplaySource {
   explicit CsvReplaySource(const std::string& path, double max_range = 200.0);
 };
 
+/// A live source's samples out[from..] in time order: one stamped more than
+/// `slack` [s] before the last one given (`last_t`, updated) is dropped and
+/// counted in `dropped` (and no longer in stats.samples); a smaller step back
+/// is clamped to it.
+void keepInTimeOrder(std::vector<RangeSample>& out, std::size_t from, double& last_t, std::uint64_t& dropped,
+                     DecodeStats& stats, double slack = 1e-3);
+
 /// Parses one CSV row; false for a malformed row.
 bool parseCsvRow(const std::string& line, RangeSample* s);
 std::string formatCsvRow(const RangeSample& s);

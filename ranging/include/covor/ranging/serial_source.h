@@ -56,8 +56,6 @@ class SerialSource final : public RangeSource {
   void tryOpen(double now);
   void disconnect(double now, const char* why);
   void logRateLimited(const char* what);
-  /// Drops the samples from `from` on that are stamped before one already given.
-  void keepInOrder(std::vector<RangeSample>& out, std::size_t from);
   static constexpr double kStampSlack = 1e-3;  ///< [s] a smaller step back is clamped, not dropped
 
   SerialSourceConfig config_;
