@@ -73,6 +73,17 @@ agent::AgentConfig agentConfig(const fs::path& dir, int domain, const Eigen::Vec
   return agent::parseAgentConfig((dir / "agent.json").string());
 }
 
+// Lets the last samples arrive, stops the node and reads its final status.json.
+nlohmann::json stopAndReadStatus(agent::AgentNode& node, const fs::path& dir) {
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  node.requestStop();
+  node.wait();
+  std::ifstream in(dir / "agent_1" / "status.json");
+  auto st = nlohmann::json::parse(in);
+  std::printf("uwb status: %s\n", st.at("uwb").dump().c_str());
+  return st;
+}
+
 using covor::test::Pty;
 
 }  // namespace
@@ -127,14 +138,8 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
     if (i == 41) line[8] = line[8] == '1' ? '2' : '1';  // a digit corrupted on the wire: checksum
     pty->write(line);
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
-  node.requestStop();
-  node.wait();
-
-  std::ifstream in(dir / "agent_1" / "status.json");
-  const auto st = nlohmann::json::parse(in);
+  const auto st = stopAndReadStatus(node, dir);
   const auto& u = st.at("uwb");
-  std::printf("uwb status: %s\n", u.dump().c_str());
   EXPECT_TRUE(said_not_connected) << "the STATUS line never said the device was away";
   EXPECT_EQ(u.at("source"), "serial");
   EXPECT_EQ(u.at("protocol"), "covor");
@@ -244,14 +249,8 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
     ++written;
   }
   ::close(fd);
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
-  node.requestStop();
-  node.wait();
-
-  std::ifstream in(dir / "agent_1" / "status.json");
-  const auto st = nlohmann::json::parse(in);
+  const auto st = stopAndReadStatus(node, dir);
   const auto& u = st.at("uwb");
-  std::printf("uwb status: %s\n", u.dump().c_str());
   EXPECT_TRUE(said_no_writer) << "the STATUS line never said the pipe had no writer";
   EXPECT_EQ(u.at("source"), "pipe");
   EXPECT_EQ(u.at("path"), pipe.string());
