@@ -436,7 +436,6 @@ std::vector<std::pair<double, std::string>> setAsideJournals(const std::string& 
   return out;
 }
 
-
 std::string unusedName(const std::string& base) {
   const auto copies = numberedCopies(base);
   return copies.empty() ? base : base + "~" + std::to_string(copies.back().first + 1);

@@ -161,14 +161,15 @@ std::size_t PipeSource::poll(std::chrono::milliseconds timeout, std::vector<Rang
   // The latency taken off, in time order.
   for (std::size_t i = before; i < out.size(); ++i) out[i].t -= config_.latency_s;
   keepInTimeOrder(out, before, last_t_, stats_.decode.backwards, stats_.decode);
+  // At most one line a second; a rejection held back is in the next one.
   if (stats_.decode.rejected() != last_rejected_ && t - last_log_ >= 1.0 && log_) {
     const auto& d = stats_.decode;
     log_->warn("range pipe {}: rejected rows so far: not a row {}, of another agent {}, impossible {}, stamped after "
                "their arrival {}, back in time {}, too long {}",
                config_.path, d.garbled, d.foreign, d.impossible, d.future, d.backwards, d.too_long);
     last_log_ = t;
+    last_rejected_ = stats_.decode.rejected();
   }
-  last_rejected_ = stats_.decode.rejected();
   return out.size() - before;
 }
 
