@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(covor VERSION 0.2.14 LANGUAGES C CXX)
+project(covor VERSION 0.2.15 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

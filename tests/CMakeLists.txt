@@ -114,7 +114,9 @@ target_link_libraries(test_stages PRIVATE covor::agent)
 # 203 DdsCheck.CycloneSaysWhatItMakesOfEachConfiguration, 204 agent_cli_test.sh
 # (a configuration Cyclone refuses), 205
 # DdsCheck.TheSecurityPluginsSayWhatTheyMakeOfTheCredentials (a participant that
-# reaches no one). `covor-agent --check` opens each domain of
+# reaches no one), 206 and 207 the clock-offset stages in test_stages, 208
+# journal_tool_test.sh, 209 AgentNode.TakesRangesThatAnotherProgramWritesToANamedPipe,
+# 210 AgentNode.ReadsANooploopLinkTrackModulesBinaryFrames. `covor-agent --check` opens each domain of
 # its configuration without a participant (nothing is sent), and deletes it.
 # Multi-process swarms on loopback (each in its own DDS domain and, as root, its own netns).
 add_test(NAME swarm_3_agents COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/swarm_test.sh ${PROJECT_SOURCE_DIR}

@@ -41,6 +41,7 @@ check "uwb:   anchor 7: [1-9][0-9]* ranges, 12.0[0-9]-12.0[0-9] m$"
 check "uwb:   anchor 9: [1-9][0-9]* ranges, 3.20-3.20 m: not in swarm/anchors: the graph would reject them (unknown anchor)"
 check "uwb:   agent 2: [1-9][0-9]* ranges, 4.30-4.30 m$"
 check "uwb:   device clock: host time minus device time"
+check "uwb:   received minus first-path power: 1.0 dB median, 1.0 to 1.0 dB; likely NLOS (over 6 dB): 0 of [1-9][0-9]* ranges"
 check "camera: .*appsink: opened"
 check "camera: .*appsink: [1-9][0-9]* frames in [0-9.]* s ([0-9.]* a second), calibration 320x240"
 
@@ -76,6 +77,23 @@ check "uwb:   anchor 9: [1-9][0-9]* ranges, 3.20-3.20 m: not in swarm/anchors"
 check "uwb:   agent 2: [1-9][0-9]* ranges, 4.30-4.30 m$"
 check "uwb:   rejected: bad checksum [1-9][0-9]*$"
 check "uwb:   device clock: host time minus device time"
+# Its powers (received -80, first path -90 dBm): every range likely NLOS, and said.
+check "uwb:   received minus first-path power: 10.0 dB median, 10.0 to 10.0 dB; likely NLOS (over 6 dB): \([1-9][0-9]*\) of \1 ranges, their sigma times 3$"
+check "uwb:   most ranges would be weighted as likely NLOS: .* raise ranging/nlos/power_gap_db above 10.0 dB$"
+
+# A LinkTrack tag of the anchor-based mode (TagFrame0): the anchors by their
+# index in the frame, no powers.
+python3 "$root/tests/fake_uwb.py" "$out/lp_tag" 15 linktrack-tag & fake4=$!
+trap 'kill $fake $fake2 $fake3 $fake4 2>/dev/null' EXIT
+for _ in $(seq 50); do [ -e "$out/lp_tag" ] && break; sleep 0.1; done
+config "$out/lp_tag.json" "$out/lp_tag" 320
+sed -i 's/"protocol": "covor"/"protocol": "linktrack"/' "$out/lp_tag.json"
+probe 0 "$out/lp_tag.json"
+check "uwb: $out/lp_tag (linktrack protocol, 921600 baud): opened; [1-9][0-9]* frames in "
+check "uwb:   anchor 0: [1-9][0-9]* ranges, 12.0[0-9]-12.0[0-9] m: not in swarm/anchors"
+check "uwb:   anchor 3: [1-9][0-9]* ranges, 3.20-3.20 m: not in swarm/anchors"
+check "uwb:   rejected: bad checksum [1-9][0-9]*$"
+if grep -q "first-path power" "$out/report.txt"; then echo "FAIL: powers from a TagFrame0"; fails=$((fails + 1)); fi
 
 # A range pipe: another program writes the range log's rows, stamped with
 # their Unix time (one of them another agent's).
@@ -88,18 +106,22 @@ try:
             f.write("%.6f,1,anchor,7,%.4f,0.1000\n" % (time.time(), 12.0 + 0.01 * (i % 5)))
             if i == 3:
                 f.write("%.6f,2,anchor,7,5.0,0.1\n" % time.time())
+            if i == 10:  # stamped 30 ms ahead of this host's clock (taken: under 1 s)
+                f.write("%.6f,1,anchor,7,12.0000,0.1000\n" % (time.time() + 0.03))
             f.flush()
             time.sleep(0.05)
 except BrokenPipeError:  # the probe has read enough
     pass
 PY
-trap 'kill $fake $fake2 $fake3 $writer 2>/dev/null' EXIT
+trap 'kill $fake $fake2 $fake3 $fake4 $writer 2>/dev/null' EXIT
 config "$out/pipe.json" "$out/unused" 320
 sed -i 's|"ranging": {"source": "serial", "device": "[^"]*", "protocol": "covor"}|"ranging": {"source": "pipe", "pipe": "'"$out"'/pipe"}|' "$out/pipe.json"
 probe 0 "$out/pipe.json"
 check "uwb: range pipe $out/pipe: opened; [1-9][0-9]* rows in "
 check "uwb:   anchor 7: [1-9][0-9]* ranges, 12.0[0-9]-12.0[0-9] m$"
 check "uwb:   rejected: of another agent 1$"
+check "uwb:   arrival minus stamp: -*[0-9.]* s mean, -0.0[0-9]* to "
+check "uwb:   stamped after they arrived: 1 rows, up to 0.0[1-3][0-9] s: the writer's clock"
 kill $writer 2>/dev/null
 # Not there: a probe makes nothing.
 sed -i 's|/pipe"|/no_pipe"|' "$out/pipe.json"

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A UWB device on a pseudo-terminal, for tests.
 
-fake_uwb.py LINK SECONDS [covor|dwm1001|linktrack]: makes a pty, points LINK at it (as
+fake_uwb.py LINK SECONDS [covor|dwm1001|linktrack|linktrack-tag]: makes a pty, points LINK at it (as
 /dev/serial/by-id/... would) and writes for SECONDS, 10 times a second:
 - covor (the default): the CoVOR line protocol, a line per peer: anchor 7 at
   about 12 m, anchor 9 at about 3 m, agent 2 at about 4 m, and one line with a
@@ -14,6 +14,9 @@ fake_uwb.py LINK SECONDS [covor|dwm1001|linktrack]: makes a pty, points LINK at 
   rangings 20 ms before each frame; of every 10 frames one follows bytes of
   another kind, and one has a bad checksum. The modules' clock starts at
   1000 s.
+- linktrack-tag: TagFrame0 frames of a tag of the anchor-based mode (128 bytes,
+  no length field): anchor 0 at about 12 m, anchor 3 at 3.2 m, the others not
+  ranged (0); of every 10 frames one has a bad checksum.
 Then LINK is removed.
 """
 import os
@@ -48,6 +51,19 @@ def node_frame2(t_ms, nodes):
     return body + bytes([sum(body) % 256])
 
 
+def tag_frame0(t_ms, distances):
+    """distances: 8 distances [m] to anchors 0-7, 0 for none."""
+    f = bytearray(128)
+    f[0:2] = b"\x55\x01"
+    f[2] = 1  # id
+    f[3] = 2  # a tag
+    for i, d in enumerate(distances):
+        f[22 + 3 * i:25 + 3 * i] = int(round(d * 1000)).to_bytes(3, "little", signed=True)
+    struct.pack_into("<I", f, 112, t_ms)
+    f[127] = sum(f[:127]) % 256
+    return bytes(f)
+
+
 def main():
     link, seconds = sys.argv[1], float(sys.argv[2])
     # A test that kills it (SIGTERM) gets LINK removed too.
@@ -62,10 +78,18 @@ def main():
         while time.monotonic() - t0 < seconds:
             t = 0.1 * i
             ms = 1000e3 + t * 1e3
+            if kind == "linktrack-tag":
+                frame = tag_frame0(int(ms), [12.0 + 0.01 * (i % 7), 0, 0, 3.2, 0, 0, 0, 0])
+                if i % 10 == 5:
+                    frame = frame[:-1] + bytes([(frame[-1] + 1) % 256])
+                os.write(master, frame)
+                i += 1
+                time.sleep(max(0.0, t0 + 0.1 * i - time.monotonic()))
+                continue
             if kind == "linktrack":
                 frame = node_frame2(int(ms), [(1, 7, 12.0 + 0.01 * (i % 7)), (1, 9, 3.2), (2, 2, 4.3)])
                 if i % 10 == 0:
-                    frame = b"\x55\x05\x10\x00 another frame" + frame
+                    frame = b"\x55\x07\x10\x00 another frame" + frame  # an AoA frame's start
                 if i % 10 == 5:
                     frame = frame[:-1] + bytes([(frame[-1] + 1) % 256])
                 os.write(master, frame)

@@ -419,6 +419,37 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
     EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + csv + "{\"sigma_scale\": 0.5}}}"), "/ranging/nlos/sigma_scale");
     EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + csv + "{\"gap\": 3}}}"), "/ranging/nlos/gap");
   }
+  {  // A ranging key that the chosen source would not read is refused, with the sources that read it.
+    const auto ranging = [&](const std::string& keys) {
+      return "{\"agent_id\": 1, " + scen + ", \"ranging\": {" + keys + "}}";
+    };
+    EXPECT_EQ(errorPath(ranging("\"source\": \"pipe\", \"pipe\": \"/tmp/covor_p\", \"sigma\": 0.1")),
+              "/ranging/sigma")
+        << "a pipe's rows carry their own sigma";
+    EXPECT_EQ(errorPath(ranging("\"source\": \"none\", \"device\": \"/dev/ttyUSB0\"")), "/ranging/device");
+    EXPECT_EQ(errorPath(ranging("\"source\": \"simulated\", \"nlos\": {\"sigma_scale\": 1}")), "/ranging/nlos")
+        << "the simulator gives no powers";
+    EXPECT_EQ(errorPath(ranging("\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"stamp_on_arrival\": true")),
+              "/ranging/stamp_on_arrival");
+    EXPECT_EQ(errorPath(ranging("\"device\": \"/dev/ttyUSB0\"")), "/ranging/device") << "the default source simulates";
+    EXPECT_EQ(errorPath(ranging("\"source\": \"pipe\", \"pipe\": \"/tmp/covor_p\", \"latency_s\": 0.05, \"nlos\": {}")),
+              "(no error)");
+    EXPECT_EQ(errorPath(ranging("\"source\": \"serail\", \"device\": \"/dev/ttyUSB0\"")), "/ranging/source")
+        << "a misspelt source is named as such, not as its keys";
+    EXPECT_EQ(errorPath("{\"agent_id\": 1, " + scen + ", \"odometry\": {\"source\": \"simulated\", \"kitti\": "
+                        "\"/data/kitti\"}}"),
+              "/odometry/kitti")
+        << "an odometry key likewise";
+    try {
+      agent::parseAgentConfig(writeConfig("other", ranging("\"source\": \"csv\", \"csv\": \"x\", \"baud\": 9600")));
+      ADD_FAILURE() << "no error";
+    } catch (const config::ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find("read only with \"source\": \"serial\"; with \"source\": \"csv\" it "
+                                            "would have no effect"),
+                std::string::npos)
+          << e.what();
+    }
+  }
   {  // A LinkTrack module's UART: 921600 baud unless given.
     const std::string lt = ", \"ranging\": {\"source\": \"serial\", \"device\": \"/dev/ttyUSB0\", \"protocol\": \"linktrack\"";
     EXPECT_EQ(agent::parseAgentConfig(writeConfig("lt", "{\"agent_id\": 1, " + scen + lt + ", \"anchor_ids\": [0, 9]}}"))

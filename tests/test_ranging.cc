@@ -187,6 +187,88 @@ TEST(LinkTrack, DecodesNooploopsPublishedNodeFrame2) {
   }
 }
 
+namespace {
+// A TagFrame0 frame (the anchor-based mode's tag) and a NodeFrame3 frame
+// (distributed ranging, ranges only) of real modules, from the same test of
+// Nooploop's, which expects the TagFrame0's distances to anchors 0-3 to be
+// 3.125, 5.539, 6.861 and 4.684 m at system time 71627 ms, and the
+// NodeFrame3's nodes 0-3 at 2.85, 6.051, 7.304 and 5.35 m with first-path
+// power -90.5, -91, -85, -92 dBm and received -79.5, -80, -79.5, -80 dBm, at
+// system time 7262319 ms.
+const char* kNooploopTagFrame0 =
+    "55 01 01 02 8e 0a 00 a5 ff ff e8 03 00 da ff ff fa ff ff 00 00 00 35 0c 00 a3 15 00 cd 1a 00 4c 12 00 00 00 "
+    "00 00 00 00 00 00 00 00 00 00 27 ac e2 3c a2 7d 0b 3c d2 70 3b bd cf a5 80 3e 3e fc 1b 41 1f a1 26 bd 26 5d "
+    "57 41 bd 80 57 41 3f 63 57 41 71 38 f5 25 44 fa 8a 22 28 bf 5a b7 00 be 20 4f 3d bf 1c 0b 52 3d f4 26 3d 40 "
+    "0c ae 00 00 cb 17 01 00 f0 0b 10 ff 54 13 1d 48 00 00 bc fd";
+const char* kNooploopNodeFrame3 =
+    "55 05 32 00 02 01 f8 11 07 00 6f d0 6e 00 00 00 01 02 5a 13 04 01 00 22 0b 00 b5 9f 01 01 a3 17 00 b6 a0 01 "
+    "02 88 1c 00 aa 9f 01 03 e6 14 00 b8 a0 9a";
+
+/// `f` with its last byte the checksum of the others.
+std::string withChecksum(std::string f) {
+  unsigned sum = 0;
+  for (std::size_t i = 0; i + 1 < f.size(); ++i) sum += static_cast<unsigned char>(f[i]);
+  f.back() = static_cast<char>(sum & 0xffu);
+  return f;
+}
+}  // namespace
+
+TEST(LinkTrack, DecodesNooploopsPublishedTagFrame0AndNodeFrame3) {
+  const std::string tag = fromHex(kNooploopTagFrame0), node3 = fromHex(kNooploopNodeFrame3);
+  ASSERT_EQ(tag.size(), 128u);
+  ASSERT_EQ(node3.size(), 50u);
+  for (const std::size_t piece : {std::size_t{1}, std::size_t{9}, tag.size()}) {
+    LinkTrackDecoder d({5, 200.0, 0.1, 10.0});
+    DecodeStats st;
+    const auto out = feed(d, tag, piece, st);
+    ASSERT_EQ(out.size(), 4u) << "piece " << piece << ": anchors 4-7 not ranged (0)";
+    const double range[] = {3.125, 5.539, 6.861, 4.684};
+    for (std::size_t i = 0; i < 4; ++i) {
+      EXPECT_EQ(out[i].agent, 5u);
+      EXPECT_EQ(out[i].peer_kind, RangeSample::PeerKind::kAnchor);
+      EXPECT_EQ(out[i].peer, i);
+      EXPECT_NEAR(out[i].range, range[i], 1e-9);
+      EXPECT_TRUE(std::isnan(out[i].fp_power_dbm)) << "no powers in a TagFrame0";
+    }
+    EXPECT_EQ(st.lines, 1u);
+    EXPECT_EQ(st.rejected(), 0u);
+    EXPECT_DOUBLE_EQ(d.deviceClock()->lastDeviceTime(), 71.627);
+  }
+  for (const std::size_t piece : {std::size_t{1}, std::size_t{9}, node3.size()}) {
+    LinkTrackDecoder d({5, 200.0, 0.1, 10.0});
+    DecodeStats st;
+    const auto out = feed(d, node3, piece, st);
+    ASSERT_EQ(out.size(), 4u) << "piece " << piece;
+    const double range[] = {2.85, 6.051, 7.304, 5.35}, fp[] = {-90.5, -91.0, -85.0, -92.0},
+                 rx[] = {-79.5, -80.0, -79.5, -80.0};
+    for (std::size_t i = 0; i < 4; ++i) {
+      EXPECT_EQ(out[i].peer_kind, RangeSample::PeerKind::kAnchor);
+      EXPECT_EQ(out[i].peer, i);
+      EXPECT_NEAR(out[i].range, range[i], 1e-9);
+      EXPECT_DOUBLE_EQ(out[i].fp_power_dbm, fp[i]);
+      EXPECT_DOUBLE_EQ(out[i].rx_power_dbm, rx[i]);
+    }
+    EXPECT_EQ(st.lines, 1u);
+    EXPECT_EQ(st.rejected(), 0u);
+    EXPECT_DOUBLE_EQ(d.deviceClock()->lastDeviceTime(), 7262.319) << "the frame's system time";
+  }
+  // A TagFrame0 with a negative distance to anchor 5 and one beyond max_range
+  // to anchor 6 (200.001 m, 0x030d41), then one with a flipped bit, then a good one.
+  std::string odd = tag;
+  for (std::size_t k = 0; k < 3; ++k) odd[22 + 3 * 5 + k] = static_cast<char>(0xff);  // -1 mm
+  odd[22 + 3 * 6] = 0x41, odd[22 + 3 * 6 + 1] = 0x0d, odd[22 + 3 * 6 + 2] = 0x03;
+  odd = withChecksum(odd);
+  std::string flipped = tag;
+  flipped[30] = static_cast<char>(flipped[30] ^ 0x01);
+  LinkTrackDecoder d({5, 200.0, 0.1, 10.0});
+  DecodeStats st;
+  const auto out = feed(d, odd + flipped + tag, 11, st);
+  EXPECT_EQ(out.size(), 8u) << "4 of the odd frame, 4 of the good one";
+  EXPECT_EQ(st.impossible, 2u);
+  EXPECT_EQ(st.bad_checksum, 1u);
+  EXPECT_EQ(st.lines, 3u);
+}
+
 TEST(LinkTrack, FindsFramesAgainAfterJunkBadChecksumsOtherFramesAndCutOnes) {
   const std::string good = fromHex(kNooploopNodeFrame2);
   std::string bad = good;
@@ -194,7 +276,8 @@ TEST(LinkTrack, FindsFramesAgainAfterJunkBadChecksumsOtherFramesAndCutOnes) {
   std::string long_len = good.substr(0, 4);
   long_len[2] = static_cast<char>(0xff);  // 0xffac: beyond any NodeFrame2
   long_len[3] = static_cast<char>(0xff);
-  const std::string other = fromHex("55 05 32 00 02 01 f8 11 07 00 6f d0 6e 00 00 00 01 02 5a 13 04 01 00 22 0b 00");
+  // The start of an AoA frame (NLink 0x07), which carries no range of ours.
+  const std::string other = fromHex("55 07 42 00 02 00 be 73 02 00 00 00 00 00 00 00 f1 06 ef 12 04 01 00 ff");
   const std::string stream = "\x01\x02junk\x55" + bad + long_len + other + good + "\x55\x55" + good;
   for (const std::size_t piece : {std::size_t{1}, std::size_t{13}, stream.size()}) {
     LinkTrackDecoder d({1, 200.0, 0.1, 10.0});
@@ -317,6 +400,19 @@ TEST(PipeRowDecoder, TakesThisAgentsRowsOnTheSwarmClockAndCountsTheRest) {
   arrival.process("0,3,anchor,7,12.5,0.1", now, out, st);
   ASSERT_EQ(out.size(), 1u);
   EXPECT_DOUBLE_EQ(out[0].t, now);
+}
+
+TEST(ArrivalLag, SaysARowStampedAfterItArrived) {
+  ArrivalLag l;
+  EXPECT_EQ(l.mean_s(), 0.0);
+  l.add(10.0, 9.98);    // 20 ms on the way
+  l.add(10.1, 10.0995);  // rounding of the stamp: not ahead
+  l.add(10.2, 10.25);   // 50 ms ahead
+  EXPECT_EQ(l.n, 3u);
+  EXPECT_EQ(l.ahead, 1u);
+  EXPECT_NEAR(l.min_s, -0.05, 1e-9);
+  EXPECT_NEAR(l.max_s, 0.02, 1e-9);
+  EXPECT_NEAR(l.mean_s(), (0.02 + 0.0005 - 0.05) / 3.0, 1e-9);
 }
 
 TEST(LinkTrack, SurvivesFuzzedBytes) {

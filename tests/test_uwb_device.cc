@@ -4,7 +4,8 @@
 // device is unplugged for a while in the middle. Its ranges must reach the
 // graph on the mission clock and make the trajectory metric; status.json's
 // `uwb` section and the STATUS line must show the device as it was. The same
-// for ranges that another program writes to a named pipe (DDS domain 209).
+// for ranges that another program writes to a named pipe (DDS domain 209),
+// and for a Nooploop LinkTrack module's binary NodeFrame2 frames (domain 210).
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -25,6 +26,7 @@
 #include "covor/agent/agent_config.h"
 #include "covor/agent/agent_node.h"
 #include "covor/ranging/line_protocols.h"
+#include "covor/ranging/linktrack.h"
 #include "covor/vo/trajectory_io.h"
 #include "pty_util.h"
 #include "file_logger.h"
@@ -37,6 +39,7 @@ namespace {
 constexpr unsigned kSeed = 137;
 constexpr int kDomain = 137;
 constexpr int kPipeDomain = 209;
+constexpr int kLinkTrackDomain = 210;
 
 double unixNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -245,6 +248,9 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
     if (i == 20) rows += "# a comment\n" + std::string("not,a,row\n");                   // garbled
     if (i == 21) rows += fmt::format("{:.6f},2,anchor,7,10.0,0.1\n", epoch + t);          // another agent's
     if (i == 22) rows += fmt::format("{:.6f},1,anchor,7,10.0,0.1\n", epoch + t + 60.0);   // a minute ahead
+    if (i == 23) {  // stamped 50 ms ahead of this host's clock: taken, and said
+      rows = fmt::format("{:.6f},1,anchor,7,{:.4f},0.1000,-80.00,-81.00\n", epoch + t + 0.05, r);
+    }
     put(fd, rows);
     ++written;
   }
@@ -261,6 +267,13 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
   EXPECT_EQ(u.at("rejected").at("backwards").get<int>(), 0);
   EXPECT_EQ(u.at("samples").get<int>(), written) << "every good row, none lost while the writer was away";
   EXPECT_EQ(u.at("likely_nlos").get<int>(), 0);
+  EXPECT_EQ(u.at("stamped_ahead").get<int>(), 1) << "the row stamped 50 ms ahead";
+  ASSERT_TRUE(u.at("arrival_lag_s").is_object());
+  EXPECT_NEAR(u.at("arrival_lag_s").at("min").get<double>(), -0.05, 0.03);
+  // The others were written once their time had come: a delay of a few ms.
+  EXPECT_GT(u.at("arrival_lag_s").at("max").get<double>(), 0.0);
+  EXPECT_GT(u.at("arrival_lag_s").at("mean").get<double>(), -0.005);
+  EXPECT_LT(u.at("arrival_lag_s").at("mean").get<double>(), 0.05);
   const auto& c = st.at("counters");
   EXPECT_TRUE(c.at("rejected").empty()) << c.dump();
   EXPECT_GE(c.at("anchor_ranges").get<int>(), written - 10);
@@ -272,5 +285,106 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
   const double ate = std::sqrt(se / static_cast<double>(est.size()));
   std::printf("%zu keyframes from %d rows: fused ATE %.3f m (the VO alone is at half scale)\n", est.size(), written,
               ate);
+  EXPECT_LT(ate, 0.5);
+}
+
+// A Nooploop LinkTrack module on a serial port ("protocol": "linktrack"): the
+// binary NodeFrame2 frames, 10 a second, whose bytes the reads cut anywhere,
+// with junk between frames, a block of a role that is no range, a frame
+// corrupted on the wire, and every tenth range of a power gap that flags it
+// as likely NLOS. Each range is stamped at its ranging's own time on the
+// modules' clock (20 ms before its frame's, as in Nooploop's published frame),
+// on a crystal 100 ppm fast.
+TEST(AgentNode, ReadsANooploopLinkTrackModulesBinaryFrames) {
+  std::printf("seed %u\n", kSeed);
+  const auto dir = fs::temp_directory_path() / "covor_linktrack_device";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const double mission_s = 20.0;  // the clock's rate is fitted after 10-15 s
+  const double vo_scale = 0.5;
+  writeScaledVo(dir, mission_s, vo_scale);
+  const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
+  const fs::path link = dir / "uwb";
+  Pty pty;
+  fs::create_symlink(pty.slave_name, link);
+  auto cfg = agentConfig(dir, kLinkTrackDomain, p_G_anchor,
+                         R"({"source": "serial", "device": ")" + link.string() + R"(", "protocol": "linktrack", "sigma": 0.1})");
+  EXPECT_EQ(cfg.serial.baud, 921600);
+  const double epoch = unixNow() + 0.5;
+  cfg.epoch_unix = epoch;
+  auto log = test::fileLogger("a1", (dir / "agent.log").string());
+  agent::AgentNode node(cfg, log);
+  node.start();
+
+  std::mt19937 rng(kSeed);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  const double skew = 100e-6;
+  int sent = 0, nlos_sent = 0;
+  for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
+    const double t = 0.1 * i;  // the frame's time; the ranging was 20 ms before
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    const double t_range = t - 0.02;
+    const auto ms = [&](double mission_t) {
+      return static_cast<std::uint32_t>(std::lround((500.0 + mission_t * (1.0 + skew)) * 1e3));
+    };
+    ranging::LinkTrackNode anchor;
+    anchor.role = 1;
+    anchor.id = 7;
+    anchor.distance_m = (p_G_anchor - truePosition(t_range)).norm() + noise(rng);
+    anchor.system_time_ms = ms(t_range);
+    const bool nlos = i % 10 == 5;
+    anchor.fp_dbm = nlos ? -90.0 : -81.0;
+    anchor.rx_dbm = -80.0;
+    ranging::LinkTrackNode console;  // role 3: no range
+    console.role = 3;
+    console.id = 40;
+    console.distance_m = 1.0;
+    console.system_time_ms = ms(t_range);
+    std::string frame = ranging::encodeLinkTrackFrame(1, ms(t), i == 30 ? std::vector<ranging::LinkTrackNode>{anchor, console}
+                                                                        : std::vector<ranging::LinkTrackNode>{anchor});
+    if (i == 50) {  // a bit flipped in the distance on the wire: the checksum fails
+      frame[ranging::LinkTrackDecoder::kFixedPart + 3] = static_cast<char>(frame[ranging::LinkTrackDecoder::kFixedPart + 3] ^ 0x10);
+    } else {
+      ++sent;
+      nlos_sent += nlos ? 1 : 0;
+    }
+    if (i == 70) frame = "\x13\x37junk" + frame;  // bytes between frames
+    if (i % 7 == 3) {  // the read cuts the frame
+      pty.write(frame.substr(0, 61));
+      std::this_thread::sleep_for(std::chrono::milliseconds(15));
+      pty.write(frame.substr(61));
+    } else {
+      pty.write(frame);
+    }
+  }
+  const auto st = stopAndReadStatus(node, dir);
+  const auto& u = st.at("uwb");
+  EXPECT_EQ(u.at("source"), "serial");
+  EXPECT_EQ(u.at("protocol"), "linktrack");
+  EXPECT_EQ(u.at("opens").get<int>(), 1);
+  EXPECT_EQ(u.at("error"), "");
+  EXPECT_EQ(u.at("rejected").at("bad_checksum").get<int>(), 1) << "the flipped bit";
+  EXPECT_EQ(u.at("rejected").at("garbled").get<int>(), 0);
+  EXPECT_EQ(u.at("rejected").at("backwards").get<int>(), 0);
+  EXPECT_EQ(u.at("rejected").at("clock_back").get<int>(), 0);
+  EXPECT_EQ(u.at("device_resets").get<int>(), 0);
+  // Every whole frame's range, however the reads cut it; the first may come
+  // before the port is open (whose opening drops what waits in it).
+  EXPECT_LE(u.at("samples").get<int>(), sent);
+  EXPECT_GE(u.at("samples").get<int>(), sent - 1) << "every whole frame's range, however the reads cut it";
+  EXPECT_EQ(u.at("likely_nlos").get<int>(), nlos_sent) << "received -80 dBm, first path -90 dBm: a 10 dB gap";
+  ASSERT_FALSE(u.at("device_skew_ppm").is_null());
+  EXPECT_NEAR(u.at("device_skew_ppm").get<double>(), -100.0, 150.0);
+  const auto& c = st.at("counters");
+  EXPECT_TRUE(c.at("rejected").empty()) << c.dump();
+  EXPECT_GE(c.at("anchor_ranges").get<int>(), sent - 10);
+
+  const auto est = vo::readTum((dir / "agent_1" / "agent_1.tum").string());
+  ASSERT_GE(est.size(), 10u);
+  double se = 0;
+  for (const auto& p : est) se += (p.S_W_C.translation() - truePosition(p.t)).squaredNorm();
+  const double ate = std::sqrt(se / static_cast<double>(est.size()));
+  std::printf("%zu keyframes from %d frames (%d likely NLOS): fused ATE %.3f m (the VO alone is at half scale)\n",
+              est.size(), sent, nlos_sent, ate);
   EXPECT_LT(ate, 0.5);
 }

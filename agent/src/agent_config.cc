@@ -48,6 +48,55 @@ void requireFile(const Node& n, const std::string& key, const std::string& path)
   requireFileAt(n.pathOf(key), path);
 }
 
+// A key of a section with a "source" that the chosen source does not read
+// would be ignored without a word: a ranging "sigma" kept from a serial
+// device under a pipe (whose rows carry their own), a "device" left when the
+// source became a log, a "kitti" folder under a trajectory. Each is refused,
+// with the sources that read it. An unknown source is left to its own error.
+struct KeyUse {
+  const char* key;
+  std::vector<std::string> sources;  ///< the sources that read it
+};
+
+void rejectKeysForOtherSources(const Node& n, const std::string& source, const std::vector<std::string>& known,
+                               const std::vector<KeyUse>& uses) {
+  if (std::find(known.begin(), known.end(), source) == known.end()) return;
+  for (const auto& u : uses) {
+    if (!n.has(u.key) || std::find(u.sources.begin(), u.sources.end(), source) != u.sources.end()) continue;
+    std::string which;
+    for (std::size_t i = 0; i < u.sources.size(); ++i)
+      which += (i == 0 ? "" : i + 1 == u.sources.size() ? " or " : ", ") + ("\"" + u.sources[i] + "\"");
+    throw ConfigError(n.pathOf(u.key), "is read only with \"source\": " + which + "; with \"source\": \"" + source +
+                                           "\" it would have no effect: remove it");
+  }
+}
+
+void rejectRangingKeysForOtherSources(const Node& r, const std::string& source) {
+  rejectKeysForOtherSources(r, source, {"simulated", "csv", "serial", "pipe", "none"},
+                            {{"csv", {"csv"}},
+                             {"device", {"serial"}},
+                             {"baud", {"serial"}},
+                             {"protocol", {"serial"}},
+                             {"init_command", {"serial"}},
+                             {"sigma", {"serial"}},
+                             {"anchor_ids", {"serial"}},
+                             {"latency_s", {"serial", "pipe"}},
+                             {"pipe", {"pipe"}},
+                             {"stamp_on_arrival", {"pipe"}},
+                             {"nlos", {"csv", "serial", "pipe"}}});  // the simulator gives no powers
+}
+
+void rejectOdometryKeysForOtherSources(const Node& o, const std::string& source) {
+  rejectKeysForOtherSources(o, source, {"simulated", "trajectory", "images", "video", "camera", "ros2"},
+                            {{"trajectory", {"trajectory"}},
+                             {"kitti", {"images"}},
+                             {"stereo", {"images"}},
+                             {"video", {"video"}},
+                             {"camera", {"camera"}},
+                             {"calibration", {"video", "camera"}},
+                             {"ros2", {"ros2"}}});
+}
+
 // A Cyclone configuration list (net/cyclone_config.h) that `who` opens DDS
 // domain `domain` with: each file of it must be there, and when it has
 // <Domain> elements, one must apply to that domain. Otherwise Cyclone fails
@@ -452,6 +501,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
     const Node o = root.child("odometry");
     o.allowOnly({"source", "trajectory", "kitti", "stereo", "video", "camera", "calibration", "ros2"});
     c.odometry_source = o.string("source", "simulated");
+    rejectOdometryKeysForOtherSources(o, c.odometry_source);
     if (c.odometry_source == "simulated") {
       if (!c.use_scenario) throw ConfigError(o.pathOf("source"), "\"simulated\" odometry needs a \"scenario\"");
     } else if (c.odometry_source == "trajectory") {
@@ -538,7 +588,8 @@ AgentConfig parseAgentConfig(const std::string& file) {
     r.allowOnly({"source", "csv", "device", "baud", "protocol", "init_command", "sigma", "latency_s", "nlos",
                  "anchor_ids", "pipe", "stamp_on_arrival"});
     c.ranging_source = r.string("source", "simulated");
-    if (r.has("anchor_ids") && (c.ranging_source != "serial" || r.string("protocol", "dwm1001") != "linktrack"))
+    rejectRangingKeysForOtherSources(r, c.ranging_source);
+    if (r.has("anchor_ids") && r.string("protocol", "dwm1001") != "linktrack")
       throw ConfigError(r.pathOf("anchor_ids"), "only for a LinkTrack device (\"source\": \"serial\", \"protocol\": "
                                                 "\"linktrack\"): the modules' roles");
     {

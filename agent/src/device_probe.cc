@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <initializer_list>
 #include <map>
@@ -118,6 +119,27 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
     r.text += fmt::format("uwb:   {} {}: {} ranges, {:.2f}-{:.2f} m{}\n", agent ? "agent" : "anchor", id, p.n, p.min,
                           p.max, note);
   }
+  // The power fields, and what the likely-NLOS rule would make of them.
+  std::vector<double> gaps;
+  std::size_t flagged = 0;
+  for (const auto& s : out) {
+    if (!std::isfinite(s.rx_power_dbm) || !std::isfinite(s.fp_power_dbm)) continue;
+    gaps.push_back(s.rx_power_dbm - s.fp_power_dbm);
+    if (s.likelyNlos(cfg.nlos.power_gap_db)) ++flagged;
+  }
+  if (!gaps.empty()) {
+    std::sort(gaps.begin(), gaps.end());
+    const double median = gaps[gaps.size() / 2];
+    r.text += fmt::format("uwb:   received minus first-path power: {:.1f} dB median, {:.1f} to {:.1f} dB; likely NLOS "
+                          "(over {:g} dB): {} of {} ranges{}\n",
+                          median, gaps.front(), gaps.back(), cfg.nlos.power_gap_db, flagged, gaps.size(),
+                          cfg.nlos.sigma_scale > 1.0 ? fmt::format(", their sigma times {:g}", cfg.nlos.sigma_scale)
+                                                     : std::string(", not weighted (sigma_scale 1)"));
+    if (2 * flagged > gaps.size() && cfg.nlos.sigma_scale > 1.0)
+      r.text += fmt::format("uwb:   most ranges would be weighted as likely NLOS: if the antennas see each other, this "
+                            "module reads its powers otherwise; raise ranging/nlos/power_gap_db above {:.1f} dB\n",
+                            median);
+  }
   const std::string rej = counts({{"garbled", d.garbled},
                                    {"bad checksum", d.bad_checksum},
                                    {"impossible range", d.impossible},
@@ -128,7 +150,8 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
                                    {"stamped after their arrival", d.future}});
   if (!rej.empty()) r.text += "uwb:   rejected: " + rej + "\n";
   if (frames && d.lines == 0 && d.ignored > 0)
-    r.text += "uwb:   bytes, but no NodeFrame2 frame: is the module's output protocol NodeFrame2 (NAssistant), and "
+    r.text += "uwb:   bytes, but no frame with ranges: is the module's output protocol NodeFrame2, NodeFrame3 or "
+              "TagFrame0 (NAssistant), and "
               "the baud rate right?\n";
   else if (d.lines == 0 && !pipe)
     r.text += fmt::format("uwb:   no {}: is it the right port and baud rate{}?\n", unit,
@@ -136,6 +159,15 @@ ProbeReport probeUwb(const AgentConfig& cfg, double seconds) {
   else if (!frames && !pipe && out.empty() && d.ignored == d.lines)
     r.text += fmt::format("uwb:   none of the {} lines is of the {} protocol: is \"protocol\" right?\n", d.lines,
                           cfg.serial.protocol);
+  if (pipe && st.arrival_lag.n > 0 && !cfg.pipe.stamp_on_arrival) {
+    const auto& l = st.arrival_lag;
+    r.text += fmt::format("uwb:   arrival minus stamp: {:.3f} s mean, {:.3f} to {:.3f} s\n", l.mean_s(), l.min_s,
+                          l.max_s);
+    if (l.ahead > 0)
+      r.text += fmt::format("uwb:   stamped after they arrived: {} rows, up to {:.3f} s: the writer's clock or its "
+                            "stamps are ahead of this host's, and its ranges would be placed that much late\n",
+                            l.ahead, -l.min_s);
+  }
   if (st.device_offset_s)
     r.text += fmt::format("uwb:   device clock: host time minus device time {:.3f} s; rate error {}\n",
                           *st.device_offset_s,

@@ -115,6 +115,12 @@ nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s, st
     uj["opens"] = s.reopens;
     uj["open_failures"] = s.open_failures;
     uj["writers_left"] = s.disconnects;
+    // Arrival minus stamp: the writer's delay; below 0, stamps ahead of this host's clock.
+    const auto& l = s.arrival_lag;
+    uj["arrival_lag_s"] = cfg.pipe.stamp_on_arrival || l.n == 0
+                              ? nlohmann::json()
+                              : nlohmann::json{{"min", l.min_s}, {"mean", l.mean_s()}, {"max", l.max_s}};
+    uj["stamped_ahead"] = l.ahead;
   }
   if (cfg.ranging_source == "serial") {
     uj["device"] = cfg.serial.device;

@@ -161,6 +161,14 @@ std::size_t PipeSource::poll(std::chrono::milliseconds timeout, std::vector<Rang
   // The latency taken off, in time order.
   for (std::size_t i = before; i < out.size(); ++i) out[i].t -= config_.latency_s;
   keepInTimeOrder(out, before, last_t_, stats_.decode.backwards, stats_.decode);
+  if (!config_.stamp_on_arrival) {
+    const std::uint64_t ahead_before = stats_.arrival_lag.ahead;
+    for (std::size_t i = before; i < out.size(); ++i) stats_.arrival_lag.add(t, out[i].t);
+    if (ahead_before == 0 && stats_.arrival_lag.ahead > 0 && log_)
+      log_->warn("range pipe {}: a row stamped {:.3f} s after it arrived: the writer's clock or its stamps are ahead "
+                 "of this host's, and its ranges are placed that much late (status.json: uwb/stamped_ahead)",
+                 config_.path, -stats_.arrival_lag.min_s);
+  }
   // At most one line a second; a rejection held back is in the next one.
   if (stats_.decode.rejected() != last_rejected_ && t - last_log_ >= 1.0 && log_) {
     const auto& d = stats_.decode;

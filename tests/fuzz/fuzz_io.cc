@@ -136,7 +136,7 @@ void uwbLines(const std::uint8_t* data, std::size_t size) {
     FUZZ_CHECK(stats.samples == out.size());
   }
   // A stream decoder on the same reads: a range pipe's rows (Unix time), and
-  // the binary LinkTrack NodeFrame2.
+  // the binary LinkTrack frames (NodeFrame2, NodeFrame3, TagFrame0).
   const auto stream = [&](ranging::StreamDecoder& decoder, bool rows) {  // rows: stamps the pipe's rule bounds
     ranging::DecodeStats stats;
     std::vector<ranging::RangeSample> out;

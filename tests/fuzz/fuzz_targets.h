@@ -18,7 +18,7 @@
 namespace covor::fuzz {
 
 /// Bytes -> LineSplitter -> the DWM1001 and CoVOR line decoders and a range
-/// pipe's rows, and the LinkTrack NodeFrame2 decoder, on the same reads.
+/// pipe's rows, and the LinkTrack decoder (NodeFrame2, NodeFrame3, TagFrame0), on the same reads.
 void uwbLines(const std::uint8_t* data, std::size_t size);
 /// Bytes -> a script of keyframes, ranges, duplicates and updates from three
 /// agents, with extreme and non-finite values mixed in, into a SwarmGraph and

@@ -10,7 +10,7 @@
 //  * CoVOR line protocol for custom firmware (NMEA-like, XOR checksum):
 //      $CVR,<t_ms>,<A|N>,<peer>,<range_m>[,<rx_dbm>,<fp_dbm>]*<HH>
 //    A = peer is an agent, N = peer is an anchor (node).
-//  * Nooploop LinkTrack, the binary NodeFrame2 (ranging/linktrack.h).
+//  * Nooploop LinkTrack, the binary NodeFrame2, NodeFrame3 or TagFrame0 (ranging/linktrack.h).
 #pragma once
 
 #include <cstdint>

@@ -1,22 +1,29 @@
-// Nooploop LinkTrack modules: the binary NLink protocol's NodeFrame2, which a
-// module sends when its output protocol is set to it (NAssistant). Pure:
+// Nooploop LinkTrack modules: the binary NLink protocol's frames that carry
+// ranges, whichever of them a module is set to send (NAssistant). Pure:
 // bytes in, RangeSamples out (docs/uwb_serial.md, "Nooploop LinkTrack").
 //
-// A frame, little-endian (from Nooploop's NLink protocol and its published
-// unpacking code, nooploop-dev/nlink_unpack, BSD-3-Clause):
-//   0      0x55 (header), 0x04 (function mark: NodeFrame2)
-//   2      u16 frame length, the whole frame with its checksum
-//   4      u8 role, u8 id (this module)
-//   6      u32 system time [ms] (the modules' common clock)
-//   10..117 the module's own position, velocity, IMU, voltage (not used here)
-//   118    u8 valid node count n
-//   119    n blocks of 13 bytes: u8 role, u8 id, i24 distance [mm], u8 fp_rssi
-//          and u8 rx_rssi [-0.5 dBm], u32 system time of the ranging [ms], 2 reserved
-//   119+13n u8 checksum: the sum of all bytes before it, modulo 256
-// A peer of role anchor (1) is an anchor, one of role node (0) or tag (2) an
-// agent, unless its id is among `anchor_ids` (a fixed module that reports
-// the role node); the module id is the anchor or agent id. Other roles are
-// ignored.
+// The layouts, little-endian (from Nooploop's NLink protocol and its published
+// unpacking code, nooploop-dev/nlink_unpack, BSD-3-Clause); each frame ends
+// with a checksum, the sum of all bytes before it modulo 256:
+// - NodeFrame2 (distributed ranging, with positions):
+//     0 0x55 0x04, 2 u16 frame length, 4 u8 role, u8 id, 6 u32 system time [ms]
+//     (the modules' common clock), 10..117 position, velocity, IMU, voltage
+//     (not used), 118 u8 node count n, 119 n blocks of 13 bytes: u8 role, u8 id,
+//     i24 distance [mm], u8 fp_rssi and u8 rx_rssi [-0.5 dBm], u32 system time
+//     of the ranging [ms], 2 reserved.
+// - NodeFrame3 (distributed ranging, ranges only):
+//     0 0x55 0x05, 2 u16 frame length, 4 u8 role, u8 id, 6 u32 local time,
+//     10 u32 system time [ms], 14 reserved, 18 u16 voltage, 20 u8 node count n,
+//     21 n blocks of 7 bytes: u8 role, u8 id, i24 distance [mm], u8 fp_rssi,
+//     u8 rx_rssi.
+// - TagFrame0 (a tag of the anchor-based mode, LP), 128 bytes, no length:
+//     0 0x55 0x01, 2 u8 id, u8 role, 4 position and velocity, 22 8 × i24
+//     distance [mm] to anchors 0-7 (0: not ranged), 46..107 IMU and attitude,
+//     108 u32 local time, 112 u32 system time [ms], 116..126 the rest.
+// In the node frames, a peer of role anchor (1) is an anchor, one of role node
+// (0) or tag (2) an agent, unless its id is among `anchor_ids` (a fixed module
+// that reports the role node); the module id is the anchor or agent id. Other
+// roles are ignored. In TagFrame0, distance i is to the anchor of id i.
 #pragma once
 
 #include <cstdint>
@@ -28,13 +35,13 @@
 
 namespace covor::ranging {
 
-/// The NodeFrame2 decoder: finds frames in the byte stream (a frame cut by a
-/// read is kept for the next), checks their length and checksum, and maps
-/// the modules' clock to host time (DeviceClock). A frame that fails is
-/// counted (garbled, bad_checksum) and the search goes on from the byte after
-/// its header, so one bad byte costs one frame. Bytes between frames and
-/// frames of other NLink kinds are `ignored` (a run of them counts once);
-/// `lines` counts the NodeFrame2 frames found.
+/// The decoder of NodeFrame2, NodeFrame3 and TagFrame0: finds frames in the
+/// byte stream (a frame cut by a read is kept for the next), checks their
+/// length and checksum, and maps the modules' clock to host time
+/// (DeviceClock). A frame that fails is counted (garbled, bad_checksum) and
+/// the search goes on from the byte after its header, so one bad byte costs
+/// one frame. Bytes between frames and frames of other NLink kinds are
+/// `ignored` (a run of them counts once); `lines` counts the frames found.
 class LinkTrackDecoder final : public StreamDecoder {
  public:
   /// `anchor_ids`: modules that are anchors whatever role they report.
@@ -43,15 +50,17 @@ class LinkTrackDecoder final : public StreamDecoder {
   void reset() override;
   const DeviceClock* deviceClock() const override { return &clock_; }
 
-  static constexpr std::size_t kFixedPart = 119;  ///< bytes before the node blocks
-  static constexpr std::size_t kNodeBlock = 13;
-  /// The longest frame: 255 nodes.
-  static constexpr std::size_t kMaxFrame = kFixedPart + 255 * kNodeBlock + 1;
+  static constexpr std::size_t kFixedPart = 119;  ///< NodeFrame2's bytes before the node blocks
+  static constexpr std::size_t kNodeBlock = 13;   ///< NodeFrame2's bytes per node
+  static constexpr std::size_t kTagFrame0Size = 128;
 
  private:
-  /// One whole frame that passed its checks.
-  void decodeFrame(const std::uint8_t* f, std::size_t n, double t_host, std::vector<RangeSample>& out,
-                   DecodeStats& stats);
+  /// One whole node frame (NodeFrame2 or 3) that passed its checks.
+  void decodeNodeFrame(const std::uint8_t* f, double t_host, std::vector<RangeSample>& out, DecodeStats& stats);
+  void decodeTagFrame0(const std::uint8_t* f, double t_host, std::vector<RangeSample>& out, DecodeStats& stats);
+  /// A range at module time `ms`, or a rejection counted.
+  void emit(bool anchor, std::uint32_t peer, std::int32_t distance_mm, std::uint32_t ms, double fp_dbm,
+            double rx_dbm, double t_host, std::vector<RangeSample>& out, DecodeStats& stats);
 
   DecoderConfig c_;
   std::vector<std::uint32_t> anchor_ids_;

@@ -3,7 +3,9 @@
 // blocks the thread forever).
 #pragma once
 
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <vector>
@@ -12,6 +14,28 @@
 #include "covor/ranging/range_sample.h"
 
 namespace covor::ranging {
+
+/// A range pipe's rows: their arrival minus their stamp [s] over the rows
+/// taken, the writer's delay. No measurement arrives before it is made, so a
+/// row stamped after its arrival (`ahead`, by more than 1 ms) says that the
+/// writer's clock or its stamps are ahead of this host's, and that its ranges
+/// are placed that much late (one over 1 s ahead is rejected, `future`).
+struct ArrivalLag {
+  static constexpr double kAheadTolerance = 1e-3;  ///< [s] the stamps' rounding
+  std::uint64_t n = 0;
+  double min_s = 0.0, max_s = 0.0, sum_s = 0.0;
+  std::uint64_t ahead = 0;
+  /// One row that arrived at `t_arrival`, placed at `t_sample` (one clock).
+  void add(double t_arrival, double t_sample) {
+    const double lag = t_arrival - t_sample;
+    min_s = n == 0 ? lag : std::min(min_s, lag);
+    max_s = n == 0 ? lag : std::max(max_s, lag);
+    sum_s += lag;
+    ++n;
+    if (lag < -kAheadTolerance) ++ahead;
+  }
+  double mean_s() const { return n == 0 ? 0.0 : sum_s / static_cast<double>(n); }
+};
 
 struct SourceStats {
   DecodeStats decode;
@@ -26,6 +50,8 @@ struct SourceStats {
   std::optional<double> device_skew_ppm;
   /// Host time minus device time at the latest sample [s], once mapped.
   std::optional<double> device_offset_s;
+  /// A range pipe whose rows carry their own stamps (not stamped on arrival).
+  ArrivalLag arrival_lag;
 };
 
 class RangeSource {
