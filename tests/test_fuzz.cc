@@ -14,6 +14,7 @@
 #include "covor/agent/journal.h"
 #include "covor/ranging/linktrack.h"
 #include "fuzz/fuzz_targets.h"
+#include "nlink_frames.h"
 #include "test_data.h"
 
 namespace {
@@ -91,6 +92,10 @@ TEST(Fuzz, UwbDeviceLines) {
           covor::ranging::encodeLinkTrackFrame(1, 5100, {{1, 3, 150.0, -85, -80, 5080}}),
       covor::ranging::encodeLinkTrackFrame(1, 6000, {{1, 0, 3.5, -85, -80, 5980}}).substr(0, 130),
       std::string("\x55\x04\x6b\x0d", 4) + std::string(200, '\x55'),
+      // Real modules' NodeFrame2, NodeFrame3 and TagFrame0, and a TagFrame0 cut.
+      covor::test::fromHex(covor::test::kNooploopNodeFrame2) + covor::test::fromHex(covor::test::kNooploopNodeFrame3) +
+          covor::test::fromHex(covor::test::kNooploopTagFrame0),
+      covor::test::fromHex(covor::test::kNooploopTagFrame0).substr(0, 100),
   };
   fuzzCorpus(covor::fuzz::uwbLines, seeds, 20000);
 }
