@@ -232,6 +232,8 @@ add_test(NAME journal_tool COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/journal_tool_test
 set_tests_properties(journal_tool PROPERTIES TIMEOUT 120)
 add_test(NAME replay_command_line COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/replay_cli_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(replay_command_line PROPERTIES TIMEOUT 120)
+# Every configuration key the parsers accept is in docs/configuration.md.
+add_test(NAME config_reference COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/config_reference_test.py ${PROJECT_SOURCE_DIR})
 add_test(NAME agent_device_probe COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/device_probe_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(agent_device_probe PROPERTIES TIMEOUT 90)
 add_test(NAME agent_pose_echo COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/pose_echo_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
