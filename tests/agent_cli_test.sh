@@ -29,6 +29,10 @@ expect 2 "config error" --config "$out/missing.json"
 expect 2 "config error: $out: a directory, not a config file" --config "$out"
 expect 2 "config error: /dev/zero: a device, not a config file" --config /dev/zero
 expect 0 "configuration /dev/fd/[0-9]* is valid" --config <(cat "$out/ok.json") --check
+# The configuration in effect: the defaults filled in, the options' overrides taken.
+expect 0 '"window": 8' --config "$out/ok.json" --print-config
+expect 0 '"output_dir": "/elsewhere"' --config "$out/ok.json" --print-config --out /elsewhere
+expect 2 "/fusion/solver/window: expected an integer" --config "$out/bad_key.json" --print-config
 expect 2 "/fusion/solver/window: expected an integer" --config "$out/bad_key.json"
 expect 2 "invalid JSON" --config "$out/truncated.json"
 expect 2 "no_source.json:/: exactly one of" --config "$out/no_source.json"

@@ -731,6 +731,64 @@ TEST(AgentConfig, ErrorsNameTheKeyPath) {
   EXPECT_NO_THROW(agent::parseAgentConfig(root + "/config/rover.json"));
 }
 
+// covor-agent --print-config: every setting in effect, defaults included,
+// and a file of it parses to the same configuration and prints the same.
+TEST(AgentConfig, TheConfigurationInEffectParsesToTheSameSettings) {
+  const char* src = std::getenv("COVOR_SOURCE_DIR");
+  const std::string root = src ? src : ".";
+  const auto dir = std::filesystem::temp_directory_path() / "covor_cfg_effective";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / "vo.tum") << "0 0 0 0 0 0 0 1\n0.1 0.1 0 0 0 0 0 1\n";
+  const std::string swarm = R"("swarm": {"agents": [{"id": 1, "S_G_L": {"t": [0, 0, 0], "q_xyzw": [0, 0, 0, 1]}},
+                                      {"id": 2, "S_G_L": {"t": [5, 0, 0], "q_xyzw": [0, 0, 0, 1]}, "l_C_ant": [0, -0.2, 0]}],
+                           "anchors": [{"id": 7, "p_G": [0, -5, 20]}]})";
+  const std::string odo = R"("odometry": {"source": "trajectory", "trajectory": ")" + (dir / "vo.tum").string() + "\"}";
+  std::filesystem::current_path(root);  // the samples' paths are relative to the repository
+  const std::vector<std::string> files = {
+      root + "/config/swarm_sim_agent.json", root + "/config/rover.json", root + "/config/rover_vio.json",
+      writeConfig("eff_pipe", "{\"agent_id\": 1, " + swarm + ", " + odo +
+                                  R"(, "ranging": {"source": "pipe", "pipe": "/tmp/covor_eff_pipe", "nlos": {"sigma_scale": 1}}})"),
+      writeConfig("eff_lt", "{\"agent_id\": 2, \"dds_network\": {\"interface\": \"lo\", \"peers\": [\"127.0.0.1\"]}, " +
+                                swarm + ", " + odo +
+                                R"(, "ranging": {"source": "serial", "device": "/dev/ttyUSB0", "protocol": "linktrack",
+                                   "anchor_ids": [7]}, "journal": {"path": "/tmp/j.covor"}})")};
+  for (const auto& f : files) {
+    SCOPED_TRACE(f);
+    config::EffectiveConfig e1, e2;
+    const auto c1 = agent::parseAgentConfig(f, &e1);
+    const auto printed = (dir / "effective.json").string();
+    std::ofstream(printed) << e1.json().dump(2);
+    const auto c2 = agent::parseAgentConfig(printed, &e2);
+    EXPECT_EQ(e1.json(), e2.json());
+    EXPECT_EQ(agent::describe(c1), agent::describe(c2));
+    EXPECT_EQ(agent::fusionSettings(c1), agent::fusionSettings(c2));
+    // Every default is there, and what the file left out stays out.
+    const auto& j = e1.json();
+    EXPECT_EQ(j.at("fusion").at("solver").at("window"), c1.solver.window);
+    EXPECT_EQ(j.at("journal").at("sync_period_s"), c1.journal.sync_period_s);
+    EXPECT_EQ(j.at("linger_max_s"), c1.linger_max_s);
+    EXPECT_EQ(j.at("pose_output").at("enabled"), c1.pose_output.enabled);
+    EXPECT_EQ(j.at("ranging").at("source"), c1.ranging_source);
+    EXPECT_FALSE(j.contains("dds_config")) << "no whole Cyclone configuration given";
+    EXPECT_EQ(j.contains("dds_participants"), !c1.dds_network.has_value()) << "the loopback default's only";
+    if (c1.ranging_source == "serial") {
+      EXPECT_EQ(j.at("ranging").at("baud"), c1.serial.baud);
+      EXPECT_EQ(j.at("ranging").at("sigma"), c1.serial.decoder.sigma);
+    } else {
+      EXPECT_FALSE(j.at("ranging").contains("sigma")) << "read only for a serial device";
+    }
+  }
+  config::EffectiveConfig e;
+  agent::parseAgentConfig(files[4], &e);
+  EXPECT_EQ(e.json().at("ranging").at("anchor_ids"), nlohmann::json::array({7}));
+  EXPECT_EQ(e.json().at("ranging").at("baud"), 921600);
+  EXPECT_EQ(e.json().at("swarm").at("agents").at(1).at("l_C_ant"), nlohmann::json::array({0.0, -0.2, 0.0}));
+  EXPECT_EQ(e.json().at("dds_network").at("peers"), nlohmann::json::array({"127.0.0.1"}));
+  EXPECT_EQ(e.json().at("journal").at("path"), "/tmp/j.covor");
+  std::filesystem::remove_all(dir);
+}
+
 TEST(AgentNode, RefusedCredentialsFailTheStart) {
   // DDS Security with another robot's permissions (its subject does not match
   // the certificate): start() throws before any thread runs, so the daemon

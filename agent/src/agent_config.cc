@@ -147,6 +147,7 @@ vo::CameraCalibration parseCalibration(const config::Node& n, bool size_required
     if (!n.has("height")) throw config::ConfigError(n.pathOf("height"), "required key is missing");
   }
   if (n.has("distortion")) {
+    n.noteAsGiven("distortion");
     const auto& d = n.json().at("distortion");
     if (!d.is_array() || (d.size() != 4 && d.size() != 5))
       throw config::ConfigError(n.pathOf("distortion"), "expected [k1, k2, p1, p2] or [k1, k2, p1, p2, k3]");
@@ -195,6 +196,7 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
   auto& e = r.odometry;
   if (n.has("camera_in_child")) {
     const auto& v = n.json().at("camera_in_child");
+    if (v.is_string()) n.noteAsGiven("camera_in_child");  // an object is noted as parsePose reads it
     if (v.is_string() && v.get<std::string>() == "optical")
       e.S_B_C = vo::opticalInRep103Body();
     else if (v.is_string() && v.get<std::string>() == "identity")
@@ -212,9 +214,9 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
   if (stamp != "header" && stamp != "arrival")
     throw ConfigError(n.pathOf("stamp"), "expected \"header\" (the message's stamp) or \"arrival\"");
   r.stamp_on_arrival = stamp == "arrival";
-  r.latency_s = n.number("latency_s", 0.0, 0.0, 1.0);
   if (n.has("latency_s") && !r.stamp_on_arrival)
     throw ConfigError(n.pathOf("latency_s"), "only with \"stamp\": \"arrival\" (a header's stamp is the pose's own)");
+  r.latency_s = r.stamp_on_arrival ? n.number("latency_s", 0.0, 0.0, 1.0) : 0.0;
   e.max_stamp_offset_s = n.number("max_stamp_offset_s", 1.0, 0.0, 1e6);
   e.max_gap_s = n.number("max_gap_s", e.max_gap_s, 0.01, 3600);
   // A metric VO's units are metres: a step faster than 50 m/s (180 km/h) is a
@@ -247,9 +249,10 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
 
 }  // namespace
 
-AgentConfig parseAgentConfig(const std::string& file) {
+AgentConfig parseAgentConfig(const std::string& file, config::EffectiveConfig* effective) {
   const auto j = config::loadJsonFile(file);
-  const Node root(j, file + ":");
+  if (effective) effective->setRoot(file + ":");
+  const Node root(j, file + ":", effective);
   root.allowOnly({"agent_id", "domain_id", "dds_config", "dds_config_extra", "dds_network", "dds_participants", "dds_multicast", "dds_security", "output_dir", "rate", "epoch_unix", "output_period_s",
                   "status_period_s", "peer_silence_s", "flush_period_s", "radio_kbit_s", "dds_timing", "max_clock_offset_s", "final_solve", "linger_s", "linger_max_s", "journal", "pose_output", "tf_output", "scenario", "swarm", "odometry", "ranging", "fusion"});
   AgentConfig c;
@@ -269,8 +272,10 @@ AgentConfig parseAgentConfig(const std::string& file) {
       throw ConfigError(root.pathOf("dds_config_extra"),
                         "a comma would split it into two configurations (Cyclone's list separator)");
   }
-  c.dds_participants = root.integer("dds_participants", c.dds_participants, 2, 120);
-  c.dds_multicast = root.boolean("dds_multicast", c.dds_multicast);
+  if (!root.has("dds_network")) {  // the loopback default's
+    c.dds_participants = root.integer("dds_participants", c.dds_participants, 2, 120);
+    c.dds_multicast = root.boolean("dds_multicast", c.dds_multicast);
+  }
   if (root.has("dds_network")) {
     const Node nn = root.child("dds_network");
     nn.allowOnly({"interface", "peers", "multicast", "max_participants", "announce_period_s"});
@@ -286,6 +291,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
     if (nn.has("announce_period_s"))
       n.announce_period_s = nn.number("announce_period_s", 1.0, net::kMaxAnnouncePeriodS);
     if (nn.has("peers")) {
+      nn.noteAsGiven("peers");
       const auto& arr = nn.json().at("peers");
       if (!arr.is_array()) throw ConfigError(nn.pathOf("peers"), "expected an array of addresses");
       for (std::size_t i = 0; i < arr.size(); ++i) {
@@ -460,7 +466,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
       throw ConfigError(s.pathOf("agents"), "expected a non-empty array of agents");
     const auto& arr = s.json().at("agents");
     for (std::size_t i = 0; i < arr.size(); ++i) {
-      const Node a(arr[i], s.pathOf("agents") + "/" + std::to_string(i));
+      const Node a(arr[i], s.pathOf("agents") + "/" + std::to_string(i), s.effective());
       a.allowOnly({"id", "S_G_L", "l_C_ant", "monocular"});
       fusion::AgentSetup st;
       st.id = static_cast<fusion::AgentId>(a.integer("id", -1, 1, 65535));
@@ -481,7 +487,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
       const auto& an = s.json().at("anchors");
       if (!an.is_array()) throw ConfigError(s.pathOf("anchors"), "expected an array");
       for (std::size_t i = 0; i < an.size(); ++i) {
-        const Node a(an[i], s.pathOf("anchors") + "/" + std::to_string(i));
+        const Node a(an[i], s.pathOf("anchors") + "/" + std::to_string(i), s.effective());
         a.allowOnly({"id", "p_G", "sigma"});
         fusion::Anchor anc;
         anc.id = static_cast<fusion::AnchorId>(a.integer("id", 0, 0, 65535));
@@ -592,13 +598,12 @@ AgentConfig parseAgentConfig(const std::string& file) {
     if (r.has("anchor_ids") && r.string("protocol", "dwm1001") != "linktrack")
       throw ConfigError(r.pathOf("anchor_ids"), "only for a LinkTrack device (\"source\": \"serial\", \"protocol\": "
                                                 "\"linktrack\"): the modules' roles");
-    {
-      const Node n = r.child("nlos");
+    if (c.ranging_source == "csv" || c.ranging_source == "serial" || c.ranging_source == "pipe") {
+      const Node n = r.child("nlos");  // the ranges' power fields
       n.allowOnly({"power_gap_db", "sigma_scale"});
       c.nlos.power_gap_db = n.number("power_gap_db", c.nlos.power_gap_db, 0.0, 60.0);
       c.nlos.sigma_scale = n.number("sigma_scale", c.nlos.sigma_scale, 1.0, 100.0);
     }
-    const double sigma = r.number("sigma", 0.15, 1e-3, 10);
     if (c.ranging_source == "simulated") {
       if (!c.use_scenario) throw ConfigError(r.pathOf("source"), "\"simulated\" ranging needs a \"scenario\"");
     } else if (c.ranging_source == "csv") {
@@ -617,6 +622,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
         throw ConfigError(r.pathOf("baud"), "unsupported baud rate " + std::to_string(c.serial.baud));
       c.serial.init_command = r.string("init_command", c.serial.protocol == "dwm1001" ? "\r\rlec\r" : "");
       if (r.has("anchor_ids")) {
+        r.noteAsGiven("anchor_ids");
         const auto& arr = r.json().at("anchor_ids");
         if (!arr.is_array()) throw ConfigError(r.pathOf("anchor_ids"), "expected an array of module ids");
         for (std::size_t i = 0; i < arr.size(); ++i) {
@@ -628,7 +634,7 @@ AgentConfig parseAgentConfig(const std::string& file) {
       }
       c.serial.latency_s = r.number("latency_s", 0.0, 0.0, 1.0);
       c.serial.decoder.agent = c.agent_id;
-      c.serial.decoder.sigma = sigma;
+      c.serial.decoder.sigma = r.number("sigma", 0.15, 1e-3, 10);
     } else if (c.ranging_source == "pipe") {
       c.pipe.path = r.string("pipe");
       if (c.rate != 1.0) throw ConfigError(root.pathOf("rate"), "a range pipe runs in real time: rate must be 1");

@@ -122,7 +122,7 @@ std::shared_ptr<spdlog::logger> stderrLogger(const std::string& name) {
 
 int main(int argc, char** argv) {
   std::string config_path;
-  bool check = false;
+  bool check = false, print_config = false;
   double epoch = 0, rate = 0, probe = 0;
   std::string out;
   for (int i = 1; i < argc; ++i) {
@@ -145,19 +145,23 @@ int main(int argc, char** argv) {
       out = argv[++i];
     } else if (a == "--check") {
       check = true;
+    } else if (a == "--print-config") {
+      print_config = true;
     } else if (a == "--version") {
       std::cout << "covor-agent " << COVOR_VERSION << " (Cyclone DDS " << DDS_VERSION << ")\n";
       return 0;
     } else if (a == "-h" || a == "--help") {
       std::cout << "usage: covor-agent --config FILE [--epoch UNIX_TIME] [--rate X] [--out DIR] [--check]\n"
-                   "                   [--probe SECONDS] | --version\n"
+                   "                   [--probe SECONDS] [--print-config] | --version\n"
                    "  --epoch  wall time of swarm time 0 (all agents of a swarm share it; a restarted\n"
                    "           agent catches up from it)\n"
                    "  --rate   swarm time per wall time (overrides the config)\n"
                    "  --check  validate the configuration, say what it sets up, and exit (0: valid, 2: not)\n"
                    "  --probe  --check, then read the live UWB device, camera or odometry topic for SECONDS\n"
                    "           each and say what they give (1: one of them gave nothing); not while an agent\n"
-                   "           holds them\n";
+                   "           holds them\n"
+                   "  --print-config  print the configuration in effect, every setting with its value,\n"
+                   "           defaults included (docs/configuration.md), and exit\n";
       return 0;
     } else {
       std::fprintf(stderr, "covor-agent: unknown or incomplete option '%s' (see --help)\n", a.c_str());
@@ -169,8 +173,9 @@ int main(int argc, char** argv) {
     return 2;
   }
   covor::agent::AgentConfig cfg;
+  covor::config::EffectiveConfig effective;
   try {
-    cfg = covor::agent::parseAgentConfig(config_path);
+    cfg = covor::agent::parseAgentConfig(config_path, print_config ? &effective : nullptr);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "covor-agent: config error: %s\n", e.what());
     return 2;
@@ -188,6 +193,14 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (!out.empty()) cfg.output_dir = out;
+  if (print_config) {  // with the options' overrides
+    covor::config::Json j = effective.json();
+    if (epoch > 0) j["epoch_unix"] = epoch;
+    if (rate > 0) j["rate"] = rate;
+    if (!out.empty()) j["output_dir"] = out;
+    std::cout << j.dump(2) << "\n";
+    return 0;
+  }
   // OpenCV prints every video back-end's failed attempt to open a camera
   // (several lines per retry); the camera thread and --check say what failed
   // themselves. OPENCV_LOG_LEVEL in the environment still chooses otherwise.

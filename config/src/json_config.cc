@@ -1,6 +1,7 @@
 #include "covor/config/json_config.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -26,8 +27,22 @@ Json loadJsonFile(const std::string& file) {
   }
 }
 
-Node::Node(const Json& j, std::string path) : j_(j), path_(std::move(path)) {
+Node::Node(const Json& j, std::string path, EffectiveConfig* effective)
+    : j_(j), path_(std::move(path)), effective_(effective) {
   if (!j_.is_object()) throw ConfigError(path_.empty() ? "/" : path_, "expected an object");
+}
+
+void EffectiveConfig::set(const std::string& path, Json value) {
+  assert(path.compare(0, root_.size(), root_) == 0 && path.size() > root_.size() && path[root_.size()] == '/');
+  j_[Json::json_pointer(path.substr(root_.size()))] = std::move(value);
+}
+
+void Node::note(const std::string& key, Json value) const {
+  if (effective_) effective_->set(pathOf(key), std::move(value));
+}
+
+void Node::noteAsGiven(const std::string& key) const {
+  if (has(key)) note(key, j_.at(key));
 }
 
 std::string Node::pathOf(const std::string& key) const { return path_ + "/" + key; }
@@ -41,8 +56,8 @@ const Json& Node::at(const std::string& key) const {
 
 Node Node::child(const std::string& key) const {
   static const Json kEmpty = Json::object();  // immutable
-  if (!j_.contains(key)) return Node(kEmpty, pathOf(key));
-  return Node(j_.at(key), pathOf(key));
+  if (!j_.contains(key)) return Node(kEmpty, pathOf(key), effective_);
+  return Node(j_.at(key), pathOf(key), effective_);
 }
 
 double Node::number(const std::string& key, double lo, double hi) const {
@@ -54,39 +69,53 @@ double Node::number(const std::string& key, double lo, double hi) const {
     os << "value " << x << " out of range [" << lo << ", " << hi << "]";
     throw ConfigError(pathOf(key), os.str());
   }
+  note(key, x);
   return x;
 }
 
 double Node::number(const std::string& key, double def, double lo, double hi) const {
-  return has(key) ? number(key, lo, hi) : def;
+  if (has(key)) return number(key, lo, hi);
+  note(key, def);
+  return def;
 }
 
 int Node::integer(const std::string& key, int def, int lo, int hi) const {
-  if (!has(key)) return def;
+  if (!has(key)) {
+    note(key, def);
+    return def;
+  }
   const Json& v = at(key);
   if (!v.is_number_integer()) throw ConfigError(pathOf(key), "expected an integer, got " + v.dump());
   const auto x = v.get<long long>();
   if (x < lo || x > hi)
     throw ConfigError(pathOf(key), "value " + std::to_string(x) + " out of range [" +
                                        std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  note(key, x);
   return static_cast<int>(x);
 }
 
 bool Node::boolean(const std::string& key, bool def) const {
-  if (!has(key)) return def;
-  const Json& v = at(key);
-  if (!v.is_boolean()) throw ConfigError(pathOf(key), "expected true or false, got " + v.dump());
-  return v.get<bool>();
+  bool b = def;
+  if (has(key)) {
+    const Json& v = at(key);
+    if (!v.is_boolean()) throw ConfigError(pathOf(key), "expected true or false, got " + v.dump());
+    b = v.get<bool>();
+  }
+  note(key, b);
+  return b;
 }
 
 std::string Node::string(const std::string& key) const {
   const Json& v = at(key);
   if (!v.is_string()) throw ConfigError(pathOf(key), "expected a string, got " + v.dump());
+  note(key, v);
   return v.get<std::string>();
 }
 
 std::string Node::string(const std::string& key, const std::string& def) const {
-  return has(key) ? string(key) : def;
+  if (has(key)) return string(key);
+  if (!def.empty()) note(key, def);  // an empty default is none: absent stays absent
+  return def;
 }
 
 std::vector<double> Node::numbers(const std::string& key, std::size_t n) const {
@@ -99,6 +128,7 @@ std::vector<double> Node::numbers(const std::string& key, std::size_t n) const {
       throw ConfigError(pathOf(key) + "/" + std::to_string(i), "expected a finite number");
     out.push_back(v[i].get<double>());
   }
+  note(key, out);
   return out;
 }
 

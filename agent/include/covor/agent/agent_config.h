@@ -161,7 +161,10 @@ struct AgentConfig {
 };
 
 /// Parses and validates; throws config::ConfigError naming the key path.
-AgentConfig parseAgentConfig(const std::string& file);
+/// With `effective`, notes there every setting taken, at its key path with
+/// its value, defaults included (docs/configuration.md; covor-agent
+/// --print-config): a file of it parses to the same configuration.
+AgentConfig parseAgentConfig(const std::string& file, config::EffectiveConfig* effective = nullptr);
 
 /// The fusion's settings in effect ("fusion": graph and solver, defaults
 /// included) as canonical JSON: part of the swarm fingerprint.

@@ -27,10 +27,29 @@ using Json = nlohmann::json;
 /// Reads a JSON file; parse errors become ConfigError with the file name.
 Json loadJsonFile(const std::string& file);
 
+/// The settings that a parse took, each at its key path with the value in
+/// effect, defaults included: the effective configuration. A parse of it
+/// takes the same settings again (`covor-agent --print-config`). A string
+/// whose default is empty (none) is kept only when the file gives it.
+class EffectiveConfig {
+ public:
+  /// The root Node's path ("FILE:"), which each key path starts with.
+  void setRoot(std::string root) { root_ = std::move(root); }
+  /// `path` is a key path below the root ("FILE:/ranging/baud", "FILE:/swarm/agents/0/id").
+  void set(const std::string& path, Json value);
+  const Json& json() const { return j_; }
+
+ private:
+  std::string root_;
+  Json j_ = Json::object();
+};
+
 /// A view on one JSON object that remembers its path and rejects unknown keys.
+/// With an EffectiveConfig, each value read is noted there (its children
+/// note into the same).
 class Node {
  public:
-  Node(const Json& j, std::string path);
+  Node(const Json& j, std::string path, EffectiveConfig* effective = nullptr);
   bool has(const std::string& key) const;
   Node child(const std::string& key) const;
   double number(const std::string& key, double def, double lo, double hi) const;
@@ -47,11 +66,17 @@ class Node {
   /// Throws for keys not in `allowed` (catches typos such as "widnow").
   void allowOnly(std::initializer_list<const char*> allowed) const;
   void allowOnly(const std::vector<std::string>& allowed) const;
+  /// Notes a key that its caller parses itself (an array, a choice of forms)
+  /// as the file gives it, when it does.
+  void noteAsGiven(const std::string& key) const;
+  EffectiveConfig* effective() const { return effective_; }
 
  private:
   const Json& at(const std::string& key) const;
+  void note(const std::string& key, Json value) const;
   const Json& j_;
   std::string path_;
+  EffectiveConfig* effective_ = nullptr;
 };
 
 fusion::GraphConfig parseGraphConfig(const Node& n);
