@@ -78,18 +78,13 @@ def main():
         while time.monotonic() - t0 < seconds:
             t = 0.1 * i
             ms = 1000e3 + t * 1e3
-            if kind == "linktrack-tag":
-                frame = tag_frame0(int(ms), [12.0 + 0.01 * (i % 7), 0, 0, 3.2, 0, 0, 0, 0])
-                if i % 10 == 5:
-                    frame = frame[:-1] + bytes([(frame[-1] + 1) % 256])
-                os.write(master, frame)
-                i += 1
-                time.sleep(max(0.0, t0 + 0.1 * i - time.monotonic()))
-                continue
-            if kind == "linktrack":
-                frame = node_frame2(int(ms), [(1, 7, 12.0 + 0.01 * (i % 7)), (1, 9, 3.2), (2, 2, 4.3)])
-                if i % 10 == 0:
-                    frame = b"\x55\x07\x10\x00 another frame" + frame  # an AoA frame's start
+            if kind in ("linktrack", "linktrack-tag"):
+                if kind == "linktrack-tag":
+                    frame = tag_frame0(int(ms), [12.0 + 0.01 * (i % 7), 0, 0, 3.2, 0, 0, 0, 0])
+                else:
+                    frame = node_frame2(int(ms), [(1, 7, 12.0 + 0.01 * (i % 7)), (1, 9, 3.2), (2, 2, 4.3)])
+                    if i % 10 == 0:
+                        frame = b"\x55\x07\x10\x00 another frame" + frame  # an AoA frame's start
                 if i % 10 == 5:
                     frame = frame[:-1] + bytes([(frame[-1] + 1) % 256])
                 os.write(master, frame)

@@ -18,6 +18,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <random>
 #include <thread>
@@ -76,6 +77,32 @@ agent::AgentConfig agentConfig(const fs::path& dir, int domain, const Eigen::Vec
   return agent::parseAgentConfig((dir / "agent.json").string());
 }
 
+// An empty DIR, the robot's VO at `vo_scale` for `mission_s` in it, and
+// agent 1 started on it with `ranging` on DDS domain `domain`, its swarm
+// clock starting 0.5 s from now.
+struct LiveAgent {
+  LiveAgent(const std::string& name, int domain, double mission_s, double vo_scale, const Eigen::Vector3d& p_G_anchor,
+            const std::function<std::string(const fs::path& dir)>& ranging)
+      : dir(fs::temp_directory_path() / name) {
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    writeScaledVo(dir, mission_s, vo_scale);
+    cfg = agentConfig(dir, domain, p_G_anchor, ranging(dir));
+    epoch = unixNow() + 0.5;
+    cfg.epoch_unix = epoch;
+    node = std::make_unique<agent::AgentNode>(cfg, test::fileLogger("a1", (dir / "agent.log").string()));
+    node->start();
+  }
+  /// Sleeps until mission time t.
+  void waitFor(double t) const {
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+  }
+  fs::path dir;
+  agent::AgentConfig cfg;
+  double epoch = 0.0;
+  std::unique_ptr<agent::AgentNode> node;
+};
+
 // Lets the last samples arrive, stops the node and reads its final status.json.
 nlohmann::json stopAndReadStatus(agent::AgentNode& node, const fs::path& dir) {
   std::this_thread::sleep_for(std::chrono::milliseconds(500));
@@ -93,24 +120,19 @@ using covor::test::Pty;
 
 TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
   std::printf("seed %u\n", kSeed);
-  const auto dir = fs::temp_directory_path() / "covor_uwb_device";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
   const double mission_s = 24.0;
   const double vo_scale = 0.5;  // the monocular VO's units are 2 m
-  writeScaledVo(dir, mission_s, vo_scale);
   const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
-  const fs::path link = dir / "uwb";  // like /dev/serial/by-id/...
-  auto pty = std::make_unique<Pty>();
-  fs::create_symlink(pty->slave_name, link);
-
-  auto cfg = agentConfig(dir, kDomain, p_G_anchor,
-                         R"({"source": "serial", "device": ")" + link.string() + R"(", "protocol": "covor", "sigma": 0.1})");
-  const double epoch = unixNow() + 0.5;
-  cfg.epoch_unix = epoch;
-  auto log = test::fileLogger("a1", (dir / "agent.log").string());
-  agent::AgentNode node(cfg, log);
-  node.start();
+  std::unique_ptr<Pty> pty;
+  fs::path link;  // like /dev/serial/by-id/...
+  const LiveAgent a("covor_uwb_device", kDomain, mission_s, vo_scale, p_G_anchor, [&](const fs::path& dir) {
+    pty = std::make_unique<Pty>();
+    link = dir / "uwb";
+    fs::create_symlink(pty->slave_name, link);
+    return R"({"source": "serial", "device": ")" + link.string() + R"(", "protocol": "covor", "sigma": 0.1})";
+  });
+  auto& node = *a.node;
+  const fs::path& dir = a.dir;
 
   // The device: 10 ranges a second, stamped on its own clock.
   std::mt19937 rng(kSeed);
@@ -119,7 +141,7 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
   bool unplugged = false, said_not_connected = false;
   for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
     const double t = 0.1 * i;
-    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    a.waitFor(t);
     if (t >= 10.0 && t < 13.0) {  // unplugged for 3 s
       if (!unplugged) {
         pty.reset();
@@ -141,7 +163,7 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
     if (i == 41) line[8] = line[8] == '1' ? '2' : '1';  // a digit corrupted on the wire: checksum
     pty->write(line);
   }
-  const auto st = stopAndReadStatus(node, dir);
+  const auto st = stopAndReadStatus(*a.node, dir);
   const auto& u = st.at("uwb");
   EXPECT_TRUE(said_not_connected) << "the STATUS line never said the device was away";
   EXPECT_EQ(u.at("source"), "serial");
@@ -192,20 +214,17 @@ TEST(AgentNode, ReadsALiveUwbDeviceOnASerialPort) {
 // closes the pipe and comes back, and rows the agent must reject.
 TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
   std::printf("seed %u\n", kSeed);
-  const auto dir = fs::temp_directory_path() / "covor_range_pipe";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
   const double mission_s = 14.0;
   const double vo_scale = 0.5;
-  writeScaledVo(dir, mission_s, vo_scale);
   const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
-  const fs::path pipe = dir / "ranges";  // the agent makes it
-  auto cfg = agentConfig(dir, kPipeDomain, p_G_anchor, R"({"source": "pipe", "pipe": ")" + pipe.string() + R"("})");
-  const double epoch = unixNow() + 0.5;
-  cfg.epoch_unix = epoch;
-  auto log = test::fileLogger("a1", (dir / "agent.log").string());
-  agent::AgentNode node(cfg, log);
-  node.start();
+  fs::path pipe;  // the agent makes it
+  const LiveAgent a("covor_range_pipe", kPipeDomain, mission_s, vo_scale, p_G_anchor, [&](const fs::path& dir) {
+    pipe = dir / "ranges";
+    return R"({"source": "pipe", "pipe": ")" + pipe.string() + R"("})";
+  });
+  auto& node = *a.node;
+  const fs::path& dir = a.dir;
+  const double epoch = a.epoch;
 
   // A writer opens the pipe once the agent reads it (ENXIO until then).
   const auto openWriter = [&] {
@@ -227,7 +246,7 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
   int written = 0;
   for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
     const double t = 0.1 * i;
-    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    a.waitFor(t);
     if (t >= 5.0 && t < 6.5) {  // the driver restarts: its pipe closed for 1.5 s
       if (!away) {
         ::close(fd);
@@ -255,7 +274,7 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
     ++written;
   }
   ::close(fd);
-  const auto st = stopAndReadStatus(node, dir);
+  const auto st = stopAndReadStatus(*a.node, dir);
   const auto& u = st.at("uwb");
   EXPECT_TRUE(said_no_writer) << "the STATUS line never said the pipe had no writer";
   EXPECT_EQ(u.at("source"), "pipe");
@@ -297,24 +316,18 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
 // on a crystal 100 ppm fast.
 TEST(AgentNode, ReadsANooploopLinkTrackModulesBinaryFrames) {
   std::printf("seed %u\n", kSeed);
-  const auto dir = fs::temp_directory_path() / "covor_linktrack_device";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
   const double mission_s = 20.0;  // the clock's rate is fitted after 10-15 s
   const double vo_scale = 0.5;
-  writeScaledVo(dir, mission_s, vo_scale);
   const Eigen::Vector3d p_G_anchor(-20.0, -10.0, 50.0);
-  const fs::path link = dir / "uwb";
   Pty pty;
-  fs::create_symlink(pty.slave_name, link);
-  auto cfg = agentConfig(dir, kLinkTrackDomain, p_G_anchor,
-                         R"({"source": "serial", "device": ")" + link.string() + R"(", "protocol": "linktrack", "sigma": 0.1})");
-  EXPECT_EQ(cfg.serial.baud, 921600);
-  const double epoch = unixNow() + 0.5;
-  cfg.epoch_unix = epoch;
-  auto log = test::fileLogger("a1", (dir / "agent.log").string());
-  agent::AgentNode node(cfg, log);
-  node.start();
+  const LiveAgent a("covor_linktrack_device", kLinkTrackDomain, mission_s, vo_scale, p_G_anchor,
+                    [&](const fs::path& dir) {
+                      fs::create_symlink(pty.slave_name, dir / "uwb");
+                      return R"({"source": "serial", "device": ")" + (dir / "uwb").string() +
+                             R"(", "protocol": "linktrack", "sigma": 0.1})";
+                    });
+  EXPECT_EQ(a.cfg.serial.baud, 921600);
+  const fs::path& dir = a.dir;
 
   std::mt19937 rng(kSeed);
   std::normal_distribution<double> noise(0.0, 0.05);
@@ -322,7 +335,7 @@ TEST(AgentNode, ReadsANooploopLinkTrackModulesBinaryFrames) {
   int sent = 0, nlos_sent = 0;
   for (int i = 0; i <= static_cast<int>(mission_s * 10); ++i) {
     const double t = 0.1 * i;  // the frame's time; the ranging was 20 ms before
-    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, epoch + t - unixNow())));
+    a.waitFor(t);
     const double t_range = t - 0.02;
     const auto ms = [&](double mission_t) {
       return static_cast<std::uint32_t>(std::lround((500.0 + mission_t * (1.0 + skew)) * 1e3));
@@ -357,7 +370,7 @@ TEST(AgentNode, ReadsANooploopLinkTrackModulesBinaryFrames) {
       pty.write(frame);
     }
   }
-  const auto st = stopAndReadStatus(node, dir);
+  const auto st = stopAndReadStatus(*a.node, dir);
   const auto& u = st.at("uwb");
   EXPECT_EQ(u.at("source"), "serial");
   EXPECT_EQ(u.at("protocol"), "linktrack");
