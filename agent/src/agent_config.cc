@@ -64,8 +64,10 @@ void rejectKeysForOtherSources(const Node& n, const std::string& source, const s
   for (const auto& u : uses) {
     if (!n.has(u.key) || std::find(u.sources.begin(), u.sources.end(), source) != u.sources.end()) continue;
     std::string which;
-    for (std::size_t i = 0; i < u.sources.size(); ++i)
-      which += (i == 0 ? "" : i + 1 == u.sources.size() ? " or " : ", ") + ("\"" + u.sources[i] + "\"");
+    for (std::size_t i = 0; i < u.sources.size(); ++i) {
+      which += i == 0 ? "" : i + 1 == u.sources.size() ? " or " : ", ";
+      which += "\"" + u.sources[i] + "\"";
+    }
     throw ConfigError(n.pathOf(u.key), "is read only with \"source\": " + which + "; with \"source\": \"" + source +
                                            "\" it would have no effect: remove it");
   }

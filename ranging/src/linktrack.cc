@@ -168,7 +168,7 @@ void LinkTrackDecoder::decodeTagFrame0(const std::uint8_t* f, double t_host, std
   constexpr std::size_t kDistances = 22, kSystemTime = 112;
   const double nan = std::numeric_limits<double>::quiet_NaN();  // no powers in this frame
   for (std::uint32_t i = 0; i < 8; ++i) {
-    const std::int32_t mm = i24(f + kDistances + 3 * i);
+    const std::int32_t mm = i24(f + kDistances + 3 * std::size_t{i});
     if (mm == 0) continue;  // anchor i not ranged
     emit(true, i, mm, u32(f + kSystemTime), nan, nan, t_host, out, stats);
   }
