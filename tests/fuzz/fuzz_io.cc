@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -163,14 +164,30 @@ void uwbLines(const std::uint8_t* data, std::size_t size) {
 
 void agentConfig(const std::uint8_t* data, std::size_t size) {
   TempFile f(data, size, ".json");
+  config::EffectiveConfig effective;
   try {
-    const agent::AgentConfig c = agent::parseAgentConfig(f.path());
+    const agent::AgentConfig c = agent::parseAgentConfig(f.path(), &effective);
     FUZZ_CHECK(c.rate > 0.0 && std::isfinite(c.rate));
     FUZZ_CHECK(c.domain_id <= 232);
     FUZZ_CHECK(c.output_period_s > 0.0 && c.flush_period_s > 0.0);
   } catch (const config::ConfigError& e) {
     FUZZ_CHECK(!e.path().empty());
+    return;
   }
+  // What --print-config prints is a configuration that parses to the same
+  // settings and prints the same.
+  const std::string printed = effective.json().dump();
+  TempFile again(reinterpret_cast<const std::uint8_t*>(printed.data()), printed.size(), ".json");
+  config::EffectiveConfig effective2;
+  bool parses = true;
+  try {
+    agent::parseAgentConfig(again.path(), &effective2);
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "the configuration in effect is refused: %s\n", e.what());
+    parses = false;
+  }
+  FUZZ_CHECK(parses);
+  FUZZ_CHECK(effective2.json() == effective.json());
 }
 
 void trajectoryFile(const std::uint8_t* data, std::size_t size) {
