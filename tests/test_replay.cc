@@ -247,6 +247,9 @@ TEST(Config, ErrorsNameTheKeyPath) {
   expectError(R"({"solver": {"function_tolerance": 0.9}})", "cfg/solver/function_tolerance");
   expectError(R"({"solver": {"recover_gated": 2}})", "cfg/solver/recover_gated");
   expectError(R"({"graph": {"max_id_gap": 0}})", "cfg/graph/max_id_gap");
+  // A min_sigma above max_sigma's default (50 m): found by fuzzing --print-config.
+  expectError(R"({"graph": {"min_sigma": 200}})", "cfg/graph/min_sigma");
+  expectError(R"({"graph": {"min_sigma": 2, "max_sigma": 1}})", "cfg/graph/max_sigma");
   EXPECT_THROW(config::loadJsonFile(tmpFile("bad.json", "{\"a\": ")), config::ConfigError);
 }
 

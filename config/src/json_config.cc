@@ -164,6 +164,9 @@ fusion::GraphConfig parseGraphConfig(const Node& n) {
   c.max_range = n.number("max_range", c.max_range, 1e-3, 1e5);
   c.min_sigma = n.number("min_sigma", c.min_sigma, 1e-6, 1e3);
   c.max_sigma = n.number("max_sigma", c.max_sigma, c.min_sigma, 1e5);
+  if (c.min_sigma > c.max_sigma)  // max_sigma left at its default
+    throw ConfigError(n.pathOf("min_sigma"), "value " + std::to_string(c.min_sigma) + " exceeds max_sigma (" +
+                                                 std::to_string(c.max_sigma) + ")");
   c.estimate_bias = n.boolean("estimate_bias", c.estimate_bias);
   c.bias_prior_mean = n.number("bias_prior_mean", c.bias_prior_mean, -10, 10);
   c.bias_prior_sigma = n.number("bias_prior_sigma", c.bias_prior_sigma, 1e-6, 100);
