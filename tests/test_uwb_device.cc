@@ -287,6 +287,16 @@ TEST(AgentNode, TakesRangesThatAnotherProgramWritesToANamedPipe) {
   EXPECT_EQ(u.at("samples").get<int>(), written) << "every good row, none lost while the writer was away";
   EXPECT_EQ(u.at("likely_nlos").get<int>(), 0);
   EXPECT_EQ(u.at("stamped_ahead").get<int>(), 1) << "the row stamped 50 ms ahead";
+  {  // The settings this run took, next to its outputs; a start of them runs the same.
+    const auto in_effect = nlohmann::json::parse(std::ifstream(dir / "agent_1" / "config.json"));
+    EXPECT_DOUBLE_EQ(in_effect.at("epoch_unix").get<double>(), epoch);
+    EXPECT_EQ(in_effect.at("ranging").at("pipe"), pipe.string());
+    EXPECT_EQ(in_effect.at("journal").at("sync_period_s"), 1.0) << "a default";
+    std::ofstream(dir / "again.json") << in_effect.dump();
+    config::EffectiveConfig again;
+    agent::parseAgentConfig((dir / "again.json").string(), &again);
+    EXPECT_EQ(again.json(), in_effect);
+  }
   ASSERT_TRUE(u.at("arrival_lag_s").is_object());
   EXPECT_NEAR(u.at("arrival_lag_s").at("min").get<double>(), -0.05, 0.03);
   // The others were written once their time had come: a delay of a few ms.

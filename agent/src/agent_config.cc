@@ -252,6 +252,8 @@ void parseRos2Odometry(const Node& n, AgentConfig& c, bool monocular) {
 }  // namespace
 
 AgentConfig parseAgentConfig(const std::string& file, config::EffectiveConfig* effective) {
+  config::EffectiveConfig own;  // AgentConfig::effective, when the caller keeps none
+  if (!effective) effective = &own;
   const auto j = config::loadJsonFile(file);
   if (effective) effective->setRoot(file + ":");
   const Node root(j, file + ":", effective);
@@ -676,6 +678,7 @@ AgentConfig parseAgentConfig(const std::string& file, config::EffectiveConfig* e
   if (c.odometry_source == "ros2")
     checkCycloneConfig(root.pathOf("odometry") + "/ros2/dds_config", c.ros2.dds_config, c.ros2.domain_id,
                        "the odometry topic's");
+  c.effective = std::make_shared<const config::Json>(effective->json());
   return c;
 }
 

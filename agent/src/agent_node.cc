@@ -218,7 +218,21 @@ struct AgentNode::Impl {
   /// the bytes written per second do not grow with the mission.
   double trajectoryPeriod(const fusion::SwarmGraph& g) const;
   void pushRange(const ranging::RangeSample& s);
+  /// <output_dir>/config.json: the settings in effect, with the epoch, rate
+  /// and output directory this run takes (docs/configuration.md).
+  void writeEffectiveConfig() const;
 };
+
+void AgentNode::Impl::writeEffectiveConfig() const {
+  if (!cfg.effective) return;  // a configuration built in code
+  nlohmann::json j = *cfg.effective;
+  j["epoch_unix"] = epoch;  // as given, or the start's, or the journal's mission's
+  j["rate"] = cfg.rate;
+  j["output_dir"] = cfg.output_dir;
+  const std::string path = (std::filesystem::path(cfg.output_dir) / "config.json").string();
+  if (const auto err = replaceFileWith(path, j.dump(2) + "\n"))
+    log->warn("cannot write {}: {}; the run goes on without it", path, *err);
+}
 
 void AgentNode::Impl::setUp() {
   epoch = cfg.epoch_unix > 0 ? cfg.epoch_unix : unixNow();
@@ -1101,6 +1115,7 @@ void AgentNode::start() {
   }
   impl_->setUp();
   impl_->openJournal();  // a journal of another set-up, or an unusable file, throws here
+  impl_->writeEffectiveConfig();
   impl_->openDds();  // a refused configuration or credentials throw here, before any thread runs
   // Named "a<id>-<role>" (top -H, gdb, /proc/<pid>/task/*/comm; at most 15 characters).
   const auto run = [this](const char* role, void (Impl::*loop)()) {

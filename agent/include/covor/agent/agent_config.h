@@ -117,6 +117,11 @@ struct AgentConfig {
     std::string dds_config;                ///< its participant's (another domain only)
   } tf_output;
 
+  /// The settings in effect as the file gave them, defaults included
+  /// (parseAgentConfig's EffectiveConfig): the start writes them, with the
+  /// epoch, rate and output directory it runs with, as <output_dir>/config.json.
+  std::shared_ptr<const config::Json> effective;
+
   // Swarm description: from the scenario (simulation), or explicit (rover).
   bool use_scenario = true;
   std::string gt_path, times_path;
