@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Every configuration key that the code accepts is in docs/configuration.md.
+"""Every configuration key that the code accepts is in docs/configuration.md,
+and every key that the reference's tables name is one the code accepts.
 
 config_reference_test.py SOURCE_DIR: reads the keys of each allowOnly({...})
 list in the agent's and the replay's configuration parsers and the fusion
@@ -29,10 +30,22 @@ def main():
     print(f"{len(keys)} keys in {', '.join(sources)}; {len(keys) - len(missing)} in docs/configuration.md")
     for k in missing:
         print(f"FAIL: key \"{k}\" ({keys[k]}) is not in docs/configuration.md")
-    if len(keys) < 100:
-        print("FAIL: fewer than 100 keys found: has the parsers' form changed?")
+    # And the other way: each key a table row of the reference names (its
+    # first cell: `a/b`, `c`, with `i` for an array index) is one the code takes.
+    listed = set()
+    for line in doc.splitlines():
+        cells = line.split("|")
+        if len(cells) > 2 and line.startswith("|"):
+            for span in re.findall(r"`([^`]+)`", cells[1]):
+                listed.update(t for t in re.findall(r"[A-Za-z0-9_]+", span) if t != "i")
+    stale = sorted(k for k in listed if k not in keys)
+    print(f"{len(listed)} keys named in the reference's tables")
+    for k in stale:
+        print(f"FAIL: docs/configuration.md names \"{k}\", which no parser takes")
+    if len(keys) < 100 or len(listed) < 80:
+        print("FAIL: fewer keys found than there are: has the parsers' or the reference's form changed?")
         return 1
-    return 1 if missing else 0
+    return 1 if missing or stale else 0
 
 
 if __name__ == "__main__":
