@@ -13,9 +13,13 @@ fails=0
 check() {  # check PATTERN: the last report holds it
   if grep -q -- "$1" "$out/report.txt"; then echo "PASS: $1"; else echo "FAIL: no '$1' in:"; cat "$out/report.txt"; fails=$((fails + 1)); fi
 }
-python3 "$root/tests/fake_uwb.py" "$out/uwb" 30 & fake=$!
-trap 'kill $fake 2>/dev/null' EXIT
-for _ in $(seq 50); do [ -e "$out/uwb" ] && break; sleep 0.1; done
+pids=""  # the simulated devices and writers, killed at the exit
+trap 'kill $pids 2>/dev/null' EXIT
+fake_device() {  # fake_device LINK SECONDS [KIND]: tests/fake_uwb.py at LINK, once it is there
+  python3 "$root/tests/fake_uwb.py" "$@" & pids="$pids $!"
+  for _ in $(seq 50); do [ -e "$1" ] && break; sleep 0.1; done
+}
+fake_device "$out/uwb" 30
 config() {  # config FILE UWB_DEVICE CAMERA_WIDTH
   cat > "$1" <<JSON
 {"agent_id": 1, "domain_id": 138, "output_dir": "$out/run",
@@ -53,9 +57,7 @@ check "delivers 160x240 frames, calibrated for 320x240; they are rejected"
 check "camera:   rejected: not of the calibrated size [1-9]"
 
 # A DWM1001: its anchors by their short addresses (022E = 558 is configured, 9280 is not).
-python3 "$root/tests/fake_uwb.py" "$out/dwm" 15 dwm1001 & fake2=$!
-trap 'kill $fake $fake2 2>/dev/null' EXIT
-for _ in $(seq 50); do [ -e "$out/dwm" ] && break; sleep 0.1; done
+fake_device "$out/dwm" 15 dwm1001
 config "$out/dwm.json" "$out/dwm" 320
 sed -i 's/"protocol": "covor"/"protocol": "dwm1001"/; s/"id": 7,/"id": 558,/' "$out/dwm.json"
 probe 0 "$out/dwm.json"
@@ -65,9 +67,7 @@ check "uwb:   anchor 37504 (short address 9280): [1-9][0-9]* ranges, 5.68-5.68 m
 
 # A Nooploop LinkTrack module (binary NodeFrame2 frames): its default baud
 # rate, the peers by their module ids and roles, the bad frame counted.
-python3 "$root/tests/fake_uwb.py" "$out/linktrack" 15 linktrack & fake3=$!
-trap 'kill $fake $fake2 $fake3 2>/dev/null' EXIT
-for _ in $(seq 50); do [ -e "$out/linktrack" ] && break; sleep 0.1; done
+fake_device "$out/linktrack" 15 linktrack
 config "$out/linktrack.json" "$out/linktrack" 320
 sed -i 's/"protocol": "covor"/"protocol": "linktrack"/' "$out/linktrack.json"
 probe 0 "$out/linktrack.json"
@@ -83,9 +83,7 @@ check "uwb:   most ranges would be weighted as likely NLOS: .* raise ranging/nlo
 
 # A LinkTrack tag of the anchor-based mode (TagFrame0): the anchors by their
 # index in the frame, no powers.
-python3 "$root/tests/fake_uwb.py" "$out/lp_tag" 15 linktrack-tag & fake4=$!
-trap 'kill $fake $fake2 $fake3 $fake4 2>/dev/null' EXIT
-for _ in $(seq 50); do [ -e "$out/lp_tag" ] && break; sleep 0.1; done
+fake_device "$out/lp_tag" 15 linktrack-tag
 config "$out/lp_tag.json" "$out/lp_tag" 320
 sed -i 's/"protocol": "covor"/"protocol": "linktrack"/' "$out/lp_tag.json"
 probe 0 "$out/lp_tag.json"
@@ -98,7 +96,7 @@ if grep -q "first-path power" "$out/report.txt"; then echo "FAIL: powers from a 
 # A range pipe: another program writes the range log's rows, stamped with
 # their Unix time (one of them another agent's).
 mkfifo "$out/pipe"
-python3 - "$out/pipe" <<'PY' & writer=$!
+python3 - "$out/pipe" <<'PY' & writer=$!; pids="$pids $writer"
 import sys, time
 try:
     with open(sys.argv[1], "w") as f:  # waits for the probe to open it
@@ -113,7 +111,6 @@ try:
 except BrokenPipeError:  # the probe has read enough
     pass
 PY
-trap 'kill $fake $fake2 $fake3 $fake4 $writer 2>/dev/null' EXIT
 config "$out/pipe.json" "$out/unused" 320
 sed -i 's|"ranging": {"source": "serial", "device": "[^"]*", "protocol": "covor"}|"ranging": {"source": "pipe", "pipe": "'"$out"'/pipe"}|' "$out/pipe.json"
 probe 0 "$out/pipe.json"

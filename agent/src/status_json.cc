@@ -107,13 +107,16 @@ nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s, st
                          {"foreign", d.foreign},
                          {"future", d.future}}},
                        {"likely_nlos", likely_nlos}};
-  if (cfg.ranging_source == "csv") uj["path"] = cfg.csv_path;
-  if (cfg.ranging_source == "pipe") {
-    uj["path"] = cfg.pipe.path;
-    uj["connected"] = s.connected;  // a writer has it open
+  const auto connection = [&] {  // a live source: a device or a pipe
+    uj["connected"] = s.connected;
     uj["error"] = s.error;
     uj["opens"] = s.reopens;
     uj["open_failures"] = s.open_failures;
+  };
+  if (cfg.ranging_source == "csv") uj["path"] = cfg.csv_path;
+  if (cfg.ranging_source == "pipe") {
+    uj["path"] = cfg.pipe.path;
+    connection();  // connected: a writer has it open
     uj["writers_left"] = s.disconnects;
     // Arrival minus stamp: the writer's delay; below 0, stamps ahead of this host's clock.
     const auto& l = s.arrival_lag;
@@ -125,10 +128,7 @@ nlohmann::json uwbJson(const AgentConfig& cfg, const ranging::SourceStats& s, st
   if (cfg.ranging_source == "serial") {
     uj["device"] = cfg.serial.device;
     uj["protocol"] = cfg.serial.protocol;
-    uj["connected"] = s.connected;
-    uj["error"] = s.error;
-    uj["opens"] = s.reopens;
-    uj["open_failures"] = s.open_failures;
+    connection();
     uj["disconnects"] = s.disconnects;
     uj["device_resets"] = d.device_resets;
     uj["host_clock_steps"] = d.host_clock_steps;

@@ -8,20 +8,21 @@
 #include "covor/ranging/linktrack.h"
 
 namespace covor::ranging {
-namespace {
 
-std::string_view trim(std::string_view s) {
+std::string_view trimLine(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t' || s.front() == '\r')) s.remove_prefix(1);
   while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
   return s;
 }
+
+namespace {
 
 std::vector<std::string_view> split(std::string_view s, char sep) {
   std::vector<std::string_view> out;
   std::size_t start = 0;
   for (std::size_t i = 0; i <= s.size(); ++i) {
     if (i == s.size() || s[i] == sep) {
-      out.push_back(trim(s.substr(start, i - start)));
+      out.push_back(trimLine(s.substr(start, i - start)));
       start = i + 1;
     }
   }
@@ -48,10 +49,6 @@ bool parseUint(std::string_view s, std::uint32_t* v) {
   if (s.empty()) return false;
   const auto r = std::from_chars(s.data(), s.data() + s.size(), *v, 10);
   return r.ec == std::errc() && r.ptr == s.data() + s.size();
-}
-
-bool plausible(double range, const DecoderConfig& c) {
-  return std::isfinite(range) && range > 0.0 && range <= c.max_range;
 }
 
 RangeSample anchorSample(const DecoderConfig& c, std::uint32_t anchor, double t, double range) {
@@ -92,10 +89,10 @@ void LineSplitter::process(std::string_view bytes, std::vector<std::string>& out
 
 void Dwm1001Decoder::process(std::string_view raw, double t_host, std::vector<RangeSample>& out,
                              DecodeStats& stats) {
-  std::string_view line = trim(raw);
+  std::string_view line = trimLine(raw);
   // Shell prompts and echoes: "dwm> lec", "dwm>".
   if (line.rfind("dwm>", 0) == 0) {
-    line = trim(line.substr(4));
+    line = trimLine(line.substr(4));
     if (line.empty() || line == "lec" || line == "les" || line == "lep") {
       ++stats.ignored;
       return;
@@ -120,7 +117,7 @@ void Dwm1001Decoder::process(std::string_view raw, double t_host, std::vector<Ra
         ++stats.garbled;
         return;  // a convoluted line: drop it whole
       }
-      if (!plausible(d, c_)) {
+      if (!plausibleRange(d, c_.max_range)) {
         ++stats.impossible;
         continue;
       }
@@ -154,7 +151,7 @@ void Dwm1001Decoder::process(std::string_view raw, double t_host, std::vector<Ra
         ++stats.garbled;
         return;
       }
-      if (!plausible(d, c_)) {
+      if (!plausibleRange(d, c_.max_range)) {
         ++stats.impossible;
         continue;
       }
@@ -195,7 +192,7 @@ CovorLineDecoder::CovorLineDecoder(DecoderConfig c, DeviceClockConfig clock)
 
 void CovorLineDecoder::process(std::string_view raw, double t_host, std::vector<RangeSample>& out,
                                DecodeStats& stats) {
-  const std::string_view line = trim(raw);
+  const std::string_view line = trimLine(raw);
   const auto start = line.find("$CVR,");
   if (start == std::string_view::npos) {
     ++stats.ignored;
@@ -239,7 +236,7 @@ void CovorLineDecoder::process(std::string_view raw, double t_host, std::vector<
       return;
     }
   }
-  if (!plausible(range, c_)) {
+  if (!plausibleRange(range, c_.max_range)) {
     ++stats.impossible;
     return;
   }

@@ -119,7 +119,7 @@ void LinkTrackDecoder::emit(bool anchor, std::uint32_t peer, std::int32_t distan
                             double fp_dbm, double rx_dbm, double t_host, std::vector<RangeSample>& out,
                             DecodeStats& stats) {
   const double range = distance_mm * 1e-3;
-  if (!(range > 0.0) || range > c_.max_range) {
+  if (!plausibleRange(range, c_.max_range)) {
     ++stats.impossible;
     return;
   }

@@ -15,12 +15,6 @@ namespace covor::ranging {
 
 namespace {
 std::string errnoText() { return std::system_category().message(errno); }
-
-std::string_view trim(std::string_view s) {
-  while (!s.empty() && (s.back() == '\r' || s.back() == ' ' || s.back() == '\t')) s.remove_suffix(1);
-  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
-  return s;
-}
 }  // namespace
 
 PipeRowDecoder::PipeRowDecoder(PipeSourceConfig c, std::function<double(double)> unix_to_swarm)
@@ -28,7 +22,7 @@ PipeRowDecoder::PipeRowDecoder(PipeSourceConfig c, std::function<double(double)>
 
 void PipeRowDecoder::process(std::string_view raw, double t_host, std::vector<RangeSample>& out,
                              DecodeStats& stats) {
-  const std::string_view line = trim(raw);
+  const std::string_view line = trimLine(raw);
   if (line.empty() || line.front() == '#') {
     ++stats.ignored;
     return;
@@ -42,7 +36,7 @@ void PipeRowDecoder::process(std::string_view raw, double t_host, std::vector<Ra
     ++stats.foreign;
     return;
   }
-  if (!std::isfinite(s.range) || !(s.range > 0.0) || s.range > c_.max_range) {
+  if (!plausibleRange(s.range, c_.max_range)) {
     ++stats.impossible;
     return;
   }

@@ -109,7 +109,7 @@ CsvReplaySource::CsvReplaySource(const std::string& path, double max_range) {
       ++stats_.decode.garbled;
       continue;
     }
-    if (!std::isfinite(s.range) || !(s.range > 0) || s.range > max_range) {
+    if (!plausibleRange(s.range, max_range)) {
       ++stats_.decode.impossible;
       continue;
     }

@@ -15,6 +15,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <cmath>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -55,8 +56,6 @@ class LineSplitter {
   explicit LineSplitter(std::size_t max_len = 1024) : max_len_(max_len) {}
   /// Appends complete lines to `out`.
   void process(std::string_view bytes, std::vector<std::string>& out, DecodeStats& stats);
-  /// The stream ended: a last line without its end is a line too.
-  void finish(std::vector<std::string>& out, DecodeStats& stats) { process("\n", out, stats); }
   void reset() {
     partial_.clear();
     overflow_ = false;
@@ -86,6 +85,13 @@ class LineDecoder {
   /// The device clock's mapping, for a protocol whose device stamps its samples.
   virtual const DeviceClock* deviceClock() const { return nullptr; }
 };
+
+/// A line without the spaces, tabs and carriage returns around it.
+std::string_view trimLine(std::string_view s);
+/// A range a device could have measured: finite, above 0 and at most `max_range` [m].
+inline bool plausibleRange(double range, double max_range) {
+  return std::isfinite(range) && range > 0.0 && range <= max_range;
+}
 
 /// A device time [s] mapped to host time by `clock`, its events counted in
 /// `stats`; nullopt (counted `backwards`) when it cannot be.
